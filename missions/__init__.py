@@ -1,0 +1,1 @@
+"""Missions: plan format, plan -> MAVLink mission items, ground-station executor, MCAP logging."""

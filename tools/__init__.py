@@ -1,0 +1,1 @@
+"""Tools: replay, figures and helper scripts."""

@@ -1,0 +1,1 @@
+"""The twin: scenario, physics (the one energy model), evaluator, vehicle emulator, clock."""

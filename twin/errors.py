@@ -1,0 +1,30 @@
+"""User-facing errors: one line that names the problem and the fix."""
+
+from __future__ import annotations
+
+
+class UavTwinError(Exception):
+    """Bad input from a user (file, flag, packet).
+
+    The CLI prints ``str(err)`` as a single line and exits with status 2; no traceback.
+    """
+
+
+class ScenarioError(UavTwinError):
+    """A scenario file or value is invalid."""
+
+
+class PlanError(UavTwinError):
+    """A plan or mapping document is invalid.
+
+    ``problems`` holds every problem found; ``str()`` is a single line: the first problem
+    and how many more there are.
+    """
+
+    def __init__(self, source: str, problems: list[str]):
+        self.source = source
+        self.problems = list(problems)
+        first = self.problems[0] if self.problems else "invalid"
+        more = len(self.problems) - 1
+        tail = f" (and {more} more problem{'s' if more > 1 else ''})" if more > 0 else ""
+        super().__init__(f"{source}: {first}{tail}")

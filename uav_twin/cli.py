@@ -1,0 +1,55 @@
+"""The ``uav-twin`` command line.  Each verb lives in ``uav_twin/commands/<verb>.py``.
+
+Every verb exits 2 on bad input with one line naming the problem and the fix (no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from uav_twin import __version__
+
+# Order is the order of ``uav-twin --help``.
+VERBS = ("run", "plan", "train", "p2", "twin", "replay", "evaluate", "scenario")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse's own code)
+        self.exit(2, f"uav-twin: error: {message} (see '{self.prog} --help')\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="uav-twin",
+        description="Digital twin and mission executor for solar-powered UAV base-station fleets.",
+    )
+    parser.add_argument("--version", action="version", version=f"uav-twin {__version__}")
+    sub = parser.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser)
+    for verb in VERBS:
+        importlib.import_module(f"uav_twin.commands.{verb}").register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from twin.errors import UavTwinError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except UavTwinError as err:
+        print(f"uav-twin {args.verb}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"uav-twin {args.verb}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

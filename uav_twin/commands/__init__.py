@@ -1,0 +1,1 @@
+"""One module per CLI verb: ``register(subparsers)`` adds the verb, ``func(args)`` runs it."""

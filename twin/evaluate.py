@@ -120,10 +120,7 @@ def evaluate(
         (start_hour + int(t), int(i))
         for t, i in zip(*np.nonzero(ends < tab.e_min_wh[sched] - tol), strict=True)
     ]
-    c32 = [
-        start_hour + int(t)
-        for t in np.nonzero(served < scenario.service.p_min * total - tol)[0]
-    ]
+    c32 = [start_hour + int(t) for t in np.nonzero(served < scenario.service.p_min * total - tol)[0]]
     empty = [(start_hour + int(t), int(i)) for t, i in zip(*np.nonzero(lows < -tol), strict=True)]
     C = scenario.service.c_energy
     objective = float(served.sum() + C * (harv.sum() - used.sum()))

@@ -111,7 +111,9 @@ class Radio:
     """LTE OFDMA air-to-ground link, paper Sec. II-B, Eq. 1 (values: docs/scenario.md)."""
 
     area_m: float = _f(2000.0, "m", "side of the square target area", lo=0.0, lo_open=True)
-    coverage_radius_m: float = _f(400.0, "m", "radius of each UAV's ground coverage disk", lo=0.0, lo_open=True)
+    coverage_radius_m: float = _f(
+        400.0, "m", "radius of each UAV's ground coverage disk", lo=0.0, lo_open=True
+    )
     f_c_hz: float = _f(2.0e9, "Hz", "carrier frequency f_c", lo=0.0, lo_open=True)
     eta_db: float = _f(1.0, "dB", "mean LoS excess path loss eta", lo=0.0)
     tx_psd_dbm_hz: float = _f(-40.0, "dBm/Hz", "UAV transmit power spectral density P_t")
@@ -125,9 +127,7 @@ class Radio:
 class Users:
     """Ground users per hour (paper Sec. II-A)."""
 
-    per_hour: tuple[int, ...] = _f(
-        (0,) * 24, "", "users in each hour (calibrated, docs/scenario.md)", lo=0
-    )
+    per_hour: tuple[int, ...] = _f((0,) * 24, "", "users in each hour (calibrated, docs/scenario.md)", lo=0)
     hotspot_share: float = _f(0.6, "", "share p of users around hotspot centres", lo=0.0, hi=1.0)
     n_hotspots: int = _f(4, "", "hotspot centres per hour", lo=0)
     hotspot_sigma_m: float = _f(120.0, "m", "std. dev. of users around a hotspot", lo=0.0, lo_open=True)
@@ -218,9 +218,7 @@ class Scenario:
         sections: dict[str, Any] = {}
         for name, values in data.items():
             if name not in _SECTIONS:
-                raise ScenarioError(
-                    f"{source}: unknown section '{name}' (known: {', '.join(_SECTIONS)})"
-                )
+                raise ScenarioError(f"{source}: unknown section '{name}' (known: {', '.join(_SECTIONS)})")
             sec_cls = _SECTIONS[name]
             if not isinstance(values, dict):
                 raise ScenarioError(f"{source}: section '{name}' must be a table of fields")
@@ -232,7 +230,10 @@ class Scenario:
                     raise ScenarioError(
                         f"{source}: unknown field '{name}.{key}' (known: {', '.join(sorted(known))})"
                     )
-                kwargs[key] = _coerce(f"{name}.{key}", value, hints[key])
+                try:
+                    kwargs[key] = _coerce(f"{name}.{key}", value, hints[key])
+                except ScenarioError as err:
+                    raise ScenarioError(f"{source}: {err}") from None
             sections[name] = sec_cls(**kwargs)
         try:
             return cls(**sections)
@@ -302,9 +303,7 @@ def _check_range(name: str, value: Any, meta: Any) -> None:
 def _check_consistency(s: Scenario) -> None:
     lv = s.levels
     if not lv.ground < lv.serve < lv.charge:
-        raise ScenarioError(
-            f"levels: need ground < serve < charge, got {lv.ground}, {lv.serve}, {lv.charge}"
-        )
+        raise ScenarioError(f"levels: need ground < serve < charge, got {lv.ground}, {lv.serve}, {lv.charge}")
     climb_s = (lv.charge - lv.ground) / s.airframe.v_up
     descend_s = (lv.charge - lv.ground) / s.airframe.v_dn
     if max(climb_s, descend_s) >= 3600.0:
@@ -367,6 +366,11 @@ def field_docs() -> list[tuple[str, Any, str, str]]:
     for name, cls in _SECTIONS.items():
         for f in dataclasses.fields(cls):
             rows.append(
-                (f"{name}.{f.name}", getattr(getattr(default, name), f.name), f.metadata["unit"], f.metadata["doc"])
+                (
+                    f"{name}.{f.name}",
+                    getattr(getattr(default, name), f.name),
+                    f.metadata["unit"],
+                    f.metadata["doc"],
+                )
             )
     return rows

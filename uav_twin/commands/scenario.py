@@ -9,7 +9,9 @@ from twin.scenario import field_docs, load_scenario, save_scenario
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scenario", help="show, check or write a scenario (defaults: paper Table I)")
-    p.add_argument("action", choices=["show", "check", "init"], help="show values, check a file, write defaults")
+    p.add_argument(
+        "action", choices=["show", "check", "init"], help="show values, check a file, write defaults"
+    )
     p.add_argument("--scenario", metavar="FILE", help="TOML or JSON scenario (default: built-in)")
     p.add_argument("--out", metavar="FILE", help="with init: where to write (.toml or .json)")
     p.set_defaults(func=run)

@@ -173,6 +173,13 @@ def validate_plan_dict(data: Any) -> list[str]:
             problems.append(f"{key}: has {len(data[key])} hours, schedule has {T}")
     if problems:
         return problems
+    for key in ("total_users", "served_users"):
+        flat = np.asarray(data[key] if key == "total_users" else [v for r in data[key] for v in r], float)
+        if not np.all(np.isfinite(flat)):
+            problems.append(f"{key}: every count must be a finite number (found NaN or infinity)")
+    o = data["origin"]
+    if not all(math.isfinite(float(o[k])) for k in ("lat", "lon", "alt")):
+        problems.append("origin: lat, lon and alt must be finite numbers")
     for t in range(T):
         row = data["served_users"][t]
         if len(row) < N + 1:

@@ -7,7 +7,12 @@ class UavTwinError(Exception):
     """Bad input from a user (file, flag, packet).
 
     The CLI prints ``str(err)`` as a single line and exits with status 2; no traceback.
+    Line breaks inside the message (e.g. from a user's key or value) are escaped.
     """
+
+    def __init__(self, message: object = "") -> None:
+        text = str(message)
+        super().__init__(text.replace("\r", "\\r").replace("\n", "\\n"))
 
 
 class ScenarioError(UavTwinError):

@@ -108,30 +108,55 @@ class Service:
 
 @dataclass(frozen=True)
 class Radio:
-    """LTE OFDMA air-to-ground link, paper Sec. II-B, Eq. 1 (values: docs/scenario.md)."""
+    """LTE OFDMA air-to-ground link, paper Sec. II-B, Eq. 1 (values and sources: docs/scenario-p2.md).
 
-    area_m: float = _f(2000.0, "m", "side of the square target area", lo=0.0, lo_open=True)
-    coverage_radius_m: float = _f(
-        400.0, "m", "radius of each UAV's ground coverage disk", lo=0.0, lo_open=True
+    The target area is the square [-area_m/2, area_m/2]^2, metres east/north of the site origin.
+    """
+
+    area_m: float = _f(
+        2000.0, "m", "side of the square target area, centred on the origin", lo=0.0, lo_open=True
     )
-    f_c_hz: float = _f(2.0e9, "Hz", "carrier frequency f_c", lo=0.0, lo_open=True)
-    eta_db: float = _f(1.0, "dB", "mean LoS excess path loss eta", lo=0.0)
-    tx_psd_dbm_hz: float = _f(-40.0, "dBm/Hz", "UAV transmit power spectral density P_t")
-    noise_psd_dbm_hz: float = _f(-167.0, "dBm/Hz", "noise psd n_0 (-174 + 7 dB noise figure)")
-    rb_bandwidth_hz: float = _f(180e3, "Hz", "bandwidth of one resource block W_RB", lo=0.0, lo_open=True)
-    rbs_per_uav: int = _f(50, "", "resource blocks per UAV (10 MHz LTE carrier)", lo=1)
+    coverage_radius_m: float = _f(
+        400.0, "m", "radius of each UAV's ground coverage disk (aperture under it)", lo=0.0, lo_open=True
+    )
+    f_c_hz: float = _f(2.0e9, "Hz", "carrier frequency f_c (LTE band 1 region)", lo=1e6, hi=1e11)
+    eta_db: float = _f(1.0, "dB", "mean LoS excess path loss eta (Al-Hourani 2014, urban)", lo=0.0, hi=60.0)
+    tx_psd_dbm_hz: float = _f(
+        -43.0, "dBm/Hz", "UAV transmit power spectral density P_t (30 dBm over 20 MHz)", lo=-200.0, hi=30.0
+    )
+    noise_psd_dbm_hz: float = _f(
+        -165.0, "dBm/Hz", "noise psd n_0 (-174 thermal + 9 dB UE noise figure)", lo=-250.0, hi=0.0
+    )
+    rb_bandwidth_hz: float = _f(
+        180e3, "Hz", "bandwidth of one resource block W_RB (12 x 15 kHz)", lo=0.0, lo_open=True
+    )
+    rbs_per_uav: int = _f(100, "", "resource blocks per UAV (20 MHz LTE carrier)", lo=1, hi=10000)
     min_rate_bps: float = _f(1.0e6, "bit/s", "minimum user rate r_u", lo=0.0, lo_open=True)
+
+
+# Users per hour, calibrated (tools/p2_calibrate.py) so that the fewest serving UAVs reaching the
+# 85 % service rate is, hour by hour, the authors' published profile (docs/scenario-p2.md).
+_USERS_PER_HOUR = (
+    0, 0, 0, 0, 0, 59, 150, 408, 411, 616, 605, 521, 487, 643, 631, 467, 639, 367, 363, 176, 150, 59, 0, 0,
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
 class Users:
-    """Ground users per hour (paper Sec. II-A)."""
+    """Ground users per hour (paper Sec. II-A): a share p around hotspot centres, the rest uniform."""
 
-    per_hour: tuple[int, ...] = _f((0,) * 24, "", "users in each hour (calibrated, docs/scenario.md)", lo=0)
-    hotspot_share: float = _f(0.6, "", "share p of users around hotspot centres", lo=0.0, hi=1.0)
-    n_hotspots: int = _f(4, "", "hotspot centres per hour", lo=0)
-    hotspot_sigma_m: float = _f(120.0, "m", "std. dev. of users around a hotspot", lo=0.0, lo_open=True)
-    seed: int = _f(2023, "", "seed of the users' placement", lo=0)
+    per_hour: tuple[int, ...] = _f(
+        _USERS_PER_HOUR, "", "users in each hour (calibrated, docs/scenario-p2.md)", lo=0, hi=100000
+    )
+    hotspot_share: float = _f(0.9, "", "share p of users around hotspot centres", lo=0.0, hi=1.0)
+    users_per_hotspot: int = _f(
+        100, "", "one hotspot centre per this many users of the hour (rounded up)", lo=1
+    )
+    hotspot_sigma_m: float = _f(
+        100.0, "m", "std. dev. of users around a hotspot centre", lo=0.0, lo_open=True
+    )
+    hotspot_margin_m: float = _f(200.0, "m", "hotspot centres keep this far inside the area's edge", lo=0.0)
+    seed: int = _f(2023, "", "seed of the hotspots' and users' placement", lo=0)
 
 
 @dataclass(frozen=True)
@@ -142,6 +167,9 @@ class Reward:
     c2: float = _f(1.0, "", "reward per UAV charging where charging pays", lo=0.0)
     p_c1: float = _f(-1000.0, "", "penalty for breaking C3.1 (sustainability)", hi=0.0, hi_open=True)
     p_c2: float = _f(-500.0, "", "penalty for breaking C3.2 (service rate)", hi=0.0, hi_open=True)
+    energy_weight: float = _f(
+        0.0, "", "weight of C x (harvest - consumption) added to r3 (0 = the paper's reward)", lo=0.0
+    )
 
 
 @dataclass(frozen=True)
@@ -218,7 +246,7 @@ class Scenario:
         sections: dict[str, Any] = {}
         for name, values in data.items():
             if name not in _SECTIONS:
-                raise ScenarioError(f"{source}: unknown section '{name}' (known: {', '.join(_SECTIONS)})")
+                raise ScenarioError(f"{source}: unknown section {name!r} (known: {', '.join(_SECTIONS)})")
             sec_cls = _SECTIONS[name]
             if not isinstance(values, dict):
                 raise ScenarioError(f"{source}: section '{name}' must be a table of fields")
@@ -228,7 +256,7 @@ class Scenario:
             for key, value in values.items():
                 if key not in known:
                     raise ScenarioError(
-                        f"{source}: unknown field '{name}.{key}' (known: {', '.join(sorted(known))})"
+                        f"{source}: unknown field {f'{name}.{key}'!r} (known: {', '.join(sorted(known))})"
                     )
                 try:
                     kwargs[key] = _coerce(f"{name}.{key}", value, hints[key])

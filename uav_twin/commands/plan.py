@@ -1,16 +1,89 @@
-"""``uav-twin plan``: placeholder until its issue lands."""
+"""``uav-twin plan``: the hourly charge/serve/land plan of the day (P3), as a plan file."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("plan", help="(not yet available)")
+    p = sub.add_parser(
+        "plan",
+        help="plan the day (P3): exact, ddpg or greedy -> plan.json for 'uav-twin run'",
+        description="Plan each UAV's hourly level (ground / serve / charge) and write a full plan file.",
+    )
+    p.add_argument(
+        "--policy", choices=("exact", "ddpg", "greedy"), default="exact", help="planner (default exact)"
+    )
+    p.add_argument("--model", help="trained DDPG model folder (default: the shipped model)")
+    p.add_argument("--scenario", help="scenario .toml/.json (default: the paper's)")
+    p.add_argument("--mapping", help="P2 mapping .json (default: the shipped default mapping)")
+    p.add_argument("--uavs", type=int, help="fleet size N (overrides fleet.n_uavs)")
+    p.add_argument("--time-limit", type=float, default=120.0, help="exact: HiGHS time limit, s (default 120)")
+    p.add_argument("--bin-wh", type=float, default=2.0, help="exact: battery bin, Wh (default 2)")
+    p.add_argument(
+        "--no-repair", action="store_true", help="ddpg: use the raw actor output (no feasibility repair)"
+    )
+    p.add_argument("--out", required=True, help="plan file to write (.json)")
     p.set_defaults(func=run)
 
 
+def load_inputs(args: argparse.Namespace):
+    """(scenario, mapping, mapping source) from --scenario / --uavs / --mapping."""
+    from policies.planners import default_mapping
+    from twin.errors import UavTwinError
+    from twin.mapping import load_mapping
+    from twin.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if getattr(args, "uavs", None) is not None:
+        if args.uavs < 1:
+            raise UavTwinError(f"--uavs: expected a fleet size >= 1, got {args.uavs}")
+        scenario = scenario.override(**{"fleet.n_uavs": args.uavs})
+    if getattr(args, "mapping", None):
+        mapping, source = load_mapping(args.mapping), args.mapping
+    else:
+        mapping, source = default_mapping(scenario.fleet.n_uavs)
+    from policies.common.problem import check_mapping
+
+    check_mapping(scenario, mapping, source if args.mapping else "default mapping")
+    return scenario, mapping, source
+
+
 def run(args: argparse.Namespace) -> int:
+    from missions.plan import make_plan
+    from policies.planners import make_schedule
     from twin.errors import UavTwinError
 
-    raise UavTwinError("'plan' is not available in this build yet")
+    if args.time_limit <= 0 or args.bin_wh <= 0:
+        raise UavTwinError("--time-limit and --bin-wh: expected positive numbers")
+    scenario, mapping, source = load_inputs(args)
+    kw: dict = {"time_limit": args.time_limit, "bin_wh": args.bin_wh}
+    if args.policy == "ddpg":
+        kw = {"model": args.model, "repair": not args.no_repair}
+    elif args.model:
+        raise UavTwinError("--model: only used with --policy ddpg")
+    sched, info = make_schedule(args.policy, scenario, mapping, **kw)
+    generator = {
+        "policy": args.policy,
+        "mapping": source,
+        **{k: v for k, v in info.items() if isinstance(v, (int, float, str, bool, list)) or v is None},
+    }
+    plan = make_plan(scenario, mapping, sched, generator=generator)
+    plan.save(args.out)
+    ev = plan.evaluate()
+    extra = ""
+    if info.get("gap") is not None:
+        extra = f"  bound {info['bound']:.1f} (gap {info['gap']:.2%})"
+    print(
+        f"plan {args.policy}: N = {plan.n_uavs}, objective {ev.objective:.1f}{extra}, served "
+        f"{ev.served_users.sum():.0f} users, C3.1/C3.2 violations {len(ev.c31_violations)}/"
+        f"{len(ev.c32_violations)} -> {args.out}"
+    )
+    if not ev.feasible:
+        print(
+            f"uav-twin plan: warning: the {args.policy} plan breaks a constraint (see 'uav-twin evaluate')",
+            file=sys.stderr,
+        )
+        return 1
+    return 0

@@ -1,4 +1,4 @@
-"""``uav-twin train``: placeholder until its issue lands."""
+"""``uav-twin train``: train the Table II DDPG planner for P3 (paper Sec. IV-B, Fig. 3)."""
 
 from __future__ import annotations
 
@@ -6,11 +6,101 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train", help="(not yet available)")
+    p = sub.add_parser(
+        "train",
+        help="train the DDPG planner (P3) -> a model folder for 'uav-twin plan --policy ddpg --model DIR'",
+        description=(
+            "Train DDPG with the paper's Table II on the hourly P3 environment.  Writes episodes.csv, "
+            "eval.csv, checkpoint/ (re-running with the same --out resumes), actor.pt + meta.json "
+            "(the model), model.zip and convergence.png."
+        ),
+    )
+    p.add_argument("--scenario", help="scenario .toml/.json (default: the paper's)")
+    p.add_argument("--uavs", type=int, help="fleet size N (overrides fleet.n_uavs)")
+    p.add_argument("--mapping", help="P2 mapping .json (default: the shipped default mapping)")
+    p.add_argument("--c1", type=float, help="r3 reward per UAV on the ground where landing pays (reward.c1)")
+    p.add_argument("--c2", type=float, help="r3 reward per UAV charging where charging pays (reward.c2)")
+    p.add_argument(
+        "--energy-weight",
+        type=float,
+        help="weight of C x (harvest - consumption) in r3 (reward.energy_weight; 0 = the paper's reward)",
+    )
+    p.add_argument("--episodes", type=int, default=3000, help="episodes to train in total (default 3000)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--n-envs", type=int, default=16, help="episodes simulated in lockstep (default 16)")
+    p.add_argument(
+        "--gradient-steps", type=int, default=4, help="Table II updates per lockstep hour (default 4)"
+    )
+    p.add_argument(
+        "--learning-starts",
+        type=int,
+        default=50,
+        help="episodes of pure exploration before updates (default 50)",
+    )
+    p.add_argument("--eval-every", type=int, default=200, help="evaluate the true objective every K episodes")
+    p.add_argument("--checkpoint-every", type=int, default=1000, help="checkpoint every K episodes")
+    p.add_argument(
+        "--time-limit", type=float, help="stop after this many minutes (the model is still written)"
+    )
+    p.add_argument(
+        "--warm-start",
+        choices=("none", "greedy"),
+        default="none",
+        help="greedy: seed the buffer with greedy demonstrations and clone them first (not the paper)",
+    )
+    p.add_argument(
+        "--no-repair", action="store_true", help="train without the feasibility repair (pure paper)"
+    )
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1 or 2)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from policies.common.problem import make_problem
     from twin.errors import UavTwinError
+    from uav_twin.commands.plan import load_inputs
 
-    raise UavTwinError("'train' is not available in this build yet")
+    if args.learning_starts < 0:
+        raise UavTwinError(f"--learning-starts: expected episodes >= 0, got {args.learning_starts}")
+    for name in ("episodes", "n_envs", "gradient_steps", "eval_every", "checkpoint_every", "threads"):
+        if getattr(args, name) < 1:
+            raise UavTwinError(
+                f"--{name.replace('_', '-')}: expected an integer >= 1, got {getattr(args, name)}"
+            )
+    if args.time_limit is not None and args.time_limit <= 0:
+        raise UavTwinError(f"--time-limit: expected minutes > 0, got {args.time_limit}")
+    scenario, mapping, source = load_inputs(args)
+    over = {}
+    for flag, field in (("c1", "reward.c1"), ("c2", "reward.c2"), ("energy_weight", "reward.energy_weight")):
+        if getattr(args, flag) is not None:
+            over[field] = getattr(args, flag)
+    if over:
+        scenario = scenario.override(**over)
+    problem = make_problem(scenario, mapping, source)
+    from policies.ddpg.train import train_ddpg
+
+    res = train_ddpg(
+        problem,
+        args.out,
+        episodes=args.episodes,
+        seed=args.seed,
+        n_envs=args.n_envs,
+        gradient_steps=args.gradient_steps,
+        repair=not args.no_repair,
+        eval_every=args.eval_every,
+        learning_starts_episodes=args.learning_starts,
+        checkpoint_every=args.checkpoint_every,
+        time_limit_s=None if args.time_limit is None else args.time_limit * 60.0,
+        progress=not args.quiet,
+        threads=args.threads,
+        warm_start=None if args.warm_start == "none" else args.warm_start,
+    )
+    best = res["best"]
+    resumed = " (resumed)" if res["resumed"] else ""
+    print(
+        f"train: {res['episodes']} episodes in {res['wall_s']:.0f} s{resumed}; "
+        f"best objective {best['objective']:.1f} at episode {best['episode']} -> {args.out}/actor.pt"
+    )
+    return 0

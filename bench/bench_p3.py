@@ -1,0 +1,204 @@
+"""P3 benchmark: planner quality against the exact optimum, training cost, env throughput, exact timing.
+
+    .venv/bin/python bench/bench_p3.py [--ddpg-minutes 4] [--models DIR] [--skip-ddpg] [--quick]
+
+(1) env throughput: environment transitions per second (all N UAVs of one env for one hour),
+    batched in numpy, with and without the repair layer;
+(2) exact planner: time to optimality and the proven gap (2 Wh bins; bound from the ``ceil``
+    relaxation) at N = 16 and 17, limit 120 s; and on the default scenario with N = 15 the
+    infeasibility proof with the hours whose service floors cannot all be met;
+(3) quality: for N = 16, 17 (full drag) and N = 15 (airframe.profile_drag = false) and
+    C in {0.05, 0.1, 0.5}: objective of ddpg and greedy as a fraction of the exact plan's and
+    of its bound, violations (C3.1 / C3.2 / empty battery) of each, all by twin.evaluate;
+(4) training cost: wall time and episodes of each DDPG run, and the first evaluated episode
+    whose (repaired) plan reached 97 % of the exact objective.
+DDPG models are trained here (``--ddpg-minutes`` each, in ``--models``; an existing model folder
+is reused, a checkpoint resumed).  The mapping is the shipped P2 default (synthetic if absent).
+Timings on the shared 2-core machine are noisy: compare within one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np
+
+from policies.common.problem import make_problem
+from policies.exact import solve_exact
+from policies.greedy import greedy_schedule
+from policies.p3 import P3Batch
+from policies.planners import default_mapping
+from twin.scenario import Scenario
+
+CONFIGS = [(16, True), (17, True), (15, False)]
+CS = [0.05, 0.1, 0.5]
+
+
+def throughput(problem, quick: bool) -> None:
+    print(f"== (1) env throughput (transitions/s, N = {problem.n_uavs})")
+    rng = np.random.default_rng(0)
+    for B in (1, 256, 4096) if not quick else (1, 1024):
+        for rep in (False, True):
+            env = P3Batch(problem, B, repair=rep)
+            acts = rng.uniform(-1, 1, size=(problem.n_hours, B, problem.n_uavs))
+            n, t0 = 0, time.perf_counter()
+            while time.perf_counter() - t0 < (0.5 if quick else 2.0):
+                env.reset()
+                for t in range(problem.n_hours):
+                    env.step(acts[t])
+                n += B * problem.n_hours
+            rate = n / (time.perf_counter() - t0)
+            print(f"  batch {B:5d}  repair {rep!s:5}  {rate:12,.0f} steps/s")
+
+
+def exact_timing(mapping, time_limit: float) -> None:
+    print(f"== (2) exact planner (2 Wh bins, limit {time_limit:.0f} s, 1 thread)")
+    for n in (16, 17):
+        p = make_problem(Scenario().override(**{"fleet.n_uavs": n}), mapping)
+        r = solve_exact(p, bin_wh=2.0, time_limit=time_limit)
+        print(
+            f"  N = {n}: {r.status}, objective {r.objective:.2f}, bound {r.bound:.2f}, gap {r.gap:.3%}, "
+            f"{r.time_s:.1f} s (floor model + bound), {r.n_arcs} arcs"
+        )
+    p = make_problem(Scenario().override(**{"fleet.n_uavs": 15}), mapping)
+    r = solve_exact(p, bin_wh=2.0, time_limit=time_limit)
+    print(f"  N = 15 (full drag): {r.status} in {r.time_s:.1f} s; {r.message}")
+
+
+def _train(problem, folder: Path, minutes: float, seed: int) -> dict:
+    from policies.ddpg.train import train_ddpg
+
+    res = train_ddpg(
+        problem,
+        folder,
+        episodes=10**6,
+        seed=seed,
+        time_limit_s=minutes * 60.0,
+        eval_every=200,
+        checkpoint_every=1000,
+        progress=False,
+    )
+    return res
+
+
+def _first_reach(folder: Path, target: float) -> tuple[int | None, float | None]:
+    p = folder / "eval.csv"
+    if not p.is_file():
+        return None, None
+    with p.open() as fh:
+        for row in csv.DictReader(fh):
+            if int(row["feasible_repair"]) and float(row["objective_repair"]) >= target:
+                return int(row["episode"]), float(row["wall_s"])
+    return None, None
+
+
+def quality(mapping, args) -> list[dict]:
+    print("== (3) quality vs exact (twin.evaluate); (4) DDPG training cost")
+    rows = []
+    for n, drag in CONFIGS:
+        for c in CS:
+            s = Scenario().override(
+                **{
+                    "fleet.n_uavs": n,
+                    "airframe.profile_drag": drag,
+                    "service.c_energy": c,
+                    "reward.energy_weight": 1.0,
+                }
+            )
+            p = make_problem(s, mapping)
+            ex = solve_exact(p, bin_wh=2.0, time_limit=args.time_limit)
+            row = {"N": n, "drag": drag, "C": c, "exact": ex.objective, "bound": ex.bound, "gap": ex.gap}
+            ev = p.evaluate(greedy_schedule(p))
+            row["greedy"] = ev.objective
+            row["greedy_viol"] = (len(ev.c31_violations), len(ev.c32_violations), len(ev.empty_battery))
+            if not args.skip_ddpg:
+                from policies.ddpg.policy import ddpg_schedule
+
+                folder = Path(args.models) / f"N{n}_C{c}_{'drag' if drag else 'nodrag'}"
+                t0 = time.perf_counter()
+                if not (args.reuse and (folder / "actor.pt").is_file()):
+                    _train(p, folder, args.ddpg_minutes, args.seed)
+                meta = json.loads((folder / "meta.json").read_text())
+                for rep in (True, False):
+                    sched, _ = ddpg_schedule(p, folder, repair=rep)
+                    e2 = p.evaluate(sched)
+                    tag = "ddpg" if rep else "ddpg_raw"
+                    row[tag] = e2.objective if e2.feasible else None
+                    row[tag + "_obj"] = e2.objective
+                    row[tag + "_viol"] = (
+                        len(e2.c31_violations),
+                        len(e2.c32_violations),
+                        len(e2.empty_battery),
+                    )
+                st = (
+                    json.loads((folder / "checkpoint" / "state.json").read_text())
+                    if (folder / "checkpoint" / "state.json").is_file()
+                    else {}
+                )
+                row["train_episodes"] = st.get("episodes", meta.get("episodes"))
+                row["train_wall_s"] = st.get("wall_s", meta.get("wall_s"))
+                row["best_episode"] = meta.get("episodes")
+                row["reach97_episode"], row["reach97_wall_s"] = _first_reach(folder, 0.97 * ex.objective)
+                row["bench_wall_s"] = time.perf_counter() - t0
+            rows.append(row)
+            _print_row(row)
+    return rows
+
+
+def _pct(v, ref) -> str:
+    return "   -   " if v is None or ref is None else f"{v / ref:7.2%}"
+
+
+def _print_row(r: dict) -> None:
+    line = (
+        f"  N={r['N']:2d} {'drag  ' if r['drag'] else 'nodrag'} C={r['C']:<4}: exact {r['exact']:8.1f} "
+        f"(bound {r['bound']:8.1f}, gap {r['gap']:.2%})  greedy {_pct(r['greedy'], r['exact'])} of exact "
+        f"{_pct(r['greedy'], r['bound'])} of bound, viol {r['greedy_viol']}"
+    )
+    if "ddpg" in r:
+        ex, bd = r["exact"], r["bound"]
+        line += (
+            f"\n        ddpg(repair) {_pct(r['ddpg'], ex)} of exact, {_pct(r['ddpg'], bd)} of bound, "
+            f"viol {r['ddpg_viol']}; ddpg(raw) {_pct(r['ddpg_raw_obj'], ex)} viol {r['ddpg_raw_viol']}; "
+            f"trained {r['train_episodes']} episodes in {r['train_wall_s']:.0f} s "
+            f"(best at {r['best_episode']}), 97 % reached at episode {r['reach97_episode']} "
+            f"({r['reach97_wall_s']} s)"
+        )
+    print(line, flush=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description="P3 benchmark")
+    ap.add_argument("--quick", action="store_true", help="short throughput runs, no exact timing section")
+    ap.add_argument("--skip-ddpg", action="store_true")
+    ap.add_argument("--ddpg-minutes", type=float, default=4.0, help="training budget per configuration")
+    ap.add_argument("--models", default="runs/bench_p3_models")
+    ap.add_argument("--reuse", action="store_true", help="reuse finished models in --models without training")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--time-limit", type=float, default=120.0)
+    ap.add_argument("--json", help="also write the quality rows as JSON here")
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    mapping, source = default_mapping(17)
+    print(f"mapping: {source}")
+    throughput(make_problem(Scenario(), mapping), args.quick)
+    if not args.quick:
+        exact_timing(mapping, args.time_limit)
+    rows = quality(mapping, args)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

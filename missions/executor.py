@@ -1,0 +1,904 @@
+"""Fly a plan's day: missions up, start, watch every vehicle, log everything, summarise.
+
+:func:`run_plan` is ``uav-twin run``.  It listens on one UDP endpoint per UAV, starts the
+embedded twin (:class:`twin.fleet.FleetEmulator`, paused at 00:00) unless ``connect`` names
+vehicles that already run, uploads every UAV's mission concurrently (read back and
+compared), sends MISSION_START, and then, until the end of the plan's last hour, logs every
+MAVLink message to the MCAP log (:mod:`missions.mcaplog`) and watches heartbeats, mission
+progress, battery and level against the plan's prediction.
+
+:class:`DaySummary` turns the logged telemetry into the measured-vs-predicted summary.  It is
+fed the exact dicts that go into the log, so ``uav-twin replay`` (which feeds it the decoded
+log) reproduces the live summary exactly.
+"""
+
+from __future__ import annotations
+
+import calendar
+import contextlib
+import datetime as dt
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pymap3d
+
+from missions import gcs
+from missions.items import COMMAND_NAMES, MissionItem, home_xy, level_of_alt, plan_missions
+from missions.mcaplog import McapLog, scene_entity
+from missions.plan import Plan
+from twin import physics
+from twin.errors import UavTwinError
+from twin.evaluate import min_serving
+from twin.io import atomic_write_text
+
+SUMMARY_FORMAT = "uav-twin.summary/1"
+#: MAVLink messages the summary reads (live and in replay)
+SUMMARY_INPUTS = ("NAMED_VALUE_FLOAT", "GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED", "BATTERY_STATUS")
+BATTERY_TOL_FRAC = 0.01  # deviation warning: 1 % of capacity
+LATE_TOL_S = 60.0  # an item reached more than this after its expected time is late (sim s)
+SILENT_S = 3.0  # heartbeat silence warning (wall s)
+LOG_INFO, LOG_WARN, LOG_ERROR = 2, 3, 4
+
+PX4_MODES = {
+    (1, 0): "MANUAL",
+    (2, 0): "ALTCTL",
+    (3, 0): "POSCTL",
+    (4, 1): "AUTO.READY",
+    (4, 2): "AUTO.TAKEOFF",
+    (4, 3): "AUTO.LOITER",
+    (4, 4): "AUTO.MISSION",
+    (4, 5): "AUTO.RTL",
+    (4, 6): "AUTO.LAND",
+    (4, 8): "AUTO.FOLLOW",
+    (4, 9): "AUTO.PRECLAND",
+    (5, 0): "ACRO",
+    (6, 0): "OFFBOARD",
+    (7, 0): "STABILIZED",
+}
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    return PX4_MODES.get((main, sub)) or PX4_MODES.get((main, 0)) or f"mode {main}.{sub}"
+
+
+def day_epoch_ns(plan: Plan) -> int:
+    day = dt.date.fromisoformat(plan.scenario.site.date)
+    return int(calendar.timegm(day.timetuple())) * 1_000_000_000
+
+
+# --------------------------------------------------------------------------- the summary
+class _Series:
+    """Samples (t, v) of one quantity of one UAV, with values at hour boundaries interpolated."""
+
+    __slots__ = ("_next_b", "_prev_t", "_prev_v", "_step", "at_b", "t", "v")
+
+    def __init__(self, n_hours: int, step: bool = False):
+        self.t: list[float] = []
+        self.v: list[float] = []
+        self._prev_t = -math.inf
+        self._prev_v = math.nan
+        self._next_b = 1  # boundary index: b * 3600 s (end of hour b - 1)
+        self.at_b = [math.nan] * (n_hours + 1)  # value at b * 3600 (at_b[0] = first sample)
+        self._step = step  # step: hold the last value (levels); else linear interpolation
+
+    def add(self, t: float, v: float) -> list[int]:
+        """Add a sample; returns the boundaries it completed."""
+        done = []
+        if not self.t:
+            self.at_b[0] = v
+        if t < self._prev_t:
+            return done  # out of order sample: ignore
+        while self._next_b < len(self.at_b) and t >= self._next_b * 3600.0:
+            b = self._next_b * 3600.0
+            if t == b or not self.t:
+                self.at_b[self._next_b] = v
+            elif self._step:
+                self.at_b[self._next_b] = self._prev_v
+            else:
+                w = (b - self._prev_t) / (t - self._prev_t)
+                self.at_b[self._next_b] = self._prev_v + w * (v - self._prev_v)
+            done.append(self._next_b)
+            self._next_b += 1
+        self.t.append(t)
+        self.v.append(v)
+        self._prev_t, self._prev_v = t, v
+        return done
+
+
+class DaySummary:
+    """Measured-vs-predicted day, from telemetry alone.
+
+    ``feed(uav, t_ns, msgname, fields)`` takes every message of :data:`SUMMARY_INPUTS`;
+    it returns the deviation events it found (hour ends: battery off by more than 1 % of
+    capacity, wrong level; late items).  :meth:`result` gives the summary document.
+    """
+
+    def __init__(self, plan: Plan, missions: list[list[MissionItem]] | None = None):
+        self.plan = plan
+        s = plan.scenario
+        self.T, self.N = plan.n_hours, plan.n_uavs
+        self.epoch_ns = day_epoch_ns(plan)
+        self.missions = missions if missions is not None else plan_missions(plan)
+        self.cap = s.battery.capacity_wh
+        self.pred_batt = np.asarray(
+            plan.predicted.get("battery_wh") or plan.evaluate().battery_end_wh.tolist()
+        )
+        self.ev = plan.evaluate()
+        T, N = self.T, self.N
+        self.batt = [_Series(T) for _ in range(N)]
+        self.batt_status = [_Series(T) for _ in range(N)]
+        self.harv = [_Series(T) for _ in range(N)]
+        self.used = [_Series(T) for _ in range(N)]
+        self.alt = [_Series(T, step=True) for _ in range(N)]
+        self.reached: list[dict[int, float]] = [{} for _ in range(N)]
+        self.late: list[list[int]] = [[] for _ in range(N)]
+
+    def t_s(self, t_ns: int) -> float:
+        return (t_ns - self.epoch_ns) / 1e9
+
+    def feed(self, uav: int, t_ns: int, name: str, d: dict[str, Any]) -> list[tuple[int, str]]:
+        if not 0 <= uav < self.N:
+            return []
+        t = (t_ns - self.epoch_ns) / 1e9
+        events: list[tuple[int, str]] = []
+        if name == "NAMED_VALUE_FLOAT":
+            key = d["name"]
+            if key == "BATT_WH":
+                for b in self.batt[uav].add(t, d["value"]):
+                    events += self._check_battery(uav, b)
+            elif key == "E_HARV":
+                self.harv[uav].add(t, d["value"])
+            elif key == "E_USED":
+                self.used[uav].add(t, d["value"])
+        elif name == "GLOBAL_POSITION_INT":
+            for b in self.alt[uav].add(t, d["relative_alt"] / 1000.0):
+                events += self._check_level(uav, b)
+        elif name == "BATTERY_STATUS":
+            if d["battery_remaining"] >= 0:
+                self.batt_status[uav].add(t, d["battery_remaining"] / 100.0 * self.cap)
+        elif name == "MISSION_ITEM_REACHED":
+            seq = d["seq"]
+            if seq not in self.reached[uav]:
+                self.reached[uav][seq] = t
+                items = self.missions[uav]
+                if 0 <= seq < len(items):
+                    it = items[seq]
+                    if t > it.expect_s + LATE_TOL_S:
+                        self.late[uav].append(seq)
+                        events.append(
+                            (
+                                LOG_WARN,
+                                f"uav{uav}: item {seq} {COMMAND_NAMES.get(it.command, it.command)} "
+                                f"reached {t - it.expect_s:.0f} s late (hour {it.hour})",
+                            )
+                        )
+        return events
+
+    def _battery_series(self, uav: int) -> _Series:
+        return self.batt[uav] if self.batt[uav].t else self.batt_status[uav]
+
+    def _check_battery(self, uav: int, b: int) -> list[tuple[int, str]]:
+        h = b - 1
+        if not 0 <= h < self.T:
+            return []
+        meas = self.batt[uav].at_b[b]
+        pred = float(self.pred_batt[h][uav])
+        if abs(meas - pred) > BATTERY_TOL_FRAC * self.cap:
+            return [
+                (
+                    LOG_WARN,
+                    f"uav{uav}: battery {meas:.1f} Wh at end of hour {h}, plan predicted {pred:.1f} Wh "
+                    f"({(meas - pred) / self.cap * 100:+.1f} % of capacity)",
+                )
+            ]
+        return []
+
+    def _check_level(self, uav: int, b: int) -> list[tuple[int, str]]:
+        h = b - 1
+        if not 0 <= h < self.T:
+            return []
+        lv = level_of_alt(self.plan.scenario, self.alt[uav].at_b[b])
+        want = int(self.plan.schedule[h][uav])
+        if lv != want:
+            names = physics.LEVEL_NAMES
+            got = names[lv] if lv >= 0 else f"{self.alt[uav].at_b[b]:.0f} m"
+            return [(LOG_WARN, f"uav{uav}: at {got} at end of hour {h}, plan says {names[want]}")]
+        return []
+
+    def result(self) -> dict[str, Any]:
+        plan, T, N = self.plan, self.T, self.N
+        s = plan.scenario
+        heights = s.heights
+        levels = np.full((T, N), -1, dtype=int)
+        batt = np.full((T, N), np.nan)
+        harv = np.full((T, N), np.nan)
+        used = np.full((T, N), np.nan)
+        for i in range(N):
+            bs = self._battery_series(i)
+            for h in range(T):
+                levels[h, i] = level_of_alt(s, self.alt[i].at_b[h + 1])
+                batt[h, i] = bs.at_b[h + 1]
+                if self.harv[i].t:
+                    harv[h, i] = self.harv[i].at_b[h + 1] - self.harv[i].at_b[h]
+                if self.used[i].t:
+                    used[h, i] = self.used[i].at_b[h + 1] - self.used[i].at_b[h]
+        start_b = np.array([self._battery_series(i).at_b[0] for i in range(N)])
+        if np.isnan(used).all() and not np.isnan(batt).all():
+            # no counters: consumption from the battery balance (exact when nothing spills at capacity)
+            prev = np.vstack([start_b[None, :], batt[:-1]])
+            harv = np.where(np.isnan(harv), 0.0, harv)
+            used = harv - (batt - prev)
+        sched = plan.schedule_array()
+        n_srv = (levels == physics.SERVE).sum(axis=1)
+        served_map = np.asarray(plan.served_users)
+        served = served_map[np.arange(T), np.minimum(n_srv, served_map.shape[1] - 1)]
+        total = np.asarray(plan.total_users)
+        mins = min_serving(plan.served_users, plan.total_users, s.service.p_min)
+        e_min = physics.e_min(s, sched)
+        pred = self.pred_batt
+        ev = self.ev
+        hours = []
+        for h in range(T):
+            dev = batt[h] - pred[h]
+            hours.append(
+                {
+                    "hour": h,
+                    "n_serving": int(n_srv[h]),
+                    "n_serving_planned": int((sched[h] == physics.SERVE).sum()),
+                    "min_serving": int(mins[h]),
+                    "served_users": _r(served[h]),
+                    "served_users_planned": _r(ev.served_users[h]),
+                    "total_users": _r(total[h]),
+                    "service_rate": _r(served[h] / total[h] if total[h] > 0 else 1.0),
+                    "service_ok": bool(served[h] >= s.service.p_min * total[h] - 1e-9),
+                    "harvest_wh": _r(np.nansum(harv[h])),
+                    "harvest_wh_predicted": _r(ev.harvest_wh[h].sum()),
+                    "consumption_wh": _r(np.nansum(used[h])),
+                    "consumption_wh_predicted": _r(ev.consumption_wh[h].sum()),
+                    "sustainable": bool(np.all(batt[h] >= e_min[h] - BATTERY_TOL_FRAC * self.cap)),
+                    "battery_wh": [_r(v) for v in batt[h]],
+                    "battery_wh_predicted": [_r(v) for v in pred[h]],
+                    "max_battery_dev_wh": _r(np.nanmax(np.abs(dev)) if not np.isnan(dev).all() else math.nan),
+                    "levels": [int(v) for v in levels[h]],
+                    "levels_planned": [int(v) for v in sched[h]],
+                }
+            )
+        uavs = []
+        for i in range(N):
+            dev = batt[:, i] - pred[:, i]
+            items = self.missions[i]
+            uavs.append(
+                {
+                    "uav": i,
+                    "battery_end_wh": _r(batt[-1, i]),
+                    "battery_end_wh_predicted": _r(pred[-1, i]),
+                    "max_battery_dev_wh": _r(np.nanmax(np.abs(dev)) if not np.isnan(dev).all() else math.nan),
+                    "max_battery_dev_pct": _r(
+                        np.nanmax(np.abs(dev)) / self.cap * 100 if not np.isnan(dev).all() else math.nan
+                    ),
+                    "within_1pct": bool(
+                        not np.isnan(dev).any() and np.all(np.abs(dev) <= BATTERY_TOL_FRAC * self.cap)
+                    ),
+                    "harvest_wh": _r(np.nansum(harv[:, i])),
+                    "harvest_wh_predicted": _r(ev.harvest_wh[:, i].sum()),
+                    "consumption_wh": _r(np.nansum(used[:, i])),
+                    "consumption_wh_predicted": _r(ev.consumption_wh[:, i].sum()),
+                    "items": len(items),
+                    "items_reached": sum(1 for k in self.reached[i] if 0 <= k < len(items)),
+                    "items_late": len(self.late[i]),
+                    "hours_off_level": int((levels[:, i] != sched[:, i]).sum()),
+                    "lowest_level_alt_m": _r(min(heights)),
+                }
+            )
+        C = s.service.c_energy
+        tot_h = float(np.nansum(harv))
+        tot_u = float(np.nansum(used))
+        totals = {
+            "served_users": _r(served.sum()),
+            "served_users_predicted": _r(ev.served_users.sum()),
+            "harvest_wh": _r(tot_h),
+            "harvest_wh_predicted": _r(ev.harvest_wh.sum()),
+            "consumption_wh": _r(tot_u),
+            "consumption_wh_predicted": _r(ev.consumption_wh.sum()),
+            "objective": _r(served.sum() + C * (tot_h - tot_u)),
+            "objective_predicted": _r(ev.objective),
+            "service_ok_hours": int(sum(h["service_ok"] for h in hours)),
+            "sustainable_hours": int(sum(h["sustainable"] for h in hours)),
+            "hours": T,
+            "schedule_followed": bool((levels == sched).all()),
+            "battery_within_1pct": bool(all(u["within_1pct"] for u in uavs)),
+            "items_late": int(sum(u["items_late"] for u in uavs)),
+            "items_missed": int(sum(u["items"] - u["items_reached"] for u in uavs)),
+        }
+        return {
+            "format": SUMMARY_FORMAT,
+            "plan": {"generator": plan.generator, "created": plan.created, "n_uavs": N, "n_hours": T},
+            "totals": totals,
+            "hours": hours,
+            "uavs": uavs,
+        }
+
+
+def _r(v: Any, nd: int = 4) -> float | None:
+    v = float(v)
+    return None if not math.isfinite(v) else round(v, nd)
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The printed table: per hour, per UAV, totals."""
+    lines = []
+    lines.append(
+        "hour  serving(min)  served/total   rate   ok  harvest Wh (pred)   used Wh (pred)   max|dB| Wh"
+    )
+    for h in summary["hours"]:
+        srv = f"{h['n_serving']:>2}/{h['n_serving_planned']:<2}({h['min_serving']:>2})"
+        lines.append(
+            f"{h['hour']:>4}  {srv:<12}  {_f(h['served_users'], 0):>5}/{_f(h['total_users'], 0):<6}  "
+            f"{_f(h['service_rate'], 3):>5}  {'y' if h['service_ok'] else 'N'}"
+            f"{'' if h['sustainable'] else '!'}"
+            f"  {_f(h['harvest_wh'], 1):>8} ({_f(h['harvest_wh_predicted'], 1):>7})"
+            f"  {_f(h['consumption_wh'], 1):>7} ({_f(h['consumption_wh_predicted'], 1):>7})"
+            f"  {_f(h['max_battery_dev_wh'], 2):>8}"
+        )
+    lines.append("")
+    lines.append(
+        "uav  battery end Wh (pred)   max dev %  harvest Wh (pred)   used Wh (pred)   items reached/late  off"
+    )
+    for u in summary["uavs"]:
+        lines.append(
+            f"{u['uav']:>3}  {_f(u['battery_end_wh'], 1):>8} ({_f(u['battery_end_wh_predicted'], 1):>7})"
+            f"  {_f(u['max_battery_dev_pct'], 2):>8}{'' if u['within_1pct'] else '!'}"
+            f"  {_f(u['harvest_wh'], 1):>8} ({_f(u['harvest_wh_predicted'], 1):>7})"
+            f"  {_f(u['consumption_wh'], 1):>7} ({_f(u['consumption_wh_predicted'], 1):>7})"
+            f"  {u['items_reached']:>3}/{u['items']:<3} {u['items_late']:>3}  {u['hours_off_level']:>3}"
+        )
+    t = summary["totals"]
+    lines.append("")
+    lines.append(
+        f"objective {_f(t['objective'], 2)} (plan {_f(t['objective_predicted'], 2)}); "
+        f"served {_f(t['served_users'], 1)}"
+        f" (plan {_f(t['served_users_predicted'], 1)}); service ok {t['service_ok_hours']}/{t['hours']} h;"
+        f" sustainable {t['sustainable_hours']}/{t['hours']} h; schedule followed: {t['schedule_followed']};"
+        f" battery within 1 %: {t['battery_within_1pct']}"
+    )
+    return "\n".join(lines)
+
+
+def _f(v: Any, nd: int) -> str:
+    return "-" if v is None else f"{v:.{nd}f}"
+
+
+def summary_path(log_path: str | Path) -> Path:
+    """``summary.json`` beside the log."""
+    return Path(log_path).parent / "summary.json"
+
+
+# --------------------------------------------------------------------------- the run
+@dataclass
+class RunOptions:
+    speed: float | None = 720.0  # None: as fast as possible
+    base_port: int = 14540
+    connect: list[str] | None = None
+    answer_timeout_s: float = 15.0  # a vehicle that sends no HEARTBEAT in this long never answered
+    silent_s: float = SILENT_S
+    location_every_s: float = 10.0  # sim s between LocationFix / FrameTransform per UAV
+    scene_every_s: float = 30.0  # sim s between SceneUpdates
+    flush_every_s: float = 1.0  # wall s between MCAP chunk flushes
+    progress: bool = True
+    print_summary: bool = True
+    end_grace_s: float = 2.0  # wall s to wait for the end-of-day samples
+    max_lead_s: float = 120.0  # speed max, embedded twin: how far (sim s) it may run ahead of the log
+    quiet: bool = False
+
+
+@dataclass
+class RunResult:
+    summary: dict[str, Any]
+    log_path: Path
+    summary_path: Path
+    messages: int
+    wall_s: float
+    warnings: list[str] = field(default_factory=list)
+    mcap_bytes: int = 0
+
+
+class _Clock:
+    """Simulated time of each vehicle's messages.
+
+    SYSTEM_TIME pairs the vehicle's UTC (``time_unix_usec``; the simulated UTC on the twin) with
+    its ``time_boot_ms``; from it every message that carries ``time_boot_ms`` is stamped exactly,
+    the others with the vehicle's latest time.  Before the first SYSTEM_TIME (uploads at 00:00,
+    paused) the embedded fleet's clock, else the start of the day, stands in.
+    """
+
+    def __init__(self, epoch_ns: int, n: int, fleet_clock: Any = None):
+        self.epoch_ns = epoch_ns
+        self.fleet_clock = fleet_clock
+        self.offset = [None] * n  # unix ns at time_boot_ms = 0
+        self.last = [epoch_ns] * n
+
+    def system_time(self, i: int, unix_usec: int, boot_ms: int) -> None:
+        if unix_usec <= 0:
+            return
+        off = int(unix_usec) * 1000 - int(boot_ms) * 1_000_000
+        off -= off % 1_000_000  # whole ms: the twin's time_boot_ms is truncated to the ms
+        cur = self.offset[i]
+        if cur is None or abs(off - cur) > 1_000_000_000:  # first, or the vehicle rebooted / jumped
+            self.offset[i] = off
+
+    def stamp(self, i: int, boot_ms: int | None) -> int:
+        off = self.offset[i]
+        if boot_ms is not None and off is not None:
+            t = off + boot_ms * 1_000_000
+            if t > self.last[i]:
+                self.last[i] = t
+            return t
+        if off is None and self.fleet_clock is not None:
+            t = self.epoch_ns + int(self.fleet_clock.now() * 1e9)
+            if t > self.last[i]:
+                self.last[i] = t
+        return self.last[i]
+
+    def now_ns(self) -> int:
+        """The run's time: the slowest vehicle's latest time."""
+        return min(self.last)
+
+
+def _fleet_mismatch(plan: Plan, n_links: int) -> str | None:
+    if n_links != plan.n_uavs:
+        return f"the plan's fleet has {plan.n_uavs} UAVs but {n_links} vehicles were given (--connect)"
+    return None
+
+
+def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> RunResult:
+    """Fly ``plan``'s day; write the MCAP log at ``out`` and ``summary.json`` beside it.
+
+    Raises :class:`UavTwinError` (one line) for bad input: a fleet that does not fit, a port in
+    use, a vehicle that never answers, a mission the vehicle refuses.  The log is then closed and
+    readable and no summary is written.
+    """
+    opts = opts or RunOptions()
+    out = Path(out)
+    wall0 = time.monotonic()
+    N, T = plan.n_uavs, plan.n_hours
+    epoch_ns = day_epoch_ns(plan)
+    if opts.connect:
+        bad = _fleet_mismatch(plan, len(opts.connect))
+        if bad:
+            raise UavTwinError(bad)
+        endpoints = [gcs.parse_url(u) for u in opts.connect]
+    else:
+        endpoints = [("127.0.0.1", opts.base_port + i) for i in range(N)]
+    if out.exists() and out.is_dir():
+        raise UavTwinError(f"--out {out}: is a folder; give a file name such as {out / 'day.mcap'}")
+    spath = summary_path(out)
+    missions = plan_missions(plan)
+
+    gs = gcs.GroundStation.listen(endpoints)  # port in use -> LinkError, before anything else starts
+    fleet = None
+    log: McapLog | None = None
+    warnings: list[str] = []
+    try:
+        with contextlib.suppress(FileNotFoundError):
+            old = json.loads(spath.read_text()) if spath.exists() else None
+            if old and old.get("log") == out.name:
+                spath.unlink()  # the log it summarised is being replaced
+        try:
+            log = McapLog(out, flush_every_s=opts.flush_every_s)
+        except Exception as err:
+            raise UavTwinError(f"--out {out}: cannot write the log ({err})") from None
+        _write_header(log, plan, missions, epoch_ns, opts)
+        if not opts.connect:
+            fleet = _start_fleet(plan, opts)
+        clock = _Clock(epoch_ns, N, getattr(fleet, "clock", None) if fleet is not None else None)
+        ex = _Watch(plan, missions, log, clock, opts, warnings)
+        gs.on_message = ex.on_message
+
+        silent = gs.wait_heartbeats(opts.answer_timeout_s)
+        if silent:
+            lk = silent[0]
+            more = f" (and {len(silent) - 1} more)" if len(silent) > 1 else ""
+            raise gcs.LinkError(
+                f"vehicle {lk.index} (udp {lk.host}:{lk.port}) never answered: no HEARTBEAT in "
+                f"{opts.answer_timeout_s:g} s{more}"
+            )
+        ex.check_fleet(gs)
+        errors = gcs.upload_and_verify(gs, missions)
+        for i, e in enumerate(errors):
+            if e:
+                raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {e}")
+        ex.event(
+            LOG_INFO, f"missions uploaded and verified: {sum(len(m) for m in missions)} items on {N} UAVs"
+        )
+        fc = clock.fleet_clock
+        if fc is not None and getattr(fc, "is_max", False) and hasattr(fc, "set_limit"):
+            fc.set_limit(opts.max_lead_s)  # MISSION_START resumes the clock: bound it from the start
+        starts = [
+            gcs.Command(link=lk, command=gcs.mavlink.MAV_CMD_MISSION_START, params=(0.0, float(len(m) - 1)))
+            for lk, m in zip(gs.links, missions, strict=True)
+            if m  # a UAV that stays on the ground all day has no mission to start
+        ]
+        gs.run_all(starts, deadline_s=30.0)
+        for c in starts:
+            if c.error:
+                raise gcs.LinkError(f"vehicle {c.link.index}: MISSION_START: {c.error}")
+        if fleet is not None and hasattr(fleet, "clock"):
+            fleet.clock.resume()  # also when no UAV has a mission (nothing was started)
+        ex.event(LOG_INFO, "mission started on every UAV")
+        ex.fly(gs, T * 3600.0)
+        if fleet is not None and hasattr(fleet, "set_muted"):
+            fleet.set_muted(True)  # the twin stops sending: drain what is on the way, then count
+            quiet_end = time.monotonic() + 0.15
+            while time.monotonic() < quiet_end:
+                gs.poll(0.02)
+        summary = ex.summary.result()
+        summary["log"] = out.name
+        summary["run"] = {
+            "speed": "max" if opts.speed is None else opts.speed,
+            "wall_s": round(time.monotonic() - wall0, 3),
+            "messages_logged": log.messages,
+            "mavlink_messages": ex.rx,
+            "warnings": len(warnings),
+            "connect": list(opts.connect or []),
+            "bad_frames": sum(lk.bad[0] for lk in gs.links),
+        }
+        if fleet is not None and hasattr(fleet, "stats"):
+            with contextlib.suppress(Exception):
+                st = fleet.stats()
+                summary["run"]["twin_frames_sent"] = int(st["frames_sent"])
+                summary["run"]["twin_heartbeat_max_gap_s"] = round(st["heartbeat_max_gap_s"], 3)
+        log.metadata("summary", {"json": json.dumps(summary)})
+        log.close()
+        atomic_write_text(spath, json.dumps(summary, indent=1) + "\n")
+        if opts.print_summary and not opts.quiet:
+            print(format_summary(summary))
+            print(
+                f"log: {out} ({out.stat().st_size / 1e6:.1f} MB, {log.messages} messages); summary: {spath}"
+            )
+        return RunResult(
+            summary=summary,
+            log_path=out,
+            summary_path=spath,
+            messages=log.messages,
+            wall_s=time.monotonic() - wall0,
+            warnings=warnings,
+            mcap_bytes=out.stat().st_size,
+        )
+    except BaseException as err:
+        if log is not None and not log.closed:
+            with contextlib.suppress(Exception):
+                msg = str(err) if isinstance(err, UavTwinError) else f"aborted: {type(err).__name__}"
+                log.event(LOG_ERROR, msg, epoch_ns)
+            with contextlib.suppress(Exception):
+                log.close()
+        raise
+    finally:
+        if fleet is not None:
+            with contextlib.suppress(Exception):
+                fleet.stop()
+        gs.close()
+        if log is not None and not log.closed:
+            log.close()
+
+
+def _write_header(
+    log: McapLog, plan: Plan, missions: list[list[MissionItem]], epoch_ns: int, opts: RunOptions
+):
+    plan_json = json.dumps(plan.to_dict())
+    scen_json = json.dumps(plan.scenario.to_dict())
+    log.metadata("plan", {"json": plan_json, "n_uavs": str(plan.n_uavs), "n_hours": str(plan.n_hours)})
+    log.metadata("scenario", {"json": scen_json})
+    log.metadata(
+        "run",
+        {
+            "speed": "max" if opts.speed is None else str(opts.speed),
+            "connect": " ".join(opts.connect or []),
+            "started_utc": dt.datetime.now(dt.UTC).isoformat(),
+            "missions": json.dumps([[it.to_dict() for it in m] for m in missions]),
+        },
+    )
+    log.attach("plan.json", "application/json", plan_json.encode(), epoch_ns)
+    log.attach("scenario.json", "application/json", scen_json.encode(), epoch_ns)
+    log.flush()
+
+
+def _start_fleet(plan: Plan, opts: RunOptions) -> Any:
+    try:
+        from twin.fleet import FleetEmulator
+    except ImportError as err:  # pragma: no cover - the twin ships with uav-twin
+        raise UavTwinError(f"the embedded twin is not available ({err}); use --connect") from None
+    fleet = FleetEmulator(
+        plan.scenario,
+        n_uavs=plan.n_uavs,
+        base_port=opts.base_port,
+        speed=opts.speed,
+        bind="127.0.0.1",
+        start_paused=True,
+    )
+    fleet.start()
+    return fleet
+
+
+class _Watch:
+    """Per-message work of the run: log, summary, live checks, Foxglove views."""
+
+    def __init__(
+        self, plan: Plan, missions, log: McapLog, clock: _Clock, opts: RunOptions, warnings: list[str]
+    ):
+        self.plan, self.missions, self.log, self.clock, self.opts = plan, missions, log, clock, opts
+        self.warnings = warnings
+        self.summary = DaySummary(plan, missions)
+        s = plan.scenario
+        self.origin = plan.origin
+        self.N = plan.n_uavs
+        self.rx = 0
+        self.t_ns = clock.epoch_ns
+        self.mode = [None] * self.N
+        self.armed = [None] * self.N
+        self.last_hb = [0.0] * self.N
+        self.silent = [False] * self.N
+        self.enu = [(*home_xy(s, i), 0.0) for i in range(self.N)]
+        self.level = [physics.GROUND] * self.N
+        self.batt = [math.nan] * self.N
+        self.yaw = [0.0] * self.N
+        self.next_loc = [0.0] * self.N
+        self.next_scene = 0.0
+        self.homes: dict[int, tuple[int, int]] = {}
+        self.cov_r = s.radio.coverage_radius_m
+        self._inputs = set(SUMMARY_INPUTS)
+        self.quiet = opts.quiet
+
+    def event(self, level: int, text: str, t_ns: int | None = None) -> None:
+        t = self.clock.now_ns() if t_ns is None else t_ns
+        self.log.event(level, text, t)
+        if level >= LOG_WARN:
+            self.warnings.append(text)
+            if not self.quiet:
+                self._print(f"warning: {text}")
+
+    def _print(self, text: str) -> None:
+        bar = getattr(self, "bar", None)
+        if bar is not None:
+            bar.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr)
+
+    def on_message(self, lk: gcs.Link, mt: gcs.MsgType, d: dict[str, Any]) -> None:
+        i = lk.index
+        name = mt.name
+        self.rx += 1
+        clock = self.clock
+        if name == "SYSTEM_TIME":
+            clock.system_time(i, d["time_unix_usec"], d["time_boot_ms"])
+        t_ns = clock.stamp(i, d.get("time_boot_ms"))
+        self.log.mavlink_fast(i, mt, d, t_ns)
+        if name in self._inputs:
+            for lvl, text in self.summary.feed(i, t_ns, name, d):
+                self.event(lvl, text, t_ns)
+            if name == "GLOBAL_POSITION_INT":
+                self._position(i, d, t_ns)
+            elif name == "MISSION_ITEM_REACHED":
+                self._reached(i, d["seq"], t_ns)
+            elif name == "NAMED_VALUE_FLOAT" and d["name"] == "BATT_WH":
+                self.batt[i] = d["value"]
+        elif name == "HEARTBEAT":
+            if d["type"] == gcs.mavlink.MAV_TYPE_GCS:
+                return
+            self.last_hb[i] = time.monotonic()
+            if self.silent[i]:
+                self.silent[i] = False
+                self.event(LOG_INFO, f"uav{i}: heartbeat back", t_ns)
+            mode = px4_mode_name(d["custom_mode"])
+            armed = bool(d["base_mode"] & gcs.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            if mode != self.mode[i]:
+                if self.mode[i] is not None:
+                    self.log.event(LOG_INFO, f"uav{i}: mode {self.mode[i]} -> {mode}", t_ns)
+                self.mode[i] = mode
+            if armed != self.armed[i]:
+                if self.armed[i] is not None:
+                    self.log.event(LOG_INFO, f"uav{i}: {'armed' if armed else 'disarmed'}", t_ns)
+                self.armed[i] = armed
+        elif name == "ATTITUDE":
+            self.yaw[i] = d["yaw"] or 0.0
+        elif name == "HOME_POSITION":
+            self.homes[i] = (d["latitude"], d["longitude"])
+        elif name == "STATUSTEXT":
+            sev = d["severity"]
+            self.event(LOG_WARN if sev <= 4 else LOG_INFO, f"uav{i}: {d['text']}", t_ns)
+
+    def _position(self, i: int, d: dict[str, Any], t_ns: int) -> None:
+        alt = d["relative_alt"] / 1000.0
+        self.level[i] = level_of_alt(self.plan.scenario, alt)
+        t = (t_ns - self.clock.epoch_ns) / 1e9
+        if t < self.next_loc[i]:
+            return
+        self.next_loc[i] = t + self.opts.location_every_s
+        lat, lon = d["lat"] / 1e7, d["lon"] / 1e7
+        e, n, _ = pymap3d.geodetic2enu(lat, lon, self.origin[2], *self.origin)
+        self.enu[i] = (float(e), float(n), alt)
+        self.log.location(i, lat, lon, d["alt"] / 1000.0, t_ns)
+        half = self.yaw[i] / 2.0  # ENU yaw: heading (clockwise from north) -> counter-clockwise from east
+        yaw_enu = math.pi / 2 - 2 * half
+        self.log.transform(
+            "site", f"uav{i}", self.enu[i], (0.0, 0.0, math.sin(yaw_enu / 2), math.cos(yaw_enu / 2)), t_ns
+        )
+        if t >= self.next_scene:
+            self.next_scene = t + self.opts.scene_every_s
+            ents = []
+            for k in range(self.N):
+                lv = self.level[k]
+                name = physics.LEVEL_NAMES[lv] if lv >= 0 else "moving"
+                b = self.batt[k]
+                label = f"uav{k} {name}" + ("" if math.isnan(b) else f" {b:.0f} Wh")
+                ents.append(scene_entity(k, self.enu[k], lv, self.cov_r, label, t_ns))
+            self.log.scene(ents, t_ns)
+
+    def _reached(self, i: int, seq: int, t_ns: int) -> None:
+        items = self.missions[i]
+        if 0 <= seq < len(items):
+            it = items[seq]
+            what = COMMAND_NAMES.get(it.command, str(it.command))
+            act = physics.LEVEL_NAMES[it.action] if 0 <= it.action <= 2 else "?"
+            self.log.event(LOG_INFO, f"uav{i}: reached item {seq} {what} (hour {it.hour}, {act})", t_ns)
+
+    def check_fleet(self, gs: gcs.GroundStation) -> None:
+        """The vehicles must be the plan's fleet: distinct systems, homes where the plan puts them."""
+        ids = [lk.sysid for lk in gs.links]
+        if len(set(ids)) != len(ids):
+            raise UavTwinError(f"the vehicles are not {len(ids)} distinct systems (system ids {ids})")
+        if len(self.homes) < self.N:  # streams may not flow yet (a paused twin): ask for it
+            missing = [lk for lk in gs.links if lk.index not in self.homes]
+            asks = [
+                gcs.Command(
+                    link=lk,
+                    command=gcs.mavlink.MAV_CMD_REQUEST_MESSAGE,
+                    params=(float(gcs.mavlink.MAVLINK_MSG_ID_HOME_POSITION),),
+                    retries=2,
+                )
+                for lk in missing
+            ]
+            gs.run_all(asks, deadline_s=10.0)
+        end = time.monotonic() + 2.0
+        while len(self.homes) < self.N and time.monotonic() < end:
+            gs.poll(0.05)
+        for i in range(self.N):
+            if i not in self.homes:
+                self.event(LOG_WARN, f"uav{i}: no HOME_POSITION; cannot check that it is the plan's uav{i}")
+        from missions.items import latlon_e7_to_enu
+
+        s = self.plan.scenario
+        for i, (lat, lon) in sorted(self.homes.items()):
+            e, n = latlon_e7_to_enu(lat, lon, self.origin)
+            hx, hy = home_xy(s, i)
+            if math.hypot(e - hx, n - hy) > 25.0:
+                raise UavTwinError(
+                    f"the plan's fleet does not fit the vehicles: vehicle {i} is at home "
+                    f"{e:.0f} m E {n:.0f} m N of "
+                    f"the plan's origin, the plan puts uav{i} at {hx:.0f} m E {hy:.0f} m N"
+                )
+
+    def fly(self, gs: gcs.GroundStation, end_s: float) -> None:
+        """Poll until every vehicle's time passed the end of the plan (and its end samples came)."""
+        bar = None
+        if self.opts.progress and not self.quiet:
+            try:
+                from tqdm import tqdm
+
+                bar = tqdm(
+                    total=round(end_s / 3600.0, 2),
+                    unit="h",
+                    desc="simulated day",
+                    file=sys.stderr,
+                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.0f} h "
+                    "[{elapsed}<{remaining}]",
+                    leave=False,
+                )
+            except Exception:
+                bar = None
+        self.bar = bar
+        now = time.monotonic()
+        for i in range(self.N):
+            self.last_hb[i] = self.last_hb[i] or now
+        last_bar = 0.0
+        end_wall = None
+        all_quiet_since = None
+        end_ns = self.clock.epoch_ns + int(end_s * 1e9)
+        try:
+            fc = self.clock.fleet_clock
+            pace = fc is not None and getattr(fc, "is_max", False) and hasattr(fc, "set_limit")
+            lead = self.opts.max_lead_s
+            while True:
+                n = gs.poll(0.02)
+                now = time.monotonic()
+                sim = (self.clock.now_ns() - self.clock.epoch_ns) / 1e9
+                if pace:
+                    # backpressure for the embedded twin at speed max: it may run at most `lead`
+                    # simulated seconds ahead of what we logged (UDP would drop what we can't read)
+                    fc.set_limit(sim + lead)
+                for i in range(self.N):
+                    if not self.silent[i] and now - self.last_hb[i] > self.opts.silent_s:
+                        self.silent[i] = True
+                        self.event(LOG_WARN, f"uav{i}: silent for {self.opts.silent_s:g} s (no HEARTBEAT)")
+                if n == 0:
+                    all_quiet_since = all_quiet_since or now
+                    if now - all_quiet_since > max(30.0, 10 * self.opts.silent_s):
+                        raise gcs.LinkError(
+                            f"every vehicle stopped answering at {sim / 3600:.2f} h of the day"
+                        )
+                else:
+                    all_quiet_since = None
+                if bar is not None and now - last_bar > 0.2:
+                    last_bar = now
+                    bar.n = round(min(sim, end_s) / 3600.0, 2)
+                    bar.refresh()
+                if all(t >= end_ns for t in self.clock.last) and all(
+                    len(self.summary.batt[i].t) == 0 or self.summary.batt[i].t[-1] >= end_s
+                    for i in range(self.N)
+                ):
+                    break
+                if sim >= end_s:
+                    end_wall = end_wall or now
+                    if now - end_wall > self.opts.end_grace_s:
+                        break
+        finally:
+            if bar is not None:
+                bar.close()
+            self.bar = None
+        t = self.clock.now_ns()
+        for i, items in enumerate(self.missions):
+            missed = [k for k in range(len(items)) if k not in self.summary.reached[i]]
+            if missed:
+                self.event(
+                    LOG_WARN, f"uav{i}: {len(missed)} mission item(s) never reached (first: {missed[0]})", t
+                )
+        self.event(LOG_INFO, "end of the planned day", t)
+
+
+# --------------------------------------------------------------------------- demo plans
+def demo_plan(
+    schedule: Any,
+    *,
+    spread_m: float = 150.0,
+    users: int = 100,
+    date: str | None = None,
+    **scenario_fields: Any,
+) -> Plan:
+    """A small synthetic plan (tests, demos): ``schedule`` [T][N], P2 waypoints within ``spread_m``
+    of the homes, ``users`` per hour served in proportion to the serving UAVs."""
+    from missions.plan import make_plan
+    from twin.mapping import ServiceMap
+    from twin.scenario import Scenario
+
+    sched = np.asarray(schedule, dtype=np.int64)
+    T, N = sched.shape
+    fields: dict[str, Any] = {"fleet.n_uavs": N, "fleet.n_hours": T, "users.per_hour": (users,) * T}
+    if date:
+        fields["site.date"] = date
+    fields.update(scenario_fields)
+    sc = Scenario().override(**fields)
+    served = [
+        [min(float(users), users * m / max(1, N) * 1.2) if m else 0.0 for m in range(N + 1)] for _ in range(T)
+    ]
+    wps = []
+    for t in range(T):
+        hour = []
+        for m in range(N + 1):
+            ang = [2 * math.pi * (k + 0.37 * t) / max(m, 1) for k in range(m)]
+            hour.append(
+                tuple(
+                    (round(spread_m * math.cos(a) + 10.0 * k, 3), round(spread_m * math.sin(a), 3))
+                    for k, a in enumerate(ang)
+                )
+            )
+        wps.append(tuple(hour))
+    mapping = ServiceMap(
+        total_users=(users,) * T, served_users=tuple(map(tuple, served)), waypoints=tuple(wps)
+    )
+    return make_plan(sc, mapping, sched, generator={"policy": "demo"})

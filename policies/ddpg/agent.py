@@ -1,0 +1,255 @@
+"""The DDPG agent of Table II on stable-baselines3.
+
+Table II -> SB3:
+  actor / critic 2 x 400 ReLU, tanh actor output    net_arch=[400, 400], ReLU (SB3 squashes with tanh)
+  learning rate 1e-4 (both)                         learning_rate=1e-4
+  L2 regularisation 1e-4                            optimizer_kwargs={"weight_decay": 1e-4}
+  gradient threshold 1                              :class:`ClippedDDPG` (SB3 has none): clip_grad_norm_(1)
+  target smoothing 0.001, update every step         tau=0.001, one soft update per gradient step
+  mini-batch 512, buffer 1e6, gamma 0.99            batch_size, buffer_size, gamma
+  noise variance 1.5, decay 1e-4, min 0.2           :class:`DecayingGaussianNoise` (MATLAB semantics:
+                                                    var <- max(0.2, var (1 - 1e-4)) per environment step,
+                                                    in the relaxed action's units (-0.5, 2.5))
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import DDPG
+from stable_baselines3.common.noise import VectorizedActionNoise
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.vec_env import VecEnv
+from torch.nn import functional as nnf
+
+from policies.common.problem import P3Problem
+from policies.p3.env import P3Batch
+
+TABLE_II: dict[str, Any] = {
+    "net_arch": [400, 400],
+    "learning_rate": 1e-4,
+    "weight_decay": 1e-4,
+    "max_grad_norm": 1.0,
+    "tau": 0.001,
+    "batch_size": 512,
+    "buffer_size": 1_000_000,
+    "gamma": 0.99,
+    "noise_var": 1.5,
+    "noise_decay": 1e-4,
+    "noise_var_min": 0.2,
+}
+RELAXED_HALF_RANGE = 1.5  # [-1, 1] -> (-0.5, 2.5): relaxed = 1 + 1.5 x
+
+
+class DecayingGaussianNoise(VectorizedActionNoise):
+    """Gaussian exploration noise whose variance decays per environment step (Table II)."""
+
+    def __init__(
+        self,
+        n_envs: int,
+        n_actions: int,
+        var: float = 1.5,
+        decay: float = 1e-4,
+        var_min: float = 0.2,
+        seed: int | None = None,
+    ):
+        self.n_envs = int(n_envs)
+        self.n_actions = int(n_actions)
+        self.var0, self.decay, self.var_min = float(var), float(decay), float(var_min)
+        self.steps = 0
+        self.rng = np.random.default_rng(seed)
+
+    @property
+    def noises(self) -> list[Any]:  # SB3's per-env noise list: not used by white noise
+        return []
+
+    @noises.setter
+    def noises(self, value: Any) -> None:
+        return None
+
+    @property
+    def var(self) -> float:
+        return max(self.var_min, self.var0 * (1.0 - self.decay) ** self.steps)
+
+    def __call__(self) -> np.ndarray:
+        std = np.sqrt(self.var) / RELAXED_HALF_RANGE  # relaxed units -> the agent's [-1, 1]
+        self.steps += self.n_envs
+        return (std * self.rng.standard_normal((self.n_envs, self.n_actions))).astype(np.float32)
+
+    def reset(self, indices: Any = None) -> None:  # white noise: nothing to reset
+        return None
+
+    def __repr__(self) -> str:
+        return f"DecayingGaussianNoise(var={self.var:.3f}, steps={self.steps})"
+
+
+def level_to_action(levels: np.ndarray) -> np.ndarray:
+    """The centre of each level's interval in the agent's [-1, 1]: 0 -> -2/3, 1 -> 0, 2 -> 2/3."""
+    return ((np.asarray(levels, dtype=np.float64) - 1.0) / RELAXED_HALF_RANGE).astype(np.float32)
+
+
+class ClippedDDPG(DDPG):
+    """SB3 DDPG with the gradient-norm clipping of Table II on actor and critic.
+
+    As the paper (Sec. IV-B), the replay buffer stores the *discretised action actually
+    applied* (after any repair), as the centre of its level's interval, when the env reports
+    it in ``infos[i]["applied_action"]``.  ``actor_frozen`` trains the critic only.
+    """
+
+    def __init__(self, *args: Any, max_grad_norm: float = 1.0, **kwargs: Any):
+        self.max_grad_norm = float(max_grad_norm)
+        self.actor_frozen = False
+        super().__init__(*args, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "actor_frozen"]
+
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
+        if infos and all("applied_action" in i for i in infos):
+            buffer_action = np.stack([i["applied_action"] for i in infos]).astype(np.float32)
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            with th.no_grad():
+                next_actions = self.actor_target(data.next_observations)
+                next_q = self.critic_target(data.next_observations, next_actions)[0]
+                target_q = data.rewards + (1 - data.dones) * self.gamma * next_q
+            current_q = self.critic(data.observations, data.actions)[0]
+            critic_loss = nnf.mse_loss(current_q, target_q)
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+            self.critic.optimizer.step()
+
+            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+            if self.actor_frozen:
+                continue
+            actor_loss = -self.critic.q1_forward(data.observations, self.actor(data.observations)).mean()
+            actor_losses.append(actor_loss.item())
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+            self.actor.optimizer.step()
+            polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if actor_losses:
+            self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
+        self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
+
+
+class P3VecEnv(VecEnv):
+    """:class:`P3Batch` as an SB3 VecEnv (lockstep episodes, auto-reset, scaled rewards).
+
+    ``infos[i]["episode"]`` carries the unscaled episode return; ``last_returns`` the
+    returns of the episodes that just ended.
+    """
+
+    def __init__(self, problem: P3Problem, n_envs: int, *, repair: bool = False, reward_scale: float = 0.01):
+        N = problem.n_uavs
+        obs_space = spaces.Box(0.0, 1.0, shape=(2 * N + 1,), dtype=np.float32)
+        act_space = spaces.Box(-1.0, 1.0, shape=(N,), dtype=np.float32)
+        self.render_mode = None
+        super().__init__(n_envs, obs_space, act_space)
+        self.batch = P3Batch(problem, n_envs, repair=repair)
+        self.reward_scale = float(reward_scale)
+        self._ret = np.zeros(n_envs)
+        self._actions: np.ndarray | None = None
+        self.last_returns: np.ndarray = np.zeros(0)
+
+    def reset(self) -> np.ndarray:
+        self._ret[:] = 0.0
+        return self.batch.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        obs, r, done, comps = self.batch.step(self._actions)
+        self._ret += r
+        dones = np.full(self.num_envs, bool(done))
+        applied = level_to_action(comps["levels"])
+        infos: list[dict[str, Any]] = [{"applied_action": applied[i]} for i in range(self.num_envs)]
+        self.last_returns = np.zeros(0)
+        if done:
+            self.last_returns = self._ret.copy()
+            for i in range(self.num_envs):
+                infos[i]["terminal_observation"] = obs[i]
+                infos[i]["episode"] = {"r": float(self._ret[i]), "l": self.batch.problem.n_hours}
+            obs = self.reset()
+        return obs, (r * self.reward_scale).astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        return None
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self, attr_name)] * len(self._idx(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
+        return [getattr(self, method_name)(*args, **kwargs)] * len(self._idx(indices))
+
+    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
+        return [False] * len(self._idx(indices))
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        return [seed] * self.num_envs
+
+    def _idx(self, indices: Any) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)
+
+
+def make_agent(
+    env: P3VecEnv,
+    *,
+    seed: int = 0,
+    gradient_steps: int = -1,
+    learning_starts: int = 2400,
+    device: str = "cpu",
+    hp: dict[str, Any] | None = None,
+) -> ClippedDDPG:
+    """A fresh Table II agent on ``env``; ``gradient_steps=-1``: one update per environment step."""
+    h = {**TABLE_II, **(hp or {})}
+    noise = DecayingGaussianNoise(
+        env.num_envs,
+        env.action_space.shape[0],
+        h["noise_var"],
+        h["noise_decay"],
+        h["noise_var_min"],
+        seed=seed,
+    )
+    return ClippedDDPG(
+        "MlpPolicy",
+        env,
+        learning_rate=h["learning_rate"],
+        buffer_size=h["buffer_size"],
+        learning_starts=learning_starts,
+        batch_size=h["batch_size"],
+        tau=h["tau"],
+        gamma=h["gamma"],
+        train_freq=(1, "step"),
+        gradient_steps=gradient_steps,
+        action_noise=noise,
+        policy_kwargs={
+            "net_arch": list(h["net_arch"]),
+            "activation_fn": th.nn.ReLU,
+            "optimizer_kwargs": {"weight_decay": h["weight_decay"]},
+        },
+        max_grad_norm=h["max_grad_norm"],
+        seed=seed,
+        device=device,
+        verbose=0,
+    )

@@ -1,0 +1,113 @@
+"""A trained P3 actor on disk, and the schedule it plans.
+
+Model folder (``uav-twin.ddpg/1``): ``actor.pt`` (the actor's torch state dict, 2 x 400 ReLU,
+tanh output) and ``meta.json`` (fleet size, horizon, training scenario and figures).
+``train`` also leaves ``model.zip`` (the whole SB3 agent) there; planning needs only the actor.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from policies.common.problem import P3Problem
+from policies.p3.env import P3Batch, action_to_levels
+from twin.errors import UavTwinError
+
+MODEL_FORMAT = "uav-twin.ddpg/1"
+
+
+def build_actor(obs_dim: int, n_actions: int, net_arch: list[int]) -> Any:
+    """The actor network exactly as SB3's ``actor.mu`` (Linear/ReLU stack, tanh output)."""
+    import torch as th
+
+    layers: list[Any] = []
+    last = obs_dim
+    for width in net_arch:
+        layers += [th.nn.Linear(last, width), th.nn.ReLU()]
+        last = width
+    layers += [th.nn.Linear(last, n_actions), th.nn.Tanh()]
+    return th.nn.Sequential(*layers)
+
+
+def save_actor(model_dir: str | Path, mu: Any, meta: dict[str, Any]) -> None:
+    """Write ``actor.pt`` and ``meta.json`` atomically."""
+    import io
+
+    import torch as th
+
+    from twin.io import atomic_write_bytes, atomic_write_text
+
+    d = Path(model_dir)
+    buf = io.BytesIO()
+    th.save({k: v.detach().cpu().clone() for k, v in mu.state_dict().items()}, buf)
+    atomic_write_bytes(d / "actor.pt", buf.getvalue())
+    atomic_write_text(d / "meta.json", json.dumps({"format": MODEL_FORMAT, **meta}, indent=1) + "\n")
+
+
+def load_actor(model_dir: str | Path) -> tuple[Any, dict[str, Any]]:
+    """(actor module in eval mode, meta); one-line errors for a missing or foreign folder."""
+    import torch as th
+
+    d = Path(model_dir)
+    meta_p, actor_p = d / "meta.json", d / "actor.pt"
+    if not meta_p.is_file() or not actor_p.is_file():
+        raise UavTwinError(
+            f"{d}: not a trained DDPG model (needs meta.json and actor.pt; make one with 'uav-twin train')"
+        )
+    try:
+        meta = json.loads(meta_p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as err:
+        raise UavTwinError(f"{meta_p}: not valid JSON: {err}") from None
+    if meta.get("format") != MODEL_FORMAT:
+        raise UavTwinError(f"{meta_p}: format must be '{MODEL_FORMAT}', got {meta.get('format')!r}")
+    mu = build_actor(int(meta["obs_dim"]), int(meta["n_uavs"]), list(meta["net_arch"]))
+    try:
+        mu.load_state_dict(th.load(actor_p, map_location="cpu", weights_only=True))
+    except Exception as err:
+        raise UavTwinError(
+            f"{actor_p}: cannot load the actor ({type(err).__name__}: {err})".splitlines()[0]
+        ) from None
+    mu.eval()
+    return mu, meta
+
+
+def rollout(problem: P3Problem, act_fn: Any, *, repair: bool) -> NDArray[np.int64]:
+    """The applied levels [T, N] of one deterministic episode; ``act_fn(obs[1, 2N+1]) -> [1, N]``."""
+    env = P3Batch(problem, 1, repair=repair)
+    obs = env.reset()
+    sched = np.zeros((problem.n_hours, problem.n_uavs), dtype=np.int64)
+    for t in range(problem.n_hours):
+        _, comps = env.step_levels(action_to_levels(act_fn(obs)))
+        sched[t] = comps["levels"][0]
+        obs = env.obs()
+    return sched
+
+
+def torch_act_fn(mu: Any) -> Any:
+    import torch as th
+
+    def act(obs: NDArray[np.float32]) -> NDArray[np.float64]:
+        with th.no_grad():
+            return mu(th.as_tensor(obs, dtype=th.float32)).numpy().astype(np.float64)
+
+    return act
+
+
+def ddpg_schedule(
+    problem: P3Problem, model_dir: str | Path, *, repair: bool = True
+) -> tuple[NDArray[np.int64], dict[str, Any]]:
+    """Plan with a trained actor (deterministic, no noise); ``repair`` applies the env's repair."""
+    mu, meta = load_actor(model_dir)
+    if int(meta["n_uavs"]) != problem.n_uavs or int(meta["n_hours"]) != problem.n_hours:
+        raise UavTwinError(
+            f"{model_dir}: model was trained for N = {meta['n_uavs']}, {meta['n_hours']} h; the fleet has "
+            f"N = {problem.n_uavs}, {problem.n_hours} h "
+            f"(train one with 'uav-twin train --uavs {problem.n_uavs}')"
+        )
+    sched = rollout(problem, torch_act_fn(mu), repair=repair)
+    return sched, {"model": str(model_dir), "repair": repair, "trained_episodes": meta.get("episodes")}

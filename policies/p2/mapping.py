@@ -1,0 +1,108 @@
+"""The whole P2 mapping: for every hour t and every m = 0..N, served users and waypoints."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from twin.errors import UavTwinError
+from twin.mapping import ServiceMap
+from twin.radio import RadioModel
+from twin.scenario import Scenario
+from policies.p2.placement import PlacementResult, greedy_curve, random_placement
+from policies.p2.users import check_p2, hour_users
+
+METHODS = ("greedy", "ddpg", "best", "random")
+
+
+def hour_curve(
+    s: Scenario, t: int, n_max: int, method: str = "greedy", *, ddpg_steps: int = 2000, n_users: int | None = None
+) -> PlacementResult:
+    """One hour's curve with ``method`` (see :data:`METHODS`)."""
+    model = RadioModel.from_scenario(s)
+    users = hour_users(s, t, n_users)
+    seed = int(s.users.seed) * 100 + t
+    if len(users) == 0:
+        return PlacementResult(
+            served=[0] * (n_max + 1), positions=[_park(m, model) for m in range(n_max + 1)]
+        )
+    if method == "greedy":
+        return greedy_curve(users, n_max, model, seed=seed)
+    if method == "random":
+        rng = np.random.default_rng(seed)
+        out = PlacementResult(served=[0], positions=[np.zeros((0, 2))])
+        for m in range(1, n_max + 1):
+            P, n = random_placement(users, m, model, rng)
+            out.served.append(n)
+            out.positions.append(P)
+        return out
+    if method in ("ddpg", "best"):
+        from policies.p2.ddpg import ddpg_curve
+
+        d = ddpg_curve(users, n_max, model, steps=ddpg_steps, seed=seed)
+        if method == "ddpg":
+            return d
+        g = greedy_curve(users, n_max, model, seed=seed)
+        for m in range(1, n_max + 1):
+            if d.served[m] > g.served[m]:
+                g.served[m], g.positions[m] = d.served[m], d.positions[m]
+                g.notes.append(f"m={m}: DDPG placement serves more")
+        return g
+    raise UavTwinError(f"unknown P2 method '{method}' (choose one of: {', '.join(METHODS)})")
+
+
+def _park(m: int, model: RadioModel) -> np.ndarray:
+    """Waypoints for hours without users: a row along the area's centre line."""
+    if m == 0:
+        return np.zeros((0, 2))
+    xs = np.linspace(-0.5, 0.5, m + 2)[1:-1] * model.area_m if m > 1 else np.zeros(1)
+    return np.column_stack([xs, np.zeros(m)])
+
+
+def compute_mapping(
+    s: Scenario,
+    *,
+    n_uavs: int | None = None,
+    method: str = "greedy",
+    ddpg_steps: int = 2000,
+    hours: list[int] | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> ServiceMap:
+    """The mapping ``served_users[t][m]`` for m = 0..N (N = ``n_uavs`` or ``fleet.n_uavs``)."""
+    check_p2(s)
+    if method not in METHODS:
+        raise UavTwinError(f"unknown P2 method '{method}' (choose one of: {', '.join(METHODS)})")
+    N = int(s.fleet.n_uavs if n_uavs is None else n_uavs)
+    if N < 1:
+        raise UavTwinError(f"--uavs: need at least 1 UAV, got {N}")
+    T = s.fleet.n_hours
+    total, served, wps = [], [], []
+    t0 = time.perf_counter()
+    notes: list[str] = []
+    for t in range(T):
+        if hours is not None and t not in hours:
+            r = hour_curve(s.override(**{"users.per_hour": (0,) * T}), t, N)
+            n_tot = 0
+        else:
+            r = hour_curve(s, t, N, method, ddpg_steps=ddpg_steps)
+            n_tot = int(s.users.per_hour[t])
+        total.append(n_tot)
+        served.append(tuple(float(v) for v in r.served))
+        wps.append(tuple(tuple((round(float(x), 2), round(float(y), 2)) for x, y in P) for P in r.positions))
+        notes += [f"hour {t}: {n}" for n in r.notes]
+        if progress:
+            progress(1)
+    meta = {
+        "method": method,
+        "seed": int(s.users.seed),
+        "n_uavs": N,
+        "compute_s": round(time.perf_counter() - t0, 3),
+        "area_m": s.radio.area_m,
+        "frame": "metres east/north of the site origin; area centred on it",
+        "notes": notes,
+    }
+    if method in ("ddpg", "best"):
+        meta["ddpg_steps"] = ddpg_steps
+    return ServiceMap(total_users=tuple(total), served_users=tuple(served), waypoints=tuple(wps), meta=meta)

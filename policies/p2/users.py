@@ -1,0 +1,63 @@
+"""Ground users of each hour (paper Sec. II-A), seeded and reproducible.
+
+In hour ``t`` there are ``users.per_hour[t]`` users; ``ceil(n / users.users_per_hotspot)``
+hotspot centres are drawn uniformly in the area shrunk by ``users.hotspot_margin_m``; a share
+``users.hotspot_share`` of the users sits around the centres (isotropic Gaussian of std
+``users.hotspot_sigma_m``, centres picked uniformly), the rest is uniform over the area.  Users
+are clipped to the area.  Each hour has its own random streams, seeded by
+``(users.seed, t)``, so an hour's users do not depend on the other hours, and the first k
+hotspot centres of an hour do not depend on how many there are.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twin.errors import ScenarioError
+from twin.scenario import Scenario
+
+
+def check_p2(s: Scenario) -> None:
+    """Raise ScenarioError (one line) for P2 parameters that are each valid but clash."""
+    half = 0.5 * s.radio.area_m
+    if s.users.hotspot_margin_m >= half:
+        raise ScenarioError(
+            f"users.hotspot_margin_m: must be < half of radio.area_m ({half:g} m), got {s.users.hotspot_margin_m:g}"
+        )
+    from twin.radio import check_radio
+
+    check_radio(s)
+
+
+def n_hotspots(s: Scenario, n_users: int) -> int:
+    """Hotspot centres in an hour with ``n_users`` users."""
+    return 0 if n_users <= 0 else math.ceil(n_users / s.users.users_per_hotspot)
+
+
+def hotspot_centres(s: Scenario, t: int, n_users: int | None = None) -> NDArray[np.float64]:
+    """Hotspot centres [K, 2] of hour ``t`` (metres east/north of the origin)."""
+    n = s.users.per_hour[t] if n_users is None else n_users
+    k = n_hotspots(s, n)
+    half = 0.5 * s.radio.area_m - s.users.hotspot_margin_m
+    rng = np.random.default_rng([s.users.seed, t, 1])
+    return rng.uniform(-half, half, size=(k, 2))
+
+
+def hour_users(s: Scenario, t: int, n_users: int | None = None) -> NDArray[np.float64]:
+    """Users [U, 2] of hour ``t``; ``n_users`` overrides ``users.per_hour[t]`` (calibration)."""
+    if not 0 <= t < len(s.users.per_hour):
+        raise ScenarioError(f"hour {t}: outside 0..{len(s.users.per_hour) - 1}")
+    n = int(s.users.per_hour[t] if n_users is None else n_users)
+    if n <= 0:
+        return np.zeros((0, 2))
+    half = 0.5 * s.radio.area_m
+    centres = hotspot_centres(s, t, n)
+    rng = np.random.default_rng([s.users.seed, t, 2])
+    n_hot = int(round(s.users.hotspot_share * n)) if len(centres) else 0
+    which = rng.integers(0, len(centres), size=n_hot) if n_hot else np.zeros(0, dtype=int)
+    hot = centres[which] + rng.normal(0.0, s.users.hotspot_sigma_m, size=(n_hot, 2))
+    uni = rng.uniform(-half, half, size=(n - n_hot, 2))
+    return np.clip(np.vstack([hot, uni]), -half, half)

@@ -1,0 +1,208 @@
+"""P3 as a Markov decision process, exactly as the seed paper's Sec. IV-B.
+
+* State (2N + 1 values, normalised to [0, 1]): each UAV's battery at the start of hour t
+  over capacity, E_res_i / E_cap; each UAV's altitude H_i / H_Chg (0, H_Srv / H_Chg or 1);
+  and the hour t / T.
+* Action: one value per UAV in [-1, 1]; the env maps it to the paper's relaxed range
+  (-0.5, 2.5) as ``1 + 1.5 x`` and rounds to the nearest level of {0 ground, 1 serve,
+  2 charge}: x < -1/3 -> 0, -1/3 <= x < 1/3 -> 1, x >= 1/3 -> 2.
+* Transitions: only :meth:`twin.physics.TransitionTable.step` (exact hourly battery).
+* Reward r = r1 + r2 + r3 (``scenario.reward``):
+  r1 = p_C1 if any UAV breaks C3.1 (end of hour below E_min(a), or an empty battery
+  within the hour) plus p_C2 if C3.2 (service rate >= p_min) is broken;
+  r2 = users served by the hour's serving UAVs (P2 mapping), 0 when more UAVs serve than
+  the fewest that reach 100 % service (no reward for over-provisioning);
+  r3 = c1 x (UAVs on the ground) in hours where landing beats charging, c2 x (UAVs
+  charging) in hours where charging pays (``twin.physics.charging_pays``: harvest > hold
+  power, from the physics), plus ``energy_weight`` x C x (harvest - consumption) (0 in the
+  paper; our refinement that aligns the reward with the true objective).
+* 24 hourly steps; an episode always runs the whole horizon (violations are penalised,
+  never terminate), so a batch of environments stays in lockstep.
+
+``repair=True`` (off by default, *not* the paper: see :func:`repair_levels`) replaces
+dominated or unsafe actions and promotes the fullest UAVs to serving until the hour's floor
+is met.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from policies.common.problem import P3Problem
+from twin.physics import CHARGE, GROUND, SERVE
+
+_TOL = 1e-9
+
+
+def action_to_levels(x: NDArray[np.floating]) -> NDArray[np.int64]:
+    """[-1, 1] -> relaxed (-0.5, 2.5) -> nearest of {0, 1, 2} (ties round up)."""
+    relaxed = 1.0 + 1.5 * np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0)
+    return np.clip(np.floor(relaxed + 0.5), 0, 2).astype(np.int64)
+
+
+def observe(problem: P3Problem, e: NDArray, prev: NDArray, t: NDArray | int) -> NDArray[np.float32]:
+    """The normalised state [.., 2N + 1] from batteries ``e`` [.., N], levels ``prev`` [.., N], hour t."""
+    s = problem.scenario
+    heights = np.asarray(s.heights) / s.levels.charge
+    e = np.asarray(e, dtype=np.float64)
+    tt = np.broadcast_to(np.asarray(t, dtype=np.float64), e.shape[:-1])[..., None]
+    obs = np.concatenate(
+        [e / problem.table.capacity_wh, heights[np.asarray(prev)], tt / problem.n_hours], axis=-1
+    )
+    return np.clip(obs, 0.0, 1.0).astype(np.float32)
+
+
+def repair_levels(
+    problem: P3Problem, t: NDArray | int, prev: NDArray, e: NDArray, levels: NDArray
+) -> NDArray[np.int64]:
+    """Feasibility repair (batched [B, N] or [N]); stated, not part of the paper's DDPG.
+
+    1. Dominated levels are swapped (from ``charging_pays``, the physics, no table of hours):
+       charging in an hour where charging pays neither in this hour nor in the next becomes
+       landing (a loss now with no paying hour to bridge to; the ground holds 0 W); landing in
+       an hour where charging pays becomes charging (harvest exceeds the hold power, and the
+       battery only counts at the end of the day).  This is a restriction: it can cost a few
+       Wh where a UAV would hold H_Chg for one loss-making hour before descending to serve.
+    2. An action is *safe* if it keeps C3.1 and a non-empty battery this hour and leaves
+       enough to land in the next hour and stay legal there (end >= E_min(ground) + the
+       landing's energy).  An unsafe action becomes charging (where charging pays and it is
+       safe), else landing; a UAV with no safe action lands.
+    3. If fewer than ``min_serving[t]`` serve, the non-serving UAVs that can serve safely and
+       end the hour fullest are sent to serve until the floor is met.
+    """
+    tab = problem.table
+    T = problem.n_hours
+    single = np.ndim(levels) == 1
+    prev2 = np.atleast_2d(prev)
+    e2 = np.atleast_2d(np.asarray(e, dtype=np.float64))
+    act = np.atleast_2d(np.asarray(levels, dtype=np.int64)).copy()
+    B, N = act.shape
+    t0 = int(np.asarray(t).reshape(-1)[0])
+    tt = np.full((B, N), t0, dtype=np.int64)
+    ok = np.empty((3, B, N), dtype=bool)
+    e_end = np.empty((3, B, N))
+    for a in range(3):
+        ea, _, _, low = tab.step(tt, prev2, np.full((B, N), a), e2)
+        e_end[a] = ea
+        need = tab.e_min_wh[a]
+        if t0 + 1 < T:
+            need = max(need, tab.e_min_wh[GROUND] + tab.used_wh[t0 + 1, a, GROUND])
+        ok[a] = (ea >= need - _TOL) & (low >= -_TOL)
+    pays = bool(problem.pays[t0])
+    pays_next = bool(problem.pays[t0 + 1]) if t0 + 1 < T else False
+    if not pays and not pays_next:
+        act = np.where(act == CHARGE, GROUND, act)
+    elif pays:
+        act = np.where(act == GROUND, CHARGE, act)
+    chosen_ok = np.take_along_axis(ok, act[None], axis=0)[0]
+    fallback = np.where(
+        pays & ok[CHARGE], CHARGE, np.where(ok[GROUND], GROUND, np.where(ok[CHARGE], CHARGE, GROUND))
+    )
+    act = np.where(chosen_ok, act, fallback)
+    k = int(problem.min_serving[t0])
+    k = N if k < 0 else k
+    need_n = k - (act == SERVE).sum(axis=1)
+    if (need_n > 0).any():
+        score = np.where((act != SERVE) & ok[SERVE], e_end[SERVE], -np.inf)
+        order = np.argsort(-score, axis=1, kind="stable")
+        rank = np.empty_like(order)
+        np.put_along_axis(rank, order, np.arange(N)[None, :].repeat(B, 0), axis=1)
+        promote = (rank < need_n[:, None]) & np.isfinite(score)
+        act = np.where(promote, SERVE, act)
+    return act[0] if single else act
+
+
+class P3Batch:
+    """B copies of the P3 day in lockstep, pure numpy (the throughput path)."""
+
+    def __init__(self, problem: P3Problem, n_envs: int = 1, *, repair: bool = False):
+        self.problem = problem
+        self.n_envs = int(n_envs)
+        self.repair = bool(repair)
+        rw = problem.scenario.reward
+        self.p_c1, self.p_c2 = float(rw.p_c1), float(rw.p_c2)
+        self.c1, self.c2 = float(rw.c1), float(rw.c2)
+        self.energy_weight = float(rw.energy_weight)
+        self.floor = problem.scenario.service.p_min * problem.total
+        self.reset()
+
+    def reset(self) -> NDArray[np.float32]:
+        N = self.problem.n_uavs
+        self.t = 0
+        self.e = np.full((self.n_envs, N), float(self.problem.scenario.battery.initial_wh))
+        self.prev = np.full((self.n_envs, N), GROUND, dtype=np.int64)
+        return self.obs()
+
+    def obs(self) -> NDArray[np.float32]:
+        return observe(self.problem, self.e, self.prev, self.t)
+
+    def step_levels(self, levels: NDArray) -> tuple[NDArray[np.float64], dict[str, NDArray]]:
+        """Apply levels [B, N] for hour t; returns (reward [B], components)."""
+        p = self.problem
+        tab = p.table
+        t = self.t
+        if t >= p.n_hours:
+            raise RuntimeError("episode is over: call reset()")
+        act = np.asarray(levels, dtype=np.int64).reshape(self.n_envs, p.n_uavs)
+        if self.repair:
+            act = repair_levels(p, t, self.prev, self.e, act)
+        e_end, stored, used, low = tab.step(t, self.prev, act, self.e)
+        n_srv = (act == SERVE).sum(axis=1)
+        served = p.served[t, np.minimum(n_srv, p.n_uavs)]
+        c31 = ((e_end < tab.e_min_wh[act] - _TOL) | (low < -_TOL)).any(axis=1)
+        c32 = served < self.floor[t] - _TOL
+        r1 = np.where(c31, self.p_c1, 0.0) + np.where(c32, self.p_c2, 0.0)
+        full = p.full_serving[t]
+        r2 = np.where((full >= 0) & (n_srv > full), 0.0, served)
+        if p.pays[t]:
+            r3 = self.c2 * (act == CHARGE).sum(axis=1).astype(float)
+        else:
+            r3 = self.c1 * (act == GROUND).sum(axis=1).astype(float)
+        energy = (stored - used).sum(axis=1)
+        r3 = r3 + self.energy_weight * p.c_energy * energy
+        self.e, self.prev, self.t = e_end, act, t + 1
+        comps = {
+            "r1": r1,
+            "r2": r2,
+            "r3": r3,
+            "served": served,
+            "energy_wh": energy,
+            "c31": c31,
+            "c32": c32,
+            "levels": act,
+        }
+        return r1 + r2 + r3, comps
+
+    def step(
+        self, actions: NDArray
+    ) -> tuple[NDArray[np.float32], NDArray[np.float64], bool, dict[str, NDArray]]:
+        """Actions in [-1, 1] [B, N] -> (obs, reward, done, components)."""
+        r, comps = self.step_levels(action_to_levels(actions))
+        return self.obs(), r, self.t >= self.problem.n_hours, comps
+
+
+class P3Env(gym.Env):
+    """The single-episode gymnasium view of :class:`P3Batch` (Sec. IV-B)."""
+
+    metadata = {"render_modes": []}  # noqa: RUF012
+
+    def __init__(self, problem: P3Problem, *, repair: bool = False):
+        super().__init__()
+        self.problem = problem
+        N = problem.n_uavs
+        self.observation_space = gym.spaces.Box(0.0, 1.0, shape=(2 * N + 1,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(N,), dtype=np.float32)
+        self._core = P3Batch(problem, 1, repair=repair)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        return self._core.reset()[0], {}
+
+    def step(self, action):
+        obs, r, done, comps = self._core.step(np.asarray(action, dtype=np.float64)[None, :])
+        info = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in comps.items()}
+        return obs[0], float(r[0]), bool(done), False, info

@@ -1,0 +1,94 @@
+"""One interface for every P3 planner: scenario + P2 mapping in, schedule [T, N] out.
+
+    schedule, info = make_schedule("exact", scenario, mapping)
+
+``info`` always holds the evaluator's summary of the schedule (``objective``, served users,
+harvest, consumption, violation counts, ``feasible``) plus the planner's own figures.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from policies.common.problem import P3Problem, make_problem
+from policies.common.synthetic import synthetic_mapping
+from twin.errors import UavTwinError
+from twin.mapping import ServiceMap, load_mapping
+from twin.scenario import Scenario
+
+POLICIES = ("exact", "ddpg", "greedy")
+DATA_DIR = Path(__file__).resolve().parent / "data"
+DEFAULT_MAPPING = DATA_DIR / "default_mapping.json"
+DEFAULT_DDPG_MODEL = DATA_DIR / "ddpg_default"
+
+
+def default_mapping(n_uavs: int) -> tuple[ServiceMap, str]:
+    """The shipped P2 mapping for the default scenario, or (until P2 ships one) a synthetic one.
+
+    Returns (mapping, where it came from).
+    """
+    if DEFAULT_MAPPING.is_file():
+        return load_mapping(DEFAULT_MAPPING), "policies/data/default_mapping.json (shipped)"
+    return synthetic_mapping(max(n_uavs, 17)), "synthetic (policies.common.synthetic; P2 mapping not shipped)"
+
+
+def make_schedule(
+    policy: str,
+    scenario: Scenario,
+    mapping: ServiceMap,
+    *,
+    problem: P3Problem | None = None,
+    **kw: Any,
+) -> tuple[NDArray[np.int64], dict[str, Any]]:
+    """Plan the day with ``policy`` ('exact', 'ddpg' or 'greedy').
+
+    Keywords: exact: ``bin_wh``, ``time_limit``, ``threads``, ``bound``; ddpg: ``model`` (dir,
+    default the shipped model), ``repair`` (bool, default True); greedy: ``extra_serving``.
+    Raises :class:`UavTwinError` when no feasible plan exists (exact) or the model does not fit.
+    """
+    if policy not in POLICIES:
+        raise UavTwinError(f"unknown policy '{policy}' (choose one of {', '.join(POLICIES)})")
+    prob = problem or make_problem(scenario, mapping)
+    t0 = time.perf_counter()
+    info: dict[str, Any] = {"policy": policy}
+    if policy == "greedy":
+        from policies.greedy import greedy_schedule
+
+        sched = greedy_schedule(prob, extra_serving=int(kw.get("extra_serving", 0)))
+    elif policy == "exact":
+        from policies.exact import solve_exact
+
+        res = solve_exact(
+            prob,
+            bin_wh=float(kw.get("bin_wh", 2.0)),
+            time_limit=float(kw.get("time_limit", 120.0)),
+            threads=int(kw.get("threads", 1)),
+            bound=bool(kw.get("bound", True)),
+        )
+        info.update(
+            status=res.status,
+            bound=res.bound,
+            gap=res.gap,
+            bin_wh=res.info.get("bin_wh"),
+            arcs=res.n_arcs,
+            infeasible_hours=res.infeasible_hours,
+        )
+        if res.schedule is None:
+            raise UavTwinError(res.message or f"exact planner found no plan ({res.status})")
+        sched = res.schedule
+    else:
+        from policies.ddpg.policy import ddpg_schedule
+
+        model = kw.get("model") or DEFAULT_DDPG_MODEL
+        sched, dinfo = ddpg_schedule(prob, model, repair=bool(kw.get("repair", True)))
+        info.update(dinfo)
+    info["plan_time_s"] = time.perf_counter() - t0
+    ev = prob.evaluate(sched)
+    info.update(ev.summary())
+    info["feasible"] = ev.feasible
+    return sched, info

@@ -1,0 +1,208 @@
+"""The ground station's fast MAVLink decoder and its mission-protocol retries."""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import threading
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from missions import gcs
+from missions.executor import demo_plan
+from missions.items import plan_missions
+
+
+def _pymav_dict(msg) -> dict:
+    d = msg.to_dict()
+    d.pop("mavpackettype")
+    return d
+
+
+def _random_msgs(rng: random.Random, n: int):
+    out = []
+    for _ in range(n):
+        out += [
+            mavlink.MAVLink_global_position_int_message(
+                rng.randrange(2**32),
+                rng.randrange(-(2**31), 2**31),
+                rng.randrange(-(2**31), 2**31),
+                rng.randrange(-9999, 99999),
+                rng.randrange(0, 2000000),
+                rng.randrange(-300, 300),
+                0,
+                rng.randrange(-300, 300),
+                rng.randrange(0, 36000),
+            ),
+            mavlink.MAVLink_named_value_float_message(
+                rng.randrange(2**32), b"E_HARV", rng.uniform(-1e3, 1e3)
+            ),
+            mavlink.MAVLink_battery_status_message(
+                0,
+                0,
+                0,
+                32767,
+                [rng.randrange(65536)] + [65535] * 9,
+                rng.randrange(-32768, 32767),
+                rng.randrange(-(2**31), 2**31),
+                rng.randrange(-(2**31), 2**31),
+                rng.randrange(-1, 101),
+                0,
+                1,
+                [0, 0, 0, 0],
+                0,
+                0,
+            ),
+            mavlink.MAVLink_heartbeat_message(2, 12, 157, (4 << 16) | (4 << 24), 4, 3),
+            mavlink.MAVLink_mission_item_reached_message(rng.randrange(65536)),
+            mavlink.MAVLink_statustext_message(4, b"Battery empty", 0, 0),
+            mavlink.MAVLink_mission_item_int_message(
+                1, 1, 3, 6, 16, 0, 1, 0.0, 1.5, -2.0, float("nan"), 395070000, -847452000, 300.0, 0
+            ),
+            mavlink.MAVLink_attitude_message(rng.randrange(2**32), 0.1, -0.2, 3.0, 0.0, 0.0, 0.0),
+        ]
+    return out
+
+
+@pytest.mark.parametrize("v1", [False, True])
+def test_decoder_matches_pymavlink(v1):
+    rng = random.Random(7)
+    tx = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+    if v1:
+        tx.WIRE_PROTOCOL_VERSION = "1.0"
+    msgs = _random_msgs(rng, 20)
+    frames = []
+    for m in msgs:
+        if v1 and m.id > 255:
+            continue
+        frames.append((m, m.pack(tx, force_mavlink1=v1)))
+    data = b"\x00garbage\xfd\x01" + b"".join(f for _, f in frames)  # junk first: resync
+    out, stats = [], [0, 0]
+    gcs.decode_datagram(data, out, stats)
+    assert len(out) == len(frames)
+    rx = mavlink.MAVLink(None)
+    for (m, f), (t, src, comp, d) in zip(frames, out, strict=True):
+        assert t.name == m.get_type() and (src, comp) == (3, 1)
+        want = _pymav_dict(rx.parse_buffer(f)[0])  # what pymavlink decodes from the same bytes
+        assert set(d) == set(want)
+        for k, v in want.items():
+            if isinstance(v, float) and math.isnan(v):
+                assert math.isnan(d[k])
+            else:
+                assert d[k] == v, (t.name, k, d[k], v)
+
+
+def test_decoder_drops_corrupt_frames():
+    tx = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    good = mavlink.MAVLink_mission_item_reached_message(5).pack(tx)
+    bad = bytearray(good)
+    bad[-3] ^= 0xFF  # payload byte
+    out, stats = [], [0, 0]
+    gcs.decode_datagram(bytes(bad) + good, out, stats)
+    assert [d["seq"] for _, _, _, d in out] == [5] and stats[0] >= 1
+
+
+def test_parse_url():
+    assert gcs.parse_url("udpin://0.0.0.0:14540") == ("0.0.0.0", 14540)
+    assert gcs.parse_url("udpin:127.0.0.1:14541") == ("127.0.0.1", 14541)
+    assert gcs.parse_url("udp://:14542") == ("0.0.0.0", 14542)
+    with pytest.raises(gcs.LinkError):
+        gcs.parse_url("serial:///dev/ttyUSB0")
+
+
+class _Lossy:
+    """A one-vehicle mission server that ignores the first MISSION_COUNT and the first item."""
+
+    def __init__(self, gcs_port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.gcs = ("127.0.0.1", gcs_port)
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.parser = mavlink.MAVLink(None)
+        self.items: dict[int, object] = {}
+        self.count = None
+        self.dropped = {"count": 0, "item": 0}
+        self.stop = False
+        self.acked = False
+
+    def send(self, m):
+        self.sock.sendto(m.pack(self.mav), self.gcs)
+
+    def run(self):
+        last_hb = 0.0
+        while not self.stop:
+            if time.monotonic() - last_hb > 0.2:
+                last_hb = time.monotonic()
+                self.send(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+            try:
+                data, _ = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for m in self.parser.parse_buffer(data) or []:
+                t = m.get_type()
+                if t == "MISSION_COUNT":
+                    if not self.dropped["count"]:
+                        self.dropped["count"] += 1
+                        continue
+                    self.count = m.count
+                    self.send(mavlink.MAVLink_mission_request_int_message(255, 190, 0, 0))
+                elif t == "MISSION_ITEM_INT":
+                    if m.seq == 1 and not self.dropped["item"]:
+                        self.dropped["item"] += 1
+                        continue
+                    self.items[m.seq] = m
+                    if len(self.items) == self.count:
+                        self.acked = True
+                        self.send(mavlink.MAVLink_mission_ack_message(255, 190, 0, 0))
+                    else:
+                        self.send(mavlink.MAVLink_mission_request_int_message(255, 190, len(self.items), 0))
+
+
+def test_upload_retries_after_the_spec_timeout():
+    items = plan_missions(demo_plan([[1], [2]]))[0]
+    gs = gcs.GroundStation.listen([("127.0.0.1", 0)])
+    port = gs.links[0].sock.getsockname()[1]
+    veh = _Lossy(port)
+    th = threading.Thread(target=veh.run, daemon=True)
+    th.start()
+    try:
+        assert gs.wait_heartbeats(5.0) == []
+        up = gcs.Upload(link=gs.links[0], items=items, timeout_s=0.3)
+        t0 = time.monotonic()
+        gs.run_all([up], deadline_s=20)
+        assert up.error is None and up.done and veh.acked
+        assert veh.dropped == {"count": 1, "item": 1}
+        assert time.monotonic() - t0 >= 0.6  # two timeouts waited
+        assert [veh.items[k].command for k in sorted(veh.items)] == [it.command for it in items]
+    finally:
+        veh.stop = True
+        th.join(2)
+        gs.close()
+
+
+def test_upload_gives_up_after_5_retries():
+    gs = gcs.GroundStation.listen([("127.0.0.1", 0)])
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))
+    try:
+        lk = gs.links[0]
+        lk.remote, lk.sysid, lk.compid = silent.getsockname(), 1, 1
+        up = gcs.Upload(link=lk, items=plan_missions(demo_plan([[1]]))[0], timeout_s=0.05)
+        gs.run_all([up], deadline_s=10)
+        assert up.error and "5 retries" in up.error
+        n = 0
+        silent.settimeout(0.1)
+        while True:
+            try:
+                silent.recvfrom(4096)
+                n += 1
+            except TimeoutError:
+                break
+        assert n >= 6  # the first MISSION_COUNT and 5 retransmissions (plus GCS heartbeats)
+    finally:
+        silent.close()
+        gs.close()

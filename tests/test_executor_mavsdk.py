@@ -1,0 +1,86 @@
+"""The mission the executor uploads reads back identically through MAVSDK's mission_raw."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import socket
+import time
+
+import pytest
+
+pytest.importorskip("mavsdk.asyncio")
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+from missions import gcs
+from missions.executor import demo_plan
+from missions.items import f32, plan_missions
+from twin.fleet import FleetEmulator
+
+SCHEDULE = [[1, 0], [2, 1], [1, 1], [0, 2]]
+
+
+def _free_base(lo: int, hi: int, n: int) -> int:
+    def free(p: int) -> bool:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("127.0.0.1", p))
+            return True
+        except OSError:
+            return False
+        finally:
+            s.close()
+
+    for base in range(lo, hi, n + 3):
+        if all(free(base + i) and free(base + 1000 + i) for i in range(n)):
+            return base
+    pytest.skip(f"no free UDP ports in {lo}..{hi}")
+
+
+def test_uploaded_missions_read_back_identically_through_mavsdk():
+    plan = demo_plan(SCHEDULE, spread_m=80.0)
+    missions = plan_missions(plan)
+    base = _free_base(25200, 25400, plan.n_uavs)
+    with FleetEmulator(plan.scenario, n_uavs=plan.n_uavs, base_port=base, speed=None, start_paused=True):
+        # 1. the executor's own upload path: concurrent upload + read-back comparison
+        with gcs.GroundStation.listen([("127.0.0.1", base + i) for i in range(plan.n_uavs)]) as gs:
+            assert gs.wait_heartbeats(10.0) == []
+            assert gcs.upload_and_verify(gs, missions) == [None] * plan.n_uavs
+        # 2. MAVSDK, on the same UDP ports, downloads what the vehicles hold
+        downloaded = asyncio.run(asyncio.wait_for(_download(base, plan.n_uavs), 60))
+    for sysid, items in downloaded.items():
+        want = missions[sysid - 1]
+        assert len(items) == len(want)
+        for d, w in zip(items, want, strict=True):
+            assert (d.seq, d.frame, d.command, d.autocontinue, d.x, d.y, d.mission_type) == (
+                w.seq,
+                w.frame,
+                w.command,
+                w.autocontinue,
+                w.x,
+                w.y,
+                w.mission_type,
+            )
+            for a, b in zip(
+                (d.param1, d.param2, d.param3, d.param4, d.z),
+                (w.param1, w.param2, w.param3, w.param4, w.z),
+                strict=True,
+            ):
+                assert (math.isnan(a) and math.isnan(b)) or f32(a) == f32(b)
+
+
+async def _download(base: int, n: int) -> dict[int, list]:
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(cfg) as sdk:
+        for i in range(n):
+            await sdk.add_any_connection(f"udpin://127.0.0.1:{base + i}")
+        deadline = time.monotonic() + 15
+        while await sdk.system_count() < n:
+            assert time.monotonic() < deadline, "MAVSDK did not discover every vehicle"
+            await asyncio.sleep(0.05)
+        out = {}
+        for sy in await sdk.get_systems():
+            out[await sy.get_system_id()] = await MissionRawAsync(sy).download_mission()
+        return out

@@ -1,0 +1,140 @@
+"""P3 environment (policies.p3): API, determinism, discretisation, each reward term."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+from policies.common import make_problem, synthetic_mapping
+from policies.p3 import P3Batch, P3Env, action_to_levels, observe, repair_levels
+from twin.physics import CHARGE, GROUND, SERVE
+from twin.scenario import Scenario
+
+PROFILE = (0, 0, 0, 0, 0, 1, 2, 2, 2, 2, 2, 2, 2, 2, 2, 2, 2, 2, 1, 1, 1, 0, 0, 0)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    s = Scenario().override(**{"fleet.n_uavs": 4, "reward.c1": 2.0, "reward.c2": 3.0})
+    return make_problem(s, synthetic_mapping(4, PROFILE))
+
+
+def test_check_env(problem):
+    env = P3Env(problem)
+    check_env(env, skip_render_check=True)
+    sb3_check_env(P3Env(problem), warn=True)
+    assert env.observation_space.shape == (2 * 4 + 1,)
+    assert env.action_space.shape == (4,)
+
+
+def test_determinism_and_batch_equals_single(problem):
+    rng = np.random.default_rng(7)
+    acts = rng.uniform(-1, 1, size=(24, 4)).astype(np.float32)
+
+    def run() -> tuple[list, list]:
+        env = P3Env(problem)
+        obs, _ = env.reset(seed=3)
+        o, r = [obs], []
+        for t in range(24):
+            obs, rew, term, trunc, _ = env.step(acts[t])
+            o.append(obs)
+            r.append(rew)
+            assert term == (t == 23) and not trunc
+        return o, r
+
+    o1, r1 = run()
+    o2, r2 = run()
+    assert np.array_equal(np.array(o1), np.array(o2)) and r1 == r2
+    batch = P3Batch(problem, 3)
+    batch.reset()
+    tot = np.zeros(3)
+    for t in range(24):
+        _, r, _, _ = batch.step(np.repeat(acts[t][None], 3, axis=0))
+        tot += r
+    assert np.allclose(tot, sum(r1))
+
+
+def test_discretisation_boundaries():
+    x = np.array([-1.0, -0.34, -1 / 3 - 1e-9, -1 / 3, 0.0, 1 / 3 - 1e-9, 1 / 3, 0.5, 1.0, -5.0, 5.0])
+    assert action_to_levels(x).tolist() == [0, 0, 0, 1, 1, 1, 2, 2, 2, 0, 2]
+
+
+def test_observation_is_normalised(problem):
+    e = np.array([600.0, 300.0, 0.0, 150.0])
+    prev = np.array([GROUND, SERVE, CHARGE, SERVE])
+    obs = observe(problem, e, prev, 6)
+    assert np.allclose(obs, [1.0, 0.5, 0.0, 0.25, 0.0, 300 / 1400, 1.0, 300 / 1400, 6 / 24], atol=1e-6)
+
+
+def _at(problem, t, e, prev):
+    b = P3Batch(problem, 1)
+    b.t = t
+    b.e = np.asarray(e, dtype=float)[None]
+    b.prev = np.asarray(prev)[None]
+    return b
+
+
+def test_r2_served_and_no_c3_penalty(problem):
+    t = 9  # 2 needed; charging does not pay? (pays from the physics)
+    b = _at(problem, t, [600] * 4, [CHARGE] * 4)
+    r, c = b.step_levels(np.array([[SERVE, SERVE, CHARGE, CHARGE]]))
+    assert c["r1"][0] == 0.0
+    assert c["r2"][0] == problem.served[t, 2]
+    pays = problem.pays[t]
+    assert pays
+    assert c["r3"][0] == pytest.approx(3.0 * 2)  # c2 x 2 charging
+    assert r[0] == pytest.approx(c["r1"][0] + c["r2"][0] + c["r3"][0])
+
+
+def test_r1_c32_penalty(problem):
+    t = 9
+    b = _at(problem, t, [600] * 4, [CHARGE] * 4)
+    _, c = b.step_levels(np.array([[SERVE, CHARGE, CHARGE, CHARGE]]))
+    assert problem.served[t, 1] < 0.85 * problem.total[t]
+    assert c["r1"][0] == problem.scenario.reward.p_c2 and c["c32"][0] and not c["c31"][0]
+
+
+def test_r1_c31_penalty_and_r3_landing(problem):
+    t = 2  # night: landing beats charging
+    assert not problem.pays[t]
+    b = _at(problem, t, [100.0, 600, 600, 600], [GROUND] * 4)
+    _, c = b.step_levels(np.array([[CHARGE, GROUND, GROUND, GROUND]]))  # 100 Wh cannot hold H_Chg an hour
+    assert c["c31"][0]
+    assert c["r1"][0] == problem.scenario.reward.p_c1  # no users at 02:00: C3.2 holds
+    assert c["r3"][0] == pytest.approx(2.0 * 3)  # c1 x 3 on the ground
+
+
+def test_r2_zero_when_over_provisioned(problem):
+    t = 18
+    full = int(problem.full_serving[t])
+    assert 0 < full < 4
+    b = _at(problem, t, [600] * 4, [GROUND] * 4)
+    _, c = b.step_levels(np.array([[SERVE] * (full + 1) + [GROUND] * (3 - full)]))
+    assert c["r2"][0] == 0.0 and c["r1"][0] == 0.0
+    b = _at(problem, t, [600] * 4, [GROUND] * 4)
+    _, c = b.step_levels(np.array([[SERVE] * full + [GROUND] * (4 - full)]))
+    assert c["r2"][0] == problem.total[t]
+
+
+def test_energy_weight_adds_true_energy_term():
+    s = Scenario().override(**{"fleet.n_uavs": 4, "reward.energy_weight": 1.0, "reward.c1": 0.0})
+    p = make_problem(s, synthetic_mapping(4, PROFILE))
+    b = _at(p, 2, [600] * 4, [GROUND] * 4)
+    _, c = b.step_levels(np.array([[CHARGE, GROUND, GROUND, GROUND]]))
+    used = p.table.used_wh[2, GROUND, CHARGE]
+    assert c["r3"][0] == pytest.approx(-p.c_energy * used)
+
+
+def test_repair_meets_floor_and_affordability(problem):
+    t = 9
+    e = np.array([600.0, 20.0, 600.0, 600.0])
+    prev = np.array([CHARGE] * 4)
+    lv = repair_levels(problem, t, prev, e, np.array([CHARGE, CHARGE, GROUND, GROUND]))
+    assert (lv == SERVE).sum() == problem.min_serving[t]
+    assert lv[1] != SERVE  # 20 Wh cannot serve an hour
+    b = _at(problem, t, e, prev)
+    b.repair = True
+    _, c = b.step_levels(np.array([[CHARGE, CHARGE, GROUND, GROUND]]))
+    assert not c["c32"][0]

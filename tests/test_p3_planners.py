@@ -1,0 +1,94 @@
+"""P3 planners through the one interface, and the plan / train CLI end to end."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from missions.plan import load_plan
+from policies.common import make_problem, synthetic_mapping
+from policies.greedy import greedy_schedule
+from policies.planners import make_schedule
+from twin.scenario import Scenario
+from uav_twin.cli import main
+
+
+def test_greedy_feasible_on_default_scenario():
+    s = Scenario()
+    p = make_problem(s, synthetic_mapping(17))
+    sched = greedy_schedule(p)
+    ev = p.evaluate(sched)
+    assert ev.feasible, (ev.c31_violations[:3], ev.c32_violations)
+    assert (ev.n_serving >= p.min_serving).all()
+
+
+def test_greedy_feasible_on_shipped_mapping_if_present():
+    from policies.planners import DEFAULT_MAPPING
+
+    if not DEFAULT_MAPPING.is_file():
+        pytest.skip("P2's default mapping is not shipped yet")
+    sched, info = make_schedule(
+        "greedy", Scenario(), __import__("twin.mapping").mapping.load_mapping(DEFAULT_MAPPING)
+    )
+    assert info["feasible"] and sched.shape == (24, 17)
+
+
+def test_make_schedule_interface_exact_beats_greedy():
+    s = Scenario().override(**{"fleet.n_uavs": 16})
+    m = synthetic_mapping(16)
+    g, gi = make_schedule("greedy", s, m)
+    e, ei = make_schedule("exact", s, m, time_limit=60)
+    assert gi["feasible"] and ei["feasible"]
+    assert ei["objective"] >= gi["objective"] - 1e-9
+    assert ei["bound"] >= ei["objective"] and e.shape == g.shape == (24, 16)
+
+
+def test_plan_cli_mismatch_is_one_line(tmp_path, capsys):
+    mp = tmp_path / "m5.json"
+    synthetic_mapping(5).save(mp)
+    rc = main(["plan", "--policy", "greedy", "--mapping", str(mp), "--out", str(tmp_path / "p.json")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "covers m = 0..5" in err and "\n" not in err
+    assert not (tmp_path / "p.json").exists()
+
+
+def test_plan_cli_infeasible_names_hours(tmp_path, capsys):
+    mp = tmp_path / "m.json"
+    synthetic_mapping(15).save(mp)
+    rc = main(
+        ["plan", "--policy", "exact", "--mapping", str(mp), "--uavs", "15", "--out", str(tmp_path / "p.json")]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and "cannot all be met" in err and "hours" in err
+
+
+def test_train_then_plan_ddpg_end_to_end(tmp_path, capsys):
+    mp = tmp_path / "m3.json"
+    profile = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
+    synthetic_mapping(3, profile).save(mp)
+    out = tmp_path / "model"
+    args = ["train", "--mapping", str(mp), "--uavs", "3", "--episodes", "32", "--n-envs", "8",
+            "--gradient-steps", "1", "--learning-starts", "1", "--eval-every", "16",
+            "--checkpoint-every", "16", "--seed", "1", "--quiet", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    for f in ("actor.pt", "meta.json", "model.zip", "episodes.csv", "eval.csv", "convergence.png"):
+        assert (out / f).is_file(), f
+    assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 32
+    args[args.index("--episodes") + 1] = "48"  # resume from the checkpoint
+    assert main(args) == 0
+    assert "resumed" in capsys.readouterr().out
+    assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 48
+    plan_path = tmp_path / "plan.json"
+    rc = main(["plan", "--policy", "ddpg", "--model", str(out), "--mapping", str(mp), "--uavs", "3",
+               "--out", str(plan_path)])  # fmt: skip
+    assert rc in (0, 1)  # 1: a 48-episode model may still break a constraint; the plan is complete
+    plan = load_plan(plan_path)
+    assert plan.n_uavs == 3 and plan.generator["policy"] == "ddpg"
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["n_uavs"] == 3 and meta["net_arch"] == [400, 400]
+    rc = main(["plan", "--policy", "ddpg", "--model", str(out), "--mapping", str(mp), "--uavs", "2",
+               "--out", str(tmp_path / "x.json")])  # fmt: skip
+    assert rc == 2 and "trained for N = 3" in capsys.readouterr().err
+    assert np.asarray(plan.schedule).shape == (24, 3)

@@ -1,0 +1,172 @@
+"""``uav-twin replay``: summary from the log alone, truncated logs, plots, Foxglove streaming."""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from missions.executor import RunOptions, demo_plan, run_plan
+from tools.replay import comparable, replay_log, serve, write_plots
+
+
+def _free_base(lo: int, hi: int, n: int) -> int:
+    def free(p: int) -> bool:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("127.0.0.1", p))
+            return True
+        except OSError:
+            return False
+        finally:
+            s.close()
+
+    for base in range(lo, hi, n + 3):
+        if all(free(base + i) and free(base + 1000 + i) for i in range(n)):
+            return base
+    pytest.skip("no free UDP ports")
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    d = tmp_path_factory.mktemp("replay")
+    plan = demo_plan([[1, 0], [1, 2], [0, 1]], spread_m=50.0)
+    res = run_plan(
+        plan,
+        d / "day.mcap",
+        RunOptions(
+            speed=None,
+            base_port=_free_base(25800, 26000, 2),
+            progress=False,
+            print_summary=False,
+            quiet=True,
+            flush_every_s=0.05,
+        ),
+    )
+    return res
+
+
+def test_replay_equals_live_and_plots(log, tmp_path):
+    rep = replay_log(log.log_path)
+    assert comparable(rep.summary) == comparable(log.summary)
+    files = write_plots(rep, tmp_path)
+    assert sorted(f.name for f in files) == ["battery.png", "harvest.png", "levels.png", "serving.png"]
+    for f in files:
+        assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f.stat().st_size > 5000
+
+
+def test_truncated_log_replays_to_its_last_whole_chunk(log, tmp_path):
+    data = log.log_path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    rep = replay_log(cut)
+    assert rep.truncated
+    full = replay_log(log.log_path)
+    assert 0 < rep.messages < full.messages
+    # the hours it holds completely are measured as in the full log
+    done = [h for h in rep.summary["hours"] if h["battery_wh"][0] is not None]
+    assert done and all(h == full.summary["hours"][h["hour"]] for h in done[:-1])
+    r = subprocess.run(
+        [sys.executable, "-m", "uav_twin", "replay", str(cut), "--out", str(tmp_path / "o"), "--no-plots"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "truncated" in r.stderr and "warning" in r.stderr
+    assert (tmp_path / "o" / "summary.json").is_file()
+
+
+def test_replay_of_a_log_cut_inside_the_header(log, tmp_path):
+    cut = tmp_path / "tiny.mcap"
+    shutil.copyfile(log.log_path, cut)
+    with open(cut, "r+b") as fh:
+        fh.truncate(40)
+    r = subprocess.run(
+        [sys.executable, "-m", "uav_twin", "replay", str(cut)], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 2 and "no plan" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_serve_streams_over_the_foxglove_websocket(log):
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    import threading
+
+    out = {}
+
+    def run():
+        try:
+            out["n"] = serve(log.log_path, speed=1e9, port=port, max_wall_s=5.0)
+        except Exception as err:  # surfaced by the assert below
+            out["err"] = repr(err)
+
+    th = threading.Thread(target=run)
+    th.start()
+    deadline = time.monotonic() + 5
+    connected = False
+    while time.monotonic() < deadline and not connected:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            connected = True
+        except OSError:
+            time.sleep(0.05)
+    th.join(30)
+    assert "err" not in out, out
+    assert connected
+    assert out["n"] > 1000
+
+
+def test_a_killed_run_leaves_a_log_that_replays(tmp_path):
+    import os
+    import signal
+
+    from missions.mcaplog import LogReader
+
+    plan = tmp_path / "p.json"
+    demo_plan([[1, 0], [1, 1], [0, 2], [2, 1]], spread_m=40.0).save(plan)
+    out = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "uav_twin",
+            "run",
+            "--plan",
+            str(plan),
+            "--out",
+            str(out),
+            "--speed",
+            "1800",
+            "--base-port",
+            str(_free_base(26000, 26200, 2)),
+            "--no-progress",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:  # wait until the day runs (the log grows past its header)
+            if out.exists() and out.stat().st_size > 200_000:
+                break
+            time.sleep(0.1)
+        time.sleep(1.5)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    assert not (tmp_path / "summary.json").exists()
+    rd = LogReader(out)
+    n = sum(1 for _ in rd.records())
+    assert not rd.complete and n > 1000
+    rep = replay_log(out)
+    assert rep.truncated and rep.messages == n
+    done = [h for h in rep.summary["hours"] if None not in h["battery_wh"]]
+    assert all(h["levels"] == h["levels_planned"] for h in done)

@@ -1,0 +1,350 @@
+"""``uav-twin replay LOG.mcap``: the summary from the log alone, plots, and Foxglove streaming.
+
+The plan is read from the log's ``plan.json`` attachment (or its ``plan`` metadata); the
+telemetry from its ``/uav<i>/mavlink/*`` channels is fed, in file order, to the same
+:class:`missions.executor.DaySummary` the live run used, so the two summaries are equal.  A
+truncated log (a killed run) replays up to its last whole chunk, with a warning.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from missions.executor import SUMMARY_INPUTS, DaySummary, format_summary
+from missions.mcaplog import LogReader
+from missions.plan import Plan, plan_from_dict
+from twin.errors import PlanError, UavTwinError
+from twin.evaluate import min_serving
+from twin.io import atomic_write_bytes, atomic_write_text
+
+_TOPIC = re.compile(r"/uav(\d+)/mavlink/([A-Z0-9_]+)$")
+
+
+@dataclass
+class Replay:
+    summary: dict[str, Any]
+    plan: Plan
+    day: DaySummary
+    live_summary: dict[str, Any] | None
+    truncated: str | None
+    messages: int
+    topics: dict[str, int] = field(default_factory=dict)
+    events: list[tuple[int, int, str]] = field(default_factory=list)  # (t_ns, level, text)
+
+
+def _plan_of(reader: LogReader, path: Path) -> Plan:
+    raw = reader.attachments.get("plan.json")
+    if raw is None and "plan" in reader.metadata:
+        raw = reader.metadata["plan"].get("json", "").encode()
+    if raw is None:
+        raise UavTwinError(f"{path}: no plan in this log (not written by 'uav-twin run'?)")
+    try:
+        return plan_from_dict(json.loads(raw), source=f"{path}: plan")
+    except (json.JSONDecodeError, PlanError) as err:
+        raise UavTwinError(f"{path}: the plan stored in the log is unreadable ({err})") from None
+
+
+def replay_log(path: str | Path) -> Replay:
+    """Read ``path`` once and recompute the day's summary."""
+    p = Path(path)
+    if not p.is_file():
+        raise UavTwinError(f"{p}: log file not found (make one with 'uav-twin run --out FILE')")
+    with open(p, "rb") as fh:
+        magic = fh.read(8)
+    if magic != b"\x89MCAP0\r\n":
+        raise UavTwinError(f"{p}: not an MCAP file")
+    reader = LogReader(p)
+    day: DaySummary | None = None
+    feed_ids: dict[int, tuple[int, str] | None] = {}
+    topics: dict[str, int] = {}
+    events: list[tuple[int, int, str]] = []
+    inputs = set(SUMMARY_INPUTS)
+    loads = json.loads
+    for cid, t_ns, data in reader.records():
+        route = feed_ids.get(cid, ...)
+        if route is ...:
+            topic = reader.channels[cid][0]
+            m = _TOPIC.match(topic)
+            route = (int(m.group(1)), m.group(2)) if m and m.group(2) in inputs else None
+            if topic == "/events":
+                route = (-1, "/events")
+            feed_ids[cid] = route
+        topic = reader.channels[cid][0]
+        topics[topic] = topics.get(topic, 0) + 1
+        if route is None:
+            continue
+        if day is None:
+            day = DaySummary(_plan_of(reader, p))
+        if route[0] < 0:
+            d = loads(data)
+            events.append((t_ns, d.get("level", 0), d.get("message", "")))
+            continue
+        day.feed(route[0], t_ns, route[1], loads(data))
+    if day is None:
+        plan = _plan_of(reader, p)
+        day = DaySummary(plan)
+    summary = day.result()
+    summary["log"] = p.name
+    live = None
+    if "summary" in reader.metadata:
+        try:
+            live = json.loads(reader.metadata["summary"]["json"])
+        except (KeyError, json.JSONDecodeError):
+            live = None
+    return Replay(
+        summary=summary,
+        plan=day.plan,
+        day=day,
+        live_summary=live,
+        truncated=reader.truncated if not reader.complete else None,
+        messages=reader.messages,
+        topics=topics,
+        events=events,
+    )
+
+
+def comparable(summary: dict[str, Any]) -> dict[str, Any]:
+    """The part of a summary that a replay must reproduce (everything but ``run``)."""
+    return {k: v for k, v in summary.items() if k != "run"}
+
+
+# --------------------------------------------------------------------------- plots
+def write_plots(rep: Replay, out_dir: str | Path) -> list[Path]:
+    """battery.png, levels.png, serving.png, harvest.png in ``out_dir``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plan, day, s = rep.plan, rep.day, rep.plan.scenario
+    T, N = plan.n_hours, plan.n_uavs
+    files = []
+
+    def save(fig, name):
+        import io
+
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
+        plt.close(fig)
+        atomic_write_bytes(out / name, buf.getvalue())
+        files.append(out / name)
+
+    fig, ax = plt.subplots(figsize=(11, 5))
+    pred = np.asarray(plan.predicted.get("battery_wh") or plan.evaluate().battery_end_wh)
+    for i in range(N):
+        ser = day._battery_series(i)
+        (ln,) = ax.plot(np.asarray(ser.t) / 3600.0, ser.v, lw=1.0, label=f"uav{i}")
+        ax.plot(np.arange(1, T + 1), pred[:, i], "o", ms=3, color=ln.get_color(), alpha=0.6)
+    ax.set(
+        xlabel="hour of day (UTC)",
+        ylabel="battery, Wh",
+        title="Battery per UAV (lines: measured; dots: plan)",
+        xlim=(0, T),
+        ylim=(0, s.battery.capacity_wh * 1.05),
+    )
+    ax.grid(alpha=0.3)
+    if N <= 20:
+        ax.legend(ncol=min(N, 9), fontsize=7, loc="lower left")
+    save(fig, "battery.png")
+
+    fig, ax = plt.subplots(figsize=(11, 5))
+    for i in range(N):
+        ser = day.alt[i]
+        ax.plot(np.asarray(ser.t) / 3600.0, np.asarray(ser.v) + i * 8.0, lw=1.0, label=f"uav{i}")
+    for h in s.heights:
+        ax.axhline(h, color="k", lw=0.5, ls=":")
+    ax.set(
+        xlabel="hour of day (UTC)",
+        ylabel="altitude above home, m (uav i offset by 8 i m)",
+        title="Level of every UAV (ground / serve / charge)",
+        xlim=(0, T),
+    )
+    ax.grid(alpha=0.3)
+    save(fig, "levels.png")
+
+    hours = rep.summary["hours"]
+    fig, ax = plt.subplots(figsize=(11, 4))
+    x = np.arange(T)
+    ax.bar(x, [h["n_serving"] for h in hours], color="tab:blue", label="serving (measured, end of hour)")
+    mins = min_serving(plan.served_users, plan.total_users, s.service.p_min)
+    ax.step(
+        np.append(x, T) - 0.5,
+        np.append(mins, mins[-1]),
+        where="post",
+        color="tab:red",
+        label=f"minimum for {s.service.p_min:.0%} service",
+    )
+    ax.plot(x, [h["n_serving_planned"] for h in hours], "k.", label="planned")
+    ax.set(xlabel="hour", ylabel="UAVs", title="Serving UAVs per hour against the minimum")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    save(fig, "serving.png")
+
+    fig, ax = plt.subplots(figsize=(11, 4))
+    ax.bar(x - 0.2, [h["harvest_wh"] or 0.0 for h in hours], 0.4, label="harvest, measured")
+    ax.bar(x + 0.2, [h["harvest_wh_predicted"] or 0.0 for h in hours], 0.4, label="harvest, plan")
+    ax.plot(x, [h["consumption_wh"] or 0.0 for h in hours], "k.-", lw=0.8, label="consumption, measured")
+    ax.set(xlabel="hour", ylabel="Wh (fleet)", title="Harvest and consumption per hour")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    save(fig, "harvest.png")
+    return files
+
+
+# --------------------------------------------------------------------------- Foxglove server
+def serve(
+    path: str | Path,
+    speed: float = 60.0,
+    host: str = "127.0.0.1",
+    port: int = 8765,
+    loop: bool = False,
+    max_wall_s: float | None = None,
+) -> int:
+    """Stream the log through the foxglove SDK WebSocket server at ``speed`` x simulated time."""
+    import foxglove
+
+    ctx = foxglove.Context()
+    reader = LogReader(path)
+    # first pass: time range for the playback bar
+    recs = list(reader.records())
+    if not recs:
+        raise UavTwinError(f"{path}: no messages to stream")
+    server = foxglove.start_server(name="uav-twin replay", host=host, port=port, context=ctx)
+    chans: dict[int, Any] = {}
+    sent = 0
+    wall0 = time.monotonic()
+    try:
+        while True:
+            start_wall, start_t = time.monotonic(), recs[0][1]
+            for cid, t_ns, data in recs:
+                ch = chans.get(cid)
+                if ch is None:
+                    topic, sname, senc, sdata, menc = reader.channels[cid]
+                    schema = foxglove.Schema(name=sname, encoding=senc, data=sdata) if sname else None
+                    ch = foxglove.Channel(topic, schema=schema, message_encoding=menc, context=ctx)
+                    chans[cid] = ch
+                due = start_wall + (t_ns - start_t) / 1e9 / speed
+                wait = due - time.monotonic()
+                if wait > 0:
+                    time.sleep(min(wait, 0.5))
+                ch.log(data, log_time=t_ns)
+                sent += 1
+                if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:
+                    return sent
+            if not loop:
+                break
+    finally:
+        server.stop()
+    return sent
+
+
+def write_replay_outputs(rep: Replay, out_dir: str | Path) -> Path:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    p = out / "summary.json"
+    atomic_write_text(p, json.dumps(rep.summary, indent=1) + "\n")
+    return p
+
+
+__all__ = ["Replay", "comparable", "format_summary", "replay_log", "serve", "write_plots"]
+
+
+# --------------------------------------------------------------------------- Foxglove layout
+def foxglove_layout(n_uavs: int = 17) -> str:
+    """A Foxglove layout (JSON) for a run's log: map, 3D scene, battery / altitude / harvest plots, events."""
+    from foxglove import layouts as fl
+
+    def nvf(i: int, name: str) -> str:
+        return f'/uav{i}/mavlink/NAMED_VALUE_FLOAT{{name=="{name}"}}.value'
+
+    def plot(title: str, paths: list[tuple[str, str]], ylabel: str):
+        return fl.PlotPanel(
+            title=title,
+            config=fl.PlotConfig(
+                paths=[
+                    fl.PlotSeries(value=v, label=lab, enabled=True, timestamp_method="receiveTime")
+                    for v, lab in paths
+                ],
+                show_legend=True,
+                legend_display="left",
+                y_axis_label=ylabel,
+            ),
+        )
+
+    uavs = range(n_uavs)
+    battery = plot("Battery (BATT_WH)", [(nvf(i, "BATT_WH"), f"uav{i}") for i in uavs], "Wh")
+    altitude = plot(
+        "Altitude above home",
+        [(f"/uav{i}/mavlink/GLOBAL_POSITION_INT.relative_alt", f"uav{i}") for i in uavs],
+        "mm",
+    )
+    harvest = plot("Harvest power (P_HARV)", [(nvf(i, "P_HARV"), f"uav{i}") for i in uavs], "W")
+    topics = {"/scene": fl.BaseRendererSceneUpdateTopicSettings(visible=True)}
+    three = fl.ThreeDeePanel(
+        title="Fleet (site ENU frame)",
+        config=fl.ThreeDeeConfig(topics=topics, follow_tf="site", fixed_frame="site"),
+    )
+    mapp = fl.MapPanel(
+        title="Map",
+        config=fl.MapConfig(
+            layer="map",
+            zoom_level=14,
+            topic_config={
+                f"/uav{i}/location": fl.MapTopicSettings(
+                    history_mode="last-n-seconds", time_window_seconds=3600
+                )
+                for i in uavs
+            },
+        ),
+    )
+    events = fl.LogPanel(title="Events")
+    layout = fl.Layout(
+        content=fl.SplitContainer(
+            direction="row",
+            items=[
+                fl.SplitItem(
+                    proportion=1,
+                    content=fl.SplitContainer(
+                        direction="column",
+                        items=[
+                            fl.SplitItem(proportion=1, content=mapp),
+                            fl.SplitItem(proportion=1, content=three),
+                        ],
+                    ),
+                ),
+                fl.SplitItem(
+                    proportion=1,
+                    content=fl.SplitContainer(
+                        direction="column",
+                        items=[
+                            fl.SplitItem(proportion=1, content=battery),
+                            fl.SplitItem(proportion=1, content=altitude),
+                            fl.SplitItem(proportion=1, content=harvest),
+                            fl.SplitItem(proportion=0.6, content=events),
+                        ],
+                    ),
+                ),
+            ],
+        )
+    )
+    return layout.to_json()
+
+
+if __name__ == "__main__":  # python -m tools.replay  -> regenerate tools/foxglove_layout.json
+    import sys as _sys
+
+    n = int(_sys.argv[1]) if len(_sys.argv) > 1 else 17
+    text = foxglove_layout(n)
+    atomic_write_text(
+        Path(__file__).with_name("foxglove_layout.json"), json.dumps(json.loads(text), indent=1) + "\n"
+    )
+    print(f"wrote tools/foxglove_layout.json for {n} UAVs")

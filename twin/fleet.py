@@ -1,0 +1,294 @@
+"""The fleet emulator: N MAVLink 2 vehicles on one clock, one thread, one selector.
+
+::
+
+    from twin.fleet import FleetEmulator
+    with FleetEmulator(scenario, n_uavs=3, base_port=14540, speed=720.0) as fleet:
+        ...  # vehicle i (sysid i+1) sends to 127.0.0.1:14540+i and answers whoever writes to it
+        fleet.wait_day_end(timeout_s=300)
+
+Each loop turn: wall-clock heartbeats (2 Hz), every vehicle advanced to the clock's simulated
+time with its telemetry sampled on the simulated-time grid (exact state at each sample), then
+the sockets are read (requests are answered in the same turn).  With ``speed=None`` ("max") the
+clock is driven from one sample instant to the next as fast as the loop runs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import math
+import selectors
+import socket
+import sys
+import threading
+import time
+import traceback
+
+from twin.clock import SimClock
+from twin.errors import UavTwinError
+from twin.geo import LocalFrame
+from twin.mav import HEARTBEAT_PERIOD_S, VehicleLink
+from twin.scenario import Scenario
+from twin.vehicle import Vehicle
+
+_MAX_STEP_S = 10.0  # max mode: never jump more than this much simulated time per turn
+_TURN_BUDGET_S = 0.02  # wall: at most this long simulating before servicing I/O again
+_IDLE_WAIT_S = 0.05
+
+
+class FleetEmulator:
+    """N emulated UAVs.  See the module docstring; ``speed=None`` means as fast as possible.
+
+    ``vehicle_port_base``: vehicle i binds ``vehicle_port_base + i`` (default
+    ``base_port + 1000``; 0 = any free port).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | None = None,
+        n_uavs: int | None = None,
+        base_port: int = 14540,
+        speed: float | str | None = 720.0,
+        bind: str = "127.0.0.1",
+        start_paused: bool = False,
+        vehicle_port_base: int | None = None,
+        remote_host: str = "127.0.0.1",
+    ):
+        self.scenario = scenario if scenario is not None else Scenario()
+        n = self.scenario.fleet.n_uavs if n_uavs is None else int(n_uavs)
+        if not 1 <= n <= 250:
+            raise UavTwinError(f"--uavs: expected 1 to 250 vehicles, got {n}")
+        self.n_uavs = n
+        self.base_port = int(base_port)
+        self.vehicle_port_base = (
+            self.base_port + 1000 if vehicle_port_base is None else int(vehicle_port_base)
+        )
+        for port, what in ((self.base_port, "--base-port"), (self.vehicle_port_base, "vehicle port base")):
+            if (port != 0 or what == "--base-port") and not 1 <= port <= 65535 - n:
+                raise UavTwinError(f"{what}: {port} + {n} vehicles must stay within 1..65535")
+        self.bind = bind
+        self.remote_host = remote_host
+        self.clock = SimClock(self.scenario.site.date, speed, start_paused)
+        self.frame = LocalFrame(self.scenario)
+        self.vehicles: list[Vehicle] = [Vehicle(self.scenario, i) for i in range(n)]
+        self.links: list[VehicleLink] = []
+        self.local_ports: list[int] = []
+        self.error: BaseException | None = None
+        #: when True nothing is sent (not even heartbeats) and nothing is counted: lets a
+        #: client drain its sockets and compare its count with stats()["frames_sent"] exactly
+        self.muted = False
+        self.turns = 0
+        self.max_turn_s = 0.0
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._sel: selectors.BaseSelector | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> FleetEmulator:
+        """Bind every vehicle's socket and start the loop thread; returns when ready."""
+        if self._thread is not None:
+            return self
+        socks: list[socket.socket] = []
+        try:
+            for i, v in enumerate(self.vehicles):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(sock)
+                port = 0 if self.vehicle_port_base == 0 else self.vehicle_port_base + i
+                try:
+                    sock.bind((self.bind, port))
+                except OSError as err:
+                    if err.errno == errno.EADDRINUSE:
+                        raise UavTwinError(
+                            f"port {port} ({self.bind}, vehicle {i + 1}) is already in use: "
+                            "pick another --base-port or stop the other twin"
+                        ) from None
+                    raise UavTwinError(
+                        f"cannot bind {self.bind}:{port} for vehicle {i + 1}: {err.strerror}"
+                    ) from None
+                sock.setblocking(False)
+                for opt in (socket.SO_SNDBUF, socket.SO_RCVBUF):
+                    with contextlib.suppress(OSError):
+                        sock.setsockopt(socket.SOL_SOCKET, opt, 1 << 20)
+                self.local_ports.append(sock.getsockname()[1])
+                remote = (self.remote_host, self.base_port + i)
+                self.links.append(VehicleLink(self, v, sock, remote, self.frame))
+        except BaseException:
+            for sock in socks:
+                sock.close()
+            self.links.clear()
+            self.local_ports.clear()
+            raise
+        self._sel = selectors.DefaultSelector()
+        for link in self.links:
+            self._sel.register(link.sock, selectors.EVENT_READ, link)
+        self._thread = threading.Thread(target=self._run, name="uav-twin-fleet", daemon=True)
+        self._thread.start()
+        self._ready.wait(10.0)
+        return self
+
+    def stop(self) -> None:
+        """Stop the loop and close the sockets (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(10.0)
+            self._thread = None
+        if self._sel is not None:
+            self._sel.close()
+            self._sel = None
+        for link in self.links:
+            with contextlib.suppress(OSError):
+                link.sock.close()
+
+    def __enter__(self) -> FleetEmulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def wait_day_end(self, timeout_s: float | None = None) -> bool:
+        """Block until simulated time >= n_hours * 3600 (True) or the timeout passes (False)."""
+        end = self.scenario.fleet.n_hours * 3600.0
+        deadline = math.inf if timeout_s is None else time.monotonic() + timeout_s
+        while self.clock.now() < end:
+            if time.monotonic() >= deadline or not self.running:
+                return self.clock.now() >= end
+            time.sleep(0.02)
+        return True
+
+    def wait_until(self, sim_t: float, timeout_s: float | None = None) -> bool:
+        """Block until simulated time >= ``sim_t`` (True) or the timeout passes (False)."""
+        deadline = math.inf if timeout_s is None else time.monotonic() + timeout_s
+        while self.clock.now() < sim_t:
+            if time.monotonic() >= deadline or not self.running:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def set_muted(self, muted: bool) -> None:
+        """Stop (True) or resume (False) all sending; see :attr:`muted`."""
+        self.muted = bool(muted)
+
+    def stats(self) -> dict[str, float]:
+        """Counters since start: frames / datagrams / bytes sent, worst heartbeat gap (wall s)."""
+        return {
+            "frames_sent": float(sum(lk.frames_sent for lk in self.links)),
+            "datagrams_sent": float(sum(lk.datagrams_sent for lk in self.links)),
+            "bytes_sent": float(sum(lk.bytes_sent for lk in self.links)),
+            "rx_messages": float(sum(lk.rx_messages for lk in self.links)),
+            "rx_dropped": float(sum(lk.rx_dropped for lk in self.links)),
+            "heartbeat_max_gap_s": max((lk.hb_max_gap for lk in self.links), default=0.0),
+            "turns": float(self.turns),
+            "max_turn_s": self.max_turn_s,
+            "sim_s": self.clock.now(),
+        }
+
+    def describe(self) -> list[str]:
+        """One line per vehicle: where it listens and where it sends."""
+        return [
+            f"UAV {i + 1}: sysid {i + 1} compid 1, listens on {self.bind}:{self.local_ports[i]}, "
+            f"sends to {self.remote_host}:{self.base_port + i}"
+            for i in range(len(self.links))
+        ]
+
+    # ------------------------------------------------------------------ the loop
+    def sync_vehicle(self, link: VehicleLink) -> None:
+        """Bring one vehicle to the clock's time (before handling a request for it)."""
+        self._advance_link(link, self.clock.now(), math.inf)
+
+    def _advance_link(self, link: VehicleLink, t: float, deadline: float) -> bool:
+        """Advance one vehicle to ``t`` emitting its samples; False if the wall budget ran out."""
+        v = link.v
+        eps = 1e-9
+        n = 0
+        while True:
+            due = link.next_due
+            target = due if due < t else t
+            if v.t < target - eps:
+                v.advance(target, stop_on_rate=True)
+            if v.outbox:
+                link.flush_events()
+            if v.rate_changed:
+                v.rate_changed = False
+                link.regrid(v.t)
+                continue
+            if link.next_due <= v.t + eps:
+                link.emit_due(v.t)
+                n += 1
+                if n % 8 == 0 and time.monotonic() > deadline:
+                    link.flush_pending()
+                    return False
+                continue
+            if v.t >= t - eps:
+                break
+        link.flush_pending()
+        return True
+
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as err:  # pragma: no cover - reported, never silent
+            self.error = err
+            traceback.print_exc(file=sys.stderr)
+        finally:
+            self._ready.set()
+
+    def _loop(self) -> None:
+        clock = self.clock
+        links = self.links
+        sel = self._sel
+        assert sel is not None
+        hb_next = time.monotonic()
+        wall_tick = 0.0
+        self._ready.set()
+        while not self._stop.is_set():
+            t_turn = time.monotonic()
+            if t_turn >= hb_next:
+                for link in links:
+                    link.send(link.heartbeat(t_turn))
+                hb_next += HEARTBEAT_PERIOD_S
+                if hb_next <= t_turn:
+                    hb_next = t_turn + HEARTBEAT_PERIOD_S
+            if clock.is_max and not clock.paused:
+                nxt = min(link.next_due for link in links)
+                now = clock.now()
+                clock.advance_to(min(max(nxt, now), now + _MAX_STEP_S))
+            t_sim = clock.now()
+            deadline = t_turn + _TURN_BUDGET_S
+            behind = False
+            for link in links:
+                if not self._advance_link(link, t_sim, deadline):
+                    behind = True
+            if t_turn - wall_tick >= 0.1:
+                wall_tick = t_turn
+                for link in links:
+                    link.tick_wall(t_turn)
+            # wait for input (or the next heartbeat / sample)
+            now_w = time.monotonic()
+            if behind or (clock.is_max and not clock.paused and not clock.at_limit):
+                timeout = 0.0
+            elif clock.at_limit:
+                timeout = min(max(0.0, hb_next - now_w), 0.002)
+            else:
+                nxt = min(link.next_due for link in links)
+                timeout = min(hb_next - now_w, clock.wall_until(nxt), _IDLE_WAIT_S)
+                timeout = max(0.0, timeout)
+            for key, _mask in sel.select(timeout):
+                link = key.data
+                for _ in range(256):
+                    try:
+                        data, addr = link.sock.recvfrom(65535)
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    except OSError:
+                        break
+                    link.on_datagram(data, addr)
+            self.turns += 1
+            dt = time.monotonic() - t_turn
+            if dt > self.max_turn_s:
+                self.max_turn_s = dt

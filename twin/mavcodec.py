@@ -1,0 +1,139 @@
+"""Fast MAVLink 2 frame encoding for the emulator, and the PX4 constants it speaks.
+
+pymavlink's own ``pack`` builds a message object and computes the CRC in a Python loop; the
+fleet sends hundreds of thousands of frames per simulated day, so each message type gets a
+precomputed :class:`Encoder` (one ``struct`` for the payload, the CRC-16/MCRF4XX done in C by
+``binascii.crc_hqx`` on bit-reflected bytes).  Frames are byte-identical to pymavlink's
+(checked in the tests).  Parsing incoming frames stays with pymavlink.
+"""
+
+from __future__ import annotations
+
+import binascii
+import struct
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+_REFLECT = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+_HEADER = struct.Struct("<BBBBBBBHB")
+
+
+def crc_mcrf4xx(data: bytes) -> int:
+    """CRC-16/MCRF4XX (MAVLink's X.25 checksum) of ``data``, seed 0xFFFF."""
+    c = binascii.crc_hqx(data.translate(_REFLECT), 0xFFFF)
+    return (_REFLECT[c & 0xFF] << 8) | _REFLECT[c >> 8]
+
+
+class Encoder:
+    """Payload packer for one message type; arguments in pymavlink's ``*_encode`` order."""
+
+    __slots__ = ("_arrays", "_perm", "_struct", "crc_extra", "msgid", "name")
+
+    def __init__(self, msgclass: type):
+        self.msgid: int = msgclass.id
+        self.name: str = msgclass.msgname
+        self.crc_extra: int = msgclass.crc_extra
+        self._struct = struct.Struct(msgclass.unpacker.format)
+        names = list(msgclass.fieldnames)
+        order = list(msgclass.ordered_fieldnames)
+        self._perm = tuple(names.index(n) for n in order)
+        arrays = []
+        for n in order:
+            i = msgclass.ordered_fieldnames.index(n)
+            ln = msgclass.array_lengths[i]
+            is_char = msgclass.fieldtypes[msgclass.fieldnames.index(n)] == "char"
+            arrays.append(ln > 0 and not is_char)
+        self._arrays = tuple(arrays)
+
+    def payload(self, args: tuple[Any, ...]) -> bytes:
+        vals: list[Any] = []
+        for i, arr in zip(self._perm, self._arrays, strict=True):
+            if arr:
+                vals.extend(args[i])
+            else:
+                vals.append(args[i])
+        return self._struct.pack(*vals)
+
+
+class FrameWriter:
+    """MAVLink 2 frames from one (sysid, compid) with its own sequence counter."""
+
+    __slots__ = ("compid", "sent", "seq", "sysid")
+
+    def __init__(self, sysid: int, compid: int = 1):
+        self.sysid = sysid
+        self.compid = compid
+        self.seq = 0
+        self.sent = 0
+
+    def frame(self, enc: Encoder, *args: Any) -> bytes:
+        payload = enc.payload(args).rstrip(b"\x00") or b"\x00"
+        msgid = enc.msgid
+        hdr = _HEADER.pack(
+            0xFD, len(payload), 0, 0, self.seq, self.sysid, self.compid, msgid & 0xFFFF, msgid >> 16
+        )
+        self.seq = (self.seq + 1) & 0xFF
+        self.sent += 1
+        body = hdr[1:] + payload
+        crc = crc_mcrf4xx(body + bytes((enc.crc_extra,)))
+        return hdr[:1] + body + struct.pack("<H", crc)
+
+
+def _enc(name: str) -> Encoder:
+    return Encoder(getattr(mavlink, f"MAVLink_{name}_message"))
+
+
+ENC = {
+    name: _enc(name)
+    for name in (
+        "heartbeat",
+        "sys_status",
+        "system_time",
+        "battery_status",
+        "global_position_int",
+        "attitude",
+        "extended_sys_state",
+        "home_position",
+        "mission_current",
+        "mission_item_reached",
+        "mission_count",
+        "mission_request_int",
+        "mission_request",
+        "mission_item_int",
+        "mission_item",
+        "mission_ack",
+        "named_value_float",
+        "command_ack",
+        "statustext",
+        "param_value",
+        "autopilot_version",
+        "timesync",
+    )
+}
+
+# ----------------------------------------------------------------------------- PX4 modes
+PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
+PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
+
+
+def px4_custom_mode(mode: str) -> int:
+    """PX4 custom_mode of ``'AUTO.MISSION'``-style names: main << 16 | sub << 24."""
+    main, _, sub = mode.partition(".")
+    value = PX4_MAIN[main] << 16
+    if sub:
+        value |= PX4_AUTO_SUB[sub] << 24
+    return value
+
+
+def px4_mode_name(main: int, sub: int) -> str | None:
+    """Inverse of :func:`px4_custom_mode`; None when not a mode the twin knows."""
+    mains = {v: k for k, v in PX4_MAIN.items()}
+    subs = {v: k for k, v in PX4_AUTO_SUB.items()}
+    name = mains.get(int(main))
+    if name is None:
+        return None
+    if name == "AUTO":
+        s = subs.get(int(sub))
+        return f"AUTO.{s}" if s else None
+    return name

@@ -19,16 +19,16 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import numpy as np
+import torch
 
-from policies.p2.ddpg import ddpg_place  # noqa: E402
-from policies.p2.mapping import compute_mapping  # noqa: E402
-from policies.p2.placement import greedy_curve, multistart, random_placement, upper_bound  # noqa: E402
-from policies.p2.users import hour_users  # noqa: E402
-from twin.evaluate import min_serving  # noqa: E402
-from twin.radio import RadioModel, associate  # noqa: E402
-from twin.scenario import Scenario  # noqa: E402
+from policies.p2.ddpg import ddpg_place
+from policies.p2.mapping import compute_mapping
+from policies.p2.placement import greedy_curve, multistart, random_placement, upper_bound
+from policies.p2.users import hour_users
+from twin.evaluate import min_serving
+from twin.radio import RadioModel, associate
+from twin.scenario import Scenario
 
 CASES = [(5, 1), (6, 2), (7, 4), (11, 5), (9, 6), (13, 6), (16, 8)]
 
@@ -71,7 +71,9 @@ def bench_quality(s: Scenario, ddpg_steps: int, cases: list[tuple[int, int]]) ->
             f"{t:>4} {m:>2} {len(users):>5} | {n_ddpg:>5} {n_def:>7} {np.mean(rnd):>6.1f} {max(rnd):>8} "
             f"{n_multi:>5} {ub:>5} | {gap:>5.2f} {t_def:>6.2f} {t_ddpg:>6.1f}"
         )
-    print(f"  default within 2 % of the best any method found: {max(gaps) <= 2.0} (worst gap {max(gaps):.2f} %)")
+    print(
+        f"  default within 2 % of the best any method found: {max(gaps) <= 2.0} (worst gap {max(gaps):.2f} %)"
+    )
     print(f"  default never below DDPG: {never_below}")
 
 

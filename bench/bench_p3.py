@@ -73,7 +73,7 @@ def exact_timing(mapping, time_limit: float) -> None:
     print(f"  N = 15 (full drag): {r.status} in {r.time_s:.1f} s; {r.message}")
 
 
-def _train(problem, folder: Path, minutes: float, seed: int) -> dict:
+def _train(problem, folder: Path, minutes: float, seed: int, warm: str, preact: float) -> dict:
     from policies.ddpg.train import train_ddpg
 
     res = train_ddpg(
@@ -85,6 +85,8 @@ def _train(problem, folder: Path, minutes: float, seed: int) -> dict:
         eval_every=200,
         checkpoint_every=1000,
         progress=False,
+        warm_start=None if warm == "none" else warm,
+        hp={"preact_l2": preact},
     )
     return res
 
@@ -125,7 +127,7 @@ def quality(mapping, args) -> list[dict]:
                 folder = Path(args.models) / f"N{n}_C{c}_{'drag' if drag else 'nodrag'}"
                 t0 = time.perf_counter()
                 if not (args.reuse and (folder / "actor.pt").is_file()):
-                    _train(p, folder, args.ddpg_minutes, args.seed)
+                    _train(p, folder, args.ddpg_minutes, args.seed, args.warm_start, args.preact_l2)
                 meta = json.loads((folder / "meta.json").read_text())
                 for rep in (True, False):
                     sched, _ = ddpg_schedule(p, folder, repair=rep)
@@ -183,6 +185,8 @@ def main() -> int:
     ap.add_argument("--models", default="runs/bench_p3_models")
     ap.add_argument("--reuse", action="store_true", help="reuse finished models in --models without training")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--warm-start", choices=("none", "greedy"), default="none")
+    ap.add_argument("--preact-l2", type=float, default=0.01)
     ap.add_argument("--time-limit", type=float, default=120.0)
     ap.add_argument("--json", help="also write the quality rows as JSON here")
     args = ap.parse_args()

@@ -44,27 +44,10 @@ def free_base(n: int, lo: int = 40000, hi: int = 44000) -> int:
     raise SystemExit("no free UDP ports in 40000..45000")
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--plan", default=str(default_plan_path()))
-    ap.add_argument("--speed", default="max")
-    ap.add_argument("--out", help="folder for the log (default: a temporary folder)")
-    ap.add_argument("--keep", action="store_true", help="keep the log")
-    ap.add_argument("--no-replay", action="store_true")
-    args = ap.parse_args()
-    plan = load_plan(args.plan)
-    tmp = None
-    if args.out:
-        out_dir = Path(args.out)
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="bench_run_")
-        out_dir = Path(tmp.name)
-    log = out_dir / "bench_day.mcap"
-    print(
-        f"plan: {args.plan} ({plan.n_uavs} UAVs, {plan.n_hours} h); speed {args.speed}; cpus {os.cpu_count()}"
-    )
+def one(plan, log, args, twin_process: bool) -> None:
     t0 = time.perf_counter()
     c0 = time.process_time()
+    ch0 = os.times()
     res = run_plan(
         plan,
         log,
@@ -74,13 +57,19 @@ def main() -> int:
             progress=False,
             print_summary=False,
             quiet=True,
+            twin_process=twin_process,
         ),
     )
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
+    ch1 = os.times()
+    cpu_child = (ch1.children_user + ch1.children_system) - (ch0.children_user + ch0.children_system)
     run = res.summary["run"]
     size = log.stat().st_size
-    print(f"run wall            {wall:8.2f} s   (target < 60 s; process CPU {cpu:.1f} s)")
+    print(
+        f"run wall            {wall:8.2f} s   (target < 60 s; CPU s: executor process {cpu:.1f}, "
+        f"twin child process {cpu_child:.1f})"
+    )
     print(f"MCAP size           {size / 1e6:8.1f} MB  ({size / max(res.messages, 1):.1f} B/message)")
     print(f"messages logged     {res.messages:8d}     ({res.messages / wall:,.0f} /s wall)")
     print(
@@ -100,6 +89,37 @@ def main() -> int:
             f"replay wall         {time.perf_counter() - t1:8.2f} s   "
             f"(summary equal to live: {comparable(rep.summary) == comparable(res.summary)})"
         )
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--plan", default=str(default_plan_path()))
+    ap.add_argument("--speed", default="max")
+    ap.add_argument("--out", help="folder for the log (default: a temporary folder)")
+    ap.add_argument("--keep", action="store_true", help="keep the log")
+    ap.add_argument("--no-replay", action="store_true")
+    ap.add_argument(
+        "--twin",
+        choices=("process", "thread", "both"),
+        default="process",
+        help="embedded twin in its own process (default) or a thread of the executor; both: compare",
+    )
+    args = ap.parse_args()
+    plan = load_plan(args.plan)
+    tmp = None
+    if args.out:
+        out_dir = Path(args.out)
+    else:
+        tmp = tempfile.TemporaryDirectory(prefix="bench_run_")
+        out_dir = Path(tmp.name)
+    log = out_dir / "bench_day.mcap"
+    print(
+        f"plan: {args.plan} ({plan.n_uavs} UAVs, {plan.n_hours} h); speed {args.speed}; cpus {os.cpu_count()}"
+    )
+    modes = ("process", "thread") if args.twin == "both" else (args.twin,)
+    for mode in modes:
+        print(f"--- twin in a {mode}")
+        one(plan, log, args, mode == "process")
     if tmp is not None and not args.keep:
         tmp.cleanup()
     elif args.keep or args.out:

@@ -129,7 +129,7 @@ def main() -> int:
     print(
         f"uav-twin twin bench: {n} UAVs, speed {args.speed}, {s.fleet.n_hours} h day, {os.cpu_count()} CPUs"
     )
-    print(f"  wall time for the day        {wall:8.1f} s   (target < 60 s)")
+    print(f"  wall time for the day        {wall:8.1f} s   (target < 60 s at --speed max)")
     print(f"  simulated s per wall s       {day_s / wall:8.0f} x   (target >= 1440 x)")
     print(f"  MAVLink frames sent          {sent:8.0f}     ({sent / wall:,.0f} frames/s, twin's own count)")
     frames += sum(g.rx_frames for g in gcs)  # read while uploading the missions
@@ -140,7 +140,8 @@ def main() -> int:
     print(f"  last simulated time seen     {sim_seen / 3600:8.2f} h")
     if err.strip():
         print("  twin stderr:", err.strip().splitlines()[-1])
-    return 0 if late == 0 and wall < 60 else 1
+    fast_enough = wall < 60 or args.speed != "max"  # the 60 s target is for --speed max
+    return 0 if late == 0 and fast_enough else 1
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ import contextlib
 import datetime as dt
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -91,10 +92,13 @@ class _Series:
     def add(self, t: float, v: float) -> list[int]:
         """Add a sample; returns the boundaries it completed."""
         done = []
-        if not self.t:
-            self.at_b[0] = v
         if t < self._prev_t:
             return done  # out of order sample: ignore
+        if not self.t:  # first sample: boundaries before it were not observed (attach, cut log)
+            if t <= 0.0:
+                self.at_b[0] = v
+            while self._next_b < len(self.at_b) and self._next_b * 3600.0 < t:
+                self._next_b += 1
         while self._next_b < len(self.at_b) and t >= self._next_b * 3600.0:
             b = self._next_b * 3600.0
             if t == b or not self.t:
@@ -236,6 +240,7 @@ class DaySummary:
             harv = np.where(np.isnan(harv), 0.0, harv)
             used = harv - (batt - prev)
         sched = plan.schedule_array()
+        observed = ~np.isnan(batt).all(axis=1) | (levels >= 0).any(axis=1)  # hours whose end was seen
         n_srv = (levels == physics.SERVE).sum(axis=1)
         served_map = np.asarray(plan.served_users)
         served = served_map[np.arange(T), np.minimum(n_srv, served_map.shape[1] - 1)]
@@ -250,6 +255,7 @@ class DaySummary:
             hours.append(
                 {
                     "hour": h,
+                    "observed": bool(observed[h]),
                     "n_serving": int(n_srv[h]),
                     "n_serving_planned": int((sched[h] == physics.SERVE).sum()),
                     "min_serving": int(mins[h]),
@@ -270,6 +276,8 @@ class DaySummary:
                     "levels_planned": [int(v) for v in sched[h]],
                 }
             )
+        firsts = [ser.t[0] for ser in self.alt if ser.t]
+        t_first = min(firsts) - 60.0 if firsts else math.inf  # an item reached just before the first sample
         uavs = []
         for i in range(N):
             dev = batt[:, i] - pred[:, i]
@@ -284,7 +292,8 @@ class DaySummary:
                         np.nanmax(np.abs(dev)) / self.cap * 100 if not np.isnan(dev).all() else math.nan
                     ),
                     "within_1pct": bool(
-                        not np.isnan(dev).any() and np.all(np.abs(dev) <= BATTERY_TOL_FRAC * self.cap)
+                        not np.isnan(dev[observed]).any()
+                        and np.all(np.abs(dev[observed]) <= BATTERY_TOL_FRAC * self.cap)
                     ),
                     "harvest_wh": _r(np.nansum(harv[:, i])),
                     "harvest_wh_predicted": _r(ev.harvest_wh[:, i].sum()),
@@ -292,8 +301,12 @@ class DaySummary:
                     "consumption_wh_predicted": _r(ev.consumption_wh[:, i].sum()),
                     "items": len(items),
                     "items_reached": sum(1 for k in self.reached[i] if 0 <= k < len(items)),
+                    # items due while the log was watching (all of them, unless it attached mid-day)
+                    "items_missed": sum(
+                        1 for k, it in enumerate(items) if it.expect_s >= t_first and k not in self.reached[i]
+                    ),
                     "items_late": len(self.late[i]),
-                    "hours_off_level": int((levels[:, i] != sched[:, i]).sum()),
+                    "hours_off_level": int((levels[observed, i] != sched[observed, i]).sum()),
                     "lowest_level_alt_m": _r(min(heights)),
                 }
             )
@@ -309,13 +322,14 @@ class DaySummary:
             "consumption_wh_predicted": _r(ev.consumption_wh.sum()),
             "objective": _r(served.sum() + C * (tot_h - tot_u)),
             "objective_predicted": _r(ev.objective),
-            "service_ok_hours": int(sum(h["service_ok"] for h in hours)),
-            "sustainable_hours": int(sum(h["sustainable"] for h in hours)),
+            "service_ok_hours": int(sum(h["service_ok"] for h in hours if h["observed"])),
+            "sustainable_hours": int(sum(h["sustainable"] for h in hours if h["observed"])),
             "hours": T,
-            "schedule_followed": bool((levels == sched).all()),
+            "schedule_followed": bool(observed.any() and (levels[observed] == sched[observed]).all()),
+            "hours_observed": int(observed.sum()),
             "battery_within_1pct": bool(all(u["within_1pct"] for u in uavs)),
             "items_late": int(sum(u["items_late"] for u in uavs)),
-            "items_missed": int(sum(u["items"] - u["items_reached"] for u in uavs)),
+            "items_missed": int(sum(u["items_missed"] for u in uavs)),
         }
         return {
             "format": SUMMARY_FORMAT,
@@ -388,13 +402,20 @@ class RunOptions:
     connect: list[str] | None = None
     answer_timeout_s: float = 15.0  # a vehicle that sends no HEARTBEAT in this long never answered
     silent_s: float = SILENT_S
-    location_every_s: float = 10.0  # sim s between LocationFix / FrameTransform per UAV
+    location_every_s: float = 30.0  # sim s between LocationFix / FrameTransform per UAV
     scene_every_s: float = 30.0  # sim s between SceneUpdates
     flush_every_s: float = 1.0  # wall s between MCAP chunk flushes
     progress: bool = True
     print_summary: bool = True
     end_grace_s: float = 2.0  # wall s to wait for the end-of-day samples
     max_lead_s: float = 120.0  # speed max, embedded twin: how far (sim s) it may run ahead of the log
+    twin_process: bool = True  # embedded twin in its own process (its own GIL: runs beside the executor)
+    on_stop: str = "land"  # SIGINT/SIGTERM (stop_event) during the day: "land" or "hold" every UAV
+    stop_event: Any = None  # a threading.Event: set it to end the day early, cleanly
+    attach: bool = (
+        False  # vehicles already fly this plan (e.g. after a killed run): no upload if they hold it
+    )
+    signing_key: bytes | None = None  # MAVLink 2 signing of everything we send
     quiet: bool = False
 
 
@@ -482,6 +503,11 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
     missions = plan_missions(plan)
 
     gs = gcs.GroundStation.listen(endpoints)  # port in use -> LinkError, before anything else starts
+    if opts.signing_key is not None:
+        from twin.signing import enable_signing
+
+        for lk in gs.links:
+            enable_signing(lk.mav, opts.signing_key, link_id=lk.index)
     fleet = None
     log: McapLog | None = None
     warnings: list[str] = []
@@ -495,7 +521,7 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
         except Exception as err:
             raise UavTwinError(f"--out {out}: cannot write the log ({err})") from None
         _write_header(log, plan, missions, epoch_ns, opts)
-        if not opts.connect:
+        if not opts.connect and not opts.attach:
             fleet = _start_fleet(plan, opts)
         clock = _Clock(epoch_ns, N, getattr(fleet, "clock", None) if fleet is not None else None)
         ex = _Watch(plan, missions, log, clock, opts, warnings)
@@ -510,20 +536,36 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
                 f"{opts.answer_timeout_s:g} s{more}"
             )
         ex.check_fleet(gs)
-        errors = gcs.upload_and_verify(gs, missions)
-        for i, e in enumerate(errors):
-            if e:
-                raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {e}")
-        ex.event(
-            LOG_INFO, f"missions uploaded and verified: {sum(len(m) for m in missions)} items on {N} UAVs"
-        )
+        held = _held_missions(gs, missions) if opts.attach else [False] * N
+        todo = [i for i in range(N) if not held[i]]
+        if todo:
+            sub = gcs.GroundStation([gs.links[i] for i in todo])
+            sub.on_message = gs.on_message
+            errors = gcs.upload_and_verify(sub, [missions[i] for i in todo])
+            for i, e in zip(todo, errors, strict=True):
+                if e:
+                    raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {e}")
+        if opts.attach:
+            ex.event(LOG_INFO, f"attached: {sum(held)} UAV(s) hold their mission, {len(todo)} re-uploaded")
+        else:
+            ex.event(
+                LOG_INFO, f"missions uploaded and verified: {sum(len(m) for m in missions)} items on {N} UAVs"
+            )
         fc = clock.fleet_clock
         if fc is not None and getattr(fc, "is_max", False) and hasattr(fc, "set_limit"):
-            fc.set_limit(opts.max_lead_s)  # MISSION_START resumes the clock: bound it from the start
+            # the first MISSION_START resumes the clock: hold it at 00:00 until every UAV has started
+            fc.set_limit(0.0)
+            if isinstance(fleet, FleetProcess):
+                fleet.stats()  # a round trip: the child has applied the limit
         starts = [
-            gcs.Command(link=lk, command=gcs.mavlink.MAV_CMD_MISSION_START, params=(0.0, float(len(m) - 1)))
+            gcs.Command(
+                link=lk,
+                command=gcs.mavlink.MAV_CMD_MISSION_START,
+                params=(float(ex.current[lk.index]) if opts.attach else 0.0, float(len(m) - 1)),
+            )
             for lk, m in zip(gs.links, missions, strict=True)
-            if m  # a UAV that stays on the ground all day has no mission to start
+            # a UAV that stays on the ground all day has no mission; attached, one that flies it goes on
+            if m and not (opts.attach and held[lk.index] and ex.mode[lk.index] == "AUTO.MISSION")
         ]
         gs.run_all(starts, deadline_s=30.0)
         for c in starts:
@@ -532,7 +574,9 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
         if fleet is not None and hasattr(fleet, "clock"):
             fleet.clock.resume()  # also when no UAV has a mission (nothing was started)
         ex.event(LOG_INFO, "mission started on every UAV")
-        ex.fly(gs, T * 3600.0)
+        stopped = ex.fly(gs, T * 3600.0)
+        if stopped:
+            _stop_vehicles(gs, ex, opts.on_stop)
         if fleet is not None and hasattr(fleet, "set_muted"):
             fleet.set_muted(True)  # the twin stops sending: drain what is on the way, then count
             quiet_end = time.monotonic() + 0.15
@@ -548,7 +592,15 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             "warnings": len(warnings),
             "connect": list(opts.connect or []),
             "bad_frames": sum(lk.bad[0] for lk in gs.links),
+            "attached": bool(opts.attach),
+            "signed": opts.signing_key is not None,
         }
+        if stopped:
+            summary["run"]["stopped"] = {
+                "signal": stopped,
+                "at_h": round((clock.now_ns() - epoch_ns) / 3.6e12, 4),
+                "on_stop": opts.on_stop,
+            }
         if fleet is not None and hasattr(fleet, "stats"):
             with contextlib.suppress(Exception):
                 st = fleet.stats()
@@ -588,6 +640,48 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             log.close()
 
 
+def _held_missions(gs: gcs.GroundStation, missions: list[list[MissionItem]]) -> list[bool]:
+    """Attach: which vehicles already hold exactly their mission (downloaded and compared)."""
+    downs = [gcs.Download(link=lk) for lk in gs.links]
+    gs.run_all(downs)
+    return [
+        d.error is None and [it.key() for it in d.items] == [it.key() for it in m]
+        for d, m in zip(downs, missions, strict=True)
+    ]
+
+
+def _stop_vehicles(gs: gcs.GroundStation, ex: _Watch, on_stop: str) -> None:
+    """End of a stopped day: every UAV lands where it is, or holds (PX4 AUTO.LOITER)."""
+    M = gcs.mavlink
+    if on_stop == "land":
+        cmds = [
+            gcs.Command(
+                link=lk,
+                command=M.MAV_CMD_NAV_LAND,
+                params=(0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan),
+                retries=2,
+            )
+            for lk in gs.links
+        ]
+    else:
+        cmds = [
+            gcs.Command(
+                link=lk,
+                command=M.MAV_CMD_DO_SET_MODE,
+                params=(float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 4.0, 3.0),
+                retries=2,
+            )
+            for lk in gs.links
+        ]
+    gs.run_all(cmds, deadline_s=15.0)
+    for c in cmds:
+        what = "land" if on_stop == "land" else "hold"
+        if c.error:
+            ex.event(LOG_WARN, f"uav{c.link.index}: told to {what}: {c.error}", kind="stop")
+        else:
+            ex.event(LOG_INFO, f"uav{c.link.index}: told to {what}: accepted")
+
+
 def _write_header(
     log: McapLog, plan: Plan, missions: list[list[MissionItem]], epoch_ns: int, opts: RunOptions
 ):
@@ -610,6 +704,8 @@ def _write_header(
 
 
 def _start_fleet(plan: Plan, opts: RunOptions) -> Any:
+    if opts.twin_process:
+        return FleetProcess(plan.scenario, plan.n_uavs, opts.base_port, opts.speed)
     try:
         from twin.fleet import FleetEmulator
     except ImportError as err:  # pragma: no cover - the twin ships with uav-twin
@@ -653,14 +749,22 @@ class _Watch:
         self.homes: dict[int, tuple[int, int]] = {}
         self.cov_r = s.radio.coverage_radius_m
         self._inputs = set(SUMMARY_INPUTS)
+        self._enu_cache: dict[tuple[int, int], tuple[float, float]] = {}
+        self._printed: set[tuple[str, str]] = set()
+        self.current = [0] * self.N  # MISSION_CURRENT.seq
         self.quiet = opts.quiet
 
-    def event(self, level: int, text: str, t_ns: int | None = None) -> None:
+    def event(self, level: int, text: str, t_ns: int | None = None, kind: str = "") -> None:
+        """Log an event; warnings also go to stderr, each (UAV, kind) once (the log holds them all)."""
         t = self.clock.now_ns() if t_ns is None else t_ns
         self.log.event(level, text, t)
         if level >= LOG_WARN:
             self.warnings.append(text)
-            if not self.quiet:
+            key = (text.split(":", 1)[0], kind) if kind else None
+            if not self.quiet and (key is None or key not in self._printed):
+                if key is not None:
+                    self._printed.add(key)
+                    text += " (further ones of this UAV: see /events)"
                 self._print(f"warning: {text}")
 
     def _print(self, text: str) -> None:
@@ -679,9 +783,9 @@ class _Watch:
             clock.system_time(i, d["time_unix_usec"], d["time_boot_ms"])
         t_ns = clock.stamp(i, d.get("time_boot_ms"))
         self.log.mavlink_fast(i, mt, d, t_ns)
-        if name in self._inputs:
+        if name in self._inputs and clock.offset[i] is not None:  # the summary needs exact times
             for lvl, text in self.summary.feed(i, t_ns, name, d):
-                self.event(lvl, text, t_ns)
+                self.event(lvl, text, t_ns, kind=name)
             if name == "GLOBAL_POSITION_INT":
                 self._position(i, d, t_ns)
             elif name == "MISSION_ITEM_REACHED":
@@ -709,6 +813,8 @@ class _Watch:
             self.yaw[i] = d["yaw"] or 0.0
         elif name == "HOME_POSITION":
             self.homes[i] = (d["latitude"], d["longitude"])
+        elif name == "MISSION_CURRENT":
+            self.current[i] = d["seq"]
         elif name == "STATUSTEXT":
             sev = d["severity"]
             self.event(LOG_WARN if sev <= 4 else LOG_INFO, f"uav{i}: {d['text']}", t_ns)
@@ -721,8 +827,15 @@ class _Watch:
             return
         self.next_loc[i] = t + self.opts.location_every_s
         lat, lon = d["lat"] / 1e7, d["lon"] / 1e7
-        e, n, _ = pymap3d.geodetic2enu(lat, lon, self.origin[2], *self.origin)
-        self.enu[i] = (float(e), float(n), alt)
+        key = (d["lat"], d["lon"])
+        en = self._enu_cache.get(key)
+        if en is None:  # UAVs hover most of the day: the same lat/lon comes back again and again
+            e, n, _ = pymap3d.geodetic2enu(lat, lon, self.origin[2], *self.origin)
+            en = (float(e), float(n))
+            if len(self._enu_cache) > 100_000:
+                self._enu_cache.clear()
+            self._enu_cache[key] = en
+        self.enu[i] = (en[0], en[1], alt)
         self.log.location(i, lat, lon, d["alt"] / 1000.0, t_ns)
         half = self.yaw[i] / 2.0  # ENU yaw: heading (clockwise from north) -> counter-clockwise from east
         yaw_enu = math.pi / 2 - 2 * half
@@ -771,6 +884,31 @@ class _Watch:
         for i in range(self.N):
             if i not in self.homes:
                 self.event(LOG_WARN, f"uav{i}: no HOME_POSITION; cannot check that it is the plan's uav{i}")
+        if self.opts.attach:
+            return  # mid-day: the batteries are what the day made of them
+        # the battery the plan starts from (vehicles that publish BATT_WH: the twin)
+        asks = [
+            gcs.Command(
+                link=lk,
+                command=gcs.mavlink.MAV_CMD_REQUEST_MESSAGE,
+                params=(float(gcs.mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT),),
+                retries=1,
+            )
+            for lk in gs.links
+            if math.isnan(self.batt[lk.index])
+        ]
+        if asks:
+            gs.run_all(asks, deadline_s=5.0)
+            end = time.monotonic() + 0.3
+            while time.monotonic() < end:
+                gs.poll(0.05)
+        s_bat = self.plan.scenario.battery
+        for i, b in enumerate(self.batt):
+            if not math.isnan(b) and abs(b - s_bat.initial_wh) > BATTERY_TOL_FRAC * s_bat.capacity_wh:
+                raise UavTwinError(
+                    f"the plan's scenario does not fit the vehicles: vehicle {i} starts with {b:.1f} Wh, "
+                    f"the plan with battery.initial_wh = {s_bat.initial_wh:g} Wh"
+                )
         from missions.items import latlon_e7_to_enu
 
         s = self.plan.scenario
@@ -784,10 +922,14 @@ class _Watch:
                     f"the plan's origin, the plan puts uav{i} at {hx:.0f} m E {hy:.0f} m N"
                 )
 
-    def fly(self, gs: gcs.GroundStation, end_s: float) -> None:
-        """Poll until every vehicle's time passed the end of the plan (and its end samples came)."""
+    def fly(self, gs: gcs.GroundStation, end_s: float) -> str | None:
+        """Poll until every vehicle's time passed the end of the plan (and its end samples came).
+
+        Returns None, or the reason (``opts.stop_event.reason``, e.g. "SIGTERM") when stopped early."""
+        stop = self.opts.stop_event
+        stopped: str | None = None
         bar = None
-        if self.opts.progress and not self.quiet:
+        if self.opts.progress and not self.quiet and sys.stderr.isatty():
             try:
                 from tqdm import tqdm
 
@@ -815,20 +957,33 @@ class _Watch:
             pace = fc is not None and getattr(fc, "is_max", False) and hasattr(fc, "set_limit")
             lead = self.opts.max_lead_s
             while True:
+                if stop is not None and stop.is_set():
+                    stopped = getattr(stop, "reason", "") or "stop"
+                    self.event(
+                        LOG_WARN,
+                        f"day stopped at {self.clock.now_ns() / 3.6e12 % 24:.2f} h ({stopped})",
+                        kind="stop",
+                    )
+                    break
                 n = gs.poll(0.02)
                 now = time.monotonic()
-                sim = (self.clock.now_ns() - self.clock.epoch_ns) / 1e9
+                # the day's time: the slowest vehicle that still talks (a silent one must not hold the
+                # others: it is reported, and picked up again when it comes back)
+                live = [t for t, quiet in zip(self.clock.last, self.silent, strict=True) if not quiet]
+                sim = ((min(live) if live else self.clock.now_ns()) - self.clock.epoch_ns) / 1e9
                 if pace:
                     # backpressure for the embedded twin at speed max: it may run at most `lead`
                     # simulated seconds ahead of what we logged (UDP would drop what we can't read)
-                    fc.set_limit(sim + lead)
+                    # (in 10 s steps, so a twin in another process gets a line per 10 s; never past the
+                    # end of the day: the log holds the day and its end samples, nothing after)
+                    fc.set_limit(min(math.floor((sim + lead) / 10.0) * 10.0, end_s + 1.0))
                 for i in range(self.N):
                     if not self.silent[i] and now - self.last_hb[i] > self.opts.silent_s:
                         self.silent[i] = True
                         self.event(LOG_WARN, f"uav{i}: silent for {self.opts.silent_s:g} s (no HEARTBEAT)")
                 if n == 0:
                     all_quiet_since = all_quiet_since or now
-                    if now - all_quiet_since > max(30.0, 10 * self.opts.silent_s):
+                    if now - all_quiet_since > max(120.0, 10 * self.opts.silent_s):
                         raise gcs.LinkError(
                             f"every vehicle stopped answering at {sim / 3600:.2f} h of the day"
                         )
@@ -838,10 +993,17 @@ class _Watch:
                     last_bar = now
                     bar.n = round(min(sim, end_s) / 3600.0, 2)
                     bar.refresh()
-                if all(t >= end_ns for t in self.clock.last) and all(
-                    len(self.summary.batt[i].t) == 0 or self.summary.batt[i].t[-1] >= end_s
+                if all(
+                    self.silent[i]
+                    or (
+                        self.clock.last[i] >= end_ns
+                        and (not self.summary.batt[i].t or self.summary.batt[i].t[-1] >= end_s)
+                    )
                     for i in range(self.N)
-                ):
+                ) and not all(self.silent):
+                    for i in range(self.N):
+                        if self.silent[i]:
+                            self.event(LOG_WARN, f"uav{i}: still silent at the end of the day", kind="end")
                     break
                 if sim >= end_s:
                     end_wall = end_wall or now
@@ -852,13 +1014,16 @@ class _Watch:
                 bar.close()
             self.bar = None
         t = self.clock.now_ns()
+        if stopped:
+            return stopped
         for i, items in enumerate(self.missions):
             missed = [k for k in range(len(items)) if k not in self.summary.reached[i]]
-            if missed:
+            if missed and not self.opts.attach:
                 self.event(
                     LOG_WARN, f"uav{i}: {len(missed)} mission item(s) never reached (first: {missed[0]})", t
                 )
         self.event(LOG_INFO, "end of the planned day", t)
+        return None
 
 
 # --------------------------------------------------------------------------- demo plans
@@ -902,3 +1067,146 @@ def demo_plan(
         total_users=(users,) * T, served_users=tuple(map(tuple, served)), waypoints=tuple(wps)
     )
     return make_plan(sc, mapping, sched, generator={"policy": "demo"})
+
+
+# --------------------------------------------------------------------------- the twin in a process
+def _fleet_child() -> None:
+    """Child process (``python -c``): run a FleetEmulator; commands come as lines on stdin.
+
+    First line: JSON ``{"scenario", "n", "base_port", "speed"}``.  Then ``limit T`` (sim s, or
+    ``none``), ``resume``, ``mute``, ``stats``, ``stop``.  Answers are JSON lines on stdout.
+    """
+    import signal
+
+    from twin.fleet import FleetEmulator
+    from twin.scenario import Scenario
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the executor's: it lands the UAVs, then stops us
+
+    def say(obj: Any) -> None:
+        sys.stdout.write(json.dumps(obj) + "\n")
+        sys.stdout.flush()
+
+    cfg = json.loads(sys.stdin.readline())
+    try:
+        fleet = FleetEmulator(
+            Scenario.from_dict(cfg["scenario"]),
+            n_uavs=cfg["n"],
+            base_port=cfg["base_port"],
+            speed=cfg["speed"],
+            bind="127.0.0.1",
+            start_paused=True,
+        )
+        fleet.start()
+    except UavTwinError as err:
+        say({"error": str(err)})
+        return
+    say({"ready": fleet.clock.epoch_unix})
+    try:
+        for line in sys.stdin:
+            cmd, _, arg = line.strip().partition(" ")
+            if cmd == "limit":
+                fleet.clock.set_limit(None if arg == "none" else float(arg))
+            elif cmd == "resume":
+                fleet.clock.resume()
+            elif cmd == "mute":
+                fleet.set_muted(True)
+                say({"ok": True})
+            elif cmd == "stats":
+                say(fleet.stats())
+            elif cmd == "stop":
+                break
+    except (KeyboardInterrupt, OSError, ValueError):
+        pass
+    finally:
+        fleet.stop()
+
+
+class _ClockProxy:
+    """The parts of the twin's clock the executor uses, across the process boundary."""
+
+    def __init__(self, proc: FleetProcess, speed: float | None, epoch_unix: float):
+        self.is_max = speed is None
+        self.epoch_unix = epoch_unix
+        self._proc = proc
+        self._sent: float | None = None
+        self.paused = True
+
+    def now(self) -> float:
+        return 0.0  # used only before the first SYSTEM_TIME (the paused 00:00)
+
+    def set_limit(self, sim_t: float | None) -> None:
+        if sim_t != self._sent:  # the executor moves it in 10 s steps: a line per step
+            self._sent = sim_t
+            self._proc.send("limit none" if sim_t is None else f"limit {sim_t:.3f}")
+
+    def resume(self) -> None:
+        self.paused = False
+        self._proc.send("resume")
+
+
+class FleetProcess:
+    """:class:`twin.fleet.FleetEmulator` in a child process, with the calls the executor makes:
+    ``clock.set_limit``, ``clock.resume``, ``set_muted``, ``stats``, ``stop``.  The twin and the
+    executor then each have a core (and a GIL) of their own."""
+
+    def __init__(self, scenario: Any, n: int, base_port: int, speed: float | None, timeout_s: float = 60.0):
+        import subprocess
+
+        code = "from missions.executor import _fleet_child; _fleet_child()"
+        root = str(Path(__file__).resolve().parents[1])
+        env = dict(os.environ)
+        env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+        self._p = subprocess.Popen(
+            [sys.executable, "-c", code],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+            env=env,
+        )
+        cfg = {"scenario": scenario.to_dict(), "n": n, "base_port": base_port, "speed": speed}
+        self.send(json.dumps(cfg))
+        first = self._answer(timeout_s)
+        if "error" in first:
+            self.stop()
+            raise UavTwinError(first["error"])
+        self.clock = _ClockProxy(self, speed, first["ready"])
+
+    def send(self, line: str) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            self._p.stdin.write(line + "\n")
+            self._p.stdin.flush()
+
+    def _answer(self, timeout_s: float) -> dict[str, Any]:
+        import select as _select
+
+        ready, _, _ = _select.select([self._p.stdout], [], [], timeout_s)
+        line = self._p.stdout.readline() if ready else ""
+        if not line:
+            self.stop()
+            raise UavTwinError("the embedded twin did not start (or stopped); run with --connect to see why")
+        return json.loads(line)
+
+    def set_muted(self, muted: bool) -> None:
+        if muted:
+            self.send("mute")
+            self._answer(10.0)
+
+    def stats(self) -> dict[str, float]:
+        self.send("stats")
+        return self._answer(10.0)
+
+    def stop(self) -> None:
+        import subprocess
+
+        if self._p.poll() is None:
+            self.send("stop")
+            try:
+                self._p.wait(10.0)
+            except subprocess.TimeoutExpired:
+                self._p.kill()
+                self._p.wait(5.0)
+        for f in (self._p.stdin, self._p.stdout):
+            with contextlib.suppress(OSError, ValueError):
+                f.close()

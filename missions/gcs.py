@@ -79,7 +79,8 @@ class Link:
     def send(self, msg: Any) -> None:
         if self.remote is None:
             return
-        buf = msg.pack(self.mav)
+        buf = msg.pack(self.mav)  # signed when signing is on for this link (twin.signing.enable_signing)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
         with contextlib.suppress(OSError):  # a vanished vehicle shows up as silence, which is reported
             self.sock.sendto(buf, self.remote)
 
@@ -123,6 +124,12 @@ def _jfloat(x: float) -> str:
 
 
 _jstr = json.encoder.encode_basestring_ascii  # what json.dumps does to a str
+_NONFINITE = re.compile(r"(?<![\w.])-?(?:nan|inf)(?![\w.])")
+
+
+def _fix_nonfinite(s: str) -> str:
+    """JSON text with Python's nan / inf / -inf reprs made null."""
+    return _NONFINITE.sub("null", s)
 
 
 def _cstr(b: Any) -> str:
@@ -163,17 +170,31 @@ class MsgType:
         self.decode = ns["decode"]
         # JSON of a decoded dict, keys in field order; NaN/inf become null (what json.loads reads back)
         lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+        has_str = any(types[n] == "char" for n in cls.fieldnames)
         parts = []
         for n in cls.fieldnames:
             ft, alen, ref = types[n], lengths[n], f"d[{n!r}]"
             if ft == "char":
                 val = f"{{_js({ref})}}"
             elif ft in ("float", "double"):
-                val = f"[{{_j(map(_fl, {ref}))}}]" if alen else f"{{_fl({ref})}}"
+                if has_str:  # a text field could hold 'nan': check each float
+                    val = f"[{{_j(map(_fl, {ref}))}}]" if alen else f"{{_fl({ref})}}"
+                else:  # repr, then one check of the whole text for nan / inf
+                    val = f"[{{_j(map(repr, {ref}))}}]" if alen else f"{{{ref}!r}}"
             else:
                 val = f"[{{_j(map(str, {ref}))}}]" if alen else f"{{{ref}}}"
             parts.append(f'"{n}":{val}')
-        src = 'def to_json(d):\n    return f"""{{' + ",".join(parts) + '}}"""\n'
+        text = 'f"""{{' + ",".join(parts) + '}}"""'
+        if has_str or not any(types[n] in ("float", "double") for n in cls.fieldnames):
+            src = f"def to_json(d):\n    return {text}\n"
+        else:
+            src = (
+                f"def to_json(d):\n    s = {text}\n"
+                "    if 'nan' in s or 'inf' in s:  # a non-finite float (the regex leaves key names alone)\n"
+                "        s = _fix(s)\n"
+                "    return s\n"
+            )
+        ns["_fix"] = _fix_nonfinite
         exec(src, ns)
         self.to_json = ns["to_json"]
 

@@ -78,6 +78,7 @@ def test_bad_flags(plan_file, tmp_path):
     one_line_error(cli("run", "--plan", str(plan_file), "--speed", "fast"), "--speed")
     one_line_error(cli("run", "--plan", str(plan_file), "--out", str(tmp_path / "x.txt")), ".mcap")
     one_line_error(cli("run", "--plan", str(plan_file), "--connect", "tcp://1.2.3.4:5"), "--connect")
+    one_line_error(cli("run", "--plan", str(plan_file), "--signing-key", str(tmp_path / "no.key")), "signing key")
 
 
 def test_fleet_mismatch_with_connect(plan_file, tmp_path):
@@ -182,3 +183,16 @@ def test_replay_bad_input(tmp_path):
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"hello world, not an mcap")
     one_line_error(cli("replay", str(junk)), "not an MCAP")
+
+
+def test_vehicles_whose_battery_is_not_the_plans(plan_file, tmp_path):
+    plan = demo_plan([[1, 0, 0], [0, 1, 0]], spread_m=50.0)
+    other = plan.scenario.override(**{"battery.initial_wh": 400.0})
+    base = free_base(3)
+    with FleetEmulator(other, n_uavs=3, base_port=base, speed=None, start_paused=True):
+        urls = [f"udpin://127.0.0.1:{base + i}" for i in range(3)]
+        err = one_line_error(
+            cli("run", "--plan", str(plan_file), "--out", str(tmp_path / "x.mcap"), "--connect", *urls),
+            "does not fit",
+        )
+    assert "400.0 Wh" in err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import random
 import socket
@@ -62,7 +63,9 @@ def _random_msgs(rng: random.Random, n: int):
             mavlink.MAVLink_mission_item_int_message(
                 1, 1, 3, 6, 16, 0, 1, 0.0, 1.5, -2.0, float("nan"), 395070000, -847452000, 300.0, 0
             ),
-            mavlink.MAVLink_attitude_message(rng.randrange(2**32), 0.1, -0.2, 3.0, 0.0, 0.0, 0.0),
+            mavlink.MAVLink_attitude_message(
+                rng.randrange(2**32), 0.1, -0.2, 3.0, float("inf"), -float("inf"), 0.0
+            ),
         ]
     return out
 
@@ -87,6 +90,9 @@ def test_decoder_matches_pymavlink(v1):
     for (m, f), (t, src, comp, d) in zip(frames, out, strict=True):
         assert t.name == m.get_type() and (src, comp) == (3, 1)
         want = _pymav_dict(rx.parse_buffer(f)[0])  # what pymavlink decodes from the same bytes
+        # the generated JSON reads back as the fields, non-finite floats as null
+        back = json.loads(t.to_json(d))
+        assert back == {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in d.items()}
         assert set(d) == set(want)
         for k, v in want.items():
             if isinstance(v, float) and math.isnan(v):

@@ -24,7 +24,7 @@ def test_env_follows_the_gymnasium_api_and_moves_at_most_d_max():
     check_env(env, skip_render_check=True)
     obs, info = env.reset(seed=1)
     before = env.pos.copy()
-    obs, r, term, trunc, info = env.step(np.ones(4, dtype=np.float32))
+    obs, r, _, _, info = env.step(np.ones(4, dtype=np.float32))
     step = np.linalg.norm(env.pos - before, axis=1)
     assert (step <= 50.0 + 1e-9).all()
     assert info["served"] == int(associate(users, env.pos, MODEL).served)

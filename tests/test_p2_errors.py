@@ -63,20 +63,14 @@ def test_clashing_p2_parameters_fail_before_computing(changes, needle):
 )
 def test_cli_bad_flags_exit_2_with_one_line(argv, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(SystemExit) if "bogus" in argv else _nullctx():
+    try:
         rc = main(argv)
-        assert rc == 2
+    except SystemExit as exc:  # argparse's own errors (bad --method choice)
+        rc = exc.code
+    assert rc == 2
     err = capsys.readouterr().err.strip()
     assert err and len(err.splitlines()) == 1
     assert not (tmp_path / "x.json").exists()
-
-
-class _nullctx:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 def test_cli_p2_writes_mapping_and_figures(tmp_path, capsys):
@@ -85,7 +79,9 @@ def test_cli_p2_writes_mapping_and_figures(tmp_path, capsys):
     per_hour[5], per_hour[6] = 40, 120
     sc.write_text(json.dumps({"users": {"per_hour": per_hour}}))
     out = tmp_path / "m.json"
-    rc = main(["p2", "--scenario", str(sc), "--uavs", "4", "--quiet", "--out", str(out), "--figures", str(tmp_path)])
+    rc = main(
+        ["p2", "--scenario", str(sc), "--uavs", "4", "--quiet", "--out", str(out), "--figures", str(tmp_path)]
+    )
     assert rc == 0
     mp = load_mapping(out)
     assert mp.max_uavs == 4 and mp.total_users[6] == 120

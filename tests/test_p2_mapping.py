@@ -94,3 +94,14 @@ def test_compute_mapping_small_scenario_reproducible():
     assert a.served_users == b.served_users and a.waypoints == b.waypoints
     assert a.total_users == (0, 40, 90) and a.served_users[0] == (0.0,) * 5
     assert a.to_dict()["format"] == "uav-twin.mapping/1"
+
+
+def test_random_and_best_methods_give_full_curves():
+    import torch
+
+    torch.set_num_threads(1)
+    rnd = hour_curve(S, 6, 3, "random")
+    assert len(rnd.served) == 4 and all(len(p) == m for m, p in enumerate(rnd.positions))
+    best = hour_curve(S, 6, 2, "best", ddpg_steps=60)
+    greedy = hour_curve(S, 6, 2)
+    assert all(b >= g for b, g in zip(best.served, greedy.served, strict=True))

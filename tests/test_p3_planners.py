@@ -92,3 +92,23 @@ def test_train_then_plan_ddpg_end_to_end(tmp_path, capsys):
                "--out", str(tmp_path / "x.json")])  # fmt: skip
     assert rc == 2 and "trained for N = 3" in capsys.readouterr().err
     assert np.asarray(plan.schedule).shape == (24, 3)
+
+
+def test_shipped_ddpg_model_plans_default_day(tmp_path):
+    from policies.planners import DEFAULT_DDPG_MODEL, DEFAULT_MAPPING
+
+    if not (DEFAULT_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file():
+        pytest.skip("no shipped DDPG model / mapping")
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--policy", "ddpg", "--out", str(out)]) == 0
+    plan = load_plan(out)
+    assert plan.n_uavs == 17 and plan.evaluate().feasible
+
+
+def test_shipped_default_plan_is_feasible():
+    from pathlib import Path
+
+    p = Path(__file__).resolve().parents[1] / "uav_twin" / "data" / "default_plan.json"
+    plan = load_plan(p)
+    ev = plan.evaluate()
+    assert ev.feasible and plan.n_uavs == 17 and plan.generator.get("policy") == "exact"

@@ -54,6 +54,17 @@ def test_full_uav_rejects_its_worst_sinr_requester_who_lands_on_its_second_choic
     assert a.served == 4 and a.rbs_used.tolist() == [3.0, 1.0]
 
 
+def test_stage_two_round_takes_its_requesters_in_decreasing_sinr():
+    # A (3 RBs) fills with its own users; X1 and X2 (best: A) both fall back to B, which has one
+    # RB left after its own two users: X2, nearer B (better SINR there), gets it
+    m = _model(rbs_per_uav=3, min_rate_bps=1e5)
+    users = np.array(
+        [[0.0, 0.0], [30.0, 0.0], [60.0, 0.0], [250.0, 0.0], [280.0, 0.0], [600.0, 0.0], [630.0, 0.0]]
+    )
+    a = associate(users, np.array([[0.0, 0.0], [600.0, 0.0]]), m)
+    assert a.uav.tolist() == [0, 0, 0, -1, 1, 1, 1]
+
+
 def test_rejected_user_with_no_other_uav_stays_unserved():
     m = _model(rbs_per_uav=2, min_rate_bps=1e5)
     users = np.array([[0.0, 0.0], [30.0, 0.0], [200.0, 0.0]])

@@ -42,6 +42,8 @@ def test_charging_mission_energy_per_phase(fleet1) -> None:
     assert gcs.command(M.MAV_CMD_MISSION_START, 0, 0) == M.MAV_RESULT_ACCEPTED
     batt: dict[float, float] = {}
     modes, landed, reached = set(), [], []
+    currents: list[int] = []
+    p_noon: list[float] = []
     t_last = 0.0
     deadline = time.monotonic() + 40
     while t_last < 15 * 3600 and time.monotonic() < deadline:
@@ -57,6 +59,10 @@ def test_charging_mission_energy_per_phase(fleet1) -> None:
                 landed.append(m.landed_state)
             elif ty == "MISSION_ITEM_REACHED":
                 reached.append(m.seq)
+            elif ty == "BATTERY_STATUS":
+                currents.append(m.current_battery)
+            elif ty == "NAMED_VALUE_FLOAT" and m.name == "P_HARV" and m.time_boot_ms == 12 * 3600_000:
+                p_noon.append(m.value)
     assert t_last >= 15 * 3600, "mission did not run to 15:00"
     e0 = s.battery.initial_wh
     climb_s = float(ph.transit_time(s, 0, 2))
@@ -78,6 +84,8 @@ def test_charging_mission_energy_per_phase(fleet1) -> None:
     assert px4_custom_mode("AUTO.MISSION") in modes
     assert {1, 2, 3, 4} <= set(landed)  # on ground, in air, taking off, landing
     assert reached == list(range(len(items)))
+    assert min(currents) < 0 < max(currents)  # negative while charging
+    assert p_noon == [pytest.approx(float(ph.harvest_power(s, 12.0)))]
     assert fleet.stats()["heartbeat_max_gap_s"] < 1.0
 
 
@@ -194,6 +202,12 @@ def test_commands_params_streams(fleet1) -> None:
     while v.armed and time.monotonic() < deadline:
         time.sleep(0.01)
     assert not v.armed and v.alt == 0.0
+    # legacy SET_MODE (MAVProxy / pymavlink) switches modes too
+    gcs.send(M.MAVLink_set_mode_message(1, base, px4_custom_mode("AUTO.LOITER")))
+    deadline = time.monotonic() + 2
+    while v.mode != "AUTO.LOITER" and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert v.mode == "AUTO.LOITER"
 
 
 def test_garbage_and_wrong_target_ignored(fleet1) -> None:
@@ -237,3 +251,25 @@ def test_muted_fleet_sends_nothing_and_counts_exactly(fleet1) -> None:
     assert gcs.poll() == [] and fleet.stats()["frames_sent"] == sent
     fleet.set_muted(False)
     gcs.wait_heartbeat(2.0)
+
+
+def test_mavutil_udpin_client() -> None:
+    """pymavlink's own mavutil, connected the documented way (udpin:127.0.0.1:PORT)."""
+    from pymavlink import mavutil
+
+    base = free_base_port(1)
+    with FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=100.0):
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=255, dialect="common")
+        try:
+            hb = conn.wait_heartbeat(timeout=5)
+            assert hb is not None and conn.target_system == 1 and hb.get_srcComponent() == 1
+            assert conn.flightmode == "LOITER"  # mavutil decodes PX4 custom modes
+            pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5)
+            assert pos is not None and pos.relative_alt == 0
+            conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+            assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+            hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+            assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        finally:
+            conn.close()

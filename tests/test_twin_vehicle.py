@@ -175,6 +175,7 @@ def test_mission_items_and_positions() -> None:
     assert v.alt == pytest.approx(100.0) and v.velocity[2] == 0.0
     v.advance(t_wp + 1)
     assert (v.x, v.y) == pytest.approx((600.0, 800.0)) and v.landed_state == LANDED_IN_AIR
+    assert math.degrees(v.heading) == pytest.approx(math.degrees(math.atan2(600.0, 800.0)))
     v.advance(t_wp + 30 + 60 + 120 - 1)
     assert v.current == 3
     v.advance(t_wp + 210 + 1000 / 6 + 100 / 4 + 1)

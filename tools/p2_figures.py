@@ -63,8 +63,10 @@ def hour_figure(scenario: Scenario, mapping: ServiceMap, hour: int, m: int | Non
     ax.set_aspect("equal")
     ax.set_xlabel("east of origin (m)")
     ax.set_ylabel("north of origin (m)")
-    ax.set_title(f"hour {hour}: {len(users)} users, m = {m} UAVs, served {int(a.served)} "
-                 f"({100 * int(a.served) / max(1, len(users)):.1f} %)")
+    ax.set_title(
+        f"hour {hour}: {len(users)} users, m = {m} UAVs, served {int(a.served)} "
+        f"({100 * int(a.served) / max(1, len(users)):.1f} %)"
+    )
     ax.legend(loc="upper right", fontsize=8)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -88,6 +90,7 @@ def curves_figure(mapping: ServiceMap, path: str | Path, p_min: float = 0.85) ->
         ok = np.nonzero(A[t] >= p_min * tot - 1e-9)[0]
         if ok.size:
             ax.plot(ok[0], A[t, ok[0]], marker="*", ms=12, color=col, mec="k")
+    ax.set_xticks(ms)
     ax.set_xlabel("serving UAVs m")
     ax.set_ylabel("served users")
     ax.set_title(f"P2 mapping: served users vs m per hour (star: first m reaching {p_min:.0%})")
@@ -100,7 +103,9 @@ def curves_figure(mapping: ServiceMap, path: str | Path, p_min: float = 0.85) ->
     return out
 
 
-def write_figures(scenario: Scenario, mapping: ServiceMap, out_dir: str | Path, hour: int | None = None) -> list[Path]:
+def write_figures(
+    scenario: Scenario, mapping: ServiceMap, out_dir: str | Path, hour: int | None = None
+) -> list[Path]:
     """Both figures into ``out_dir``; ``hour`` defaults to the busiest hour."""
     from twin.errors import UavTwinError
 

@@ -90,6 +90,8 @@ class FleetEmulator:
         """Bind every vehicle's socket and start the loop thread; returns when ready."""
         if self._thread is not None:
             return self
+        if self.links:
+            raise RuntimeError("a stopped FleetEmulator cannot be started again; make a new one")
         socks: list[socket.socket] = []
         try:
             for i, v in enumerate(self.vehicles):

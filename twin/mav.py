@@ -306,7 +306,7 @@ class VehicleLink:
                 _i16(vy * 100.0),
                 _i16(vx * 100.0),
                 _i16(-vz * 100.0),
-                65535,
+                round(math.degrees(v.heading) * 100.0) % 36000,
             )
         if name == "battery_status":
             soc = v.battery_wh / v.cap
@@ -370,7 +370,8 @@ class VehicleLink:
         if name == "system_time":
             return f(ENC[name], int((self.clock.epoch_unix + v.t) * 1e6), tb)
         if name == "attitude":
-            return f(ENC[name], tb, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            yaw = v.heading if v.heading <= math.pi else v.heading - 2.0 * math.pi
+            return f(ENC[name], tb, 0.0, 0.0, yaw, 0.0, 0.0, 0.0)
         if name == "extended_sys_state":
             return f(ENC[name], M.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
         if name == "home_position":
@@ -802,7 +803,9 @@ class VehicleLink:
         self._pending.append(frame)
 
     def _h_mission_ack(self, msg: Any, partner: tuple[int, int]) -> None:
-        pass  # end of a download: nothing to keep
+        # the end of a download (nothing to keep), or the partner cancelling its upload
+        if self.upload is not None and self.upload.partner == partner:
+            self.upload = None
 
     def _h_mission_clear_all(self, msg: Any, partner: tuple[int, int]) -> None:
         mt = getattr(msg, "mission_type", 0)
@@ -823,6 +826,15 @@ class VehicleLink:
 
     def _h_heartbeat(self, msg: Any, partner: tuple[int, int]) -> None:
         pass
+
+    def _h_set_mode(self, msg: Any, partner: tuple[int, int]) -> None:
+        """Legacy SET_MODE (MAVProxy, pymavlink set_mode): PX4 custom mode, no ACK defined."""
+        if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return
+        name = px4_mode_name((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
+        if name and self.v.set_mode(name) == ACCEPTED and name == "AUTO.MISSION":
+            self.clock.resume()
+        self.flush_events()
 
     def tick_wall(self, wall_now: float) -> None:
         """Mission-upload retries and timeouts (wall clock)."""
@@ -871,6 +883,7 @@ _HANDLERS = {
     "MISSION_SET_CURRENT": VehicleLink._h_mission_set_current,
     "TIMESYNC": VehicleLink._h_timesync,
     "HEARTBEAT": VehicleLink._h_heartbeat,
+    "SET_MODE": VehicleLink._h_set_mode,
 }
 
 __all__ = ["FAILED", "STREAMS", "VehicleLink"]

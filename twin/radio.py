@@ -143,7 +143,9 @@ def sinr_matrix(
     dy = users[None, :, None, 1] - uavs[:, None, :, 1]
     d2 = dx * dx + dy * dy
     cov = d2 <= model.coverage_radius_m**2
-    const = model.tx_psd_w_hz * (C_LIGHT / (4.0 * math.pi * model.f_c_hz)) ** 2 * 10.0 ** (-model.eta_db / 10.0)
+    const = (
+        model.tx_psd_w_hz * (C_LIGHT / (4.0 * math.pi * model.f_c_hz)) ** 2 * 10.0 ** (-model.eta_db / 10.0)
+    )
     rx = np.where(cov, const / (d2 + model.height_m**2), 0.0)  # P_t G, W/Hz
     total = rx.sum(axis=2, keepdims=True)
     sinr = np.where(cov, rx / (model.noise_psd_w_hz + (total - rx)), -1.0)

@@ -134,10 +134,10 @@ class Radio:
     min_rate_bps: float = _f(1.0e6, "bit/s", "minimum user rate r_u", lo=0.0, lo_open=True)
 
 
-# Users per hour, calibrated (tools/p2_calibrate.py) so that the fewest serving UAVs reaching the
+# Users per hour, calibrated (python -m policies.p2.calibrate) so that the fewest serving UAVs reaching the
 # 85 % service rate is, hour by hour, the authors' published profile (docs/scenario-p2.md).
 _USERS_PER_HOUR = (
-    0, 0, 0, 0, 0, 59, 150, 408, 411, 616, 605, 521, 487, 643, 631, 467, 639, 367, 363, 176, 150, 59, 0, 0,
+    0, 0, 0, 0, 0, 59, 159, 396, 402, 646, 647, 510, 514, 642, 643, 642, 644, 389, 400, 159, 159, 50, 0, 0,
 )  # fmt: skip
 
 
@@ -156,6 +156,9 @@ class Users:
         100.0, "m", "std. dev. of users around a hotspot centre", lo=0.0, lo_open=True
     )
     hotspot_margin_m: float = _f(200.0, "m", "hotspot centres keep this far inside the area's edge", lo=0.0)
+    hotspot_min_sep_m: float = _f(
+        500.0, "m", "hotspot centres keep this far apart (hard-core; relaxed when the area is full)", lo=0.0
+    )
     seed: int = _f(2023, "", "seed of the hotspots' and users' placement", lo=0)
 
 

@@ -144,6 +144,7 @@ class Vehicle:
         self._heights = s.heights
         self._crit = _critical_times(s, self._hover)
         self._vel = (0.0, 0.0, 0.0)  # current ENU velocity, m/s
+        self.heading = 0.0  # rad from north, clockwise (the last direction of level flight)
         self.power_w = 0.0  # power drawn in the current phase
         self.harvesting = False
         self._p_harv_t = -1.0
@@ -323,6 +324,8 @@ class Vehicle:
 
     def _set_vel(self, vx: float, vy: float, vz: float) -> None:
         self._vel = (vx, vy, vz)
+        if vx or vy:
+            self.heading = math.atan2(vx, vy) % (2.0 * math.pi)
 
     def _move_to(self, t1: float) -> None:
         dt = t1 - self.t

@@ -40,6 +40,11 @@ TABLE_II: dict[str, Any] = {
     "noise_var": 1.5,
     "noise_decay": 1e-4,
     "noise_var_min": 0.2,
+    # not in Table II: an L2 penalty on the actor's pre-tanh activations (0 = off).  Without it
+    # the actor saturates at +-1 within a few hundred episodes and its gradient vanishes.
+    "preact_l2": 0.0,
+    # the paper stores the discretised action actually applied; False stores SB3's raw action
+    "store_applied": True,
 }
 RELAXED_HALF_RANGE = 1.5  # [-1, 1] -> (-0.5, 2.5): relaxed = 1 + 1.5 x
 
@@ -96,11 +101,21 @@ class ClippedDDPG(DDPG):
 
     As the paper (Sec. IV-B), the replay buffer stores the *discretised action actually
     applied* (after any repair), as the centre of its level's interval, when the env reports
-    it in ``infos[i]["applied_action"]``.  ``actor_frozen`` trains the critic only.
+    it in ``infos[i]["applied_action"]``.  ``actor_frozen`` trains the critic only;
+    ``preact_l2`` adds an L2 penalty on the actor's pre-tanh activations (not Table II).
     """
 
-    def __init__(self, *args: Any, max_grad_norm: float = 1.0, **kwargs: Any):
+    def __init__(
+        self,
+        *args: Any,
+        max_grad_norm: float = 1.0,
+        preact_l2: float = 0.0,
+        store_applied: bool = True,
+        **kwargs: Any,
+    ):
         self.max_grad_norm = float(max_grad_norm)
+        self.preact_l2 = float(preact_l2)
+        self.store_applied = bool(store_applied)
         self.actor_frozen = False
         super().__init__(*args, **kwargs)
 
@@ -108,7 +123,7 @@ class ClippedDDPG(DDPG):
         return [*super()._excluded_save_params(), "actor_frozen"]
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
-        if infos and all("applied_action" in i for i in infos):
+        if getattr(self, "store_applied", True) and infos and all("applied_action" in i for i in infos):
             buffer_action = np.stack([i["applied_action"] for i in infos]).astype(np.float32)
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
@@ -134,7 +149,11 @@ class ClippedDDPG(DDPG):
             polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
             if self.actor_frozen:
                 continue
-            actor_loss = -self.critic.q1_forward(data.observations, self.actor(data.observations)).mean()
+            feats = self.actor.extract_features(data.observations, self.actor.features_extractor)
+            pre = self.actor.mu[:-1](feats)  # before the tanh output layer
+            actor_loss = -self.critic.q1_forward(data.observations, th.tanh(pre)).mean()
+            if getattr(self, "preact_l2", 0.0) > 0:
+                actor_loss = actor_loss + self.preact_l2 * (pre**2).mean()
             actor_losses.append(actor_loss.item())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
@@ -249,6 +268,8 @@ def make_agent(
             "optimizer_kwargs": {"weight_decay": h["weight_decay"]},
         },
         max_grad_norm=h["max_grad_norm"],
+        preact_l2=h["preact_l2"],
+        store_applied=h["store_applied"],
         seed=seed,
         device=device,
         verbose=0,

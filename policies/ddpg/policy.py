@@ -88,6 +88,33 @@ def rollout(problem: P3Problem, act_fn: Any, *, repair: bool) -> NDArray[np.int6
     return sched
 
 
+def sample_rollouts(
+    problem: P3Problem, act_fn: Any, *, samples: int, std: float = 0.3, seed: int = 0, repair: bool = True
+) -> tuple[NDArray[np.int64] | None, float, int]:
+    """Best feasible of ``samples`` noisy rollouts of the actor (Gaussian ``std`` on [-1, 1]).
+
+    Returns (schedule or None, its objective, number of feasible samples); every candidate is
+    scored by the one evaluator.
+    """
+    rng = np.random.default_rng(seed)
+    env = P3Batch(problem, samples, repair=repair)
+    obs = env.reset()
+    levels = np.zeros((problem.n_hours, samples, problem.n_uavs), dtype=np.int64)
+    for t in range(problem.n_hours):
+        x = act_fn(obs) + std * rng.standard_normal((samples, problem.n_uavs))
+        _, comps = env.step_levels(action_to_levels(x))
+        levels[t] = comps["levels"]
+        obs = env.obs()
+    best, best_obj, n_ok = None, -np.inf, 0
+    for k in range(samples):
+        ev = problem.evaluate(levels[:, k, :])
+        if ev.feasible:
+            n_ok += 1
+            if ev.objective > best_obj:
+                best, best_obj = levels[:, k, :].copy(), ev.objective
+    return best, float(best_obj), n_ok
+
+
 def torch_act_fn(mu: Any) -> Any:
     import torch as th
 
@@ -99,9 +126,14 @@ def torch_act_fn(mu: Any) -> Any:
 
 
 def ddpg_schedule(
-    problem: P3Problem, model_dir: str | Path, *, repair: bool = True
+    problem: P3Problem, model_dir: str | Path, *, repair: bool = True, samples: int = 0, seed: int = 0
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
-    """Plan with a trained actor (deterministic, no noise); ``repair`` applies the env's repair."""
+    """Plan with a trained actor; ``repair`` applies the env's repair layer.
+
+    ``samples = 0``: the deterministic actor (no noise).  ``samples = K > 0`` (a stated search
+    trick, not the paper): also K noisy rollouts of the actor, keeping the best feasible plan
+    by the evaluator (the deterministic one included).
+    """
     mu, meta = load_actor(model_dir)
     if int(meta["n_uavs"]) != problem.n_uavs or int(meta["n_hours"]) != problem.n_hours:
         raise UavTwinError(
@@ -109,5 +141,14 @@ def ddpg_schedule(
             f"N = {problem.n_uavs}, {problem.n_hours} h "
             f"(train one with 'uav-twin train --uavs {problem.n_uavs}')"
         )
-    sched = rollout(problem, torch_act_fn(mu), repair=repair)
-    return sched, {"model": str(model_dir), "repair": repair, "trained_episodes": meta.get("episodes")}
+    act = torch_act_fn(mu)
+    sched = rollout(problem, act, repair=repair)
+    info: dict[str, Any] = {"model": str(model_dir), "repair": repair, "trained_episodes": meta.get("episodes")}
+    if samples > 0:
+        ev = problem.evaluate(sched)
+        det = ev.objective if ev.feasible else -np.inf
+        cand, obj, n_ok = sample_rollouts(problem, act, samples=samples, seed=seed, repair=repair)
+        info.update(samples=samples, feasible_samples=n_ok, deterministic_objective=float(ev.objective))
+        if cand is not None and obj > det:
+            sched = cand
+    return sched, info

@@ -138,7 +138,7 @@ def plot_convergence(episodes_csv: Path, out_png: Path, window: int = 300, label
     r = _read_returns(episodes_csv)
     fig, ax = plt.subplots(figsize=(7, 3.6))
     if r.size:
-        w = max(1, min(window, r.size))
+        w = max(1, min(window, r.size // 4 or 1))  # short runs: a shorter window, labelled
         k = np.ones(w) / w
         mean = np.convolve(r, k, mode="valid")
         sq = np.convolve(r**2, k, mode="valid")

@@ -4,8 +4,8 @@ The authors' published code needs, hour by hour, this many serving UAVs for the 
 rate (:data:`TARGET_MIN_SERVING`).  For each hour we find, with the default optimiser, the band
 of user counts whose fewest serving UAVs is the target, keep its part where ``target - 1`` UAVs
 fall short by RB capacity alone (so a better optimiser can never lower the minimum), and take
-the middle (robust against optimiser changes in both directions).  Run ``python -m policies.p2.calibrate``; paste
-the printed tuple into ``twin/scenario.py`` (``_USERS_PER_HOUR``).
+the middle (robust against optimiser changes in both directions).  Run
+``python -m policies.p2.calibrate``; paste the printed tuple into ``twin/scenario.py`` (``_USERS_PER_HOUR``).
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ import sys
 
 import numpy as np
 
+from policies.p2.mapping import hour_curve
 from twin.evaluate import min_serving
 from twin.scenario import Scenario
-from policies.p2.mapping import hour_curve
 
 TARGET_MIN_SERVING: tuple[int, ...] = (
     0, 0, 0, 0, 0, 1, 2, 4, 4, 6, 6, 5, 5, 6, 6, 6, 6, 4, 4, 2, 2, 1, 0, 0,
@@ -30,14 +30,18 @@ def min_serving_for(s: Scenario, t: int, n: int, m_max: int) -> int:
     return m_max + 1 if k < 0 else k
 
 
-def band(s: Scenario, t: int, target: int, lo: int = 1, hi: int = 2000) -> tuple[int, int]:
-    """(first, last) user count with min serving == target, by bisection on both edges."""
+def band(s: Scenario, t: int, target: int) -> tuple[int, int]:
+    """(first, last) user count with min serving == target, by bisection on both edges.
+
+    The search for the level-L edge is bounded by :func:`capacity_floor` (L), where L - 1 UAVs
+    cannot reach p_min with every RB in use.
+    """
 
     def f(n: int) -> int:
         return min_serving_for(s, t, n, target + 1)
 
-    def first_reaching(level: int) -> int:
-        a, b = lo, hi  # f(a) < level <= f(b) assumed
+    def first_reaching(level: int, a: int) -> int:
+        b = capacity_floor(s, level)  # f(b) >= level for sure; f(a) < level assumed
         while b - a > 1:
             mid = (a + b) // 2
             if f(mid) >= level:
@@ -46,8 +50,8 @@ def band(s: Scenario, t: int, target: int, lo: int = 1, hi: int = 2000) -> tuple
                 a = mid
         return b
 
-    start = first_reaching(target) if target > 1 else lo
-    end = first_reaching(target + 1) - 1
+    start = first_reaching(target, 0) if target > 1 else 1
+    end = first_reaching(target + 1, max(start, capacity_floor(s, target)) - 1) - 1
     return start, end
 
 
@@ -84,6 +88,4 @@ def calibrate(s: Scenario | None = None, verbose: bool = True) -> tuple[int, ...
 
 
 if __name__ == "__main__":
-
-
     print(calibrate())

@@ -11,6 +11,8 @@ The best placement seen so far is kept in ``best_positions`` / ``best_served``.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
@@ -19,7 +21,7 @@ from twin.radio import RadioModel, associate
 
 
 class PlacementEnv(gym.Env):
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(
         self,
@@ -63,7 +65,7 @@ class PlacementEnv(gym.Env):
             self.best_served, self.best_positions = n, self.pos.copy()
         return n
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):  # noqa: ANN201
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if self.start is not None:
             self.pos = self.start.copy()
@@ -73,7 +75,7 @@ class PlacementEnv(gym.Env):
         n = self._served()
         return self._obs(), {"served": n}
 
-    def step(self, action):  # noqa: ANN001, ANN201
+    def step(self, action):
         a = np.clip(np.asarray(action, dtype=float).reshape(self.M, 2), -1.0, 1.0)
         norm = np.linalg.norm(a, axis=1, keepdims=True)
         a = np.where(norm > 1.0, a / np.maximum(norm, 1e-12), a)

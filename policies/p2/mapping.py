@@ -7,18 +7,24 @@ from collections.abc import Callable
 
 import numpy as np
 
+from policies.p2.placement import PlacementResult, greedy_curve, harmless_spot, random_placement
+from policies.p2.users import check_p2, hour_users
 from twin.errors import UavTwinError
 from twin.mapping import ServiceMap
-from twin.radio import RadioModel
+from twin.radio import RadioModel, associate
 from twin.scenario import Scenario
-from policies.p2.placement import PlacementResult, greedy_curve, random_placement
-from policies.p2.users import check_p2, hour_users
 
 METHODS = ("greedy", "ddpg", "best", "random")
 
 
 def hour_curve(
-    s: Scenario, t: int, n_max: int, method: str = "greedy", *, ddpg_steps: int = 2000, n_users: int | None = None
+    s: Scenario,
+    t: int,
+    n_max: int,
+    method: str = "greedy",
+    *,
+    ddpg_steps: int = 2000,
+    n_users: int | None = None,
 ) -> PlacementResult:
     """One hour's curve with ``method`` (see :data:`METHODS`)."""
     model = RadioModel.from_scenario(s)
@@ -49,6 +55,11 @@ def hour_curve(
             if d.served[m] > g.served[m]:
                 g.served[m], g.positions[m] = d.served[m], d.positions[m]
                 g.notes.append(f"m={m}: DDPG placement serves more")
+            if g.served[m] < g.served[m - 1]:  # keep the curve monotone: m-1's placement + a quiet UAV
+                spot = harmless_spot(users, model)
+                if spot is not None:
+                    P = np.vstack([g.positions[m - 1], spot[None]])
+                    g.served[m], g.positions[m] = int(associate(users, P, model).served), P
         return g
     raise UavTwinError(f"unknown P2 method '{method}' (choose one of: {', '.join(METHODS)})")
 

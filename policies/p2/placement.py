@@ -10,13 +10,16 @@ Default optimiser (``greedy``), for M = 1..N in turn so the curve is monotone by
 2. *local search*: steepest-ascent pattern search on the exact served count (tie-broken by
    fewer RBs in use, which pulls overlapping disks apart) over all UAVs, 8 directions, step
    halving from ``step0_m`` to ``step_min_m``;
-3. for small M a second start from capacity-aware weighted k-means (users weighted by the
-   RBs they need, clusters capped near one UAV's capacity) is searched the same way and the
-   better one kept.
+3. for M <= ``kmeans_upto`` more starts from capacity-aware k-means (clusters capped at one
+   UAV's RB capacity; ``kmeans_starts`` of them up to ``kmeans_many_upto``, else one), each
+   searched coarsely, the best refined, and the better of both kept; then up to ``jumps``
+   single-UAV jumps (:func:`relocate`) each followed by a local search;
+4. for M > ``kmeans_upto`` only the new UAV and its neighbours are searched (speed).
 
-Served counts are never below the (M-1) result because step 1 keeps the old UAVs and the local
-search only accepts improvements; if adding any UAV would still hurt (pure interference), the
-curve keeps the better count and the report says so via ``PlacementResult.notes``.
+Served counts are never below the (M-1) result in practice because step 1 keeps the old UAVs
+and the local search only accepts improvements; should every position of the new UAV still hurt
+(interference), the M-th UAV hovers where its disk holds no user (:func:`harmless_spot`), and
+only if no such spot exists is the drop kept and reported in ``PlacementResult.notes``.
 """
 
 from __future__ import annotations
@@ -29,7 +32,16 @@ from numpy.typing import NDArray
 from twin.radio import RadioModel, associate
 
 _DIRS = np.array(
-    [[1, 0], [-1, 0], [0, 1], [0, -1], [0.7071, 0.7071], [-0.7071, 0.7071], [0.7071, -0.7071], [-0.7071, -0.7071]]
+    [
+        [1, 0],
+        [-1, 0],
+        [0, 1],
+        [0, -1],
+        [0.7071, 0.7071],
+        [-0.7071, 0.7071],
+        [0.7071, -0.7071],
+        [-0.7071, -0.7071],
+    ]
 )
 
 
@@ -102,7 +114,7 @@ def local_search(
 def kmeans_seed(
     users: NDArray, M: int, model: RadioModel, rng: np.random.Generator, iters: int = 12
 ) -> NDArray:
-    """Capacity-aware weighted k-means: M centres; clusters beyond one UAV's capacity spill over."""
+    """Capacity-aware k-means: M centres; users beyond one UAV's capacity spill to their next centre."""
     U = len(users)
     if U == 0:
         return rng.uniform(-model.half_area_m, model.half_area_m, size=(M, 2))
@@ -137,7 +149,9 @@ def kmeans_seed(
     return _clip(C, model)
 
 
-def _add_candidates(users: NDArray, P: NDArray, model: RadioModel, rng: np.random.Generator, k: int) -> NDArray:
+def _add_candidates(
+    users: NDArray, P: NDArray, model: RadioModel, rng: np.random.Generator, k: int
+) -> NDArray:
     """Candidate positions [K, 2] for one more UAV given placement P."""
     a = associate(users, P, model) if len(P) else None
     unserved = users if a is None else users[a.uav < 0]
@@ -198,7 +212,8 @@ def greedy_curve(
         best_P, best_n = Pg, ng
         if m <= kmeans_upto and best_n < upper:
             starts = []
-            for _ in range(kmeans_starts if m <= kmeans_many_upto else 1):  # coarse search from each start, then refine the best
+            n_starts = kmeans_starts if m <= kmeans_many_upto else 1
+            for _ in range(n_starts):  # coarse search from each start, then refine the best
                 Pk = kmeans_seed(users, m, model, rng)
                 Pk, nk, ev = local_search(users, Pk, model, step0_m=step0_m, step_min_m=40.0, target=upper)
                 res.evaluations += ev
@@ -215,15 +230,34 @@ def greedy_curve(
             res.evaluations += ev
             if nj <= best_n:
                 break
-            Pj, nj, ev = local_search(users, Pj, model, step0_m=step0_m / 2, step_min_m=step_min_m, target=upper)
+            Pj, nj, ev = local_search(
+                users, Pj, model, step0_m=step0_m / 2, step_min_m=step_min_m, target=upper
+            )
             res.evaluations += ev
             best_P, best_n = Pj, nj
         if best_n < res.served[-1]:
-            res.notes.append(f"m={m}: best found {best_n} < {res.served[-1]} with m-1 (interference)")
+            spot = harmless_spot(users, model)
+            if spot is not None:  # the extra UAV hovers where its disk holds no user: no harm
+                best_P, best_n = np.vstack([P, spot[None]]), res.served[-1]
+            else:
+                res.notes.append(f"m={m}: best found {best_n} < {res.served[-1]} with m-1 (interference)")
         P = best_P
-        res.served.append(max(best_n, res.served[-1]))
+        res.served.append(best_n)
         res.positions.append(P.copy())
     return res
+
+
+def harmless_spot(users: NDArray, model: RadioModel, n_grid: int = 41) -> NDArray | None:
+    """A point of the area whose coverage disk holds no user (farthest from them), or None."""
+    h = model.half_area_m
+    g = np.linspace(-h, h, n_grid)
+    gx, gy = np.meshgrid(g, g)
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    if len(users) == 0:
+        return pts[0]
+    d2 = ((pts[:, None, :] - users[None]) ** 2).sum(-1).min(axis=1)
+    k = int(np.argmax(d2))
+    return pts[k] if d2[k] > model.coverage_radius_m**2 else None
 
 
 def relocate(
@@ -239,7 +273,9 @@ def relocate(
     return batch[j], int(n[j]), len(batch)
 
 
-def random_placement(users: NDArray, m: int, model: RadioModel, rng: np.random.Generator) -> tuple[NDArray, int]:
+def random_placement(
+    users: NDArray, m: int, model: RadioModel, rng: np.random.Generator
+) -> tuple[NDArray, int]:
     """A uniformly random placement of m UAVs over the area and its served count."""
     h = model.half_area_m
     P = rng.uniform(-h, h, size=(m, 2))

@@ -23,10 +23,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="placement: greedy = default optimiser; ddpg = the paper's DDPG; best = per cell the better "
         "of both; random = baseline (default greedy)",
     )
-    p.add_argument("--ddpg-steps", type=int, default=2000, help="ddpg/best: training steps per (hour, m)")
+    p.add_argument(
+        "--ddpg-steps",
+        type=int,
+        default=2000,
+        help="ddpg/best: training steps per (hour, m); about 5-10 ms a step here, so restrict with "
+        "--hours/--uavs (default 2000)",
+    )
     p.add_argument("--hours", help="only these hours, e.g. '9' or '5-12' (others get 0 users)")
     p.add_argument("--figures", metavar="DIR", help="also write the P2 figures (PNG) into DIR")
-    p.add_argument("--figure-hour", type=int, default=None, help="hour of the coverage figure (default: busiest)")
+    p.add_argument(
+        "--figure-hour", type=int, default=None, help="hour of the coverage figure (default: busiest)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="mapping file to write (.json)")
     p.set_defaults(func=run)
@@ -75,13 +83,17 @@ def run(args: argparse.Namespace) -> int:
         import torch
 
         torch.set_num_threads(1)
-    with tqdm(total=scenario.fleet.n_hours, desc="p2 hours", unit="h", disable=args.quiet, file=sys.stderr) as bar:
+    with tqdm(
+        total=scenario.fleet.n_hours, desc="p2 hours", unit="h", disable=args.quiet, file=sys.stderr
+    ) as bar:
         mapping = compute_mapping(
             scenario, method=args.method, ddpg_steps=args.ddpg_steps, hours=hours, progress=bar.update
         )
     mapping.save(out)
-    print(f"wrote {out}: {mapping.n_hours} hours x m = 0..{mapping.max_uavs} ({args.method}, "
-          f"{mapping.meta['compute_s']:.1f} s)")
+    print(
+        f"wrote {out}: {mapping.n_hours} hours x m = 0..{mapping.max_uavs} ({args.method}, "
+        f"{mapping.meta['compute_s']:.1f} s)"
+    )
     if args.figures:
         from tools.p2_figures import write_figures
 

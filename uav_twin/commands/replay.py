@@ -60,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
             f"serving {log} on ws://{args.host}:{args.port} at {args.speed:g}x (Ctrl-C to stop)",
             file=sys.stderr,
         )
-        serve(log, speed=args.speed, host=args.host, port=args.port, loop=args.loop)
+        sent = serve(log, speed=args.speed, host=args.host, port=args.port, loop=args.loop, linger=True)
+        print(f"streamed {sent} messages", file=sys.stderr)
     return 0
 
 

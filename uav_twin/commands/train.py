@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+PREACT_L2_DEFAULT = 0.01
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -23,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--energy-weight",
         type=float,
-        help="weight of C x (harvest - consumption) in r3 (reward.energy_weight; 0 = the paper's reward)",
+        default=1.0,
+        help="weight of C x (harvest - consumption) in r3 (reward.energy_weight; default 1, 0 = the paper's)",
     )
     p.add_argument("--episodes", type=int, default=3000, help="episodes to train in total (default 3000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -49,6 +52,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="greedy: seed the buffer with greedy demonstrations and clone them first (not the paper)",
     )
     p.add_argument(
+        "--preact-l2",
+        type=float,
+        default=PREACT_L2_DEFAULT,
+        help=f"L2 penalty on the pre-tanh actor outputs (not Table II; default {PREACT_L2_DEFAULT}, 0 = off)",
+    )
+    p.add_argument(
         "--no-repair", action="store_true", help="train without the feasibility repair (pure paper)"
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 or 2)")
@@ -62,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
     from twin.errors import UavTwinError
     from uav_twin.commands.plan import load_inputs
 
+    if args.preact_l2 < 0:
+        raise UavTwinError(f"--preact-l2: expected a penalty >= 0, got {args.preact_l2}")
     if args.learning_starts < 0:
         raise UavTwinError(f"--learning-starts: expected episodes >= 0, got {args.learning_starts}")
     for name in ("episodes", "n_envs", "gradient_steps", "eval_every", "checkpoint_every", "threads"):
@@ -96,11 +107,15 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         threads=args.threads,
         warm_start=None if args.warm_start == "none" else args.warm_start,
+        hp={"preact_l2": args.preact_l2},
     )
     best = res["best"]
     resumed = " (resumed)" if res["resumed"] else ""
+    if best and best["objective"] > float("-inf"):
+        found = f"best feasible objective {best['objective']:.1f} at episode {best['episode']}"
+    else:
+        found = "no feasible plan found yet (train longer)"
     print(
-        f"train: {res['episodes']} episodes in {res['wall_s']:.0f} s{resumed}; "
-        f"best objective {best['objective']:.1f} at episode {best['episode']} -> {args.out}/actor.pt"
+        f"train: {res['episodes']} episodes in {res['wall_s']:.0f} s{resumed}; {found} -> {args.out}/actor.pt"
     )
     return 0

@@ -465,6 +465,10 @@ class _Clock:
             t = self.epoch_ns + int(self.fleet_clock.now() * 1e9)
             if t > self.last[i]:
                 self.last[i] = t
+        elif off is None and boot_ms is not None:
+            # no SYSTEM_TIME yet (attaching mid-day): the twin boots at 00:00, so boot time is time of day;
+            # a real autopilot's guess is corrected by its first SYSTEM_TIME (the summary waits for it)
+            return self.epoch_ns + boot_ms * 1_000_000
         return self.last[i]
 
     def now_ns(self) -> int:
@@ -783,9 +787,10 @@ class _Watch:
             clock.system_time(i, d["time_unix_usec"], d["time_boot_ms"])
         t_ns = clock.stamp(i, d.get("time_boot_ms"))
         self.log.mavlink_fast(i, mt, d, t_ns)
-        if name in self._inputs and clock.offset[i] is not None:  # the summary needs exact times
-            for lvl, text in self.summary.feed(i, t_ns, name, d):
-                self.event(lvl, text, t_ns, kind=name)
+        if name in self._inputs:
+            if clock.offset[i] is not None:  # the summary needs exact times
+                for lvl, text in self.summary.feed(i, t_ns, name, d):
+                    self.event(lvl, text, t_ns, kind=name)
             if name == "GLOBAL_POSITION_INT":
                 self._position(i, d, t_ns)
             elif name == "MISSION_ITEM_REACHED":

@@ -78,7 +78,9 @@ def test_bad_flags(plan_file, tmp_path):
     one_line_error(cli("run", "--plan", str(plan_file), "--speed", "fast"), "--speed")
     one_line_error(cli("run", "--plan", str(plan_file), "--out", str(tmp_path / "x.txt")), ".mcap")
     one_line_error(cli("run", "--plan", str(plan_file), "--connect", "tcp://1.2.3.4:5"), "--connect")
-    one_line_error(cli("run", "--plan", str(plan_file), "--signing-key", str(tmp_path / "no.key")), "signing key")
+    one_line_error(
+        cli("run", "--plan", str(plan_file), "--signing-key", str(tmp_path / "no.key")), "signing key"
+    )
 
 
 def test_fleet_mismatch_with_connect(plan_file, tmp_path):

@@ -70,10 +70,11 @@ def test_shipped_waypoints_serve_what_the_mapping_says(t):
 
 def test_shipped_mapping_is_what_the_optimiser_computes_from_the_seed():
     mp = default_mapping()
+    fix = "regenerate it: uav-twin p2 --out policies/data/default_mapping.json"
     r5 = hour_curve(S, 5, 17)
-    assert [float(v) for v in r5.served] == list(mp.served_users[5])
+    assert [float(v) for v in r5.served] == list(mp.served_users[5]), fix
     r9 = hour_curve(S, 9, 6)  # the first m rows do not depend on n_max
-    assert [float(v) for v in r9.served] == list(mp.served_users[9][:7])
+    assert [float(v) for v in r9.served] == list(mp.served_users[9][:7]), fix
 
 
 def test_greedy_curve_is_monotone_and_below_the_upper_bound():

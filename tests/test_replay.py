@@ -170,3 +170,20 @@ def test_a_killed_run_leaves_a_log_that_replays(tmp_path):
     assert rep.truncated and rep.messages == n
     done = [h for h in rep.summary["hours"] if None not in h["battery_wh"]]
     assert all(h["levels"] == h["levels_planned"] for h in done)
+
+
+def test_foxglove_layout_points_at_topics_the_log_has(log):
+    import json
+    import re
+    from pathlib import Path
+
+    from tools.replay import foxglove_layout
+
+    rep = replay_log(log.log_path)
+    text = foxglove_layout(2)
+    refs = set(re.findall(r'"(/[a-z0-9_/A-Z]+)', text))
+    topics = {re.sub(r"\{.*", "", r).rsplit(".", 1)[0] if "mavlink" in r else r for r in refs}
+    topics = {t.split("{")[0].split(".")[0] for t in topics}
+    assert topics and topics <= set(rep.topics), topics - set(rep.topics)
+    shipped = json.loads(Path("tools/foxglove_layout.json").read_text())
+    assert shipped["content"]["type"] == "split"

@@ -18,17 +18,22 @@ from __future__ import annotations
 import contextlib
 import errno
 import math
+import queue
 import selectors
 import socket
 import sys
 import threading
 import time
 import traceback
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 from twin.clock import SimClock
 from twin.errors import UavTwinError
+from twin.faults import VehicleFault
 from twin.geo import LocalFrame
 from twin.mav import HEARTBEAT_PERIOD_S, VehicleLink
+from twin.netem import LinkFaults
 from twin.scenario import Scenario
 from twin.vehicle import Vehicle
 
@@ -42,6 +47,17 @@ class FleetEmulator:
 
     ``vehicle_port_base``: vehicle i binds ``vehicle_port_base + i`` (default
     ``base_port + 1000``; 0 = any free port).
+
+    Faults and security (issue 7), vehicle indices 0-based (sysid - 1):
+
+    * ``link_faults``: a :class:`~twin.netem.LinkFaults` for every vehicle, or
+      ``{index: LinkFaults}``; both directions of each impaired link get their own seeded
+      :class:`~twin.netem.ImpairedLink` (``fault_seed``).  :meth:`unplug` / :meth:`set_link_down`
+      silence a link for a while.
+    * ``faults``: scheduled :class:`~twin.faults.VehicleFault` (battery capacity / failure,
+      motor failure) applied at their exact simulated instant; :meth:`schedule_fault` at run time.
+    * ``signing_key``: 32 bytes; every vehicle not in ``unsigned_uavs`` signs what it sends and
+      rejects (and counts) unsigned or wrongly signed messages except HEARTBEAT / RADIO_STATUS.
     """
 
     def __init__(
@@ -54,6 +70,11 @@ class FleetEmulator:
         start_paused: bool = False,
         vehicle_port_base: int | None = None,
         remote_host: str = "127.0.0.1",
+        link_faults: LinkFaults | Mapping[int, LinkFaults] | None = None,
+        fault_seed: int = 0,
+        faults: Iterable[VehicleFault] = (),
+        signing_key: bytes | None = None,
+        unsigned_uavs: Iterable[int] = (),
     ):
         self.scenario = scenario if scenario is not None else Scenario()
         n = self.scenario.fleet.n_uavs if n_uavs is None else int(n_uavs)
@@ -72,6 +93,28 @@ class FleetEmulator:
         self.clock = SimClock(self.scenario.site.date, speed, start_paused)
         self.frame = LocalFrame(self.scenario)
         self.vehicles: list[Vehicle] = [Vehicle(self.scenario, i) for i in range(n)]
+        if isinstance(link_faults, LinkFaults):
+            self.link_faults: dict[int, LinkFaults] = dict.fromkeys(range(n), link_faults)
+        else:
+            self.link_faults = dict(link_faults or {})
+        self.fault_seed = int(fault_seed)
+        if signing_key is not None and len(signing_key) != 32:
+            raise UavTwinError(f"signing key must be 32 bytes, got {len(signing_key)}")
+        self.signing_key = signing_key
+        self.unsigned_uavs = set(unsigned_uavs)
+        self.faults = list(faults)
+        for what, idx in (
+            ("link faults", set(self.link_faults)),
+            ("--unsigned-uavs", self.unsigned_uavs),
+            ("--fault", {f.uav for f in self.faults}),
+        ):
+            bad = sorted(i for i in idx if not 0 <= i < n)
+            if bad:
+                raise UavTwinError(f"{what}: vehicle index {bad[0]} out of range 0..{n - 1} (0-based)")
+        for f in self.faults:
+            self.vehicles[f.uav].schedule_fault(f.at_s, f.kind, f.value)
+        self._fault_queue: queue.SimpleQueue[tuple[int, float | None, str, float]] = queue.SimpleQueue()
+        self._fault_links: list[VehicleLink] = []  # links with link faults or ever unplugged
         self.links: list[VehicleLink] = []
         self.local_ports: list[int] = []
         self.error: BaseException | None = None
@@ -115,7 +158,14 @@ class FleetEmulator:
                         sock.setsockopt(socket.SOL_SOCKET, opt, 1 << 20)
                 self.local_ports.append(sock.getsockname()[1])
                 remote = (self.remote_host, self.base_port + i)
-                self.links.append(VehicleLink(self, v, sock, remote, self.frame))
+                link = VehicleLink(self, v, sock, remote, self.frame)
+                lf = self.link_faults.get(i)
+                if lf is not None and lf.active:
+                    link.set_faults(lf, seed=self.fault_seed * 1000 + i)
+                    self._fault_links.append(link)
+                if self.signing_key is not None and i not in self.unsigned_uavs:
+                    link.enable_signing(self.signing_key, link_id=(i + 1) & 0xFF)
+                self.links.append(link)
         except BaseException:
             for sock in socks:
                 sock.close()
@@ -176,18 +226,56 @@ class FleetEmulator:
         """Stop (True) or resume (False) all sending; see :attr:`muted`."""
         self.muted = bool(muted)
 
-    def stats(self) -> dict[str, float]:
-        """Counters since start: frames / datagrams / bytes sent, worst heartbeat gap (wall s)."""
+    def unplug(self, i: int, wall_s: float) -> None:
+        """Silence vehicle ``i``'s link (nothing out, nothing in) for ``wall_s`` wall seconds."""
+        self.set_link_down(i, True, wall_s)
+
+    def set_link_down(self, i: int, down: bool, wall_s: float | None = None) -> None:
+        """Unplug (True; for ``wall_s`` s, or until set back) or plug back (False) vehicle ``i``."""
+        link = self.links[i]
+        if link not in self._fault_links:
+            self._fault_links.append(link)
+        until = time.monotonic() + wall_s if down and wall_s is not None else 0.0
+        link.set_down(down, until)
+
+    def schedule_fault(self, i: int, kind: str, value: float = 0.0, at_s: float | None = None) -> None:
+        """Inject a vehicle fault (see :mod:`twin.faults`) at simulated ``at_s`` (None: now), safely
+        from any thread: the fleet loop applies it."""
+        VehicleFault(i, 0.0 if at_s is None else at_s, kind, value)  # validates
+        if not 0 <= i < self.n_uavs:
+            raise UavTwinError(f"fault: vehicle index {i} out of range 0..{self.n_uavs - 1} (0-based)")
+        self._fault_queue.put((i, at_s, kind, value))
+
+    def stats(self) -> dict[str, Any]:
+        """Counters since start: frames / datagrams / bytes sent, worst heartbeat gap (wall s),
+        what was received and dropped (bad = garbage / bad CRC / truncated, wrong_target,
+        rejected = unsigned or badly signed), link-fault losses, and ``vehicles``: one dict of
+        counters per vehicle (:meth:`twin.mav.VehicleLink.counters`)."""
+        links = self.links
+        per = [lk.counters() for lk in links]
+
+        def tot(key: str) -> float:
+            return float(sum(c[key] for c in per))
+
         return {
-            "frames_sent": float(sum(lk.frames_sent for lk in self.links)),
-            "datagrams_sent": float(sum(lk.datagrams_sent for lk in self.links)),
-            "bytes_sent": float(sum(lk.bytes_sent for lk in self.links)),
-            "rx_messages": float(sum(lk.rx_messages for lk in self.links)),
-            "rx_dropped": float(sum(lk.rx_dropped for lk in self.links)),
-            "heartbeat_max_gap_s": max((lk.hb_max_gap for lk in self.links), default=0.0),
+            "frames_sent": float(sum(lk.frames_sent for lk in links)),
+            "datagrams_sent": float(sum(lk.datagrams_sent for lk in links)),
+            "bytes_sent": float(sum(lk.bytes_sent for lk in links)),
+            "rx_messages": float(sum(lk.rx_messages for lk in links)),
+            "rx_dropped": float(sum(lk.rx_dropped for lk in links)),
+            "rx_bad": tot("rx_bad"),
+            "rx_wrong_target": tot("rx_wrong_target"),
+            "rx_rejected": tot("rx_rejected"),
+            "rx_errors": tot("rx_errors"),
+            "tx_lost": tot("tx_dropped"),
+            "rx_lost": tot("rx_dropped_link") if False else tot("rx_dropped") - tot("rx_dropped"),
+            "tx_unplugged": tot("tx_unplugged"),
+            "rx_unplugged": tot("rx_unplugged"),
+            "heartbeat_max_gap_s": max((lk.hb_max_gap for lk in links), default=0.0),
             "turns": float(self.turns),
             "max_turn_s": self.max_turn_s,
             "sim_s": self.clock.now(),
+            "vehicles": per,
         }
 
     def describe(self) -> list[str]:

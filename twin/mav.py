@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +23,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from twin import physics as ph
 from twin.geo import LocalFrame
 from twin.mavcodec import ENC, Encoder, FrameWriter, px4_custom_mode, px4_mode_name
+from twin.netem import ImpairedLink, LinkFaults
+from twin.signing import enable_signing
 from twin.vehicle import (
     ACCEPTED,
     DENIED,
@@ -100,12 +103,19 @@ _CAPS = (
     | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 )
+# MAV_CMD_INJECT_FAILURE (param1 FAILURE_UNIT, param2 FAILURE_TYPE, param3 instance, param4 here:
+# the capacity left in % for a battery SLOW / INTERMITTENT / WRONG / ... fault, default 50)
+_FAILURE_BATTERY = M.FAILURE_UNIT_SYSTEM_BATTERY
+_FAILURE_MOTOR = M.FAILURE_UNIT_SYSTEM_MOTOR
+DEFAULT_CAPACITY_LEFT = 0.5
 _PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF  # v1.15.0 release
 _V_EMPTY, _V_FULL = 19.8, 25.2  # 6S pack voltage, V
 
 
 class _Upload:
-    __slots__ = ("count", "expected", "int_mode", "items", "last_tx", "mission_type", "partner", "retries")
+    __slots__ = (
+        "count", "expected", "int_mode", "items", "last_rx", "last_tx", "mission_type", "partner", "retries",
+    )  # fmt: skip
 
     def __init__(self, partner: tuple[int, int], count: int, mission_type: int, now: float):
         self.partner = partner
@@ -115,6 +125,7 @@ class _Upload:
         self.expected = 0
         self.int_mode = True
         self.last_tx = now
+        self.last_rx = now  # wall time the partner last moved the upload on
         self.retries = 0
 
 
@@ -151,7 +162,19 @@ class VehicleLink:
         self.frames_sent = 0
         self.datagrams_sent = 0
         self.rx_messages = 0
-        self.rx_dropped = 0
+        self.rx_bad = 0  # garbage, bad CRC, truncated frames
+        self.rx_wrong_target = 0  # for another system or component
+        self.rx_rejected = 0  # unsigned or wrongly signed (signing on)
+        self.rx_errors = 0  # a handler failed on a field value (defensive)
+        # link faults and "unplugging" (twin.netem; wall-clock times)
+        self.tx_fault: ImpairedLink | None = None
+        self.rx_fault: ImpairedLink | None = None
+        self.down = False  # unplugged: nothing goes out or comes in
+        self.down_until = 0.0  # wall time when an unplug(..., wall_s) ends; 0 = none
+        self.impaired = False  # any of the above: send/receive take the slow path
+        self.tx_unplugged = 0  # datagrams not sent / not received while unplugged
+        self.rx_unplugged = 0
+        self.signed = False
         self.last_heartbeat_wall = 0.0
         self.hb_max_gap = 0.0
         self.upload: _Upload | None = None
@@ -159,16 +182,129 @@ class VehicleLink:
         home_lat, home_lon = frame.to_geodetic(vehicle.home[0], vehicle.home[1], 0.0)
         self.home_lat_e7 = round(home_lat * 1e7)
         self.home_lon_e7 = round(home_lon * 1e7)
+        self.failure_enabled = 1  # SYS_FAILURE_EN (PX4's default is 0; the twin is for fault tests)
         self.params = self._make_params()
         self.param_names = list(self.params)
         self._pending: list[bytes] = []
         self._seg_geo: tuple | None = None
+
+    @property
+    def rx_dropped(self) -> int:
+        """Everything received and not acted on (bad + wrong target + rejected + errors)."""
+        return self.rx_bad + self.rx_wrong_target + self.rx_rejected + self.rx_errors
+
+    # ------------------------------------------------------------------ link faults, signing
+    def set_faults(self, faults: LinkFaults | None, seed: int = 0) -> None:
+        """Impair both directions of this link (one seeded ImpairedLink each); None = clean."""
+        if faults is None or not faults.active:
+            self.tx_fault = self.rx_fault = None
+        else:
+            self.tx_fault = ImpairedLink(faults, seed=seed * 2 + 1)
+            self.rx_fault = ImpairedLink(faults, seed=seed * 2 + 2)
+        self._update_impaired()
+
+    def set_down(self, down: bool, until: float = 0.0) -> None:
+        """Unplug (True) or plug back (False) the link; ``until``: wall time it plugs back."""
+        self.down = bool(down)
+        self.down_until = until if down else 0.0
+        self._update_impaired()
+
+    def _update_impaired(self) -> None:
+        self.impaired = self.down or self.tx_fault is not None
+
+    def enable_signing(self, key: bytes, link_id: int) -> None:
+        """Sign what goes out; accept only signed messages (HEARTBEAT / RADIO_STATUS excepted)."""
+        self.w.enable_signing(key, link_id)
+        enable_signing(self.parser, key, link_id, sign_outgoing=False)
+        self.signed = True
+
+    def next_fault_due(self) -> float | None:
+        """Wall time of the next delayed datagram (either way) or the end of an unplug."""
+        best = self.down_until or None
+        for q in (self.tx_fault, self.rx_fault):
+            if q is not None:
+                t = q.next_due()
+                if t is not None and (best is None or t < best):
+                    best = t
+        return best
+
+    def drain_faults(self, now: float) -> None:
+        """Deliver the delayed datagrams due by ``now`` (both ways); end an unplug that is over."""
+        if self.down_until and now >= self.down_until:
+            self.set_down(False)
+        if self.tx_fault is not None:
+            for data, n in self.tx_fault.due(now):
+                if self.down:
+                    self.tx_unplugged += 1
+                elif not self.fleet.muted:
+                    self._sendto(data, n)
+        if self.rx_fault is not None:
+            for data, addr in self.rx_fault.due(now):
+                if self.down:
+                    self.rx_unplugged += 1
+                else:
+                    self.on_datagram(data, addr)
+
+    def receive(self, data: bytes, addr: tuple[str, int]) -> None:
+        """A datagram from the socket: through the link faults, then :meth:`on_datagram`."""
+        if not self.impaired:
+            self.on_datagram(data, addr)
+            return
+        if self.down:
+            self.rx_unplugged += 1
+            return
+        if self.rx_fault is None:
+            self.on_datagram(data, addr)
+            return
+        for d, a in self.rx_fault.submit((data, addr), time.monotonic()):  # type: ignore[arg-type]
+            self.on_datagram(d, a)
+
+    def counters(self) -> dict[str, Any]:
+        """This vehicle's counters (one entry of ``fleet.stats()["vehicles"]``)."""
+        out: dict[str, Any] = {
+            "sysid": self.sysid,
+            "frames_sent": self.frames_sent,
+            "datagrams_sent": self.datagrams_sent,
+            "rx_messages": self.rx_messages,
+            "rx_dropped": self.rx_dropped,
+            "rx_bad": self.rx_bad,
+            "rx_wrong_target": self.rx_wrong_target,
+            "rx_rejected": self.rx_rejected,
+            "rx_errors": self.rx_errors,
+            "heartbeat_max_gap_s": self.hb_max_gap,
+            "down": self.down,
+            "tx_unplugged": self.tx_unplugged,
+            "rx_unplugged": self.rx_unplugged,
+            "signed": self.signed,
+        }
+        for name, q in (("tx", self.tx_fault), ("rx", self.rx_fault)):
+            st = q.stats if q is not None else None
+            for f in ("passed", "dropped", "duplicated", "delayed", "reordered"):
+                out[f"{name}_{f}"] = getattr(st, f) if st is not None else 0
+        if self.signed:
+            sg = self.parser.signing
+            out["sig_good"] = sg.goodsig_count
+            out["sig_bad"] = sg.badsig_count
+            out["sig_unsigned_accepted"] = sg.unsigned_count
+        return out
 
     # ------------------------------------------------------------------ sending
     def send(self, frames: list[bytes] | bytes) -> None:
         data = frames if isinstance(frames, bytes) else b"".join(frames)
         if not data or self.fleet.muted:
             return
+        n = 1 if isinstance(frames, bytes) else len(frames)
+        if self.impaired:
+            if self.down:
+                self.tx_unplugged += 1
+                return
+            if self.tx_fault is not None:
+                for d, k in self.tx_fault.submit((data, n), time.monotonic()):  # type: ignore[arg-type]
+                    self._sendto(d, k)
+                return
+        self._sendto(data, n)
+
+    def _sendto(self, data: bytes, n: int) -> None:
         try:
             self.sock.sendto(data, self.remote)
         except (BlockingIOError, InterruptedError):
@@ -177,7 +313,7 @@ class VehicleLink:
             return
         self.bytes_sent += len(data)
         self.datagrams_sent += 1
-        self.frames_sent += 1 if isinstance(frames, bytes) else len(frames)
+        self.frames_sent += n
 
     def heartbeat(self, wall_now: float) -> bytes:
         v = self.v
@@ -432,9 +568,11 @@ class VehicleLink:
             try:
                 m = p.parse_char(b"")
             except Exception:  # garbled input must never take the vehicle down
-                self.rx_dropped += 1
+                self.rx_bad += 1
                 break
             if m is None:
+                if len(p.buf) - p.buf_index > 0:
+                    self.rx_bad += 1  # a truncated frame at the end of the datagram
                 break
             msgs.append(m)
         p.buf = bytearray()
@@ -445,22 +583,25 @@ class VehicleLink:
             try:
                 self._on_message(msg, addr)
             except Exception:  # pragma: no cover - defensive: a bad field value
-                self.rx_dropped += 1
+                self.rx_errors += 1
         self.flush_events()
         self.flush_pending()
 
     def _on_message(self, msg: Any, addr: tuple[str, int]) -> None:
         mtype = msg.get_type()
         if mtype == "BAD_DATA" or msg.get_msgId() < 0:
-            self.rx_dropped += 1
+            if getattr(msg, "reason", "") == "Invalid signature":
+                self.rx_rejected += 1
+            else:
+                self.rx_bad += 1
             return
         tsys = getattr(msg, "target_system", 0)
         if tsys not in (0, self.sysid):
-            self.rx_dropped += 1
+            self.rx_wrong_target += 1
             return
         tcomp = getattr(msg, "target_component", 0)
         if tcomp not in (0, 1):
-            self.rx_dropped += 1
+            self.rx_wrong_target += 1
             return
         self.rx_messages += 1
         self.remote = addr  # answer whoever last wrote to us
@@ -526,6 +667,8 @@ class VehicleLink:
             res = v.set_current(int(p[0])) if math.isfinite(p[0]) else DENIED
         elif cmd == M.MAV_CMD_DO_CHANGE_SPEED:
             res = v.change_speed(int(p[0]), p[1])
+        elif cmd == M.MAV_CMD_INJECT_FAILURE:
+            res = self._inject_failure(p)
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
             res, after = self._request_message(int(p[0]) if math.isfinite(p[0]) else -1)
         elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
@@ -544,6 +687,24 @@ class VehicleLink:
         else:
             res = UNSUPPORTED
         return res, after
+
+    def _inject_failure(self, p: tuple[float, ...]) -> int:
+        """MAV_CMD_INJECT_FAILURE, as PX4 (needs SYS_FAILURE_EN = 1) for the units the twin models."""
+        if self.failure_enabled != 1:
+            self._pending.append(self._statustext(SEV_WARNING, "Failure injection disabled (SYS_FAILURE_EN)"))
+            return DENIED
+        unit, ftype = int(p[0]), int(p[1])
+        v = self.v
+        if unit == _FAILURE_BATTERY:
+            if ftype == M.FAILURE_TYPE_OK:
+                return ACCEPTED if not v.battery_fault else DENIED  # a battery is not repaired in flight
+            if ftype == M.FAILURE_TYPE_OFF:
+                return v.inject("battery_off")
+            left = p[3] / 100.0 if math.isfinite(p[3]) and p[3] > 0 else DEFAULT_CAPACITY_LEFT
+            return v.inject("capacity", left)
+        if unit == _FAILURE_MOTOR:
+            return v.inject("motor_ok" if ftype == M.FAILURE_TYPE_OK else "motor_off")
+        return UNSUPPORTED
 
     def _request_message(self, msgid: int) -> tuple[int, list[bytes]]:
         if msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
@@ -577,6 +738,7 @@ class VehicleLink:
         af = s.airframe
         return {
             "MIS_TAKEOFF_ALT": (self.v.takeoff_alt, True),
+            "SYS_FAILURE_EN": (1.0, True),
             "TWIN_V_LV": (af.v_lv, False),
             "TWIN_V_UP": (af.v_up, False),
             "TWIN_V_DN": (af.v_dn, False),
@@ -596,12 +758,14 @@ class VehicleLink:
 
     def _param_value(self, name: str) -> bytes:
         value, _rw = self.params[name]
+        ptype = M.MAV_PARAM_TYPE_REAL32
         if name == "MIS_TAKEOFF_ALT":
             value = self.v.takeoff_alt
+        elif name == "SYS_FAILURE_EN":  # INT32, bytes of the int in the float field (as PX4)
+            ptype = M.MAV_PARAM_TYPE_INT32
+            value = struct.unpack("<f", struct.pack("<i", self.failure_enabled))[0]
         idx = self.param_names.index(name)
-        return self.w.frame(
-            ENC["param_value"], name.encode(), float(value), M.MAV_PARAM_TYPE_REAL32, len(self.params), idx
-        )
+        return self.w.frame(ENC["param_value"], name.encode(), float(value), ptype, len(self.params), idx)
 
     def _h_param_request_list(self, msg: Any, partner: tuple[int, int]) -> None:
         self._pending.extend(self._param_value(n) for n in self.param_names)
@@ -624,6 +788,12 @@ class VehicleLink:
         if rw and math.isfinite(msg.param_value):
             if name == "MIS_TAKEOFF_ALT":
                 self.v.takeoff_alt = max(0.0, float(msg.param_value))
+            elif name == "SYS_FAILURE_EN":
+                if msg.param_type == M.MAV_PARAM_TYPE_REAL32:
+                    iv = round(msg.param_value)
+                else:
+                    iv = struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
+                self.failure_enabled = 1 if iv == 1 else 0
         elif not rw:
             self._pending.append(self._statustext(SEV_WARNING, f"Parameter {name} is read-only"))
         self._pending.append(self._param_value(name))
@@ -644,9 +814,14 @@ class VehicleLink:
         if mt != M.MAV_MISSION_TYPE_MISSION:
             self._mission_ack(partner, M.MAV_MISSION_UNSUPPORTED, mt)
             return
-        if self.upload is not None and self.upload.partner != partner:
-            self._mission_ack(partner, M.MAV_MISSION_DENIED, mt)
-            return
+        up = self.upload
+        if up is not None and up.partner != partner:
+            if time.monotonic() - up.last_rx < MISSION_RETRY_S:
+                self._mission_ack(partner, M.MAV_MISSION_DENIED, mt)
+                return
+            # an upload its partner abandoned does not lock the vehicle: cancel it, take the new one
+            self._mission_ack(up.partner, M.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
+            self.upload = None
         if msg.count > MAX_MISSION_ITEMS:
             self.upload = None
             self._mission_ack(partner, M.MAV_MISSION_NO_SPACE, mt)
@@ -695,6 +870,7 @@ class VehicleLink:
         up.items.append(item)  # type: ignore[arg-type]
         up.expected += 1
         up.retries = 0
+        up.last_rx = time.monotonic()
         if up.expected < up.count:
             self._request_item(up)
             return

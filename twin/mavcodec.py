@@ -4,13 +4,16 @@ pymavlink's own ``pack`` builds a message object and computes the CRC in a Pytho
 fleet sends hundreds of thousands of frames per simulated day, so each message type gets a
 precomputed :class:`Encoder` (one ``struct`` for the payload, the CRC-16/MCRF4XX done in C by
 ``binascii.crc_hqx`` on bit-reflected bytes).  Frames are byte-identical to pymavlink's
-(checked in the tests).  Parsing incoming frames stays with pymavlink.
+(checked in the tests), signed ones included (:meth:`FrameWriter.enable_signing`).  Parsing
+incoming frames stays with pymavlink.
 """
 
 from __future__ import annotations
 
 import binascii
+import hashlib
 import struct
+import time
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -57,27 +60,62 @@ class Encoder:
 
 
 class FrameWriter:
-    """MAVLink 2 frames from one (sysid, compid) with its own sequence counter."""
+    """MAVLink 2 frames from one (sysid, compid) with its own sequence counter.
 
-    __slots__ = ("compid", "sent", "seq", "sysid")
+    With :meth:`enable_signing` every frame is signed as the MAVLink 2 spec (and pymavlink)
+    does: incompat_flags bit 0x01, then link_id, a 48-bit timestamp (10 us units since
+    2015-01-01, strictly increasing) and the first 6 bytes of
+    SHA-256(secret_key + header + payload + CRC + link_id + timestamp).
+    """
+
+    __slots__ = ("compid", "key", "link_id", "sent", "seq", "sysid", "timestamp")
 
     def __init__(self, sysid: int, compid: int = 1):
         self.sysid = sysid
         self.compid = compid
         self.seq = 0
         self.sent = 0
+        self.key: bytes | None = None
+        self.link_id = 0
+        self.timestamp = 0
+
+    def enable_signing(self, key: bytes, link_id: int = 0, timestamp: int | None = None) -> None:
+        """Sign every frame from now on with the 32-byte ``key`` (``timestamp`` None: the clock)."""
+        if len(key) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(key)}")
+        self.key = bytes(key)
+        self.link_id = link_id & 0xFF
+        now = int((time.time() - SIGNING_EPOCH_UNIX) * 100_000) if timestamp is None else int(timestamp)
+        self.timestamp = max(self.timestamp, now)
 
     def frame(self, enc: Encoder, *args: Any) -> bytes:
         payload = enc.payload(args).rstrip(b"\x00") or b"\x00"
         msgid = enc.msgid
+        key = self.key
         hdr = _HEADER.pack(
-            0xFD, len(payload), 0, 0, self.seq, self.sysid, self.compid, msgid & 0xFFFF, msgid >> 16
+            0xFD,
+            len(payload),
+            0 if key is None else 1,
+            0,
+            self.seq,
+            self.sysid,
+            self.compid,
+            msgid & 0xFFFF,
+            msgid >> 16,
         )
         self.seq = (self.seq + 1) & 0xFF
         self.sent += 1
         body = hdr[1:] + payload
         crc = crc_mcrf4xx(body + bytes((enc.crc_extra,)))
-        return hdr[:1] + body + struct.pack("<H", crc)
+        out = hdr[:1] + body + struct.pack("<H", crc)
+        if key is None:
+            return out
+        out += struct.pack("<BQ", self.link_id, self.timestamp)[:7]
+        self.timestamp += 1
+        return out + hashlib.sha256(key + out).digest()[:6]
+
+
+SIGNING_EPOCH_UNIX = 1420070400  # 2015-01-01 00:00 UTC, the MAVLink signing epoch
 
 
 def _enc(name: str) -> Encoder:

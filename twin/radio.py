@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twin.errors import UavTwinError
+from twin.errors import ScenarioError
 from twin.scenario import Scenario
 
 C_LIGHT = 299_792_458.0  # m/s
@@ -109,10 +109,10 @@ class RadioModel:
 
 
 def check_radio(s: Scenario) -> RadioModel:
-    """The scenario's radio model, or UavTwinError (one line) when no user could ever be served."""
+    """The scenario's radio model, or ScenarioError (one line) when no user could ever be served."""
     m = RadioModel.from_scenario(s)
     if m.min_rbs > m.rbs_per_uav:
-        raise UavTwinError(
+        raise ScenarioError(
             f"radio: a user right under a UAV needs more than radio.rbs_per_uav = {m.rbs_per_uav} RBs "
             f"for radio.min_rate_bps = {m.min_rate_bps:g}; lower the rate or raise the power/RBs"
         )

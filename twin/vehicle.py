@@ -127,6 +127,12 @@ class Vehicle:
         self.harvested_wh = 0.0  # solar energy stored in the battery (after clipping)
         self.spilled_wh = 0.0  # solar energy lost because the battery was full
         self.deficit_wh = 0.0  # energy needed after the battery ran empty (failsafe landing)
+        # injected faults (MAV_CMD_INJECT_FAILURE or scheduled, see inject_* and schedule_fault)
+        self.battery_fault = ""  # "" | "off" | "capacity"
+        self.no_climb = False  # motor fault: climbs are refused, the vehicle keeps its altitude
+        self.fault_lost_wh = 0.0  # stored energy lost to capacity faults
+        self.faults_applied: list[tuple[float, str]] = []  # (sim t, what) for each fault applied
+        self._faults: list[tuple[float, int, str, float]] = []  # scheduled (t, n, kind, value), sorted
         af = s.airframe
         self.v_lv, self.v_up, self.v_dn = af.v_lv, af.v_up, af.v_dn
         self.takeoff_alt = 2.5  # MIS_TAKEOFF_ALT (PX4 default)
@@ -214,6 +220,24 @@ class Vehicle:
     def advance(self, t_target: float, stop_on_rate: bool = False) -> float:
         """Run to simulated time ``t_target``; returns the time reached.
 
+        Scheduled faults (:meth:`schedule_fault`) are applied at their exact instant on the way.
+        """
+        faults = self._faults
+        while faults and faults[0][0] <= t_target + _EPS_T:
+            tf = faults[0][0]
+            if self.t < tf - _EPS_T:
+                r = self._advance(tf, stop_on_rate)
+                if r < tf - _EPS_T:
+                    return r  # stopped where a vertical move started or ended
+            _t, _n, kind, value = faults.pop(0)
+            self.inject(kind, value)
+            if stop_on_rate and self.rate_changed:
+                return self.t
+        return self._advance(t_target, stop_on_rate)
+
+    def _advance(self, t_target: float, stop_on_rate: bool = False) -> float:
+        """:meth:`advance` without the scheduled faults.
+
         ``rate_changed`` is set when a vertical move starts or ends; with ``stop_on_rate`` the
         run stops right there (the fleet re-grids the telemetry streams, then goes on).
         """
@@ -234,6 +258,13 @@ class Vehicle:
                 op.fn()  # type: ignore[misc]
                 continue
             if not op.started:
+                if kind == "vert" and self.no_climb and op.a > self.alt + 1e-9:
+                    self._ops.popleft()  # motor fault: the climb is refused, altitude kept
+                    self.outbox.append(("text", SEV_WARNING, "Climb refused: motor failure"))
+                    if self.alt <= 1e-6:  # still on the ground: no level flight either
+                        while self._ops and self._ops[0].kind == "level":
+                            self._ops.popleft()
+                    continue
                 op.started = True
                 self._op_start = (self.t, self.x, self.y, self.alt)
                 if kind == "wait" and op.fn is not None:
@@ -437,11 +468,11 @@ class Vehicle:
                 break
         return hi
 
-    def _on_empty(self) -> None:
+    def _on_empty(self, what: str = "Battery empty") -> None:
         """The battery reached zero: failsafe landing, STATUSTEXT, health flag."""
         self.battery_wh = 0.0
         self.failed = True
-        self.outbox.append(("text", SEV_CRITICAL, f"Battery empty at {_hms(self.t)}: failsafe landing"))
+        self.outbox.append(("text", SEV_CRITICAL, f"{what} at {_hms(self.t)}: failsafe landing"))
         if self.mission_state == MS_ACTIVE:
             self.mission_state = MS_PAUSED
         self._ops.clear()
@@ -450,6 +481,48 @@ class Vehicle:
         if self.alt > 1e-6:
             self._ops.append(_Op("vert", 0.0, tag="land"))
         self._ops.append(_Op("call", fn=self._touchdown))
+
+    # ------------------------------------------------------------------ injected faults
+    def inject(self, kind: str, value: float = 0.0) -> int:
+        """Apply a fault now.  ``kind``: ``battery_off`` (the battery fails: failsafe landing),
+        ``capacity`` (capacity and stored energy drop to the fraction ``value`` in (0, 1]),
+        ``motor_off`` (climbs refused; a climb in progress stops where it is), ``motor_ok``.
+        Returns a MAV_RESULT."""
+        if kind == "battery_off":
+            if not self.failed:
+                self.battery_fault = "off"
+                self.fault_lost_wh += self.battery_wh
+                self._on_empty("Battery failure (injected)")
+        elif kind == "capacity":
+            if not (math.isfinite(value) and 0.0 < value <= 1.0):
+                return DENIED
+            lost = self.battery_wh * (1.0 - value)
+            self.cap *= value
+            self.battery_wh -= lost
+            self.fault_lost_wh += lost
+            self.battery_fault = self.battery_fault or "capacity"
+            self.outbox.append(
+                ("text", SEV_CRITICAL, f"Battery capacity dropped to {100 * value:.0f} % at {_hms(self.t)}")
+            )
+        elif kind == "motor_off":
+            self.no_climb = True
+            op = self._ops[0] if self._ops else None
+            if op is not None and op.kind == "vert" and op.started and op.a > self.alt:
+                op.a = self.alt  # stop the climb here
+            self.outbox.append(("text", SEV_CRITICAL, f"Motor failure at {_hms(self.t)}: cannot climb"))
+        elif kind == "motor_ok":
+            if self.no_climb:
+                self.no_climb = False
+                self.outbox.append(("text", SEV_INFO, "Motor failure cleared"))
+        else:
+            return UNSUPPORTED
+        self.faults_applied.append((self.t, kind if kind != "capacity" else f"capacity={value:g}"))
+        return ACCEPTED
+
+    def schedule_fault(self, t: float, kind: str, value: float = 0.0) -> None:
+        """Apply :meth:`inject` ``(kind, value)`` at simulated time ``t`` (s), exactly."""
+        self._faults.append((float(t), len(self._faults) + len(self.faults_applied), kind, value))
+        self._faults.sort()
 
     # ------------------------------------------------------------------ primitives
     def _touchdown(self) -> None:
@@ -502,6 +575,9 @@ class Vehicle:
     def takeoff(self, alt: float | None = None) -> int:
         if not self.armed:
             self.outbox.append(("text", SEV_WARNING, "Takeoff denied: disarmed"))
+            return DENIED
+        if self.no_climb:
+            self.outbox.append(("text", SEV_WARNING, "Takeoff denied: motor failure"))
             return DENIED
         self._pause_mission()
         self._replace_ops()

@@ -194,7 +194,11 @@ def main() -> int:
 
     torch.set_num_threads(1)
     mapping, source = default_mapping(17)
-    print(f"mapping: {source}")
+    import hashlib
+
+    digest = hashlib.sha256(json.dumps(mapping.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+    mins = make_problem(Scenario(), mapping).min_serving.tolist()
+    print(f"mapping: {source}, sha256 {digest}, min serving {mins}")
     throughput(make_problem(Scenario(), mapping), args.quick)
     if not args.quick:
         exact_timing(mapping, args.time_limit)

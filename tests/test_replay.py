@@ -181,9 +181,7 @@ def test_foxglove_layout_points_at_topics_the_log_has(log):
 
     rep = replay_log(log.log_path)
     text = foxglove_layout(2)
-    refs = set(re.findall(r'"(/[a-z0-9_/A-Z]+)', text))
-    topics = {re.sub(r"\{.*", "", r).rsplit(".", 1)[0] if "mavlink" in r else r for r in refs}
-    topics = {t.split("{")[0].split(".")[0] for t in topics}
+    topics = set(re.findall(r'"(/[A-Za-z0-9_/]+)', text))  # a message path's topic ends at { or .
     assert topics and topics <= set(rep.topics), topics - set(rep.topics)
-    shipped = json.loads(Path("tools/foxglove_layout.json").read_text())
+    shipped = json.loads((Path(__file__).resolve().parents[1] / "tools" / "foxglove_layout.json").read_text())
     assert shipped["content"]["type"] == "split"

@@ -90,7 +90,7 @@ def parse_time_of_day(text: str, spec: str = "") -> float:
             parts = [float(x) for x in text.split(":")]
             if len(parts) not in (2, 3) or not all(0 <= x < 60 for x in parts[1:]) or parts[0] < 0:
                 raise ValueError
-            h, m, sec = (parts + [0.0])[:3]
+            h, m, sec = [*parts, 0.0][:3]
             return h * 3600.0 + m * 60.0 + sec
         hours = float(text)
         if not (math.isfinite(hours) and hours >= 0):
@@ -107,7 +107,7 @@ def parse_index_list(text: str, flag: str) -> set[int]:
         try:
             i = int(part)
         except ValueError:
-            raise UavTwinError(f"{flag} {text}: {part!r} is not a vehicle index (0-based, e.g. 0,2)") from None
+            raise UavTwinError(f"{flag} {text}: {part!r} is not a 0-based vehicle index") from None
         if i < 0:
             raise UavTwinError(f"{flag} {text}: indices are 0-based, got {i}")
         out.add(i)

@@ -267,8 +267,8 @@ class FleetEmulator:
             "rx_wrong_target": tot("rx_wrong_target"),
             "rx_rejected": tot("rx_rejected"),
             "rx_errors": tot("rx_errors"),
-            "tx_lost": tot("tx_dropped"),
-            "rx_lost": tot("rx_dropped_link") if False else tot("rx_dropped") - tot("rx_dropped"),
+            "tx_lost": tot("tx_link_dropped"),  # link faults: datagrams lost on the way
+            "rx_lost": tot("rx_link_dropped"),
             "tx_unplugged": tot("tx_unplugged"),
             "rx_unplugged": tot("rx_unplugged"),
             "heartbeat_max_gap_s": max((lk.hb_max_gap for lk in links), default=0.0),
@@ -280,11 +280,28 @@ class FleetEmulator:
 
     def describe(self) -> list[str]:
         """One line per vehicle: where it listens and where it sends."""
-        return [
-            f"UAV {i + 1}: sysid {i + 1} compid 1, listens on {self.bind}:{self.local_ports[i]}, "
-            f"sends to {self.remote_host}:{self.base_port + i}"
-            for i in range(len(self.links))
-        ]
+        out = []
+        for i, link in enumerate(self.links):
+            line = (
+                f"UAV {i + 1}: sysid {i + 1} compid 1, listens on {self.bind}:{self.local_ports[i]}, "
+                f"sends to {self.remote_host}:{self.base_port + i}"
+            )
+            if self.signing_key is not None:
+                line += ", signed" if link.signed else ", UNSIGNED"
+            lf = self.link_faults.get(i)
+            if lf is not None and lf.active:
+                line += ", link faults " + ",".join(
+                    f"{k}={getattr(lf, k):g}"
+                    for k in ("loss", "delay", "jitter", "duplicate", "reorder")
+                    if getattr(lf, k)
+                )
+            for f in self.faults:
+                if f.uav == i:
+                    h, r = divmod(f.at_s, 3600.0)
+                    what = f.kind if f.kind != "capacity" else f"capacity {100 * f.value:g} %"
+                    line += f", fault {what} at {int(h):02d}:{int(r // 60):02d}:{r % 60:02.0f}"
+            out.append(line)
+        return out
 
     # ------------------------------------------------------------------ the loop
     def sync_vehicle(self, link: VehicleLink) -> None:
@@ -319,6 +336,25 @@ class FleetEmulator:
         link.flush_pending()
         return True
 
+    def _apply_queued_faults(self) -> None:
+        while True:
+            try:
+                i, at_s, kind, value = self._fault_queue.get_nowait()
+            except queue.Empty:
+                return
+            link = self.links[i]
+            self.sync_vehicle(link)
+            v = link.v
+            if at_s is None or at_s <= v.t:
+                v.inject(kind, value)
+            else:
+                v.schedule_fault(at_s, kind, value)
+            if v.rate_changed:
+                v.rate_changed = False
+                link.regrid(v.t)
+            link.flush_events()
+            link.flush_pending()
+
     def _run(self) -> None:
         try:
             self._loop()
@@ -336,8 +372,15 @@ class FleetEmulator:
         hb_next = time.monotonic()
         wall_tick = 0.0
         self._ready.set()
+        fault_links = self._fault_links
+        fq = self._fault_queue
         while not self._stop.is_set():
             t_turn = time.monotonic()
+            if not fq.empty():
+                self._apply_queued_faults()
+            if fault_links:
+                for link in fault_links:
+                    link.drain_faults(t_turn)
             if t_turn >= hb_next:
                 for link in links:
                     link.send(link.heartbeat(t_turn))
@@ -368,6 +411,11 @@ class FleetEmulator:
                 nxt = min(link.next_due for link in links)
                 timeout = min(hb_next - now_w, clock.wall_until(nxt), _IDLE_WAIT_S)
                 timeout = max(0.0, timeout)
+            if fault_links and timeout > 0.0:  # wake up for the next delayed datagram
+                for link in fault_links:
+                    due = link.next_fault_due()
+                    if due is not None:
+                        timeout = max(0.0, min(timeout, due - now_w))
             for key, _mask in sel.select(timeout):
                 link = key.data
                 for _ in range(256):
@@ -377,7 +425,7 @@ class FleetEmulator:
                         break
                     except OSError:
                         break
-                    link.on_datagram(data, addr)
+                    link.receive(data, addr)
             self.turns += 1
             dt = time.monotonic() - t_turn
             if dt > self.max_turn_s:

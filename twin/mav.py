@@ -280,7 +280,7 @@ class VehicleLink:
         for name, q in (("tx", self.tx_fault), ("rx", self.rx_fault)):
             st = q.stats if q is not None else None
             for f in ("passed", "dropped", "duplicated", "delayed", "reordered"):
-                out[f"{name}_{f}"] = getattr(st, f) if st is not None else 0
+                out[f"{name}_link_{f}"] = getattr(st, f) if st is not None else 0
         if self.signed:
             sg = self.parser.signing
             out["sig_good"] = sg.goodsig_count

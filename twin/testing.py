@@ -161,3 +161,160 @@ class Gcs:
                 )
             )
         raise TimeoutError("mission upload")
+
+
+# ----------------------------------------------------------------------------- hostile input
+_FIELD_RANGES = {
+    "int8_t": (-128, 127),
+    "uint8_t": (0, 255),
+    "int16_t": (-32768, 32767),
+    "uint16_t": (0, 65535),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+    "uint8_t_mavlink_version": (0, 255),
+}
+_FLOATS = (0.0, -0.0, 1.0, -1.0, 1e38, -1e38, float("nan"), float("inf"), float("-inf"), 1e-45)
+
+
+def _random_value(rng: random.Random, ftype: str, length: int) -> Any:
+    if ftype == "char":
+        return bytes(rng.randrange(256) for _ in range(max(1, length)))
+    if length:
+        return [_random_value(rng, ftype, 0) for _ in range(length)]
+    if ftype in ("float", "double"):
+        return rng.choice(_FLOATS) if rng.random() < 0.4 else rng.uniform(-1e6, 1e6)
+    lo, hi = _FIELD_RANGES.get(ftype, (0, 255))
+    return rng.choice((lo, hi, 0, 1)) if rng.random() < 0.3 else rng.randint(lo, hi)
+
+
+def random_message(rng: random.Random, target: int | None = None) -> Any:
+    """A pymavlink message of a random type from the common dialect with random field values;
+    ``target`` (if the message has target_system) is put there half of the time."""
+    cls = rng.choice(list(M.mavlink_map.values()))
+    args = []
+    for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        idx = cls.ordered_fieldnames.index(name)
+        length = cls.array_lengths[idx]
+        if name == "target_system" and target is not None and rng.random() < 0.5:
+            args.append(target)
+        elif name == "target_component" and target is not None and rng.random() < 0.5:
+            args.append(rng.choice((0, 1)))
+        else:
+            args.append(_random_value(rng, ftype, length))
+    return cls(*args)
+
+
+def hostile_datagrams(rng: random.Random, sysid: int, n: int, mav: Any | None = None) -> list[bytes]:
+    """``n`` datagrams of hostile input for the vehicle ``sysid``: random bytes, runs of MAVLink
+    magic, truncated frames, frames with a bad CRC, valid frames of random types with random
+    fields (commands and mission items included), and valid commands for other targets."""
+    mav = mav if mav is not None else M.MAVLink(None, srcSystem=rng.randint(1, 255), srcComponent=190)
+    out: list[bytes] = []
+    for _ in range(n):
+        kind = rng.randrange(8)
+        if kind == 0:
+            out.append(bytes(rng.randrange(256) for _ in range(rng.randint(1, 600))))
+        elif kind == 1:
+            out.append(bytes((rng.choice((0xFD, 0xFE)),)) * rng.randint(1, 300))
+        else:
+            try:
+                if kind == 6:  # a well-formed command for another vehicle or component
+                    other = rng.choice([s for s in (0, sysid + 1, sysid + 7, 255) if s != sysid and s != 0])
+                    tcomp = 1 if rng.random() < 0.5 else rng.randint(2, 255)
+                    tsys = other if tcomp == 1 else sysid
+                    arm = M.MAV_CMD_COMPONENT_ARM_DISARM
+                    msg = M.MAVLink_command_long_message(tsys, tcomp, arm, 0, 1, *[0] * 6)
+                elif kind == 7:
+                    msg = M.MAVLink_mission_item_int_message(
+                        sysid, 1, rng.randint(0, 5), rng.randint(0, 20), rng.choice((16, 21, 22, 93, 999)),
+                        0, 1,
+                        *(_random_value(rng, "float", 0) for _ in range(4)),
+                        rng.randint(-(2**31), 2**31 - 1), rng.randint(-(2**31), 2**31 - 1),
+                        _random_value(rng, "float", 0), 0,
+                    )  # fmt: skip
+                else:
+                    msg = random_message(rng, sysid)
+                frame = bytearray(msg.pack(mav))
+            except Exception:  # a random value pymavlink cannot pack: use raw bytes instead
+                out.append(bytes(rng.randrange(256) for _ in range(40)))
+                continue
+            if kind == 2:  # truncated
+                frame = frame[: rng.randint(1, max(1, len(frame) - 1))]
+            elif kind == 3:  # bad CRC or a flipped byte
+                frame[rng.randrange(len(frame))] ^= 1 << rng.randrange(8)
+            elif kind == 4 and rng.random() < 0.5:  # several frames, garbage between
+                frame += bytes(rng.randrange(256) for _ in range(rng.randint(0, 20))) + msg.pack(mav)
+            out.append(bytes(frame))
+    return out
+
+
+def fuzz_fleet(
+    fleet: Any, gcss: Sequence[Gcs], seconds: float, seed: int = 0, per_vehicle_hz: float = 1500.0
+) -> dict[str, Any]:
+    """Send :func:`hostile_datagrams` to every vehicle's port for ``seconds`` of wall time from
+    each vehicle's ground station socket (so replies come back there), at about ``per_vehicle_hz``
+    datagrams per second each, while timing every vehicle's heartbeats as they arrive.
+
+    Returns ``sent`` (datagrams), ``hb_max_gap_s`` (worst gap between two heartbeats of one
+    vehicle, wall s, at the client), ``heartbeats`` (per vehicle) and ``received`` (frames)."""
+    rng = random.Random(seed)
+    n = len(gcss)
+    pools = [hostile_datagrams(rng, i + 1, 3000) for i in range(n)]
+    addrs = [("127.0.0.1", fleet.local_ports[i]) for i in range(n)]
+    for g in gcss:
+        g.sock.settimeout(0.0)
+    last: list[float | None] = [None] * n
+    gap = [0.0] * n
+    beats = [0] * n
+    sent = received = 0
+    t0 = time.monotonic()
+    end = t0 + seconds
+    burst = max(1, int(per_vehicle_hz * 0.005))
+    k = 0
+    try:
+        while True:
+            now = time.monotonic()
+            if now >= end:
+                break
+            for i, g in enumerate(gcss):
+                pool = pools[i]
+                for _ in range(burst):
+                    try:
+                        g.sock.sendto(pool[k % len(pool)], addrs[i])
+                        sent += 1
+                    except OSError:
+                        pass
+                    k += 1
+            for i, g in enumerate(gcss):
+                while True:
+                    try:
+                        data, _addr = g.sock.recvfrom(65535)
+                    except (BlockingIOError, TimeoutError):
+                        break
+                    t = time.monotonic()
+                    try:
+                        msgs = g.mav.parse_buffer(data) or []
+                    except Exception:
+                        msgs = []
+                    received += len(msgs)
+                    for m in msgs:
+                        if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == i + 1:
+                            if last[i] is not None:
+                                gap[i] = max(gap[i], t - last[i])  # type: ignore[operator]
+                            last[i] = t
+                            beats[i] += 1
+            # pace the sending (and check at most every 5 ms)
+            slack = t0 + k / (per_vehicle_hz * n) - time.monotonic()
+            if slack > 0:
+                time.sleep(min(slack, 0.005))
+    finally:
+        for g in gcss:
+            g.sock.settimeout(0.05)
+    # a vehicle that went quiet at the end counts too
+    now = time.monotonic()
+    for i in range(n):
+        if last[i] is not None:
+            gap[i] = max(gap[i], now - last[i])  # type: ignore[operator]
+    return {"sent": sent, "hb_max_gap_s": max(gap), "heartbeats": beats, "received": received}

@@ -47,16 +47,62 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--exit-at-day-end", action="store_true", help="exit 0 once the simulated day (n_hours) is over"
     )
+    g = p.add_argument_group("link faults (both directions of each impaired link; wall-clock times)")
+    g.add_argument("--loss", type=float, default=0.0, metavar="P", help="datagram loss probability")
+    g.add_argument("--delay", type=float, default=0.0, metavar="MS", help="one-way delay, ms")
+    g.add_argument("--jitter", type=float, default=0.0, metavar="MS", help="+- jitter on the delay, ms")
+    g.add_argument("--duplicate", type=float, default=0.0, metavar="P", help="duplication probability")
+    g.add_argument("--reorder", type=float, default=0.0, metavar="P", help="reordering probability")
+    g.add_argument(
+        "--faulty-uavs", metavar="I,J", help="0-based vehicle indices the link faults apply to (default: all)"
+    )
+    g.add_argument("--fault-seed", type=int, default=0, metavar="N", help="seed of the link faults")
+    g.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="scheduled vehicle fault, e.g. uav=2,at=10:30,battery=0.5 | battery=off | motor=off|ok "
+        "(0-based uav index; repeatable; see docs/twin.md)",
+    )
+    g = p.add_argument_group("security")
+    g.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing key file (64 hex chars or a passphrase): vehicles sign what they send "
+        "and reject unsigned or wrongly signed commands and mission uploads",
+    )
+    g.add_argument(
+        "--unsigned-uavs",
+        metavar="I,J",
+        help="0-based vehicle indices whose links stay unsigned (MAVSDK 4.1 cannot sign)",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from twin.clock import parse_speed
+    from twin.errors import UavTwinError
+    from twin.faults import VehicleFault, parse_index_list
     from twin.fleet import FleetEmulator
+    from twin.netem import LinkFaults
     from twin.scenario import load_scenario
+    from twin.signing import load_key
 
     speed = parse_speed(args.speed)
     scenario = load_scenario(args.scenario)
+    lf = LinkFaults(
+        loss=args.loss, delay=args.delay, jitter=args.jitter, duplicate=args.duplicate, reorder=args.reorder
+    )
+    link_faults: LinkFaults | dict[int, LinkFaults] | None = lf if lf.active else None
+    if args.faulty_uavs is not None:
+        if not lf.active:
+            raise UavTwinError("--faulty-uavs: give a link fault too (--loss, --delay, ...)")
+        link_faults = dict.fromkeys(parse_index_list(args.faulty_uavs, "--faulty-uavs"), lf)
+    key = load_key(args.signing_key) if args.signing_key else None
+    unsigned = parse_index_list(args.unsigned_uavs, "--unsigned-uavs") if args.unsigned_uavs else set()
+    if unsigned and key is None:
+        raise UavTwinError("--unsigned-uavs: only meaningful with --signing-key FILE")
     fleet = FleetEmulator(
         scenario,
         n_uavs=args.uavs,
@@ -65,6 +111,11 @@ def run(args: argparse.Namespace) -> int:
         bind=args.bind,
         start_paused=args.start_paused,
         vehicle_port_base=args.vehicle_port_base,
+        link_faults=link_faults,
+        fault_seed=args.fault_seed,
+        faults=[VehicleFault.parse(f) for f in args.fault],
+        signing_key=key,
+        unsigned_uavs=unsigned,
     )
     stop = threading.Event()
 
@@ -103,7 +154,10 @@ def run(args: argparse.Namespace) -> int:
     st = fleet.stats()
     print(
         f"stopped at sim {st['sim_s'] / 3600:.2f} h: {st['frames_sent']:.0f} MAVLink frames sent, "
-        f"worst heartbeat gap {st['heartbeat_max_gap_s']:.2f} s",
+        f"worst heartbeat gap {st['heartbeat_max_gap_s']:.2f} s; received {st['rx_messages']:.0f}, "
+        f"dropped {st['rx_bad']:.0f} bad, {st['rx_wrong_target']:.0f} for other targets, "
+        f"{st['rx_rejected']:.0f} rejected (signing)"
+        + (f"; link faults lost {st['tx_lost']:.0f} out, {st['rx_lost']:.0f} in" if link_faults else ""),
         flush=True,
     )
     return 0

@@ -1,0 +1,65 @@
+"""Issue 7, executor side: vehicles that go silent are reported and picked up again, no re-upload."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import pytest
+
+from missions.executor import RunOptions, demo_plan, run_plan
+from tools.replay import replay_log
+from twin.fleet import FleetEmulator
+
+
+def free_base(n: int, lo: int = 33500, hi: int = 34000) -> int:
+    def free(p: int) -> bool:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("127.0.0.1", p))
+            return True
+        except OSError:
+            return False
+        finally:
+            s.close()
+
+    for base in range(lo, hi, n + 3):
+        if all(free(base + i) and free(base + 1000 + i) for i in range(n)):
+            return base
+    pytest.skip("no free UDP ports")
+
+
+def test_silent_vehicles_are_reported_and_picked_up_again(tmp_path):
+    plan = demo_plan([[1, 0], [0, 1], [0, 0]], spread_m=40.0)
+    base = free_base(2)
+    with FleetEmulator(plan.scenario, n_uavs=2, base_port=base, speed=900.0, start_paused=True) as fleet:
+
+        def unplug():
+            fleet.wait_until(1800.0, timeout_s=30)  # half past midnight: everything goes quiet for 4.5 s wall
+            fleet.set_muted(True)
+            time.sleep(4.5)
+            fleet.set_muted(False)
+
+        th = threading.Thread(target=unplug, daemon=True)
+        th.start()
+        res = run_plan(
+            plan,
+            tmp_path / "day.mcap",
+            RunOptions(
+                connect=[f"udpin://127.0.0.1:{base + i}" for i in range(2)],
+                progress=False,
+                print_summary=False,
+                quiet=True,
+            ),
+        )
+        th.join(5)
+    silent = [w for w in res.warnings if "silent for 3 s" in w]
+    assert sorted(w.split(":")[0] for w in silent) == ["uav0", "uav1"]
+    rep = replay_log(res.log_path)
+    events = [e[2] for e in rep.events]
+    assert sum("heartbeat back" in e for e in events) == 2
+    # picked up without a second upload: one MISSION_COUNT answer chain only (the first upload's)
+    assert rep.topics.get("/uav0/mavlink/MISSION_ACK", 0) == 1
+    assert res.summary["totals"]["hours_observed"] == 3
+    assert res.summary["hours"][2]["levels"] == [0, 0]  # the day went on to its end

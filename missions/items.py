@@ -105,7 +105,7 @@ class MissionItem:
 
 def home_xy(scenario: Scenario, uav: int) -> tuple[float, float]:
     """Home of UAV ``uav``: on a line east of the origin, ``site.home_spacing_m`` apart, m."""
-    return (uav * scenario.site.home_spacing_m, 0.0)
+    return scenario.home_xy(uav)
 
 
 def enu_to_latlon_e7(x: float, y: float, origin: tuple[float, float, float]) -> tuple[int, int]:

@@ -55,8 +55,14 @@ class Plan:
         return np.asarray(self.schedule, dtype=np.int64)
 
     def evaluate(self) -> Evaluation:
-        """Score the schedule with the one evaluator."""
-        return evaluate(self.scenario, self.schedule_array(), self.served_users, self.total_users)
+        """Score the schedule with the one evaluator, level legs to the P2 positions included."""
+        return evaluate(
+            self.scenario,
+            self.schedule_array(),
+            self.served_users,
+            self.total_users,
+            level_m=level_distances(self.scenario, self.schedule, self.waypoints),
+        )
 
     def serving_position(self, hour: int, uav: int) -> tuple[float, float] | None:
         """(x, y) m east/north of origin of ``uav`` if it serves in ``hour``, else None.
@@ -91,6 +97,26 @@ class Plan:
         atomic_write_text(path, json.dumps(self.to_dict(), indent=1) + "\n")
 
 
+def level_distances(scenario: Scenario, schedule: Any, waypoints: Any) -> np.ndarray:
+    """[T, N] metres each UAV flies level (at the serving altitude) in each hour.
+
+    Each UAV starts at its home; serving takes it to its P2 waypoint (the k-th serving UAV of the
+    hour takes the hour's k-th waypoint); charging and landing are straight up or down.
+    """
+    sched = np.asarray(schedule, dtype=np.int64)
+    T, N = sched.shape
+    pos = np.array([scenario.home_xy(i) for i in range(N)], dtype=float)
+    out = np.zeros((T, N))
+    for t in range(T):
+        serving = np.flatnonzero(sched[t] == SERVE)
+        if serving.size == 0:
+            continue
+        target = np.asarray(waypoints[t], dtype=float).reshape(-1, 2)[: serving.size]
+        out[t, serving] = np.hypot(*(target - pos[serving]).T)
+        pos[serving] = target
+    return out
+
+
 def _now() -> str:
     return dt.datetime.now(dt.UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
@@ -113,7 +139,9 @@ def make_plan(
     for t in range(T):
         m = int((sched[t] == SERVE).sum())
         wps.append(tuple(tuple(p) for p in mapping.waypoints[t][m]))
-    ev = evaluate(scenario, sched, served, mapping.total_users[:T])
+    ev = evaluate(
+        scenario, sched, served, mapping.total_users[:T], level_m=level_distances(scenario, sched, wps)
+    )
     s = scenario.site
     return Plan(
         scenario=scenario,

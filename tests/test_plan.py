@@ -161,3 +161,22 @@ def test_mapping_roundtrip_and_validation(tmp_path):
 
 def test_plan_format_constant():
     assert plan_schema()["properties"]["format"]["const"] == PLAN_FORMAT
+
+
+def test_level_legs_to_p2_positions_are_in_the_prediction():
+    from missions.plan import level_distances
+    from twin.physics import hover_power, level_flight_power
+
+    s = S.override(**{"fleet.n_uavs": 2})
+    sched = np.array([[1, 0], [1, 1], [2, 1], [0, 1]])
+    wps = [[[300.0, 400.0]], [[300.0, 400.0], [10.0, 100.0]], [[0.0, -200.0]], [[0.0, -200.0]]]
+    d = level_distances(s, sched, wps)
+    # UAV 0 flies 500 m from home (0, 0); UAV 1 from home (10, 0) to (10, 100), then to (0, -200).
+    assert d[:, 0] == pytest.approx([500.0, 0.0, 0.0, 0.0])
+    assert d[:, 1] == pytest.approx([0.0, 100.0, np.hypot(10.0, 300.0), 0.0])
+    base = evaluate(s, sched, [[0, 1, 2]] * 4, [2] * 4)
+    legs = evaluate(s, sched, [[0, 1, 2]] * 4, [2] * 4, level_m=d)
+    saved = (hover_power(s) - level_flight_power(s)) * 500.0 / s.airframe.v_lv / 3600
+    assert saved > 0
+    assert legs.battery_end_wh[0, 0] - base.battery_end_wh[0, 0] == pytest.approx(saved)
+    assert legs.consumption_wh.sum() < base.consumption_wh.sum()

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twin.physics import GROUND, SERVE, TransitionTable, transition_table
+from twin.physics import GROUND, SERVE, TransitionTable, level_leg_delta_wh, transition_table
 from twin.scenario import Scenario
 
 
@@ -78,6 +78,7 @@ def evaluate(
     initial_wh: ArrayLike | None = None,
     initial_level: ArrayLike | None = None,
     start_hour: int = 0,
+    level_m: ArrayLike | None = None,
 ) -> Evaluation:
     """Score ``schedule`` [T, N] (0 ground, 1 serve, 2 charge).
 
@@ -85,6 +86,8 @@ def evaluate(
     more); ``total_users[t]`` the users present.  The objective is
     sum_t [ served_t + C * (harvest_t - consumption_t) ] with C = ``service.c_energy``.
     ``start_hour``/``initial_*`` evaluate a tail of the day from a measured state.
+    ``level_m[t, i]`` (optional) is the distance UAV i flies level at the serving altitude in hour
+    t (to its P2 position); it costs level-flight instead of hover power for that time (A5).
     """
     sched = np.asarray(schedule, dtype=np.int64)
     if sched.ndim != 2:
@@ -106,9 +109,14 @@ def evaluate(
     lows = np.empty((T, N))
     harv = np.empty((T, N))
     used = np.empty((T, N))
+    legs = None if level_m is None else level_leg_delta_wh(scenario, np.asarray(level_m, dtype=float))
     for k in range(T):
         starts[k] = e
         e, harv[k], used[k], lows[k] = tab.step(start_hour + k, prev, sched[k], e)
+        if legs is not None:
+            # Level legs happen at the serving level, where nothing is harvested: no clipping.
+            e = e - legs[k]
+            used[k] = used[k] + legs[k]
         ends[k] = e
         prev = sched[k]
 

@@ -313,3 +313,19 @@ def charging_pays(s: Scenario, table: TransitionTable | None = None) -> NDArray[
     """Per hour: True where a UAV already at H_Chg gains more than it spends (harvest > hold)."""
     tab = table if table is not None else transition_table(s)
     return tab.harvest_wh[:, CHARGE, CHARGE] > tab.used_wh[:, CHARGE, CHARGE]
+
+
+# --------------------------------------------------------------------------- level legs
+def level_flight_power(s: Scenario) -> float:
+    """Power in level flight at v_lv, W (Eq. 2-3 with v_vt = 0; below hover power)."""
+    return float(total_power(s, s.airframe.v_lv, 0.0))
+
+
+def level_leg_delta_wh(s: Scenario, distance_m: ArrayLike) -> Float:
+    """Energy of flying ``distance_m`` level at v_lv instead of hovering that long, Wh (<= 0).
+
+    A serving UAV that repositions within an hour flies its leg at ``level_flight_power`` for
+    ``distance_m / v_lv`` seconds of the hour instead of holding at hover power (assumption A5).
+    """
+    d = np.asarray(distance_m, dtype=float)
+    return (level_flight_power(s) - hover_power(s)) * (d / s.airframe.v_lv) / SECONDS_PER_HOUR

@@ -225,6 +225,10 @@ class Scenario:
         _check_consistency(self)
 
     # ----------------------------------------------------------------- helpers
+    def home_xy(self, uav: int) -> tuple[float, float]:
+        """Home of UAV ``uav`` (0-based), m east/north of origin, ``site.home_spacing_m`` apart."""
+        return (uav * self.site.home_spacing_m, 0.0)
+
     @property
     def heights(self) -> tuple[float, float, float]:
         """Altitude of action 0 (ground), 1 (serve), 2 (charge), m."""

@@ -114,7 +114,7 @@ class Vehicle:
         self.s = s
         self.index = index
         self.sysid = index + 1
-        self.home = (index * s.site.home_spacing_m, 0.0)
+        self.home = s.home_xy(index)
         self.x, self.y = self.home
         self.alt = 0.0
         self.t = float(t0)

@@ -16,7 +16,7 @@ $(VENV)/.installed: pyproject.toml
 install: $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(VENV)/bin/uav-twin run --out runs/demo/day.mcap
+	$(VENV)/bin/uav-twin run --speed max --out runs/demo/day.mcap
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .

@@ -14,10 +14,12 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.fleet import FleetEmulator
 from twin.scenario import Scenario
+from twin.signing import enable_signing
 from twin.testing import Gcs, free_base_port, fuzz_fleet, schedule_mission
 
 M = mavlink
 FUZZ_S = 4.0
+KEY = bytes(range(100, 132))
 
 
 def _ports(n: int) -> int:
@@ -36,10 +38,11 @@ def _upload_retrying(gcs: Gcs, items, timeout: float = 6.0) -> int:
 
 
 def test_fuzz_every_vehicle_then_upload_works() -> None:
+    """Vehicle 1 signs (its GCS has the key), vehicle 2 does not."""
     n = 2
     base = _ports(n)
     s = Scenario()
-    with FleetEmulator(s, n_uavs=n, base_port=base, speed=60.0) as fleet:
+    with FleetEmulator(s, n_uavs=n, base_port=base, speed=60.0, signing_key=KEY, unsigned_uavs={1}) as fleet:
         gcss = [Gcs(base + i, target=i + 1) for i in range(n)]
         try:
             for g in gcss:
@@ -52,7 +55,9 @@ def test_fuzz_every_vehicle_then_upload_works() -> None:
                 f"fuzz {FUZZ_S:g} s: {res['sent']} datagrams sent, heartbeats {res['heartbeats']}, "
                 f"worst gap {res['hb_max_gap_s']:.2f} s (client), {st['heartbeat_max_gap_s']:.2f} s (twin); "
                 f"twin: {st['rx_messages'] - before['rx_messages']:.0f} accepted, {st['rx_bad']:.0f} bad, "
-                f"{st['rx_wrong_target']:.0f} wrong target, {st['rx_errors']:.0f} handler errors"
+                f"{st['rx_wrong_target']:.0f} wrong target, {st['rx_rejected']:.0f} rejected (signing), "
+                f"{st['rx_errors']:.0f} handler errors; refused {st['cmd_refused']:.0f} commands, "
+                f"{st['mission_refused']:.0f} mission items / uploads"
             )
             assert res["sent"] > 1000 * FUZZ_S
             # heartbeats kept their rate (2 Hz; MAVSDK drops a vehicle after 3 s)
@@ -63,8 +68,10 @@ def test_fuzz_every_vehicle_then_upload_works() -> None:
             assert st["rx_bad"] > 100 and st["rx_wrong_target"] > 100
             kinds = ("rx_bad", "rx_wrong_target", "rx_rejected", "rx_errors")
             assert st["rx_dropped"] == sum(st[k] for k in kinds)
-            for c in st["vehicles"]:
-                assert c["rx_bad"] > 0 and c["rx_wrong_target"] > 0
+            signed, plain = st["vehicles"]
+            assert signed["rx_bad"] > 0 and signed["rx_rejected"] > 100  # unsigned: rejected first
+            assert plain["rx_bad"] > 0 and plain["rx_wrong_target"] > 0 and plain["rx_rejected"] == 0
+            enable_signing(gcss[0].mav, KEY, link_id=7)
             # a mission upload right after works, on every vehicle
             items = schedule_mission(s, [0] * 6 + [2] * 8 + [0])
             for i, g in enumerate(gcss):
@@ -126,6 +133,7 @@ def test_bad_item_is_refused_and_old_mission_kept(fleet_gcs, bad, ack) -> None:
     assert [(it.command, it.x, it.y, it.z) for it in v.mission] == kept and v.mission_id == mid
     # the vehicle is not left in an upload: the next one goes through at once
     assert gcs.upload(GOOD[:2]) == M.MAV_MISSION_ACCEPTED and len(v.mission) == 2
+    assert fleet.stats()["mission_refused"] == 1  # the refusal is counted
 
 
 def test_bad_sequence_numbers(fleet_gcs) -> None:

@@ -112,3 +112,27 @@ def parse_index_list(text: str, flag: str) -> set[int]:
             raise UavTwinError(f"{flag} {text}: indices are 0-based, got {i}")
         out.add(i)
     return out
+
+
+def apply_clouds(base: tuple[float, ...], n_hours: int, specs: list[str]) -> tuple[float, ...]:
+    """``--cloud 11-14=0.3`` (hours 11, 12, 13 harvest 30 %) or ``--cloud 12=0`` on top of the
+    scenario's ``solar.cloud_factor`` (``base``, empty = clear sky); returns the n_hours factors."""
+    cf = list(base) if base else [1.0] * n_hours
+    for spec in specs:
+        hours, sep, value = spec.partition("=")
+        try:
+            f = float(value)
+            lo_s, dash, hi_s = hours.partition("-")
+            lo = int(lo_s)
+            hi = int(hi_s) if dash else lo + 1
+        except ValueError:
+            raise UavTwinError(
+                f"--cloud '{spec}': expected H1-H2=FACTOR (hours H1..H2-1) or H=FACTOR, e.g. 11-14=0.3"
+            ) from None
+        if not sep or not 0.0 <= f <= 1.0 or not math.isfinite(f):
+            raise UavTwinError(f"--cloud '{spec}': the factor must be in [0, 1]")
+        if not 0 <= lo < hi <= n_hours:
+            raise UavTwinError(f"--cloud '{spec}': hours must lie in 0..{n_hours} with H1 < H2")
+        for h in range(lo, hi):
+            cf[h] = f
+    return tuple(cf)

@@ -267,6 +267,8 @@ class FleetEmulator:
             "rx_wrong_target": tot("rx_wrong_target"),
             "rx_rejected": tot("rx_rejected"),
             "rx_errors": tot("rx_errors"),
+            "cmd_refused": tot("cmd_refused"),
+            "mission_refused": tot("mission_refused"),
             "tx_lost": tot("tx_link_dropped"),  # link faults: datagrams lost on the way
             "rx_lost": tot("rx_link_dropped"),
             "tx_unplugged": tot("tx_unplugged"),

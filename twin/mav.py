@@ -166,6 +166,8 @@ class VehicleLink:
         self.rx_wrong_target = 0  # for another system or component
         self.rx_rejected = 0  # unsigned or wrongly signed (signing on)
         self.rx_errors = 0  # a handler failed on a field value (defensive)
+        self.cmd_refused = 0  # COMMAND_ACKs sent with a result other than ACCEPTED
+        self.mission_refused = 0  # MISSION_ACKs sent with an error (upload refused or cancelled)
         # link faults and "unplugging" (twin.netem; wall-clock times)
         self.tx_fault: ImpairedLink | None = None
         self.rx_fault: ImpairedLink | None = None
@@ -271,6 +273,8 @@ class VehicleLink:
             "rx_wrong_target": self.rx_wrong_target,
             "rx_rejected": self.rx_rejected,
             "rx_errors": self.rx_errors,
+            "cmd_refused": self.cmd_refused,
+            "mission_refused": self.mission_refused,
             "heartbeat_max_gap_s": self.hb_max_gap,
             "down": self.down,
             "tx_unplugged": self.tx_unplugged,
@@ -614,6 +618,8 @@ class VehicleLink:
 
     # ------------------------------------------------------------------ commands
     def _ack(self, command: int, result: int, partner: tuple[int, int]) -> None:
+        if result != ACCEPTED:
+            self.cmd_refused += 1
         self._pending.append(self.w.frame(ENC["command_ack"], command, result, 0, 0, partner[0], partner[1]))
 
     def _h_command_long(self, msg: Any, partner: tuple[int, int]) -> None:
@@ -800,6 +806,8 @@ class VehicleLink:
 
     # ------------------------------------------------------------------ mission protocol
     def _mission_ack(self, partner: tuple[int, int], result: int, mission_type: int = 0) -> None:
+        if result != M.MAV_MISSION_ACCEPTED:
+            self.mission_refused += 1
         self._pending.append(self.w.frame(ENC["mission_ack"], partner[0], partner[1], result, mission_type))
 
     def _request_item(self, up: _Upload) -> None:

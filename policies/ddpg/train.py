@@ -227,6 +227,12 @@ def train_ddpg(
             state["warm"] = warm_start_greedy(model, problem, env, seed=seed)
         elif warm_start not in (None, "none"):
             raise ValueError(f"warm_start must be None or 'greedy', got {warm_start!r}")
+    try:  # TensorBoard logs too, when it is installed
+        import tensorboard  # noqa: F401
+
+        model.tensorboard_log = str(out / "tb")
+    except ImportError:
+        pass
     if not ep_csv.is_file():
         ep_csv.write_text("episode,return,noise_var,wall_s\n")
     if not ev_csv.is_file():

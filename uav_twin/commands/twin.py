@@ -65,6 +65,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="scheduled vehicle fault, e.g. uav=2,at=10:30,battery=0.5 | battery=off | motor=off|ok "
         "(0-based uav index; repeatable; see docs/twin.md)",
     )
+    g.add_argument(
+        "--cloud",
+        action="append",
+        default=[],
+        metavar="H1-H2=F",
+        help="a cloud layer: hours H1..H2-1 harvest F times the clear sky (on top of the scenario's "
+        "solar.cloud_factor; repeatable), e.g. 11-14=0.3",
+    )
     g = p.add_argument_group("security")
     g.add_argument(
         "--signing-key",
@@ -83,7 +91,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from twin.clock import parse_speed
     from twin.errors import UavTwinError
-    from twin.faults import VehicleFault, parse_index_list
+    from twin.faults import VehicleFault, apply_clouds, parse_index_list
     from twin.fleet import FleetEmulator
     from twin.netem import LinkFaults
     from twin.scenario import load_scenario
@@ -91,6 +99,9 @@ def run(args: argparse.Namespace) -> int:
 
     speed = parse_speed(args.speed)
     scenario = load_scenario(args.scenario)
+    if args.cloud:
+        cf = apply_clouds(scenario.solar.cloud_factor, scenario.fleet.n_hours, args.cloud)
+        scenario = scenario.override(**{"solar.cloud_factor": cf})
     lf = LinkFaults(
         loss=args.loss, delay=args.delay, jitter=args.jitter, duplicate=args.duplicate, reorder=args.reorder
     )
@@ -133,7 +144,13 @@ def run(args: argparse.Namespace) -> int:
         )
         print(
             f"uav-twin twin: {fleet.n_uavs} UAVs, speed {pace}, day {scenario.site.date}"
-            f"{', clock paused until MISSION_START' if args.start_paused else ''}",
+            f"{', clock paused until MISSION_START' if args.start_paused else ''}"
+            + (
+                f", clouds {' '.join(args.cloud)} (harvest factors by hour: "
+                f"{' '.join(f'{x:g}' for x in scenario.solar.cloud_factor)})"
+                if args.cloud
+                else ""
+            ),
             flush=True,
         )
         for line in fleet.describe():

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import calendar
 import contextlib
+import dataclasses
 import datetime as dt
 import json
 import math
@@ -40,11 +41,30 @@ from twin.io import atomic_write_text
 
 SUMMARY_FORMAT = "uav-twin.summary/1"
 #: MAVLink messages the summary reads (live and in replay)
-SUMMARY_INPUTS = ("NAMED_VALUE_FLOAT", "GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED", "BATTERY_STATUS")
+SUMMARY_INPUTS = (
+    "NAMED_VALUE_FLOAT",
+    "GLOBAL_POSITION_INT",
+    "MISSION_ITEM_REACHED",
+    "BATTERY_STATUS",
+    "MISSION_CURRENT",  # items whose MISSION_ITEM_REACHED was lost on a lossy link
+)
 BATTERY_TOL_FRAC = 0.01  # deviation warning: 1 % of capacity
 LATE_TOL_S = 60.0  # an item reached more than this after its expected time is late (sim s)
 SILENT_S = 3.0  # heartbeat silence warning (wall s)
+MAX_GAP_S = 120.0  # telemetry gap (sim s) across an hour boundary beyond which that boundary is not observed
 LOG_INFO, LOG_WARN, LOG_ERROR = 2, 3, 4
+RETRY_SCHEMA = {
+    "title": "uavtwin.Retry",
+    "description": "A protocol retry of the executor (a step resent after its timeout, an item re-requested)",
+    "type": "object",
+    "properties": {
+        "uav": {"type": "integer"},
+        "what": {"type": "string"},
+        "retries": {"type": "integer", "description": "retries of this UAV's link so far"},
+        "wall_s": {"type": "number", "description": "monotonic wall clock, s"},
+    },
+    "required": ["uav", "what", "retries"],
+}
 
 PX4_MODES = {
     (1, 0): "MANUAL",
@@ -78,7 +98,7 @@ def day_epoch_ns(plan: Plan) -> int:
 class _Series:
     """Samples (t, v) of one quantity of one UAV, with values at hour boundaries interpolated."""
 
-    __slots__ = ("_next_b", "_prev_t", "_prev_v", "_step", "at_b", "t", "v")
+    __slots__ = ("_next_b", "_prev_t", "_prev_v", "_step", "at_b", "gaps", "t", "v")
 
     def __init__(self, n_hours: int, step: bool = False):
         self.t: list[float] = []
@@ -88,6 +108,7 @@ class _Series:
         self._next_b = 1  # boundary index: b * 3600 s (end of hour b - 1)
         self.at_b = [math.nan] * (n_hours + 1)  # value at b * 3600 (at_b[0] = first sample)
         self._step = step  # step: hold the last value (levels); else linear interpolation
+        self.gaps: set[int] = set()  # boundaries inside a telemetry gap > MAX_GAP_S (interpolated, not seen)
 
     def add(self, t: float, v: float) -> list[int]:
         """Add a sample; returns the boundaries it completed."""
@@ -101,6 +122,8 @@ class _Series:
                 self._next_b += 1
         while self._next_b < len(self.at_b) and t >= self._next_b * 3600.0:
             b = self._next_b * 3600.0
+            if t != b and self.t and t - self._prev_t > MAX_GAP_S:
+                self.gaps.add(self._next_b)  # the link was silent across it: a value in between, not seen
             if t == b or not self.t:
                 self.at_b[self._next_b] = v
             elif self._step:
@@ -135,6 +158,7 @@ class DaySummary:
             plan.predicted.get("battery_wh") or plan.evaluate().battery_end_wh.tolist()
         )
         self.ev = plan.evaluate()
+        self.schedule = plan.schedule_array()  # what each hour's level is checked against
         T, N = self.T, self.N
         self.batt = [_Series(T) for _ in range(N)]
         self.batt_status = [_Series(T) for _ in range(N)]
@@ -143,6 +167,23 @@ class DaySummary:
         self.alt = [_Series(T, step=True) for _ in range(N)]
         self.reached: list[dict[int, float]] = [{} for _ in range(N)]
         self.late: list[list[int]] = [[] for _ in range(N)]
+        self.inferred = [0] * N  # items known reached from MISSION_CURRENT only (their REACHED was lost)
+        self.seq_offset = [0] * N  # re-planned: the vehicle's seq k is item seq_offset + k of self.missions
+        self.replanned_from: int | None = None
+
+    def replace_tail(self, uav: int, hour: int, items: list[MissionItem], tail: list[MissionItem]) -> None:
+        """UAV ``uav`` now flies ``tail`` (its new mission, hours >= ``hour``): the summary checks the
+        items of the old mission before ``hour`` and then the new ones."""
+        keep = [it for it in self.missions[uav] if it.hour < hour]
+        self.missions[uav] = keep + list(tail)
+        self.seq_offset[uav] = len(keep)
+        self.reached[uav] = {k: t for k, t in self.reached[uav].items() if k < len(keep)}
+        self.late[uav] = [k for k in self.late[uav] if k < len(keep)]
+
+    def replace_schedule(self, schedule: Any, pred_batt: Any) -> None:
+        """The schedule and predicted battery the remaining hours are checked against (re-planned)."""
+        self.schedule = np.asarray(schedule, dtype=np.int64)
+        self.pred_batt = np.asarray(pred_batt, dtype=float)
 
     def t_s(self, t_ns: int) -> float:
         return (t_ns - self.epoch_ns) / 1e9
@@ -167,8 +208,18 @@ class DaySummary:
         elif name == "BATTERY_STATUS":
             if d["battery_remaining"] >= 0:
                 self.batt_status[uav].add(t, d["battery_remaining"] / 100.0 * self.cap)
+        elif name == "MISSION_CURRENT":
+            off = self.seq_offset[uav]
+            upto = d["seq"] + off  # items before the current one are done
+            if d.get("mission_state") == gcs.mavlink.MISSION_STATE_COMPLETE:
+                upto = len(self.missions[uav])
+            r = self.reached[uav]
+            for k in range(off, min(upto, len(self.missions[uav]))):
+                if k not in r:
+                    r[k] = t
+                    self.inferred[uav] += 1
         elif name == "MISSION_ITEM_REACHED":
-            seq = d["seq"]
+            seq = d["seq"] + self.seq_offset[uav]
             if seq not in self.reached[uav]:
                 self.reached[uav][seq] = t
                 items = self.missions[uav]
@@ -194,7 +245,7 @@ class DaySummary:
             return []
         meas = self.batt[uav].at_b[b]
         pred = float(self.pred_batt[h][uav])
-        if abs(meas - pred) > BATTERY_TOL_FRAC * self.cap:
+        if math.isfinite(meas) and abs(meas - pred) > BATTERY_TOL_FRAC * self.cap:
             return [
                 (
                     LOG_WARN,
@@ -208,8 +259,10 @@ class DaySummary:
         h = b - 1
         if not 0 <= h < self.T:
             return []
+        if b in self.alt[uav].gaps:
+            return []  # not observed (a silent link across the hour's end)
         lv = level_of_alt(self.plan.scenario, self.alt[uav].at_b[b])
-        want = int(self.plan.schedule[h][uav])
+        want = int(self.schedule[h][uav])
         if lv != want:
             names = physics.LEVEL_NAMES
             got = names[lv] if lv >= 0 else f"{self.alt[uav].at_b[b]:.0f} m"
@@ -239,8 +292,11 @@ class DaySummary:
             prev = np.vstack([start_b[None, :], batt[:-1]])
             harv = np.where(np.isnan(harv), 0.0, harv)
             used = harv - (batt - prev)
-        sched = plan.schedule_array()
+        sched = self.schedule
         observed = ~np.isnan(batt).all(axis=1) | (levels >= 0).any(axis=1)  # hours whose end was seen
+        alts = np.array([[self.alt[i].at_b[h + 1] for i in range(N)] for h in range(T)]).reshape(T, N)
+        gap = np.array([[h + 1 in self.alt[i].gaps for i in range(N)] for h in range(T)]).reshape(T, N)
+        seen = observed[:, None] & ~np.isnan(alts) & ~gap  # [T, N]: that UAV's hour end was seen (not silent)
         n_srv = (levels == physics.SERVE).sum(axis=1)
         served_map = np.asarray(plan.served_users)
         served = served_map[np.arange(T), np.minimum(n_srv, served_map.shape[1] - 1)]
@@ -292,8 +348,8 @@ class DaySummary:
                         np.nanmax(np.abs(dev)) / self.cap * 100 if not np.isnan(dev).all() else math.nan
                     ),
                     "within_1pct": bool(
-                        not np.isnan(dev[observed]).any()
-                        and np.all(np.abs(dev[observed]) <= BATTERY_TOL_FRAC * self.cap)
+                        not np.isnan(dev[seen[:, i]]).any()
+                        and np.all(np.abs(dev[seen[:, i]]) <= BATTERY_TOL_FRAC * self.cap)
                     ),
                     "harvest_wh": _r(np.nansum(harv[:, i])),
                     "harvest_wh_predicted": _r(ev.harvest_wh[:, i].sum()),
@@ -306,7 +362,9 @@ class DaySummary:
                         1 for k, it in enumerate(items) if it.expect_s >= t_first and k not in self.reached[i]
                     ),
                     "items_late": len(self.late[i]),
-                    "hours_off_level": int((levels[observed, i] != sched[observed, i]).sum()),
+                    "items_inferred": self.inferred[i],
+                    "hours_off_level": int((levels[seen[:, i], i] != sched[seen[:, i], i]).sum()),
+                    "hours_unobserved": int((observed & ~seen[:, i]).sum()),
                     "lowest_level_alt_m": _r(min(heights)),
                 }
             )
@@ -325,7 +383,8 @@ class DaySummary:
             "service_ok_hours": int(sum(h["service_ok"] for h in hours if h["observed"])),
             "sustainable_hours": int(sum(h["sustainable"] for h in hours if h["observed"])),
             "hours": T,
-            "schedule_followed": bool(observed.any() and (levels[observed] == sched[observed]).all()),
+            "schedule_followed": bool(observed.any() and (levels[seen] == sched[seen]).all()),
+            "uav_hours_unobserved": int((observed[:, None] & ~seen).sum()),  # a silent link at the hour end
             "hours_observed": int(observed.sum()),
             "battery_within_1pct": bool(all(u["within_1pct"] for u in uavs)),
             "items_late": int(sum(u["items_late"] for u in uavs)),
@@ -374,6 +433,29 @@ def format_summary(summary: dict[str, Any]) -> str:
             f"  {u['items_reached']:>3}/{u['items']:<3} {u['items_late']:>3}  {u['hours_off_level']:>3}"
         )
     t = summary["totals"]
+    dev = summary.get("deviation")
+    if dev:
+        lines.append("")
+        for fc in dev["forecasts"]:
+            f = fc["forecast"]
+            lines.append(
+                f"deviation at {fc['at_h']:.2f} h ({fc['trigger']}): as planned from "
+                f"{fc['state_at_hour']:02d}:00 objective {_f(f['objective'], 2)}, "
+                f"served {_f(f['served_users'], 1)}: {fc['breaks'] or 'holds'}"
+            )
+            if fc.get("replanned"):
+                g = fc["replan_forecast"]
+                lines.append(
+                    f"  re-planned: objective {_f(g['objective'], 2)}, served {_f(g['served_users'], 1)}: "
+                    f"{fc.get('replan_breaks') or 'holds'}"
+                )
+    run = summary.get("run", {})
+    if run.get("retries", {}).get("total") or run.get("silences"):
+        lines.append(
+            f"link: {run['retries']['total']} protocol retries, {len(run.get('silences', []))} silence(s), "
+            f"{run.get('missions_lost', 0)} mission(s) lost, "
+            f"{run.get('missions_uploaded', 0)} uploaded in flight"
+        )
     lines.append("")
     lines.append(
         f"objective {_f(t['objective'], 2)} (plan {_f(t['objective_predicted'], 2)}); "
@@ -417,6 +499,17 @@ class RunOptions:
     )
     signing_key: bytes | None = None  # MAVLink 2 signing of everything we send
     quiet: bool = False
+    # --- faults of the embedded twin (issue 7); vehicle indices 0-based
+    link_faults: Any = None  # twin.netem.LinkFaults for the links of `faulty_uavs` (None: all) both ways
+    faulty_uavs: set[int] | None = None
+    fault_seed: int = 0
+    faults: list[Any] = field(default_factory=list)  # twin.faults.VehicleFault, applied by the twin
+    twin_scenario: Any = None  # the scenario the twin flies (e.g. with --cloud); None: the plan's
+    unplugs: list[tuple[int, float, float]] = field(default_factory=list)  # (uav, at sim s, wall s)
+    protocol_timeout_s: float = 1.5  # per mission / command protocol step (the protocol's default)
+    upload_attempts: int = 3  # whole mission uploads per vehicle (each with the protocol's 5 retries)
+    # --- deviations and re-planning
+    replanner: Any = None  # missions.replan.Replanner: re-plan the rest of the day when it breaks
 
 
 @dataclass
@@ -529,7 +622,11 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             fleet = _start_fleet(plan, opts)
         clock = _Clock(epoch_ns, N, getattr(fleet, "clock", None) if fleet is not None else None)
         ex = _Watch(plan, missions, log, clock, opts, warnings)
+        ex.fleet = fleet
         gs.on_message = ex.on_message
+        for lk in gs.links:
+            lk.on_retry = ex.on_retry
+            lk.timeout_s = opts.protocol_timeout_s
 
         silent = gs.wait_heartbeats(opts.answer_timeout_s)
         if silent:
@@ -545,7 +642,7 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
         if todo:
             sub = gcs.GroundStation([gs.links[i] for i in todo])
             sub.on_message = gs.on_message
-            errors = gcs.upload_and_verify(sub, [missions[i] for i in todo])
+            errors = gcs.upload_and_verify(sub, [missions[i] for i in todo], attempts=opts.upload_attempts)
             for i, e in zip(todo, errors, strict=True):
                 if e:
                     raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {e}")
@@ -572,6 +669,12 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             if m and not (opts.attach and held[lk.index] and ex.mode[lk.index] == "AUTO.MISSION")
         ]
         gs.run_all(starts, deadline_s=30.0)
+        for c in starts:  # a lost ack on a lossy link: the vehicle may have started anyway; ask again
+            if c.error and "not acknowledged" in c.error and opts.upload_attempts > 1:
+                c.link.retried(f"command MISSION_START repeated ({c.error})")
+                again = gcs.Command(link=c.link, command=c.command, params=c.params)
+                gs.run_all([again], deadline_s=30.0)
+                c.error = again.error
         for c in starts:
             if c.error:
                 raise gcs.LinkError(f"vehicle {c.link.index}: MISSION_START: {c.error}")
@@ -598,7 +701,28 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             "bad_frames": sum(lk.bad[0] for lk in gs.links),
             "attached": bool(opts.attach),
             "signed": opts.signing_key is not None,
+            "retries": {
+                "total": sum(lk.retries for lk in gs.links),
+                "per_uav": [lk.retries for lk in gs.links],
+                "items_inferred": sum(ex.summary.inferred),
+            },
+            "missions_uploaded": ex.uploads,
+            "missions_lost": ex.missions_lost,
+            "silences": ex.silences,
         }
+        if opts.link_faults is not None or opts.faults or opts.unplugs:
+            summary["run"]["faults"] = {
+                "link": None if opts.link_faults is None else dict(vars(opts.link_faults)),
+                "faulty_uavs": None if opts.faulty_uavs is None else sorted(opts.faulty_uavs),
+                "vehicle": [[f.uav, f.at_s, f.kind, f.value] for f in opts.faults],
+                "unplugs": [list(u) for u in opts.unplugs],
+            }
+        if ex.forecasts or ex.replans:
+            summary["deviation"] = {
+                "forecasts": ex.forecasts,
+                "replans": ex.replans,
+                "planned": ex.planned_outcome,
+            }
         if stopped:
             summary["run"]["stopped"] = {
                 "signal": stopped,
@@ -610,6 +734,11 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
                 st = fleet.stats()
                 summary["run"]["twin_frames_sent"] = int(st["frames_sent"])
                 summary["run"]["twin_heartbeat_max_gap_s"] = round(st["heartbeat_max_gap_s"], 3)
+                # frames the twin put on the wire that we never got (link faults drop before the wire)
+                summary["run"]["mavlink_lost"] = int(st["frames_sent"]) - ex.rx
+                summary["run"]["link_lost"] = {
+                    k: int(st.get(k, 0)) for k in ("tx_lost", "rx_lost", "tx_unplugged", "rx_unplugged")
+                }
         log.metadata("summary", {"json": json.dumps(summary)})
         log.close()
         atomic_write_text(spath, json.dumps(summary, indent=1) + "\n")
@@ -707,20 +836,40 @@ def _write_header(
     log.flush()
 
 
+def _link_faults(plan: Plan, opts: RunOptions) -> Any:
+    if opts.link_faults is None or not opts.link_faults.active:
+        return None
+    idx = range(plan.n_uavs) if opts.faulty_uavs is None else sorted(opts.faulty_uavs)
+    return {i: opts.link_faults for i in idx}
+
+
 def _start_fleet(plan: Plan, opts: RunOptions) -> Any:
+    scen = opts.twin_scenario if opts.twin_scenario is not None else plan.scenario
+    lf = _link_faults(plan, opts)
     if opts.twin_process:
-        return FleetProcess(plan.scenario, plan.n_uavs, opts.base_port, opts.speed)
+        return FleetProcess(
+            scen,
+            plan.n_uavs,
+            opts.base_port,
+            opts.speed,
+            link_faults=lf,
+            fault_seed=opts.fault_seed,
+            faults=opts.faults,
+        )
     try:
         from twin.fleet import FleetEmulator
     except ImportError as err:  # pragma: no cover - the twin ships with uav-twin
         raise UavTwinError(f"the embedded twin is not available ({err}); use --connect") from None
     fleet = FleetEmulator(
-        plan.scenario,
+        scen,
         n_uavs=plan.n_uavs,
         base_port=opts.base_port,
         speed=opts.speed,
         bind="127.0.0.1",
         start_paused=True,
+        link_faults=lf,
+        fault_seed=opts.fault_seed,
+        faults=opts.faults,
     )
     fleet.start()
     return fleet
@@ -757,6 +906,26 @@ class _Watch:
         self._printed: set[tuple[str, str]] = set()
         self.current = [0] * self.N  # MISSION_CURRENT.seq
         self.quiet = opts.quiet
+        # faults, silences, deviations (issue 7)
+        self.fleet: Any = None  # the embedded twin (unplugs), or None
+        self.uploads = 0  # missions uploaded during the day (re-plans, a vehicle that lost its mission)
+        self.missions_lost = 0  # a vehicle that came back without the mission it held
+        self.silences: list[dict[str, Any]] = []
+        self._silent_at = [0.0] * self.N
+        self.jobs: dict[int, list[Any]] = {}  # per link: generators yielding transactions, run in turn
+        self._job_tx: dict[int, Any] = {}
+        self._unplugs = sorted(opts.unplugs, key=lambda u: u[1])
+        self.cap = [float(s.battery.capacity_wh)] * self.N  # what each battery holds now (faults)
+        self.failed = [False] * self.N
+        self._fault_news = False
+        self._fault_events: list[tuple[int, float, float]] = []  # (uav, sim s, BATT_WH before)
+        self.schedule = plan.schedule_array()  # the schedule being flown (re-planned: changed)
+        self.pred = np.asarray(self.summary.pred_batt, dtype=float).copy()  # [T, N] its battery
+        self._next_b = 1  # next hour boundary to check the measured state at
+        self._reported: str | None = None
+        self.forecasts: list[dict[str, Any]] = []
+        self.replans: list[dict[str, Any]] = []
+        self.planned_outcome: dict[str, Any] | None = None
 
     def event(self, level: int, text: str, t_ns: int | None = None, kind: str = "") -> None:
         """Log an event; warnings also go to stderr, each (UAV, kind) once (the log holds them all)."""
@@ -803,7 +972,12 @@ class _Watch:
             self.last_hb[i] = time.monotonic()
             if self.silent[i]:
                 self.silent[i] = False
-                self.event(LOG_INFO, f"uav{i}: heartbeat back", t_ns)
+                gone = self.last_hb[i] - self._silent_at[i] + self.opts.silent_s
+                self.event(LOG_INFO, f"uav{i}: heartbeat back after {gone:.1f} s of silence", t_ns)
+                self.silences.append(
+                    {"uav": i, "silent_wall_s": round(gone, 2), "back_at_h": round(self._t_h(t_ns), 4)}
+                )
+                self.jobs.setdefault(i, []).append(self._job_back(lk, self.silences[-1]))
             mode = px4_mode_name(d["custom_mode"])
             armed = bool(d["base_mode"] & gcs.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             if mode != self.mode[i]:
@@ -822,7 +996,9 @@ class _Watch:
             self.current[i] = d["seq"]
         elif name == "STATUSTEXT":
             sev = d["severity"]
-            self.event(LOG_WARN if sev <= 4 else LOG_INFO, f"uav{i}: {d['text']}", t_ns)
+            text = d["text"]
+            self.event(LOG_WARN if sev <= 4 else LOG_INFO, f"uav{i}: {text}", t_ns)
+            self._battery_news(i, text)
 
     def _position(self, i: int, d: dict[str, Any], t_ns: int) -> None:
         alt = d["relative_alt"] / 1000.0
@@ -865,6 +1041,290 @@ class _Watch:
             what = COMMAND_NAMES.get(it.command, str(it.command))
             act = physics.LEVEL_NAMES[it.action] if 0 <= it.action <= 2 else "?"
             self.log.event(LOG_INFO, f"uav{i}: reached item {seq} {what} (hour {it.hour}, {act})", t_ns)
+
+    # ------------------------------------------------------------------ faults, silences, re-planning
+    def _t_h(self, t_ns: int) -> float:
+        return (t_ns - self.clock.epoch_ns) / 3.6e12
+
+    def on_retry(self, lk: gcs.Link, what: str) -> None:
+        """A protocol retry on a link: logged (``/events`` and ``/executor/retries``), counted."""
+        t_ns = self.clock.now_ns()
+        self.log.event(LOG_INFO, f"uav{lk.index}: retry: {what}", t_ns)
+        self.log.write(
+            "/executor/retries",
+            RETRY_SCHEMA,
+            {"uav": lk.index, "what": what, "retries": lk.retries, "wall_s": round(time.monotonic(), 3)},
+            t_ns,
+        )
+
+    def _battery_news(self, i: int, text: str) -> None:
+        """The twin's STATUSTEXTs about its battery: capacity lost, battery failed / empty."""
+        import re
+
+        m = re.match(r"Battery capacity dropped to (\d+(?:\.\d+)?) %", text)
+        t_f = (self.clock.last[i] - self.clock.epoch_ns) / 1e9
+        if m:
+            self.cap[i] *= float(m.group(1)) / 100.0
+            self._fault_news = True
+            self._fault_events.append((i, t_f, self.batt[i]))
+        elif text.startswith(("Battery failure", "Battery empty")) and not self.failed[i]:
+            self.failed[i] = True
+            self._fault_news = True
+            self._fault_events.append((i, t_f, self.batt[i]))
+
+    def _run_jobs(self, gs: gcs.GroundStation) -> None:
+        """Advance the per-link jobs (generators of transactions; each link runs one at a time)."""
+        for i in list(self.jobs):
+            tx = self._job_tx.get(i)
+            if tx is not None and not tx.done:
+                continue
+            queue_ = self.jobs[i]
+            while queue_:
+                try:
+                    tx = queue_[0].send(None) if tx is not None else next(queue_[0])
+                except StopIteration:
+                    queue_.pop(0)
+                    tx = None
+                    continue
+                gs.begin(tx)
+                self._job_tx[i] = tx
+                break
+            else:
+                self._job_tx.pop(i, None)
+                gs.transactions.pop(i, None)
+                del self.jobs[i]
+
+    def _job_back(self, lk: gcs.Link, rec: dict[str, Any]):
+        """A vehicle that was silent is back: does it still hold its mission?  Re-upload only if not."""
+        i = lk.index
+        d = gcs.Download(link=lk)
+        yield d
+        want = self._flying_mission(i)
+        if d.error:
+            rec["holds_mission"] = None
+            self.event(LOG_WARN, f"uav{i}: back, but its mission could not be read ({d.error})", kind="back")
+            return
+        if [it.key() for it in d.items] == [it.key() for it in want]:
+            rec["holds_mission"] = True
+            self.event(
+                LOG_INFO,
+                f"uav{i}: back, holds its mission ({len(want)} items, at item {self.current[i]}): "
+                "not re-uploaded",
+            )
+            return
+        rec["holds_mission"] = False
+        self.missions_lost += 1
+        self.event(LOG_WARN, f"uav{i}: back without its mission ({len(d.items)} items held): re-uploading")
+        yield from self._job_upload(lk, want, start_at=self.current[i])
+
+    def _flying_mission(self, i: int) -> list[MissionItem]:
+        """The mission vehicle ``i`` should hold now (re-planned: the tail it was sent)."""
+        off = self.summary.seq_offset[i]
+        tail = self.summary.missions[i][off:]
+        return [dataclasses.replace(it, seq=k, current=1 if k == 0 else 0) for k, it in enumerate(tail)]
+
+    def _job_upload(self, lk: gcs.Link, items: list[MissionItem], start_at: int = 0, on_done=None):
+        i = lk.index
+        up = None
+        for _ in range(max(1, self.opts.upload_attempts)):
+            if up is not None:
+                lk.retried(f"mission upload repeated from the start ({up.error})")
+            up = gcs.Upload(link=lk, items=items)
+            yield up
+            if up.error is None:
+                break
+        if up.error is not None:
+            self.missions_lost += 1
+            self.event(LOG_ERROR, f"uav{i}: mission upload failed: {up.error}", kind="upload")
+            return
+        self.uploads += 1
+        if on_done is not None:
+            on_done()
+        if items:
+            c = gcs.Command(
+                link=lk,
+                command=gcs.mavlink.MAV_CMD_MISSION_START,
+                params=(float(start_at), float(len(items) - 1)),
+            )
+            yield c
+            if c.error:
+                self.event(LOG_WARN, f"uav{i}: MISSION_START after the upload: {c.error}", kind="upload")
+        self.event(
+            LOG_INFO, f"uav{i}: new mission uploaded ({len(items)} items) and started at item {start_at}"
+        )
+
+    def _run_unplugs(self, sim: float) -> None:
+        while self._unplugs and sim >= self._unplugs[0][1]:
+            i, _at, wall_s = self._unplugs.pop(0)
+            if self.fleet is None or not hasattr(self.fleet, "unplug"):
+                self.event(LOG_WARN, f"uav{i}: cannot unplug: no embedded twin", kind="unplug")
+                continue
+            self.fleet.unplug(i, wall_s)
+            self.event(LOG_INFO, f"uav{i}: link unplugged for {wall_s:g} s of wall time (fault injection)")
+
+    def _check_hours(self, sim: float) -> None:
+        """Does the measured state still fit the plan?  Checked when a vehicle reports a battery
+        fault (from the measured drop: the state expected at the end of that hour) and at each hour
+        boundary b once every UAV's battery at b is measured."""
+        T = self.summary.T
+        while self._fault_events:
+            i, t_f, before = self._fault_events[0]
+            ser = self.summary.batt[i]
+            if not (ser.t and ser.t[-1] > t_f) and not self.failed[i] and sim < t_f + 600:
+                break  # wait for the first battery sample after the fault
+            self._fault_events.pop(0)
+            h = int(t_f // 3600)
+            if not 0 <= h < T - 1:
+                continue
+            e = self.pred[h].copy()
+            drop = (ser.v[-1] - before) if ser.t and math.isfinite(before) else 0.0
+            e[i] = 0.0 if self.failed[i] else min(max(e[i] + drop, 0.0), self.cap[i])
+            self._fault_news = False
+            what = (
+                "battery failed" if self.failed[i] else f"capacity now {self.cap[i]:.0f} Wh, {drop:+.1f} Wh"
+            )
+            self._deviation(h + 1, e, self.schedule[h], f"uav{i} {what} at {t_f / 3600:.2f} h", False)
+        while self._next_b < T:
+            b = self._next_b
+            vals = [ser.at_b[b] for ser in self.summary.batt]
+            if (
+                not all(math.isfinite(v) or self.silent[k] for k, v in enumerate(vals))
+                and sim < b * 3600 + 900
+            ):
+                return
+            self._next_b += 1
+            e = np.array([v if math.isfinite(v) else self.pred[b - 1, k] for k, v in enumerate(vals)])
+            dev = np.abs(e - self.pred[b - 1]) > BATTERY_TOL_FRAC * self.plan.scenario.battery.capacity_wh
+            if dev.any() or self._fault_news:
+                self._fault_news = False
+                s = self.plan.scenario
+                lv = np.array(
+                    [
+                        level_of_alt(s, a) if math.isfinite(a := self.summary.alt[k].at_b[b]) else -1
+                        for k in range(self.N)
+                    ]
+                )
+                lv = np.where(lv >= 0, lv, self.schedule[b - 1])
+                why = ", ".join(f"uav{k} {e[k] - self.pred[b - 1, k]:+.1f} Wh" for k in np.nonzero(dev)[0])
+                self._deviation(
+                    b, e, lv, f"battery at {b:02d}:00 off the plan: {why or 'fault reported'}", True
+                )
+
+    def _deviation(self, b: int, e: np.ndarray, lv: Any, why: str, underway: bool) -> None:
+        """The state at the start of hour ``b`` (measured, or expected from a fault's measured drop)
+        does not fit the plan: forecast the rest of the day; with a replanner, re-plan it.
+
+        ``underway``: hour b has begun (a boundary check), so it is flown as planned and the re-plan
+        starts at b + 1; else (a fault mid hour b - 1) the re-plan starts at b."""
+        from missions.replan import better, forecast
+
+        plan, s = self.plan, self.plan.scenario
+        T = self.summary.T
+        t_ns = self.clock.now_ns()
+        served, total = np.asarray(plan.served_users), np.asarray(plan.total_users)
+        cap = np.asarray(self.cap)
+        lv = np.asarray(lv, dtype=np.int64)
+        fc = forecast(s, self.schedule[b:], served, total, b, e, lv, cap, self.failed)
+        rec: dict[str, Any] = {
+            "at_h": round(self._t_h(t_ns), 4),
+            "state_at_hour": b,
+            "trigger": why,
+            "state_wh": [_r(v, 3) for v in e],
+            "capacity_wh": list(map(_r, cap)),
+            "failed": list(self.failed),
+            "forecast": fc.to_dict(),
+            "breaks": fc.describe(s) if fc.breaks else None,
+        }
+        self.forecasts.append(rec)
+        if self.planned_outcome is None:
+            self.planned_outcome = {
+                "objective": _r(self.summary.ev.objective),
+                "served_users": _r(self.summary.ev.served_users.sum()),
+            }
+        msg = f"deviation ({why}); the rest of the day from {b:02d}:00 as planned: {fc.describe(s)}"
+        if msg != self._reported:
+            self._reported = msg
+            self.event(LOG_WARN if fc.breaks else LOG_INFO, msg, t_ns, kind="forecast")
+        if not underway:
+            self.pred[b - 1] = e  # the end of the current hour as now expected
+        r = b + 1 if underway else b  # first hour that may change
+        if not fc.breaks or self.opts.replanner is None or r >= T:
+            rec["replanned"] = False
+            return
+        e_r, lv_r = (fc.battery_end_wh[0], fc.schedule[0]) if underway else (e, lv)
+        try:
+            tail = np.asarray(
+                self.opts.replanner(s, served, total, r, e_r, lv_r, cap, self.failed), dtype=np.int64
+            )
+        except Exception as err:  # a planner failure must not end the day: report it
+            self.event(LOG_WARN, f"re-planning from hour {r} failed: {err}", t_ns, kind="replan")
+            rec["replanned"] = False
+            return
+        new = self.schedule.copy()
+        new[r:] = tail
+        new = np.where(np.asarray(self.failed)[None, :], physics.GROUND, new)
+        new[:r] = self.schedule[:r]
+        fc_new = forecast(s, new[b:], served, total, b, e, lv, cap, self.failed)
+        rec["replan_forecast"] = fc_new.to_dict()
+        if not better(fc_new, fc):
+            rec["replanned"] = False
+            self.event(
+                LOG_WARN, f"re-plan from hour {r}: no better schedule found; flying on", t_ns, kind="replan"
+            )
+            return
+        rec["replanned"] = True
+        rec["replan_breaks"] = fc_new.describe(s) if fc_new.breaks else None
+        self._adopt(r, b, new, fc_new, t_ns)
+
+    def _adopt(self, r: int, b: int, new: np.ndarray, fc_new: Any, t_ns: int) -> None:
+        """Fly ``new`` from hour r on (``fc_new``: its forecast from hour b): new missions to the UAVs
+        whose part changed.  A new mission holds the items of hours >= r - 1 (those of the hour under
+        way are flown again from where the UAV is: a NAV_DELAY whose time has passed goes on at once),
+        so the upload, which restarts the mission at item 0, never cuts a move short."""
+        b0 = max(r - 1, 0)
+        plan = self.plan
+        newplan = dataclasses.replace(plan, schedule=tuple(tuple(int(v) for v in row) for row in new))
+        missions = plan_missions(newplan)
+        changed = []
+        for i in range(self.N):
+            if self.failed[i]:
+                continue  # its battery failed: the twin lands it; nothing to fly
+            tail = [it for it in missions[i] if it.hour >= b0]
+            old = [it for it in self.summary.missions[i] if it.hour >= b0]
+            if [it.key() for it in tail] == [it.key() for it in old]:
+                continue
+            changed.append(i)
+            # items of the hour under way are flown again now: not late
+            tail = [dataclasses.replace(it, expect_s=math.inf) if it.hour < r else it for it in tail]
+            items = [dataclasses.replace(it, seq=k, current=1 if k == 0 else 0) for k, it in enumerate(tail)]
+
+            def done(i: int = i, tail: list[MissionItem] = tail) -> None:
+                self.summary.replace_tail(i, b0, self.summary.missions[i], tail)
+
+            self.jobs.setdefault(i, []).append(self._job_upload(self._links[i], items, 0, on_done=done))
+        pred = self.pred.copy()
+        pred[b:] = fc_new.battery_end_wh
+        self.schedule = new
+        self.pred = pred
+        self.summary.replace_schedule(new, pred)
+        self.summary.replanned_from = r
+        self.replans.append(
+            {
+                "at_h": round(self._t_h(t_ns), 4),
+                "from_hour": r,
+                "uavs_uploaded": changed,
+                "schedule": new[r:].tolist(),
+                "forecast": fc_new.to_dict(),
+            }
+        )
+        self.event(
+            LOG_WARN,
+            f"re-planned hours {r}-{self.summary.T - 1} from the measured state: new missions for "
+            f"{', '.join(f'uav{i}' for i in changed) or 'no UAV'}; forecast objective {fc_new.objective:.1f}"
+            f" (served {fc_new.served_users.sum():.1f}): {fc_new.describe(plan.scenario)}",
+            t_ns,
+            kind="replan",
+        )
 
     def check_fleet(self, gs: gcs.GroundStation) -> None:
         """The vehicles must be the plan's fleet: distinct systems, homes where the plan puts them."""
@@ -950,12 +1410,17 @@ class _Watch:
             except Exception:
                 bar = None
         self.bar = bar
+        self._links = gs.links
         now = time.monotonic()
         for i in range(self.N):
             self.last_hb[i] = self.last_hb[i] or now
         last_bar = 0.0
         end_wall = None
         all_quiet_since = None
+        last_seen: list[int] = []
+        # a lossy link may lose the sample at the very end: then let the twin run a few samples past it
+        end_margin = 1.0 if self.opts.link_faults is None else 60.0
+        progress_wall = time.monotonic()
         end_ns = self.clock.epoch_ns + int(end_s * 1e9)
         try:
             fc = self.clock.fleet_clock
@@ -972,19 +1437,24 @@ class _Watch:
                     break
                 n = gs.poll(0.02)
                 now = time.monotonic()
+                if self.jobs:
+                    self._run_jobs(gs)
                 # the day's time: the slowest vehicle that still talks (a silent one must not hold the
                 # others: it is reported, and picked up again when it comes back)
                 live = [t for t, quiet in zip(self.clock.last, self.silent, strict=True) if not quiet]
                 sim = ((min(live) if live else self.clock.now_ns()) - self.clock.epoch_ns) / 1e9
+                self._run_unplugs(sim)
+                self._check_hours(sim)
                 if pace:
                     # backpressure for the embedded twin at speed max: it may run at most `lead`
                     # simulated seconds ahead of what we logged (UDP would drop what we can't read)
                     # (in 10 s steps, so a twin in another process gets a line per 10 s; never past the
                     # end of the day: the log holds the day and its end samples, nothing after)
-                    fc.set_limit(min(math.floor((sim + lead) / 10.0) * 10.0, end_s + 1.0))
+                    fc.set_limit(min(math.floor((sim + lead) / 10.0) * 10.0, end_s + end_margin))
                 for i in range(self.N):
                     if not self.silent[i] and now - self.last_hb[i] > self.opts.silent_s:
                         self.silent[i] = True
+                        self._silent_at[i] = now
                         self.event(LOG_WARN, f"uav{i}: silent for {self.opts.silent_s:g} s (no HEARTBEAT)")
                 if n == 0:
                     all_quiet_since = all_quiet_since or now
@@ -1014,6 +1484,20 @@ class _Watch:
                     end_wall = end_wall or now
                     if now - end_wall > self.opts.end_grace_s:
                         break
+                # held at the end of the day (speed max) with a vehicle's last samples lost on the way
+                # (a lossy link): nothing more will come
+                if self.clock.last != last_seen:
+                    last_seen, progress_wall = list(self.clock.last), now
+                elif pace and sim + lead >= end_s and now - progress_wall > self.opts.end_grace_s + 1.0:
+                    late = [i for i in range(self.N) if self.clock.last[i] < end_ns]
+                    self.event(
+                        LOG_WARN,
+                        "end of the day: the last samples of "
+                        + ", ".join(f"uav{i}" for i in late)
+                        + " were lost on the way",
+                        kind="end",
+                    )
+                    break
         finally:
             if bar is not None:
                 bar.close()
@@ -1078,8 +1562,10 @@ def demo_plan(
 def _fleet_child() -> None:
     """Child process (``python -c``): run a FleetEmulator; commands come as lines on stdin.
 
-    First line: JSON ``{"scenario", "n", "base_port", "speed"}``.  Then ``limit T`` (sim s, or
-    ``none``), ``resume``, ``mute``, ``stats``, ``stop``.  Answers are JSON lines on stdout.
+    First line: JSON ``{"scenario", "n", "base_port", "speed"}`` (and optionally ``link_faults``
+    ``{index: LinkFaults fields}``, ``fault_seed``, ``faults`` ``[[uav, at_s, kind, value]]``).  Then
+    ``limit T`` (sim s, or ``none``), ``resume``, ``mute``, ``stats``, ``unplug I WALL_S``,
+    ``fault I KIND VALUE [AT_S]``, ``stop``.  Answers are JSON lines on stdout.
     """
     import signal
 
@@ -1092,6 +1578,9 @@ def _fleet_child() -> None:
         sys.stdout.write(json.dumps(obj) + "\n")
         sys.stdout.flush()
 
+    from twin.faults import VehicleFault
+    from twin.netem import LinkFaults
+
     cfg = json.loads(sys.stdin.readline())
     try:
         fleet = FleetEmulator(
@@ -1101,6 +1590,9 @@ def _fleet_child() -> None:
             speed=cfg["speed"],
             bind="127.0.0.1",
             start_paused=True,
+            link_faults={int(i): LinkFaults(**f) for i, f in (cfg.get("link_faults") or {}).items()},
+            fault_seed=int(cfg.get("fault_seed", 0)),
+            faults=[VehicleFault(*f) for f in cfg.get("faults", ())],
         )
         fleet.start()
     except UavTwinError as err:
@@ -1119,6 +1611,12 @@ def _fleet_child() -> None:
                 say({"ok": True})
             elif cmd == "stats":
                 say(fleet.stats())
+            elif cmd == "unplug":  # unplug I WALL_S
+                i, wall_s = arg.split()
+                fleet.unplug(int(i), float(wall_s))
+            elif cmd == "fault":  # fault I KIND VALUE [AT_S]
+                a = arg.split()
+                fleet.schedule_fault(int(a[0]), a[1], float(a[2]), float(a[3]) if len(a) > 3 else None)
             elif cmd == "stop":
                 break
     except (KeyboardInterrupt, OSError, ValueError):
@@ -1155,7 +1653,18 @@ class FleetProcess:
     ``clock.set_limit``, ``clock.resume``, ``set_muted``, ``stats``, ``stop``.  The twin and the
     executor then each have a core (and a GIL) of their own."""
 
-    def __init__(self, scenario: Any, n: int, base_port: int, speed: float | None, timeout_s: float = 60.0):
+    def __init__(
+        self,
+        scenario: Any,
+        n: int,
+        base_port: int,
+        speed: float | None,
+        timeout_s: float = 60.0,
+        link_faults: dict[int, Any] | None = None,
+        fault_seed: int = 0,
+        faults: list[Any] = (),
+    ):
+        import dataclasses
         import subprocess
 
         code = "from missions.executor import _fleet_child; _fleet_child()"
@@ -1170,7 +1679,15 @@ class FleetProcess:
             bufsize=1,
             env=env,
         )
-        cfg = {"scenario": scenario.to_dict(), "n": n, "base_port": base_port, "speed": speed}
+        cfg = {
+            "scenario": scenario.to_dict(),
+            "n": n,
+            "base_port": base_port,
+            "speed": speed,
+            "link_faults": {str(i): dataclasses.asdict(f) for i, f in (link_faults or {}).items()},
+            "fault_seed": fault_seed,
+            "faults": [[f.uav, f.at_s, f.kind, f.value] for f in faults],
+        }
         self.send(json.dumps(cfg))
         first = self._answer(timeout_s)
         if "error" in first:
@@ -1201,6 +1718,13 @@ class FleetProcess:
     def stats(self) -> dict[str, float]:
         self.send("stats")
         return self._answer(10.0)
+
+    def unplug(self, i: int, wall_s: float) -> None:
+        """Vehicle ``i``'s link silent both ways for ``wall_s`` wall seconds (FleetEmulator.unplug)."""
+        self.send(f"unplug {int(i)} {float(wall_s)!r}")
+
+    def schedule_fault(self, i: int, kind: str, value: float = 0.0, at_s: float | None = None) -> None:
+        self.send(f"fault {int(i)} {kind} {float(value)!r}" + ("" if at_s is None else f" {float(at_s)!r}"))
 
     def stop(self) -> None:
         import subprocess

@@ -75,6 +75,14 @@ class Link:
     last_rx_wall: float = 0.0
     rx_count: int = 0
     bad: list[int] = field(default_factory=lambda: [0, 0])  # bad CRC, unknown id
+    timeout_s: float = PROTOCOL_TIMEOUT_S  # per protocol step (transactions on this link default to it)
+    retries: int = 0  # protocol retries (a step resent after its timeout, an item re-requested)
+    on_retry: Callable[[Link, str], None] | None = None  # told of each retry (the executor logs it)
+
+    def retried(self, what: str) -> None:
+        self.retries += 1
+        if self.on_retry is not None:
+            self.on_retry(self, what)
 
     def send(self, msg: Any) -> None:
         if self.remote is None:
@@ -310,12 +318,16 @@ class Transaction:
     """Base of a non-blocking protocol exchange with one vehicle."""
 
     link: Link
-    timeout_s: float = PROTOCOL_TIMEOUT_S
+    timeout_s: float | None = None  # None: the link's (PROTOCOL_TIMEOUT_S unless set)
     retries: int = PROTOCOL_RETRIES
     done: bool = False
     error: str | None = None
     _deadline: float = 0.0
     _tries: int = 0
+
+    def __post_init__(self) -> None:
+        if self.timeout_s is None:
+            self.timeout_s = self.link.timeout_s
 
     def _arm(self) -> None:
         self._deadline = time.monotonic() + self.timeout_s
@@ -330,6 +342,9 @@ class Transaction:
             self.fail(self.timeout_reason())
             return
         self._tries += 1
+        self.link.retried(
+            f"{self.retry_stage()}: no answer in {self.timeout_s:g} s, retry {self._tries}/{self.retries}"
+        )
         self.resend()
         self._arm()
 
@@ -345,6 +360,9 @@ class Transaction:
 
     def timeout_reason(self) -> str:
         return "no answer"
+
+    def retry_stage(self) -> str:
+        return type(self).__name__.lower()
 
 
 def item_msg(link: Link, it: MissionItem) -> Any:
@@ -390,6 +408,7 @@ class Upload(Transaction):
     items: list[MissionItem] = field(default_factory=list)
     _last_sent: int = -1
     requested: int = 0
+    _sent_seqs: set[int] = field(default_factory=set)
 
     def start(self) -> None:
         self._send_count()
@@ -415,6 +434,9 @@ class Upload(Transaction):
             if not 0 <= seq < len(self.items):
                 self.fail(f"vehicle requested item {seq} of a {len(self.items)}-item mission")
                 return
+            if seq in self._sent_seqs:  # the vehicle asks again: its request or our item was lost
+                self.link.retried(f"mission upload: item {seq} re-requested by the vehicle")
+            self._sent_seqs.add(seq)
             self.link.send(item_msg(self.link, self.items[seq]))
             self._last_sent = seq
             self.requested += 1
@@ -428,6 +450,9 @@ class Upload(Transaction):
             else:
                 name = mavlink.enums["MAV_MISSION_RESULT"].get(msg.type)
                 self.fail(f"mission rejected: {name.name if name else msg.type}")
+
+    def retry_stage(self) -> str:
+        return "mission upload: " + ("MISSION_COUNT" if self._last_sent < 0 else f"item {self._last_sent}")
 
     def timeout_reason(self) -> str:
         stage = "MISSION_COUNT" if self._last_sent < 0 else f"item {self._last_sent}"
@@ -481,6 +506,11 @@ class Download(Transaction):
         )
         self.done = True
 
+    def retry_stage(self) -> str:
+        return "mission download: " + (
+            "MISSION_REQUEST_LIST" if self.count < 0 else f"item {len(self.items)}"
+        )
+
     def timeout_reason(self) -> str:
         stage = "MISSION_REQUEST_LIST" if self.count < 0 else f"item {len(self.items)}"
         return f"mission download timed out at {stage} ({self.retries} retries of {self.timeout_s:g} s)"
@@ -515,6 +545,10 @@ class Command(Transaction):
             else:
                 name = mavlink.enums["MAV_RESULT"].get(msg.result)
                 self.fail(f"command {self.command} refused: {name.name if name else msg.result}")
+
+    def retry_stage(self) -> str:
+        name = mavlink.enums["MAV_CMD"].get(self.command)
+        return f"command {name.name if name else self.command}"
 
     def timeout_reason(self) -> str:
         return f"command {self.command} not acknowledged ({self.retries} retries of {self.timeout_s:g} s)"
@@ -636,26 +670,51 @@ class GroundStation:
         return [lk for lk in self.links if not lk.sysid]
 
 
-def upload_and_verify(gs: GroundStation, missions: list[list[MissionItem]]) -> list[str | None]:
-    """Upload each link's mission concurrently, download it back and compare; per link an error or None."""
-    ups = [Upload(link=lk, items=m) for lk, m in zip(gs.links, missions, strict=True)]
+def upload_and_verify(
+    gs: GroundStation, missions: list[list[MissionItem]], attempts: int = 1
+) -> list[str | None]:
+    """Upload each link's mission concurrently, download it back and compare; per link an error or None.
+
+    ``attempts`` > 1: a link whose upload or read-back failed (e.g. its 5 protocol retries ran out on
+    a lossy link) is uploaded again from MISSION_COUNT, up to ``attempts`` times in all; each repeat
+    counts as a retry of the link."""
+    errors: list[str | None] = [None] * len(gs.links)
+    todo = list(range(len(gs.links)))
+    for attempt in range(max(1, attempts)):
+        if attempt:
+            for k in todo:
+                gs.links[k].retried(f"mission upload repeated from the start ({errors[k]})")
+        errs = _upload_and_verify_once(gs, [gs.links[k] for k in todo], [missions[k] for k in todo])
+        for k, e in zip(todo, errs, strict=True):
+            errors[k] = e
+        todo = [k for k in todo if errors[k] is not None]
+        if not todo:
+            break
+    return errors
+
+
+def _upload_and_verify_once(
+    gs: GroundStation, links: list[Link], missions: list[list[MissionItem]]
+) -> list[str | None]:
+    ups = [Upload(link=lk, items=m) for lk, m in zip(links, missions, strict=True)]
     gs.run_all(ups)
     errors: list[str | None] = [u.error for u in ups]
-    downs = [Download(link=lk) for lk, e in zip(gs.links, errors, strict=True) if e is None]
+    pos = {lk.index: k for k, lk in enumerate(links)}
+    downs = [Download(link=lk) for lk, e in zip(links, errors, strict=True) if e is None]
     gs.run_all(downs)
     for d in downs:
-        i = d.link.index
+        k = pos[d.link.index]
         if d.error:
-            errors[i] = d.error
+            errors[k] = d.error
             continue
-        want = [it.key() for it in missions[i]]
+        want = [it.key() for it in missions[k]]
         got = [it.key() for it in d.items]
         if want != got:
             bad = next(
-                (k for k, (a, b) in enumerate(zip(want, got, strict=False)) if a != b),
+                (j for j, (a, b) in enumerate(zip(want, got, strict=False)) if a != b),
                 min(len(want), len(got)),
             )
-            errors[i] = (
+            errors[k] = (
                 f"mission read back differs from the upload at item {bad} ({len(got)} of {len(want)} items)"
             )
     return errors

@@ -143,7 +143,11 @@ def ddpg_schedule(
         )
     act = torch_act_fn(mu)
     sched = rollout(problem, act, repair=repair)
-    info: dict[str, Any] = {"model": str(model_dir), "repair": repair, "trained_episodes": meta.get("episodes")}
+    info: dict[str, Any] = {
+        "model": str(model_dir),
+        "repair": repair,
+        "trained_episodes": meta.get("episodes"),
+    }
     if samples > 0:
         ev = problem.evaluate(sched)
         det = ev.objective if ev.feasible else -np.inf

@@ -44,12 +44,54 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--timeout", type=float, default=15.0, help="seconds to wait for a vehicle's first HEARTBEAT"
     )
     p.add_argument(
+        "--protocol-timeout",
+        type=float,
+        default=1.5,
+        metavar="S",
+        help="wall seconds per mission/command protocol step before a retry (1.5, the protocol's default)",
+    )
+    p.add_argument(
         "--on-stop",
         choices=("land", "hold"),
         default="land",
         help="on SIGINT/SIGTERM every UAV lands or holds",
     )
     p.add_argument("--signing-key", metavar="FILE", help="sign everything sent (MAVLink 2 signing, key file)")
+    g = p.add_argument_group(
+        "faults of the embedded twin (issue 7; not with --connect: give them to `uav-twin twin` there)"
+    )
+    g.add_argument("--loss", type=float, default=0.0, metavar="P", help="datagram loss, both ways (0..1)")
+    g.add_argument("--delay", type=float, default=0.0, metavar="MS", help="one-way delay, ms of wall time")
+    g.add_argument("--jitter", type=float, default=0.0, metavar="MS", help="+- jitter on the delay, ms")
+    g.add_argument("--duplicate", type=float, default=0.0, metavar="P", help="duplication probability")
+    g.add_argument("--reorder", type=float, default=0.0, metavar="P", help="reordering probability")
+    g.add_argument(
+        "--faulty-uavs", metavar="I,J", help="link faults only on these UAVs (0-based; default all)"
+    )
+    g.add_argument("--fault-seed", type=int, default=0, metavar="N", help="seed of the link faults")
+    g.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="vehicle fault, e.g. uav=2,at=10:30,battery=0.5 (see uav-twin twin --help); repeatable",
+    )
+    g.add_argument(
+        "--cloud", action="append", default=[], metavar="H1-H2=F", help="cloud factor for the twin's hours"
+    )
+    g.add_argument(
+        "--unplug",
+        action="append",
+        default=[],
+        metavar="UAV@HH:MM=S",
+        help="vehicle UAV's link silent for S wall seconds from simulated HH:MM, e.g. 1@01:30=30; repeatable",
+    )
+    p.add_argument(
+        "--replan",
+        action="store_true",
+        help="when the measured state breaks the rest of the plan, re-plan the remaining hours from it "
+        "and upload the changed missions (without: report which constraint breaks and when)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
@@ -68,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
     speed = parse_speed(args.speed)
     if not 1 <= args.base_port <= 65535 - 300:
         raise UavTwinError(f"--base-port: expected a UDP port 1..65235, got {args.base_port}")
+    if not 0.05 <= args.protocol_timeout <= 60:
+        raise UavTwinError(f"--protocol-timeout: expected 0.05..60 s, got {args.protocol_timeout}")
     if args.timeout <= 0:
         raise UavTwinError(f"--timeout: expected a positive number of seconds, got {args.timeout}")
     key = None
@@ -77,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
         key = load_key(args.signing_key)
     plan_path = Path(args.plan) if args.plan else default_plan_path()
     plan = load_plan(plan_path)
+    faults = _fault_options(args, plan)
     out = Path(args.out) if args.out else Path("runs") / f"{plan_path.stem}.mcap"
     if out.suffix.lower() != ".mcap":
         raise UavTwinError(f"--out {out}: expected a .mcap file name")
@@ -102,6 +147,9 @@ def run(args: argparse.Namespace) -> int:
             on_stop=args.on_stop,
             stop_event=stop,
             signing_key=key,
+            protocol_timeout_s=args.protocol_timeout,
+            replanner=replan_rest_of_day if args.replan else None,
+            **faults,
         )
         res = run_plan(plan, out, opts)
     finally:
@@ -114,3 +162,98 @@ def run(args: argparse.Namespace) -> int:
         return 128 + int(getattr(signal, stop.reason, signal.SIGINT))  # type: ignore[attr-defined]
     # 0: the day was flown as planned (battery deviations are reported, not failures); 1: it was not
     return 0 if t["schedule_followed"] and t["items_missed"] == 0 else 1
+
+
+def _fault_options(args: argparse.Namespace, plan) -> dict:
+    """The fault flags as RunOptions fields (one-line UavTwinError on bad input)."""
+    from twin.errors import UavTwinError
+    from twin.faults import VehicleFault, apply_clouds, parse_index_list, parse_time_of_day
+    from twin.netem import LinkFaults
+
+    lf = LinkFaults(
+        loss=args.loss, delay=args.delay, jitter=args.jitter, duplicate=args.duplicate, reorder=args.reorder
+    )
+    faulty = parse_index_list(args.faulty_uavs, "--faulty-uavs") if args.faulty_uavs else None
+    faults = [VehicleFault.parse(spec) for spec in args.fault]
+    unplugs = []
+    for spec in args.unplug:
+        who, at_sep, rest = spec.partition("@")
+        when, eq, secs = rest.partition("=")
+        try:
+            uav, wall_s = int(who), float(secs)
+        except ValueError:
+            raise UavTwinError(f"--unplug {spec!r}: expected UAV@HH:MM=SECONDS, e.g. 1@01:30=30") from None
+        if not at_sep or not eq or not 0 < wall_s <= 3600 or uav < 0:
+            raise UavTwinError(f"--unplug {spec!r}: expected UAV@HH:MM=SECONDS (0 < SECONDS <= 3600)")
+        unplugs.append((uav, parse_time_of_day(when), wall_s))
+    n = plan.n_uavs
+    for what, idx in (
+        ("--faulty-uavs", faulty or set()),
+        ("--fault", {f.uav for f in faults}),
+        ("--unplug", {u[0] for u in unplugs}),
+    ):
+        bad = sorted(i for i in idx if not 0 <= i < n)
+        if bad:
+            raise UavTwinError(f"{what}: vehicle index {bad[0]} out of range 0..{n - 1} (0-based)")
+    twin_scenario = None
+    if args.cloud:
+        sc = plan.scenario
+        cf = apply_clouds(tuple(sc.solar.cloud_factor), plan.n_hours, args.cloud)
+        twin_scenario = sc.override(**{"solar.cloud_factor": cf})
+    if args.connect and (lf.active or faults or unplugs or args.cloud):
+        raise UavTwinError(
+            "--loss/--delay/--fault/--unplug/--cloud act on the embedded twin: without --connect "
+            "(or start `uav-twin twin` with them and --connect to it)"
+        )
+    return {
+        "link_faults": lf if lf.active else None,
+        "faulty_uavs": faulty,
+        "fault_seed": args.fault_seed,
+        "faults": faults,
+        "twin_scenario": twin_scenario,
+        "unplugs": unplugs,
+    }
+
+
+def replan_rest_of_day(
+    scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh=None, failed=None
+):
+    """The re-planner ``uav-twin run --replan`` injects into the executor (missions/ never imports
+    policies/): the remaining hours ``start_hour .. T-1`` from the measured (level, battery) of each UAV.
+
+    The exact planner (policies/exact) still plans from all UAVs on the ground at hour 0, so this is
+    the greedy planner's hourly rule (policies.greedy.greedy_levels) run from the measured state, each
+    battery clipped at what it holds now (``capacity_wh``); a failed UAV stays on the ground."""
+    import numpy as np
+
+    from policies.common.problem import P3Problem
+    from policies.greedy.greedy import greedy_levels
+    from twin.evaluate import min_serving
+    from twin.physics import GROUND, charging_pays, transition_table
+
+    served = np.asarray(served, dtype=float)
+    total = np.asarray(total, dtype=float)
+    table = transition_table(scenario)
+    prob = P3Problem(
+        scenario=scenario,
+        table=table,
+        served=served,
+        total=total,
+        min_serving=min_serving(served, total, scenario.service.p_min),
+        full_serving=min_serving(served, total, 1.0),
+        pays=charging_pays(scenario, table),
+    )
+    T, N = served.shape[0], served.shape[1] - 1
+    e = np.asarray(initial_wh, dtype=float).copy()
+    prev = np.asarray(initial_level, dtype=np.int64).copy()
+    cap = np.full(N, scenario.battery.capacity_wh) if capacity_wh is None else np.asarray(capacity_wh, float)
+    dead = np.zeros(N, bool) if failed is None else np.asarray(failed, bool)
+    out = np.zeros((T - start_hour, N), dtype=np.int64)
+    for k, t in enumerate(range(start_hour, T)):
+        act = greedy_levels(prob, t, prev, e)
+        act[dead] = GROUND
+        out[k] = act
+        e, _, _, _ = table.step(t, prev, act, e)
+        e = np.minimum(e, cap)
+        prev = act
+    return out

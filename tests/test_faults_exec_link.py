@@ -1,0 +1,134 @@
+"""Issue 7, executor side, through the front door (`uav-twin run` with the embedded twin's faults):
+link loss (retries logged and counted, every mission up, the day completes), a link unplugged
+and picked up again without a re-upload, and a battery fault: reported, or re-planned (--replan)."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from missions.executor import demo_plan
+from tools.replay import replay_log
+
+# executor fault tests: 32500-34999; bases 33700-33999, so the vehicle ports (+1000) stay below 35000
+PORT_LO, PORT_HI = 33700, 34000
+
+
+def _free(p: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("127.0.0.1", p))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def free_base(n: int, lo: int = PORT_LO, hi: int = PORT_HI) -> int:
+    for base in range(lo, hi, n + 3):
+        if all(_free(base + i) and _free(base + 1000 + i) for i in range(n)):
+            return base
+    pytest.skip("no free UDP ports")
+
+
+def run_cli(tmp_path, sched, *flags, p_min=0.3, timeout=90):
+    plan = tmp_path / "p.json"
+    demo_plan(sched, spread_m=40.0, **{"service.p_min": p_min}).save(plan)
+    out = tmp_path / "day.mcap"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "uav_twin",
+            "run",
+            "--plan",
+            str(plan),
+            "--out",
+            str(out),
+            "--base-port",
+            str(free_base(len(sched[0]))),
+            "--no-progress",
+            *flags,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    summary = json.loads((tmp_path / "summary.json").read_text()) if proc.returncode in (0, 1) else None
+    return proc, out, summary
+
+
+SCHED3 = [[1, 0, 2], [0, 1, 2], [1, 1, 0], [0, 0, 0]]  # 3 UAVs, 4 h (night: no harvest)
+
+
+def test_twenty_percent_loss_both_ways_day_completes_and_retries_are_logged(tmp_path):
+    proc, out, summary = run_cli(
+        tmp_path, SCHED3, "--speed", "max", "--loss", "0.2", "--fault-seed", "3", "--protocol-timeout", "0.3"
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run, tot = summary["run"], summary["totals"]
+    assert tot["schedule_followed"] and tot["items_missed"] == 0 and tot["hours_observed"] == 4
+    assert run["faults"]["link"]["loss"] == 0.2
+    assert run["retries"]["total"] > 0  # 20 % loss both ways: the mission protocol had to retry
+    assert run["missions_lost"] == 0
+    assert run["link_lost"]["tx_lost"] > 0 and run["link_lost"]["rx_lost"] > 0  # both ways
+    assert run["mavlink_lost"] == 0  # what passed the faulty link all reached the log
+    rep = replay_log(out)
+    assert rep.topics.get("/executor/retries") == run["retries"]["total"]
+    assert sum("retry:" in e[2] for e in rep.events) == run["retries"]["total"]
+    assert any("missions uploaded and verified" in e[2] for e in rep.events)
+    assert "protocol retries" in proc.stdout
+
+
+def test_unplugged_link_is_reported_and_picked_up_without_reupload(tmp_path):
+    proc, out, summary = run_cli(tmp_path, SCHED3, "--speed", "1800", "--unplug", "1@01:00=4")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run = summary["run"]
+    assert [s["uav"] for s in run["silences"]] == [1]
+    sil = run["silences"][0]
+    assert sil["holds_mission"] is True and 4.0 <= sil["silent_wall_s"] < 8.0
+    assert run["missions_uploaded"] == 0 and run["missions_lost"] == 0
+    assert "uav1: silent for 3 s" in proc.stderr
+    rep = replay_log(out)
+    ev = [e[2] for e in rep.events]
+    assert any("uav1: link unplugged for 4 s" in e for e in ev)
+    assert any("uav1: back, holds its mission" in e and "not re-uploaded" in e for e in ev), ev[-10:]
+    assert rep.topics.get("/uav1/mavlink/MISSION_ACK", 0) == 1  # the first upload's only
+    # 4 s wall at 1800x is 2 h simulated: the hour ends it was silent across are not observed, not failed
+    assert summary["totals"]["uav_hours_unobserved"] >= 1 and summary["uavs"][1]["hours_unobserved"] >= 1
+    assert summary["totals"]["schedule_followed"]
+
+
+REPLAN = [[1, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]  # uav0 serves 2 h: with half a battery it cannot
+
+
+@pytest.mark.parametrize("replan", [False, True])
+def test_battery_fault_is_reported_or_replanned(tmp_path, replan):
+    flags = ["--speed", "max", "--fault", "uav=0,at=00:30,battery=0.5"] + (["--replan"] if replan else [])
+    proc, _out, summary = run_cli(tmp_path, REPLAN, *flags)
+    dev = summary["deviation"]
+    first = dev["forecasts"][0]
+    assert first["state_at_hour"] == 1 and "uav0 capacity now 300 Wh" in first["trigger"]
+    assert "uav0's battery runs empty in hour 1" in first["breaks"]
+    assert "runs empty in hour 1" in proc.stderr  # reported, which constraint and when
+    assert dev["planned"]["served_users"] == 160.0
+    if not replan:
+        assert proc.returncode == 1  # uav0 ran empty and landed: not flown as planned
+        assert not dev["replans"] and not first["replanned"]
+        assert summary["uavs"][0]["battery_end_wh"] == 0.0
+        return
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert first["replanned"] and first["replan_breaks"] is None
+    rp = dev["replans"][0]
+    assert rp["from_hour"] == 1 and 0 in rp["uavs_uploaded"]
+    assert all(row[0] == 0 for row in rp["schedule"][:1])  # uav0 no longer serves in hour 1
+    assert summary["run"]["missions_uploaded"] == len(rp["uavs_uploaded"])
+    assert summary["totals"]["schedule_followed"] and summary["totals"]["items_missed"] == 0
+    assert summary["uavs"][0]["battery_end_wh"] > 0.0  # it never ran empty
+    assert summary["totals"]["served_users"] == 160.0  # the day's service kept
+    assert "re-planned:" in proc.stdout

@@ -42,7 +42,7 @@ def test_seventeen_uavs_max_speed_heartbeats_on_time() -> None:
         while time.monotonic() - t0 < 3.0:
             for key, _ in sel.select(0.05):
                 i = key.data
-                while True:
+                for _ in range(256):  # bounded, so a flood never starves the time check
                     try:
                         data = key.fileobj.recv(65535)  # type: ignore[union-attr]
                     except BlockingIOError:

@@ -118,7 +118,11 @@ def cli_run(tmp: Path, name: str, *flags: str, timeout: float = 300.0) -> dict:
             note = f"re-planned from h{rp['from_hour']}: {fc.get('replan_breaks') or 'holds'}"
     if summary and summary["run"].get("silences"):
         s = summary["run"]["silences"][0]
-        note = f"silent {s['silent_wall_s']:.1f} s, holds mission: {s.get('holds_mission')}"
+        note = (
+            f"silent {s['silent_wall_s']:.1f} s, holds mission: {s.get('holds_mission')}; "
+            f"{summary['totals'].get('uav_hours_unobserved', 0)} UAV-hour end(s) unobserved (served counts "
+            "only what was seen)"
+        )
     if r.returncode not in (0, 1):
         note = (r.stderr.strip().splitlines() or ["?"])[-1][:80]
     return row_from_summary(name, r.returncode, summary, wall, note)
@@ -175,7 +179,7 @@ def kill_attach(tmp: Path) -> dict:
             stderr=subprocess.DEVNULL,
         )
         end = time.monotonic() + 60
-        while time.monotonic() < end and not (first.exists() and first.stat().st_size > 400_000):
+        while time.monotonic() < end and not (first.exists() and first.stat().st_size > 1_000_000):
             time.sleep(0.1)
         os.kill(run1.pid, signal.SIGKILL)
         run1.wait(10)
@@ -271,7 +275,8 @@ def fuzz_signed(tmp: Path, seconds: float) -> dict:
     row["msgs_lost"] = None
     row["note"] = (
         f"{stats.get('sent', 0)} hostile datagrams, twin dropped {int(fs['rx_dropped'])} "
-        f"(rejected {int(fs['rx_rejected'])}), hb gap {stats.get('hb_max_gap_s', float('nan')):.2f} s"
+        f"(rejected {int(fs['rx_rejected'])}), "
+        f"fuzzer-side hb gap {stats.get('hb_max_gap_s', float('nan')):.2f} s"
         + (f"; {stats['error']}" if "error" in stats else "")
     )
     return row

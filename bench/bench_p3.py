@@ -1,17 +1,22 @@
 """P3 benchmark: planner quality against the exact optimum, training cost, env throughput, exact timing.
 
     .venv/bin/python bench/bench_p3.py [--ddpg-minutes 4] [--models DIR] [--skip-ddpg] [--quick]
+        [--repair {none,floor,promote,promote-rollout}] [--only N,C,drag]
 
 (1) env throughput: environment transitions per second (all N UAVs of one env for one hour),
-    batched in numpy, with and without the repair layer;
+    batched in numpy, without the repair layer and with each repair mode;
 (2) exact planner: time to optimality and the proven gap (2 Wh bins; bound from the ``ceil``
     relaxation) at N = 16 and 17, limit 120 s; and on the default scenario with N = 15 the
     infeasibility proof with the hours whose service floors cannot all be met;
 (3) quality: for N = 16, 17 (full drag) and N = 15 (airframe.profile_drag = false) and
     C in {0.05, 0.1, 0.5}: objective of ddpg and greedy as a fraction of the exact plan's and
     of its bound, violations (C3.1 / C3.2 / empty battery) of each, all by twin.evaluate;
+    also the greedy plan passed through the 'promote' repair ("greedy+promote"), which shows
+    what that repair alone is worth;
 (4) training cost: wall time and episodes of each DDPG run, and the first evaluated episode
     whose (repaired) plan reached 97 % of the exact objective.
+``--repair`` is the training repair mode (default 'promote', not the paper; 'floor' is the
+feasibility repair only, 'none' the paper); DDPG plans with the mode it was trained with.
 DDPG models are trained here (``--ddpg-minutes`` each, in ``--models``; an existing model folder
 is reused, a checkpoint resumed).  The mapping is the shipped P2 default (synthetic if absent).
 Timings on the shared 2-core machine are noisy: compare within one run.
@@ -33,7 +38,7 @@ import numpy as np
 
 from policies.common.problem import make_problem
 from policies.exact import solve_exact
-from policies.greedy import greedy_schedule
+from policies.greedy import greedy_levels, greedy_schedule
 from policies.p3 import P3Batch
 from policies.planners import default_mapping
 from twin.scenario import Scenario
@@ -46,7 +51,7 @@ def throughput(problem, quick: bool) -> None:
     print(f"== (1) env throughput (transitions/s, N = {problem.n_uavs})")
     rng = np.random.default_rng(0)
     for B in (1, 256, 4096) if not quick else (1, 1024):
-        for rep in (False, True):
+        for rep in ("none", "floor", "promote", "promote-rollout"):
             env = P3Batch(problem, B, repair=rep)
             acts = rng.uniform(-1, 1, size=(problem.n_hours, B, problem.n_uavs))
             n, t0 = 0, time.perf_counter()
@@ -56,7 +61,7 @@ def throughput(problem, quick: bool) -> None:
                     env.step(acts[t])
                 n += B * problem.n_hours
             rate = n / (time.perf_counter() - t0)
-            print(f"  batch {B:5d}  repair {rep!s:5}  {rate:12,.0f} steps/s")
+            print(f"  batch {B:5d}  repair {rep:7}  {rate:12,.0f} steps/s")
 
 
 def exact_timing(mapping, time_limit: float) -> None:
@@ -73,7 +78,7 @@ def exact_timing(mapping, time_limit: float) -> None:
     print(f"  N = 15 (full drag): {r.status} in {r.time_s:.1f} s; {r.message}")
 
 
-def _train(problem, folder: Path, minutes: float, seed: int, warm: str, preact: float) -> dict:
+def _train(problem, folder: Path, minutes: float, seed: int, warm: str, preact: float, repair: str) -> dict:
     from policies.ddpg.train import train_ddpg
 
     res = train_ddpg(
@@ -85,6 +90,7 @@ def _train(problem, folder: Path, minutes: float, seed: int, warm: str, preact: 
         eval_every=200,
         checkpoint_every=1000,
         progress=False,
+        repair=repair,
         warm_start=None if warm == "none" else warm,
         hp={"preact_l2": preact},
     )
@@ -107,6 +113,8 @@ def quality(mapping, args) -> list[dict]:
     rows = []
     for n, drag in CONFIGS:
         for c in CS:
+            if args.only and (n, c, drag) not in args.only:
+                continue
             s = Scenario().override(
                 **{
                     "fleet.n_uavs": n,
@@ -121,18 +129,20 @@ def quality(mapping, args) -> list[dict]:
             ev = p.evaluate(greedy_schedule(p))
             row["greedy"] = ev.objective
             row["greedy_viol"] = (len(ev.c31_violations), len(ev.c32_violations), len(ev.empty_battery))
+            evp = p.evaluate(_greedy_promote(p))
+            row["greedy_promote"] = evp.objective if evp.feasible else None
             if not args.skip_ddpg:
                 from policies.ddpg.policy import ddpg_schedule
 
                 folder = Path(args.models) / f"N{n}_C{c}_{'drag' if drag else 'nodrag'}"
                 t0 = time.perf_counter()
                 if not (args.reuse and (folder / "actor.pt").is_file()):
-                    _train(p, folder, args.ddpg_minutes, args.seed, args.warm_start, args.preact_l2)
+                    _train(p, folder, args.ddpg_minutes, args.seed, args.warm_start, args.preact_l2, args.repair)
                 meta = json.loads((folder / "meta.json").read_text())
-                for rep in (True, False):
+                for rep in (None, False):  # None: the model's training repair mode
                     sched, _ = ddpg_schedule(p, folder, repair=rep)
                     e2 = p.evaluate(sched)
-                    tag = "ddpg" if rep else "ddpg_raw"
+                    tag = "ddpg" if rep is None else "ddpg_raw"
                     row[tag] = e2.objective if e2.feasible else None
                     row[tag + "_obj"] = e2.objective
                     row[tag + "_viol"] = (
@@ -145,6 +155,7 @@ def quality(mapping, args) -> list[dict]:
                     if (folder / "checkpoint" / "state.json").is_file()
                     else {}
                 )
+                row["ddpg_repair_mode"] = meta.get("repair")
                 row["train_episodes"] = st.get("episodes", meta.get("episodes"))
                 row["train_wall_s"] = st.get("wall_s", meta.get("wall_s"))
                 row["best_episode"] = meta.get("episodes")
@@ -155,6 +166,25 @@ def quality(mapping, args) -> list[dict]:
     return rows
 
 
+def _greedy_promote(p):
+    """The greedy plan passed through the 'promote' repair (what that repair alone is worth)."""
+    env = P3Batch(p, 1, repair="promote")
+    env.reset()
+    out = np.zeros((p.n_hours, p.n_uavs), dtype=np.int64)
+    for t in range(p.n_hours):
+        _, comps = env.step_levels(greedy_levels(p, t, env.prev, env.e))
+        out[t] = comps["levels"][0]
+    return out
+
+
+def _parse_only(text: str) -> set:
+    out = set()
+    for item in text.split(";"):
+        n, c, d = item.split(",")
+        out.add((int(n), float(c), d.strip() == "drag"))
+    return out
+
+
 def _pct(v, ref) -> str:
     return "   -   " if v is None or ref is None else f"{v / ref:7.2%}"
 
@@ -163,12 +193,13 @@ def _print_row(r: dict) -> None:
     line = (
         f"  N={r['N']:2d} {'drag  ' if r['drag'] else 'nodrag'} C={r['C']:<4}: exact {r['exact']:8.1f} "
         f"(bound {r['bound']:8.1f}, gap {r['gap']:.2%})  greedy {_pct(r['greedy'], r['exact'])} of exact "
-        f"{_pct(r['greedy'], r['bound'])} of bound, viol {r['greedy_viol']}"
+        f"{_pct(r['greedy'], r['bound'])} of bound, viol {r['greedy_viol']}; "
+        f"greedy+promote {_pct(r['greedy_promote'], r['exact'])}"
     )
     if "ddpg" in r:
         ex, bd = r["exact"], r["bound"]
         line += (
-            f"\n        ddpg(repair) {_pct(r['ddpg'], ex)} of exact, {_pct(r['ddpg'], bd)} of bound, "
+            f"\n        ddpg(repair={r['ddpg_repair_mode']}) {_pct(r['ddpg'], ex)} of exact, {_pct(r['ddpg'], bd)} of bound, "
             f"viol {r['ddpg_viol']}; ddpg(raw) {_pct(r['ddpg_raw_obj'], ex)} viol {r['ddpg_raw_viol']}; "
             f"trained {r['train_episodes']} episodes in {r['train_wall_s']:.0f} s "
             f"(best at {r['best_episode']}), 97 % reached at episode {r['reach97_episode']} "
@@ -188,6 +219,17 @@ def main() -> int:
     ap.add_argument("--warm-start", choices=("none", "greedy"), default="none")
     ap.add_argument("--preact-l2", type=float, default=0.01)
     ap.add_argument("--time-limit", type=float, default=120.0)
+    ap.add_argument(
+        "--repair",
+        choices=("none", "floor", "promote", "promote-rollout"),
+        default="promote",
+        help="DDPG training repair mode (default promote; not the paper)",
+    )
+    ap.add_argument(
+        "--only",
+        type=_parse_only,
+        help="quality section only for these cases, e.g. '17,0.1,drag;15,0.5,nodrag'",
+    )
     ap.add_argument("--json", help="also write the quality rows as JSON here")
     args = ap.parse_args()
     import torch

@@ -245,7 +245,11 @@ class DaySummary:
             return []
         meas = self.batt[uav].at_b[b]
         pred = float(self.pred_batt[h][uav])
-        if math.isfinite(meas) and abs(meas - pred) > BATTERY_TOL_FRAC * self.cap:
+        if (
+            b not in self.batt[uav].gaps
+            and math.isfinite(meas)
+            and abs(meas - pred) > BATTERY_TOL_FRAC * self.cap
+        ):
             return [
                 (
                     LOG_WARN,
@@ -875,6 +879,26 @@ def _start_fleet(plan: Plan, opts: RunOptions) -> Any:
     return fleet
 
 
+def _waypoints_for(plan: Plan, schedule: np.ndarray) -> tuple:
+    """Serving positions per hour for ``schedule`` (re-planned): the plan's own where the number of
+    serving UAVs is unchanged, else P2's positions for that many (the plan's ``mapping_waypoints``;
+    without them the plan's positions are reused in turn)."""
+    out = []
+    for t, row in enumerate(schedule):
+        m = int((np.asarray(row) == physics.SERVE).sum())
+        own = plan.waypoints[t]
+        if m == len(own):
+            out.append(own)
+        elif plan.mapping_waypoints is not None and m < len(plan.mapping_waypoints[t]):
+            out.append(tuple(tuple(float(c) for c in pt) for pt in plan.mapping_waypoints[t][m]))
+        elif own:
+            out.append(tuple(own[k % len(own)] for k in range(m)))
+        else:
+            s = plan.scenario
+            out.append(tuple(home_xy(s, k) for k in range(m)))
+    return tuple(out)
+
+
 class _Watch:
     """Per-message work of the run: log, summary, live checks, Foxglove views."""
 
@@ -1247,6 +1271,7 @@ class _Watch:
             self.event(LOG_WARN if fc.breaks else LOG_INFO, msg, t_ns, kind="forecast")
         if not underway:
             self.pred[b - 1] = e  # the end of the current hour as now expected
+        self.pred[b:] = fc.battery_end_wh  # later deviations: from this forecast (re-planned: replaced)
         r = b + 1 if underway else b  # first hour that may change
         if not fc.breaks or self.opts.replanner is None or r >= T:
             rec["replanned"] = False
@@ -1283,7 +1308,11 @@ class _Watch:
         so the upload, which restarts the mission at item 0, never cuts a move short."""
         b0 = max(r - 1, 0)
         plan = self.plan
-        newplan = dataclasses.replace(plan, schedule=tuple(tuple(int(v) for v in row) for row in new))
+        newplan = dataclasses.replace(
+            plan,
+            schedule=tuple(tuple(int(v) for v in row) for row in new),
+            waypoints=_waypoints_for(plan, new),
+        )
         missions = plan_missions(newplan)
         changed = []
         for i in range(self.N):

@@ -48,7 +48,8 @@ def make_schedule(
     """Plan the day with ``policy`` ('exact', 'ddpg' or 'greedy').
 
     Keywords: exact: ``bin_wh``, ``time_limit``, ``threads``, ``bound``; ddpg: ``model`` (dir,
-    default the shipped model), ``repair`` (bool, default True), ``samples`` (best of K
+    default the shipped model), ``repair`` (False, True / 'floor', 'promote'; default: the
+    model's own training mode), ``samples`` (best of K
     noisy rollouts, default 0); greedy: ``extra_serving``.
     Raises :class:`UavTwinError` when no feasible plan exists (exact) or the model does not fit.
     """
@@ -87,7 +88,7 @@ def make_schedule(
 
         model = kw.get("model") or DEFAULT_DDPG_MODEL
         sched, dinfo = ddpg_schedule(
-            prob, model, repair=bool(kw.get("repair", True)), samples=int(kw.get("samples", 0))
+            prob, model, repair=kw.get("repair"), samples=int(kw.get("samples", 0))
         )
         info.update(dinfo)
     info["plan_time_s"] = time.perf_counter() - t0

@@ -130,5 +130,5 @@ def test_battery_fault_is_reported_or_replanned(tmp_path, replan):
     assert summary["run"]["missions_uploaded"] == len(rp["uavs_uploaded"])
     assert summary["totals"]["schedule_followed"] and summary["totals"]["items_missed"] == 0
     assert summary["uavs"][0]["battery_end_wh"] > 0.0  # it never ran empty
-    assert summary["totals"]["served_users"] == 160.0  # the day's service kept
+    assert summary["totals"]["served_users"] >= 160.0  # the day's service kept (or more)
     assert "re-planned:" in proc.stdout

@@ -138,3 +138,29 @@ def test_repair_meets_floor_and_affordability(problem):
     b.repair = True
     _, c = b.step_levels(np.array([[CHARGE, CHARGE, GROUND, GROUND]]))
     assert not c["c32"][0]
+
+
+def test_promote_repair_serves_beyond_floor_when_it_pays():
+    """repair='promote' (not the paper): extra servers while marginal users beat C x energy."""
+    mapping = synthetic_mapping(4, PROFILE)
+    t = 9
+    e = np.array([600.0, 600.0, 600.0, 600.0])
+    prev = np.array([CHARGE] * 4)
+    asked = np.array([CHARGE, CHARGE, CHARGE, CHARGE])
+    free = make_problem(Scenario().override(**{"fleet.n_uavs": 4, "service.c_energy": 0.0}), mapping)
+    k, full = int(free.min_serving[t]), int(free.full_serving[t])
+    cap = 4 if full < 0 else full
+    assert 0 < k < cap
+    floor_only = repair_levels(free, t, prev, e, asked)
+    assert (floor_only == SERVE).sum() == k
+    lv = repair_levels(free, t, prev, e, asked, promote=True)
+    assert k < (lv == SERVE).sum() <= cap  # energy is free: extra servers, never beyond 100 % service
+    veto = repair_levels(free, t, prev, e, np.array([CHARGE, GROUND, GROUND, GROUND]), promote=True)
+    assert (veto == SERVE).sum() == max(k, 1)  # landing vetoes the promotion
+    dear = make_problem(Scenario().override(**{"fleet.n_uavs": 4, "service.c_energy": 100.0}), mapping)
+    lv = repair_levels(dear, t, prev, e, asked, promote=True)
+    assert (lv == SERVE).sum() == int(dear.min_serving[t])  # energy too dear: the floor only
+    b = P3Batch(free, 2, repair="promote")
+    assert b.repair and b.repair_mode == "promote"
+    with pytest.raises(ValueError):
+        P3Batch(free, 1, repair="bogus")

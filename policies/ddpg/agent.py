@@ -173,7 +173,9 @@ class P3VecEnv(VecEnv):
     returns of the episodes that just ended.
     """
 
-    def __init__(self, problem: P3Problem, n_envs: int, *, repair: bool = False, reward_scale: float = 0.01):
+    def __init__(
+        self, problem: P3Problem, n_envs: int, *, repair: bool | str = False, reward_scale: float = 0.01
+    ):
         N = problem.n_uavs
         obs_space = spaces.Box(0.0, 1.0, shape=(2 * N + 1,), dtype=np.float32)
         act_space = spaces.Box(-1.0, 1.0, shape=(N,), dtype=np.float32)

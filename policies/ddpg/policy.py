@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from policies.common.problem import P3Problem
-from policies.p3.env import P3Batch, action_to_levels
+from policies.p3.env import P3Batch, action_to_levels, repair_mode
 from twin.errors import UavTwinError
 
 MODEL_FORMAT = "uav-twin.ddpg/1"
@@ -76,7 +76,7 @@ def load_actor(model_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     return mu, meta
 
 
-def rollout(problem: P3Problem, act_fn: Any, *, repair: bool) -> NDArray[np.int64]:
+def rollout(problem: P3Problem, act_fn: Any, *, repair: bool | str) -> NDArray[np.int64]:
     """The applied levels [T, N] of one deterministic episode; ``act_fn(obs[1, 2N+1]) -> [1, N]``."""
     env = P3Batch(problem, 1, repair=repair)
     obs = env.reset()
@@ -89,7 +89,13 @@ def rollout(problem: P3Problem, act_fn: Any, *, repair: bool) -> NDArray[np.int6
 
 
 def sample_rollouts(
-    problem: P3Problem, act_fn: Any, *, samples: int, std: float = 0.3, seed: int = 0, repair: bool = True
+    problem: P3Problem,
+    act_fn: Any,
+    *,
+    samples: int,
+    std: float = 0.3,
+    seed: int = 0,
+    repair: bool | str = True,
 ) -> tuple[NDArray[np.int64] | None, float, int]:
     """Best feasible of ``samples`` noisy rollouts of the actor (Gaussian ``std`` on [-1, 1]).
 
@@ -126,9 +132,18 @@ def torch_act_fn(mu: Any) -> Any:
 
 
 def ddpg_schedule(
-    problem: P3Problem, model_dir: str | Path, *, repair: bool = True, samples: int = 0, seed: int = 0
+    problem: P3Problem,
+    model_dir: str | Path,
+    *,
+    repair: bool | str | None = None,
+    samples: int = 0,
+    seed: int = 0,
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
     """Plan with a trained actor; ``repair`` applies the env's repair layer.
+
+    ``repair=None`` (default): the mode the model was trained with (``meta["repair"]``; the
+    'floor' repair for models without one), so a model trained with ``repair="promote"``
+    plans with it; False: the raw actor; True / 'floor' / 'promote': that mode.
 
     ``samples = 0``: the deterministic actor (no noise).  ``samples = K > 0`` (a stated search
     trick, not the paper): also K noisy rollouts of the actor, keeping the best feasible plan
@@ -141,6 +156,10 @@ def ddpg_schedule(
             f"N = {problem.n_uavs}, {problem.n_hours} h "
             f"(train one with 'uav-twin train --uavs {problem.n_uavs}')"
         )
+    if repair is None:
+        trained = meta.get("repair", True)
+        repair = True if trained is False else trained  # a raw-trained model still plans repaired
+    repair = repair_mode(repair)
     act = torch_act_fn(mu)
     sched = rollout(problem, act, repair=repair)
     info: dict[str, Any] = {

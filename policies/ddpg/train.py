@@ -25,15 +25,17 @@ from policies.common.problem import P3Problem
 from policies.ddpg.agent import TABLE_II, ClippedDDPG, P3VecEnv, level_to_action, make_agent
 from policies.ddpg.policy import rollout, save_actor, torch_act_fn
 from policies.greedy import greedy_levels
-from policies.p3.env import P3Batch
+from policies.p3.env import P3Batch, repair_mode
 from twin.io import atomic_write_text
 
 
-def _eval(problem: P3Problem, mu: Any) -> dict[str, Any]:
+def _eval(problem: P3Problem, mu: Any, repair: bool | str = True) -> dict[str, Any]:
+    """Objective of the deterministic actor with the training repair mode ('repair') and without ('raw')."""
     was = mu.training
     mu.eval()
     out: dict[str, Any] = {}
-    for tag, rep in (("repair", True), ("raw", False)):
+    mode = repair_mode(repair) if repair_mode(repair) != "none" else "floor"
+    for tag, rep in (("repair", mode), ("raw", False)):
         ev = problem.evaluate(rollout(problem, torch_act_fn(mu), repair=rep))
         out[f"objective_{tag}"] = float(ev.objective)
         out[f"feasible_{tag}"] = bool(ev.feasible)
@@ -68,7 +70,7 @@ def warm_start_greedy(
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed + 12345)
     n = env.num_envs
-    batch = P3Batch(problem, n, repair=env.batch.repair)
+    batch = P3Batch(problem, n, repair=env.batch.repair_mode)
     X, Y = [], []
     rb = model.replay_buffer
     for _ in range(max(1, episodes // n)):
@@ -175,7 +177,7 @@ def train_ddpg(
     seed: int = 0,
     n_envs: int = 16,
     gradient_steps: int = 4,
-    repair: bool = True,
+    repair: bool | str = True,
     reward_scale: float = 0.01,
     learning_starts_episodes: int = 50,
     eval_every: int = 200,
@@ -189,6 +191,9 @@ def train_ddpg(
     """Train (or resume in ``out_dir``) until ``episodes`` episodes or ``time_limit_s``.
 
     ``warm_start="greedy"``: :func:`warm_start_greedy` before training (stated trick).
+    ``repair``: False/'none' (the paper), True/'floor' (feasibility repair) or 'promote' (also
+    serve beyond the floor where the marginal users beat C x the energy; see
+    :func:`policies.p3.env.repair_levels`); the model remembers it and plans with it.
     ``n_envs`` episodes run in lockstep; each vector step adds ``n_envs`` transitions and makes
     ``gradient_steps`` Table II updates.  The saved planning model is the actor with the best
     true objective (``twin.evaluate``, with repair when ``repair``) seen at the evaluations.
@@ -198,11 +203,17 @@ def train_ddpg(
     from tqdm import tqdm
 
     th.set_num_threads(max(1, min(2, int(threads))))
+    repair = repair_mode(repair)
+    if repair == "floor":
+        repair_meta: bool | str = True  # as models written before the modes existed
+    else:
+        repair_meta = False if repair == "none" else repair
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     ck = out / "checkpoint"
     env = P3VecEnv(problem, n_envs, repair=repair, reward_scale=reward_scale)
+    repair_on = repair != "none"
     ep_csv, ev_csv = out / "episodes.csv", out / "eval.csv"
     state: dict[str, Any] = {"episodes": 0, "wall_s": 0.0, "best": None}
     if (ck / "model.zip").is_file() and (ck / "state.json").is_file():
@@ -249,7 +260,7 @@ def train_ddpg(
             "n_hours": problem.n_hours,
             "obs_dim": 2 * problem.n_uavs + 1,
             "net_arch": list(h["net_arch"]),
-            "repair": repair,
+            "repair": repair_meta,
             "reward_scale": reward_scale,
             "n_envs": n_envs,
             "gradient_steps": gradient_steps,
@@ -302,13 +313,13 @@ def train_ddpg(
             bar.set_postfix(reward=f"{np.mean(recent):.0f}", var=f"{var:.2f}", refresh=False)
             if self.done >= self.next_eval:
                 self.next_eval += eval_every
-                res = _eval(problem, model.actor.mu)
+                res = _eval(problem, model.actor.mu, repair)
                 with ev_csv.open("a") as fh:
                     fh.write(
                         f"{self.done},{wall:.2f},{res['objective_repair']:.4f},{int(res['feasible_repair'])},"
                         f"{res['objective_raw']:.4f},{int(res['feasible_raw'])}\n"
                     )
-                key = "repair" if repair else "raw"
+                key = "repair" if repair_on else "raw"
                 score = res[f"objective_{key}"] if res[f"feasible_{key}"] else -np.inf
                 if best is None or score > best["objective"]:
                     best = {"objective": float(score), "episode": self.done, **res}
@@ -329,13 +340,13 @@ def train_ddpg(
 
     cb = CB()
     if not resumed:  # the starting actor (the warm start's, if any) is evaluation 0
-        res0 = _eval(problem, model.actor.mu)
+        res0 = _eval(problem, model.actor.mu, repair)
         with ev_csv.open("a") as fh:
             fh.write(
                 f"0,{time.perf_counter() - t_start:.2f},{res0['objective_repair']:.4f},"
                 f"{int(res0['feasible_repair'])},{res0['objective_raw']:.4f},{int(res0['feasible_raw'])}\n"
             )
-        key0 = "repair" if repair else "raw"
+        key0 = "repair" if repair_on else "raw"
         if res0[f"feasible_{key0}"]:
             best = {"objective": res0[f"objective_{key0}"], "episode": 0, **res0}
             save_actor(
@@ -352,8 +363,8 @@ def train_ddpg(
     bar.close()
     done = cb.done
     wall = wall0 + time.perf_counter() - t_start
-    res = _eval(problem, model.actor.mu)
-    key = "repair" if repair else "raw"
+    res = _eval(problem, model.actor.mu, repair)
+    key = "repair" if repair_on else "raw"
     score = res[f"objective_{key}"] if res[f"feasible_{key}"] else -np.inf
     if best is None or score > best["objective"] or not (out / "actor.pt").is_file():
         best = {"objective": float(score), "episode": done, **res}

@@ -49,6 +49,16 @@ class FlowModel:
     arc_end_wh: NDArray[np.float64]  # exact battery at the end of the hour from the representative
     source: int
     floors: dict[int, list[int]] = field(default_factory=dict)  # hour -> allowed m values
+    start_hour: int = 0  # the graph covers hours start_hour .. T-1
+    uav_source: NDArray[np.int64] | None = None  # [N] each UAV's start node (None: all at `source`)
+    initial_wh: NDArray[np.float64] | None = None  # [N] each UAV's battery at start_hour (None: initial_wh)
+
+    def supplies(self, n: int) -> dict[int, int]:
+        """Start node -> number of UAVs starting there."""
+        if self.uav_source is None:
+            return {int(self.source): n}
+        codes, counts = np.unique(self.uav_source, return_counts=True)
+        return {int(c): int(k) for c, k in zip(codes, counts, strict=True)}
 
     @property
     def n_arcs(self) -> int:
@@ -76,8 +86,19 @@ def _round(e: NDArray[np.float64], bin_wh: float, rounding: str, n_bins: int) ->
     return np.clip(b, 0, n_bins - 1).astype(np.int64)
 
 
-def build_flow(problem: P3Problem, *, bin_wh: float = 2.0, rounding: str = "floor") -> FlowModel:
-    """Forward-reachable, backward-pruned graph of the day."""
+def build_flow(
+    problem: P3Problem,
+    *,
+    bin_wh: float = 2.0,
+    rounding: str = "floor",
+    start_hour: int = 0,
+    initial_wh: Any = None,
+    initial_level: Any = None,
+) -> FlowModel:
+    """Forward-reachable, backward-pruned graph of the day.
+
+    ``start_hour`` / ``initial_wh`` [N] / ``initial_level`` [N]: the rest of a day from a measured
+    state (re-planning): one flow source per distinct (level, battery bin) of the UAVs."""
     if rounding not in ("floor", "ceil"):
         raise ValueError("rounding must be 'floor' or 'ceil'")
     tab = problem.table
@@ -86,12 +107,29 @@ def build_flow(problem: P3Problem, *, bin_wh: float = 2.0, rounding: str = "floo
     n_bins = int(np.floor(cap / bin_wh + 1e-9)) + 1
     if rounding == "ceil" and (n_bins - 1) * bin_wh < cap - 1e-9:
         n_bins += 1
-    e0 = float(problem.scenario.battery.initial_wh)
-    b0 = int(_round(np.array([e0]), bin_wh, rounding, n_bins)[0])
-    source = GROUND * n_bins + b0
-    states = np.array([source])
+    N = problem.n_uavs
+    uav_source = e_init = None
+    if initial_wh is None and initial_level is None and start_hour == 0:
+        e0 = float(problem.scenario.battery.initial_wh)
+        b0 = int(_round(np.array([e0]), bin_wh, rounding, n_bins)[0])
+        source = GROUND * n_bins + b0
+        states = np.array([source])
+    else:
+        if not 0 <= start_hour < T:
+            raise ValueError(f"start_hour must be in 0..{T - 1}")
+        e_init = (
+            np.full(N, float(problem.scenario.battery.initial_wh))
+            if initial_wh is None
+            else np.minimum(np.asarray(initial_wh, dtype=float), cap)
+        )
+        lv0 = np.full(N, GROUND) if initial_level is None else np.asarray(initial_level, dtype=np.int64)
+        # floor: a UAV's true battery >= its bin's value (a restriction, as for the arcs)
+        b_init = _round(np.maximum(e_init, 0.0), bin_wh, "floor", n_bins)
+        uav_source = (lv0 * n_bins + b_init).astype(np.int64)
+        source = int(uav_source[0])
+        states = np.unique(uav_source)
     hours, froms, tos, acts, ends = [], [], [], [], []
-    for t in range(T):
+    for t in range(start_hour, T):
         lv, b = np.divmod(states, n_bins)
         e = np.minimum(b * bin_wh, cap)
         for a in range(3):
@@ -112,7 +150,7 @@ def build_flow(problem: P3Problem, *, bin_wh: float = 2.0, rounding: str = "floo
     arc_end = np.concatenate(ends)
     # backward prune: an arc of hour t < T-1 must end where some arc of hour t+1 starts
     keep = np.ones(arc_hour.size, dtype=bool)
-    for t in range(T - 2, -1, -1):
+    for t in range(T - 2, start_hour - 1, -1):
         nxt = np.unique(arc_from[keep & (arc_hour == t + 1)])
         cur = arc_hour == t
         keep[cur] = np.isin(arc_to[cur], nxt)
@@ -126,8 +164,11 @@ def build_flow(problem: P3Problem, *, bin_wh: float = 2.0, rounding: str = "floo
         arc_action=arc_action[keep],
         arc_end_wh=arc_end[keep],
         source=source,
+        start_hour=start_hour,
+        uav_source=uav_source,
+        initial_wh=e_init,
     )
-    fm.floors = allowed_serving(problem)
+    fm.floors = {t: ms for t, ms in allowed_serving(problem).items() if t >= start_hour}
     return fm
 
 
@@ -175,8 +216,10 @@ def _highs_model(
     vals.append(-np.ones(mask_in.sum()))
     row_lo = np.zeros(n_node_rows)
     row_hi = np.zeros(n_node_rows)
-    src = row_of[int(fm.source)]
-    row_lo[src] = row_hi[src] = N
+    h0 = fm.start_hour
+    for code, k in fm.supplies(N).items():
+        src = row_of[int(h0 * (3 * fm.n_bins) + code)]
+        row_lo[src] = row_hi[src] = k
     # serving rows: sum serve arcs - sum m z = 0 ; sum z = 1
     col_cost = np.zeros(nA)
     if objective:
@@ -228,7 +271,12 @@ def _highs_model(
     lp.a_matrix_.value_ = v
     lp.integrality_ = [highspy.HighsVarType.kInteger] * n_cols
     lp.sense_ = highspy.ObjSense.kMaximize
-    lp.offset_ = -C * N * float(problem.scenario.battery.initial_wh) if objective else 0.0
+    e_start = (
+        N * float(problem.scenario.battery.initial_wh)
+        if fm.initial_wh is None
+        else float(fm.initial_wh.sum())
+    )
+    lp.offset_ = -C * e_start if objective else 0.0
     return lp, nA
 
 
@@ -271,10 +319,11 @@ def _run(lp: highspy.HighsLp, time_limit: float, threads: int, gap: float) -> hi
 def _decompose(problem: P3Problem, fm: FlowModel, x: NDArray[np.float64]) -> NDArray[np.int64]:
     """Split the integer flow into N UAV paths (any split will do: the UAVs are identical)."""
     T, N = problem.n_hours, problem.n_uavs
+    h0 = fm.start_hour
     flow = np.rint(x).astype(np.int64)
-    sched = np.zeros((T, N), dtype=np.int64)
-    node = np.full(N, fm.source)
-    for t in range(T):
+    sched = np.zeros((T - h0, N), dtype=np.int64)
+    node = np.full(N, fm.source) if fm.uav_source is None else fm.uav_source.copy()
+    for t in range(h0, T):
         idx = np.nonzero((fm.arc_hour == t) & (flow > 0))[0]
         left = dict(zip(idx.tolist(), flow[idx].tolist(), strict=True))
         by_from: dict[int, list[int]] = {}
@@ -284,7 +333,7 @@ def _decompose(problem: P3Problem, fm: FlowModel, x: NDArray[np.float64]) -> NDA
             for a in by_from.get(int(node[i]), []):
                 if left[a] > 0:
                     left[a] -= 1
-                    sched[t, i] = fm.arc_action[a]
+                    sched[t - h0, i] = fm.arc_action[a]
                     node[i] = fm.arc_to[a]
                     break
             else:  # pragma: no cover - conservation makes this unreachable
@@ -362,14 +411,31 @@ def solve_exact(
     mip_rel_gap: float = 1e-6,
     bound: bool = True,
     explain: bool = True,
+    start_hour: int = 0,
+    initial_wh: Any = None,
+    initial_level: Any = None,
 ) -> ExactResult:
     """Optimal (or best, with proven gap) feasible schedule, scored by the evaluator.
 
     ``bound``: also solve the ``ceil`` relaxation for a proven upper bound on the true optimum.
     ``explain``: when no feasible plan exists, name the hours whose floors cannot all be met.
+    ``start_hour`` / ``initial_wh`` [N] / ``initial_level`` [N]: plan only hours start_hour .. T-1
+    from that measured state (re-planning mid-day); the schedule is then [T - start_hour, N], scored by
+    the evaluator from that state, and no bound or explanation is computed (``bound``/``explain``
+    ignored).
     """
     t0 = time.perf_counter()
-    fm = build_flow(problem, bin_wh=bin_wh, rounding="floor")
+    tail = start_hour > 0 or initial_wh is not None or initial_level is not None
+    fm = build_flow(
+        problem,
+        bin_wh=bin_wh,
+        rounding="floor",
+        start_hour=start_hour,
+        initial_wh=initial_wh,
+        initial_level=initial_level,
+    )
+    if tail:
+        return _solve_tail(problem, fm, time_limit, threads, mip_rel_gap, initial_wh, initial_level, t0)
     lp, nA = _highs_model(problem, fm, fm.floors, objective=True)
     h = _run(lp, time_limit, threads, mip_rel_gap)
     st = _status(h)
@@ -433,5 +499,61 @@ def solve_exact(
         n_arcs=fm.n_arcs,
         infeasible_hours=infeasible,
         message=message,
+        info=info,
+    )
+
+
+def _solve_tail(
+    problem: P3Problem,
+    fm: FlowModel,
+    time_limit: float,
+    threads: int,
+    mip_rel_gap: float,
+    initial_wh: Any,
+    initial_level: Any,
+    t0: float,
+) -> ExactResult:
+    """solve_exact for the rest of a day from a measured state (no bound: the start is binned down)."""
+    from twin.evaluate import evaluate
+
+    N = problem.n_uavs
+    info: dict[str, Any] = {"bin_wh": fm.bin_wh, "floor_arcs": fm.n_arcs, "start_hour": fm.start_hour}
+    sched = obj = model_obj = None
+    try:
+        lp, nA = _highs_model(problem, fm, fm.floors, objective=True)
+    except KeyError:  # a UAV's start node has no feasible way on: pruned away
+        st = "infeasible"
+    else:
+        h = _run(lp, time_limit, threads, mip_rel_gap)
+        st = _status(h)
+        if _has_solution(h):
+            x = np.asarray(h.getSolution().col_value)[:nA]
+            sched = _decompose(problem, fm, x)
+            e0 = fm.initial_wh
+            lv0 = np.full(N, GROUND) if initial_level is None else np.asarray(initial_level, dtype=np.int64)
+            ev = evaluate(
+                problem.scenario,
+                sched,
+                problem.served,
+                problem.total,
+                table=problem.table,
+                start_hour=fm.start_hour,
+                initial_wh=e0,
+                initial_level=lv0,
+            )
+            obj = ev.objective
+            model_obj = float(h.getInfo().objective_function_value)
+            info["feasible_by_evaluator"] = ev.feasible
+    info["floor_status"] = st
+    return ExactResult(
+        schedule=sched,
+        status=st,
+        objective=obj,
+        model_objective=model_obj,
+        bound=None,
+        gap=None,
+        time_s=time.perf_counter() - t0,
+        n_arcs=fm.n_arcs,
+        message="" if sched is not None else f"no feasible schedule from hour {fm.start_hour} ({st})",
         info=info,
     )

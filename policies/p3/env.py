@@ -21,7 +21,11 @@
 
 ``repair=True`` (off by default, *not* the paper: see :func:`repair_levels`) replaces
 dominated or unsafe actions and promotes the fullest UAVs to serving until the hour's floor
-is met.
+is met.  ``repair="promote"`` (also not the paper) further promotes UAVs to serving beyond
+the floor while the marginal users served beat the energy given up (``C`` x the Wh), decided
+from the mapping and the physics, where the greedy baseline can still finish the day
+feasibly; ``"promote-rollout"`` also where a greedy rollout of the rest of the day says it
+pays.  See :func:`repair_levels` step 4.
 """
 
 from __future__ import annotations
@@ -36,6 +40,18 @@ from policies.common.problem import P3Problem
 from twin.physics import CHARGE, GROUND, SERVE
 
 _TOL = 1e-9
+REPAIR_MODES = ("none", "floor", "promote", "promote-rollout")
+
+
+def repair_mode(repair: bool | str | None) -> str:
+    """Normalise a repair switch: False/None -> 'none', True -> 'floor', or a name of REPAIR_MODES."""
+    if repair is None or repair is False:
+        return "none"
+    if repair is True:
+        return "floor"
+    if repair not in REPAIR_MODES:
+        raise ValueError(f"repair must be a bool or one of {REPAIR_MODES}, got {repair!r}")
+    return str(repair)
 
 
 def action_to_levels(x: NDArray[np.floating]) -> NDArray[np.int64]:
@@ -57,7 +73,13 @@ def observe(problem: P3Problem, e: NDArray, prev: NDArray, t: NDArray | int) -> 
 
 
 def repair_levels(
-    problem: P3Problem, t: NDArray | int, prev: NDArray, e: NDArray, levels: NDArray
+    problem: P3Problem,
+    t: NDArray | int,
+    prev: NDArray,
+    e: NDArray,
+    levels: NDArray,
+    *,
+    promote: bool | str = False,
 ) -> NDArray[np.int64]:
     """Feasibility repair (batched [B, N] or [N]); stated, not part of the paper's DDPG.
 
@@ -73,13 +95,28 @@ def repair_levels(
        safe), else landing; a UAV with no safe action lands.
     3. If fewer than ``min_serving[t]`` serve, the non-serving UAVs that can serve safely and
        end the hour fullest are sent to serve until the floor is met.
+    4. ``promote`` only (not the paper): then, one at a time, the fullest non-serving UAV that
+       can serve safely *and whose action did not ask to land* (the actor's veto: landing and
+       charging are otherwise mostly interchangeable under step 1) is tried as an extra
+       server, up to the fewest UAVs that reach 100 % service.  It is kept where the rest of
+       the day stays feasible with the greedy baseline finishing it from the state it leaves
+       (exact hourly table), and it is worth it: the users it adds this hour (P2 mapping)
+       beat C x the Wh it gives up this hour (``promote=True``), or also the objective of the
+       rest of the day (users + C x (harvest - consumption), greedy finishing it) beats not
+       promoting it (``promote="rollout"``: a one-step rollout of the greedy baseline, for
+       full batteries whose charge would spill anyway).  The first candidate not worth it
+       ends the hour's promotions.  (Serving one more UAV than the minimum in most daytime
+       hours is where the exact optimum gains over the greedy plan.)
     """
     tab = problem.table
     T = problem.n_hours
+    extra = bool(promote)
+    by_rollout = promote == "rollout"
     single = np.ndim(levels) == 1
     prev2 = np.atleast_2d(prev)
     e2 = np.atleast_2d(np.asarray(e, dtype=np.float64))
     act = np.atleast_2d(np.asarray(levels, dtype=np.int64)).copy()
+    asked = act.copy()
     B, N = act.shape
     t0 = int(np.asarray(t).reshape(-1)[0])
     tt = np.full((B, N), t0, dtype=np.int64)
@@ -113,16 +150,102 @@ def repair_levels(
         np.put_along_axis(rank, order, np.arange(N)[None, :].repeat(B, 0), axis=1)
         promote = (rank < need_n[:, None]) & np.isfinite(score)
         act = np.where(promote, SERVE, act)
+    if extra and k > 0:
+        act = _promote_extra(
+            problem, e2, prev2, e_end, ok[SERVE] & (asked != GROUND), act, t0, by_rollout
+        )
     return act[0] if single else act
+
+
+def _day_value(
+    problem: P3Problem, t0: int, prev: NDArray, e: NDArray, act: NDArray
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """[B] (feasible, value) of applying ``act`` in hour ``t0`` and the greedy baseline after it.
+
+    value = served users + C x (harvest - consumption) over hours t0..T-1 (the evaluator's
+    objective on the rest of the day); feasible: C3.1, C3.2 and a non-empty battery hold in
+    every one of those hours, all on the exact hourly table.
+    """
+    from policies.greedy import greedy_levels
+
+    tab = problem.table
+    C = problem.c_energy
+    floor = problem.scenario.service.p_min * problem.total
+    B = e.shape[0]
+    ok = np.ones(B, dtype=bool)
+    val = np.zeros(B)
+    lv = act
+    for t in range(t0, problem.n_hours):
+        if t > t0:
+            lv = greedy_levels(problem, t, prev, e)
+        e_new, stored, used, low = tab.step(t, prev, lv, e)
+        n_srv = (lv == SERVE).sum(axis=1)
+        served = problem.served[t, np.minimum(n_srv, problem.n_uavs)]
+        ok &= ~((e_new < tab.e_min_wh[lv] - _TOL) | (low < -_TOL)).any(axis=1)
+        ok &= served >= floor[t] - _TOL
+        val += served + C * (stored - used).sum(axis=1)
+        e, prev = e_new, lv
+    return ok, val
+
+
+def _promote_extra(
+    problem: P3Problem,
+    e0: NDArray,
+    prev: NDArray,
+    e_end: NDArray,
+    ok: NDArray,
+    act: NDArray,
+    t0: int,
+    rollout: bool = False,
+) -> NDArray[np.int64]:
+    """Step 4 of :func:`repair_levels` (batched [B, N]); ``ok`` [B, N] marks the candidates.
+
+    One UAV at a time (the fullest candidate after serving), a promotion is kept where it is
+    worth it and the rest of the day stays feasible with the greedy baseline finishing it
+    (:func:`_day_value`); see :func:`repair_levels` step 4.
+    """
+    B, N = act.shape
+    tab = problem.table
+    C = problem.c_energy
+    served = problem.served[t0]
+    full = int(problem.full_serving[t0])
+    cap = N if full < 0 else full
+    rows = np.arange(B)
+    act = act.copy()
+    cand_ok = ok.copy()
+    e_srv = e_end[SERVE]
+    _, v_cur = _day_value(problem, t0, prev, e0, act)
+    for _ in range(N):
+        m = (act == SERVE).sum(axis=1)
+        score = np.where((act != SERVE) & cand_ok, e_srv, -np.inf)
+        i = np.argmax(score, axis=1)
+        go = np.isfinite(score[rows, i]) & (m + 1 <= cap)
+        if not go.any():
+            break
+        trial = act.copy()
+        trial[rows[go], i[go]] = SERVE
+        feas, v_try = _day_value(problem, t0, prev, e0, trial)
+        # this hour's rule: the users it adds beat C x the Wh it gives up in this hour
+        gain = served[np.minimum(m + 1, N)] - served[np.minimum(m, N)]
+        lost = e_end[act[rows, i], rows, i] - e_end[SERVE, rows, i]
+        now = gain > C * lost + _TOL
+        worth = (now | (v_try > v_cur + 1e-6)) if rollout else now
+        keep = go & feas & worth
+        act = np.where(keep[:, None], trial, act)
+        v_cur = np.where(keep, v_try, v_cur)
+        cand_ok[rows[go], i[go]] = False  # promoted, or rejected for this hour
+        cand_ok[go & feas & ~worth] = False  # the fullest candidate is not worth it: stop there
+    return act
 
 
 class P3Batch:
     """B copies of the P3 day in lockstep, pure numpy (the throughput path)."""
 
-    def __init__(self, problem: P3Problem, n_envs: int = 1, *, repair: bool = False):
+    def __init__(self, problem: P3Problem, n_envs: int = 1, *, repair: bool | str = False):
         self.problem = problem
         self.n_envs = int(n_envs)
-        self.repair = bool(repair)
+        self.repair_mode = repair_mode(repair)
+        self.repair = self.repair_mode != "none"
         rw = problem.scenario.reward
         self.p_c1, self.p_c2 = float(rw.p_c1), float(rw.p_c2)
         self.c1, self.c2 = float(rw.c1), float(rw.c2)
@@ -149,7 +272,9 @@ class P3Batch:
             raise RuntimeError("episode is over: call reset()")
         act = np.asarray(levels, dtype=np.int64).reshape(self.n_envs, p.n_uavs)
         if self.repair:
-            act = repair_levels(p, t, self.prev, self.e, act)
+            mode = getattr(self, "repair_mode", "floor")
+            promote: bool | str = "rollout" if mode == "promote-rollout" else mode == "promote"
+            act = repair_levels(p, t, self.prev, self.e, act, promote=promote)
         e_end, stored, used, low = tab.step(t, self.prev, act, self.e)
         n_srv = (act == SERVE).sum(axis=1)
         served = p.served[t, np.minimum(n_srv, p.n_uavs)]
@@ -190,7 +315,7 @@ class P3Env(gym.Env):
 
     metadata = {"render_modes": []}  # noqa: RUF012
 
-    def __init__(self, problem: P3Problem, *, repair: bool = False):
+    def __init__(self, problem: P3Problem, *, repair: bool | str = False):
         super().__init__()
         self.problem = problem
         N = problem.n_uavs

@@ -24,6 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-repair", action="store_true", help="ddpg: use the raw actor output (no feasibility repair)"
     )
+    p.add_argument(
+        "--repair",
+        choices=("floor", "promote", "promote-rollout"),
+        help="ddpg: repair mode (default: the one the model was trained with; see 'uav-twin train --repair')",
+    )
     p.add_argument("--out", required=True, help="plan file to write (.json)")
     p.set_defaults(func=run)
 
@@ -60,7 +65,9 @@ def run(args: argparse.Namespace) -> int:
     scenario, mapping, source = load_inputs(args)
     kw: dict = {"time_limit": args.time_limit, "bin_wh": args.bin_wh}
     if args.policy == "ddpg":
-        kw = {"model": args.model, "repair": not args.no_repair}
+        if args.no_repair and args.repair:
+            raise UavTwinError("--no-repair and --repair: choose one")
+        kw = {"model": args.model, "repair": False if args.no_repair else args.repair}
     elif args.model:
         raise UavTwinError("--model: only used with --policy ddpg")
     sched, info = make_schedule(args.policy, scenario, mapping, **kw)

@@ -60,6 +60,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-repair", action="store_true", help="train without the feasibility repair (pure paper)"
     )
+    p.add_argument(
+        "--repair",
+        choices=("none", "floor", "promote", "promote-rollout"),
+        default="floor",
+        help=(
+            "repair layer (not the paper): floor = swap dominated/unsafe levels and promote the fullest "
+            "UAVs to meet the service floor (default); promote = also serve beyond the floor while the "
+            "marginal users beat C x the energy given up this hour and the greedy baseline can still finish "
+            "the day; promote-rollout = also where a greedy rollout of the rest of the day says serving "
+            "pays; none = the paper (same as --no-repair)"
+        ),
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 or 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output folder")
@@ -99,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         n_envs=args.n_envs,
         gradient_steps=args.gradient_steps,
-        repair=not args.no_repair,
+        repair="none" if args.no_repair else args.repair,
         eval_every=args.eval_every,
         learning_starts_episodes=args.learning_starts,
         checkpoint_every=args.checkpoint_every,

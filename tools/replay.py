@@ -111,8 +111,12 @@ def replay_log(path: str | Path) -> Replay:
 
 
 def comparable(summary: dict[str, Any]) -> dict[str, Any]:
-    """The part of a summary that a replay must reproduce (everything but ``run``)."""
-    return {k: v for k, v in summary.items() if k != "run"}
+    """The part of a summary that a replay must reproduce.
+
+    Everything but ``run`` (how the run went: retries, silences, timings) and ``deviation`` (the
+    live executor's forecasts and re-planning decisions, kept as they were in the log's summary).
+    """
+    return {k: v for k, v in summary.items() if k not in ("run", "deviation")}
 
 
 # --------------------------------------------------------------------------- plots

@@ -57,6 +57,7 @@ def load_inputs(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     from missions.plan import make_plan
+    from policies.common.problem import make_problem
     from policies.planners import make_schedule
     from twin.errors import UavTwinError
 
@@ -79,11 +80,13 @@ def run(args: argparse.Namespace) -> int:
     plan = make_plan(scenario, mapping, sched, generator=generator)
     plan.save(args.out)
     ev = plan.evaluate()
+    hourly = make_problem(scenario, mapping).evaluate(sched).objective
     extra = ""
     if info.get("gap") is not None:
-        extra = f"  bound {info['bound']:.1f} (gap {info['gap']:.2%})"
+        extra = f", bound {info['bound']:.1f} (gap {info['gap']:.2%})"
     print(
-        f"plan {args.policy}: N = {plan.n_uavs}, objective {ev.objective:.1f}{extra}, served "
+        f"plan {args.policy}: N = {plan.n_uavs}, objective {hourly:.1f} (hourly model{extra}; "
+        f"{ev.objective:.1f} predicted with the level legs to P2 positions), served "
         f"{ev.served_users.sum():.0f} users, C3.1/C3.2 violations {len(ev.c31_violations)}/"
         f"{len(ev.c32_violations)} -> {args.out}"
     )

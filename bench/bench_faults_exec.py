@@ -29,7 +29,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -43,22 +42,12 @@ sys.path.insert(0, str(ROOT))
 from missions.executor import RunOptions, demo_plan, run_plan  # noqa: E402
 from tools.replay import replay_log  # noqa: E402
 from twin.scenario import save_scenario  # noqa: E402
+from twin.testing import port_free  # noqa: E402
 
 SCHED = [[1, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]  # 3 UAVs, 4 h; uav0 serves 2 h (a 50 % battery cannot)
 P_MIN = 0.3
 PY = sys.executable
 KEY = bytes(range(32))
-
-
-def _free(p: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", p))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
 
 
 _next_base = [41000]
@@ -67,7 +56,7 @@ _next_base = [41000]
 def free_base(n: int = 3) -> int:
     b = _next_base[0]
     while b < 48000:
-        if all(_free(b + i) and _free(b + 1000 + i) for i in range(n)):
+        if all(port_free(b + i) and port_free(b + 1000 + i) for i in range(n)):
             _next_base[0] = b + n + 7
             return b
         b += n + 7

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import sys
 import tempfile
 import time
@@ -24,24 +23,12 @@ from missions.executor import RunOptions, run_plan
 from missions.plan import load_plan
 from tools.replay import comparable, replay_log
 from twin.clock import parse_speed
+from twin.testing import free_base_port
 from uav_twin.commands.run import default_plan_path
 
 
 def free_base(n: int, lo: int = 40000, hi: int = 44000) -> int:
-    def free(p: int) -> bool:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", p))
-            return True
-        except OSError:
-            return False
-        finally:
-            s.close()
-
-    for base in range(lo, hi, n + 7):
-        if all(free(base + i) and free(base + 1000 + i) for i in range(n)):
-            return base
-    raise SystemExit("no free UDP ports in 40000..45000")
+    return free_base_port(n, lo, hi + 1000)
 
 
 def one(plan, log, args, twin_process: bool) -> None:

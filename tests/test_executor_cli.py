@@ -12,26 +12,13 @@ import pytest
 from missions.executor import demo_plan
 from missions.mcaplog import LogReader
 from twin.fleet import FleetEmulator
+from twin.testing import free_base_port
 
 PORT_LO, PORT_HI = 25400, 25800
 
 
-def _free(p: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", p))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
-
-
 def free_base(n: int, lo: int = PORT_LO, hi: int = PORT_HI) -> int:
-    for base in range(lo, hi, n + 3):
-        if all(_free(base + i) and _free(base + 1000 + i) for i in range(n)):
-            return base
-    pytest.skip("no free UDP ports")
+    return free_base_port(n, lo, hi + 1000)
 
 
 def cli(*args: str, timeout: float = 90) -> subprocess.CompletedProcess:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 
 import jsonschema
 import pytest
@@ -12,6 +11,7 @@ from mcap.reader import make_reader
 from missions.executor import RunOptions, day_epoch_ns, demo_plan, run_plan
 from missions.mcaplog import LOCATION_FIX, LOG, SCENE_UPDATE
 from tools.replay import comparable, replay_log
+from twin.testing import free_base_port
 
 # ground 0, serve 1, charge 2; positions within 60 m of home keep level flights short
 SCHEDULE = [
@@ -23,22 +23,8 @@ SCHEDULE = [
 
 
 def free_base(lo: int, hi: int, n: int) -> int:
-    """A base port with base..base+n and (the twin's own) base+1000.. free, in [lo, hi)."""
-
-    def free(p: int) -> bool:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", p))
-            return True
-        except OSError:
-            return False
-        finally:
-            s.close()
-
-    for base in range(lo, hi, n + 3):
-        if all(free(base + i) and free(base + 1000 + i) for i in range(n)):
-            return base
-    pytest.skip(f"no free UDP ports in {lo}..{hi}")
+    """A base port with base..base+n and (the twin's own) base+1000.. free, base in [lo, hi)."""
+    return free_base_port(n, lo, hi + 1000)
 
 
 @pytest.fixture(scope="module")

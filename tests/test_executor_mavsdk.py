@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 import time
 
 import pytest
+
+from twin.testing import free_base_port
 
 pytest.importorskip("mavsdk.asyncio")
 
@@ -23,20 +24,7 @@ SCHEDULE = [[1, 0], [2, 1], [1, 1], [0, 2]]
 
 
 def _free_base(lo: int, hi: int, n: int) -> int:
-    def free(p: int) -> bool:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", p))
-            return True
-        except OSError:
-            return False
-        finally:
-            s.close()
-
-    for base in range(lo, hi, n + 3):
-        if all(free(base + i) and free(base + 1000 + i) for i in range(n)):
-            return base
-    pytest.skip(f"no free UDP ports in {lo}..{hi}")
+    return free_base_port(n, lo, hi + 1000)
 
 
 def test_uploaded_missions_read_back_identically_through_mavsdk():

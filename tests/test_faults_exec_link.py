@@ -5,7 +5,6 @@ and picked up again without a re-upload, and a battery fault: reported, or re-pl
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 
@@ -13,27 +12,14 @@ import pytest
 
 from missions.executor import demo_plan
 from tools.replay import replay_log
+from twin.testing import free_base_port
 
 # executor fault tests: 32500-34999; bases 33700-33999, so the vehicle ports (+1000) stay below 35000
 PORT_LO, PORT_HI = 33700, 34000
 
 
-def _free(p: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", p))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
-
-
 def free_base(n: int, lo: int = PORT_LO, hi: int = PORT_HI) -> int:
-    for base in range(lo, hi, n + 3):
-        if all(_free(base + i) and _free(base + 1000 + i) for i in range(n)):
-            return base
-    pytest.skip("no free UDP ports")
+    return free_base_port(n, lo, hi + 1000)
 
 
 def run_cli(tmp_path, sched, *flags, p_min=0.3, timeout=90):

@@ -2,32 +2,17 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
-
-import pytest
 
 from missions.executor import RunOptions, demo_plan, run_plan
 from tools.replay import replay_log
 from twin.fleet import FleetEmulator
+from twin.testing import free_base_port
 
 
 def free_base(n: int, lo: int = 33500, hi: int = 34000) -> int:
-    def free(p: int) -> bool:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", p))
-            return True
-        except OSError:
-            return False
-        finally:
-            s.close()
-
-    for base in range(lo, hi, n + 3):
-        if all(free(base + i) and free(base + 1000 + i) for i in range(n)):
-            return base
-    pytest.skip("no free UDP ports")
+    return free_base_port(n, lo, hi + 1000)
 
 
 def test_silent_vehicles_are_reported_and_picked_up_again(tmp_path):

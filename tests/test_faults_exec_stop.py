@@ -18,26 +18,13 @@ from missions.executor import demo_plan
 from missions.mcaplog import LogReader
 from tools.replay import replay_log
 from twin.scenario import save_scenario
+from twin.testing import free_base_port
 
 PORT_LO, PORT_HI = 32500, 33500  # executor fault tests: 32500-34999 (the twin's +1000 stays below 35000)
 
 
-def _free(p: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", p))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
-
-
 def free_base(n: int, lo: int = PORT_LO, hi: int = PORT_HI) -> int:
-    for base in range(lo, hi, n + 3):
-        if all(_free(base + i) and _free(base + 1000 + i) for i in range(n)):
-            return base
-    pytest.skip("no free UDP ports")
+    return free_base_port(n, lo, hi + 1000)
 
 
 def _wait_log(path, size=150_000, timeout=40.0):

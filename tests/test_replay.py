@@ -12,23 +12,11 @@ import pytest
 
 from missions.executor import RunOptions, demo_plan, run_plan
 from tools.replay import comparable, replay_log, serve, write_plots
+from twin.testing import free_base_port
 
 
 def _free_base(lo: int, hi: int, n: int) -> int:
-    def free(p: int) -> bool:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", p))
-            return True
-        except OSError:
-            return False
-        finally:
-            s.close()
-
-    for base in range(lo, hi, n + 3):
-        if all(free(base + i) and free(base + 1000 + i) for i in range(n)):
-            return base
-    pytest.skip("no free UDP ports")
+    return free_base_port(n, lo, hi + 1000)
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ from twin.scenario import Scenario
 M = mavlink
 
 
-def _port_free(port: int) -> bool:
+def port_free(port: int) -> bool:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         s.bind(("127.0.0.1", port))
@@ -40,7 +40,7 @@ def free_base_port(n: int, lo: int = 20000, hi: int = 24999, offset: int = 1000,
     for _ in range(tries):
         base = rng.randint(lo, top)
         ports = [base + i for i in range(n)] + [base + offset + i for i in range(n)]
-        if all(_port_free(p) for p in ports):
+        if all(port_free(p) for p in ports):
             return base
     raise RuntimeError(f"no free UDP ports for {n} vehicles in {lo}-{hi}")
 

@@ -10,6 +10,8 @@ import threading
 from importlib import resources
 from pathlib import Path
 
+from uav_twin.commands.common import add_fault_args
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -61,25 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g = p.add_argument_group(
         "faults of the embedded twin (issue 7; not with --connect: give them to `uav-twin twin` there)"
     )
-    g.add_argument("--loss", type=float, default=0.0, metavar="P", help="datagram loss, both ways (0..1)")
-    g.add_argument("--delay", type=float, default=0.0, metavar="MS", help="one-way delay, ms of wall time")
-    g.add_argument("--jitter", type=float, default=0.0, metavar="MS", help="+- jitter on the delay, ms")
-    g.add_argument("--duplicate", type=float, default=0.0, metavar="P", help="duplication probability")
-    g.add_argument("--reorder", type=float, default=0.0, metavar="P", help="reordering probability")
-    g.add_argument(
-        "--faulty-uavs", metavar="I,J", help="link faults only on these UAVs (0-based; default all)"
-    )
-    g.add_argument("--fault-seed", type=int, default=0, metavar="N", help="seed of the link faults")
-    g.add_argument(
-        "--fault",
-        action="append",
-        default=[],
-        metavar="SPEC",
-        help="vehicle fault, e.g. uav=2,at=10:30,battery=0.5 (see uav-twin twin --help); repeatable",
-    )
-    g.add_argument(
-        "--cloud", action="append", default=[], metavar="H1-H2=F", help="cloud factor for the twin's hours"
-    )
+    add_fault_args(g)
     g.add_argument(
         "--unplug",
         action="append",

@@ -7,6 +7,8 @@ import signal
 import sys
 import threading
 
+from uav_twin.commands.common import add_fault_args
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -48,31 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--exit-at-day-end", action="store_true", help="exit 0 once the simulated day (n_hours) is over"
     )
     g = p.add_argument_group("link faults (both directions of each impaired link; wall-clock times)")
-    g.add_argument("--loss", type=float, default=0.0, metavar="P", help="datagram loss probability")
-    g.add_argument("--delay", type=float, default=0.0, metavar="MS", help="one-way delay, ms")
-    g.add_argument("--jitter", type=float, default=0.0, metavar="MS", help="+- jitter on the delay, ms")
-    g.add_argument("--duplicate", type=float, default=0.0, metavar="P", help="duplication probability")
-    g.add_argument("--reorder", type=float, default=0.0, metavar="P", help="reordering probability")
-    g.add_argument(
-        "--faulty-uavs", metavar="I,J", help="0-based vehicle indices the link faults apply to (default: all)"
-    )
-    g.add_argument("--fault-seed", type=int, default=0, metavar="N", help="seed of the link faults")
-    g.add_argument(
-        "--fault",
-        action="append",
-        default=[],
-        metavar="SPEC",
-        help="scheduled vehicle fault, e.g. uav=2,at=10:30,battery=0.5 | battery=off | motor=off|ok "
-        "(0-based uav index; repeatable; see docs/twin.md)",
-    )
-    g.add_argument(
-        "--cloud",
-        action="append",
-        default=[],
-        metavar="H1-H2=F",
-        help="a cloud layer: hours H1..H2-1 harvest F times the clear sky (on top of the scenario's "
-        "solar.cloud_factor; repeatable), e.g. 11-14=0.3",
-    )
+    add_fault_args(g)
     g = p.add_argument_group("security")
     g.add_argument(
         "--signing-key",

@@ -137,7 +137,9 @@ def quality(mapping, args) -> list[dict]:
                 folder = Path(args.models) / f"N{n}_C{c}_{'drag' if drag else 'nodrag'}"
                 t0 = time.perf_counter()
                 if not (args.reuse and (folder / "actor.pt").is_file()):
-                    _train(p, folder, args.ddpg_minutes, args.seed, args.warm_start, args.preact_l2, args.repair)
+                    _train(
+                        p, folder, args.ddpg_minutes, args.seed, args.warm_start, args.preact_l2, args.repair
+                    )
                 meta = json.loads((folder / "meta.json").read_text())
                 for rep in (None, False):  # None: the model's training repair mode
                     sched, _ = ddpg_schedule(p, folder, repair=rep)
@@ -199,7 +201,8 @@ def _print_row(r: dict) -> None:
     if "ddpg" in r:
         ex, bd = r["exact"], r["bound"]
         line += (
-            f"\n        ddpg(repair={r['ddpg_repair_mode']}) {_pct(r['ddpg'], ex)} of exact, {_pct(r['ddpg'], bd)} of bound, "
+            f"\n        ddpg(repair={r['ddpg_repair_mode']}) {_pct(r['ddpg'], ex)} of exact, "
+            f"{_pct(r['ddpg'], bd)} of bound, "
             f"viol {r['ddpg_viol']}; ddpg(raw) {_pct(r['ddpg_raw_obj'], ex)} viol {r['ddpg_raw_viol']}; "
             f"trained {r['train_episodes']} episodes in {r['train_wall_s']:.0f} s "
             f"(best at {r['best_episode']}), 97 % reached at episode {r['reach97_episode']} "

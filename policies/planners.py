@@ -87,9 +87,7 @@ def make_schedule(
         from policies.ddpg.policy import ddpg_schedule
 
         model = kw.get("model") or DEFAULT_DDPG_MODEL
-        sched, dinfo = ddpg_schedule(
-            prob, model, repair=kw.get("repair"), samples=int(kw.get("samples", 0))
-        )
+        sched, dinfo = ddpg_schedule(prob, model, repair=kw.get("repair"), samples=int(kw.get("samples", 0)))
         info.update(dinfo)
     info["plan_time_s"] = time.perf_counter() - t0
     ev = prob.evaluate(sched)

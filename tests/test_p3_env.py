@@ -143,7 +143,7 @@ def test_repair_meets_floor_and_affordability(problem):
 def test_promote_repair_serves_beyond_floor_when_it_pays():
     """repair='promote' (not the paper): extra servers while marginal users beat C x energy."""
     mapping = synthetic_mapping(4, PROFILE)
-    t = 9
+    t = 17  # late afternoon: the evening floors need one server, so the fleet can spare more
     e = np.array([600.0, 600.0, 600.0, 600.0])
     prev = np.array([CHARGE] * 4)
     asked = np.array([CHARGE, CHARGE, CHARGE, CHARGE])
@@ -154,12 +154,15 @@ def test_promote_repair_serves_beyond_floor_when_it_pays():
     floor_only = repair_levels(free, t, prev, e, asked)
     assert (floor_only == SERVE).sum() == k
     lv = repair_levels(free, t, prev, e, asked, promote=True)
-    assert k < (lv == SERVE).sum() <= cap  # energy is free: extra servers, never beyond 100 % service
+    assert (lv == SERVE).sum() == cap  # energy is free: serve up to 100 % service, never beyond
     veto = repair_levels(free, t, prev, e, np.array([CHARGE, GROUND, GROUND, GROUND]), promote=True)
-    assert (veto == SERVE).sum() == max(k, 1)  # landing vetoes the promotion
+    assert (veto == SERVE).sum() == k  # landing vetoes the promotion (UAV 0 already serves)
     dear = make_problem(Scenario().override(**{"fleet.n_uavs": 4, "service.c_energy": 100.0}), mapping)
     lv = repair_levels(dear, t, prev, e, asked, promote=True)
     assert (lv == SERVE).sum() == int(dear.min_serving[t])  # energy too dear: the floor only
+    # a promotion that leaves the greedy baseline unable to finish the day is refused
+    tight = repair_levels(free, 9, prev, e, asked, promote=True)
+    assert (tight == SERVE).sum() == int(free.min_serving[9])
     b = P3Batch(free, 2, repair="promote")
     assert b.repair and b.repair_mode == "promote"
     with pytest.raises(ValueError):

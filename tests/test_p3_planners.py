@@ -103,6 +103,8 @@ def test_shipped_ddpg_model_plans_default_day(tmp_path):
     assert main(["plan", "--policy", "ddpg", "--out", str(out)]) == 0
     plan = load_plan(out)
     assert plan.n_uavs == 17 and plan.evaluate().feasible
+    meta = json.loads((DEFAULT_DDPG_MODEL / "meta.json").read_text())
+    assert plan.generator["repair"] == meta["repair"]  # plans with the repair it was trained with
 
 
 def test_shipped_default_plan_is_feasible():

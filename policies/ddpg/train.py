@@ -294,6 +294,7 @@ def train_ddpg(
             super().__init__()
             self.done = done0
             self.next_eval = (done0 // eval_every + 1) * eval_every
+            self.last_eval = done0
             self.next_ck = (done0 // checkpoint_every + 1) * checkpoint_every
 
         def _on_step(self) -> bool:
@@ -313,6 +314,7 @@ def train_ddpg(
             bar.set_postfix(reward=f"{np.mean(recent):.0f}", var=f"{var:.2f}", refresh=False)
             if self.done >= self.next_eval:
                 self.next_eval += eval_every
+                self.last_eval = self.done
                 res = _eval(problem, model.actor.mu, repair)
                 with ev_csv.open("a") as fh:
                     fh.write(
@@ -364,6 +366,12 @@ def train_ddpg(
     done = cb.done
     wall = wall0 + time.perf_counter() - t_start
     res = _eval(problem, model.actor.mu, repair)
+    if done > cb.last_eval:  # the final actor is an evaluation too
+        with ev_csv.open("a") as fh:
+            fh.write(
+                f"{done},{wall:.2f},{res['objective_repair']:.4f},{int(res['feasible_repair'])},"
+                f"{res['objective_raw']:.4f},{int(res['feasible_raw'])}\n"
+            )
     key = "repair" if repair_on else "raw"
     score = res[f"objective_{key}"] if res[f"feasible_{key}"] else -np.inf
     if best is None or score > best["objective"] or not (out / "actor.pt").is_file():

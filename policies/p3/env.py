@@ -151,9 +151,7 @@ def repair_levels(
         promote = (rank < need_n[:, None]) & np.isfinite(score)
         act = np.where(promote, SERVE, act)
     if extra and k > 0:
-        act = _promote_extra(
-            problem, e2, prev2, e_end, ok[SERVE] & (asked != GROUND), act, t0, by_rollout
-        )
+        act = _promote_extra(problem, e2, prev2, e_end, ok[SERVE] & (asked != GROUND), act, t0, by_rollout)
     return act[0] if single else act
 
 
@@ -205,7 +203,6 @@ def _promote_extra(
     (:func:`_day_value`); see :func:`repair_levels` step 4.
     """
     B, N = act.shape
-    tab = problem.table
     C = problem.c_energy
     served = problem.served[t0]
     full = int(problem.full_serving[t0])
@@ -214,7 +211,7 @@ def _promote_extra(
     act = act.copy()
     cand_ok = ok.copy()
     e_srv = e_end[SERVE]
-    _, v_cur = _day_value(problem, t0, prev, e0, act)
+    v_cur = _day_value(problem, t0, prev, e0, act)[1] if rollout else np.zeros(B)
     for _ in range(N):
         m = (act == SERVE).sum(axis=1)
         score = np.where((act != SERVE) & cand_ok, e_srv, -np.inf)

@@ -69,7 +69,8 @@ def test_loss_delay_duplicate_per_vehicle() -> None:
             n = [len(t) for t in times]
             assert 6 <= n[3] <= 8  # clean link: 2 Hz
             assert n[0] < n[3]  # 30 % lost
-            assert 2 * n[3] - 1 <= n[2] <= 2 * n[3] + 2  # every datagram twice
+            # every datagram twice (+- one heartbeat at each edge of the counting window)
+            assert 2 * n[3] - 2 <= n[2] <= 2 * n[3] + 2
             # delay: a command round trip on link 1 takes 2 x 150 ms (+- jitter)
             t0 = time.monotonic()
             assert gcss[1].command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
@@ -82,6 +83,7 @@ def test_loss_delay_duplicate_per_vehicle() -> None:
             assert v[0]["tx_link_dropped"] > 0 and st["tx_lost"] == v[0]["tx_link_dropped"]
             assert v[1]["tx_link_delayed"] > 0 and v[1]["rx_link_delayed"] >= 1
             assert v[2]["tx_link_duplicated"] > 0
+            assert v[2]["tx_link_passed"] == 2 * v[2]["tx_link_duplicated"]  # exactly twice each
             assert v[3]["tx_link_passed"] == 0 and v[3]["tx_link_dropped"] == 0  # not impaired
             # the mission protocol gets through 30 % loss both ways (the vehicle re-requests,
             # the GCS resends)

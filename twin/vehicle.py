@@ -737,15 +737,9 @@ class Vehicle:
         elif cmd == NAV_DELAY:
             ops.append(_Op("wait", fn=lambda: self._delay_until(it)))
             ops.append(_Op("call", fn=lambda: self._reached(i)))
-        elif cmd == NAV_LAND:
+        elif cmd in (NAV_LAND, NAV_RETURN_TO_LAUNCH):
             if self.alt > 1e-6:
-                self._queue_land(it.local)
-            else:
-                ops.append(_Op("call", fn=self._touchdown))
-            ops.append(_Op("call", fn=lambda: self._reached(i)))
-        elif cmd == NAV_RETURN_TO_LAUNCH:
-            if self.alt > 1e-6:
-                self._queue_land(self.home)
+                self._queue_land(it.local if cmd == NAV_LAND else self.home)
             else:
                 ops.append(_Op("call", fn=self._touchdown))
             ops.append(_Op("call", fn=lambda: self._reached(i)))

@@ -27,8 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -42,11 +40,10 @@ sys.path.insert(0, str(ROOT))
 from missions.executor import RunOptions, demo_plan, run_plan  # noqa: E402
 from tools.replay import replay_log  # noqa: E402
 from twin.scenario import save_scenario  # noqa: E402
-from twin.testing import port_free  # noqa: E402
+from twin.testing import port_free, run_argv, sigkill_when_grown, twin_argv, udpin_urls  # noqa: E402
 
 SCHED = [[1, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]  # 3 UAVs, 4 h; uav0 serves 2 h (a 50 % battery cannot)
 P_MIN = 0.3
-PY = sys.executable
 KEY = bytes(range(32))
 
 
@@ -93,8 +90,7 @@ def cli_run(tmp: Path, name: str, *flags: str, timeout: float = 300.0) -> dict:
     spath = out.parent / "summary.json"
     spath.unlink(missing_ok=True)
     t0 = time.monotonic()
-    cmd = [PY, "-m", "uav_twin", "run", "--plan", str(plan), "--out", str(out), "--no-progress", "--quiet"]
-    cmd += ["--base-port", str(free_base()), *flags]
+    cmd = run_argv(plan, out, "--quiet", "--base-port", str(free_base()), *flags)
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     wall = time.monotonic() - t0
     summary = json.loads(spath.read_text()) if spath.exists() else None
@@ -125,72 +121,25 @@ def kill_attach(tmp: Path) -> dict:
 
     save_scenario(load_plan(plan).scenario, scen)
     base = free_base()
-    urls = [f"udpin://127.0.0.1:{base + i}" for i in range(len(SCHED[0]))]
+    urls = udpin_urls(base, len(SCHED[0]))
     t0 = time.monotonic()
     twin = subprocess.Popen(
-        [
-            PY,
-            "-m",
-            "uav_twin",
-            "twin",
-            "--uavs",
-            str(len(SCHED[0])),
-            "--base-port",
-            str(base),
-            "--speed",
-            "900",
-            "--scenario",
-            str(scen),
-            "--start-paused",
-        ],
+        twin_argv(len(SCHED[0]), base, scen, "--speed", "900", "--start-paused"),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
     del p
     try:
         first = tmp / "killed.mcap"
-        run1 = subprocess.Popen(
-            [
-                PY,
-                "-m",
-                "uav_twin",
-                "run",
-                "--plan",
-                str(plan),
-                "--out",
-                str(first),
-                "--connect",
-                *urls,
-                "--no-progress",
-                "--quiet",
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
+        run1_argv = run_argv(plan, first, "--connect", *urls, "--quiet")
+        sigkill_when_grown(
+            run1_argv, first, 1_000_000, 60, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
-        end = time.monotonic() + 60
-        while time.monotonic() < end and not (first.exists() and first.stat().st_size > 1_000_000):
-            time.sleep(0.1)
-        os.kill(run1.pid, signal.SIGKILL)
-        run1.wait(10)
         killed = replay_log(first)
         second = tmp / "attached.mcap"
         (tmp / "summary.json").unlink(missing_ok=True)
         r = subprocess.run(
-            [
-                PY,
-                "-m",
-                "uav_twin",
-                "run",
-                "--plan",
-                str(plan),
-                "--out",
-                str(second),
-                "--connect",
-                *urls,
-                "--attach",
-                "--no-progress",
-                "--quiet",
-            ],
+            run_argv(plan, second, "--connect", *urls, "--attach", "--quiet"),
             capture_output=True,
             text=True,
             timeout=300,
@@ -246,7 +195,7 @@ def fuzz_signed(tmp: Path, seconds: float) -> dict:
                 plan,
                 tmp / "fuzz.mcap",
                 RunOptions(
-                    connect=[f"udpin://127.0.0.1:{base + i}" for i in range(n)],
+                    connect=udpin_urls(base, n),
                     signing_key=KEY,
                     progress=False,
                     print_summary=False,

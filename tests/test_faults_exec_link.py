@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import pytest
 
 from missions.executor import demo_plan
 from tools.replay import replay_log
-from twin.testing import free_base_port
+from twin.testing import free_base_port, run_argv
 
 # executor fault tests: 32500-34999; bases 33700-33999, so the vehicle ports (+1000) stay below 35000
 PORT_LO, PORT_HI = 33700, 34000
@@ -27,20 +26,7 @@ def run_cli(tmp_path, sched, *flags, p_min=0.3, timeout=90):
     demo_plan(sched, spread_m=40.0, **{"service.p_min": p_min}).save(plan)
     out = tmp_path / "day.mcap"
     proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "uav_twin",
-            "run",
-            "--plan",
-            str(plan),
-            "--out",
-            str(out),
-            "--base-port",
-            str(free_base(len(sched[0]))),
-            "--no-progress",
-            *flags,
-        ],
+        run_argv(plan, out, "--base-port", str(free_base(len(sched[0]))), *flags),
         capture_output=True,
         text=True,
         timeout=timeout,

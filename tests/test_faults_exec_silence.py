@@ -8,7 +8,7 @@ import time
 from missions.executor import RunOptions, demo_plan, run_plan
 from tools.replay import replay_log
 from twin.fleet import FleetEmulator
-from twin.testing import free_base_port
+from twin.testing import free_base_port, udpin_urls
 
 
 def free_base(n: int, lo: int = 33500, hi: int = 34000) -> int:
@@ -32,7 +32,7 @@ def test_silent_vehicles_are_reported_and_picked_up_again(tmp_path):
             plan,
             tmp_path / "day.mcap",
             RunOptions(
-                connect=[f"udpin://127.0.0.1:{base + i}" for i in range(2)],
+                connect=udpin_urls(base, 2),
                 progress=False,
                 print_summary=False,
                 quiet=True,

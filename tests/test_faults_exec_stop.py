@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 
 import pytest
@@ -18,22 +16,13 @@ from missions.executor import demo_plan
 from missions.mcaplog import LogReader
 from tools.replay import replay_log
 from twin.scenario import save_scenario
-from twin.testing import free_base_port
+from twin.testing import free_base_port, run_argv, sigkill_when_grown, twin_argv, udpin_urls, wait_for_size
 
 PORT_LO, PORT_HI = 32500, 33500  # executor fault tests: 32500-34999 (the twin's +1000 stays below 35000)
 
 
 def free_base(n: int, lo: int = PORT_LO, hi: int = PORT_HI) -> int:
     return free_base_port(n, lo, hi + 1000)
-
-
-def _wait_log(path, size=150_000, timeout=40.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and path.stat().st_size > size:
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"{path} did not grow")
 
 
 SCHED = [[1, 0], [0, 1], [2, 0], [0, 1], [0, 0]]  # feasible at night (no harvest)
@@ -45,29 +34,13 @@ def test_signal_ends_the_run_cleanly(tmp_path, sig, on_stop):
     demo_plan(SCHED, spread_m=40.0).save(plan)
     out = tmp_path / "day.mcap"
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "uav_twin",
-            "run",
-            "--plan",
-            str(plan),
-            "--out",
-            str(out),
-            "--speed",
-            "1200",
-            "--base-port",
-            str(free_base(2)),
-            "--no-progress",
-            "--on-stop",
-            on_stop,
-        ],
+        run_argv(plan, out, "--speed", "1200", "--base-port", str(free_base(2)), "--on-stop", on_stop),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
     try:
-        _wait_log(out)
+        assert wait_for_size(out, 150_000, 40.0), f"{out} did not grow"
         time.sleep(2.0)  # into hour 1
         proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=60)
@@ -96,69 +69,25 @@ def test_attach_after_sigkill_completes_the_day(tmp_path):
     scen = tmp_path / "s.json"
     save_scenario(p.scenario, scen)
     base = free_base(2)
-    urls = [f"udpin://127.0.0.1:{base + i}" for i in range(2)]
+    urls = udpin_urls(base, 2)
     twin = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "uav_twin",
-            "twin",
-            "--uavs",
-            "2",
-            "--base-port",
-            str(base),
-            "--speed",
-            "1500",
-            "--scenario",
-            str(scen),
-            "--start-paused",
-        ],
+        twin_argv(2, base, scen, "--speed", "1500", "--start-paused"),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
     try:
         first = tmp_path / "first.mcap"
-        run1 = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "uav_twin",
-                "run",
-                "--plan",
-                str(plan),
-                "--out",
-                str(first),
-                "--connect",
-                *urls,
-                "--no-progress",
-                "--quiet",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
+        run1_argv = run_argv(plan, first, "--connect", *urls, "--quiet")
+        grew = sigkill_when_grown(
+            run1_argv, first, 150_000, 40.0, after_s=1.5, stdout=subprocess.PIPE, stderr=subprocess.PIPE
         )
-        _wait_log(first)
-        time.sleep(1.5)
-        os.kill(run1.pid, signal.SIGKILL)
-        run1.wait(10)
+        assert grew, f"{first} did not grow"
         killed = replay_log(first)  # reads back up to its last chunk
         assert killed.truncated and killed.messages > 1000
         second = tmp_path / "second.mcap"
         r = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "uav_twin",
-                "run",
-                "--plan",
-                str(plan),
-                "--out",
-                str(second),
-                "--connect",
-                *urls,
-                "--attach",
-                "--no-progress",
-            ],
+            run_argv(plan, second, "--connect", *urls, "--attach"),
             capture_output=True,
             text=True,
             timeout=120,

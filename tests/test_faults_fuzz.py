@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from twin.fleet import FleetEmulator
 from twin.scenario import Scenario
 from twin.signing import enable_signing
-from twin.testing import Gcs, free_base_port, fuzz_fleet, schedule_mission
+from twin.testing import Gcs, free_base_port, fuzz_fleet, paused_fleet, schedule_mission
 
 M = mavlink
 FUZZ_S = 4.0
@@ -87,14 +87,8 @@ def test_fuzz_every_vehicle_then_upload_works() -> None:
 
 @pytest.fixture
 def fleet_gcs():
-    base = _ports(1)
-    fleet = FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=None, start_paused=True)
-    fleet.start()
-    gcs = Gcs(base)
-    gcs.wait_heartbeat(3.0)
-    yield fleet, gcs
-    gcs.close()
-    fleet.stop()
+    with paused_fleet(_ports(1)) as fleet_and_gcs:
+        yield fleet_and_gcs
 
 
 LAT, LON = int(39.5071e7), int(-84.7452e7)

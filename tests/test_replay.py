@@ -12,7 +12,7 @@ import pytest
 
 from missions.executor import RunOptions, demo_plan, run_plan
 from tools.replay import comparable, replay_log, serve, write_plots
-from twin.testing import free_base_port
+from twin.testing import free_base_port, run_argv, sigkill, wait_for_size
 
 
 def _free_base(lo: int, hi: int, n: int) -> int:
@@ -112,44 +112,21 @@ def test_serve_streams_over_the_foxglove_websocket(log):
 
 
 def test_a_killed_run_leaves_a_log_that_replays(tmp_path):
-    import os
-    import signal
-
     from missions.mcaplog import LogReader
 
     plan = tmp_path / "p.json"
     demo_plan([[1, 0], [1, 1], [0, 2], [2, 1]], spread_m=40.0).save(plan)
     out = tmp_path / "killed.mcap"
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "uav_twin",
-            "run",
-            "--plan",
-            str(plan),
-            "--out",
-            str(out),
-            "--speed",
-            "1800",
-            "--base-port",
-            str(_free_base(26000, 26200, 2)),
-            "--no-progress",
-            "--quiet",
-        ],
+        run_argv(plan, out, "--speed", "1800", "--base-port", str(_free_base(26000, 26200, 2)), "--quiet"),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
     try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:  # wait until the day runs (the log grows past its header)
-            if out.exists() and out.stat().st_size > 200_000:
-                break
-            time.sleep(0.1)
+        wait_for_size(out, 200_000, 30)  # wait until the day runs (the log grows past its header)
         time.sleep(1.5)
     finally:
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(10)
+        sigkill(proc)
     assert not (tmp_path / "summary.json").exists()
     rd = LogReader(out)
     n = sum(1 for _ in rd.records())

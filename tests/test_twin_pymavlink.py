@@ -16,21 +16,15 @@ from twin import physics as ph
 from twin.fleet import FleetEmulator
 from twin.mavcodec import px4_custom_mode
 from twin.scenario import Scenario
-from twin.testing import Gcs, free_base_port, schedule_mission
+from twin.testing import free_base_port, paused_fleet, schedule_mission
 
 M = mavlink
 
 
 @pytest.fixture
 def fleet1():
-    base = free_base_port(2)
-    fleet = FleetEmulator(Scenario(), n_uavs=2, base_port=base, speed=None, start_paused=True)
-    fleet.start()
-    gcs = Gcs(base)
-    gcs.wait_heartbeat(3.0)
-    yield fleet, gcs
-    gcs.close()
-    fleet.stop()
+    with paused_fleet(free_base_port(2), n_uavs=2) as fleet_and_gcs:
+        yield fleet_and_gcs
 
 
 def test_charging_mission_energy_per_phase(fleet1) -> None:

@@ -5,18 +5,29 @@
 * :func:`schedule_mission` - an hourly level schedule (0 ground, 1 serve, 2 charge) as
   MISSION_ITEM_INT tuples with "continue after land" (NAV_DELAY to each hour that changes).
 * :class:`Gcs` - a minimal pymavlink ground station on one UDP port (``udpin`` style).
+* :func:`paused_fleet` - a started, paused in-process fleet with a :class:`Gcs` that heard it.
+* :func:`run_argv`, :func:`twin_argv`, :func:`udpin_urls` - command lines for ``uav-twin run`` /
+  ``uav-twin twin`` in a child process, and the ``--connect`` URLs of a fleet's ports.
+* :func:`wait_for_size`, :func:`sigkill` - wait for a child's log to grow; kill a child hard.
 """
 
 from __future__ import annotations
 
+import os
 import random
+import signal
 import socket
+import subprocess
+import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from twin.fleet import FleetEmulator
 from twin.scenario import Scenario
 
 M = mavlink
@@ -161,6 +172,84 @@ class Gcs:
                 )
             )
         raise TimeoutError("mission upload")
+
+
+@contextmanager
+def paused_fleet(
+    base_port: int, n_uavs: int = 1, scenario: Scenario | None = None
+) -> Iterator[tuple[FleetEmulator, Gcs]]:
+    """A started :class:`FleetEmulator` (``speed=None``, paused) on ``base_port`` and a :class:`Gcs`
+    on ``base_port`` that has heard vehicle 1's heartbeat (3 s at most); both closed on exit."""
+    fleet = FleetEmulator(
+        scenario if scenario is not None else Scenario(),
+        n_uavs=n_uavs,
+        base_port=base_port,
+        speed=None,
+        start_paused=True,
+    )
+    fleet.start()
+    try:
+        with Gcs(base_port) as gcs:
+            gcs.wait_heartbeat(3.0)
+            yield fleet, gcs
+    finally:
+        fleet.stop()
+
+
+# ----------------------------------------------------------------------------- child processes
+def uav_twin_argv(command: str, *args: str) -> list[str]:
+    """``python -m uav_twin COMMAND ARGS...`` with this interpreter."""
+    return [sys.executable, "-m", "uav_twin", command, *args]
+
+
+def run_argv(plan: str | Path, out: str | Path, *flags: str) -> list[str]:
+    """``uav-twin run --plan PLAN --out OUT --no-progress FLAGS...`` (see :func:`uav_twin_argv`)."""
+    return uav_twin_argv("run", "--plan", str(plan), "--out", str(out), "--no-progress", *flags)
+
+
+def twin_argv(n_uavs: int, base_port: int, scenario: str | Path, *flags: str) -> list[str]:
+    """``uav-twin twin --uavs N --base-port BASE --scenario SCENARIO FLAGS...``."""
+    return uav_twin_argv(
+        "twin", "--uavs", str(n_uavs), "--base-port", str(base_port), "--scenario", str(scenario), *flags
+    )
+
+
+def udpin_urls(base_port: int, n: int) -> list[str]:
+    """The ``--connect`` URLs of ``n`` vehicles' client ports ``base_port + i`` on loopback."""
+    return [f"udpin://127.0.0.1:{base_port + i}" for i in range(n)]
+
+
+def wait_for_size(path: Path, size: int, timeout: float, poll_s: float = 0.1) -> bool:
+    """Wait (at most ``timeout`` s of wall time) until ``path`` exists and is larger than ``size``
+    bytes, e.g. a child's log that grows past its header; returns whether it did."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and path.stat().st_size > size:
+            return True
+        time.sleep(poll_s)
+    return False
+
+
+def sigkill(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    """SIGKILL a child process (no clean-up of its own) and reap it; returns its exit status."""
+    os.kill(proc.pid, signal.SIGKILL)
+    return proc.wait(timeout)
+
+
+def sigkill_when_grown(
+    argv: Sequence[str], log: Path, size: int, timeout: float, after_s: float = 0.0, **popen: Any
+) -> bool:
+    """Start ``argv`` as a child (``popen``: keyword arguments for :class:`subprocess.Popen`), wait
+    until its ``log`` is larger than ``size`` bytes (:func:`wait_for_size`) and ``after_s`` s more,
+    then :func:`sigkill` it (also when the log did not grow); returns whether the log grew."""
+    proc = subprocess.Popen(argv, **popen)
+    try:
+        grew = wait_for_size(log, size, timeout)
+        if grew:
+            time.sleep(after_s)
+        return grew
+    finally:
+        sigkill(proc)
 
 
 # ----------------------------------------------------------------------------- hostile input

@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_p3.py [--ddpg-minutes 4] [--models DIR] [--skip-ddpg] [--quick]
         [--repair {none,floor,promote,promote-rollout}] [--only N,C,drag]
+        [--order {index,battery}] [--store-action {applied,chosen}] [--target-discrete]
 
 (1) env throughput: environment transitions per second (all N UAVs of one env for one hour),
     batched in numpy, without the repair layer and with each repair mode;
@@ -14,7 +15,9 @@
     also the greedy plan passed through the 'promote' repair ("greedy+promote"), which shows
     what that repair alone is worth;
 (4) training cost: wall time and episodes of each DDPG run, and the first evaluated episode
-    whose (repaired) plan reached 97 % of the exact objective.
+    whose (repaired) plan reached 97 % of the exact objective; and the critic's calibration along the
+    greedy day (policies.ddpg.diagnose: Q against the true return, and the sign of the advantage of
+    one extra server, the move by which the optimum beats greedy).
 ``--repair`` is the training repair mode (default 'promote', not the paper; 'floor' is the
 feasibility repair only, 'none' the paper); DDPG plans with the mode it was trained with.
 DDPG models are trained here (``--ddpg-minutes`` each, in ``--models``; an existing model folder
@@ -78,21 +81,27 @@ def exact_timing(mapping, time_limit: float) -> None:
     print(f"  N = 15 (full drag): {r.status} in {r.time_s:.1f} s; {r.message}")
 
 
-def _train(problem, folder: Path, minutes: float, seed: int, warm: str, preact: float, repair: str) -> dict:
+def _train(problem, folder: Path, minutes: float, args) -> dict:
     from policies.ddpg.train import train_ddpg
 
+    hp = {
+        "preact_l2": args.preact_l2,
+        "store_action": args.store_action,
+        "target_discrete": args.target_discrete,
+    }
     res = train_ddpg(
         problem,
         folder,
         episodes=10**6,
-        seed=seed,
+        seed=args.seed,
         time_limit_s=minutes * 60.0,
         eval_every=200,
         checkpoint_every=1000,
         progress=False,
-        repair=repair,
-        warm_start=None if warm == "none" else warm,
-        hp={"preact_l2": preact},
+        repair=args.repair,
+        warm_start=None if args.warm_start == "none" else args.warm_start,
+        hp=hp,
+        order=args.order,
     )
     return res
 
@@ -137,9 +146,7 @@ def quality(mapping, args) -> list[dict]:
                 folder = Path(args.models) / f"N{n}_C{c}_{'drag' if drag else 'nodrag'}"
                 t0 = time.perf_counter()
                 if not (args.reuse and (folder / "actor.pt").is_file()):
-                    _train(
-                        p, folder, args.ddpg_minutes, args.seed, args.warm_start, args.preact_l2, args.repair
-                    )
+                    _train(p, folder, args.ddpg_minutes, args)
                 meta = json.loads((folder / "meta.json").read_text())
                 for rep in (None, False):  # None: the model's training repair mode
                     sched, _ = ddpg_schedule(p, folder, repair=rep)
@@ -163,9 +170,26 @@ def quality(mapping, args) -> list[dict]:
                 row["best_episode"] = meta.get("episodes")
                 row["reach97_episode"], row["reach97_wall_s"] = _first_reach(folder, 0.97 * ex.objective)
                 row["bench_wall_s"] = time.perf_counter() - t0
+                row["critic"] = _calibration(p, folder, meta)
             rows.append(row)
             _print_row(row)
     return rows
+
+
+def _calibration(p, folder: Path, meta: dict) -> dict | None:
+    """The critic's Q against the true return along the greedy day (policies.ddpg.diagnose)."""
+    from policies.ddpg.agent import ClippedDDPG
+    from policies.ddpg.diagnose import critic_calibration, summarise
+    from policies.p3.env import repair_mode
+
+    zp = folder / "model.zip"
+    if not zp.is_file():
+        return None
+    rep = meta.get("repair", True)
+    rep = "floor" if rep is False else repair_mode(rep)
+    model = ClippedDDPG.load(zp, device="cpu")
+    rows = critic_calibration(p, model, repair=rep, order=meta.get("order", "index"))
+    return summarise(rows)
 
 
 def _greedy_promote(p):
@@ -208,6 +232,13 @@ def _print_row(r: dict) -> None:
             f"(best at {r['best_episode']}), 97 % reached at episode {r['reach97_episode']} "
             f"({r['reach97_wall_s']} s)"
         )
+        if r.get("critic"):
+            c = r["critic"]
+            line += (
+                f"\n        critic on the greedy day: |Q - V| / |V| {c['q_rel_err']:.1%}, extra-server "
+                f"advantage sign right in {c['adv_sign_ok']:.0%} of hours, |error| {c['adv_abs_err']:.2f} "
+                f"vs |advantage| {c['true_adv_mean']:.2f} (scaled reward)"
+            )
     print(line, flush=True)
 
 
@@ -232,6 +263,11 @@ def main() -> int:
         "--only",
         type=_parse_only,
         help="quality section only for these cases, e.g. '17,0.1,drag;15,0.5,nodrag'",
+    )
+    ap.add_argument("--order", choices=("index", "battery"), default="index", help="DDPG UAV order")
+    ap.add_argument("--store-action", choices=("applied", "chosen"), default="applied")
+    ap.add_argument(
+        "--target-discrete", action="store_true", help="bootstrap from the discretised target action"
     )
     ap.add_argument("--json", help="also write the quality rows as JSON here")
     args = ap.parse_args()

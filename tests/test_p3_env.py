@@ -167,3 +167,64 @@ def test_promote_repair_serves_beyond_floor_when_it_pays():
     assert b.repair and b.repair_mode == "promote"
     with pytest.raises(ValueError):
         P3Batch(free, 1, repair="bogus")
+
+
+def test_battery_order_lists_fullest_first_and_maps_actions_back(problem):
+    b = P3Batch(problem, 2, order="battery")
+    b.reset()
+    b.t = 9
+    b.e = np.array([[100.0, 400.0, 250.0, 400.0], [50.0, 60.0, 70.0, 80.0]])
+    b.prev = np.array([[GROUND, SERVE, CHARGE, CHARGE], [GROUND, GROUND, GROUND, GROUND]])
+    obs = b.obs()
+    # fullest first; the exact tie (UAVs 1 and 3 at 400 Wh) goes to the higher level (charge, UAV 3)
+    assert b.slots().tolist() == [[3, 1, 2, 0], [3, 2, 1, 0]]
+    assert np.allclose(obs[0, :4] * problem.table.capacity_wh, [400, 400, 250, 100])
+    assert np.allclose(obs[0, 4:8], [1.0, 300 / 1400, 1.0, 0.0])
+    assert np.all(np.diff(obs[1, :4]) <= 0)
+    agent = np.array([[SERVE, GROUND, CHARGE, GROUND], [SERVE, SERVE, GROUND, CHARGE]])
+    per_uav = b.to_uav_order(agent)
+    assert per_uav.tolist() == [[GROUND, GROUND, CHARGE, SERVE], [CHARGE, GROUND, SERVE, SERVE]]
+    _, comps = b.step_agent_levels(agent)
+    assert np.array_equal(comps["levels"], per_uav)
+    assert np.array_equal(comps["agent_levels"], agent)  # no repair: applied as asked
+
+
+def test_battery_order_is_the_same_mdp(problem):
+    """A policy acting by rank earns the same rewards under both orders (the UAVs are identical)."""
+    rng = np.random.default_rng(3)
+    a = P3Batch(problem, 4, order="battery")
+    i = P3Batch(problem, 4, order="index")
+    a.reset()
+    i.reset()
+    tot_a, tot_i = np.zeros(4), np.zeros(4)
+    for _ in range(problem.n_hours):
+        by_rank = rng.integers(0, 3, size=(4, problem.n_uavs))
+        # the same decision for the index env: slot j's level goes to the j-th fullest UAV
+        r_a, _ = a.step_agent_levels(by_rank)
+        perm = np.argsort(-np.round(i.e, 9) * 4.0 - i.prev, axis=1, kind="stable")
+        lv = np.empty_like(by_rank)
+        np.put_along_axis(lv, perm, by_rank, axis=1)
+        r_i, _ = i.step_levels(lv)
+        tot_a += r_a
+        tot_i += r_i
+    assert np.allclose(tot_a, tot_i)
+    assert np.allclose(np.sort(a.e, axis=1), np.sort(i.e, axis=1))
+
+
+def test_bad_order_is_refused(problem):
+    with pytest.raises(ValueError, match="order must be one of"):
+        P3Batch(problem, 1, order="alphabetical")
+
+
+def test_target_snapping_matches_the_env_discretisation():
+    """The DDPG target's level centres (torch) are exactly the env's rounding, boundaries included."""
+    import torch as th
+
+    from policies.ddpg.agent import level_to_action, snap_to_level_centres
+
+    x = np.concatenate([np.linspace(-1.2, 1.2, 4801), [-1 / 3, 1 / 3, -1 / 3 - 1e-7, 1 / 3 - 1e-7]])
+    x = x.astype(np.float32)
+    got = snap_to_level_centres(th.as_tensor(x)).numpy()
+    want = level_to_action(action_to_levels(x))
+    assert np.array_equal(got, want)
+    assert np.allclose(np.unique(got), [-2 / 3, 0.0, 2 / 3])

@@ -114,3 +114,61 @@ def test_shipped_default_plan_is_feasible():
     plan = load_plan(p)
     ev = plan.evaluate()
     assert ev.feasible and plan.n_uavs == 17 and plan.generator.get("policy") == "exact"
+
+
+def test_train_battery_order_chosen_actions_then_plan(tmp_path):
+    """A model trained with --order battery --store-action chosen remembers both and plans with its order."""
+    from policies.ddpg.policy import ddpg_schedule, load_actor
+
+    mp = tmp_path / "m3.json"
+    profile = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
+    synthetic_mapping(3, profile).save(mp)
+    out = tmp_path / "model"
+    args = ["train", "--mapping", str(mp), "--uavs", "3", "--episodes", "16", "--n-envs", "8",
+            "--gradient-steps", "1", "--learning-starts", "1", "--eval-every", "16", "--order", "battery",
+            "--store-action", "chosen", "--target-discrete", "--seed", "2", "--quiet",
+            "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    mu, meta = load_actor(out)
+    assert meta["order"] == "battery" and meta["table_ii"]["store_action"] == "chosen"
+    assert meta["table_ii"]["target_discrete"] is True
+    from twin.mapping import load_mapping
+
+    problem = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), load_mapping(mp))
+    sched, info = ddpg_schedule(problem, out)
+    assert info["order"] == "battery" and sched.shape == (24, 3)
+    # the plan is the actor's, acting by rank: replay it by hand through the ordered env
+    from policies.ddpg.policy import rollout, torch_act_fn
+
+    assert np.array_equal(sched, rollout(problem, torch_act_fn(mu), repair="floor", order="battery"))
+    # the replay buffer holds level centres (-2/3, 0, 2/3): the discretised chosen actions
+    from policies.ddpg.agent import ClippedDDPG
+
+    model = ClippedDDPG.load(out / "model.zip", device="cpu")
+    assert model.store_action == "chosen"
+    with np.load(out / "checkpoint" / "replay.npz") as z:
+        acts = z["actions"][: int(z["pos"])]
+    assert acts.size and np.allclose(np.sort(np.unique(np.round(acts, 5))), [-2 / 3, 0.0, 2 / 3], atol=1e-5)
+
+
+def test_critic_calibration_true_values_are_the_greedy_returns():
+    """diagnose's true values are the discounted, scaled greedy returns from each hour (any critic)."""
+    from policies.ddpg.agent import P3VecEnv, make_agent
+    from policies.ddpg.diagnose import critic_calibration, summarise
+    from policies.p3 import P3Batch
+
+    profile = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
+    problem = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), synthetic_mapping(3, profile))
+    model = make_agent(P3VecEnv(problem, 2, repair="floor"), seed=0, hp={"buffer_size": 1000})
+    rows = critic_calibration(problem, model, repair="floor")
+    assert [r.hour for r in rows] == [t for t in range(24) if problem.min_serving[t] > 0]
+    sched = greedy_schedule(problem)
+    b = P3Batch(problem, 1, repair="floor")
+    b.reset()
+    rewards = [float(b.step_levels(sched[t][None])[0][0]) for t in range(24)]
+    for r in rows:
+        want = sum(0.01 * 0.99 ** (k - r.hour) * rewards[k] for k in range(r.hour, 24))
+        assert r.true_value == pytest.approx(want, rel=1e-9, abs=1e-9)
+        assert np.isfinite(r.q_value) and np.isfinite(r.q_adv)
+    s = summarise(rows)
+    assert 0.0 <= s["adv_sign_ok"] <= 1.0 and s["q_rel_err"] >= 0.0

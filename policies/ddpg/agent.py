@@ -10,6 +10,9 @@ Table II -> SB3:
   noise variance 1.5, decay 1e-4, min 0.2           :class:`DecayingGaussianNoise` (MATLAB semantics:
                                                     var <- max(0.2, var (1 - 1e-4)) per environment step,
                                                     in the relaxed action's units (-0.5, 2.5))
+
+Stated options beyond Table II (``hp`` keys, all off by default): ``preact_l2``, ``store_action``
+("applied" / "chosen" / "raw"), ``target_discrete``; see TABLE_II's comments and docs/p3.md.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as nnf
 
 from policies.common.problem import P3Problem
-from policies.p3.env import P3Batch
+from policies.p3.env import P3Batch, action_to_levels
 
 TABLE_II: dict[str, Any] = {
     "net_arch": [400, 400],
@@ -45,6 +48,17 @@ TABLE_II: dict[str, Any] = {
     "preact_l2": 0.0,
     # the paper stores the discretised action actually applied; False stores SB3's raw action
     "store_applied": True,
+    # which action the replay buffer stores (overrides store_applied when set):
+    #   "applied": the discretised action after any repair (the paper's wording; = "chosen"
+    #              without repair), "chosen": the discretised action the actor + noise chose,
+    #              before the repair (the repair is then part of the environment, so the critic
+    #              judges the actor's own outputs), "raw": SB3's continuous action
+    "store_action": None,
+    # not in Table II: bootstrap from the *discretised* target action (the level centre the env
+    # would apply), as the buffer holds only level centres; the raw tanh output (often +-1,
+    # beyond the centres +-2/3) is an action the critic never saw, and its extrapolated value
+    # inflates every target (measured: Q about 1.5-10 x the true value)
+    "target_discrete": False,
 }
 RELAXED_HALF_RANGE = 1.5  # [-1, 1] -> (-0.5, 2.5): relaxed = 1 + 1.5 x
 
@@ -96,6 +110,13 @@ def level_to_action(levels: np.ndarray) -> np.ndarray:
     return ((np.asarray(levels, dtype=np.float64) - 1.0) / RELAXED_HALF_RANGE).astype(np.float32)
 
 
+def snap_to_level_centres(x: th.Tensor) -> th.Tensor:
+    """Torch twin of ``level_to_action(action_to_levels(x))``: each action to its level's centre
+    (rounded in float64 as the env does, so boundary values fall on the same side)."""
+    lv = th.floor(1.0 + RELAXED_HALF_RANGE * x.double().clamp(-1.0, 1.0) + 0.5).clamp(0, 2)
+    return ((lv - 1.0) / RELAXED_HALF_RANGE).to(x.dtype)
+
+
 class ClippedDDPG(DDPG):
     """SB3 DDPG with the gradient-norm clipping of Table II on actor and critic.
 
@@ -111,11 +132,19 @@ class ClippedDDPG(DDPG):
         max_grad_norm: float = 1.0,
         preact_l2: float = 0.0,
         store_applied: bool = True,
+        store_action: str | None = None,
+        target_discrete: bool = False,
         **kwargs: Any,
     ):
+        self.target_discrete = bool(target_discrete)
         self.max_grad_norm = float(max_grad_norm)
         self.preact_l2 = float(preact_l2)
         self.store_applied = bool(store_applied)
+        if store_action is None:
+            store_action = "applied" if store_applied else "raw"
+        if store_action not in ("applied", "chosen", "raw"):
+            raise ValueError(f"store_action must be applied, chosen or raw, got {store_action!r}")
+        self.store_action = store_action
         self.actor_frozen = False
         super().__init__(*args, **kwargs)
 
@@ -123,8 +152,13 @@ class ClippedDDPG(DDPG):
         return [*super()._excluded_save_params(), "actor_frozen"]
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
-        if getattr(self, "store_applied", True) and infos and all("applied_action" in i for i in infos):
+        mode = getattr(self, "store_action", None) or (
+            "applied" if getattr(self, "store_applied", True) else "raw"
+        )
+        if mode == "applied" and infos and all("applied_action" in i for i in infos):
             buffer_action = np.stack([i["applied_action"] for i in infos]).astype(np.float32)
+        elif mode == "chosen":
+            buffer_action = level_to_action(action_to_levels(buffer_action))
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
@@ -136,6 +170,8 @@ class ClippedDDPG(DDPG):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             with th.no_grad():
                 next_actions = self.actor_target(data.next_observations)
+                if getattr(self, "target_discrete", False):  # the level centre the env applies
+                    next_actions = snap_to_level_centres(next_actions)
                 next_q = self.critic_target(data.next_observations, next_actions)[0]
                 target_q = data.rewards + (1 - data.dones) * self.gamma * next_q
             current_q = self.critic(data.observations, data.actions)[0]
@@ -174,14 +210,20 @@ class P3VecEnv(VecEnv):
     """
 
     def __init__(
-        self, problem: P3Problem, n_envs: int, *, repair: bool | str = False, reward_scale: float = 0.01
+        self,
+        problem: P3Problem,
+        n_envs: int,
+        *,
+        repair: bool | str = False,
+        reward_scale: float = 0.01,
+        order: str = "index",
     ):
         N = problem.n_uavs
         obs_space = spaces.Box(0.0, 1.0, shape=(2 * N + 1,), dtype=np.float32)
         act_space = spaces.Box(-1.0, 1.0, shape=(N,), dtype=np.float32)
         self.render_mode = None
         super().__init__(n_envs, obs_space, act_space)
-        self.batch = P3Batch(problem, n_envs, repair=repair)
+        self.batch = P3Batch(problem, n_envs, repair=repair, order=order)
         self.reward_scale = float(reward_scale)
         self._ret = np.zeros(n_envs)
         self._actions: np.ndarray | None = None
@@ -198,7 +240,7 @@ class P3VecEnv(VecEnv):
         obs, r, done, comps = self.batch.step(self._actions)
         self._ret += r
         dones = np.full(self.num_envs, bool(done))
-        applied = level_to_action(comps["levels"])
+        applied = level_to_action(comps["agent_levels"])
         infos: list[dict[str, Any]] = [{"applied_action": applied[i]} for i in range(self.num_envs)]
         self.last_returns = np.zeros(0)
         if done:
@@ -272,6 +314,8 @@ def make_agent(
         max_grad_norm=h["max_grad_norm"],
         preact_l2=h["preact_l2"],
         store_applied=h["store_applied"],
+        store_action=h.get("store_action"),
+        target_discrete=bool(h.get("target_discrete", False)),
         seed=seed,
         device=device,
         verbose=0,

@@ -76,13 +76,15 @@ def load_actor(model_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     return mu, meta
 
 
-def rollout(problem: P3Problem, act_fn: Any, *, repair: bool | str) -> NDArray[np.int64]:
+def rollout(
+    problem: P3Problem, act_fn: Any, *, repair: bool | str, order: str = "index"
+) -> NDArray[np.int64]:
     """The applied levels [T, N] of one deterministic episode; ``act_fn(obs[1, 2N+1]) -> [1, N]``."""
-    env = P3Batch(problem, 1, repair=repair)
+    env = P3Batch(problem, 1, repair=repair, order=order)
     obs = env.reset()
     sched = np.zeros((problem.n_hours, problem.n_uavs), dtype=np.int64)
     for t in range(problem.n_hours):
-        _, comps = env.step_levels(action_to_levels(act_fn(obs)))
+        _, comps = env.step_agent_levels(action_to_levels(act_fn(obs)))
         sched[t] = comps["levels"][0]
         obs = env.obs()
     return sched
@@ -96,6 +98,7 @@ def sample_rollouts(
     std: float = 0.3,
     seed: int = 0,
     repair: bool | str = True,
+    order: str = "index",
 ) -> tuple[NDArray[np.int64] | None, float, int]:
     """Best feasible of ``samples`` noisy rollouts of the actor (Gaussian ``std`` on [-1, 1]).
 
@@ -103,12 +106,12 @@ def sample_rollouts(
     scored by the one evaluator.
     """
     rng = np.random.default_rng(seed)
-    env = P3Batch(problem, samples, repair=repair)
+    env = P3Batch(problem, samples, repair=repair, order=order)
     obs = env.reset()
     levels = np.zeros((problem.n_hours, samples, problem.n_uavs), dtype=np.int64)
     for t in range(problem.n_hours):
         x = act_fn(obs) + std * rng.standard_normal((samples, problem.n_uavs))
-        _, comps = env.step_levels(action_to_levels(x))
+        _, comps = env.step_agent_levels(action_to_levels(x))
         levels[t] = comps["levels"]
         obs = env.obs()
     best, best_obj, n_ok = None, -np.inf, 0
@@ -161,16 +164,20 @@ def ddpg_schedule(
         repair = True if trained is False else trained  # a raw-trained model still plans repaired
     repair = repair_mode(repair)
     act = torch_act_fn(mu)
-    sched = rollout(problem, act, repair=repair)
+    order = str(meta.get("order", "index"))
+    sched = rollout(problem, act, repair=repair, order=order)
     info: dict[str, Any] = {
         "model": str(model_dir),
         "repair": repair,
+        "order": order,
         "trained_episodes": meta.get("episodes"),
     }
     if samples > 0:
         ev = problem.evaluate(sched)
         det = ev.objective if ev.feasible else -np.inf
-        cand, obj, n_ok = sample_rollouts(problem, act, samples=samples, seed=seed, repair=repair)
+        cand, obj, n_ok = sample_rollouts(
+            problem, act, samples=samples, seed=seed, repair=repair, order=order
+        )
         info.update(samples=samples, feasible_samples=n_ok, deterministic_objective=float(ev.objective))
         if cand is not None and obj > det:
             sched = cand

@@ -29,14 +29,15 @@ from policies.p3.env import P3Batch, repair_mode
 from twin.io import atomic_write_text
 
 
-def _eval(problem: P3Problem, mu: Any, repair: bool | str = True) -> dict[str, Any]:
+def _eval(problem: P3Problem, mu: Any, repair: bool | str = True, order: str = "index") -> dict[str, Any]:
     """Objective of the deterministic actor with the training repair mode ('repair') and without ('raw')."""
     was = mu.training
     mu.eval()
+    act = torch_act_fn(mu)
     out: dict[str, Any] = {}
     mode = repair_mode(repair) if repair_mode(repair) != "none" else "floor"
     for tag, rep in (("repair", mode), ("raw", False)):
-        ev = problem.evaluate(rollout(problem, torch_act_fn(mu), repair=rep))
+        ev = problem.evaluate(rollout(problem, act, repair=rep, order=order))
         out[f"objective_{tag}"] = float(ev.objective)
         out[f"feasible_{tag}"] = bool(ev.feasible)
     mu.train(was)
@@ -70,19 +71,21 @@ def warm_start_greedy(
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed + 12345)
     n = env.num_envs
-    batch = P3Batch(problem, n, repair=env.batch.repair_mode)
+    batch = P3Batch(problem, n, repair=env.batch.repair_mode, order=env.batch.order)
     X, Y = [], []
     rb = model.replay_buffer
+    chosen = getattr(model, "store_action", None) == "chosen"
     for _ in range(max(1, episodes // n)):
         obs = batch.reset()
         for t in range(problem.n_hours):
-            lv = greedy_levels(problem, t, batch.prev, batch.e)
+            lv = np.take_along_axis(greedy_levels(problem, t, batch.prev, batch.e), batch.slots(), axis=1)
             noisy = np.where(rng.random(lv.shape) < eps, rng.integers(0, 3, lv.shape), lv)
             nxt, r, done, comps = batch.step(level_to_action(noisy))
             X.append(obs)
             Y.append(level_to_action(lv))
             infos = [{} for _ in range(n)]
-            rb.add(obs, nxt, level_to_action(comps["levels"]), (r * env.reward_scale).astype(np.float32),
+            stored = level_to_action(noisy if chosen else comps["agent_levels"])
+            rb.add(obs, nxt, stored, (r * env.reward_scale).astype(np.float32),
                    np.full(n, bool(done)), infos)  # fmt: skip
             obs = nxt
     Xa = th.as_tensor(np.concatenate(X))
@@ -187,6 +190,7 @@ def train_ddpg(
     hp: dict[str, Any] | None = None,
     threads: int = 1,
     warm_start: str | None = None,
+    order: str = "index",
 ) -> dict[str, Any]:
     """Train (or resume in ``out_dir``) until ``episodes`` episodes or ``time_limit_s``.
 
@@ -212,7 +216,7 @@ def train_ddpg(
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     ck = out / "checkpoint"
-    env = P3VecEnv(problem, n_envs, repair=repair, reward_scale=reward_scale)
+    env = P3VecEnv(problem, n_envs, repair=repair, reward_scale=reward_scale, order=order)
     repair_on = repair != "none"
     ep_csv, ev_csv = out / "episodes.csv", out / "eval.csv"
     state: dict[str, Any] = {"episodes": 0, "wall_s": 0.0, "best": None}
@@ -261,6 +265,7 @@ def train_ddpg(
             "obs_dim": 2 * problem.n_uavs + 1,
             "net_arch": list(h["net_arch"]),
             "repair": repair_meta,
+            "order": order,
             "reward_scale": reward_scale,
             "n_envs": n_envs,
             "gradient_steps": gradient_steps,
@@ -315,7 +320,7 @@ def train_ddpg(
             if self.done >= self.next_eval:
                 self.next_eval += eval_every
                 self.last_eval = self.done
-                res = _eval(problem, model.actor.mu, repair)
+                res = _eval(problem, model.actor.mu, repair, order)
                 with ev_csv.open("a") as fh:
                     fh.write(
                         f"{self.done},{wall:.2f},{res['objective_repair']:.4f},{int(res['feasible_repair'])},"
@@ -326,7 +331,9 @@ def train_ddpg(
                 if best is None or score > best["objective"]:
                     best = {"objective": float(score), "episode": self.done, **res}
                     save_actor(
-                        out, model.actor.mu, meta({"episodes": self.done, "wall_s": wall, "eval": res})
+                        out,
+                        model.actor.mu,
+                        meta({"episodes": self.done, "wall_s": wall, "eval": res}),
                     )
                 bar.write(
                     f"episode {self.done}: objective {res['objective_repair']:.1f} (repair, "
@@ -342,7 +349,7 @@ def train_ddpg(
 
     cb = CB()
     if not resumed:  # the starting actor (the warm start's, if any) is evaluation 0
-        res0 = _eval(problem, model.actor.mu, repair)
+        res0 = _eval(problem, model.actor.mu, repair, order)
         with ev_csv.open("a") as fh:
             fh.write(
                 f"0,{time.perf_counter() - t_start:.2f},{res0['objective_repair']:.4f},"
@@ -365,7 +372,7 @@ def train_ddpg(
     bar.close()
     done = cb.done
     wall = wall0 + time.perf_counter() - t_start
-    res = _eval(problem, model.actor.mu, repair)
+    res = _eval(problem, model.actor.mu, repair, order)
     if done > cb.last_eval:  # the final actor is an evaluation too
         with ev_csv.open("a") as fh:
             fh.write(

@@ -16,6 +16,11 @@
   charging) in hours where charging pays (``twin.physics.charging_pays``: harvest > hold
   power, from the physics), plus ``energy_weight`` x C x (harvest - consumption) (0 in the
   paper; our refinement that aligns the reward with the true objective).
+* ``order="battery"`` (a stated choice, not the paper's fixed indexing): the N UAVs are
+  listed fullest first in the state and action slot j acts for the j-th fullest UAV.  The
+  UAVs are identical, so this is the same MDP with the permutation symmetry factored out
+  (the state holds the same 2N + 1 values); the policy then learns "the k fullest serve"
+  once instead of once per UAV index.  ``"index"`` (default) is the paper's fixed order.
 * 24 hourly steps; an episode always runs the whole horizon (violations are penalised,
   never terminate), so a batch of environments stays in lockstep.
 
@@ -41,6 +46,24 @@ from twin.physics import CHARGE, GROUND, SERVE
 
 _TOL = 1e-9
 REPAIR_MODES = ("none", "floor", "promote", "promote-rollout")
+ORDERS = ("index", "battery")
+
+
+def check_order(order: str) -> str:
+    """Validate a UAV ordering name (see :class:`P3Batch`)."""
+    if order not in ORDERS:
+        raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
+    return order
+
+
+def rank_uavs(e: NDArray, prev: NDArray) -> NDArray[np.int64]:
+    """[.., N] permutation listing the UAVs fullest first (ties: higher level first, then index).
+
+    ``perm[.., j]`` is the UAV the agent sees (and acts for) in slot j under ``order="battery"``.
+    """
+    e = np.asarray(e, dtype=np.float64)
+    key = -np.round(e, 9) * 4.0 - np.asarray(prev)  # levels are 0..2: breaks exact battery ties only
+    return np.argsort(key, axis=-1, kind="stable")
 
 
 def repair_mode(repair: bool | str | None) -> str:
@@ -238,9 +261,12 @@ def _promote_extra(
 class P3Batch:
     """B copies of the P3 day in lockstep, pure numpy (the throughput path)."""
 
-    def __init__(self, problem: P3Problem, n_envs: int = 1, *, repair: bool | str = False):
+    def __init__(
+        self, problem: P3Problem, n_envs: int = 1, *, repair: bool | str = False, order: str = "index"
+    ):
         self.problem = problem
         self.n_envs = int(n_envs)
+        self.order = check_order(order)
         self.repair_mode = repair_mode(repair)
         self.repair = self.repair_mode != "none"
         rw = problem.scenario.reward
@@ -257,8 +283,36 @@ class P3Batch:
         self.prev = np.full((self.n_envs, N), GROUND, dtype=np.int64)
         return self.obs()
 
+    def slots(self) -> NDArray[np.int64]:
+        """[B, N]: the UAV in each of the agent's slots for the current state (see ``order``)."""
+        if self.order == "index":
+            return np.broadcast_to(np.arange(self.problem.n_uavs), self.e.shape)
+        return rank_uavs(self.e, self.prev)
+
     def obs(self) -> NDArray[np.float32]:
-        return observe(self.problem, self.e, self.prev, self.t)
+        """The agent's state [B, 2N + 1]; under ``order="battery"`` the UAVs are listed fullest first."""
+        if self.order == "index":
+            return observe(self.problem, self.e, self.prev, self.t)
+        perm = self.slots()
+        e = np.take_along_axis(self.e, perm, axis=1)
+        prev = np.take_along_axis(self.prev, perm, axis=1)
+        return observe(self.problem, e, prev, self.t)
+
+    def to_uav_order(self, agent_levels: NDArray) -> NDArray[np.int64]:
+        """Levels [B, N] in the agent's slots (current state) -> levels per UAV."""
+        lv = np.asarray(agent_levels, dtype=np.int64).reshape(self.n_envs, self.problem.n_uavs)
+        if self.order == "index":
+            return lv
+        out = np.empty_like(lv)
+        np.put_along_axis(out, self.slots(), lv, axis=1)
+        return out
+
+    def step_agent_levels(self, agent_levels: NDArray) -> tuple[NDArray[np.float64], dict[str, NDArray]]:
+        """:meth:`step_levels` for levels in the agent's slots; adds ``agent_levels`` (applied, slots)."""
+        perm = self.slots()
+        r, comps = self.step_levels(self.to_uav_order(agent_levels))
+        comps["agent_levels"] = np.take_along_axis(comps["levels"], perm, axis=1)
+        return r, comps
 
     def step_levels(self, levels: NDArray) -> tuple[NDArray[np.float64], dict[str, NDArray]]:
         """Apply levels [B, N] for hour t; returns (reward [B], components)."""
@@ -303,7 +357,7 @@ class P3Batch:
         self, actions: NDArray
     ) -> tuple[NDArray[np.float32], NDArray[np.float64], bool, dict[str, NDArray]]:
         """Actions in [-1, 1] [B, N] -> (obs, reward, done, components)."""
-        r, comps = self.step_levels(action_to_levels(actions))
+        r, comps = self.step_agent_levels(action_to_levels(actions))
         return self.obs(), r, self.t >= self.problem.n_hours, comps
 
 
@@ -312,13 +366,13 @@ class P3Env(gym.Env):
 
     metadata = {"render_modes": []}  # noqa: RUF012
 
-    def __init__(self, problem: P3Problem, *, repair: bool | str = False):
+    def __init__(self, problem: P3Problem, *, repair: bool | str = False, order: str = "index"):
         super().__init__()
         self.problem = problem
         N = problem.n_uavs
         self.observation_space = gym.spaces.Box(0.0, 1.0, shape=(2 * N + 1,), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(N,), dtype=np.float32)
-        self._core = P3Batch(problem, 1, repair=repair)
+        self._core = P3Batch(problem, 1, repair=repair, order=order)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)

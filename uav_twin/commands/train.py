@@ -72,6 +72,32 @@ def register(sub: argparse._SubParsersAction) -> None:
             "pays; none = the paper (same as --no-repair)"
         ),
     )
+    p.add_argument(
+        "--order",
+        choices=("index", "battery"),
+        default="index",
+        help=(
+            "UAV order in the state and action: index = fixed (the paper, default); battery = fullest "
+            "first, slot j acts for the j-th fullest UAV (the same MDP, permutation symmetry factored out)"
+        ),
+    )
+    p.add_argument(
+        "--store-action",
+        choices=("applied", "chosen"),
+        default="applied",
+        help=(
+            "action kept in the replay buffer: applied = discretised, after the repair (default, the "
+            "paper's wording); chosen = discretised as the actor + noise chose it, before the repair"
+        ),
+    )
+    p.add_argument(
+        "--target-discrete",
+        action="store_true",
+        help=(
+            "bootstrap the critic from the discretised target action (the level the env applies) instead "
+            "of the raw tanh output, which the critic never saw in the buffer (not Table II)"
+        ),
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 or 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output folder")
@@ -119,7 +145,12 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         threads=args.threads,
         warm_start=None if args.warm_start == "none" else args.warm_start,
-        hp={"preact_l2": args.preact_l2},
+        hp={
+            "preact_l2": args.preact_l2,
+            "store_action": args.store_action,
+            "target_discrete": args.target_discrete,
+        },
+        order=args.order,
     )
     best = res["best"]
     resumed = " (resumed)" if res["resumed"] else ""

@@ -1,0 +1,89 @@
+"""Critic diagnostics for a trained P3 DDPG agent: is its Q right where the decisions are made?
+
+Along the greedy day (the baseline every repaired plan starts from), for each hour with a service
+floor, compare the critic's Q with the true discounted, scaled return of (that hour's action, then
+greedy to the end of the day), for the greedy action and for "greedy plus one extra server" (the
+move by which the exact optimum beats greedy).  A critic that is to lead the actor past greedy must
+get the sign of that advantage right.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from policies.common.problem import P3Problem
+from policies.greedy import greedy_levels
+from policies.p3.env import P3Batch
+from twin.physics import SERVE
+
+
+@dataclass(frozen=True)
+class CalibrationRow:
+    hour: int
+    true_value: float  # discounted scaled return of greedy from this hour
+    q_value: float  # the critic's Q(s, greedy action)
+    true_adv: float  # true return change of one extra server this hour (greedy after)
+    q_adv: float  # the critic's Q change for the same action change
+
+
+def _greedy_return(b: P3Batch, first_agent: np.ndarray, gamma: float, scale: float) -> float:
+    p = b.problem
+    r, _ = b.step_agent_levels(first_agent)
+    tot, g = scale * float(r[0]), 1.0
+    while b.t < p.n_hours:
+        g *= gamma
+        r, _ = b.step_levels(greedy_levels(p, b.t, b.prev[0], b.e[0])[None])
+        tot += g * scale * float(r[0])
+    return tot
+
+
+def critic_calibration(
+    problem: P3Problem, model: Any, *, repair: str = "floor", order: str = "index", reward_scale: float = 0.01
+) -> list[CalibrationRow]:
+    """Rows for the hours with a floor > 0 (``model``: a trained :class:`ClippedDDPG`)."""
+    import torch as th
+
+    from policies.ddpg.agent import level_to_action
+
+    gamma = float(model.gamma)
+    b = P3Batch(problem, 1, repair=repair, order=order)
+    b.reset()
+    rows: list[CalibrationRow] = []
+    model.critic.set_training_mode(False)
+    for t in range(problem.n_hours):
+        g_uav = greedy_levels(problem, t, b.prev[0], b.e[0])[None]
+        g_ag = np.take_along_axis(g_uav, b.slots(), axis=1)
+        free = np.flatnonzero(g_ag[0] != SERVE)
+        if problem.min_serving[t] > 0 and free.size:
+            alt = g_ag.copy()
+            alt[0, free[0]] = SERVE
+            v_g = _greedy_return(copy.deepcopy(b), g_ag, gamma, reward_scale)
+            v_a = _greedy_return(copy.deepcopy(b), alt, gamma, reward_scale)
+            obs = np.repeat(b.obs(), 2, axis=0)
+            act = level_to_action(np.concatenate([g_ag, alt]))
+            with th.no_grad():
+                q = model.critic.q1_forward(th.as_tensor(obs), th.as_tensor(act)).numpy()[:, 0]
+            rows.append(CalibrationRow(t, v_g, float(q[0]), v_a - v_g, float(q[1] - q[0])))
+        b.step_levels(g_uav)
+    return rows
+
+
+def summarise(rows: list[CalibrationRow]) -> dict[str, float]:
+    """mean |Q - V| / mean |V|, the share of hours where the advantage's sign is right, mean
+    |advantage error| and mean |true advantage| (scaled reward units)."""
+    if not rows:
+        return {"q_rel_err": float("nan"), "adv_sign_ok": float("nan"), "adv_abs_err": float("nan")}
+    tv = np.array([r.true_value for r in rows])
+    qv = np.array([r.q_value for r in rows])
+    ta = np.array([r.true_adv for r in rows])
+    qa = np.array([r.q_adv for r in rows])
+    return {
+        "q_rel_err": float(np.mean(np.abs(qv - tv)) / max(float(np.mean(np.abs(tv))), 1e-9)),
+        "adv_sign_ok": float(np.mean(np.sign(ta) == np.sign(qa))),
+        "adv_abs_err": float(np.mean(np.abs(qa - ta))),
+        "true_adv_mean": float(np.mean(np.abs(ta))),
+    }

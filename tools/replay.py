@@ -9,6 +9,7 @@ truncated log (a killed run) replays up to its last whole chunk, with a warning.
 from __future__ import annotations
 
 import json
+import math
 import re
 import time
 from dataclasses import dataclass, field
@@ -17,7 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from missions.executor import SUMMARY_INPUTS, DaySummary, format_summary
+from missions.executor import SUMMARY_INPUTS, DaySummary
+from missions.executor import format_summary as _format_day
+from missions.items import level_of_alt
 from missions.mcaplog import LogReader
 from missions.plan import Plan, plan_from_dict
 from twin.errors import PlanError, UavTwinError
@@ -37,6 +40,52 @@ class Replay:
     messages: int
     topics: dict[str, int] = field(default_factory=dict)
     events: list[tuple[int, int, str]] = field(default_factory=list)  # (t_ns, level, text)
+    deviation_check: DeviationCheck | None = None  # None: the log's summary holds no deviation block
+
+
+# tolerances of the deviation check: the logged records are rounded (state 3, capacity and objective
+# 4 decimals), so a re-derived forecast differs by far less than these; the state against the log's
+# battery at the hour boundary: the executor's own 0.5 Wh tolerance (see BATT_WH_TOL below)
+OBJECTIVE_TOL = 1e-2
+BATTERY_END_TOL_WH = 1e-2
+BATT_WH_TOL = 0.5
+_VIOLATIONS = ("c31_violations", "c32_violations", "empty_battery", "grounded")
+
+
+@dataclass
+class DeviationCheck:
+    """The live executor's deviation block re-derived from the log: every forecast record's forecast
+    (and re-plan forecast, where the re-plan was adopted) re-run from the record's own inputs, and the
+    state of each boundary-triggered record against the battery the log holds at that hour."""
+
+    forecasts: int = 0  # forecast records re-derived
+    replan_forecasts: int = 0  # their adopted re-plans' forecasts re-derived
+    states: int = 0  # (record, uav) boundary battery values compared with the log
+    mismatches: list[str] = field(default_factory=list)  # one line each
+
+    @property
+    def ok(self) -> bool:
+        return not self.mismatches
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "ok": self.ok,
+            "forecasts_checked": self.forecasts,
+            "replan_forecasts_checked": self.replan_forecasts,
+            "states_checked": self.states,
+            "mismatches": list(self.mismatches),
+        }
+
+    def line(self) -> str:
+        head = (
+            f"deviation check: {self.forecasts} forecast(s) and {self.replan_forecasts} re-plan forecast(s)"
+            f" re-derived, {self.states} boundary battery value(s) against the log"
+        )
+        if self.ok:
+            return head + ": ok"
+        return "\n".join(
+            [f"{head}: {len(self.mismatches)} MISMATCH(ES)"] + [f"  {m}" for m in self.mismatches]
+        )
 
 
 def _plan_of(reader: LogReader, path: Path) -> Plan:
@@ -98,6 +147,10 @@ def replay_log(path: str | Path) -> Replay:
             live = json.loads(reader.metadata["summary"]["json"])
         except (KeyError, json.JSONDecodeError):
             live = None
+    dev_check = None
+    if isinstance(live, dict) and live.get("deviation"):
+        dev_check = check_deviation(day.plan, day, live["deviation"])
+        summary["deviation_check"] = dev_check.to_dict()
     return Replay(
         summary=summary,
         plan=day.plan,
@@ -107,16 +160,139 @@ def replay_log(path: str | Path) -> Replay:
         messages=reader.messages,
         topics=topics,
         events=events,
+        deviation_check=dev_check,
     )
 
 
 def comparable(summary: dict[str, Any]) -> dict[str, Any]:
     """The part of a summary that a replay must reproduce.
 
-    Everything but ``run`` (how the run went: retries, silences, timings) and ``deviation`` (the
-    live executor's forecasts and re-planning decisions, kept as they were in the log's summary).
+    Everything but ``run`` (how the run went: retries, silences, timings), ``deviation`` (the live
+    executor's forecasts and re-planning decisions: not part of the replayed summary, but re-derived
+    from the log by :func:`check_deviation`) and ``deviation_check`` (that check's result).
     """
-    return {k: v for k, v in summary.items() if k not in ("run", "deviation")}
+    return {k: v for k, v in summary.items() if k not in ("run", "deviation", "deviation_check")}
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The executor's table, plus the deviation check's line(s) where the summary holds one."""
+    text = _format_day(summary)
+    dc = summary.get("deviation_check")
+    if dc:
+        chk = DeviationCheck(
+            dc["forecasts_checked"], dc["replan_forecasts_checked"], dc["states_checked"], dc["mismatches"]
+        )
+        text += "\n" + chk.line()
+    return text
+
+
+def _compare_forecast(where: str, logged: Any, fc: Any, out: list[str]) -> None:
+    """Does the re-derived :class:`missions.replan.Forecast` ``fc`` reproduce ``logged`` (its to_dict)?"""
+    if not isinstance(logged, dict):
+        out.append(f"{where}: no forecast logged")
+        return
+    got = fc.to_dict()
+    if got["start_hour"] != logged.get("start_hour"):
+        out.append(f"{where}: start hour {logged.get('start_hour')} logged, {got['start_hour']} re-derived")
+    obj = logged.get("objective")
+    if not isinstance(obj, (int, float)) or abs(obj - got["objective"]) > OBJECTIVE_TOL:
+        out.append(f"{where}: objective {obj} logged, {got['objective']:.4f} re-derived")
+    want = logged.get("battery_end_wh")
+    if not isinstance(want, list) or len(want) != len(got["battery_end_wh"]):
+        out.append(f"{where}: battery_end_wh {want} logged, {got['battery_end_wh']} re-derived")
+    else:
+        bad = [
+            f"uav{i} {w} vs {g:.3f} Wh"
+            for i, (w, g) in enumerate(zip(want, got["battery_end_wh"], strict=True))
+            if not isinstance(w, (int, float)) or abs(w - g) > BATTERY_END_TOL_WH
+        ]
+        if bad:
+            out.append(f"{where}: battery at the day's end logged vs re-derived: {', '.join(bad)}")
+    for key in _VIOLATIONS:
+        if logged.get(key, []) != got[key]:
+            out.append(f"{where}: {key} {logged.get(key)} logged, {got[key]} re-derived")
+
+
+def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> DeviationCheck:
+    """Re-derive the live executor's ``deviation`` block (``summary["deviation"]``) from the log.
+
+    Each forecast record is re-run with :func:`missions.replan.forecast` from its own inputs: the
+    plan's scenario and P2 tables; the schedule then in force (the plan's, with the schedule of each
+    re-plan adopted by an earlier record from its ``from_hour`` on); ``state_at_hour``, ``state_wh``,
+    ``capacity_wh``, ``failed``; and the levels the executor used, which it does not record: for a
+    boundary check the level of each UAV's altitude at that hour in the log (the schedule's level of
+    the hour before where there is none), for a fault the schedule's level of the hour before.  An
+    adopted re-plan's ``replan_forecast`` is re-run the same way under its new schedule.  The state of
+    a boundary-triggered record must be the BATT_WH the log holds at that hour (within
+    ``BATT_WH_TOL``), where the log holds one.
+    """
+    from missions.replan import forecast
+
+    chk = DeviationCheck()
+    out = chk.mismatches
+    s = plan.scenario
+    served, total = np.asarray(plan.served_users), np.asarray(plan.total_users)
+    T, N = plan.n_hours, plan.n_uavs
+    sched = plan.schedule_array().astype(np.int64)
+    replans = list(deviation.get("replans") or [])
+    adopted = 0
+    for k, rec in enumerate(deviation.get("forecasts") or []):
+        where = f"forecast {k} (at {rec.get('at_h')} h)"
+        try:
+            b = int(rec["state_at_hour"])
+            e = np.asarray(rec["state_wh"], dtype=float)
+            cap = np.asarray(rec["capacity_wh"], dtype=float)
+            failed = np.asarray(rec["failed"], dtype=bool)
+        except (KeyError, TypeError, ValueError) as err:
+            out.append(f"{where}: unreadable record ({err!r})")
+            continue
+        if not 1 <= b < T or not (e.shape == cap.shape == failed.shape == (N,)):
+            out.append(
+                f"{where}: state at hour {b} for {e.shape} UAVs does not fit the plan ({T} h, {N} UAVs)"
+            )
+            continue
+        boundary = str(rec.get("trigger", "")).startswith("battery at ")
+        if boundary:
+            lv = np.array(
+                [level_of_alt(s, a) if math.isfinite(a := day.alt[i].at_b[b]) else -1 for i in range(N)]
+            )
+            lv = np.where(lv >= 0, lv, sched[b - 1])
+            for i in range(N):
+                meas = day.batt[i].at_b[b]
+                if not math.isfinite(meas):
+                    continue  # no BATT_WH at that hour in the log: the executor used its prediction
+                chk.states += 1
+                if abs(meas - e[i]) > BATT_WH_TOL:
+                    out.append(
+                        f"{where}: uav{i} state {e[i]:.3f} Wh logged, the log's battery at {b:02d}:00 is "
+                        f"{meas:.3f} Wh"
+                    )
+        else:
+            lv = sched[b - 1].copy()
+        fc = forecast(s, sched[b:], served, total, b, e, lv, cap, failed)
+        chk.forecasts += 1
+        _compare_forecast(where, rec.get("forecast"), fc, out)
+        if rec.get("replanned"):
+            if adopted >= len(replans):
+                out.append(f"{where}: re-planned, but no re-plan {adopted} in the block")
+                continue
+            rp = replans[adopted]
+            adopted += 1
+            try:
+                r = int(rp["from_hour"])
+                new = sched.copy()
+                new[r:] = np.asarray(rp["schedule"], dtype=np.int64)
+            except (KeyError, TypeError, ValueError) as err:
+                out.append(f"{where}: unreadable re-plan {adopted - 1} ({err!r})")
+                continue
+            fc_new = forecast(s, new[b:], served, total, b, e, lv, cap, failed)
+            chk.replan_forecasts += 1
+            _compare_forecast(f"{where}, re-plan from hour {r}", rec.get("replan_forecast"), fc_new, out)
+            _compare_forecast(f"re-plan {adopted - 1} (from hour {r})", rp.get("forecast"), fc_new, out)
+            sched = new
+    if adopted != len(replans):
+        out.append(f"{len(replans)} re-plan(s) in the block, {adopted} adopted by its forecast records")
+    return chk
 
 
 # --------------------------------------------------------------------------- plots
@@ -272,7 +448,16 @@ def write_replay_outputs(rep: Replay, out_dir: str | Path) -> Path:
     return p
 
 
-__all__ = ["Replay", "comparable", "format_summary", "replay_log", "serve", "write_plots"]
+__all__ = [
+    "DeviationCheck",
+    "Replay",
+    "check_deviation",
+    "comparable",
+    "format_summary",
+    "replay_log",
+    "serve",
+    "write_plots",
+]
 
 
 # --------------------------------------------------------------------------- Foxglove layout

@@ -273,6 +273,15 @@ class DaySummary:
             return [(LOG_WARN, f"uav{uav}: at {got} at end of hour {h}, plan says {names[want]}")]
         return []
 
+    def levels_at(self, b: int, fallback: Any) -> np.ndarray:
+        """[N] each UAV's level at the start of hour ``b`` from its logged altitude; ``fallback[i]``
+        where the altitude is unknown or between levels."""
+        s = self.plan.scenario
+        lv = np.array(
+            [level_of_alt(s, a) if math.isfinite(a := self.alt[i].at_b[b]) else -1 for i in range(self.N)]
+        )
+        return np.where(lv >= 0, lv, fallback)
+
     def result(self) -> dict[str, Any]:
         plan, T, N = self.plan, self.T, self.N
         s = plan.scenario
@@ -1221,14 +1230,7 @@ class _Watch:
             dev = np.abs(e - self.pred[b - 1]) > BATTERY_TOL_FRAC * self.plan.scenario.battery.capacity_wh
             if dev.any() or self._fault_news:
                 self._fault_news = False
-                s = self.plan.scenario
-                lv = np.array(
-                    [
-                        level_of_alt(s, a) if math.isfinite(a := self.summary.alt[k].at_b[b]) else -1
-                        for k in range(self.N)
-                    ]
-                )
-                lv = np.where(lv >= 0, lv, self.schedule[b - 1])
+                lv = self.summary.levels_at(b, self.schedule[b - 1])
                 why = ", ".join(f"uav{k} {e[k] - self.pred[b - 1, k]:+.1f} Wh" for k in np.nonzero(dev)[0])
                 self._deviation(
                     b, e, lv, f"battery at {b:02d}:00 off the plan: {why or 'fault reported'}", True
@@ -1253,6 +1255,7 @@ class _Watch:
             "at_h": round(self._t_h(t_ns), 4),
             "state_at_hour": b,
             "trigger": why,
+            "underway": underway,
             "state_wh": [_r(v, 3) for v in e],
             "capacity_wh": list(map(_r, cap)),
             "failed": list(self.failed),

@@ -191,6 +191,8 @@ def test_battery_order_lists_fullest_first_and_maps_actions_back(problem):
 
 def test_battery_order_is_the_same_mdp(problem):
     """A policy acting by rank earns the same rewards under both orders (the UAVs are identical)."""
+    from policies.p3.env import rank_uavs
+
     rng = np.random.default_rng(3)
     a = P3Batch(problem, 4, order="battery")
     i = P3Batch(problem, 4, order="index")
@@ -201,7 +203,7 @@ def test_battery_order_is_the_same_mdp(problem):
         by_rank = rng.integers(0, 3, size=(4, problem.n_uavs))
         # the same decision for the index env: slot j's level goes to the j-th fullest UAV
         r_a, _ = a.step_agent_levels(by_rank)
-        perm = np.argsort(-np.round(i.e, 9) * 4.0 - i.prev, axis=1, kind="stable")
+        perm = rank_uavs(i.e, i.prev)
         lv = np.empty_like(by_rank)
         np.put_along_axis(lv, perm, by_rank, axis=1)
         r_i, _ = i.step_levels(lv)

@@ -44,7 +44,11 @@ def cloudy(tmp_path_factory):
     out = _run(tmp_path_factory.mktemp("cloudy"), CLOUDY, "--cloud", "8-11=0.2", "--replan")
     rep = replay_log(out)
     dev = rep.live_summary["deviation"]
-    assert len(dev["forecasts"]) >= 2 and dev["forecasts"][0]["trigger"].startswith("battery at ")
+    assert (
+        len(dev["forecasts"]) >= 2
+        and dev["forecasts"][0]["trigger"].startswith("battery at ")
+        and dev["forecasts"][0]["underway"]
+    )
     assert dev["forecasts"][0]["replanned"] and len(dev["replans"]) == 1
     return out, rep
 
@@ -117,6 +121,7 @@ def test_fault_triggered_forecasts_are_reproduced(tmp_path):
     rep = replay_log(out)
     dev = rep.live_summary["deviation"]
     assert "uav0 capacity now 300 Wh" in dev["forecasts"][0]["trigger"]
+    assert dev["forecasts"][0]["underway"] is False
     chk = rep.deviation_check
     assert chk.ok, chk.mismatches
     assert chk.forecasts == len(dev["forecasts"]) and chk.replan_forecasts == len(dev["replans"]) == 1

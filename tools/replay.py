@@ -20,7 +20,6 @@ import numpy as np
 
 from missions.executor import SUMMARY_INPUTS, DaySummary
 from missions.executor import format_summary as _format_day
-from missions.items import level_of_alt
 from missions.mcaplog import LogReader
 from missions.plan import Plan, plan_from_dict
 from twin.errors import PlanError, UavTwinError
@@ -220,8 +219,8 @@ def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> D
     plan's scenario and P2 tables; the schedule then in force (the plan's, with the schedule of each
     re-plan adopted by an earlier record from its ``from_hour`` on); ``state_at_hour``, ``state_wh``,
     ``capacity_wh``, ``failed``; and the levels the executor used, which it does not record: for a
-    boundary check the level of each UAV's altitude at that hour in the log (the schedule's level of
-    the hour before where there is none), for a fault the schedule's level of the hour before.  An
+    boundary check (``underway``) the level of each UAV's altitude at that hour in the log
+    (:meth:`DaySummary.levels_at`), for a fault the schedule's level of the hour before.  An
     adopted re-plan's ``replan_forecast`` is re-run the same way under its new schedule.  The state of
     a boundary-triggered record must be the BATT_WH the log holds at that hour (within
     ``BATT_WH_TOL``), where the log holds one.
@@ -251,12 +250,8 @@ def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> D
                 f"{where}: state at hour {b} for {e.shape} UAVs does not fit the plan ({T} h, {N} UAVs)"
             )
             continue
-        boundary = str(rec.get("trigger", "")).startswith("battery at ")
-        if boundary:
-            lv = np.array(
-                [level_of_alt(s, a) if math.isfinite(a := day.alt[i].at_b[b]) else -1 for i in range(N)]
-            )
-            lv = np.where(lv >= 0, lv, sched[b - 1])
+        if rec.get("underway"):  # an hour-boundary check: levels and state measured at hour b
+            lv = day.levels_at(b, sched[b - 1])
             for i in range(N):
                 meas = day.batt[i].at_b[b]
                 if not math.isfinite(meas):

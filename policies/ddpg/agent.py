@@ -152,9 +152,7 @@ class ClippedDDPG(DDPG):
         return [*super()._excluded_save_params(), "actor_frozen"]
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
-        mode = getattr(self, "store_action", None) or (
-            "applied" if getattr(self, "store_applied", True) else "raw"
-        )
+        mode = self.store_action
         if mode == "applied" and infos and all("applied_action" in i for i in infos):
             buffer_action = np.stack([i["applied_action"] for i in infos]).astype(np.float32)
         elif mode == "chosen":
@@ -170,7 +168,7 @@ class ClippedDDPG(DDPG):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             with th.no_grad():
                 next_actions = self.actor_target(data.next_observations)
-                if getattr(self, "target_discrete", False):  # the level centre the env applies
+                if self.target_discrete:  # the level centre the env applies
                     next_actions = snap_to_level_centres(next_actions)
                 next_q = self.critic_target(data.next_observations, next_actions)[0]
                 target_q = data.rewards + (1 - data.dones) * self.gamma * next_q

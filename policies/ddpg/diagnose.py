@@ -76,7 +76,7 @@ def summarise(rows: list[CalibrationRow]) -> dict[str, float]:
     """mean |Q - V| / mean |V|, the share of hours where the advantage's sign is right, mean
     |advantage error| and mean |true advantage| (scaled reward units)."""
     if not rows:
-        return {"q_rel_err": float("nan"), "adv_sign_ok": float("nan"), "adv_abs_err": float("nan")}
+        return dict.fromkeys(("q_rel_err", "adv_sign_ok", "adv_abs_err", "true_adv_mean"), float("nan"))
     tv = np.array([r.true_value for r in rows])
     qv = np.array([r.q_value for r in rows])
     ta = np.array([r.true_adv for r in rows])

@@ -331,9 +331,7 @@ def train_ddpg(
                 if best is None or score > best["objective"]:
                     best = {"objective": float(score), "episode": self.done, **res}
                     save_actor(
-                        out,
-                        model.actor.mu,
-                        meta({"episodes": self.done, "wall_s": wall, "eval": res}),
+                        out, model.actor.mu, meta({"episodes": self.done, "wall_s": wall, "eval": res})
                     )
                 bar.write(
                     f"episode {self.done}: objective {res['objective_repair']:.1f} (repair, "

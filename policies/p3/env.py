@@ -298,20 +298,23 @@ class P3Batch:
         prev = np.take_along_axis(self.prev, perm, axis=1)
         return observe(self.problem, e, prev, self.t)
 
-    def to_uav_order(self, agent_levels: NDArray) -> NDArray[np.int64]:
-        """Levels [B, N] in the agent's slots (current state) -> levels per UAV."""
+    def to_uav_order(self, agent_levels: NDArray, perm: NDArray | None = None) -> NDArray[np.int64]:
+        """Levels [B, N] in the agent's slots -> levels per UAV (``perm``: :meth:`slots`, by default
+        of the current state)."""
         lv = np.asarray(agent_levels, dtype=np.int64).reshape(self.n_envs, self.problem.n_uavs)
         if self.order == "index":
             return lv
         out = np.empty_like(lv)
-        np.put_along_axis(out, self.slots(), lv, axis=1)
+        np.put_along_axis(out, self.slots() if perm is None else perm, lv, axis=1)
         return out
 
     def step_agent_levels(self, agent_levels: NDArray) -> tuple[NDArray[np.float64], dict[str, NDArray]]:
         """:meth:`step_levels` for levels in the agent's slots; adds ``agent_levels`` (applied, slots)."""
         perm = self.slots()
-        r, comps = self.step_levels(self.to_uav_order(agent_levels))
-        comps["agent_levels"] = np.take_along_axis(comps["levels"], perm, axis=1)
+        r, comps = self.step_levels(self.to_uav_order(agent_levels, perm))
+        comps["agent_levels"] = (
+            comps["levels"] if self.order == "index" else np.take_along_axis(comps["levels"], perm, axis=1)
+        )
         return r, comps
 
     def step_levels(self, levels: NDArray) -> tuple[NDArray[np.float64], dict[str, NDArray]]:

@@ -51,38 +51,38 @@ def _f(
 class Levels:
     """The three flight levels (paper Table I)."""
 
-    ground: float = _f(0.0, "m", "ground level H_g", lo=0.0)
-    serve: float = _f(300.0, "m", "serving altitude H_Srv", lo=0.0, lo_open=True)
-    charge: float = _f(1400.0, "m", "charging altitude H_Chg, above the clouds", lo=0.0, lo_open=True)
+    ground: float = _f(0.0, "m", "ground level H_g", lo=0.0, hi=1e4)
+    serve: float = _f(300.0, "m", "serving altitude H_Srv", lo=0.0, hi=2e4, lo_open=True)
+    charge: float = _f(1400.0, "m", "charging altitude H_Chg, above the clouds", lo=0.0, hi=2e4, lo_open=True)
 
 
 @dataclass(frozen=True)
 class Airframe:
     """Rotorcraft parameters for the power model of Eq. 2-3 (paper Table I)."""
 
-    weight_n: float = _f(5 * 9.8, "N", "UAV weight W (5 kg x 9.8 m/s^2)", lo=0.0, lo_open=True)
-    rho: float = _f(1.225, "kg/m^3", "air density", lo=0.0, lo_open=True)
-    rotor_radius: float = _f(0.3, "m", "radius of one rotor disk r_d", lo=0.0, lo_open=True)
-    n_rotors: int = _f(4, "", "rotor count; A = n_rotors * pi * r_d^2 (assumption A1)", lo=1)
-    c_d0: float = _f(5e-4, "", "profile drag coefficient C_D0", lo=0.0)
-    sigma: float = _f(0.056, "", "rotor solidity sigma (blade area = sigma * A)", lo=0.0)
-    v_tip: float = _f(150.0, "m/s", "blade tip speed v_T", lo=0.0)
+    weight_n: float = _f(5 * 9.8, "N", "UAV weight W (5 kg x 9.8 m/s^2)", lo=1e-2, hi=1e6)
+    rho: float = _f(1.225, "kg/m^3", "air density", lo=1e-3, hi=100.0)
+    rotor_radius: float = _f(0.3, "m", "radius of one rotor disk r_d", lo=1e-3, hi=100.0)
+    n_rotors: int = _f(4, "", "rotor count; A = n_rotors * pi * r_d^2 (assumption A1)", lo=1, hi=1000)
+    c_d0: float = _f(5e-4, "", "profile drag coefficient C_D0", lo=0.0, hi=1.0)
+    sigma: float = _f(0.056, "", "rotor solidity sigma (blade area = sigma * A)", lo=0.0, hi=1.0)
+    v_tip: float = _f(150.0, "m/s", "blade tip speed v_T", lo=0.0, hi=1000.0)
     profile_drag: bool = _f(True, "", "include P_drag of Eq. 2 (false = authors' code variant)")
-    p_static: float = _f(5.0, "W", "static operational power P_static", lo=0.0)
-    p_tx: float = _f(0.0, "W", "communication power P_tx (neglected by the paper)", lo=0.0)
-    v_lv: float = _f(6.0, "m/s", "level (horizontal) speed", lo=0.0, lo_open=True)
-    v_up: float = _f(4.0, "m/s", "climb speed", lo=0.0, lo_open=True)
-    v_dn: float = _f(4.0, "m/s", "descent speed (magnitude)", lo=0.0, lo_open=True)
+    p_static: float = _f(5.0, "W", "static operational power P_static", lo=0.0, hi=1e6)
+    p_tx: float = _f(0.0, "W", "communication power P_tx (neglected by the paper)", lo=0.0, hi=1e6)
+    v_lv: float = _f(6.0, "m/s", "level (horizontal) speed", lo=0.0, hi=200.0, lo_open=True)
+    v_up: float = _f(4.0, "m/s", "climb speed", lo=0.0, hi=200.0, lo_open=True)
+    v_dn: float = _f(4.0, "m/s", "descent speed (magnitude)", lo=0.0, hi=200.0, lo_open=True)
 
 
 @dataclass(frozen=True)
 class Solar:
     """Solar radiation and harvest model, Eq. 4-5 (paper Table I)."""
 
-    i_max: float = _f(2000.0, "W/m^2", "peak irradiance above the clouds I_max", lo=0.0)
-    k_c: float = _f(150.0, "W/m^2", "intensity threshold K_c", lo=0.0, lo_open=True)
+    i_max: float = _f(2000.0, "W/m^2", "peak irradiance above the clouds I_max", lo=0.0, hi=1e5)
+    k_c: float = _f(150.0, "W/m^2", "intensity threshold K_c", lo=1e-3, hi=1e5)
     eta_c: float = _f(0.25, "", "charging efficiency eta_c", lo=0.0, hi=1.0)
-    panel_area: float = _f(1.0, "m^2", "solar panel area A_c", lo=0.0)
+    panel_area: float = _f(1.0, "m^2", "solar panel area A_c", lo=0.0, hi=1e4)
     cloud_factor: tuple[float, ...] = _f(
         (), "", "optional per-hour harvest factor in [0, 1] (empty = clear sky)", lo=0.0, hi=1.0
     )
@@ -90,8 +90,8 @@ class Solar:
 
 @dataclass(frozen=True)
 class Battery:
-    capacity_wh: float = _f(600.0, "Wh", "battery capacity E_cap", lo=0.0, lo_open=True)
-    initial_wh: float = _f(600.0, "Wh", "battery at 00:00 (full by default)", lo=0.0)
+    capacity_wh: float = _f(600.0, "Wh", "battery capacity E_cap", lo=1e-3, hi=1e7)
+    initial_wh: float = _f(600.0, "Wh", "battery at 00:00 (full by default)", lo=0.0, hi=1e7)
 
 
 @dataclass(frozen=True)
@@ -103,7 +103,7 @@ class Fleet:
 @dataclass(frozen=True)
 class Service:
     p_min: float = _f(0.85, "", "minimum user service rate per hour", lo=0.0, hi=1.0, lo_open=True)
-    c_energy: float = _f(0.1, "users/Wh", "objective weight C on harvest - consumption", lo=0.0)
+    c_energy: float = _f(0.1, "users/Wh", "objective weight C on harvest - consumption", lo=0.0, hi=1e6)
 
 
 @dataclass(frozen=True)

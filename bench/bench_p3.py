@@ -3,6 +3,8 @@
     .venv/bin/python bench/bench_p3.py [--ddpg-minutes 4] [--models DIR] [--skip-ddpg] [--quick]
         [--repair {none,floor,promote,promote-rollout}] [--only N,C,drag]
         [--order {index,battery}] [--store-action {applied,chosen}] [--target-discrete]
+        [--critic-target {td,rollout-adv}] [--repair-pull X] [--refresh-every K] [--actor-share F]
+        [--noise-var V] [--eval-every E]
 
 (1) env throughput: environment transitions per second (all N UAVs of one env for one hour),
     batched in numpy, without the repair layer and with each repair mode;
@@ -88,14 +90,20 @@ def _train(problem, folder: Path, minutes: float, args) -> dict:
         "preact_l2": args.preact_l2,
         "store_action": args.store_action,
         "target_discrete": args.target_discrete,
+        "critic_target": args.critic_target,
+        "repair_pull": args.repair_pull,
+        "refresh_every": args.refresh_every,
+        "actor_share": args.actor_share,
     }
+    if args.noise_var is not None:  # a constant exploration variance instead of Table II's decay
+        hp.update(noise_var=args.noise_var, noise_var_min=args.noise_var)
     res = train_ddpg(
         problem,
         folder,
         episodes=10**6,
         seed=args.seed,
         time_limit_s=minutes * 60.0,
-        eval_every=200,
+        eval_every=args.eval_every,
         checkpoint_every=1000,
         progress=False,
         repair=args.repair,
@@ -269,6 +277,14 @@ def main() -> int:
     ap.add_argument(
         "--target-discrete", action="store_true", help="bootstrap from the discretised target action"
     )
+    ap.add_argument("--critic-target", choices=("td", "rollout-adv"), default="td")
+    ap.add_argument("--repair-pull", type=float, default=0.0, help="actor pull towards repaired levels")
+    ap.add_argument("--refresh-every", type=int, default=2000, help="rollout-adv: updates per target refresh")
+    ap.add_argument("--actor-share", type=float, default=1.0, help="rollout-adv: actor's share of a cycle")
+    ap.add_argument(
+        "--noise-var", type=float, help="constant exploration variance (default: Table II's decay)"
+    )
+    ap.add_argument("--eval-every", type=int, default=200, help="episodes between evaluations")
     ap.add_argument("--json", help="also write the quality rows as JSON here")
     args = ap.parse_args()
     import torch

@@ -230,3 +230,18 @@ def test_target_snapping_matches_the_env_discretisation():
     want = level_to_action(action_to_levels(x))
     assert np.array_equal(got, want)
     assert np.allclose(np.unique(got), [-2 / 3, 0.0, 2 / 3])
+
+
+def test_repair_lands_servers_in_an_hour_without_users(problem):
+    """Serving where nobody is to be served only spends energy: the repair lands those UAVs."""
+    empty = [t for t in range(problem.n_hours) if problem.total[t] <= 0]
+    busy = [t for t in range(problem.n_hours) if problem.total[t] > 0]
+    assert empty and busy
+    e = np.full(4, 600.0)
+    prev = np.array([GROUND, SERVE, CHARGE, GROUND])
+    for t in empty:
+        lv = repair_levels(problem, t, prev, e, np.full(4, SERVE))
+        assert not (lv == SERVE).any()
+    for t in busy:  # users: serving beyond the floor is the actor's choice and is kept
+        lv = repair_levels(problem, t, prev, e, np.full(4, SERVE))
+        assert (lv == SERVE).all()

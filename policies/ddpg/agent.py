@@ -12,11 +12,14 @@ Table II -> SB3:
                                                     in the relaxed action's units (-0.5, 2.5))
 
 Stated options beyond Table II (``hp`` keys, all off by default): ``preact_l2``, ``store_action``
-("applied" / "chosen" / "raw"), ``target_discrete``; see TABLE_II's comments and docs/p3.md.
+("applied" / "chosen" / "raw"), ``target_discrete``, ``critic_target`` ("td" / "rollout-adv"),
+``refresh_every``, ``actor_share``, ``repair_pull``; see TABLE_II's comments and docs/p3.md.
+``PRESET_MODEL_PI`` bundles the ones of the learner that reaches 97 % of the optimum.
 """
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -59,6 +62,41 @@ TABLE_II: dict[str, Any] = {
     # beyond the centres +-2/3) is an action the critic never saw, and its extrapolated value
     # inflates every target (measured: Q about 1.5-10 x the true value)
     "target_discrete": False,
+    # not in Table II: the critic's target.  "td" is DDPG's one-step bootstrap from the target
+    # critic; "rollout-adv": the critic learns the advantage A(s, a) = r + gamma V(s') - V(s) of
+    # the current actor, both V exact returns run out on the known hourly model
+    # (policies/ddpg/rollout.py): no bootstrap chain and no value offset to resolve
+    "critic_target": "td",
+    # not in Table II: where the env's repair overrode the actor's own (noise-free) level, pull
+    # the actor's output towards the repaired level's centre with this L2 weight (0 = off).
+    # Without it the actor learns "all charge" and lets the floor repair pick the servers; its
+    # outputs then sit where one slot's change does nothing (the repair restores the count)
+    "repair_pull": 0.0,
+    # rollout-adv only: re-run every stored transition's target under the current actor every
+    # this many updates (new transitions get theirs when they arrive)
+    "refresh_every": 2000,
+    # rollout-adv only: the actor updates in the last actor_share of each refresh cycle (1 = always)
+    "actor_share": 1.0,
+}
+# The learner that reaches 97 % of the exact optimum on this CPU (docs/p3.md, session 3): Table II
+# networks, rates, batch, buffer, gamma, tau and clipping, with the critic fitted to the actor's
+# exact advantages on the known model in short evaluate-then-improve cycles, the actor pulled to
+# the repair's overrides, and a constant exploration variance of 0.05.  Train with
+# order="battery" and repair="floor" (PRESET_TRAIN).
+PRESET_MODEL_PI: dict[str, Any] = {
+    "store_action": "applied",
+    "critic_target": "rollout-adv",
+    "repair_pull": 3.0,
+    "noise_var": 0.05,
+    "noise_var_min": 0.05,
+    "refresh_every": 1000,
+    "actor_share": 0.2,
+    "preact_l2": 0.0,
+}
+PRESETS: dict[str, dict[str, Any]] = {"table-ii": {}, "model-pi": PRESET_MODEL_PI}
+PRESET_TRAIN: dict[str, dict[str, Any]] = {
+    "table-ii": {},
+    "model-pi": {"order": "battery", "repair": "floor"},
 }
 RELAXED_HALF_RANGE = 1.5  # [-1, 1] -> (-0.5, 2.5): relaxed = 1 + 1.5 x
 
@@ -134,8 +172,21 @@ class ClippedDDPG(DDPG):
         store_applied: bool = True,
         store_action: str | None = None,
         target_discrete: bool = False,
+        critic_target: str = "td",
+        repair_pull: float = 0.0,
+        refresh_every: int = 2000,
+        actor_share: float = 1.0,
         **kwargs: Any,
     ):
+        self.actor_share = float(actor_share)
+        self.repair_pull = float(repair_pull)
+        if critic_target not in ("td", "rollout-adv"):
+            raise ValueError(f"critic_target must be td or rollout-adv, got {critic_target!r}")
+        self.refresh_every = int(refresh_every)
+        self._adv: np.ndarray | None = None  # [buffer_size, n_envs] advantage targets
+        self._adv_pos = 0  # buffer position up to which targets exist
+        self._adv_age = 0  # updates since the last full refresh
+        self.critic_target_mode = critic_target
         self.target_discrete = bool(target_discrete)
         self.max_grad_norm = float(max_grad_norm)
         self.preact_l2 = float(preact_l2)
@@ -149,7 +200,7 @@ class ClippedDDPG(DDPG):
         super().__init__(*args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actor_frozen"]
+        return [*super()._excluded_save_params(), "actor_frozen", "_adv"]
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
         mode = self.store_action
@@ -159,19 +210,107 @@ class ClippedDDPG(DDPG):
             buffer_action = level_to_action(action_to_levels(buffer_action))
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
+    def _policy_returns(self, obs: np.ndarray) -> np.ndarray:
+        """[B]: the current actor's exact discounted, scaled return from each state (known model)."""
+        from policies.ddpg.rollout import policy_returns
+
+        venv = self.env
+        batch = venv.batch  # type: ignore[union-attr]
+
+        def act(o: np.ndarray) -> np.ndarray:
+            return self.actor(th.as_tensor(o, device=self.device)).cpu().numpy()
+
+        with th.no_grad():
+            return policy_returns(
+                batch.problem,
+                obs,
+                act,
+                gamma=float(self.gamma),
+                reward_scale=float(venv.reward_scale),  # type: ignore[union-attr]
+                repair=batch.repair_mode,
+                order=batch.order,
+            )
+
+    def _set_adv_targets(self, pos: np.ndarray) -> None:
+        """Advantage targets r + gamma (1 - done) V(s') - V(s) of the current actor at buffer rows ``pos``."""
+        rb = self.replay_buffer
+        o = rb.observations[pos].reshape(-1, rb.obs_shape[0])  # type: ignore[union-attr]
+        o2 = rb.next_observations[pos].reshape(-1, rb.obs_shape[0])  # type: ignore[union-attr]
+        r = rb.rewards[pos].reshape(-1)  # type: ignore[union-attr]
+        d = (rb.dones[pos] * (1 - rb.timeouts[pos])).reshape(-1)  # type: ignore[union-attr]
+        g = self._policy_returns(np.concatenate([o2, o]))
+        n = len(r)
+        adv = r + self.gamma * (1.0 - d) * g[:n] - g[n:]
+        self._adv[pos] = adv.reshape(len(pos), -1)  # type: ignore[index]
+
+    def _adv_batch(self, batch_size: int) -> tuple[Any, th.Tensor]:
+        """A replay batch and its advantage targets; new rows get targets, all rows are re-run
+        under the current actor every ``refresh_every`` updates (policy evaluation on the model)."""
+        rb = self.replay_buffer
+        if self._adv is None:
+            self._adv = np.zeros((rb.buffer_size, rb.n_envs), dtype=np.float32)  # type: ignore[union-attr]
+        upper = rb.buffer_size if rb.full else rb.pos  # type: ignore[union-attr]
+        if self._adv_age >= self.refresh_every:
+            self._set_adv_targets(np.arange(upper))
+            self._adv_age, self._adv_pos = 0, rb.pos  # type: ignore[union-attr]
+        elif self._adv_pos != rb.pos:  # type: ignore[union-attr]
+            new = (rb.pos - self._adv_pos) % rb.buffer_size  # type: ignore[union-attr]
+            self._set_adv_targets((self._adv_pos + np.arange(new)) % rb.buffer_size)  # type: ignore[union-attr]
+            self._adv_pos = rb.pos  # type: ignore[union-attr]
+        self._adv_age += 1
+        pos = np.random.randint(0, upper, size=batch_size)
+        env = np.random.randint(0, rb.n_envs, size=batch_size)  # type: ignore[union-attr]
+        data = SimpleNamespace(
+            observations=th.as_tensor(rb.observations[pos, env], device=self.device),  # type: ignore[union-attr]
+            actions=th.as_tensor(rb.actions[pos, env], device=self.device),  # type: ignore[union-attr]
+        )
+        tgt = th.as_tensor(self._adv[pos, env][:, None], device=self.device)
+        return data, tgt
+
+    def _critic_phase(self) -> bool:
+        """rollout-adv: True in the first (1 - actor_share) of each refresh cycle, where only the
+        critic fits the fresh targets (policy evaluation) before the actor moves (improvement)."""
+        if self.critic_target_mode != "rollout-adv" or self.actor_share >= 1.0:
+            return False
+        return self._adv_age <= (1.0 - self.actor_share) * self.refresh_every
+
+    def _repaired_centres(self, obs: th.Tensor, x: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """For actions ``x`` [B, N] at states ``obs``: the centre of the level the env's repair
+        applies, and a 0/1 mask of the slots where that differs from the actor's own level."""
+        from policies.ddpg.rollout import state_from_obs
+        from policies.p3.env import repair_levels
+
+        batch = self.env.batch  # type: ignore[union-attr]
+        p = batch.problem
+        e, lv, t = state_from_obs(p, obs.cpu().numpy())
+        asked = action_to_levels(x.cpu().numpy())
+        rep = asked.copy()
+        mode = batch.repair_mode
+        promote: bool | str = "rollout" if mode == "promote-rollout" else mode == "promote"
+        if mode != "none":
+            for h in np.unique(t[t < p.n_hours]):
+                rows = np.flatnonzero(t == h)
+                rep[rows] = repair_levels(p, int(h), lv[rows], e[rows], asked[rows], promote=promote)
+        tgt = th.as_tensor(level_to_action(rep), device=x.device)
+        return tgt, th.as_tensor(rep != asked, dtype=x.dtype, device=x.device)
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            if self.critic_target_mode == "td":
+                data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             with th.no_grad():
-                next_actions = self.actor_target(data.next_observations)
-                if self.target_discrete:  # the level centre the env applies
-                    next_actions = snap_to_level_centres(next_actions)
-                next_q = self.critic_target(data.next_observations, next_actions)[0]
-                target_q = data.rewards + (1 - data.dones) * self.gamma * next_q
+                if self.critic_target_mode == "rollout-adv":
+                    data, target_q = self._adv_batch(batch_size)
+                else:
+                    next_actions = self.actor_target(data.next_observations)
+                    if self.target_discrete:  # the level centre the env applies
+                        next_actions = snap_to_level_centres(next_actions)
+                    next_q = self.critic_target(data.next_observations, next_actions)[0]
+                    target_q = data.rewards + (1 - data.dones) * self.gamma * next_q
             current_q = self.critic(data.observations, data.actions)[0]
             critic_loss = nnf.mse_loss(current_q, target_q)
             critic_losses.append(critic_loss.item())
@@ -181,13 +320,17 @@ class ClippedDDPG(DDPG):
             self.critic.optimizer.step()
 
             polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            if self.actor_frozen:
+            if self.actor_frozen or self._critic_phase():
                 continue
             feats = self.actor.extract_features(data.observations, self.actor.features_extractor)
             pre = self.actor.mu[:-1](feats)  # before the tanh output layer
             actor_loss = -self.critic.q1_forward(data.observations, th.tanh(pre)).mean()
-            if getattr(self, "preact_l2", 0.0) > 0:
+            if self.preact_l2 > 0:
                 actor_loss = actor_loss + self.preact_l2 * (pre**2).mean()
+            if self.repair_pull > 0:
+                x = th.tanh(pre)
+                tgt, mask = self._repaired_centres(data.observations, x.detach())
+                actor_loss = actor_loss + self.repair_pull * (mask * (x - tgt) ** 2).sum(dim=1).mean()
             actor_losses.append(actor_loss.item())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
@@ -314,6 +457,10 @@ def make_agent(
         store_applied=h["store_applied"],
         store_action=h.get("store_action"),
         target_discrete=bool(h.get("target_discrete", False)),
+        critic_target=str(h.get("critic_target", "td")),
+        repair_pull=float(h.get("repair_pull", 0.0)),
+        refresh_every=int(h.get("refresh_every", 2000)),
+        actor_share=float(h.get("actor_share", 1.0)),
         seed=seed,
         device=device,
         verbose=0,

@@ -3,7 +3,8 @@
 Along the greedy day (the baseline every repaired plan starts from), for each hour with a service
 floor, compare the critic's Q with the true discounted, scaled return of (that hour's action, then
 greedy to the end of the day), for the greedy action and for "greedy plus one extra server" (the
-move by which the exact optimum beats greedy).  A critic that is to lead the actor past greedy must
+move by which the exact optimum beats greedy).  An advantage critic (``critic_target="rollout-adv"``)
+is read as Q = V + A, with V its actor's exact return.  A critic that is to lead the actor past greedy must
 get the sign of that advantage right.
 """
 
@@ -41,19 +42,48 @@ def _greedy_return(b: P3Batch, first_agent: np.ndarray, gamma: float, scale: flo
     return tot
 
 
-def critic_calibration(
-    problem: P3Problem, model: Any, *, repair: str = "floor", order: str = "index", reward_scale: float = 0.01
-) -> list[CalibrationRow]:
-    """Rows for the hours with a floor > 0 (``model``: a trained :class:`ClippedDDPG`)."""
+def _actor_value(
+    problem: P3Problem, model: Any, obs: np.ndarray, repair: str, order: str, scale: float
+) -> float:
+    """The model's actor's exact return from ``obs`` [1, 2N + 1] (the V of an advantage critic)."""
     import torch as th
 
-    from policies.ddpg.agent import level_to_action
+    from policies.ddpg.rollout import policy_returns
 
-    gamma = float(model.gamma)
+    def act(o: np.ndarray) -> np.ndarray:
+        with th.no_grad():
+            return model.actor(th.as_tensor(o)).numpy()
+
+    g = policy_returns(
+        problem, obs, act, gamma=float(model.gamma), reward_scale=scale, repair=repair, order=order
+    )
+    return float(g[0])
+
+
+@dataclass(frozen=True)
+class ExtraServerPoint:
+    """One hour of the greedy day where one more UAV could serve, with the true returns."""
+
+    hour: int
+    obs: np.ndarray  # [2N + 1] the agent's state
+    greedy: np.ndarray  # [N] greedy's levels in the agent's slots
+    extra: np.ndarray  # [N] the same plus one more server (the fullest non-server)
+    v_greedy: float  # discounted scaled return of greedy from this hour
+    v_extra: float  # the same after the extra server this hour (greedy after)
+
+
+def extra_server_points(
+    problem: P3Problem,
+    *,
+    repair: str = "floor",
+    order: str = "index",
+    gamma: float,
+    reward_scale: float = 0.01,
+) -> list[ExtraServerPoint]:
+    """The hours with a floor > 0 along the greedy day and the true value of one extra server."""
     b = P3Batch(problem, 1, repair=repair, order=order)
     b.reset()
-    rows: list[CalibrationRow] = []
-    model.critic.set_training_mode(False)
+    out: list[ExtraServerPoint] = []
     for t in range(problem.n_hours):
         g_uav = greedy_levels(problem, t, b.prev[0], b.e[0])[None]
         g_ag = np.take_along_axis(g_uav, b.slots(), axis=1)
@@ -63,12 +93,34 @@ def critic_calibration(
             alt[0, free[0]] = SERVE
             v_g = _greedy_return(copy.deepcopy(b), g_ag, gamma, reward_scale)
             v_a = _greedy_return(copy.deepcopy(b), alt, gamma, reward_scale)
-            obs = np.repeat(b.obs(), 2, axis=0)
-            act = level_to_action(np.concatenate([g_ag, alt]))
-            with th.no_grad():
-                q = model.critic.q1_forward(th.as_tensor(obs), th.as_tensor(act)).numpy()[:, 0]
-            rows.append(CalibrationRow(t, v_g, float(q[0]), v_a - v_g, float(q[1] - q[0])))
+            out.append(ExtraServerPoint(t, b.obs()[0], g_ag[0], alt[0], v_g, v_a))
         b.step_levels(g_uav)
+    return out
+
+
+def critic_calibration(
+    problem: P3Problem, model: Any, *, repair: str = "floor", order: str = "index", reward_scale: float = 0.01
+) -> list[CalibrationRow]:
+    """Rows for the hours with a floor > 0 (``model``: a trained :class:`ClippedDDPG`)."""
+    import torch as th
+
+    from policies.ddpg.agent import level_to_action
+
+    gamma = float(model.gamma)
+    rows: list[CalibrationRow] = []
+    model.critic.set_training_mode(False)
+    for pt in extra_server_points(
+        problem, repair=repair, order=order, gamma=gamma, reward_scale=reward_scale
+    ):
+        obs = np.repeat(pt.obs[None], 2, axis=0)
+        act = level_to_action(np.stack([pt.greedy, pt.extra]))
+        with th.no_grad():
+            q = model.critic.q1_forward(th.as_tensor(obs), th.as_tensor(act)).numpy()[:, 0]
+        if getattr(model, "critic_target_mode", "td") == "rollout-adv":  # an advantage critic: + V
+            q = q + _actor_value(problem, model, obs[:1], repair, order, reward_scale)
+        rows.append(
+            CalibrationRow(pt.hour, pt.v_greedy, float(q[0]), pt.v_extra - pt.v_greedy, float(q[1] - q[0]))
+        )
     return rows
 
 

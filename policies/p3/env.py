@@ -110,8 +110,10 @@ def repair_levels(
        charging in an hour where charging pays neither in this hour nor in the next becomes
        landing (a loss now with no paying hour to bridge to; the ground holds 0 W); landing in
        an hour where charging pays becomes charging (harvest exceeds the hold power, and the
-       battery only counts at the end of the day).  This is a restriction: it can cost a few
-       Wh where a UAV would hold H_Chg for one loss-making hour before descending to serve.
+       battery only counts at the end of the day); serving in an hour with no users becomes
+       landing (no users to gain, more power than the ground's 0 W).  This is a restriction: it
+       can cost a few Wh where a UAV would hold H_Chg for one loss-making hour before
+       descending to serve.
     2. An action is *safe* if it keeps C3.1 and a non-empty battery this hour and leaves
        enough to land in the next hour and stay legal there (end >= E_min(ground) + the
        landing's energy).  An unsafe action becomes charging (where charging pays and it is
@@ -158,6 +160,8 @@ def repair_levels(
         act = np.where(act == CHARGE, GROUND, act)
     elif pays:
         act = np.where(act == GROUND, CHARGE, act)
+    if problem.total[t0] <= 0:  # nobody to serve: serving only spends energy, the ground holds 0 W
+        act = np.where(act == SERVE, GROUND, act)
     chosen_ok = np.take_along_axis(ok, act[None], axis=0)[0]
     fallback = np.where(
         pays & ok[CHARGE], CHARGE, np.where(ok[GROUND], GROUND, np.where(ok[CHARGE], CHARGE, GROUND))

@@ -17,6 +17,17 @@ def register(sub: argparse._SubParsersAction) -> None:
             "(the model), model.zip and convergence.png."
         ),
     )
+    p.add_argument(
+        "--preset",
+        choices=("table-ii", "model-pi"),
+        default="table-ii",
+        help=(
+            "table-ii = the paper's DDPG (default); model-pi = Table II networks and rates with the critic "
+            "fitted to the actor's exact advantages on the known hourly model, the repair pull, battery "
+            "order and exploration variance 0.05 (docs/p3.md; reaches 97 %% of the optimum here).  "
+            "Flags given explicitly override the preset"
+        ),
+    )
     p.add_argument("--scenario", help="scenario .toml/.json (default: the paper's)")
     p.add_argument("--uavs", type=int, help="fleet size N (overrides fleet.n_uavs)")
     p.add_argument("--mapping", help="P2 mapping .json (default: the shipped default mapping)")
@@ -54,7 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--preact-l2",
         type=float,
-        default=PREACT_L2_DEFAULT,
+        default=None,
         help=f"L2 penalty on the pre-tanh actor outputs (not Table II; default {PREACT_L2_DEFAULT}, 0 = off)",
     )
     p.add_argument(
@@ -75,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--order",
         choices=("index", "battery"),
-        default="index",
+        default=None,
         help=(
             "UAV order in the state and action: index = fixed (the paper, default); battery = fullest "
             "first, slot j acts for the j-th fullest UAV (the same MDP, permutation symmetry factored out)"
@@ -84,7 +95,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--store-action",
         choices=("applied", "chosen"),
-        default="applied",
+        default=None,
         help=(
             "action kept in the replay buffer: applied = discretised, after the repair (default, the "
             "paper's wording); chosen = discretised as the actor + noise chose it, before the repair"
@@ -98,10 +109,50 @@ def register(sub: argparse._SubParsersAction) -> None:
             "of the raw tanh output, which the critic never saw in the buffer (not Table II)"
         ),
     )
+    p.add_argument(
+        "--critic-target",
+        choices=("td", "rollout-adv"),
+        default=None,
+        help=(
+            "td = DDPG's one-step bootstrap (default, Table II); rollout-adv = the critic learns the "
+            "actor's advantage r + gamma V(s') - V(s), both V run out exactly on the hourly model "
+            "(not Table II)"
+        ),
+    )
+    p.add_argument(
+        "--repair-pull",
+        type=float,
+        default=None,
+        help=(
+            "L2 weight pulling the actor towards the level the repair applied where it overrode the "
+            "actor (0 = off, default; not Table II)"
+        ),
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 or 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=run)
+
+
+def _resolve_preset(args: argparse.Namespace) -> dict:
+    """Fill the flags left unset from ``--preset``, then from the Table II defaults; returns the hp."""
+    from policies.ddpg.agent import PRESET_TRAIN, PRESETS
+
+    hp = dict(PRESETS[args.preset])
+    train = PRESET_TRAIN[args.preset]
+    base = {"order": "index", "store_action": "applied", "critic_target": "td", "repair_pull": 0.0}
+    base["preact_l2"] = PREACT_L2_DEFAULT
+    for name, default in base.items():
+        if getattr(args, name) is None:
+            setattr(args, name, train.get(name, hp.get(name, default)))
+    hp.update(
+        preact_l2=args.preact_l2,
+        store_action=args.store_action,
+        target_discrete=args.target_discrete,
+        critic_target=args.critic_target,
+        repair_pull=args.repair_pull,
+    )
+    return hp
 
 
 def run(args: argparse.Namespace) -> int:
@@ -109,8 +160,12 @@ def run(args: argparse.Namespace) -> int:
     from twin.errors import UavTwinError
     from uav_twin.commands.plan import load_inputs
 
+    hp = _resolve_preset(args)
+
     if args.preact_l2 < 0:
         raise UavTwinError(f"--preact-l2: expected a penalty >= 0, got {args.preact_l2}")
+    if args.repair_pull < 0:
+        raise UavTwinError(f"--repair-pull: expected a weight >= 0, got {args.repair_pull}")
     if args.learning_starts < 0:
         raise UavTwinError(f"--learning-starts: expected episodes >= 0, got {args.learning_starts}")
     for name in ("episodes", "n_envs", "gradient_steps", "eval_every", "checkpoint_every", "threads"):
@@ -145,11 +200,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         threads=args.threads,
         warm_start=None if args.warm_start == "none" else args.warm_start,
-        hp={
-            "preact_l2": args.preact_l2,
-            "store_action": args.store_action,
-            "target_discrete": args.target_discrete,
-        },
+        hp=hp,
         order=args.order,
     )
     best = res["best"]

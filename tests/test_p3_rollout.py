@@ -1,0 +1,172 @@
+"""Exact policy returns on the hourly model, the advantage critic's targets and the repair pull."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from policies.common import make_problem, synthetic_mapping
+from policies.ddpg.agent import P3VecEnv, level_to_action, make_agent
+from policies.ddpg.rollout import policy_returns, state_from_obs
+from policies.p3 import P3Batch
+from policies.p3.env import action_to_levels, observe, repair_levels
+from twin.scenario import Scenario
+from uav_twin.cli import main
+
+PROFILE = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
+
+
+def _problem(n: int = 3):
+    return make_problem(Scenario().override(**{"fleet.n_uavs": n}), synthetic_mapping(n, PROFILE))
+
+
+def _visited(problem, n_envs: int = 8, seed: int = 0, order: str = "battery") -> np.ndarray:
+    """Observations of random repaired days, every hour 0..T-1 (rows hour-major)."""
+    rng = np.random.default_rng(seed)
+    b = P3Batch(problem, n_envs, repair="floor", order=order)
+    obs = [b.reset()]
+    for _ in range(problem.n_hours - 1):
+        obs.append(b.step(rng.uniform(-1, 1, (n_envs, problem.n_uavs)))[0])
+    return np.concatenate(obs)
+
+
+def _linear_policy(n: int, seed: int = 1):
+    w = np.random.default_rng(seed).normal(size=(2 * n + 1, n))
+
+    def act(o: np.ndarray) -> np.ndarray:
+        return np.tanh(o @ w - 0.5)
+
+    return act
+
+
+def test_state_from_obs_inverts_observe():
+    p = _problem(4)
+    rng = np.random.default_rng(3)
+    e = rng.uniform(0, p.table.capacity_wh, (50, 4))
+    lv = rng.integers(0, 3, (50, 4))
+    t = rng.integers(0, 25, 50)
+    e2, lv2, t2 = state_from_obs(p, observe(p, e, lv, t))
+    assert np.allclose(e2, e, rtol=0, atol=1e-4 * p.table.capacity_wh)
+    assert np.array_equal(lv2, lv) and np.array_equal(t2, t)
+
+
+@pytest.mark.parametrize("order", ["index", "battery"])
+def test_policy_returns_equal_one_row_rollouts(order):
+    """Rows of mixed hours, run together, give each row's own discounted day-end return."""
+    p = _problem(3)
+    act = _linear_policy(3)
+    obs = _visited(p, 4, order=order)[::5]
+    got = policy_returns(p, obs, act, gamma=0.97, reward_scale=0.01, repair="floor", order=order)
+    e, lv, t = state_from_obs(p, obs)
+    for i in range(len(obs)):
+        b = P3Batch(p, 1, repair="floor", order=order)
+        b.e, b.prev, b.t = e[i : i + 1].copy(), lv[i : i + 1].copy(), int(t[i])
+        want, g = 0.0, 1.0
+        while b.t < p.n_hours:
+            _, r, _, _ = b.step(act(b.obs()))
+            want += g * 0.01 * float(r[0])
+            g *= 0.97
+        assert got[i] == pytest.approx(want, rel=1e-9, abs=1e-9)
+    end = observe(p, e[:1], lv[:1], p.n_hours)  # the terminal state: nothing left to earn
+    assert policy_returns(p, end, act, gamma=0.97, reward_scale=0.01, repair="floor", order=order)[0] == 0.0
+
+
+def test_advantage_targets_are_the_actors_exact_advantages(tmp_path):
+    """rollout-adv stores r + gamma (1 - done) V(s') - V(s) of the current actor for every buffer row."""
+    import torch as th
+
+    p = _problem(3)
+    env = P3VecEnv(p, 2, repair="floor", order="battery")
+    hp = {"buffer_size": 2000, "critic_target": "rollout-adv", "refresh_every": 10**9, "repair_pull": 1.0}
+    model = make_agent(env, seed=0, gradient_steps=1, learning_starts=24, hp=hp)
+    model.learn(total_timesteps=2 * 24 * 3)
+    rb = model.replay_buffer
+    assert rb.pos == 72 and model._adv_pos == rb.pos  # every stored row has its target
+    model.refresh_every = 0  # next batch: re-run every row under the actor as it is now
+    data, tgt = model._adv_batch(16)
+    assert tgt.shape == (16, 1) and data.actions.shape == (16, 3)
+
+    def act(o: np.ndarray) -> np.ndarray:
+        with th.no_grad():
+            return model.actor(th.as_tensor(o)).numpy()
+
+    o = rb.observations[: rb.pos].reshape(-1, 7)
+    o2 = rb.next_observations[: rb.pos].reshape(-1, 7)
+    r = rb.rewards[: rb.pos].reshape(-1)
+    d = rb.dones[: rb.pos].reshape(-1)
+    kw = {"gamma": 0.99, "reward_scale": 0.01, "repair": "floor", "order": "battery"}
+    want = r + 0.99 * (1 - d) * policy_returns(p, o2, act, **kw) - policy_returns(p, o, act, **kw)
+    assert np.allclose(model._adv[: rb.pos].reshape(-1), want, atol=1e-5)
+    assert d.sum() == 2 * 3  # 3 days of 2 envs ended: V(s') = 0 there
+    # the critic's target at terminal rows is the last reward minus V(s)
+    last = np.flatnonzero(d)
+    assert np.allclose(want[last], r[last] - policy_returns(p, o[last], act, **kw), atol=1e-6)
+
+
+def test_repair_pull_marks_exactly_the_overridden_slots():
+    p = _problem(3)
+    env = P3VecEnv(p, 2, repair="floor", order="battery")
+    model = make_agent(env, seed=0, hp={"buffer_size": 1000, "repair_pull": 1.0})
+    import torch as th
+
+    obs = _visited(p, 6)
+    x = np.full((len(obs), 3), 2 / 3, dtype=np.float32)  # "all charge": the floor repair promotes servers
+    tgt, mask = model._repaired_centres(th.as_tensor(obs), th.as_tensor(x))
+    e, lv, t = state_from_obs(p, obs)
+    asked = action_to_levels(x)
+    for i in range(len(obs)):
+        if t[i] >= p.n_hours:
+            continue
+        rep = repair_levels(p, int(t[i]), lv[i], e[i], asked[i])
+        assert np.allclose(tgt[i].numpy(), level_to_action(rep))
+        assert np.array_equal(mask[i].numpy().astype(bool), rep != asked[i])
+    floor_rows = p.min_serving[t.clip(max=p.n_hours - 1)] > 0
+    assert mask.numpy()[floor_rows].sum() > 0  # the promoted servers are pulled
+
+
+def test_train_cli_advantage_critic_then_plan(tmp_path):
+    from policies.ddpg.policy import ddpg_schedule, load_actor
+    from twin.mapping import load_mapping
+
+    mp = tmp_path / "m3.json"
+    synthetic_mapping(3, PROFILE).save(mp)
+    out = tmp_path / "model"
+    args = ["train", "--mapping", str(mp), "--uavs", "3", "--episodes", "16", "--n-envs", "8",
+            "--gradient-steps", "1", "--learning-starts", "1", "--eval-every", "16", "--preset", "model-pi",
+            "--repair-pull", "2", "--seed", "1", "--quiet", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    _, meta = load_actor(out)
+    hp = meta["table_ii"]
+    assert hp["critic_target"] == "rollout-adv" and hp["repair_pull"] == 2.0  # the explicit flag wins
+    assert hp["noise_var"] == hp["noise_var_min"] == 0.05 and hp["actor_share"] == 0.2
+    assert meta["order"] == "battery" and hp["learning_rate"] == 1e-4 and hp["net_arch"] == [400, 400]
+    problem = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), load_mapping(mp))
+    sched, info = ddpg_schedule(problem, out)
+    assert sched.shape == (24, 3) and info["order"] == "battery"
+
+
+def test_train_cli_rejects_negative_pull(tmp_path, capsys):
+    assert main(["train", "--uavs", "3", "--repair-pull", "-1", "--out", str(tmp_path / "m")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--repair-pull" in err[0]
+    assert not (tmp_path / "m").exists()
+
+
+def test_actor_share_alternates_critic_fits_and_actor_moves():
+    """rollout-adv with actor_share f: after each refresh only the critic learns, then the actor."""
+    import torch as th
+
+    p = _problem(3)
+    env = P3VecEnv(p, 2, repair="floor", order="battery")
+    hp = {"buffer_size": 2000, "critic_target": "rollout-adv", "refresh_every": 10, "actor_share": 0.3}
+    model = make_agent(env, seed=0, gradient_steps=1, learning_starts=24, hp=hp)
+    assert [model._critic_phase() for model._adv_age in range(1, 11)] == [True] * 7 + [False] * 3
+    model.learn(total_timesteps=2 * 24)  # fills the buffer, no update yet
+    before = [q.detach().clone() for q in model.actor.parameters()]
+    model._adv_age = 10  # a refresh is due: the next 7 updates fit the critic only
+    model.train(gradient_steps=7, batch_size=16)
+    assert all(th.equal(a, b) for a, b in zip(before, model.actor.parameters(), strict=True))
+    model.train(gradient_steps=3, batch_size=16)
+    assert not all(th.equal(a, b) for a, b in zip(before, model.actor.parameters(), strict=True))
+    td = make_agent(env, seed=0, hp={"buffer_size": 1000, "actor_share": 0.3})
+    assert not any(td._critic_phase() for td._adv_age in range(20))  # td: the actor always learns

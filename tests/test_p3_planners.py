@@ -104,7 +104,11 @@ def test_shipped_ddpg_model_plans_default_day(tmp_path):
     plan = load_plan(out)
     assert plan.n_uavs == 17 and plan.evaluate().feasible
     meta = json.loads((DEFAULT_DDPG_MODEL / "meta.json").read_text())
-    assert plan.generator["repair"] == meta["repair"]  # plans with the repair it was trained with
+    from policies.p3.env import repair_mode
+
+    # plans with the repair it was trained with (meta: True = "floor", as models before the modes)
+    assert repair_mode(plan.generator["repair"]) == repair_mode(meta["repair"])
+    assert meta["order"] == "battery" and meta["table_ii"]["critic_target"] == "rollout-adv"  # model-pi
 
 
 def test_shipped_default_plan_is_feasible():

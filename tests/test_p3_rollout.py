@@ -101,6 +101,13 @@ def test_advantage_targets_are_the_actors_exact_advantages(tmp_path):
     # the critic's target at terminal rows is the last reward minus V(s)
     last = np.flatnonzero(d)
     assert np.allclose(want[last], r[last] - policy_returns(p, o[last], act, **kw), atol=1e-6)
+    # a saved and re-loaded agent (train's checkpoint) keeps its mode and recomputes every target
+    from policies.ddpg.agent import ClippedDDPG
+
+    model.save(tmp_path / "m.zip")
+    back = ClippedDDPG.load(tmp_path / "m.zip", env=env, device="cpu")
+    assert back.critic_target_mode == "rollout-adv" and back.repair_pull == 1.0
+    assert back._adv is None and back._adv_pos == 0 and back._adv_age == 0
 
 
 def test_repair_pull_marks_exactly_the_overridden_slots():

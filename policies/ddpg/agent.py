@@ -200,7 +200,8 @@ class ClippedDDPG(DDPG):
         super().__init__(*args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actor_frozen", "_adv"]
+        # the advantage targets are recomputed after a load (for the buffer loaded beside it)
+        return [*super()._excluded_save_params(), "actor_frozen", "_adv", "_adv_pos", "_adv_age"]
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
         mode = self.store_action

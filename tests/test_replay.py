@@ -12,7 +12,7 @@ import pytest
 
 from missions.executor import RunOptions, demo_plan, run_plan
 from tools.replay import comparable, replay_log, serve, write_plots
-from twin.testing import free_base_port, run_argv, sigkill, wait_for_size
+from twin.testing import free_base_port, run_argv, run_replay_cli, sigkill, wait_for_size
 
 
 def _free_base(lo: int, hi: int, n: int) -> int:
@@ -58,12 +58,7 @@ def test_truncated_log_replays_to_its_last_whole_chunk(log, tmp_path):
     # the hours it holds completely are measured as in the full log
     done = [h for h in rep.summary["hours"] if h["battery_wh"][0] is not None]
     assert done and all(h == full.summary["hours"][h["hour"]] for h in done[:-1])
-    r = subprocess.run(
-        [sys.executable, "-m", "uav_twin", "replay", str(cut), "--out", str(tmp_path / "o"), "--no-plots"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = run_replay_cli(cut, tmp_path / "o")
     assert r.returncode == 0, r.stderr
     assert "truncated" in r.stderr and "warning" in r.stderr
     assert (tmp_path / "o" / "summary.json").is_file()

@@ -7,13 +7,12 @@ from __future__ import annotations
 import copy
 import json
 import subprocess
-import sys
 
 import pytest
 
 from missions.executor import demo_plan
 from tools.replay import check_deviation, format_summary, replay_log
-from twin.testing import free_base_port, run_argv
+from twin.testing import free_base_port, run_argv, run_replay_cli
 
 # executor tests: 25000-29999; bases 27000-27199 (the vehicle ports, +1000, stay below 28200)
 PORT_LO, PORT_HI = 27000, 27200
@@ -61,12 +60,7 @@ def test_deviation_block_is_reproduced_from_the_log(cloudy, tmp_path):
     assert chk.forecasts == n and chk.replan_forecasts == 1
     assert chk.states == 2 * n  # every boundary record, both UAVs: the log holds BATT_WH at each hour
     assert rep.summary["deviation_check"]["ok"] and rep.summary["deviation_check"]["mismatches"] == []
-    r = subprocess.run(
-        [sys.executable, "-m", "uav_twin", "replay", str(out), "--out", str(tmp_path / "o"), "--no-plots"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = run_replay_cli(out, tmp_path / "o")
     assert r.returncode == 0, r.stderr
     assert f"deviation check: {n} forecast(s) and 1 re-plan forecast(s) re-derived" in r.stdout
     assert f"{2 * n} boundary battery value(s) against the log: ok" in r.stdout

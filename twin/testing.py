@@ -202,6 +202,12 @@ def uav_twin_argv(command: str, *args: str) -> list[str]:
     return [sys.executable, "-m", "uav_twin", command, *args]
 
 
+def run_replay_cli(log: str | Path, out: str | Path, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    """``uav-twin replay LOG --out OUT --no-plots`` as a child process, output captured as text."""
+    argv = uav_twin_argv("replay", str(log), "--out", str(out), "--no-plots")
+    return subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+
+
 def run_argv(plan: str | Path, out: str | Path, *flags: str) -> list[str]:
     """``uav-twin run --plan PLAN --out OUT --no-progress FLAGS...`` (see :func:`uav_twin_argv`)."""
     return uav_twin_argv("run", "--plan", str(plan), "--out", str(out), "--no-progress", *flags)

@@ -213,24 +213,19 @@ class ClippedDDPG(DDPG):
 
     def _policy_returns(self, obs: np.ndarray) -> np.ndarray:
         """[B]: the current actor's exact discounted, scaled return from each state (known model)."""
-        from policies.ddpg.rollout import policy_returns
+        from policies.ddpg.rollout import actor_returns
 
         venv = self.env
         batch = venv.batch  # type: ignore[union-attr]
-
-        def act(o: np.ndarray) -> np.ndarray:
-            return self.actor(th.as_tensor(o, device=self.device)).cpu().numpy()
-
-        with th.no_grad():
-            return policy_returns(
-                batch.problem,
-                obs,
-                act,
-                gamma=float(self.gamma),
-                reward_scale=float(venv.reward_scale),  # type: ignore[union-attr]
-                repair=batch.repair_mode,
-                order=batch.order,
-            )
+        return actor_returns(
+            batch.problem,
+            self.actor,
+            obs,
+            gamma=float(self.gamma),
+            reward_scale=float(venv.reward_scale),  # type: ignore[union-attr]
+            repair=batch.repair_mode,
+            order=batch.order,
+        )
 
     def _set_adv_targets(self, pos: np.ndarray) -> None:
         """Advantage targets r + gamma (1 - done) V(s') - V(s) of the current actor at buffer rows ``pos``."""
@@ -301,12 +296,11 @@ class ClippedDDPG(DDPG):
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
-            if self.critic_target_mode == "td":
-                data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             with th.no_grad():
                 if self.critic_target_mode == "rollout-adv":
                     data, target_q = self._adv_batch(batch_size)
                 else:
+                    data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
                     next_actions = self.actor_target(data.next_observations)
                     if self.target_discrete:  # the level centre the env applies
                         next_actions = snap_to_level_centres(next_actions)

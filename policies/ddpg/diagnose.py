@@ -46,16 +46,10 @@ def _actor_value(
     problem: P3Problem, model: Any, obs: np.ndarray, repair: str, order: str, scale: float
 ) -> float:
     """The model's actor's exact return from ``obs`` [1, 2N + 1] (the V of an advantage critic)."""
-    import torch as th
+    from policies.ddpg.rollout import actor_returns
 
-    from policies.ddpg.rollout import policy_returns
-
-    def act(o: np.ndarray) -> np.ndarray:
-        with th.no_grad():
-            return model.actor(th.as_tensor(o)).numpy()
-
-    g = policy_returns(
-        problem, obs, act, gamma=float(model.gamma), reward_scale=scale, repair=repair, order=order
+    g = actor_returns(
+        problem, model.actor, obs, gamma=float(model.gamma), reward_scale=scale, repair=repair, order=order
     )
     return float(g[0])
 

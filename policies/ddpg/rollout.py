@@ -10,6 +10,7 @@ forwards and T batched env steps, however mixed the rows' hours are.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,3 +61,25 @@ def policy_returns(
         ret[rows] += gamma ** (tau - t0[rows]) * reward_scale * r
         e[rows], lv[rows] = env.e, env.prev
     return ret
+
+
+def actor_returns(
+    problem: P3Problem,
+    actor: Any,
+    obs: NDArray[np.floating],
+    *,
+    gamma: float,
+    reward_scale: float,
+    repair: bool | str,
+    order: str,
+) -> NDArray[np.float64]:
+    """:func:`policy_returns` of a torch actor (obs -> tanh actions), run without gradients."""
+    import torch as th
+
+    def act(o: NDArray[np.float32]) -> NDArray[np.floating]:
+        return actor(th.as_tensor(o)).cpu().numpy()
+
+    with th.no_grad():
+        return policy_returns(
+            problem, obs, act, gamma=gamma, reward_scale=reward_scale, repair=repair, order=order
+        )

@@ -140,8 +140,13 @@ def _resolve_preset(args: argparse.Namespace) -> dict:
 
     hp = dict(PRESETS[args.preset])
     train = PRESET_TRAIN[args.preset]
-    base = {"order": "index", "store_action": "applied", "critic_target": "td", "repair_pull": 0.0}
-    base["preact_l2"] = PREACT_L2_DEFAULT
+    base = {
+        "order": "index",
+        "store_action": "applied",
+        "critic_target": "td",
+        "repair_pull": 0.0,
+        "preact_l2": PREACT_L2_DEFAULT,
+    }
     for name, default in base.items():
         if getattr(args, name) is None:
             setattr(args, name, train.get(name, hp.get(name, default)))

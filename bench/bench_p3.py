@@ -4,7 +4,7 @@
         [--repair {none,floor,promote,promote-rollout}] [--only N,C,drag]
         [--order {index,battery}] [--store-action {applied,chosen}] [--target-discrete]
         [--critic-target {td,rollout-adv}] [--repair-pull X] [--refresh-every K] [--actor-share F]
-        [--noise-var V] [--eval-every E]
+        [--noise-var V] [--eval-every E] [--explore-eps P] [--preact-margin Z] [--preset NAME]
 
 (1) env throughput: environment transitions per second (all N UAVs of one env for one hour),
     batched in numpy, without the repair layer and with each repair mode;
@@ -87,6 +87,8 @@ def _train(problem, folder: Path, minutes: float, args) -> dict:
     from policies.ddpg.train import train_ddpg
 
     hp = {
+        "explore_eps": args.explore_eps,
+        "preact_margin": args.preact_margin,
         "preact_l2": args.preact_l2,
         "store_action": args.store_action,
         "target_discrete": args.target_discrete,
@@ -151,10 +153,13 @@ def quality(mapping, args) -> list[dict]:
             if not args.skip_ddpg:
                 from policies.ddpg.policy import ddpg_schedule
 
-                folder = Path(args.models) / f"N{n}_C{c}_{'drag' if drag else 'nodrag'}"
+                name = f"N{n}_C{c}_{'drag' if drag else 'nodrag'}"
+                folders = [Path(m) / name for m in args.models.split(",")]
                 t0 = time.perf_counter()
-                if not (args.reuse and (folder / "actor.pt").is_file()):
-                    _train(p, folder, args.ddpg_minutes, args)
+                if len(folders) == 1 and not (args.reuse and (folders[0] / "actor.pt").is_file()):
+                    _train(p, folders[0], args.ddpg_minutes, args)
+                folder, scores = _best_model(p, folders)
+                row["seed_objectives"] = scores
                 meta = json.loads((folder / "meta.json").read_text())
                 for rep in (None, False):  # None: the model's training repair mode
                     sched, _ = ddpg_schedule(p, folder, repair=rep)
@@ -182,6 +187,21 @@ def quality(mapping, args) -> list[dict]:
             rows.append(row)
             _print_row(row)
     return rows
+
+
+def _best_model(p, folders: list[Path]) -> tuple[Path, list[float | None]]:
+    """Of models trained apart (e.g. one seed per core), the one whose plan scores best
+    (feasible first); with the objective of each (None: infeasible)."""
+    from policies.ddpg.policy import ddpg_schedule
+
+    scores: list[float | None] = []
+    for f in folders:
+        if not (f / "actor.pt").is_file():
+            raise SystemExit(f"{f}: no trained model (train it first, one --models folder per run)")
+        ev = p.evaluate(ddpg_schedule(p, f)[0])
+        scores.append(ev.objective if ev.feasible else None)
+    ok = [i for i, v in enumerate(scores) if v is not None] or [0]
+    return folders[max(ok, key=lambda i: scores[i] or 0.0)], scores
 
 
 def _calibration(p, folder: Path, meta: dict) -> dict | None:
@@ -240,6 +260,8 @@ def _print_row(r: dict) -> None:
             f"(best at {r['best_episode']}), 97 % reached at episode {r['reach97_episode']} "
             f"({r['reach97_wall_s']} s)"
         )
+        if len(r.get("seed_objectives") or []) > 1:
+            line += "; per run: " + ", ".join(_pct(v, ex) for v in r["seed_objectives"])
         if r.get("critic"):
             c = r["critic"]
             line += (
@@ -250,21 +272,52 @@ def _print_row(r: dict) -> None:
     print(line, flush=True)
 
 
+# The bench's historical defaults, used where neither a flag nor --preset sets a value.
+BENCH_DEFAULTS = {
+    "preact_l2": 0.01,
+    "repair": "promote",
+    "order": "index",
+    "store_action": "applied",
+    "critic_target": "td",
+    "repair_pull": 0.0,
+    "refresh_every": 2000,
+    "actor_share": 1.0,
+    "explore_eps": 0.0,
+    "preact_margin": 0.0,
+}
+
+
+def _fill_defaults(args) -> None:
+    """Flags left unset take the --preset's value (its hp and training keys), else BENCH_DEFAULTS."""
+    from policies.ddpg.agent import PRESET_TRAIN, PRESETS
+
+    preset = {**PRESETS[args.preset], **PRESET_TRAIN[args.preset]} if args.preset else {}
+    for name, default in BENCH_DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, preset.get(name, default))
+    if args.noise_var is None and "noise_var" in preset:
+        args.noise_var = preset["noise_var"]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description="P3 benchmark")
     ap.add_argument("--quick", action="store_true", help="short throughput runs, no exact timing section")
     ap.add_argument("--skip-ddpg", action="store_true")
     ap.add_argument("--ddpg-minutes", type=float, default=4.0, help="training budget per configuration")
-    ap.add_argument("--models", default="runs/bench_p3_models")
+    ap.add_argument(
+        "--models",
+        default="runs/bench_p3_models",
+        help="model folder; several, comma-separated (trained apart): evaluate them and keep the best",
+    )
     ap.add_argument("--reuse", action="store_true", help="reuse finished models in --models without training")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--warm-start", choices=("none", "greedy"), default="none")
-    ap.add_argument("--preact-l2", type=float, default=0.01)
+    ap.add_argument("--preact-l2", type=float, default=None)
     ap.add_argument("--time-limit", type=float, default=120.0)
     ap.add_argument(
         "--repair",
         choices=("none", "floor", "promote", "promote-rollout"),
-        default="promote",
+        default=None,
         help="DDPG training repair mode (default promote; not the paper)",
     )
     ap.add_argument(
@@ -272,21 +325,29 @@ def main() -> int:
         type=_parse_only,
         help="quality section only for these cases, e.g. '17,0.1,drag;15,0.5,nodrag'",
     )
-    ap.add_argument("--order", choices=("index", "battery"), default="index", help="DDPG UAV order")
-    ap.add_argument("--store-action", choices=("applied", "chosen"), default="applied")
+    ap.add_argument("--order", choices=("index", "battery"), default=None, help="DDPG UAV order")
+    ap.add_argument("--store-action", choices=("applied", "chosen"), default=None)
     ap.add_argument(
         "--target-discrete", action="store_true", help="bootstrap from the discretised target action"
     )
-    ap.add_argument("--critic-target", choices=("td", "rollout-adv"), default="td")
-    ap.add_argument("--repair-pull", type=float, default=0.0, help="actor pull towards repaired levels")
-    ap.add_argument("--refresh-every", type=int, default=2000, help="rollout-adv: updates per target refresh")
-    ap.add_argument("--actor-share", type=float, default=1.0, help="rollout-adv: actor's share of a cycle")
+    ap.add_argument("--critic-target", choices=("td", "rollout-adv"), default=None)
+    ap.add_argument("--repair-pull", type=float, default=None, help="actor pull towards repaired levels")
+    ap.add_argument("--refresh-every", type=int, default=None, help="rollout-adv: updates per target refresh")
+    ap.add_argument("--actor-share", type=float, default=None, help="rollout-adv: actor's share of a cycle")
+    ap.add_argument("--explore-eps", type=float, default=None, help="per-slot chance of another level")
+    ap.add_argument("--preact-margin", type=float, default=None, help="preact_l2 only beyond this |z|")
+    ap.add_argument(
+        "--preset",
+        choices=("table-ii", "model-pi"),
+        help="fill the DDPG flags left unset from this preset (policies.ddpg.agent.PRESETS)",
+    )
     ap.add_argument(
         "--noise-var", type=float, help="constant exploration variance (default: Table II's decay)"
     )
     ap.add_argument("--eval-every", type=int, default=200, help="episodes between evaluations")
     ap.add_argument("--json", help="also write the quality rows as JSON here")
     args = ap.parse_args()
+    _fill_defaults(args)
     import torch
 
     torch.set_num_threads(1)

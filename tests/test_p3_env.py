@@ -245,3 +245,21 @@ def test_repair_lands_servers_in_an_hour_without_users(problem):
     for t in busy:  # users: serving beyond the floor is the actor's choice and is kept
         lv = repair_levels(problem, t, prev, e, np.full(4, SERVE))
         assert (lv == SERVE).all()
+
+
+def test_repair_charges_a_lander_only_where_its_battery_gains(problem):
+    """In a paying hour, landing becomes charging only for a UAV that ends the hour fuller by
+    charging (the harvest is clipped at a full battery, so a full one stays on the ground)."""
+    tab = problem.table
+    t = int(np.argmax(tab.harvest_wh[:, GROUND, CHARGE] - tab.used_wh[:, GROUND, CHARGE]))
+    assert problem.pays[t]
+    cap = float(problem.scenario.battery.capacity_wh)
+    e = np.array([cap, 0.5 * cap, cap, 0.5 * cap])
+    prev = np.array([GROUND] * 4)
+    k = int(problem.min_serving[t])
+    lv = repair_levels(problem, t, prev, e, np.array([SERVE] * k + [GROUND] * (4 - k)))
+    e_end = {a: tab.step(np.full(4, t), prev, np.full(4, a), e)[0] for a in (GROUND, CHARGE)}
+    gains = e_end[CHARGE] > e_end[GROUND] + 1e-9
+    assert gains[1] and not gains[0]  # half full gains from charging, a full battery cannot
+    rest = np.arange(k, 4)
+    assert (lv[rest] == np.where(gains[rest], CHARGE, GROUND)).all(), (lv, gains)

@@ -140,22 +140,27 @@ def test_train_cli_advantage_critic_then_plan(tmp_path):
     out = tmp_path / "model"
     args = ["train", "--mapping", str(mp), "--uavs", "3", "--episodes", "16", "--n-envs", "8",
             "--gradient-steps", "1", "--learning-starts", "1", "--eval-every", "16", "--preset", "model-pi",
-            "--repair-pull", "2", "--seed", "1", "--quiet", "--out", str(out)]  # fmt: skip
+            "--repair-pull", "2", "--preact-margin", "1.5", "--seed", "1", "--quiet",
+            "--out", str(out)]  # fmt: skip
     assert main(args) == 0
     _, meta = load_actor(out)
     hp = meta["table_ii"]
     assert hp["critic_target"] == "rollout-adv" and hp["repair_pull"] == 2.0  # the explicit flag wins
-    assert hp["noise_var"] == hp["noise_var_min"] == 0.05 and hp["actor_share"] == 0.2
+    assert hp["noise_var"] == hp["noise_var_min"] == 0.05 and hp["actor_share"] == 0.1
+    assert hp["explore_eps"] == 0.03 and hp["preact_l2"] == 0.1 and hp["preact_margin"] == 1.5
     assert meta["order"] == "battery" and hp["learning_rate"] == 1e-4 and hp["net_arch"] == [400, 400]
     problem = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), load_mapping(mp))
     sched, info = ddpg_schedule(problem, out)
     assert sched.shape == (24, 3) and info["order"] == "battery"
 
 
-def test_train_cli_rejects_negative_pull(tmp_path, capsys):
-    assert main(["train", "--uavs", "3", "--repair-pull", "-1", "--out", str(tmp_path / "m")]) == 2
+@pytest.mark.parametrize(
+    "flag,value", [("--repair-pull", "-1"), ("--explore-eps", "1.5"), ("--preact-margin", "-0.5")]
+)
+def test_train_cli_rejects_bad_learner_flags(tmp_path, capsys, flag, value):
+    assert main(["train", "--uavs", "3", flag, value, "--out", str(tmp_path / "m")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--repair-pull" in err[0]
+    assert len(err) == 1 and flag in err[0]
     assert not (tmp_path / "m").exists()
 
 
@@ -177,3 +182,39 @@ def test_actor_share_alternates_critic_fits_and_actor_moves():
     assert not all(th.equal(a, b) for a, b in zip(before, model.actor.parameters(), strict=True))
     td = make_agent(env, seed=0, hp={"buffer_size": 1000, "actor_share": 0.3})
     assert not any(td._critic_phase() for td._adv_age in range(20))  # td: the actor always learns
+
+
+def test_explore_eps_switches_slots_to_their_other_levels():
+    """explore_eps: about that share of slots move to another level's centre; 0 leaves SB3's action."""
+    p = _problem(4)
+    env = P3VecEnv(p, 64, repair="floor", order="battery")
+    hp = {"buffer_size": 1000, "noise_var": 1e-8, "noise_var_min": 1e-8, "explore_eps": 0.25}
+    model = make_agent(env, seed=0, learning_starts=0, hp=hp)
+    model._last_obs = env.reset()
+    base = model.predict(model._last_obs, deterministic=True)[0]
+    draws = [model._sample_action(0, model.action_noise, 64) for _ in range(20)]
+    moved = np.stack([action_to_levels(a) != action_to_levels(base) for a, _ in draws])
+    assert 0.2 < moved.mean() < 0.3
+    for a, buf in draws:
+        np.testing.assert_array_equal(a, buf)  # the buffer holds what the env is sent
+        off = action_to_levels(a) != action_to_levels(base)
+        np.testing.assert_allclose(a[off], level_to_action(action_to_levels(a[off])), atol=1e-6)
+    plain = make_agent(env, seed=0, learning_starts=0, hp={**hp, "explore_eps": 0.0})
+    plain._last_obs = model._last_obs
+    a0, _ = plain._sample_action(0, plain.action_noise, 64)
+    np.testing.assert_allclose(a0, plain.predict(model._last_obs, deterministic=True)[0], atol=1e-3)
+    with pytest.raises(ValueError, match="explore_eps"):
+        make_agent(env, seed=0, hp={**hp, "explore_eps": 1.5})
+
+
+def test_preact_penalty_only_beyond_the_margin():
+    import torch as th
+
+    from policies.ddpg.agent import preact_penalty
+
+    pre = th.tensor([[0.5, -1.9, 3.0, -4.0]])
+    assert preact_penalty(pre, 2.0).item() == pytest.approx((1.0**2 + 2.0**2) / 4)
+    assert preact_penalty(pre, 0.0).item() == pytest.approx((0.25 + 3.61 + 9 + 16) / 4)
+    assert preact_penalty(pre[:, :2], 2.0).item() == 0.0
+    with pytest.raises(ValueError, match="preact_margin"):
+        make_agent(P3VecEnv(_problem(2), 2), seed=0, hp={"buffer_size": 100, "preact_margin": -1})

@@ -13,8 +13,9 @@ Table II -> SB3:
 
 Stated options beyond Table II (``hp`` keys, all off by default): ``preact_l2``, ``store_action``
 ("applied" / "chosen" / "raw"), ``target_discrete``, ``critic_target`` ("td" / "rollout-adv"),
-``refresh_every``, ``actor_share``, ``repair_pull``; see TABLE_II's comments and docs/p3.md.
-``PRESET_MODEL_PI`` bundles the ones of the learner that reaches 97 % of the optimum.
+``refresh_every``, ``actor_share``, ``repair_pull``, ``explore_eps``, ``preact_margin``; see
+TABLE_II's comments and docs/p3.md.  ``PRESET_MODEL_PI`` bundles the ones of the learner that
+reaches 97 % of the optimum in four of the nine bench cases (docs/p3.md, session 4).
 """
 
 from __future__ import annotations
@@ -81,7 +82,8 @@ TABLE_II: dict[str, Any] = {
 # The learner that reaches 97 % of the exact optimum on this CPU (docs/p3.md, session 3): Table II
 # networks, rates, batch, buffer, gamma, tau and clipping, with the critic fitted to the actor's
 # exact advantages on the known model in short evaluate-then-improve cycles, the actor pulled to
-# the repair's overrides, and a constant exploration variance of 0.05.  Train with
+# the repair's overrides, a constant exploration variance of 0.05 with level switches, and a
+# pre-tanh penalty beyond +-2 that keeps slots from saturating.  Train with
 # order="battery" and repair="floor" (PRESET_TRAIN).
 PRESET_MODEL_PI: dict[str, Any] = {
     "store_action": "applied",
@@ -89,10 +91,14 @@ PRESET_MODEL_PI: dict[str, Any] = {
     "repair_pull": 3.0,
     "noise_var": 0.05,
     "noise_var_min": 0.05,
-    "refresh_every": 1000,
-    "actor_share": 0.2,
-    "preact_l2": 0.0,
+    "refresh_every": 500,
+    "actor_share": 0.1,
+    "explore_eps": 0.03,
+    "preact_l2": 0.1,
+    "preact_margin": 2.0,
 }
+# Session 3's preset (the shipped default model was trained with it): refresh 1000, share 0.2,
+# no level switches, no pre-activation penalty.
 PRESETS: dict[str, dict[str, Any]] = {"table-ii": {}, "model-pi": PRESET_MODEL_PI}
 PRESET_TRAIN: dict[str, dict[str, Any]] = {
     "table-ii": {},
@@ -148,6 +154,13 @@ def level_to_action(levels: np.ndarray) -> np.ndarray:
     return ((np.asarray(levels, dtype=np.float64) - 1.0) / RELAXED_HALF_RANGE).astype(np.float32)
 
 
+def preact_penalty(pre: th.Tensor, margin: float = 0.0) -> th.Tensor:
+    """Mean square of the actor's pre-tanh outputs beyond ``margin`` (all of them at 0): zero
+    inside, so it only keeps a slot from saturating (tanh(2) = 0.96 still rounds to its level)."""
+    over = nnf.relu(pre.abs() - margin) if margin > 0 else pre
+    return (over**2).mean()
+
+
 def snap_to_level_centres(x: th.Tensor) -> th.Tensor:
     """Torch twin of ``level_to_action(action_to_levels(x))``: each action to its level's centre
     (rounded in float64 as the env does, so boundary values fall on the same side)."""
@@ -161,7 +174,9 @@ class ClippedDDPG(DDPG):
     As the paper (Sec. IV-B), the replay buffer stores the *discretised action actually
     applied* (after any repair), as the centre of its level's interval, when the env reports
     it in ``infos[i]["applied_action"]``.  ``actor_frozen`` trains the critic only;
-    ``preact_l2`` adds an L2 penalty on the actor's pre-tanh activations (not Table II).
+    ``preact_l2`` adds an L2 penalty on the actor's pre-tanh activations (not Table II), on
+    their part beyond ``preact_margin`` when that is > 0 (a saturated tanh passes no gradient:
+    a slot stuck at -1 never learns that another level pays).
     """
 
     def __init__(
@@ -176,9 +191,18 @@ class ClippedDDPG(DDPG):
         repair_pull: float = 0.0,
         refresh_every: int = 2000,
         actor_share: float = 1.0,
+        explore_eps: float = 0.0,
+        preact_margin: float = 0.0,
         **kwargs: Any,
     ):
+        if preact_margin < 0:
+            raise ValueError(f"preact_margin must be >= 0, got {preact_margin!r}")
+        self.preact_margin = float(preact_margin)
         self.actor_share = float(actor_share)
+        if not 0.0 <= explore_eps <= 1.0:
+            raise ValueError(f"explore_eps must be in [0, 1], got {explore_eps!r}")
+        self.explore_eps = float(explore_eps)
+        self._explore_rng = np.random.default_rng(kwargs.get("seed"))
         self.repair_pull = float(repair_pull)
         if critic_target not in ("td", "rollout-adv"):
             raise ValueError(f"critic_target must be td or rollout-adv, got {critic_target!r}")
@@ -201,7 +225,26 @@ class ClippedDDPG(DDPG):
 
     def _excluded_save_params(self) -> list[str]:
         # the advantage targets are recomputed after a load (for the buffer loaded beside it)
-        return [*super()._excluded_save_params(), "actor_frozen", "_adv", "_adv_pos", "_adv_age"]
+        return [
+            *super()._excluded_save_params(),
+            *("actor_frozen", "_adv", "_adv_pos", "_adv_age"),
+        ]
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """SB3's noisy action; with ``explore_eps`` each slot also switches, with that
+        probability, to the centre of one of its two other levels (uniformly), so the critic sees
+        the far levels that a small Gaussian around a saturated tanh never reaches."""
+        action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
+        if self.explore_eps > 0 and self.num_timesteps >= learning_starts:
+            rng = self._explore_rng
+            flip = rng.random(action.shape) < self.explore_eps
+            if flip.any():
+                other = (action_to_levels(action) + rng.integers(1, 3, size=action.shape)) % 3
+                action = np.where(flip, level_to_action(other), action).astype(np.float32)
+                buffer_action = action
+        return action, buffer_action
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
         mode = self.store_action
@@ -321,7 +364,7 @@ class ClippedDDPG(DDPG):
             pre = self.actor.mu[:-1](feats)  # before the tanh output layer
             actor_loss = -self.critic.q1_forward(data.observations, th.tanh(pre)).mean()
             if self.preact_l2 > 0:
-                actor_loss = actor_loss + self.preact_l2 * (pre**2).mean()
+                actor_loss = actor_loss + self.preact_l2 * preact_penalty(pre, self.preact_margin)
             if self.repair_pull > 0:
                 x = th.tanh(pre)
                 tgt, mask = self._repaired_centres(data.observations, x.detach())
@@ -456,6 +499,8 @@ def make_agent(
         repair_pull=float(h.get("repair_pull", 0.0)),
         refresh_every=int(h.get("refresh_every", 2000)),
         actor_share=float(h.get("actor_share", 1.0)),
+        explore_eps=float(h.get("explore_eps", 0.0)),
+        preact_margin=float(h.get("preact_margin", 0.0)),
         seed=seed,
         device=device,
         verbose=0,

@@ -109,8 +109,11 @@ def repair_levels(
     1. Dominated levels are swapped (from ``charging_pays``, the physics, no table of hours):
        charging in an hour where charging pays neither in this hour nor in the next becomes
        landing (a loss now with no paying hour to bridge to; the ground holds 0 W); landing in
-       an hour where charging pays becomes charging (harvest exceeds the hold power, and the
-       battery only counts at the end of the day); serving in an hour with no users becomes
+       an hour where charging pays becomes charging for a UAV that then ends the hour fuller
+       than on the ground (harvest exceeds the hold power, and the battery only counts at the
+       end of the day; a full battery keeps none of the harvest, so it may stay landed; session 4:
+       before, every lander became a charger, which capped N = 15 without drag at C = 0.5 at
+       97.97 % of the optimum); serving in an hour with no users becomes
        landing (no users to gain, more power than the ground's 0 W).  This is a restriction: it
        can cost a few Wh where a UAV would hold H_Chg for one loss-making hour before
        descending to serve.
@@ -158,8 +161,8 @@ def repair_levels(
     pays_next = bool(problem.pays[t0 + 1]) if t0 + 1 < T else False
     if not pays and not pays_next:
         act = np.where(act == CHARGE, GROUND, act)
-    elif pays:
-        act = np.where(act == GROUND, CHARGE, act)
+    elif pays:  # where this UAV's battery keeps more of the harvest than the ground would
+        act = np.where((act == GROUND) & (e_end[CHARGE] > e_end[GROUND] + _TOL), CHARGE, act)
     if problem.total[t0] <= 0:  # nobody to serve: serving only spends energy, the ground holds 0 W
         act = np.where(act == SERVE, GROUND, act)
     chosen_ok = np.take_along_axis(ok, act[None], axis=0)[0]

@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=(
             "table-ii = the paper's DDPG (default); model-pi = Table II networks and rates with the critic "
             "fitted to the actor's exact advantages on the known hourly model, the repair pull, battery "
-            "order and exploration variance 0.05 (docs/p3.md; reaches 97 %% of the optimum here).  "
+            "order, exploration variance 0.05 with level switches (docs/p3.md).  "
             "Flags given explicitly override the preset"
         ),
     )
@@ -128,6 +128,21 @@ def register(sub: argparse._SubParsersAction) -> None:
             "actor (0 = off, default; not Table II)"
         ),
     )
+    p.add_argument(
+        "--explore-eps",
+        type=float,
+        default=None,
+        help=(
+            "chance per UAV slot and hour that exploration switches it to one of its other two levels "
+            "(0 = off, default; model-pi: 0.03; not Table II)"
+        ),
+    )
+    p.add_argument(
+        "--preact-margin",
+        type=float,
+        default=None,
+        help="apply --preact-l2 only beyond this |pre-tanh output| (0 = everywhere, default; model-pi: 2)",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 or 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output folder")
@@ -146,6 +161,8 @@ def _resolve_preset(args: argparse.Namespace) -> dict:
         "critic_target": "td",
         "repair_pull": 0.0,
         "preact_l2": PREACT_L2_DEFAULT,
+        "explore_eps": 0.0,
+        "preact_margin": 0.0,
     }
     for name, default in base.items():
         if getattr(args, name) is None:
@@ -156,6 +173,8 @@ def _resolve_preset(args: argparse.Namespace) -> dict:
         target_discrete=args.target_discrete,
         critic_target=args.critic_target,
         repair_pull=args.repair_pull,
+        explore_eps=args.explore_eps,
+        preact_margin=args.preact_margin,
     )
     return hp
 
@@ -171,6 +190,10 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--preact-l2: expected a penalty >= 0, got {args.preact_l2}")
     if args.repair_pull < 0:
         raise UavTwinError(f"--repair-pull: expected a weight >= 0, got {args.repair_pull}")
+    if not 0 <= args.explore_eps <= 1:
+        raise UavTwinError(f"--explore-eps: expected a probability in [0, 1], got {args.explore_eps}")
+    if args.preact_margin < 0:
+        raise UavTwinError(f"--preact-margin: expected a margin >= 0, got {args.preact_margin}")
     if args.learning_starts < 0:
         raise UavTwinError(f"--learning-starts: expected episodes >= 0, got {args.learning_starts}")
     for name in ("episodes", "n_envs", "gradient_steps", "eval_every", "checkpoint_every", "threads"):

@@ -289,14 +289,10 @@ BENCH_DEFAULTS = {
 
 def _fill_defaults(args) -> None:
     """Flags left unset take the --preset's value (its hp and training keys), else BENCH_DEFAULTS."""
-    from policies.ddpg.agent import PRESET_TRAIN, PRESETS
+    from policies.ddpg.agent import resolve_preset
 
-    preset = {**PRESETS[args.preset], **PRESET_TRAIN[args.preset]} if args.preset else {}
-    for name, default in BENCH_DEFAULTS.items():
-        if getattr(args, name) is None:
-            setattr(args, name, preset.get(name, default))
-    if args.noise_var is None and "noise_var" in preset:
-        args.noise_var = preset["noise_var"]
+    for name, value in resolve_preset(args.preset, vars(args), {**BENCH_DEFAULTS, "noise_var": None}).items():
+        setattr(args, name, value)
 
 
 def main() -> int:

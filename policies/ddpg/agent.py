@@ -107,6 +107,13 @@ PRESET_TRAIN: dict[str, dict[str, Any]] = {
 RELAXED_HALF_RANGE = 1.5  # [-1, 1] -> (-0.5, 2.5): relaxed = 1 + 1.5 x
 
 
+def resolve_preset(preset: str | None, given: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
+    """For each key of ``defaults``: the value in ``given`` (None = unset), else the preset's
+    (its training keys, then its hp), else the default.  Shared by ``uav-twin train`` and the bench."""
+    chosen = {**PRESETS[preset], **PRESET_TRAIN[preset]} if preset else {}
+    return {k: given[k] if given.get(k) is not None else chosen.get(k, d) for k, d in defaults.items()}
+
+
 class DecayingGaussianNoise(VectorizedActionNoise):
     """Gaussian exploration noise whose variance decays per environment step (Table II)."""
 
@@ -195,17 +202,17 @@ class ClippedDDPG(DDPG):
         preact_margin: float = 0.0,
         **kwargs: Any,
     ):
+        if critic_target not in ("td", "rollout-adv"):
+            raise ValueError(f"critic_target must be td or rollout-adv, got {critic_target!r}")
+        if not 0.0 <= explore_eps <= 1.0:
+            raise ValueError(f"explore_eps must be in [0, 1], got {explore_eps!r}")
         if preact_margin < 0:
             raise ValueError(f"preact_margin must be >= 0, got {preact_margin!r}")
         self.preact_margin = float(preact_margin)
-        self.actor_share = float(actor_share)
-        if not 0.0 <= explore_eps <= 1.0:
-            raise ValueError(f"explore_eps must be in [0, 1], got {explore_eps!r}")
         self.explore_eps = float(explore_eps)
         self._explore_rng = np.random.default_rng(kwargs.get("seed"))
+        self.actor_share = float(actor_share)
         self.repair_pull = float(repair_pull)
-        if critic_target not in ("td", "rollout-adv"):
-            raise ValueError(f"critic_target must be td or rollout-adv, got {critic_target!r}")
         self.refresh_every = int(refresh_every)
         self._adv: np.ndarray | None = None  # [buffer_size, n_envs] advantage targets
         self._adv_pos = 0  # buffer position up to which targets exist
@@ -317,19 +324,16 @@ class ClippedDDPG(DDPG):
         """For actions ``x`` [B, N] at states ``obs``: the centre of the level the env's repair
         applies, and a 0/1 mask of the slots where that differs from the actor's own level."""
         from policies.ddpg.rollout import state_from_obs
-        from policies.p3.env import repair_levels
+        from policies.p3.env import apply_repair
 
         batch = self.env.batch  # type: ignore[union-attr]
         p = batch.problem
         e, lv, t = state_from_obs(p, obs.cpu().numpy())
         asked = action_to_levels(x.cpu().numpy())
         rep = asked.copy()
-        mode = batch.repair_mode
-        promote: bool | str = "rollout" if mode == "promote-rollout" else mode == "promote"
-        if mode != "none":
-            for h in np.unique(t[t < p.n_hours]):
-                rows = np.flatnonzero(t == h)
-                rep[rows] = repair_levels(p, int(h), lv[rows], e[rows], asked[rows], promote=promote)
+        for h in np.unique(t[t < p.n_hours]):
+            rows = np.flatnonzero(t == h)
+            rep[rows] = apply_repair(p, batch.repair_mode, int(h), lv[rows], e[rows], asked[rows])
         tgt = th.as_tensor(level_to_action(rep), device=x.device)
         return tgt, th.as_tensor(rep != asked, dtype=x.dtype, device=x.device)
 

@@ -1,4 +1,4 @@
-"""Exact policy returns on the known hourly model: the critic target of ``critic_target="rollout"``.
+"""Exact policy returns on the known hourly model: the critic target of ``critic_target="rollout-adv"``.
 
 P3's transition model is known and deterministic (``twin.physics.TransitionTable``), so the
 return of a deterministic policy from any state is computable exactly by running the day out.

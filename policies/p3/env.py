@@ -77,6 +77,17 @@ def repair_mode(repair: bool | str | None) -> str:
     return str(repair)
 
 
+def apply_repair(
+    problem: P3Problem, mode: str, t: int, prev: NDArray, e: NDArray, levels: NDArray
+) -> NDArray[np.int64]:
+    """The levels the env applies in hour ``t`` under repair ``mode`` (a name of REPAIR_MODES):
+    ``levels`` unchanged for 'none', else :func:`repair_levels` with that mode's promotion."""
+    if mode == "none":
+        return np.asarray(levels, dtype=np.int64)
+    promote: bool | str = "rollout" if mode == "promote-rollout" else mode == "promote"
+    return repair_levels(problem, t, prev, e, levels, promote=promote)
+
+
 def action_to_levels(x: NDArray[np.floating]) -> NDArray[np.int64]:
     """[-1, 1] -> relaxed (-0.5, 2.5) -> nearest of {0, 1, 2} (ties round up)."""
     relaxed = 1.0 + 1.5 * np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0)
@@ -111,10 +122,9 @@ def repair_levels(
        landing (a loss now with no paying hour to bridge to; the ground holds 0 W); landing in
        an hour where charging pays becomes charging for a UAV that then ends the hour fuller
        than on the ground (harvest exceeds the hold power, and the battery only counts at the
-       end of the day; a full battery keeps none of the harvest, so it may stay landed; session 4:
-       before, every lander became a charger, which capped N = 15 without drag at C = 0.5 at
-       97.97 % of the optimum); serving in an hour with no users becomes
-       landing (no users to gain, more power than the ground's 0 W).  This is a restriction: it
+       end of the day; a full battery keeps none of the harvest, so it may stay landed); serving
+       in an hour with no users becomes landing (no users to gain, more power than the
+       ground's 0 W).  This is a restriction: it
        can cost a few Wh where a UAV would hold H_Chg for one loss-making hour before
        descending to serve.
     2. An action is *safe* if it keeps C3.1 and a non-empty battery this hour and leaves
@@ -332,10 +342,9 @@ class P3Batch:
         if t >= p.n_hours:
             raise RuntimeError("episode is over: call reset()")
         act = np.asarray(levels, dtype=np.int64).reshape(self.n_envs, p.n_uavs)
-        if self.repair:
+        if self.repair:  # ``repair`` switched on by hand over mode 'none' repairs as 'floor'
             mode = getattr(self, "repair_mode", "floor")
-            promote: bool | str = "rollout" if mode == "promote-rollout" else mode == "promote"
-            act = repair_levels(p, t, self.prev, self.e, act, promote=promote)
+            act = apply_repair(p, "floor" if mode == "none" else mode, t, self.prev, self.e, act)
         e_end, stored, used, low = tab.step(t, self.prev, act, self.e)
         n_srv = (act == SERVE).sum(axis=1)
         served = p.served[t, np.minimum(n_srv, p.n_uavs)]

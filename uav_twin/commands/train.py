@@ -151,10 +151,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _resolve_preset(args: argparse.Namespace) -> dict:
     """Fill the flags left unset from ``--preset``, then from the Table II defaults; returns the hp."""
-    from policies.ddpg.agent import PRESET_TRAIN, PRESETS
+    from policies.ddpg.agent import PRESETS, resolve_preset
 
     hp = dict(PRESETS[args.preset])
-    train = PRESET_TRAIN[args.preset]
     base = {
         "order": "index",
         "store_action": "applied",
@@ -164,9 +163,8 @@ def _resolve_preset(args: argparse.Namespace) -> dict:
         "explore_eps": 0.0,
         "preact_margin": 0.0,
     }
-    for name, default in base.items():
-        if getattr(args, name) is None:
-            setattr(args, name, train.get(name, hp.get(name, default)))
+    for name, value in resolve_preset(args.preset, vars(args), base).items():
+        setattr(args, name, value)
     hp.update(
         preact_l2=args.preact_l2,
         store_action=args.store_action,

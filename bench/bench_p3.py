@@ -15,7 +15,9 @@
     C in {0.05, 0.1, 0.5}: objective of ddpg and greedy as a fraction of the exact plan's and
     of its bound, violations (C3.1 / C3.2 / empty battery) of each, all by twin.evaluate;
     also the greedy plan passed through the 'promote' repair ("greedy+promote"), which shows
-    what that repair alone is worth;
+    what that repair alone is worth; the fortified-rollout planner from greedy ("rollout",
+    policies.rollout, no learning); and each DDPG run's actor improved by the same rollout with
+    the actor as its base policy ("ddpg+rollout", ``uav-twin plan --policy ddpg --refine``);
 (4) training cost: wall time and episodes of each DDPG run, and the first evaluated episode
     whose (repaired) plan reached 97 % of the exact objective; and the critic's calibration along the
     greedy day (policies.ddpg.diagnose: Q against the true return, and the sign of the advantage of
@@ -45,7 +47,7 @@ from policies.common.problem import make_problem
 from policies.exact import solve_exact
 from policies.greedy import greedy_levels, greedy_schedule
 from policies.p3 import P3Batch
-from policies.planners import default_mapping
+from policies.planners import default_mapping, make_schedule
 from twin.scenario import Scenario
 
 CONFIGS = [(16, True), (17, True), (15, False)]
@@ -150,6 +152,10 @@ def quality(mapping, args) -> list[dict]:
             row["greedy_viol"] = (len(ev.c31_violations), len(ev.c32_violations), len(ev.empty_battery))
             evp = p.evaluate(_greedy_promote(p))
             row["greedy_promote"] = evp.objective if evp.feasible else None
+            _, ri = make_schedule("rollout", s, mapping, problem=p)
+            row["rollout"] = ri["objective"] if ri["feasible"] else None
+            row["rollout_s"] = ri["plan_time_s"]
+            row["rollout_viol"] = (int(ri["c31_violations"]), int(ri["c32_violations"]))
             if not args.skip_ddpg:
                 from policies.ddpg.policy import ddpg_schedule
 
@@ -184,6 +190,15 @@ def quality(mapping, args) -> list[dict]:
                 row["reach97_episode"], row["reach97_wall_s"] = _first_reach(folder, 0.97 * ex.objective)
                 row["bench_wall_s"] = time.perf_counter() - t0
                 row["critic"] = _calibration(p, folder, meta)
+                refined = []  # decision-time rollout with each run's actor as the base policy
+                for f in folders:
+                    t1 = time.perf_counter()
+                    sched, _ = ddpg_schedule(p, f, refine=True)
+                    e3 = p.evaluate(sched)
+                    refined.append((e3.objective if e3.feasible else None, time.perf_counter() - t1))
+                row["ddpg_refine_runs"] = [v for v, _ in refined]
+                row["ddpg_refine"] = max((v for v, _ in refined if v is not None), default=None)
+                row["ddpg_refine_s"] = max(dt for _, dt in refined)
             rows.append(row)
             _print_row(row)
     return rows
@@ -248,7 +263,8 @@ def _print_row(r: dict) -> None:
         f"  N={r['N']:2d} {'drag  ' if r['drag'] else 'nodrag'} C={r['C']:<4}: exact {r['exact']:8.1f} "
         f"(bound {r['bound']:8.1f}, gap {r['gap']:.2%})  greedy {_pct(r['greedy'], r['exact'])} of exact "
         f"{_pct(r['greedy'], r['bound'])} of bound, viol {r['greedy_viol']}; "
-        f"greedy+promote {_pct(r['greedy_promote'], r['exact'])}"
+        f"greedy+promote {_pct(r['greedy_promote'], r['exact'])}; "
+        f"rollout {_pct(r['rollout'], r['exact'])} ({r['rollout_s']:.1f} s, viol {r['rollout_viol']})"
     )
     if "ddpg" in r:
         ex, bd = r["exact"], r["bound"]
@@ -262,6 +278,10 @@ def _print_row(r: dict) -> None:
         )
         if len(r.get("seed_objectives") or []) > 1:
             line += "; per run: " + ", ".join(_pct(v, ex) for v in r["seed_objectives"])
+        line += (
+            f"\n        ddpg+rollout (the actor as base) {_pct(r['ddpg_refine'], ex)} of exact "
+            f"({r['ddpg_refine_s']:.1f} s); per run: " + ", ".join(_pct(v, ex) for v in r["ddpg_refine_runs"])
+        )
         if r.get("critic"):
             c = r["critic"]
             line += (

@@ -21,7 +21,8 @@ from twin.errors import UavTwinError
 from twin.mapping import ServiceMap, load_mapping
 from twin.scenario import Scenario
 
-POLICIES = ("exact", "ddpg", "greedy")
+POLICIES = ("exact", "ddpg", "greedy", "rollout")
+ROLLOUT_STARTS = (0, 1, 2)  # greedy bases (extra servers over the floor) the rollout planner starts from
 DATA_DIR = Path(__file__).resolve().parent / "data"
 DEFAULT_MAPPING = DATA_DIR / "default_mapping.json"
 DEFAULT_DDPG_MODEL = DATA_DIR / "ddpg_default"
@@ -45,12 +46,14 @@ def make_schedule(
     problem: P3Problem | None = None,
     **kw: Any,
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
-    """Plan the day with ``policy`` ('exact', 'ddpg' or 'greedy').
+    """Plan the day with ``policy`` ('exact', 'ddpg', 'greedy' or 'rollout').
 
     Keywords: exact: ``bin_wh``, ``time_limit``, ``threads``, ``bound``; ddpg: ``model`` (dir,
     default the shipped model), ``repair`` (False, True / 'floor', 'promote'; default: the
-    model's own training mode), ``samples`` (best of K
-    noisy rollouts, default 0); greedy: ``extra_serving``.
+    model's own training mode), ``samples`` (best of K noisy rollouts, default 0), ``refine``
+    (True: improve the actor's day by fortified rollout with the actor as base, see
+    :mod:`policies.rollout`); greedy: ``extra_serving``; rollout: ``starts`` (greedy bases by
+    extra servers, default :data:`ROLLOUT_STARTS`; the best improved day is kept), ``passes``.
     Raises :class:`UavTwinError` when no feasible plan exists (exact) or the model does not fit.
     """
     if policy not in POLICIES:
@@ -62,6 +65,27 @@ def make_schedule(
         from policies.greedy import greedy_schedule
 
         sched = greedy_schedule(prob, extra_serving=int(kw.get("extra_serving", 0)))
+    elif policy == "rollout":
+        from policies.rollout import greedy_base, rollout_schedule
+        from policies.rollout.fortified import finite_or_none
+
+        starts = tuple(int(x) for x in kw.get("starts", ROLLOUT_STARTS))
+        if not starts or min(starts) < 0:
+            raise UavTwinError(f"rollout: starts must be extra-server counts >= 0, got {starts}")
+        runs = [
+            rollout_schedule(
+                prob, base=None if x == 0 else greedy_base(prob, x), passes=int(kw.get("passes", 6))
+            )
+            for x in starts
+        ]
+        k = int(np.argmax([r.objective if np.isfinite(r.history[-1]) else -np.inf for r in runs]))
+        sched = runs[k].schedule
+        info.update(
+            starts=list(starts),
+            start_objectives=[finite_or_none(r.history[-1]) for r in runs],
+            best_start=starts[k],
+            **runs[k].info(),
+        )
     elif policy == "exact":
         from policies.exact import solve_exact
 
@@ -87,7 +111,13 @@ def make_schedule(
         from policies.ddpg.policy import ddpg_schedule
 
         model = kw.get("model") or DEFAULT_DDPG_MODEL
-        sched, dinfo = ddpg_schedule(prob, model, repair=kw.get("repair"), samples=int(kw.get("samples", 0)))
+        sched, dinfo = ddpg_schedule(
+            prob,
+            model,
+            repair=kw.get("repair"),
+            samples=int(kw.get("samples", 0)),
+            refine=bool(kw.get("refine")),
+        )
         info.update(dinfo)
     info["plan_time_s"] = time.perf_counter() - t0
     ev = prob.evaluate(sched)

@@ -141,6 +141,7 @@ def ddpg_schedule(
     repair: bool | str | None = None,
     samples: int = 0,
     seed: int = 0,
+    refine: bool = False,
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
     """Plan with a trained actor; ``repair`` applies the env's repair layer.
 
@@ -151,6 +152,10 @@ def ddpg_schedule(
     ``samples = 0``: the deterministic actor (no noise).  ``samples = K > 0`` (a stated search
     trick, not the paper): also K noisy rollouts of the actor, keeping the best feasible plan
     by the evaluator (the deterministic one included).
+
+    ``refine=True`` (decision-time planning, not the paper): the day is then improved by
+    fortified rollout with the actor as its base policy (:mod:`policies.rollout`); the actor's
+    own day is kept in ``info["actor_objective"]``.
     """
     mu, meta = load_actor(model_dir)
     if int(meta["n_uavs"]) != problem.n_uavs or int(meta["n_hours"]) != problem.n_hours:
@@ -181,4 +186,21 @@ def ddpg_schedule(
         info.update(samples=samples, feasible_samples=n_ok, deterministic_objective=float(ev.objective))
         if cand is not None and obj > det:
             sched = cand
+    if refine:
+        import torch as th
+
+        from policies.rollout import actor_base, rollout_schedule
+
+        ev = problem.evaluate(sched)
+        threads = th.get_num_threads()
+        th.set_num_threads(1)  # small batched forwards: extra threads only spin against each other
+        try:
+            res = rollout_schedule(
+                problem, base=actor_base(act), repair=repair if repair != "none" else "floor", order=order
+            )
+        finally:
+            th.set_num_threads(threads)
+        info.update(actor_objective=float(ev.objective) if ev.feasible else None, **res.info())
+        if res.objective > (ev.objective if ev.feasible else -np.inf):
+            sched = res.schedule
     return sched, info

@@ -9,11 +9,14 @@ import sys
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "plan",
-        help="plan the day (P3): exact, ddpg or greedy -> plan.json for 'uav-twin run'",
+        help="plan the day (P3): exact, ddpg, greedy or rollout -> plan.json for 'uav-twin run'",
         description="Plan each UAV's hourly level (ground / serve / charge) and write a full plan file.",
     )
     p.add_argument(
-        "--policy", choices=("exact", "ddpg", "greedy"), default="exact", help="planner (default exact)"
+        "--policy",
+        choices=("exact", "ddpg", "greedy", "rollout"),
+        default="exact",
+        help="planner (default exact); rollout: greedy improved by fortified rollout (seconds)",
     )
     p.add_argument("--model", help="trained DDPG model folder (default: the shipped model)")
     p.add_argument("--scenario", help="scenario .toml/.json (default: the paper's)")
@@ -28,6 +31,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--repair",
         choices=("floor", "promote", "promote-rollout"),
         help="ddpg: repair mode (default: the one the model was trained with; see 'uav-twin train --repair')",
+    )
+    p.add_argument(
+        "--refine",
+        action="store_true",
+        help="ddpg: improve the actor's day by fortified rollout with the actor as base (seconds)",
     )
     p.add_argument("--out", required=True, help="plan file to write (.json)")
     p.set_defaults(func=run)
@@ -68,9 +76,9 @@ def run(args: argparse.Namespace) -> int:
     if args.policy == "ddpg":
         if args.no_repair and args.repair:
             raise UavTwinError("--no-repair and --repair: choose one")
-        kw = {"model": args.model, "repair": False if args.no_repair else args.repair}
-    elif args.model:
-        raise UavTwinError("--model: only used with --policy ddpg")
+        kw = {"model": args.model, "repair": False if args.no_repair else args.repair, "refine": args.refine}
+    elif args.model or args.refine:
+        raise UavTwinError(f"--{'model' if args.model else 'refine'}: only used with --policy ddpg")
     sched, info = make_schedule(args.policy, scenario, mapping, **kw)
     generator = {
         "policy": args.policy,

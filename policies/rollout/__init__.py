@@ -1,0 +1,21 @@
+"""Fortified rollout: a policy-improvement planner over the exact hourly model (not the paper)."""
+
+from policies.rollout.fortified import (
+    MOVES,
+    BasePolicy,
+    RolloutResult,
+    actor_base,
+    greedy_base,
+    joint_moves,
+    rollout_schedule,
+)
+
+__all__ = [
+    "MOVES",
+    "BasePolicy",
+    "RolloutResult",
+    "actor_base",
+    "greedy_base",
+    "joint_moves",
+    "rollout_schedule",
+]

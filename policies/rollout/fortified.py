@@ -1,0 +1,261 @@
+"""Fortified rollout (Bertsekas, *Reinforcement Learning and Optimal Control*, 2019, Sec. 2.4):
+one-step lookahead over joint moves, a base policy finishing the day, on the exact hourly table.
+
+P3's day is deterministic and its hourly model is known (``twin.physics.TransitionTable``), so
+any base policy can be improved by *rollout*: in each hour, try a set of joint actions, finish
+the day from each with the base policy, and apply the best.  Three heuristics finish every
+candidate (the *superheuristic* variant: the best of several bases) -- the base policy itself,
+greedy, and "follow the incumbent", the best day found so far.  The incumbent makes the rollout
+*fortified*: it only leaves the incumbent's day where a candidate day is strictly better, so a
+pass never ends worse than it started.  Passes repeat from hour 0 until one gains nothing.
+
+Joint moves (:func:`joint_moves`), in the battery-ranked slots of ``order="battery"`` (the UAVs
+are identical, so "the j-th fullest" is the meaningful name of a UAV):
+
+* ``single``: one UAV to one of its two other levels (2N);
+* ``pair``: two UAVs each to another level (4 x N(N-1)/2);
+* ``block``: the k >= 3 fullest or the k emptiest UAVs at one level all to another level (the
+  coordinated moves single flips cannot make, e.g. several UAVs climbing to charge at once).
+
+Every candidate passes through the env's feasibility repair (``repair="floor"``), and every day
+is scored by the evaluator's objective (served users + C x (harvest - consumption)); a day that
+breaks C3.1 or C3.2 in any hour is never chosen.  Cost: about (2N + 4 N^2 / 2 + blocks) x 3
+heuristics x the hours left, batched env steps per hour; 3-7 s for N = 15-17 on one core.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from policies.common.problem import P3Problem
+from policies.greedy import greedy_levels
+from policies.p3.env import P3Batch, action_to_levels
+
+MOVES = ("single", "pair", "block")
+_TOL = 1e-6
+
+BasePolicy = Callable[[P3Batch], NDArray[np.int64]]
+"""levels [B, N] per UAV (UAV order) for the batch's current state (hour ``batch.t``)."""
+
+
+def greedy_base(problem: P3Problem, extra_serving: int = 0) -> BasePolicy:
+    """The greedy baseline (``extra_serving`` UAVs over each hour's floor) as a base policy."""
+
+    def base(b: P3Batch) -> NDArray[np.int64]:
+        return greedy_levels(problem, b.t, b.prev, b.e, extra_serving=extra_serving)
+
+    return base
+
+
+def actor_base(act_fn: Callable[[NDArray[np.float32]], NDArray[np.floating]]) -> BasePolicy:
+    """A trained actor (obs [B, 2N + 1] -> actions in [-1, 1] [B, N]) as a base policy."""
+
+    def base(b: P3Batch) -> NDArray[np.int64]:
+        return b.to_uav_order(action_to_levels(act_fn(b.obs())))
+
+    return base
+
+
+def joint_moves(center: NDArray[np.int64], moves: Sequence[str] = MOVES) -> NDArray[np.int64]:
+    """The candidate joint actions [K, N] around ``center`` [N] (agent slots), ``center`` first,
+    duplicates removed."""
+    bad = sorted(set(moves) - set(MOVES))
+    if bad:
+        raise ValueError(f"moves must be among {MOVES}, got {bad}")
+    c0 = np.asarray(center, dtype=np.int64)
+    N = c0.shape[0]
+    out = [c0[None]]
+    other = [[a for a in range(3) if a != c0[j]] for j in range(N)]
+    if "single" in moves:
+        for j in range(N):
+            for a in other[j]:
+                c = c0.copy()
+                c[j] = a
+                out.append(c[None])
+    if "pair" in moves:
+        for j, k in itertools.combinations(range(N), 2):
+            for a, b in itertools.product(other[j], other[k]):
+                c = c0.copy()
+                c[j], c[k] = a, b
+                out.append(c[None])
+    if "block" in moves:
+        for a in range(3):
+            idx = np.flatnonzero(c0 == a)
+            for b in range(3):
+                if b == a:
+                    continue
+                for k in range(3, idx.size + 1):
+                    for sel in (idx[:k], idx[-k:]):
+                        c = c0.copy()
+                        c[sel] = b
+                        out.append(c[None])
+    cand = np.concatenate(out)
+    _, first = np.unique(cand, axis=0, return_index=True)
+    keep = np.sort(first)  # the centre (row 0) stays first
+    return cand[keep]
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    """The improved day and how it was found."""
+
+    schedule: NDArray[np.int64]  # [T, N] applied levels per UAV
+    objective: float  # the evaluator's objective of ``schedule``
+    base_objective: float  # the base policy's own day (-inf if it breaks a constraint)
+    history: list[float] = field(default_factory=list)  # objective after each pass
+    candidates: float = 0.0  # mean joint actions tried per hour
+    wall_s: float = 0.0
+
+    def info(self) -> dict[str, Any]:
+        """JSON-ready figures (None for a day that breaks a constraint)."""
+        return {
+            "base_objective": finite_or_none(self.base_objective),
+            "passes": len(self.history),
+            "pass_objectives": [finite_or_none(v) for v in self.history],
+            "candidates_per_hour": round(self.candidates, 1),
+            "rollout_s": round(self.wall_s, 3),
+        }
+
+
+def finite_or_none(v: float, digits: int = 4) -> float | None:
+    """``v`` rounded, or None where it is -inf (no feasible day): plan files hold strict JSON."""
+    return round(float(v), digits) if np.isfinite(v) else None
+
+
+def _finish(
+    problem: P3Problem, w: P3Batch, how: str, base: BasePolicy, inc: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], list[NDArray[np.int64]]]:
+    """Run ``w`` to the end of the day with heuristic ``how``; (value, feasible, levels per hour)."""
+    C = problem.c_energy
+    val = np.zeros(w.n_envs)
+    ok = np.ones(w.n_envs, dtype=bool)
+    levels: list[NDArray[np.int64]] = []
+    while w.t < problem.n_hours:
+        if how == "base":
+            lv = base(w)
+        elif how == "greedy":
+            lv = greedy_levels(problem, w.t, w.prev, w.e)
+        else:  # follow the incumbent's levels per UAV
+            lv = np.broadcast_to(inc[w.t], w.e.shape)
+        _, comps = w.step_levels(lv)
+        val += comps["served"] + C * comps["energy_wh"]
+        ok &= ~(comps["c31"] | comps["c32"])
+        levels.append(comps["levels"])
+    return val, ok, levels
+
+
+def _base_day(problem: P3Problem, base: BasePolicy, repair: str, order: str) -> NDArray[np.int64]:
+    b = P3Batch(problem, 1, repair=repair, order=order)
+    b.reset()
+    sched = np.zeros((problem.n_hours, problem.n_uavs), dtype=np.int64)
+    for t in range(problem.n_hours):
+        _, comps = b.step_levels(base(b))
+        sched[t] = comps["levels"][0]
+    return sched
+
+
+def _one_pass(
+    problem: P3Problem,
+    base: BasePolicy,
+    inc: NDArray[np.int64],
+    inc_val: float,
+    *,
+    repair: str,
+    order: str,
+    moves: Sequence[str],
+    heuristics: Sequence[str],
+) -> tuple[NDArray[np.int64], float, float]:
+    """One fortified pass over the day from the incumbent ``inc`` (objective ``inc_val``)."""
+    T, N = problem.n_hours, problem.n_uavs
+    C = problem.c_energy
+    b = P3Batch(problem, 1, repair=repair, order=order)
+    b.reset()
+    sched = np.zeros((T, N), dtype=np.int64)
+    past, n_cand = 0.0, 0
+    for t in range(T):
+        slots = b.slots()[0]
+        center = base(b)[0][slots]  # agent slots
+        cand = np.concatenate([inc[t][slots][None], joint_moves(center, moves)])
+        B = cand.shape[0]
+        n_cand += B
+        best_v, best_lv = -np.inf, None
+        for how in heuristics:
+            w = P3Batch(problem, B, repair=repair, order=order)
+            w.t, w.e, w.prev = t, np.repeat(b.e, B, axis=0), np.repeat(b.prev, B, axis=0)
+            _, c0 = w.step_agent_levels(cand)
+            v_now = c0["served"] + C * c0["energy_wh"]
+            ok_now = ~(c0["c31"] | c0["c32"])
+            v_rest, ok, levels = _finish(problem, w, how, base, inc)
+            v = np.where(ok & ok_now, v_now + v_rest, -np.inf)
+            i = int(np.argmax(v))
+            if v[i] > best_v + _TOL:
+                best_v = float(v[i])
+                best_lv = np.concatenate([c0["levels"][i][None], *[lv[i][None] for lv in levels]])
+        if best_lv is not None and past + best_v > inc_val + _TOL:  # a strictly better day
+            inc = np.concatenate([sched[:t], best_lv])
+            inc_val = past + best_v
+        _, comps = b.step_levels(inc[t][None])
+        sched[t] = comps["levels"][0]
+        past += float(comps["served"][0] + C * comps["energy_wh"][0])
+    return sched, past, n_cand / T
+
+
+def rollout_schedule(
+    problem: P3Problem,
+    *,
+    base: BasePolicy | None = None,
+    passes: int = 6,
+    moves: Sequence[str] = MOVES,
+    repair: str = "floor",
+    order: str = "battery",
+    progress: Callable[[int, float], None] | None = None,
+) -> RolloutResult:
+    """Improve ``base`` (default: greedy) by fortified rollout; at most ``passes`` passes, stopping
+    after the first pass that gains nothing.  ``progress(pass, objective)`` after each pass.
+
+    Heuristics finishing each candidate: the base and the incumbent, plus greedy where the base
+    is not greedy's default.  The result is never worse than the base policy's own day (where
+    that day is feasible); where no feasible day is found, it is the base's day (objective -inf
+    in ``history``) and the evaluator reports its violations.
+    """
+    if passes < 1:
+        raise ValueError(f"passes must be >= 1, got {passes}")
+    t0 = time.perf_counter()
+    base_fn = base or greedy_base(problem)
+    heuristics = ("base", "incumbent") if base is None else ("base", "greedy", "incumbent")
+    best = _base_day(problem, base_fn, repair, order)
+    ev = problem.evaluate(best)
+    base_obj = float(ev.objective) if ev.feasible else -np.inf
+    best_val = base_obj
+    history: list[float] = []
+    cands = []
+    for k in range(passes):
+        sched, val, nc = _one_pass(
+            problem, base_fn, best, best_val, repair=repair, order=order, moves=moves, heuristics=heuristics
+        )
+        cands.append(nc)
+        ev = problem.evaluate(sched)
+        val = float(ev.objective) if ev.feasible else -np.inf
+        gained = val > best_val + _TOL
+        if gained:
+            best, best_val = sched, val
+        history.append(best_val)
+        if progress is not None:
+            progress(k + 1, best_val)
+        if not gained:
+            break
+    return RolloutResult(
+        schedule=best,
+        objective=float(problem.evaluate(best).objective),
+        base_objective=base_obj,
+        history=history,
+        candidates=float(np.mean(cands)),
+        wall_s=time.perf_counter() - t0,
+    )

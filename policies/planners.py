@@ -53,7 +53,8 @@ def make_schedule(
     model's own training mode), ``samples`` (best of K noisy rollouts, default 0), ``refine``
     (True: improve the actor's day by fortified rollout with the actor as base, see
     :mod:`policies.rollout`); greedy: ``extra_serving``; rollout: ``starts`` (greedy bases by
-    extra servers, default :data:`ROLLOUT_STARTS`; the best improved day is kept), ``passes``.
+    extra servers, default :data:`ROLLOUT_STARTS`; the best improved day is kept), ``passes``,
+    ``progress`` (a callable given one line per pass).
     Raises :class:`UavTwinError` when no feasible plan exists (exact) or the model does not fit.
     """
     if policy not in POLICIES:
@@ -72,12 +73,14 @@ def make_schedule(
         starts = tuple(int(x) for x in kw.get("starts", ROLLOUT_STARTS))
         if not starts or min(starts) < 0:
             raise UavTwinError(f"rollout: starts must be extra-server counts >= 0, got {starts}")
-        runs = [
-            rollout_schedule(
-                prob, base=None if x == 0 else greedy_base(prob, x), passes=int(kw.get("passes", 6))
+        say = kw.get("progress")  # say(line) after each pass, e.g. print to stderr
+        runs = []
+        for x in starts:
+            tell = (
+                None if say is None else (lambda k, v, x=x: say(f"rollout: greedy +{x}, pass {k}: {v:.1f}"))
             )
-            for x in starts
-        ]
+            base = None if x == 0 else greedy_base(prob, x)
+            runs.append(rollout_schedule(prob, base=base, passes=int(kw.get("passes", 6)), progress=tell))
         k = int(np.argmax([r.objective if np.isfinite(r.history[-1]) else -np.inf for r in runs]))
         sched = runs[k].schedule
         info.update(

@@ -105,8 +105,10 @@ def _strict(s: str):
 def test_plan_cli_rollout_writes_strict_json_and_refine_is_ddpg_only(tmp_path, capsys):
     out = tmp_path / "plan.json"
     rc = main(["plan", "--policy", "rollout", "--uavs", "16", "--out", str(out)])
-    msg = capsys.readouterr().out
+    cap = capsys.readouterr()
+    msg = cap.out
     assert rc == 0 and "plan rollout: N = 16" in msg and "violations 0/0" in msg
+    assert "rollout: greedy +0, pass 1: " in cap.err and "rollout: greedy +2, pass " in cap.err  # progress
     gen = _strict(out.read_text())["generator"]
     assert gen["policy"] == "rollout" and (gen["base_objective"] is None or gen["base_objective"] > 0)
     assert gen["best_start"] in gen["starts"]

@@ -79,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
         kw = {"model": args.model, "repair": False if args.no_repair else args.repair, "refine": args.refine}
     elif args.model or args.refine:
         raise UavTwinError(f"--{'model' if args.model else 'refine'}: only used with --policy ddpg")
+    if args.policy == "rollout":
+        kw = {"progress": lambda line: print(line, file=sys.stderr, flush=True)}
     sched, info = make_schedule(args.policy, scenario, mapping, **kw)
     generator = {
         "policy": args.policy,

@@ -117,3 +117,22 @@ def test_plan_cli_rollout_writes_strict_json_and_refine_is_ddpg_only(tmp_path, c
     assert rc == 2 and "--refine: only used with --policy ddpg" in err and "\n" not in err
     assert not (tmp_path / "g.json").exists()
     assert MOVES == ("single", "pair", "block")
+
+
+def test_quality_figure_from_bench_rows(tmp_path, capsys):
+    from tools.p3_figures import main as figures
+
+    rows = [
+        {"N": 16, "C": c, "drag": True, "exact": 100.0, "greedy": 92.0, "ddpg": None, "rollout": 99.0}
+        for c in (0.05, 0.5)
+    ]
+    js = tmp_path / "bench.json"
+    js.write_text(json.dumps(rows))
+    assert figures(["--out", str(tmp_path / "f"), "--bench", str(js)]) == 0
+    png = tmp_path / "f" / "p3_quality.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"N": 16}')
+    assert figures(["--out", str(tmp_path / "g"), "--bench", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "expected the list of quality rows" in err and "\n" not in err and not (tmp_path / "g").exists()

@@ -1,6 +1,8 @@
 """Figures of the seed paper for P3: Fig. 2 (day dynamics) and Fig. 4 (plans).
 
     .venv/bin/python tools/p3_figures.py --out runs/figures [--mapping FILE] [--ddpg DIR ...]
+    .venv/bin/python tools/p3_figures.py --out runs/figures --bench bench_p3.json
+
 
 fig2_dynamics.png: (a) hourly radiation above the clouds and the charging rate at H_Chg;
 (b) users per hour and the minimum serving UAVs for p_min (from the P2 mapping).
@@ -8,6 +10,8 @@ fig4_plans.png: (a) hourly serving UAVs against the minimum, (b) accumulated ser
 for N = 16 and 17 and several energy weights.  The paper varies DDPG's (c1, c2), which act
 as its weight C; here each curve is the exact planner's optimum at C = c (and any DDPG model
 given with --ddpg, labelled by its folder), all scored by twin.evaluate.
+p3_quality.png (``--bench``, from ``bench/bench_p3.py --json``; only this figure): each planner's
+objective as a share of the exact plan's in every bench case, with the 97 % target.
 """
 
 from __future__ import annotations
@@ -124,6 +128,44 @@ def fig4(
     return lines
 
 
+QUALITY_SERIES = (  # (bench row key, label)
+    ("greedy", "greedy"),
+    ("ddpg", "ddpg (actor alone)"),
+    ("rollout", "rollout (greedy base)"),
+    ("ddpg_refine", "ddpg --refine"),
+)
+
+
+def fig_quality(rows: list[dict], out: Path) -> Path:
+    """Grouped bars: objective / exact objective per bench case and planner (None: infeasible or not run)."""
+    import matplotlib.pyplot as plt
+
+    if not rows or not all(isinstance(r, dict) and {"N", "C", "drag", "exact"} <= r.keys() for r in rows):
+        raise ValueError("expected the list of quality rows that bench/bench_p3.py --json writes")
+    series = [(k, lab) for k, lab in QUALITY_SERIES if any(r.get(k) is not None for r in rows)]
+    x = np.arange(len(rows))
+    w = 0.8 / max(1, len(series))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(rows) + 2), 4.0))
+    for j, (k, lab) in enumerate(series):
+        v = [100.0 * r[k] / r["exact"] if r.get(k) is not None else np.nan for r in rows]
+        ax.bar(x + (j - (len(series) - 1) / 2) * w, v, width=w, label=lab)
+    ax.axhline(97.0, color="k", ls="--", lw=0.8, label="97 % target")
+    ax.set_xticks(
+        x, [f"N={r['N']} C={r['C']}\n{'drag' if r['drag'] else 'no drag'}" for r in rows], fontsize=7
+    )
+    lo = min(100.0 * r[k] / r["exact"] for r in rows for k, _ in series if r.get(k) is not None)
+    ax.set_ylim(max(0.0, np.floor(lo) - 1.0), 100.5)
+    ax.set_ylabel("objective, % of exact")
+    ax.set_title("P3 planners against the exact optimum (bench_p3.py)")
+    ax.legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "p3_quality.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     import matplotlib
 
@@ -134,8 +176,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--c", type=float, nargs="+", default=[0.05, 0.1, 0.5], help="energy weights C")
     ap.add_argument("--ddpg", nargs="*", default=[], help="trained model folders to add to Fig. 4")
     ap.add_argument("--time-limit", type=float, default=60.0)
+    ap.add_argument("--bench", help="bench_p3.py --json rows: draw p3_quality.png only")
     a = ap.parse_args(argv)
     out = Path(a.out)
+    if a.bench:
+        import json
+
+        try:
+            rows = json.loads(Path(a.bench).read_text(encoding="utf-8"))
+            print(f"wrote {fig_quality(rows, out)}")
+        except (OSError, ValueError) as err:
+            msg = str(err).splitlines()[0] if str(err) else type(err).__name__
+            print(
+                f"p3_figures: error: {a.bench}: {msg} (make it with bench/bench_p3.py --json)",
+                file=sys.stderr,
+            )
+            return 2
+        return 0
     out.mkdir(parents=True, exist_ok=True)
     s = Scenario()
     mapping = load_mapping(a.mapping) if a.mapping else default_mapping(17)[0]

@@ -218,3 +218,56 @@ def test_preact_penalty_only_beyond_the_margin():
     assert preact_penalty(pre[:, :2], 2.0).item() == 0.0
     with pytest.raises(ValueError, match="preact_margin"):
         make_agent(P3VecEnv(_problem(2), 2), seed=0, hp={"buffer_size": 100, "preact_margin": -1})
+
+
+def test_vecenv_keeps_the_best_feasible_day_as_the_evaluator_scores_it():
+    from policies.greedy import greedy_levels, greedy_schedule
+
+    p = _problem(4)  # N = 3 cannot hold this floor all day
+    env = P3VecEnv(p, 3, repair="floor", order="battery")
+    env.reset()
+    rng = np.random.default_rng(0)
+    for t in range(p.n_hours):  # env 0 flies greedy, the others random days
+        b = env.batch
+        g = np.take_along_axis(greedy_levels(p, t, b.prev, b.e), b.slots(), axis=1)
+        a = rng.uniform(-1, 1, (3, 4))
+        a[0] = level_to_action(g[0])
+        env.step_async(a.astype(np.float32))
+        env.step_wait()
+    best = env.best_day
+    g_obj = p.evaluate(greedy_schedule(p)).objective
+    assert best is not None and best[0] >= g_obj - 1e-6
+    assert best[1].shape == (24, 9) and best[2].shape == (24, 4)
+    # the kept day's actions, flown again from the start, give back its objective
+    b = P3Batch(p, 1, repair="floor", order="battery")
+    b.reset()
+    sched = np.zeros((24, 4), dtype=np.int64)
+    for t in range(24):
+        assert np.allclose(b.obs()[0], best[1][t])
+        _, comps = b.step_agent_levels(action_to_levels(best[2][t])[None])
+        sched[t] = comps["levels"][0]
+    assert p.evaluate(sched).objective == pytest.approx(best[0])
+
+
+def test_self_imitation_pulls_the_actor_to_a_better_kept_day():
+    import torch as th
+
+    p = _problem(4)  # N = 3 cannot hold this floor all day
+    hp = {"buffer_size": 2000, "sil_weight": 5.0, "learning_rate": 1e-3}
+    env = P3VecEnv(p, 2, repair="floor", order="battery")
+    model = make_agent(env, seed=0, gradient_steps=1, learning_starts=24, hp=hp)
+    model.learn(total_timesteps=2 * 24)
+    obs, act = env.best_day[1], env.best_day[2]
+    env.best_day = (1e9, obs, act)  # a day "better" than any: self-imitation stays on
+
+    def dist() -> float:
+        with th.no_grad():
+            return float(((model.actor(th.as_tensor(obs)) - th.as_tensor(act)) ** 2).sum(dim=1).mean())
+
+    d0 = dist()
+    model.train(gradient_steps=150, batch_size=32)
+    assert model._sil_on and dist() < 0.5 * d0
+    env.best_day = None  # no feasible day flown yet: no pull
+    assert model._sil_target() is None
+    with pytest.raises(ValueError, match="sil_weight"):
+        make_agent(env, hp={"sil_weight": -1.0})

@@ -13,7 +13,8 @@ Table II -> SB3:
 
 Stated options beyond Table II (``hp`` keys, all off by default): ``preact_l2``, ``store_action``
 ("applied" / "chosen" / "raw"), ``target_discrete``, ``critic_target`` ("td" / "rollout-adv"),
-``refresh_every``, ``actor_share``, ``repair_pull``, ``explore_eps``, ``preact_margin``; see
+``refresh_every``, ``actor_share``, ``repair_pull``, ``explore_eps``, ``preact_margin``,
+``sil_weight``; see
 TABLE_II's comments and docs/p3.md.  ``PRESET_MODEL_PI`` bundles the ones of the learner that
 reaches 97 % of the optimum in four of the nine bench cases (docs/p3.md, session 4).
 """
@@ -78,6 +79,11 @@ TABLE_II: dict[str, Any] = {
     "refresh_every": 2000,
     # rollout-adv only: the actor updates in the last actor_share of each refresh cycle (1 = always)
     "actor_share": 1.0,
+    # not in Table II: self-imitation (Oh et al., ICML 2018).  The best feasible day any training
+    # episode has flown (by the objective) is kept; while it beats the actor's own noise-free day,
+    # the actor update adds this weight x the square distance of its actions to that day's
+    # applied level centres on that day's 24 states (0 = off)
+    "sil_weight": 0.0,
 }
 # The learner that reaches 97 % of the exact optimum on this CPU (docs/p3.md, session 3): Table II
 # networks, rates, batch, buffer, gamma, tau and clipping, with the critic fitted to the actor's
@@ -200,6 +206,7 @@ class ClippedDDPG(DDPG):
         actor_share: float = 1.0,
         explore_eps: float = 0.0,
         preact_margin: float = 0.0,
+        sil_weight: float = 0.0,
         **kwargs: Any,
     ):
         if critic_target not in ("td", "rollout-adv"):
@@ -208,6 +215,11 @@ class ClippedDDPG(DDPG):
             raise ValueError(f"explore_eps must be in [0, 1], got {explore_eps!r}")
         if preact_margin < 0:
             raise ValueError(f"preact_margin must be >= 0, got {preact_margin!r}")
+        if sil_weight < 0:
+            raise ValueError(f"sil_weight must be >= 0, got {sil_weight!r}")
+        self.sil_weight = float(sil_weight)
+        self._sil_check = -1  # update count of the last check of the actor's own day
+        self._sil_on = False  # the kept day beats the actor's own day
         self.preact_margin = float(preact_margin)
         self.explore_eps = float(explore_eps)
         self._explore_rng = np.random.default_rng(kwargs.get("seed"))
@@ -234,7 +246,7 @@ class ClippedDDPG(DDPG):
         # the advantage targets are recomputed after a load (for the buffer loaded beside it)
         return [
             *super()._excluded_save_params(),
-            *("actor_frozen", "_adv", "_adv_pos", "_adv_age"),
+            *("actor_frozen", "_adv", "_adv_pos", "_adv_age", "_sil_check", "_sil_on"),
         ]
 
     def _sample_action(
@@ -337,6 +349,27 @@ class ClippedDDPG(DDPG):
         tgt = th.as_tensor(level_to_action(rep), device=x.device)
         return tgt, th.as_tensor(rep != asked, dtype=x.dtype, device=x.device)
 
+    def _sil_target(self, every: int = 100) -> tuple[th.Tensor, th.Tensor] | None:
+        """Self-imitation: (states [T, 2N+1], level centres [T, N]) of the best day flown, while it
+        beats the actor's own noise-free day (re-checked every ``every`` updates), else None."""
+        best = getattr(self.env, "best_day", None) if self.sil_weight > 0 else None
+        if best is None:
+            return None
+        if self._sil_check < 0 or self._n_updates - self._sil_check >= every:
+            from policies.ddpg.policy import rollout
+
+            batch = self.env.batch  # type: ignore[union-attr]
+            p = batch.problem
+            with th.no_grad():
+                act = lambda o: self.actor(th.as_tensor(o, device=self.device)).cpu().numpy()  # noqa: E731
+                ev = p.evaluate(rollout(p, act, repair=batch.repair_mode, order=batch.order))
+            own = ev.objective if ev.feasible else -np.inf
+            self._sil_on = best[0] > own + 1e-6
+            self._sil_check = self._n_updates
+        if not self._sil_on:
+            return None
+        return th.as_tensor(best[1], device=self.device), th.as_tensor(best[2], device=self.device)
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
@@ -373,6 +406,10 @@ class ClippedDDPG(DDPG):
                 x = th.tanh(pre)
                 tgt, mask = self._repaired_centres(data.observations, x.detach())
                 actor_loss = actor_loss + self.repair_pull * (mask * (x - tgt) ** 2).sum(dim=1).mean()
+            sil = self._sil_target()
+            if sil is not None:
+                so, sa = sil
+                actor_loss = actor_loss + self.sil_weight * ((self.actor(so) - sa) ** 2).sum(dim=1).mean()
             actor_losses.append(actor_loss.item())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
@@ -411,19 +448,43 @@ class P3VecEnv(VecEnv):
         self._ret = np.zeros(n_envs)
         self._actions: np.ndarray | None = None
         self.last_returns: np.ndarray = np.zeros(0)
+        T = problem.n_hours
+        self._day_obs = np.zeros((T, n_envs, 2 * N + 1), dtype=np.float32)
+        self._day_act = np.zeros((T, n_envs, N), dtype=np.float32)
+        self._day_obj = np.zeros(n_envs)
+        self._day_ok = np.ones(n_envs, dtype=bool)
+        # (objective, states [T, 2N+1], applied level centres [T, N]) of the best feasible day
+        self.best_day: tuple[float, np.ndarray, np.ndarray] | None = None
 
     def reset(self) -> np.ndarray:
         self._ret[:] = 0.0
+        self._day_obj[:] = 0.0
+        self._day_ok[:] = True
         return self.batch.reset()
+
+    def _keep_best_day(self) -> None:
+        """Keep the best feasible day of the episodes that just ended (the evaluator's objective:
+        served users + C x (harvest - consumption), every hour's C3.1 / C3.2 checked)."""
+        v = np.where(self._day_ok, self._day_obj, -np.inf)
+        i = int(np.argmax(v))
+        if np.isfinite(v[i]) and (self.best_day is None or v[i] > self.best_day[0] + 1e-6):
+            self.best_day = (float(v[i]), self._day_obs[:, i].copy(), self._day_act[:, i].copy())
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
 
     def step_wait(self):
+        t = self.batch.t
+        self._day_obs[t] = self.batch.obs()
         obs, r, done, comps = self.batch.step(self._actions)
         self._ret += r
         dones = np.full(self.num_envs, bool(done))
         applied = level_to_action(comps["agent_levels"])
+        self._day_act[t] = applied
+        self._day_obj += comps["served"] + self.batch.problem.c_energy * comps["energy_wh"]
+        self._day_ok &= ~(comps["c31"] | comps["c32"])
+        if done:
+            self._keep_best_day()
         infos: list[dict[str, Any]] = [{"applied_action": applied[i]} for i in range(self.num_envs)]
         self.last_returns = np.zeros(0)
         if done:
@@ -505,6 +566,7 @@ def make_agent(
         actor_share=float(h.get("actor_share", 1.0)),
         explore_eps=float(h.get("explore_eps", 0.0)),
         preact_margin=float(h.get("preact_margin", 0.0)),
+        sil_weight=float(h.get("sil_weight", 0.0)),
         seed=seed,
         device=device,
         verbose=0,

@@ -4,7 +4,8 @@
         [--repair {none,floor,promote,promote-rollout}] [--only N,C,drag]
         [--order {index,battery}] [--store-action {applied,chosen}] [--target-discrete]
         [--critic-target {td,rollout-adv}] [--repair-pull X] [--refresh-every K] [--actor-share F]
-        [--noise-var V] [--eval-every E] [--explore-eps P] [--preact-margin Z] [--preset NAME]
+        [--noise-var V] [--eval-every E] [--explore-eps P] [--preact-margin Z] [--sil-weight W]
+        [--preset NAME]
 
 (1) env throughput: environment transitions per second (all N UAVs of one env for one hour),
     batched in numpy, without the repair layer and with each repair mode;
@@ -89,6 +90,7 @@ def _train(problem, folder: Path, minutes: float, args) -> dict:
     from policies.ddpg.train import train_ddpg
 
     hp = {
+        "sil_weight": args.sil_weight,
         "explore_eps": args.explore_eps,
         "preact_margin": args.preact_margin,
         "preact_l2": args.preact_l2,
@@ -304,6 +306,7 @@ BENCH_DEFAULTS = {
     "actor_share": 1.0,
     "explore_eps": 0.0,
     "preact_margin": 0.0,
+    "sil_weight": 0.0,
 }
 
 
@@ -352,6 +355,7 @@ def main() -> int:
     ap.add_argument("--actor-share", type=float, default=None, help="rollout-adv: actor's share of a cycle")
     ap.add_argument("--explore-eps", type=float, default=None, help="per-slot chance of another level")
     ap.add_argument("--preact-margin", type=float, default=None, help="preact_l2 only beyond this |z|")
+    ap.add_argument("--sil-weight", type=float, default=None, help="self-imitation weight (0 = off)")
     ap.add_argument(
         "--preset",
         choices=("table-ii", "model-pi"),

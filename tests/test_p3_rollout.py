@@ -140,7 +140,7 @@ def test_train_cli_advantage_critic_then_plan(tmp_path):
     out = tmp_path / "model"
     args = ["train", "--mapping", str(mp), "--uavs", "3", "--episodes", "16", "--n-envs", "8",
             "--gradient-steps", "1", "--learning-starts", "1", "--eval-every", "16", "--preset", "model-pi",
-            "--repair-pull", "2", "--preact-margin", "1.5", "--seed", "1", "--quiet",
+            "--repair-pull", "2", "--preact-margin", "1.5", "--sil-weight", "0.5", "--seed", "1", "--quiet",
             "--out", str(out)]  # fmt: skip
     assert main(args) == 0
     _, meta = load_actor(out)
@@ -148,6 +148,7 @@ def test_train_cli_advantage_critic_then_plan(tmp_path):
     assert hp["critic_target"] == "rollout-adv" and hp["repair_pull"] == 2.0  # the explicit flag wins
     assert hp["noise_var"] == hp["noise_var_min"] == 0.05 and hp["actor_share"] == 0.1
     assert hp["explore_eps"] == 0.03 and hp["preact_l2"] == 0.1 and hp["preact_margin"] == 1.5
+    assert hp["sil_weight"] == 0.5
     assert meta["order"] == "battery" and hp["learning_rate"] == 1e-4 and hp["net_arch"] == [400, 400]
     problem = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), load_mapping(mp))
     sched, info = ddpg_schedule(problem, out)
@@ -155,7 +156,8 @@ def test_train_cli_advantage_critic_then_plan(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "flag,value", [("--repair-pull", "-1"), ("--explore-eps", "1.5"), ("--preact-margin", "-0.5")]
+    "flag,value",
+    [("--repair-pull", "-1"), ("--explore-eps", "1.5"), ("--preact-margin", "-0.5"), ("--sil-weight", "-1")],
 )
 def test_train_cli_rejects_bad_learner_flags(tmp_path, capsys, flag, value):
     assert main(["train", "--uavs", "3", flag, value, "--out", str(tmp_path / "m")]) == 2

@@ -395,7 +395,17 @@ class ClippedDDPG(DDPG):
             self.critic.optimizer.step()
 
             polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            if self.actor_frozen or self._critic_phase():
+            if self.actor_frozen:
+                continue
+            if self._critic_phase():  # the critic's phase: the actor only imitates (when on)
+                sil = self._sil_target()
+                if sil is not None:
+                    so, sa = sil
+                    sil_loss = self.sil_weight * ((self.actor(so) - sa) ** 2).sum(dim=1).mean()
+                    self.actor.optimizer.zero_grad()
+                    sil_loss.backward()
+                    th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+                    self.actor.optimizer.step()
                 continue
             feats = self.actor.extract_features(data.observations, self.actor.features_extractor)
             pre = self.actor.mu[:-1](feats)  # before the tanh output layer

@@ -143,6 +143,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="apply --preact-l2 only beyond this |pre-tanh output| (0 = everywhere, default; model-pi: 2)",
     )
+    p.add_argument(
+        "--sil-weight",
+        type=float,
+        default=None,
+        help=(
+            "self-imitation: pull the actor towards the best feasible day its training episodes flew, "
+            "while that beats its own day, with this weight (0 = off, default; not Table II)"
+        ),
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 or 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output folder")
@@ -162,6 +171,7 @@ def _resolve_preset(args: argparse.Namespace) -> dict:
         "preact_l2": PREACT_L2_DEFAULT,
         "explore_eps": 0.0,
         "preact_margin": 0.0,
+        "sil_weight": 0.0,
     }
     for name, value in resolve_preset(args.preset, vars(args), base).items():
         setattr(args, name, value)
@@ -173,6 +183,7 @@ def _resolve_preset(args: argparse.Namespace) -> dict:
         repair_pull=args.repair_pull,
         explore_eps=args.explore_eps,
         preact_margin=args.preact_margin,
+        sil_weight=args.sil_weight,
     )
     return hp
 
@@ -192,6 +203,8 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--explore-eps: expected a probability in [0, 1], got {args.explore_eps}")
     if args.preact_margin < 0:
         raise UavTwinError(f"--preact-margin: expected a margin >= 0, got {args.preact_margin}")
+    if args.sil_weight < 0:
+        raise UavTwinError(f"--sil-weight: expected a weight >= 0, got {args.sil_weight}")
     if args.learning_starts < 0:
         raise UavTwinError(f"--learning-starts: expected episodes >= 0, got {args.learning_starts}")
     for name in ("episodes", "n_envs", "gradient_steps", "eval_every", "checkpoint_every", "threads"):

@@ -273,3 +273,24 @@ def test_self_imitation_pulls_the_actor_to_a_better_kept_day():
     assert model._sil_target() is None
     with pytest.raises(ValueError, match="sil_weight"):
         make_agent(env, hp={"sil_weight": -1.0})
+
+
+def test_checkpoint_keeps_the_self_imitation_day(tmp_path):
+    from policies.ddpg.train import _load_replay, _save_replay
+
+    p = _problem(4)
+    env = P3VecEnv(p, 2, repair="floor", order="battery")
+    model = make_agent(
+        env, seed=0, gradient_steps=1, learning_starts=24, hp={"buffer_size": 500, "sil_weight": 1.0}
+    )
+    model.learn(total_timesteps=2 * 24)
+    rng = np.random.default_rng(0)
+    env.best_day = (123.5, rng.random((24, 9)).astype(np.float32), rng.random((24, 4)).astype(np.float32))
+    _save_replay(model, tmp_path / "replay.npz")
+    env2 = P3VecEnv(p, 2, repair="floor", order="battery")
+    model2 = make_agent(env2, seed=1, hp={"buffer_size": 500, "sil_weight": 1.0})
+    _load_replay(model2, tmp_path / "replay.npz")
+    assert env2.best_day[0] == pytest.approx(env.best_day[0])
+    assert np.array_equal(env2.best_day[1], env.best_day[1]) and np.array_equal(
+        env2.best_day[2], env.best_day[2]
+    )

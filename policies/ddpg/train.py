@@ -119,6 +119,9 @@ def _save_replay(model: ClippedDDPG, path: Path) -> None:
         k: getattr(rb, k)[:n] for k in ("observations", "next_observations", "actions", "rewards", "dones")
     }
     arrays["timeouts"] = rb.timeouts[:n]
+    best = getattr(model.env, "best_day", None)  # self-imitation's kept day (sil_weight)
+    if best is not None:
+        arrays.update(best_obj=np.array(best[0]), best_obs=best[1], best_act=best[2])
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, pos=np.array(rb.pos), full=np.array(rb.full), **arrays)
     tmp.replace(path)
@@ -131,6 +134,8 @@ def _load_replay(model: ClippedDDPG, path: Path) -> None:
         for k in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
             getattr(rb, k)[:n] = z[k]
         rb.pos, rb.full = int(z["pos"]), bool(z["full"])
+        if "best_obj" in z and model.env is not None:
+            model.env.best_day = (float(z["best_obj"]), z["best_obs"].copy(), z["best_act"].copy())  # type: ignore[attr-defined]
 
 
 def plot_convergence(episodes_csv: Path, out_png: Path, window: int = 300, label: str = "") -> None:

@@ -109,6 +109,7 @@ def test_shipped_ddpg_model_plans_default_day(tmp_path):
     # plans with the repair it was trained with (meta: True = "floor", as models before the modes)
     assert repair_mode(plan.generator["repair"]) == repair_mode(meta["repair"])
     assert meta["order"] == "battery" and meta["table_ii"]["critic_target"] == "rollout-adv"  # model-pi
+    assert meta["table_ii"]["sil_weight"] == 1.0  # session 5's model-pi: self-imitation
 
 
 def test_shipped_default_plan_is_feasible():

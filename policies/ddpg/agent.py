@@ -16,7 +16,7 @@ Stated options beyond Table II (``hp`` keys, all off by default): ``preact_l2``,
 ``refresh_every``, ``actor_share``, ``repair_pull``, ``explore_eps``, ``preact_margin``,
 ``sil_weight``; see
 TABLE_II's comments and docs/p3.md.  ``PRESET_MODEL_PI`` bundles the ones of the learner that
-reaches 97 % of the optimum in four of the nine bench cases (docs/p3.md, session 4).
+reaches 97 % of the optimum in the nine bench cases (docs/p3.md, session 5).
 """
 
 from __future__ import annotations
@@ -89,8 +89,9 @@ TABLE_II: dict[str, Any] = {
 # networks, rates, batch, buffer, gamma, tau and clipping, with the critic fitted to the actor's
 # exact advantages on the known model in short evaluate-then-improve cycles, the actor pulled to
 # the repair's overrides, a constant exploration variance of 0.05 with level switches, and a
-# pre-tanh penalty beyond +-2 that keeps slots from saturating.  Train with
-# order="battery" and repair="floor" (PRESET_TRAIN).
+# pre-tanh penalty beyond +-2 that keeps slots from saturating, and (session 5) self-imitation
+# of the best day its own episodes flew.  Train with order="battery" and repair="floor"
+# (PRESET_TRAIN).
 PRESET_MODEL_PI: dict[str, Any] = {
     "store_action": "applied",
     "critic_target": "rollout-adv",
@@ -102,9 +103,10 @@ PRESET_MODEL_PI: dict[str, Any] = {
     "explore_eps": 0.03,
     "preact_l2": 0.1,
     "preact_margin": 2.0,
+    "sil_weight": 1.0,
 }
-# Session 3's preset (the shipped default model was trained with it): refresh 1000, share 0.2,
-# no level switches, no pre-activation penalty.
+# (Session 3's preset, which trained the model shipped before session 5: refresh 1000, share 0.2,
+# no level switches, no pre-activation penalty, no self-imitation.)
 PRESETS: dict[str, dict[str, Any]] = {"table-ii": {}, "model-pi": PRESET_MODEL_PI}
 PRESET_TRAIN: dict[str, dict[str, Any]] = {
     "table-ii": {},

@@ -149,7 +149,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help=(
             "self-imitation: pull the actor towards the best feasible day its training episodes flew, "
-            "while that beats its own day, with this weight (0 = off, default; not Table II)"
+            "while that beats its own day, with this weight (0 = off, default; model-pi: 1; not Table II)"
         ),
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 or 2)")

@@ -372,6 +372,15 @@ class ClippedDDPG(DDPG):
             return None
         return th.as_tensor(best[1], device=self.device), th.as_tensor(best[2], device=self.device)
 
+    def _sil_loss(self) -> th.Tensor | None:
+        """``sil_weight`` x the mean square distance of the actor's actions to the kept day's level
+        centres on its states, while self-imitation is on (else None)."""
+        sil = self._sil_target()
+        if sil is None:
+            return None
+        so, sa = sil
+        return self.sil_weight * ((self.actor(so) - sa) ** 2).sum(dim=1).mean()
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
@@ -400,10 +409,8 @@ class ClippedDDPG(DDPG):
             if self.actor_frozen:
                 continue
             if self._critic_phase():  # the critic's phase: the actor only imitates (when on)
-                sil = self._sil_target()
-                if sil is not None:
-                    so, sa = sil
-                    sil_loss = self.sil_weight * ((self.actor(so) - sa) ** 2).sum(dim=1).mean()
+                sil_loss = self._sil_loss()
+                if sil_loss is not None:
                     self.actor.optimizer.zero_grad()
                     sil_loss.backward()
                     th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
@@ -418,10 +425,9 @@ class ClippedDDPG(DDPG):
                 x = th.tanh(pre)
                 tgt, mask = self._repaired_centres(data.observations, x.detach())
                 actor_loss = actor_loss + self.repair_pull * (mask * (x - tgt) ** 2).sum(dim=1).mean()
-            sil = self._sil_target()
-            if sil is not None:
-                so, sa = sil
-                actor_loss = actor_loss + self.sil_weight * ((self.actor(so) - sa) ** 2).sum(dim=1).mean()
+            sil_loss = self._sil_loss()
+            if sil_loss is not None:
+                actor_loss = actor_loss + sil_loss
             actor_losses.append(actor_loss.item())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()

@@ -81,7 +81,7 @@ def make_schedule(
             )
             base = None if x == 0 else greedy_base(prob, x)
             runs.append(rollout_schedule(prob, base=base, passes=int(kw.get("passes", 6)), progress=tell))
-        k = int(np.argmax([r.objective if np.isfinite(r.history[-1]) else -np.inf for r in runs]))
+        k = int(np.argmax([r.objective if r.feasible else -np.inf for r in runs]))
         sched = runs[k].schedule
         info.update(
             starts=list(starts),

@@ -45,7 +45,7 @@ def test_rollout_never_worse_than_greedy_feasible_and_below_the_bound():
     g = p.evaluate(greedy_schedule(p)).objective
     r = rollout_schedule(p)
     ev = p.evaluate(r.schedule)
-    assert ev.feasible and r.schedule.shape == (24, 4)
+    assert ev.feasible and r.feasible and r.schedule.shape == (24, 4)
     assert r.base_objective == pytest.approx(g)
     assert r.objective >= g - 1e-6 and r.objective == pytest.approx(ev.objective)
     assert all(b >= a - 1e-6 for a, b in zip([g, *r.history], r.history, strict=False))  # fortified

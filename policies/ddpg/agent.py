@@ -473,12 +473,14 @@ class P3VecEnv(VecEnv):
         self._day_ok = np.ones(n_envs, dtype=bool)
         # (objective, states [T, 2N+1], applied level centres [T, N]) of the best feasible day
         self.best_day: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._obs = self.batch.obs()  # the last observation returned
 
     def reset(self) -> np.ndarray:
         self._ret[:] = 0.0
         self._day_obj[:] = 0.0
         self._day_ok[:] = True
-        return self.batch.reset()
+        self._obs = self.batch.reset()
+        return self._obs
 
     def _keep_best_day(self) -> None:
         """Keep the best feasible day of the episodes that just ended (the evaluator's objective:
@@ -493,13 +495,13 @@ class P3VecEnv(VecEnv):
 
     def step_wait(self):
         t = self.batch.t
-        self._day_obs[t] = self.batch.obs()
+        self._day_obs[t] = self._obs  # the state these actions were chosen in
         obs, r, done, comps = self.batch.step(self._actions)
         self._ret += r
         dones = np.full(self.num_envs, bool(done))
         applied = level_to_action(comps["agent_levels"])
         self._day_act[t] = applied
-        self._day_obj += comps["served"] + self.batch.problem.c_energy * comps["energy_wh"]
+        self._day_obj += comps["objective"]
         self._day_ok &= ~(comps["c31"] | comps["c32"])
         if done:
             self._keep_best_day()
@@ -511,6 +513,7 @@ class P3VecEnv(VecEnv):
                 infos[i]["terminal_observation"] = obs[i]
                 infos[i]["episode"] = {"r": float(self._ret[i]), "l": self.batch.problem.n_hours}
             obs = self.reset()
+        self._obs = obs
         return obs, (r * self.reward_scale).astype(np.float32), dones, infos
 
     def close(self) -> None:

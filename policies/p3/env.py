@@ -366,6 +366,7 @@ class P3Batch:
             "r3": r3,
             "served": served,
             "energy_wh": energy,
+            "objective": served + p.c_energy * energy,  # the evaluator's objective of this hour
             "c31": c31,
             "c32": c32,
             "levels": act,

@@ -113,6 +113,11 @@ class RolloutResult:
     candidates: float = 0.0  # mean joint actions tried per hour
     wall_s: float = 0.0
 
+    @property
+    def feasible(self) -> bool:
+        """A day that keeps C3.1 and C3.2 in every hour was found."""
+        return bool(self.history) and bool(np.isfinite(self.history[-1]))
+
     def info(self) -> dict[str, Any]:
         """JSON-ready figures (None for a day that breaks a constraint)."""
         return {
@@ -133,7 +138,6 @@ def _finish(
     problem: P3Problem, w: P3Batch, how: str, base: BasePolicy, inc: NDArray[np.int64]
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], list[NDArray[np.int64]]]:
     """Run ``w`` to the end of the day with heuristic ``how``; (value, feasible, levels per hour)."""
-    C = problem.c_energy
     val = np.zeros(w.n_envs)
     ok = np.ones(w.n_envs, dtype=bool)
     levels: list[NDArray[np.int64]] = []
@@ -145,7 +149,7 @@ def _finish(
         else:  # follow the incumbent's levels per UAV
             lv = np.broadcast_to(inc[w.t], w.e.shape)
         _, comps = w.step_levels(lv)
-        val += comps["served"] + C * comps["energy_wh"]
+        val += comps["objective"]
         ok &= ~(comps["c31"] | comps["c32"])
         levels.append(comps["levels"])
     return val, ok, levels
@@ -174,7 +178,6 @@ def _one_pass(
 ) -> tuple[NDArray[np.int64], float, float]:
     """One fortified pass over the day from the incumbent ``inc`` (objective ``inc_val``)."""
     T, N = problem.n_hours, problem.n_uavs
-    C = problem.c_energy
     b = P3Batch(problem, 1, repair=repair, order=order)
     b.reset()
     sched = np.zeros((T, N), dtype=np.int64)
@@ -185,15 +188,16 @@ def _one_pass(
         cand = np.concatenate([inc[t][slots][None], joint_moves(center, moves)])
         B = cand.shape[0]
         n_cand += B
+        w0 = P3Batch(problem, B, repair=repair, order=order)  # every candidate's hour t, once
+        w0.t, w0.e, w0.prev = t, np.repeat(b.e, B, axis=0), np.repeat(b.prev, B, axis=0)
+        _, c0 = w0.step_agent_levels(cand)
+        v_now = np.where(c0["c31"] | c0["c32"], -np.inf, c0["objective"])
         best_v, best_lv = -np.inf, None
-        for how in heuristics:
+        for how in heuristics:  # each finishes the day from the same hour t + 1 states
             w = P3Batch(problem, B, repair=repair, order=order)
-            w.t, w.e, w.prev = t, np.repeat(b.e, B, axis=0), np.repeat(b.prev, B, axis=0)
-            _, c0 = w.step_agent_levels(cand)
-            v_now = c0["served"] + C * c0["energy_wh"]
-            ok_now = ~(c0["c31"] | c0["c32"])
+            w.t, w.e, w.prev = w0.t, w0.e.copy(), w0.prev.copy()
             v_rest, ok, levels = _finish(problem, w, how, base, inc)
-            v = np.where(ok & ok_now, v_now + v_rest, -np.inf)
+            v = np.where(ok, v_now + v_rest, -np.inf)
             i = int(np.argmax(v))
             if v[i] > best_v + _TOL:
                 best_v = float(v[i])
@@ -203,7 +207,7 @@ def _one_pass(
             inc_val = past + best_v
         _, comps = b.step_levels(inc[t][None])
         sched[t] = comps["levels"][0]
-        past += float(comps["served"][0] + C * comps["energy_wh"][0])
+        past += float(comps["objective"][0])
     return sched, past, n_cand / T
 
 

@@ -5,6 +5,7 @@
         [--order {index,battery}] [--store-action {applied,chosen}] [--target-discrete]
         [--critic-target {td,rollout-adv}] [--repair-pull X] [--refresh-every K] [--actor-share F]
         [--noise-var V] [--eval-every E] [--explore-eps P] [--preact-margin Z] [--sil-weight W]
+        [--explore-return R]
         [--preset NAME]
 
 (1) env throughput: environment transitions per second (all N UAVs of one env for one hour),
@@ -91,6 +92,7 @@ def _train(problem, folder: Path, minutes: float, args) -> dict:
 
     hp = {
         "sil_weight": args.sil_weight,
+        "explore_return": args.explore_return,
         "explore_eps": args.explore_eps,
         "preact_margin": args.preact_margin,
         "preact_l2": args.preact_l2,
@@ -307,6 +309,7 @@ BENCH_DEFAULTS = {
     "explore_eps": 0.0,
     "preact_margin": 0.0,
     "sil_weight": 0.0,
+    "explore_return": 0.0,
 }
 
 
@@ -356,6 +359,9 @@ def main() -> int:
     ap.add_argument("--explore-eps", type=float, default=None, help="per-slot chance of another level")
     ap.add_argument("--preact-margin", type=float, default=None, help="preact_l2 only beyond this |z|")
     ap.add_argument("--sil-weight", type=float, default=None, help="self-imitation weight (0 = off)")
+    ap.add_argument(
+        "--explore-return", type=float, default=None, help="share of return-then-explore episodes"
+    )
     ap.add_argument(
         "--preset",
         choices=("table-ii", "model-pi"),

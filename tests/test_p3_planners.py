@@ -110,6 +110,9 @@ def test_shipped_ddpg_model_plans_default_day(tmp_path):
     assert repair_mode(plan.generator["repair"]) == repair_mode(meta["repair"])
     assert meta["order"] == "battery" and meta["table_ii"]["critic_target"] == "rollout-adv"  # model-pi
     assert meta["table_ii"]["sil_weight"] == 1.0  # session 5's model-pi: self-imitation
+    assert meta["table_ii"]["explore_return"] == 0.5  # session 6's: return-then-explore
+    # the plan is the day the model was kept for (its evaluation on the hourly model when trained)
+    assert plan.generator["objective"] == pytest.approx(meta["eval"]["objective_repair"], rel=1e-9)
 
 
 def test_shipped_default_plan_is_feasible():

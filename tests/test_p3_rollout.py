@@ -10,6 +10,7 @@ from policies.ddpg.agent import P3VecEnv, level_to_action, make_agent
 from policies.ddpg.rollout import policy_returns, state_from_obs
 from policies.p3 import P3Batch
 from policies.p3.env import action_to_levels, observe, repair_levels
+from policies.rollout import joint_moves
 from twin.scenario import Scenario
 from uav_twin.cli import main
 
@@ -157,7 +158,13 @@ def test_train_cli_advantage_critic_then_plan(tmp_path):
 
 @pytest.mark.parametrize(
     "flag,value",
-    [("--repair-pull", "-1"), ("--explore-eps", "1.5"), ("--preact-margin", "-0.5"), ("--sil-weight", "-1")],
+    [
+        ("--repair-pull", "-1"),
+        ("--explore-eps", "1.5"),
+        ("--preact-margin", "-0.5"),
+        ("--sil-weight", "-1"),
+        ("--explore-return", "2"),
+    ],
 )
 def test_train_cli_rejects_bad_learner_flags(tmp_path, capsys, flag, value):
     assert main(["train", "--uavs", "3", flag, value, "--out", str(tmp_path / "m")]) == 2
@@ -294,3 +301,54 @@ def test_checkpoint_keeps_the_self_imitation_day(tmp_path):
     assert np.array_equal(env2.best_day[1], env.best_day[1]) and np.array_equal(
         env2.best_day[2], env.best_day[2]
     )
+
+
+def test_return_then_explore_flies_the_kept_day_then_one_move():
+    """explore_return: an episode flies the kept day's actions up to its drawn hour, one joint
+    move there, then the noise-free actor or the kept day; 0 leaves the noisy action alone."""
+    import torch as th
+
+    p = _problem(5)
+    n = 16
+    env = P3VecEnv(p, n, repair="floor", order="battery")
+    hp = {"buffer_size": 1000, "explore_return": 1.0, "explore_eps": 0.2}
+    model = make_agent(env, seed=0, learning_starts=0, hp=hp)
+    rng = np.random.default_rng(3)
+    kept = level_to_action(rng.integers(0, 3, size=(24, 5)))
+    env.best_day = (1e9, np.zeros((24, 11), np.float32), kept)  # leads the actor's own day
+    model._last_obs = env.reset()
+    flown = []
+    for _ in range(24):
+        a, buf = model._sample_action(0, model.action_noise, n)
+        np.testing.assert_array_equal(a, buf)
+        with th.no_grad():
+            own = model.actor(th.as_tensor(model._last_obs)).numpy()
+        flown.append((action_to_levels(a), action_to_levels(own)))
+        model._last_obs = env.step(a)[0]
+    plan = model._ret_plan
+    assert plan[:, 0].all() and len(set(plan[:, 1])) > 1
+    for i in range(n):
+        h, follow = int(plan[i, 1]), bool(plan[i, 2])
+        for t, (lv, own) in enumerate(flown):
+            ref = action_to_levels(kept[t])
+            if t < h or (t > h and follow):
+                np.testing.assert_array_equal(lv[i], ref)
+            elif t == h:
+                assert tuple(lv[i]) in {tuple(c) for c in joint_moves(ref)[1:]}
+            else:
+                np.testing.assert_array_equal(lv[i], own[i])
+    env.best_day = None  # no kept day: the episodes start from the actor's own day
+    model._ret_plan = None
+    model._last_obs = env.reset()
+    a, _ = model._sample_action(0, model.action_noise, n)
+    with th.no_grad():
+        own = action_to_levels(model.actor(th.as_tensor(model._last_obs)).numpy())
+    at_h = model._ret_plan[:, 1] == 0
+    assert (action_to_levels(a)[~at_h] == own[~at_h]).all()
+    assert (action_to_levels(a)[at_h] != own[at_h]).any(axis=1).all()
+    off = make_agent(env, seed=0, learning_starts=0, hp={**hp, "explore_return": 0.0})
+    off._last_obs = model._last_obs
+    off._sample_action(0, off.action_noise, n)
+    assert off._ret_plan is None
+    with pytest.raises(ValueError, match="explore_return"):
+        make_agent(env, hp={"explore_return": 1.5})

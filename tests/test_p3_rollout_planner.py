@@ -11,7 +11,7 @@ from policies.common import make_problem, synthetic_mapping
 from policies.exact import solve_exact
 from policies.greedy import greedy_schedule
 from policies.planners import make_schedule
-from policies.rollout import MOVES, greedy_base, joint_moves, rollout_schedule
+from policies.rollout import MOVES, greedy_base, joint_moves, rollout_schedule, sample_move
 from twin.scenario import Scenario
 from uav_twin.cli import main
 
@@ -38,6 +38,24 @@ def test_joint_moves_counts_centre_first_and_no_duplicates():
     assert len(joint_moves(five, ("single",))) == 1 + 10
     with pytest.raises(ValueError, match="moves must be among"):
         joint_moves(c, ("triple",))
+
+
+def test_sample_move_draws_every_kind_of_joint_move():
+    """Each draw is one of joint_moves' candidates other than the centre; all three kinds occur."""
+    rng = np.random.default_rng(0)
+    for n in (2, 5, 9):
+        center = rng.integers(0, 3, size=n)
+        listed = {tuple(c) for c in joint_moves(center)[1:]}
+        kinds = set()
+        for _ in range(300):
+            m = sample_move(center, rng)
+            assert tuple(m) in listed
+            k = int((m != center).sum())
+            kinds.add("single" if k == 1 else "pair" if k == 2 else "block")
+        blocks = np.bincount(center, minlength=3).max() >= 3
+        expect = {"single", "pair", "block"} if blocks else {"single", "pair"}
+        assert kinds == expect, (n, kinds)
+    assert set(map(tuple, (sample_move(np.array([1]), rng) for _ in range(50)))) == {(0,), (2,)}
 
 
 def test_rollout_never_worse_than_greedy_feasible_and_below_the_bound():

@@ -14,7 +14,7 @@ Table II -> SB3:
 Stated options beyond Table II (``hp`` keys, all off by default): ``preact_l2``, ``store_action``
 ("applied" / "chosen" / "raw"), ``target_discrete``, ``critic_target`` ("td" / "rollout-adv"),
 ``refresh_every``, ``actor_share``, ``repair_pull``, ``explore_eps``, ``preact_margin``,
-``sil_weight``; see
+``sil_weight``, ``explore_return``; see
 TABLE_II's comments and docs/p3.md.  ``PRESET_MODEL_PI`` bundles the ones of the learner that
 reaches 97 % of the optimum in the nine bench cases (docs/p3.md, session 5).
 """
@@ -84,13 +84,22 @@ TABLE_II: dict[str, Any] = {
     # the actor update adds this weight x the square distance of its actions to that day's
     # applied level centres on that day's 24 states (0 = off)
     "sil_weight": 0.0,
+    # not in Table II: return-then-explore episodes (Go-Explore, Ecoffet et al., Nature 2021, on
+    # the known deterministic model).  Each training episode is, with this probability, one in
+    # which the agent flies the kept best day (self-imitation's) up to a random hour, makes one
+    # joint move there (one or two UAVs, or a block of the k >= 3 fullest / emptiest at one
+    # level, to another level), and finishes the day noise-free with its own actor or the kept
+    # day's slot actions (even odds).  Without a kept day that beats the actor's own, it starts
+    # from the actor's noise-free day instead (0 = off)
+    "explore_return": 0.0,
 }
 # The learner that reaches 97 % of the exact optimum on this CPU (docs/p3.md, session 3): Table II
 # networks, rates, batch, buffer, gamma, tau and clipping, with the critic fitted to the actor's
 # exact advantages on the known model in short evaluate-then-improve cycles, the actor pulled to
 # the repair's overrides, a constant exploration variance of 0.05 with level switches, and a
-# pre-tanh penalty beyond +-2 that keeps slots from saturating, and (session 5) self-imitation
-# of the best day its own episodes flew.  Train with order="battery" and repair="floor"
+# pre-tanh penalty beyond +-2 that keeps slots from saturating, (session 5) self-imitation
+# of the best day its own episodes flew, and (session 6) half the episodes returning to that day
+# and exploring one joint move from it.  Train with order="battery" and repair="floor"
 # (PRESET_TRAIN).
 PRESET_MODEL_PI: dict[str, Any] = {
     "store_action": "applied",
@@ -104,6 +113,7 @@ PRESET_MODEL_PI: dict[str, Any] = {
     "preact_l2": 0.1,
     "preact_margin": 2.0,
     "sil_weight": 1.0,
+    "explore_return": 0.5,
 }
 # (Session 3's preset, which trained the model shipped before session 5: refresh 1000, share 0.2,
 # no level switches, no pre-activation penalty, no self-imitation.)
@@ -209,6 +219,7 @@ class ClippedDDPG(DDPG):
         explore_eps: float = 0.0,
         preact_margin: float = 0.0,
         sil_weight: float = 0.0,
+        explore_return: float = 0.0,
         **kwargs: Any,
     ):
         if critic_target not in ("td", "rollout-adv"):
@@ -219,6 +230,10 @@ class ClippedDDPG(DDPG):
             raise ValueError(f"preact_margin must be >= 0, got {preact_margin!r}")
         if sil_weight < 0:
             raise ValueError(f"sil_weight must be >= 0, got {sil_weight!r}")
+        if not 0.0 <= explore_return <= 1.0:
+            raise ValueError(f"explore_return must be in [0, 1], got {explore_return!r}")
+        self.explore_return = float(explore_return)
+        self._ret_plan: np.ndarray | None = None  # [n_envs, 3]: on, hour of the move, finisher
         self.sil_weight = float(sil_weight)
         self._sil_check = -1  # update count of the last check of the actor's own day
         self._sil_on = False  # the kept day beats the actor's own day
@@ -248,7 +263,7 @@ class ClippedDDPG(DDPG):
         # the advantage targets are recomputed after a load (for the buffer loaded beside it)
         return [
             *super()._excluded_save_params(),
-            *("actor_frozen", "_adv", "_adv_pos", "_adv_age", "_sil_check", "_sil_on"),
+            *("actor_frozen", "_adv", "_adv_pos", "_adv_age", "_sil_check", "_sil_on", "_ret_plan"),
         ]
 
     def _sample_action(
@@ -265,7 +280,39 @@ class ClippedDDPG(DDPG):
                 other = (action_to_levels(action) + rng.integers(1, 3, size=action.shape)) % 3
                 action = np.where(flip, level_to_action(other), action).astype(np.float32)
                 buffer_action = action
+        if self.explore_return > 0 and self.num_timesteps >= learning_starts:
+            action = self._return_explore(action)
+            buffer_action = action
         return action, buffer_action
+
+    def _return_explore(self, action: np.ndarray) -> np.ndarray:
+        """``explore_return``: overwrite the actions of this hour's return-then-explore episodes
+        (drawn per environment at hour 0) with the kept day's / the move / the noise-free actor's."""
+        from policies.rollout import sample_move
+
+        batch = self.env.batch  # type: ignore[union-attr]
+        t, T, n = int(batch.t), batch.problem.n_hours, action.shape[0]
+        rng = self._explore_rng
+        if t == 0 or self._ret_plan is None:
+            self._ret_plan = np.stack(
+                [rng.random(n) < self.explore_return, rng.integers(0, T, size=n), rng.integers(0, 2, size=n)],
+                axis=1,
+            ).astype(np.int64)
+        rows = np.flatnonzero(self._ret_plan[:, 0])
+        if rows.size == 0:
+            return action
+        best = getattr(self.env, "best_day", None)
+        kept = best[2] if best is not None and self._kept_day_leads() else None
+        with th.no_grad():
+            own = self.actor(th.as_tensor(self._last_obs[rows], device=self.device)).cpu().numpy()
+        out = action.copy()
+        for j, i in enumerate(rows):
+            h, follow_kept = int(self._ret_plan[i, 1]), bool(self._ret_plan[i, 2])
+            use_kept = kept is not None and (t <= h or follow_kept)
+            out[i] = kept[t] if use_kept else own[j]
+            if t == h:
+                out[i] = level_to_action(sample_move(action_to_levels(out[i]), rng))
+        return out.astype(np.float32)
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
         mode = self.store_action
@@ -355,8 +402,16 @@ class ClippedDDPG(DDPG):
         """Self-imitation: (states [T, 2N+1], level centres [T, N]) of the best day flown, while it
         beats the actor's own noise-free day (re-checked every ``every`` updates), else None."""
         best = getattr(self.env, "best_day", None) if self.sil_weight > 0 else None
-        if best is None:
+        if best is None or not self._kept_day_leads(every):
             return None
+        return th.as_tensor(best[1], device=self.device), th.as_tensor(best[2], device=self.device)
+
+    def _kept_day_leads(self, every: int = 100) -> bool:
+        """Whether the VecEnv's kept best day beats the actor's own noise-free day (re-checked
+        every ``every`` updates)."""
+        best = getattr(self.env, "best_day", None)
+        if best is None:
+            return False
         if self._sil_check < 0 or self._n_updates - self._sil_check >= every:
             from policies.ddpg.policy import rollout
 
@@ -368,9 +423,7 @@ class ClippedDDPG(DDPG):
             own = ev.objective if ev.feasible else -np.inf
             self._sil_on = best[0] > own + 1e-6
             self._sil_check = self._n_updates
-        if not self._sil_on:
-            return None
-        return th.as_tensor(best[1], device=self.device), th.as_tensor(best[2], device=self.device)
+        return self._sil_on
 
     def _sil_loss(self) -> th.Tensor | None:
         """``sil_weight`` x the mean square distance of the actor's actions to the kept day's level
@@ -588,6 +641,7 @@ def make_agent(
         explore_eps=float(h.get("explore_eps", 0.0)),
         preact_margin=float(h.get("preact_margin", 0.0)),
         sil_weight=float(h.get("sil_weight", 0.0)),
+        explore_return=float(h.get("explore_return", 0.0)),
         seed=seed,
         device=device,
         verbose=0,

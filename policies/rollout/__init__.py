@@ -8,6 +8,7 @@ from policies.rollout.fortified import (
     greedy_base,
     joint_moves,
     rollout_schedule,
+    sample_move,
 )
 
 __all__ = [
@@ -18,4 +19,5 @@ __all__ = [
     "greedy_base",
     "joint_moves",
     "rollout_schedule",
+    "sample_move",
 ]

@@ -102,6 +102,29 @@ def joint_moves(center: NDArray[np.int64], moves: Sequence[str] = MOVES) -> NDAr
     return cand[keep]
 
 
+def sample_move(center: NDArray[np.int64], rng: np.random.Generator) -> NDArray[np.int64]:
+    """One joint move [N] away from ``center`` [N] (agent slots), drawn as :func:`joint_moves`
+    lists them but without enumerating: a kind (single, pair or, where one exists, block) with
+    equal odds, then one move of that kind uniformly."""
+    c = np.asarray(center, dtype=np.int64).copy()
+    N = c.shape[0]
+    counts = np.bincount(c, minlength=3)
+    kinds = ["single", "pair"] if N >= 2 else ["single"]
+    if counts.max() >= 3:
+        kinds.append("block")
+    kind = kinds[int(rng.integers(len(kinds)))]
+    if kind == "block":
+        a = int(rng.choice(np.flatnonzero(counts >= 3)))
+        idx = np.flatnonzero(c == a)
+        k = int(rng.integers(3, idx.size + 1))
+        sel = idx[:k] if rng.random() < 0.5 else idx[-k:]
+        c[sel] = (a + int(rng.integers(1, 3))) % 3
+        return c
+    sel = rng.choice(N, size=1 if kind == "single" else 2, replace=False)
+    c[sel] = (c[sel] + rng.integers(1, 3, size=sel.size)) % 3
+    return c
+
+
 @dataclass(frozen=True)
 class RolloutResult:
     """The improved day and how it was found."""

@@ -152,6 +152,15 @@ def register(sub: argparse._SubParsersAction) -> None:
             "while that beats its own day, with this weight (0 = off, default; model-pi: 1; not Table II)"
         ),
     )
+    p.add_argument(
+        "--explore-return",
+        type=float,
+        default=None,
+        help=(
+            "share of training episodes that fly the kept best day up to a random hour, make one joint "
+            "move there and finish noise-free (Go-Explore; 0 = off, default; model-pi: 0.5; not Table II)"
+        ),
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 or 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output folder")
@@ -172,6 +181,7 @@ def _resolve_preset(args: argparse.Namespace) -> dict:
         "explore_eps": 0.0,
         "preact_margin": 0.0,
         "sil_weight": 0.0,
+        "explore_return": 0.0,
     }
     for name, value in resolve_preset(args.preset, vars(args), base).items():
         setattr(args, name, value)
@@ -184,6 +194,7 @@ def _resolve_preset(args: argparse.Namespace) -> dict:
         explore_eps=args.explore_eps,
         preact_margin=args.preact_margin,
         sil_weight=args.sil_weight,
+        explore_return=args.explore_return,
     )
     return hp
 
@@ -205,6 +216,8 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--preact-margin: expected a margin >= 0, got {args.preact_margin}")
     if args.sil_weight < 0:
         raise UavTwinError(f"--sil-weight: expected a weight >= 0, got {args.sil_weight}")
+    if not 0 <= args.explore_return <= 1:
+        raise UavTwinError(f"--explore-return: expected a probability in [0, 1], got {args.explore_return}")
     if args.learning_starts < 0:
         raise UavTwinError(f"--learning-starts: expected episodes >= 0, got {args.learning_starts}")
     for name in ("episodes", "n_envs", "gradient_steps", "eval_every", "checkpoint_every", "threads"):

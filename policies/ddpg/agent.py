@@ -301,8 +301,7 @@ class ClippedDDPG(DDPG):
         rows = np.flatnonzero(self._ret_plan[:, 0])
         if rows.size == 0:
             return action
-        best = getattr(self.env, "best_day", None)
-        kept = best[2] if best is not None and self._kept_day_leads() else None
+        kept = self.env.best_day[2] if self._kept_day_leads() else None  # type: ignore[union-attr]
         with th.no_grad():
             own = self.actor(th.as_tensor(self._last_obs[rows], device=self.device)).cpu().numpy()
         out = action.copy()

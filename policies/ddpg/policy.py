@@ -80,14 +80,9 @@ def rollout(
     problem: P3Problem, act_fn: Any, *, repair: bool | str, order: str = "index"
 ) -> NDArray[np.int64]:
     """The applied levels [T, N] of one deterministic episode; ``act_fn(obs[1, 2N+1]) -> [1, N]``."""
-    env = P3Batch(problem, 1, repair=repair, order=order)
-    obs = env.reset()
-    sched = np.zeros((problem.n_hours, problem.n_uavs), dtype=np.int64)
-    for t in range(problem.n_hours):
-        _, comps = env.step_agent_levels(action_to_levels(act_fn(obs)))
-        sched[t] = comps["levels"][0]
-        obs = env.obs()
-    return sched
+    from policies.rollout import actor_base, base_day
+
+    return base_day(problem, actor_base(act_fn), repair, order)
 
 
 def sample_rollouts(

@@ -178,7 +178,8 @@ def _finish(
     return val, ok, levels
 
 
-def _base_day(problem: P3Problem, base: BasePolicy, repair: str, order: str) -> NDArray[np.int64]:
+def base_day(problem: P3Problem, base: BasePolicy, repair: bool | str, order: str) -> NDArray[np.int64]:
+    """The applied levels [T, N] (UAV order) of the day ``base`` flies from the start."""
     b = P3Batch(problem, 1, repair=repair, order=order)
     b.reset()
     sched = np.zeros((problem.n_hours, problem.n_uavs), dtype=np.int64)
@@ -257,7 +258,7 @@ def rollout_schedule(
     t0 = time.perf_counter()
     base_fn = base or greedy_base(problem)
     heuristics = ("base", "incumbent") if base is None else ("base", "greedy", "incumbent")
-    best = _base_day(problem, base_fn, repair, order)
+    best = base_day(problem, base_fn, repair, order)
     ev = problem.evaluate(best)
     base_obj = float(ev.objective) if ev.feasible else -np.inf
     best_val = base_obj

@@ -25,15 +25,15 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' support module
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402, N812
 
-from twin.fleet import FleetEmulator  # noqa: E402
-from twin.netem import LinkFaults  # noqa: E402
-from twin.scenario import Scenario  # noqa: E402
-from twin.signing import enable_signing  # noqa: E402
-from twin.testing import Gcs, free_base_port, fuzz_fleet, schedule_mission  # noqa: E402
+from support import BENCH_PORTS, Gcs, free_base_port, fuzz_fleet, schedule_mission  # noqa: E402
+from uav_twin.twin.fleet import FleetEmulator  # noqa: E402
+from uav_twin.twin.netem import LinkFaults  # noqa: E402
+from uav_twin.twin.scenario import Scenario  # noqa: E402
+from uav_twin.twin.signing import enable_signing  # noqa: E402
 
 KEY = bytes(range(32))
 
@@ -75,7 +75,7 @@ def _upload(gcs: Gcs, items: list[tuple], timeout: float = 30.0) -> tuple[int, i
 
 def bench_fuzz(n: int, seconds: float) -> None:
     s = Scenario()
-    base = free_base_port(n, lo=40000, hi=44999)
+    base = free_base_port(n, ports=BENCH_PORTS)
     signed = set(range(n // 2))
     unsigned = set(range(n)) - signed
     items = schedule_mission(s, [0] * 6 + [2] * 8 + [1] * 4 + [0] * 6)
@@ -144,7 +144,7 @@ def bench_link() -> None:
         "delay=100,jitter=20",
         "loss=0.2,duplicate=0.05,reorder=0.1",
     ):
-        base = free_base_port(1, lo=40000, hi=44999)
+        base = free_base_port(1, ports=BENCH_PORTS)
         lf = LinkFaults.parse(spec) if spec else None
         with (
             FleetEmulator(

@@ -35,12 +35,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' support module
 
-from missions.executor import RunOptions, demo_plan, run_plan  # noqa: E402
-from tools.replay import replay_log  # noqa: E402
-from twin.scenario import save_scenario  # noqa: E402
-from twin.testing import port_free, run_argv, sigkill_when_grown, twin_argv, udpin_urls  # noqa: E402
+from support import port_free, run_argv, sigkill_when_grown, twin_argv, udpin_urls  # noqa: E402
+from uav_twin.missions.executor import RunOptions, demo_plan, run_plan  # noqa: E402
+from uav_twin.tools.replay import replay_log  # noqa: E402
+from uav_twin.twin.scenario import save_scenario  # noqa: E402
 
 SCHED = [[1, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]  # 3 UAVs, 4 h; uav0 serves 2 h (a 50 % battery cannot)
 P_MIN = 0.3
@@ -117,7 +117,7 @@ def kill_attach(tmp: Path) -> dict:
     plan = tmp / "plan.json"
     scen = tmp / "scen.json"
     p = json.loads(plan.read_text())
-    from missions.plan import load_plan
+    from uav_twin.missions.plan import load_plan
 
     save_scenario(load_plan(plan).scenario, scen)
     base = free_base()
@@ -166,8 +166,8 @@ def kill_attach(tmp: Path) -> dict:
 
 
 def fuzz_signed(tmp: Path, seconds: float) -> dict:
-    from twin.fleet import FleetEmulator
-    from twin.testing import Gcs, fuzz_fleet
+    from support import Gcs, fuzz_fleet
+    from uav_twin.twin.fleet import FleetEmulator
 
     plan = demo_plan(SCHED, spread_m=40.0, **{"service.p_min": P_MIN})
     n = plan.n_uavs

@@ -17,18 +17,16 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
 import numpy as np
 import torch
 
-from policies.p2.ddpg import ddpg_place
-from policies.p2.mapping import compute_mapping
-from policies.p2.placement import greedy_curve, multistart, random_placement, upper_bound
-from policies.p2.users import hour_users
-from twin.evaluate import min_serving
-from twin.radio import RadioModel, associate
-from twin.scenario import Scenario
+from uav_twin.policies.p2.ddpg import ddpg_place
+from uav_twin.policies.p2.mapping import compute_mapping
+from uav_twin.policies.p2.placement import greedy_curve, multistart, random_placement, upper_bound
+from uav_twin.policies.p2.users import hour_users
+from uav_twin.twin.evaluate import min_serving
+from uav_twin.twin.radio import RadioModel, associate
+from uav_twin.twin.scenario import Scenario
 
 CASES = [(5, 1), (6, 2), (7, 4), (11, 5), (9, 6), (13, 6), (16, 8)]
 

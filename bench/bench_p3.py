@@ -36,21 +36,17 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
 import numpy as np
 
-from policies.common.problem import make_problem
-from policies.exact import solve_exact
-from policies.greedy import greedy_levels, greedy_schedule
-from policies.p3 import P3Batch
-from policies.planners import default_mapping, make_schedule
-from twin.scenario import Scenario
+from uav_twin.policies.common.problem import make_problem
+from uav_twin.policies.exact import solve_exact
+from uav_twin.policies.greedy import greedy_levels, greedy_schedule
+from uav_twin.policies.p3 import P3Batch
+from uav_twin.policies.planners import default_mapping, make_schedule
+from uav_twin.twin.scenario import Scenario
 
 CONFIGS = [(16, True), (17, True), (15, False)]
 CS = [0.05, 0.1, 0.5]
@@ -88,7 +84,7 @@ def exact_timing(mapping, time_limit: float) -> None:
 
 
 def _train(problem, folder: Path, minutes: float, args) -> dict:
-    from policies.ddpg.train import train_ddpg
+    from uav_twin.policies.ddpg.train import train_ddpg
 
     hp = {
         "sil_weight": args.sil_weight,
@@ -161,7 +157,7 @@ def quality(mapping, args) -> list[dict]:
             row["rollout_s"] = ri["plan_time_s"]
             row["rollout_viol"] = (int(ri["c31_violations"]), int(ri["c32_violations"]))
             if not args.skip_ddpg:
-                from policies.ddpg.policy import ddpg_schedule
+                from uav_twin.policies.ddpg.policy import ddpg_schedule
 
                 name = f"N{n}_C{c}_{'drag' if drag else 'nodrag'}"
                 folders = [Path(m) / name for m in args.models.split(",")]
@@ -211,7 +207,7 @@ def quality(mapping, args) -> list[dict]:
 def _best_model(p, folders: list[Path]) -> tuple[Path, list[float | None]]:
     """Of models trained apart (e.g. one seed per core), the one whose plan scores best
     (feasible first); with the objective of each (None: infeasible)."""
-    from policies.ddpg.policy import ddpg_schedule
+    from uav_twin.policies.ddpg.policy import ddpg_schedule
 
     scores: list[float | None] = []
     for f in folders:
@@ -225,9 +221,9 @@ def _best_model(p, folders: list[Path]) -> tuple[Path, list[float | None]]:
 
 def _calibration(p, folder: Path, meta: dict) -> dict | None:
     """The critic's Q against the true return along the greedy day (policies.ddpg.diagnose)."""
-    from policies.ddpg.agent import ClippedDDPG
-    from policies.ddpg.diagnose import critic_calibration, summarise
-    from policies.p3.env import repair_mode
+    from uav_twin.policies.ddpg.agent import ClippedDDPG
+    from uav_twin.policies.ddpg.diagnose import critic_calibration, summarise
+    from uav_twin.policies.p3.env import repair_mode
 
     zp = folder / "model.zip"
     if not zp.is_file():
@@ -315,7 +311,7 @@ BENCH_DEFAULTS = {
 
 def _fill_defaults(args) -> None:
     """Flags left unset take the --preset's value (its hp and training keys), else BENCH_DEFAULTS."""
-    from policies.ddpg.agent import resolve_preset
+    from uav_twin.policies.ddpg.agent import resolve_preset
 
     for name, value in resolve_preset(args.preset, vars(args), {**BENCH_DEFAULTS, "noise_var": None}).items():
         setattr(args, name, value)

@@ -20,22 +20,19 @@ represent or fit the signal" from "the bootstrap / moving policy spoils it".
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
 import numpy as np
 
-from policies.common.problem import make_problem
-from policies.ddpg.agent import level_to_action
-from policies.ddpg.diagnose import extra_server_points
-from policies.ddpg.rollout import policy_returns, state_from_obs
-from policies.greedy import greedy_levels
-from policies.p3 import P3Batch
-from policies.planners import default_mapping
-from twin.scenario import Scenario
+from uav_twin.policies.common.problem import make_problem
+from uav_twin.policies.ddpg.agent import level_to_action
+from uav_twin.policies.ddpg.diagnose import extra_server_points
+from uav_twin.policies.ddpg.rollout import policy_returns, state_from_obs
+from uav_twin.policies.greedy import greedy_levels
+from uav_twin.policies.p3 import P3Batch
+from uav_twin.policies.planners import default_mapping
+from uav_twin.twin.scenario import Scenario
 
 GAMMA, SCALE = 0.99, 0.01
 

@@ -17,18 +17,14 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' support module
 
-from missions.executor import RunOptions, run_plan
-from missions.plan import load_plan
-from tools.replay import comparable, replay_log
-from twin.clock import parse_speed
-from twin.testing import free_base_port
+from support import BENCH_PORTS, free_base_port
 from uav_twin.commands.run import default_plan_path
-
-
-def free_base(n: int, lo: int = 40000, hi: int = 44000) -> int:
-    return free_base_port(n, lo, hi + 1000)
+from uav_twin.missions.executor import RunOptions, run_plan
+from uav_twin.missions.plan import load_plan
+from uav_twin.tools.replay import comparable, replay_log
+from uav_twin.twin.clock import parse_speed
 
 
 def one(plan, log, args, twin_process: bool) -> None:
@@ -40,7 +36,7 @@ def one(plan, log, args, twin_process: bool) -> None:
         log,
         RunOptions(
             speed=parse_speed(args.speed),
-            base_port=free_base(plan.n_uavs),
+            base_port=free_base_port(plan.n_uavs, ports=BENCH_PORTS),
             progress=False,
             print_summary=False,
             quiet=True,

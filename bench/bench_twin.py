@@ -25,12 +25,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' support module
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402, N812
 
-from twin.scenario import Scenario  # noqa: E402
-from twin.testing import Gcs, free_base_port, schedule_mission  # noqa: E402
+from support import BENCH_PORTS, Gcs, free_base_port, schedule_mission  # noqa: E402
+from uav_twin.twin.scenario import Scenario  # noqa: E402
 
 
 def schedule_for(i: int, hours: int = 24) -> list[int]:
@@ -49,7 +49,7 @@ def main() -> int:
     n = args.uavs
     s = Scenario()
     day_s = s.fleet.n_hours * 3600.0
-    base = args.base_port or free_base_port(n, lo=40000, hi=44999)
+    base = args.base_port or free_base_port(n, ports=BENCH_PORTS)
     cmd = [
         sys.executable, "-m", "uav_twin", "twin", "--uavs", str(n), "--base-port", str(base),
         "--speed", args.speed, "--start-paused", "--exit-at-day-end",

@@ -20,7 +20,6 @@ import dataclasses
 import datetime as dt
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -30,14 +29,14 @@ from typing import Any
 import numpy as np
 import pymap3d
 
-from missions import gcs
-from missions.items import COMMAND_NAMES, MissionItem, home_xy, level_of_alt, plan_missions
-from missions.mcaplog import McapLog, scene_entity
-from missions.plan import Plan
-from twin import physics
-from twin.errors import UavTwinError
-from twin.evaluate import min_serving
-from twin.io import atomic_write_text
+from uav_twin.missions import gcs
+from uav_twin.missions.items import COMMAND_NAMES, MissionItem, home_xy, level_of_alt, plan_missions
+from uav_twin.missions.mcaplog import McapLog, scene_entity
+from uav_twin.missions.plan import Plan
+from uav_twin.twin import physics
+from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.evaluate import min_serving
+from uav_twin.twin.io import atomic_write_text
 
 SUMMARY_FORMAT = "uav-twin.summary/1"
 #: MAVLink messages the summary reads (live and in replay)
@@ -614,7 +613,7 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
 
     gs = gcs.GroundStation.listen(endpoints)  # port in use -> LinkError, before anything else starts
     if opts.signing_key is not None:
-        from twin.signing import enable_signing
+        from uav_twin.twin.signing import enable_signing
 
         for lk in gs.links:
             enable_signing(lk.mav, opts.signing_key, link_id=lk.index)
@@ -870,7 +869,7 @@ def _start_fleet(plan: Plan, opts: RunOptions) -> Any:
             faults=opts.faults,
         )
     try:
-        from twin.fleet import FleetEmulator
+        from uav_twin.twin.fleet import FleetEmulator
     except ImportError as err:  # pragma: no cover - the twin ships with uav-twin
         raise UavTwinError(f"the embedded twin is not available ({err}); use --connect") from None
     fleet = FleetEmulator(
@@ -1242,7 +1241,7 @@ class _Watch:
 
         ``underway``: hour b has begun (a boundary check), so it is flown as planned and the re-plan
         starts at b + 1; else (a fault mid hour b - 1) the re-plan starts at b."""
-        from missions.replan import better, forecast
+        from uav_twin.missions.replan import better, forecast
 
         plan, s = self.plan, self.plan.scenario
         T = self.summary.T
@@ -1406,7 +1405,7 @@ class _Watch:
                     f"the plan's scenario does not fit the vehicles: vehicle {i} starts with {b:.1f} Wh, "
                     f"the plan with battery.initial_wh = {s_bat.initial_wh:g} Wh"
                 )
-        from missions.items import latlon_e7_to_enu
+        from uav_twin.missions.items import latlon_e7_to_enu
 
         s = self.plan.scenario
         for i, (lat, lon) in sorted(self.homes.items()):
@@ -1558,9 +1557,9 @@ def demo_plan(
 ) -> Plan:
     """A small synthetic plan (tests, demos): ``schedule`` [T][N], P2 waypoints within ``spread_m``
     of the homes, ``users`` per hour served in proportion to the serving UAVs."""
-    from missions.plan import make_plan
-    from twin.mapping import ServiceMap
-    from twin.scenario import Scenario
+    from uav_twin.missions.plan import make_plan
+    from uav_twin.twin.mapping import ServiceMap
+    from uav_twin.twin.scenario import Scenario
 
     sched = np.asarray(schedule, dtype=np.int64)
     T, N = sched.shape
@@ -1601,8 +1600,8 @@ def _fleet_child() -> None:
     """
     import signal
 
-    from twin.fleet import FleetEmulator
-    from twin.scenario import Scenario
+    from uav_twin.twin.fleet import FleetEmulator
+    from uav_twin.twin.scenario import Scenario
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the executor's: it lands the UAVs, then stops us
 
@@ -1610,8 +1609,8 @@ def _fleet_child() -> None:
         sys.stdout.write(json.dumps(obj) + "\n")
         sys.stdout.flush()
 
-    from twin.faults import VehicleFault
-    from twin.netem import LinkFaults
+    from uav_twin.twin.faults import VehicleFault
+    from uav_twin.twin.netem import LinkFaults
 
     cfg = json.loads(sys.stdin.readline())
     try:
@@ -1699,17 +1698,13 @@ class FleetProcess:
         import dataclasses
         import subprocess
 
-        code = "from missions.executor import _fleet_child; _fleet_child()"
-        root = str(Path(__file__).resolve().parents[1])
-        env = dict(os.environ)
-        env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+        code = "from uav_twin.missions.executor import _fleet_child; _fleet_child()"
         self._p = subprocess.Popen(
             [sys.executable, "-c", code],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
             bufsize=1,
-            env=env,
         )
         cfg = {
             "scenario": scenario.to_dict(),

@@ -33,8 +33,8 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink
 
-from missions.items import MissionItem
-from twin.errors import UavTwinError
+from uav_twin.missions.items import MissionItem
+from uav_twin.twin.errors import UavTwinError
 
 PROTOCOL_TIMEOUT_S = 1.5
 PROTOCOL_RETRIES = 5
@@ -117,7 +117,7 @@ try:  # pymavlink's own C CRC when fastcrc is installed
 except ImportError:  # pragma: no cover
     _mcrf4xx = None
 if _mcrf4xx is None:  # pragma: no cover
-    from twin.mavcodec import crc_mcrf4xx as _crc_fallback
+    from uav_twin.twin.mavcodec import crc_mcrf4xx as _crc_fallback
 
     def _crc(data: bytes, extra: int) -> int:
         return _crc_fallback(data + bytes((extra,)))

@@ -24,9 +24,9 @@ from typing import Any
 
 import pymap3d
 
-from twin import physics
-from twin.physics import CHARGE, GROUND, SERVE
-from twin.scenario import Scenario
+from uav_twin.twin import physics
+from uav_twin.twin.physics import CHARGE, GROUND, SERVE
+from uav_twin.twin.scenario import Scenario
 
 # MAVLink enum values (common.xml), kept literal so this module needs no pymavlink import.
 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6

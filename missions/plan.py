@@ -20,12 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from twin.errors import PlanError, ScenarioError
-from twin.evaluate import Evaluation, evaluate
-from twin.io import atomic_write_text
-from twin.mapping import ServiceMap
-from twin.physics import SERVE
-from twin.scenario import Scenario
+from uav_twin.twin.errors import PlanError, ScenarioError
+from uav_twin.twin.evaluate import Evaluation, evaluate
+from uav_twin.twin.io import atomic_write_text
+from uav_twin.twin.mapping import ServiceMap
+from uav_twin.twin.physics import SERVE
+from uav_twin.twin.scenario import Scenario
 
 PLAN_FORMAT = "uav-twin.plan/1"
 
@@ -162,7 +162,7 @@ def make_plan(
 @lru_cache(maxsize=1)
 def plan_schema() -> dict[str, Any]:
     """The shipped JSON Schema of the plan format."""
-    return json.loads(resources.files("missions").joinpath("plan.schema.json").read_text())
+    return json.loads(resources.files(__package__).joinpath("plan.schema.json").read_text())
 
 
 def _schema_problems(data: Any) -> list[str]:

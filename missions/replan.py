@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from twin import physics
-from twin.evaluate import evaluate
-from twin.scenario import Scenario
+from uav_twin.twin import physics
+from uav_twin.twin.evaluate import evaluate
+from uav_twin.twin.scenario import Scenario
 
 Replanner = Callable[..., Any]
 _TOL = 1e-9

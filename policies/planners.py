@@ -15,11 +15,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from policies.common.problem import P3Problem, make_problem
-from policies.common.synthetic import synthetic_mapping
-from twin.errors import UavTwinError
-from twin.mapping import ServiceMap, load_mapping
-from twin.scenario import Scenario
+from uav_twin.policies.common.problem import P3Problem, make_problem
+from uav_twin.policies.common.synthetic import synthetic_mapping
+from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.mapping import ServiceMap, load_mapping
+from uav_twin.twin.scenario import Scenario
 
 POLICIES = ("exact", "ddpg", "greedy", "rollout")
 ROLLOUT_STARTS = (0, 1, 2)  # greedy bases (extra servers over the floor) the rollout planner starts from
@@ -63,12 +63,12 @@ def make_schedule(
     t0 = time.perf_counter()
     info: dict[str, Any] = {"policy": policy}
     if policy == "greedy":
-        from policies.greedy import greedy_schedule
+        from uav_twin.policies.greedy import greedy_schedule
 
         sched = greedy_schedule(prob, extra_serving=int(kw.get("extra_serving", 0)))
     elif policy == "rollout":
-        from policies.rollout import greedy_base, rollout_schedule
-        from policies.rollout.fortified import finite_or_none
+        from uav_twin.policies.rollout import greedy_base, rollout_schedule
+        from uav_twin.policies.rollout.fortified import finite_or_none
 
         starts = tuple(int(x) for x in kw.get("starts", ROLLOUT_STARTS))
         if not starts or min(starts) < 0:
@@ -90,7 +90,7 @@ def make_schedule(
             **runs[k].info(),
         )
     elif policy == "exact":
-        from policies.exact import solve_exact
+        from uav_twin.policies.exact import solve_exact
 
         res = solve_exact(
             prob,
@@ -111,7 +111,7 @@ def make_schedule(
             raise UavTwinError(res.message or f"exact planner found no plan ({res.status})")
         sched = res.schedule
     else:
-        from policies.ddpg.policy import ddpg_schedule
+        from uav_twin.policies.ddpg.policy import ddpg_schedule
 
         model = kw.get("model") or DEFAULT_DDPG_MODEL
         sched, dinfo = ddpg_schedule(

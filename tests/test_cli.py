@@ -7,9 +7,9 @@ import sys
 
 import pytest
 
-from missions.plan import make_plan
-from twin.mapping import PAPER_MIN_SERVING, synthetic_mapping
-from twin.scenario import Scenario, load_scenario
+from uav_twin.missions.plan import make_plan
+from uav_twin.twin.mapping import PAPER_MIN_SERVING, synthetic_mapping
+from uav_twin.twin.scenario import Scenario, load_scenario
 
 
 def cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:

@@ -9,16 +9,10 @@ import sys
 
 import pytest
 
-from missions.executor import demo_plan
-from missions.mcaplog import LogReader
-from twin.fleet import FleetEmulator
-from twin.testing import free_base_port
-
-PORT_LO, PORT_HI = 25400, 25800
-
-
-def free_base(n: int, lo: int = PORT_LO, hi: int = PORT_HI) -> int:
-    return free_base_port(n, lo, hi + 1000)
+from support import free_base_port
+from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.mcaplog import LogReader
+from uav_twin.twin.fleet import FleetEmulator
 
 
 def cli(*args: str, timeout: float = 90) -> subprocess.CompletedProcess:
@@ -73,7 +67,15 @@ def test_bad_flags(plan_file, tmp_path):
 def test_fleet_mismatch_with_connect(plan_file, tmp_path):
     out = tmp_path / "x.mcap"
     err = one_line_error(
-        cli("run", "--plan", str(plan_file), "--out", str(out), "--connect", "udpin://127.0.0.1:25999"),
+        cli(
+            "run",
+            "--plan",
+            str(plan_file),
+            "--out",
+            str(out),
+            "--connect",
+            f"udpin://127.0.0.1:{free_base_port(1)}",
+        ),
         "3 UAVs",
     )
     assert "1 vehicles" in err
@@ -81,7 +83,7 @@ def test_fleet_mismatch_with_connect(plan_file, tmp_path):
 
 
 def test_port_in_use(plan_file, tmp_path):
-    base = free_base(3)
+    base = free_base_port(3)
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     blocker.bind(("127.0.0.1", base + 1))
     try:
@@ -98,7 +100,7 @@ def test_port_in_use(plan_file, tmp_path):
 def test_vehicle_never_answers(tmp_path):
     plan = tmp_path / "p1.json"
     demo_plan([[1]]).save(plan)
-    base = free_base(1)
+    base = free_base_port(1)
     out = tmp_path / "x.mcap"
     one_line_error(
         cli(
@@ -123,7 +125,7 @@ def test_vehicle_never_answers(tmp_path):
 def test_vehicles_that_are_not_the_plans_fleet(plan_file, tmp_path):
     plan = demo_plan([[1, 0, 0], [0, 1, 0]], spread_m=50.0)
     other = plan.scenario.override(**{"site.home_spacing_m": 200.0})
-    base = free_base(3)
+    base = free_base_port(3)
     out = tmp_path / "x.mcap"
     with FleetEmulator(other, n_uavs=3, base_port=base, speed=None, start_paused=True):
         urls = [f"udpin://127.0.0.1:{base + i}" for i in range(3)]
@@ -150,7 +152,7 @@ def test_run_then_replay_through_the_cli(tmp_path):
         "--speed",
         "max",
         "--base-port",
-        str(free_base(2)),
+        str(free_base_port(2)),
         "--no-progress",
     )
     assert r.returncode == 0, r.stderr
@@ -177,7 +179,7 @@ def test_replay_bad_input(tmp_path):
 def test_vehicles_whose_battery_is_not_the_plans(plan_file, tmp_path):
     plan = demo_plan([[1, 0, 0], [0, 1, 0]], spread_m=50.0)
     other = plan.scenario.override(**{"battery.initial_wh": 400.0})
-    base = free_base(3)
+    base = free_base_port(3)
     with FleetEmulator(other, n_uavs=3, base_port=base, speed=None, start_paused=True):
         urls = [f"udpin://127.0.0.1:{base + i}" for i in range(3)]
         err = one_line_error(

@@ -8,10 +8,10 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from missions.executor import RunOptions, day_epoch_ns, demo_plan, run_plan
-from missions.mcaplog import LOCATION_FIX, LOG, SCENE_UPDATE
-from tools.replay import comparable, replay_log
-from twin.testing import free_base_port
+from support import free_base_port
+from uav_twin.missions.executor import RunOptions, day_epoch_ns, demo_plan, run_plan
+from uav_twin.missions.mcaplog import LOCATION_FIX, LOG, SCENE_UPDATE
+from uav_twin.tools.replay import comparable, replay_log
 
 # ground 0, serve 1, charge 2; positions within 60 m of home keep level flights short
 SCHEDULE = [
@@ -22,11 +22,6 @@ SCHEDULE = [
 ]
 
 
-def free_base(lo: int, hi: int, n: int) -> int:
-    """A base port with base..base+n and (the twin's own) base+1000.. free, base in [lo, hi)."""
-    return free_base_port(n, lo, hi + 1000)
-
-
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
     out = tmp_path_factory.mktemp("e2e") / "day.mcap"
@@ -34,9 +29,7 @@ def flown(tmp_path_factory):
     res = run_plan(
         plan,
         out,
-        RunOptions(
-            speed=None, base_port=free_base(25000, 25200, 3), progress=False, print_summary=False, quiet=True
-        ),
+        RunOptions(speed=None, base_port=free_base_port(3), progress=False, print_summary=False, quiet=True),
     )
     return plan, res
 

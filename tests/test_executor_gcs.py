@@ -12,9 +12,9 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from missions import gcs
-from missions.executor import demo_plan
-from missions.items import plan_missions
+from uav_twin.missions import gcs
+from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.items import plan_missions
 
 
 def _pymav_dict(msg) -> dict:

@@ -8,29 +8,25 @@ import time
 
 import pytest
 
-from twin.testing import free_base_port
+from support import free_base_port
 
 pytest.importorskip("mavsdk.asyncio")
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 
-from missions import gcs
-from missions.executor import demo_plan
-from missions.items import f32, plan_missions
-from twin.fleet import FleetEmulator
+from uav_twin.missions import gcs
+from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.items import f32, plan_missions
+from uav_twin.twin.fleet import FleetEmulator
 
 SCHEDULE = [[1, 0], [2, 1], [1, 1], [0, 2]]
-
-
-def _free_base(lo: int, hi: int, n: int) -> int:
-    return free_base_port(n, lo, hi + 1000)
 
 
 def test_uploaded_missions_read_back_identically_through_mavsdk():
     plan = demo_plan(SCHEDULE, spread_m=80.0)
     missions = plan_missions(plan)
-    base = _free_base(25200, 25400, plan.n_uavs)
+    base = free_base_port(plan.n_uavs)
     with FleetEmulator(plan.scenario, n_uavs=plan.n_uavs, base_port=base, speed=None, start_paused=True):
         # 1. the executor's own upload path: concurrent upload + read-back comparison
         with gcs.GroundStation.listen([("127.0.0.1", base + i) for i in range(plan.n_uavs)]) as gs:

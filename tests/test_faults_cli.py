@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin.fleet import FleetEmulator
-from twin.scenario import Scenario
-from twin.testing import Gcs, free_base_port
+from support import Gcs, free_base_port
+from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.scenario import Scenario
 
 M = mavlink
 ROOT = Path(__file__).resolve().parent.parent
@@ -51,7 +51,7 @@ def _reachable(ip: str, port: int, gcs: Gcs) -> bool:
 
 @pytest.mark.parametrize("bind", ["127.0.0.1", "0.0.0.0"])
 def test_bind_default_is_loopback(bind: str) -> None:
-    base = free_base_port(1, lo=30000, hi=32499)
+    base = free_base_port(1)
     kw = {} if bind == "127.0.0.1" else {"bind": bind}
     with FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=10.0, **kw) as fleet:
         port = fleet.local_ports[0]
@@ -68,7 +68,7 @@ def test_bind_default_is_loopback(bind: str) -> None:
 def test_cli_prints_faults_and_signing_and_runs_the_day(tmp_path) -> None:
     key = tmp_path / "key"
     key.write_text("correct horse battery staple\n")
-    base = free_base_port(3, lo=30000, hi=32499)
+    base = free_base_port(3)
     r = _run(
         "--uavs", "3", "--base-port", str(base), "--speed", "max", "--exit-at-day-end",
         "--loss", "0.2", "--delay", "5", "--faulty-uavs", "0,2", "--signing-key", str(key),
@@ -86,7 +86,7 @@ def test_cli_prints_faults_and_signing_and_runs_the_day(tmp_path) -> None:
 
 
 def test_cli_bad_fault_and_security_input_exits_2(tmp_path) -> None:
-    base = free_base_port(2, lo=30000, hi=32499)
+    base = free_base_port(2)
     common = ["--uavs", "2", "--base-port", str(base)]
     for args, needle in (
         (["--loss", "1.5"], "loss"),

@@ -9,16 +9,9 @@ import subprocess
 
 import pytest
 
-from missions.executor import demo_plan
-from tools.replay import replay_log
-from twin.testing import free_base_port, run_argv
-
-# executor fault tests: 32500-34999; bases 33700-33999, so the vehicle ports (+1000) stay below 35000
-PORT_LO, PORT_HI = 33700, 34000
-
-
-def free_base(n: int, lo: int = PORT_LO, hi: int = PORT_HI) -> int:
-    return free_base_port(n, lo, hi + 1000)
+from support import free_base_port, run_argv
+from uav_twin.missions.executor import demo_plan
+from uav_twin.tools.replay import replay_log
 
 
 def run_cli(tmp_path, sched, *flags, p_min=0.3, timeout=90):
@@ -26,7 +19,7 @@ def run_cli(tmp_path, sched, *flags, p_min=0.3, timeout=90):
     demo_plan(sched, spread_m=40.0, **{"service.p_min": p_min}).save(plan)
     out = tmp_path / "day.mcap"
     proc = subprocess.run(
-        run_argv(plan, out, "--base-port", str(free_base(len(sched[0]))), *flags),
+        run_argv(plan, out, "--base-port", str(free_base_port(len(sched[0]))), *flags),
         capture_output=True,
         text=True,
         timeout=timeout,

@@ -5,19 +5,15 @@ from __future__ import annotations
 import threading
 import time
 
-from missions.executor import RunOptions, demo_plan, run_plan
-from tools.replay import replay_log
-from twin.fleet import FleetEmulator
-from twin.testing import free_base_port, udpin_urls
-
-
-def free_base(n: int, lo: int = 33500, hi: int = 34000) -> int:
-    return free_base_port(n, lo, hi + 1000)
+from support import free_base_port, udpin_urls
+from uav_twin.missions.executor import RunOptions, demo_plan, run_plan
+from uav_twin.tools.replay import replay_log
+from uav_twin.twin.fleet import FleetEmulator
 
 
 def test_silent_vehicles_are_reported_and_picked_up_again(tmp_path):
     plan = demo_plan([[1, 0], [0, 1], [0, 0]], spread_m=40.0)
-    base = free_base(2)
+    base = free_base_port(2)
     with FleetEmulator(plan.scenario, n_uavs=2, base_port=base, speed=900.0, start_paused=True) as fleet:
 
         def unplug():

@@ -11,19 +11,12 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from missions import gcs
-from missions.executor import demo_plan
-from missions.mcaplog import LogReader
-from tools.replay import replay_log
-from twin.scenario import save_scenario
-from twin.testing import free_base_port, run_argv, sigkill_when_grown, twin_argv, udpin_urls, wait_for_size
-
-PORT_LO, PORT_HI = 32500, 33500  # executor fault tests: 32500-34999 (the twin's +1000 stays below 35000)
-
-
-def free_base(n: int, lo: int = PORT_LO, hi: int = PORT_HI) -> int:
-    return free_base_port(n, lo, hi + 1000)
-
+from support import free_base_port, run_argv, sigkill_when_grown, twin_argv, udpin_urls, wait_for_size
+from uav_twin.missions import gcs
+from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.mcaplog import LogReader
+from uav_twin.tools.replay import replay_log
+from uav_twin.twin.scenario import save_scenario
 
 SCHED = [[1, 0], [0, 1], [2, 0], [0, 1], [0, 0]]  # feasible at night (no harvest)
 
@@ -34,7 +27,7 @@ def test_signal_ends_the_run_cleanly(tmp_path, sig, on_stop):
     demo_plan(SCHED, spread_m=40.0).save(plan)
     out = tmp_path / "day.mcap"
     proc = subprocess.Popen(
-        run_argv(plan, out, "--speed", "1200", "--base-port", str(free_base(2)), "--on-stop", on_stop),
+        run_argv(plan, out, "--speed", "1200", "--base-port", str(free_base_port(2)), "--on-stop", on_stop),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -68,7 +61,7 @@ def test_attach_after_sigkill_completes_the_day(tmp_path):
     p.save(plan)
     scen = tmp_path / "s.json"
     save_scenario(p.scenario, scen)
-    base = free_base(2)
+    base = free_base_port(2)
     urls = udpin_urls(base, 2)
     twin = subprocess.Popen(
         twin_argv(2, base, scen, "--speed", "1500", "--start-paused"),
@@ -110,7 +103,7 @@ def test_attach_after_sigkill_completes_the_day(tmp_path):
 def test_signing_key_signs_what_the_executor_sends(tmp_path):
     key_file = tmp_path / "key"
     key_file.write_text("a passphrase for the fleet")
-    from twin.signing import enable_signing, load_key
+    from uav_twin.twin.signing import enable_signing, load_key
 
     key = load_key(key_file)
     gs = gcs.GroundStation.listen([("127.0.0.1", 0)])

@@ -12,18 +12,14 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin.fleet import FleetEmulator
-from twin.scenario import Scenario
-from twin.signing import enable_signing
-from twin.testing import Gcs, free_base_port, fuzz_fleet, paused_fleet, schedule_mission
+from support import Gcs, free_base_port, fuzz_fleet, paused_fleet, schedule_mission
+from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.signing import enable_signing
 
 M = mavlink
 FUZZ_S = 4.0
 KEY = bytes(range(100, 132))
-
-
-def _ports(n: int) -> int:
-    return free_base_port(n, lo=30000, hi=32499)
 
 
 def _upload_retrying(gcs: Gcs, items, timeout: float = 6.0) -> int:
@@ -40,7 +36,7 @@ def _upload_retrying(gcs: Gcs, items, timeout: float = 6.0) -> int:
 def test_fuzz_every_vehicle_then_upload_works() -> None:
     """Vehicle 1 signs (its GCS has the key), vehicle 2 does not."""
     n = 2
-    base = _ports(n)
+    base = free_base_port(n)
     s = Scenario()
     with FleetEmulator(s, n_uavs=n, base_port=base, speed=60.0, signing_key=KEY, unsigned_uavs={1}) as fleet:
         gcss = [Gcs(base + i, target=i + 1) for i in range(n)]
@@ -87,7 +83,7 @@ def test_fuzz_every_vehicle_then_upload_works() -> None:
 
 @pytest.fixture
 def fleet_gcs():
-    with paused_fleet(_ports(1)) as fleet_and_gcs:
+    with paused_fleet(free_base_port(1)) as fleet_and_gcs:
         yield fleet_and_gcs
 
 
@@ -163,9 +159,9 @@ def test_bad_sequence_numbers(fleet_gcs) -> None:
 
 
 def test_stale_upload_of_another_partner_does_not_lock_the_vehicle(fleet_gcs, monkeypatch) -> None:
-    import twin.mav
+    from uav_twin.twin import mav
 
-    monkeypatch.setattr(twin.mav, "MISSION_RETRY_S", 0.3)
+    monkeypatch.setattr(mav, "MISSION_RETRY_S", 0.3)
     fleet, gcs = fleet_gcs
     other = M.MAVLink(None, srcSystem=42, srcComponent=190)
     gcs.send_raw(M.MAVLink_mission_count_message(1, 1, 5, 0).pack(other))  # then never sends items

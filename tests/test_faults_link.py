@@ -8,11 +8,11 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin.errors import UavTwinError
-from twin.fleet import FleetEmulator
-from twin.netem import LinkFaults
-from twin.scenario import Scenario
-from twin.testing import Gcs, free_base_port, schedule_mission
+from support import Gcs, free_base_port, schedule_mission
+from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.netem import LinkFaults
+from uav_twin.twin.scenario import Scenario
 
 M = mavlink
 
@@ -52,7 +52,7 @@ def _lossy_upload(gcs: Gcs, items: list[tuple], timeout: float = 20.0) -> tuple[
 
 
 def test_loss_delay_duplicate_per_vehicle() -> None:
-    base = free_base_port(3, lo=30000, hi=32499)
+    base = free_base_port(3)
     faults = {
         0: LinkFaults(loss=0.3),
         1: LinkFaults(delay=150.0, jitter=10.0),
@@ -97,7 +97,7 @@ def test_loss_delay_duplicate_per_vehicle() -> None:
 
 
 def test_unplugged_link_is_silent_then_back() -> None:
-    base = free_base_port(2, lo=30000, hi=32499)
+    base = free_base_port(2)
     with FleetEmulator(Scenario(), n_uavs=2, base_port=base, speed=None, start_paused=True) as f:
         gcss = [Gcs(base + i, target=i + 1) for i in range(2)]
         try:

@@ -13,9 +13,9 @@ pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.failure import FailureAsync, FailureError, FailureType, FailureUnit
 
-from twin.fleet import FleetEmulator
-from twin.scenario import Scenario
-from twin.testing import free_base_port
+from support import free_base_port
+from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.scenario import Scenario
 
 
 def test_mavsdk_failure_plugin() -> None:
@@ -23,7 +23,7 @@ def test_mavsdk_failure_plugin() -> None:
 
 
 async def _scenario() -> None:
-    base = free_base_port(1, lo=30000, hi=32499)
+    base = free_base_port(1)
     with FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=None, start_paused=True) as fleet:
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(cfg) as sdk:

@@ -9,11 +9,11 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin.fleet import FleetEmulator
-from twin.mavcodec import ENC, FrameWriter
-from twin.scenario import Scenario
-from twin.signing import enable_signing
-from twin.testing import Gcs, free_base_port
+from support import Gcs, free_base_port
+from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.mavcodec import ENC, FrameWriter
+from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.signing import enable_signing
 
 M = mavlink
 KEY = bytes(range(1, 33))
@@ -52,7 +52,7 @@ def test_fast_encoder_signs_like_pymavlink(link_id: int) -> None:
 
 
 def test_signed_fleet_rejects_unsigned_commands_and_uploads() -> None:
-    base = free_base_port(2, lo=30000, hi=32499)
+    base = free_base_port(2)
     with FleetEmulator(
         Scenario(),
         n_uavs=2,

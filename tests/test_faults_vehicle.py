@@ -10,13 +10,13 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin import physics as ph
-from twin.errors import UavTwinError
-from twin.faults import VehicleFault, apply_clouds, parse_index_list
-from twin.fleet import FleetEmulator
-from twin.scenario import Scenario
-from twin.testing import Gcs, free_base_port, schedule_mission
-from twin.vehicle import MissionItem, Vehicle
+from support import Gcs, free_base_port, schedule_mission
+from uav_twin.twin import physics as ph
+from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.faults import VehicleFault, apply_clouds, parse_index_list
+from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.vehicle import MissionItem, Vehicle
 
 M = mavlink
 
@@ -143,7 +143,7 @@ def _param_int(value: float) -> int:
 
 
 def test_inject_failure_over_mavlink() -> None:
-    base = free_base_port(1, lo=30000, hi=32499)
+    base = free_base_port(1)
     with FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=None, start_paused=True) as fleet:
         gcs = Gcs(base)
         try:
@@ -209,7 +209,7 @@ def test_inject_failure_over_mavlink() -> None:
 
 
 def test_schedule_fault_at_run_time() -> None:
-    base = free_base_port(2, lo=30000, hi=32499)
+    base = free_base_port(2)
     faults = [VehicleFault.parse("uav=1,at=00:10,battery=0.25")]
     with FleetEmulator(
         Scenario(), n_uavs=2, base_port=base, speed=None, start_paused=True, faults=faults

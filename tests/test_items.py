@@ -7,8 +7,8 @@ import math
 import pymap3d
 import pytest
 
-from missions.executor import demo_plan
-from missions.items import (
+from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.items import (
     MAV_CMD_NAV_DELAY,
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_TAKEOFF,

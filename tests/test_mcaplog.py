@@ -15,7 +15,7 @@ import pytest
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as mavlink
 
-from missions.mcaplog import (
+from uav_twin.missions.mcaplog import (
     FRAME_TRANSFORM,
     LOCATION_FIX,
     LOG,
@@ -123,7 +123,7 @@ def test_sigkilled_writer_leaves_a_readable_file(tmp_path):
         import sys, time
         sys.path.insert(0, {os.getcwd()!r})
         from pymavlink.dialects.v20 import common as mavlink
-        from missions.mcaplog import McapLog
+        from uav_twin.missions.mcaplog import McapLog
         log = McapLog({str(path)!r}, flush_every_s=0.05)
         m = mavlink.MAVLink_named_value_float_message(0, b"batt_wh", 1.0)
         k = 0

@@ -6,12 +6,12 @@ import numpy as np
 import torch
 from gymnasium.utils.env_checker import check_env
 
-from policies.p2.ddpg import ddpg_place
-from policies.p2.env import PlacementEnv
-from policies.p2.placement import greedy_curve, upper_bound
-from policies.p2.users import hour_users
-from twin.radio import RadioModel, associate
-from twin.scenario import Scenario
+from uav_twin.policies.p2.ddpg import ddpg_place
+from uav_twin.policies.p2.env import PlacementEnv
+from uav_twin.policies.p2.placement import greedy_curve, upper_bound
+from uav_twin.policies.p2.users import hour_users
+from uav_twin.twin.radio import RadioModel, associate
+from uav_twin.twin.scenario import Scenario
 
 torch.set_num_threads(1)
 S = Scenario()

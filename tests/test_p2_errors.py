@@ -6,11 +6,11 @@ import json
 
 import pytest
 
-from policies.p2.mapping import compute_mapping
-from twin.errors import ScenarioError, UavTwinError
-from twin.mapping import load_mapping
-from twin.scenario import Scenario
 from uav_twin.cli import main
+from uav_twin.policies.p2.mapping import compute_mapping
+from uav_twin.twin.errors import ScenarioError, UavTwinError
+from uav_twin.twin.mapping import load_mapping
+from uav_twin.twin.scenario import Scenario
 
 S = Scenario()
 

@@ -7,10 +7,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-from policies.common import make_problem, synthetic_mapping
-from policies.p3 import P3Batch, P3Env, action_to_levels, observe, repair_levels
-from twin.physics import CHARGE, GROUND, SERVE
-from twin.scenario import Scenario
+from uav_twin.policies.common import make_problem, synthetic_mapping
+from uav_twin.policies.p3 import P3Batch, P3Env, action_to_levels, observe, repair_levels
+from uav_twin.twin.physics import CHARGE, GROUND, SERVE
+from uav_twin.twin.scenario import Scenario
 
 PROFILE = (0, 0, 0, 0, 0, 1, 2, 2, 2, 2, 2, 2, 2, 2, 2, 2, 2, 2, 1, 1, 1, 0, 0, 0)
 
@@ -191,7 +191,7 @@ def test_battery_order_lists_fullest_first_and_maps_actions_back(problem):
 
 def test_battery_order_is_the_same_mdp(problem):
     """A policy acting by rank earns the same rewards under both orders (the UAVs are identical)."""
-    from policies.p3.env import rank_uavs
+    from uav_twin.policies.p3.env import rank_uavs
 
     rng = np.random.default_rng(3)
     a = P3Batch(problem, 4, order="battery")
@@ -222,7 +222,7 @@ def test_target_snapping_matches_the_env_discretisation():
     """The DDPG target's level centres (torch) are exactly the env's rounding, boundaries included."""
     import torch as th
 
-    from policies.ddpg.agent import level_to_action, snap_to_level_centres
+    from uav_twin.policies.ddpg.agent import level_to_action, snap_to_level_centres
 
     x = np.concatenate([np.linspace(-1.2, 1.2, 4801), [-1 / 3, 1 / 3, -1 / 3 - 1e-7, 1 / 3 - 1e-7]])
     x = x.astype(np.float32)

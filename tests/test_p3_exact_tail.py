@@ -7,10 +7,10 @@ import itertools
 import numpy as np
 import pytest
 
-from policies.common import make_problem, synthetic_mapping
-from policies.exact import solve_exact
-from twin.evaluate import evaluate
-from twin.scenario import Scenario
+from uav_twin.policies.common import make_problem, synthetic_mapping
+from uav_twin.policies.exact import solve_exact
+from uav_twin.twin.evaluate import evaluate
+from uav_twin.twin.scenario import Scenario
 
 
 def _tiny(profile, c=0.1):

@@ -7,12 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from missions.plan import load_plan
-from policies.common import make_problem, synthetic_mapping
-from policies.greedy import greedy_schedule
-from policies.planners import make_schedule
-from twin.scenario import Scenario
 from uav_twin.cli import main
+from uav_twin.missions.plan import load_plan
+from uav_twin.policies.common import make_problem, synthetic_mapping
+from uav_twin.policies.greedy import greedy_schedule
+from uav_twin.policies.planners import make_schedule
+from uav_twin.twin.mapping import load_mapping
+from uav_twin.twin.scenario import Scenario
 
 
 def test_greedy_feasible_on_default_scenario():
@@ -25,13 +26,11 @@ def test_greedy_feasible_on_default_scenario():
 
 
 def test_greedy_feasible_on_shipped_mapping_if_present():
-    from policies.planners import DEFAULT_MAPPING
+    from uav_twin.policies.planners import DEFAULT_MAPPING
 
     if not DEFAULT_MAPPING.is_file():
         pytest.skip("P2's default mapping is not shipped yet")
-    sched, info = make_schedule(
-        "greedy", Scenario(), __import__("twin.mapping").mapping.load_mapping(DEFAULT_MAPPING)
-    )
+    sched, info = make_schedule("greedy", Scenario(), load_mapping(DEFAULT_MAPPING))
     assert info["feasible"] and sched.shape == (24, 17)
 
 
@@ -95,7 +94,7 @@ def test_train_then_plan_ddpg_end_to_end(tmp_path, capsys):
 
 
 def test_shipped_ddpg_model_plans_default_day(tmp_path):
-    from policies.planners import DEFAULT_DDPG_MODEL, DEFAULT_MAPPING
+    from uav_twin.policies.planners import DEFAULT_DDPG_MODEL, DEFAULT_MAPPING
 
     if not (DEFAULT_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file():
         pytest.skip("no shipped DDPG model / mapping")
@@ -104,7 +103,7 @@ def test_shipped_ddpg_model_plans_default_day(tmp_path):
     plan = load_plan(out)
     assert plan.n_uavs == 17 and plan.evaluate().feasible
     meta = json.loads((DEFAULT_DDPG_MODEL / "meta.json").read_text())
-    from policies.p3.env import repair_mode
+    from uav_twin.policies.p3.env import repair_mode
 
     # plans with the repair it was trained with (meta: True = "floor", as models before the modes)
     assert repair_mode(plan.generator["repair"]) == repair_mode(meta["repair"])
@@ -126,7 +125,7 @@ def test_shipped_default_plan_is_feasible():
 
 def test_train_battery_order_chosen_actions_then_plan(tmp_path):
     """A model trained with --order battery --store-action chosen remembers both and plans with its order."""
-    from policies.ddpg.policy import ddpg_schedule, load_actor
+    from uav_twin.policies.ddpg.policy import ddpg_schedule, load_actor
 
     mp = tmp_path / "m3.json"
     profile = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
@@ -140,17 +139,17 @@ def test_train_battery_order_chosen_actions_then_plan(tmp_path):
     mu, meta = load_actor(out)
     assert meta["order"] == "battery" and meta["table_ii"]["store_action"] == "chosen"
     assert meta["table_ii"]["target_discrete"] is True
-    from twin.mapping import load_mapping
+    from uav_twin.twin.mapping import load_mapping
 
     problem = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), load_mapping(mp))
     sched, info = ddpg_schedule(problem, out)
     assert info["order"] == "battery" and sched.shape == (24, 3)
     # the plan is the actor's, acting by rank: replay it by hand through the ordered env
-    from policies.ddpg.policy import rollout, torch_act_fn
+    from uav_twin.policies.ddpg.policy import rollout, torch_act_fn
 
     assert np.array_equal(sched, rollout(problem, torch_act_fn(mu), repair="floor", order="battery"))
     # the replay buffer holds level centres (-2/3, 0, 2/3): the discretised chosen actions
-    from policies.ddpg.agent import ClippedDDPG
+    from uav_twin.policies.ddpg.agent import ClippedDDPG
 
     model = ClippedDDPG.load(out / "model.zip", device="cpu")
     assert model.store_action == "chosen"
@@ -161,9 +160,9 @@ def test_train_battery_order_chosen_actions_then_plan(tmp_path):
 
 def test_critic_calibration_true_values_are_the_greedy_returns():
     """diagnose's true values are the discounted, scaled greedy returns from each hour (any critic)."""
-    from policies.ddpg.agent import P3VecEnv, make_agent
-    from policies.ddpg.diagnose import critic_calibration, summarise
-    from policies.p3 import P3Batch
+    from uav_twin.policies.ddpg.agent import P3VecEnv, make_agent
+    from uav_twin.policies.ddpg.diagnose import critic_calibration, summarise
+    from uav_twin.policies.p3 import P3Batch
 
     profile = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
     problem = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), synthetic_mapping(3, profile))

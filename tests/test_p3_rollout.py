@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from policies.common import make_problem, synthetic_mapping
-from policies.ddpg.agent import P3VecEnv, level_to_action, make_agent
-from policies.ddpg.rollout import policy_returns, state_from_obs
-from policies.p3 import P3Batch
-from policies.p3.env import action_to_levels, observe, repair_levels
-from policies.rollout import joint_moves
-from twin.scenario import Scenario
 from uav_twin.cli import main
+from uav_twin.policies.common import make_problem, synthetic_mapping
+from uav_twin.policies.ddpg.agent import P3VecEnv, level_to_action, make_agent
+from uav_twin.policies.ddpg.rollout import policy_returns, state_from_obs
+from uav_twin.policies.p3 import P3Batch
+from uav_twin.policies.p3.env import action_to_levels, observe, repair_levels
+from uav_twin.policies.rollout import joint_moves
+from uav_twin.twin.scenario import Scenario
 
 PROFILE = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
 
@@ -103,7 +103,7 @@ def test_advantage_targets_are_the_actors_exact_advantages(tmp_path):
     last = np.flatnonzero(d)
     assert np.allclose(want[last], r[last] - policy_returns(p, o[last], act, **kw), atol=1e-6)
     # a saved and re-loaded agent (train's checkpoint) keeps its mode and recomputes every target
-    from policies.ddpg.agent import ClippedDDPG
+    from uav_twin.policies.ddpg.agent import ClippedDDPG
 
     model.save(tmp_path / "m.zip")
     back = ClippedDDPG.load(tmp_path / "m.zip", env=env, device="cpu")
@@ -133,8 +133,8 @@ def test_repair_pull_marks_exactly_the_overridden_slots():
 
 
 def test_train_cli_advantage_critic_then_plan(tmp_path):
-    from policies.ddpg.policy import ddpg_schedule, load_actor
-    from twin.mapping import load_mapping
+    from uav_twin.policies.ddpg.policy import ddpg_schedule, load_actor
+    from uav_twin.twin.mapping import load_mapping
 
     mp = tmp_path / "m3.json"
     synthetic_mapping(3, PROFILE).save(mp)
@@ -219,7 +219,7 @@ def test_explore_eps_switches_slots_to_their_other_levels():
 def test_preact_penalty_only_beyond_the_margin():
     import torch as th
 
-    from policies.ddpg.agent import preact_penalty
+    from uav_twin.policies.ddpg.agent import preact_penalty
 
     pre = th.tensor([[0.5, -1.9, 3.0, -4.0]])
     assert preact_penalty(pre, 2.0).item() == pytest.approx((1.0**2 + 2.0**2) / 4)
@@ -230,7 +230,7 @@ def test_preact_penalty_only_beyond_the_margin():
 
 
 def test_vecenv_keeps_the_best_feasible_day_as_the_evaluator_scores_it():
-    from policies.greedy import greedy_levels, greedy_schedule
+    from uav_twin.policies.greedy import greedy_levels, greedy_schedule
 
     p = _problem(4)  # N = 3 cannot hold this floor all day
     env = P3VecEnv(p, 3, repair="floor", order="battery")
@@ -283,7 +283,7 @@ def test_self_imitation_pulls_the_actor_to_a_better_kept_day():
 
 
 def test_checkpoint_keeps_the_self_imitation_day(tmp_path):
-    from policies.ddpg.train import _load_replay, _save_replay
+    from uav_twin.policies.ddpg.train import _load_replay, _save_replay
 
     p = _problem(4)
     env = P3VecEnv(p, 2, repair="floor", order="battery")

@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from policies.common import make_problem, synthetic_mapping
-from policies.exact import solve_exact
-from policies.greedy import greedy_schedule
-from policies.planners import make_schedule
-from policies.rollout import MOVES, greedy_base, joint_moves, rollout_schedule, sample_move
-from twin.scenario import Scenario
 from uav_twin.cli import main
+from uav_twin.policies.common import make_problem, synthetic_mapping
+from uav_twin.policies.exact import solve_exact
+from uav_twin.policies.greedy import greedy_schedule
+from uav_twin.policies.planners import default_mapping, make_schedule
+from uav_twin.policies.rollout import MOVES, greedy_base, joint_moves, rollout_schedule, sample_move
+from uav_twin.twin.scenario import Scenario
 
 PROFILE = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)  # 1 server by day
 
@@ -95,19 +95,15 @@ def test_planner_interface_rollout_keeps_the_best_start():
     p = make_problem(s, m)
     one = rollout_schedule(p, base=greedy_base(p, 1))
     assert info["start_objectives"][1] == pytest.approx(one.objective)
-    from twin.errors import UavTwinError
+    from uav_twin.twin.errors import UavTwinError
 
     with pytest.raises(UavTwinError, match="starts"):
         make_schedule("rollout", s, m, starts=(-1,))
 
 
 def test_ddpg_refine_improves_the_shipped_actor_day():
-    _, plain = make_schedule(
-        "ddpg", Scenario(), __import__("policies.planners").planners.default_mapping(17)[0]
-    )
-    _, info = make_schedule(
-        "ddpg", Scenario(), __import__("policies.planners").planners.default_mapping(17)[0], refine=True
-    )
+    _, plain = make_schedule("ddpg", Scenario(), default_mapping(17)[0])
+    _, info = make_schedule("ddpg", Scenario(), default_mapping(17)[0], refine=True)
     assert info["feasible"] and info["actor_objective"] == pytest.approx(plain["objective"])
     assert info["objective"] > plain["objective"] + 1.0
     assert info["passes"] >= 1 and info["candidates_per_hour"] > 100
@@ -138,7 +134,7 @@ def test_plan_cli_rollout_writes_strict_json_and_refine_is_ddpg_only(tmp_path, c
 
 
 def test_quality_figure_from_bench_rows(tmp_path, capsys):
-    from tools.p3_figures import main as figures
+    from uav_twin.tools.p3_figures import main as figures
 
     rows = [
         {"N": 16, "C": c, "drag": True, "exact": 100.0, "greedy": 92.0, "ddpg": None, "rollout": 99.0}

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from twin import physics as ph
-from twin.scenario import Scenario
+from uav_twin.twin import physics as ph
+from uav_twin.twin.scenario import Scenario
 
 S = Scenario()
 TAB = ph.transition_table(S)

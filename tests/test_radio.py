@@ -8,8 +8,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from twin.radio import RadioModel, associate, served_users
-from twin.scenario import Scenario
+from uav_twin.twin.radio import RadioModel, associate, served_users
+from uav_twin.twin.scenario import Scenario
 
 S = Scenario()
 

@@ -10,13 +10,9 @@ import time
 
 import pytest
 
-from missions.executor import RunOptions, demo_plan, run_plan
-from tools.replay import comparable, replay_log, serve, write_plots
-from twin.testing import free_base_port, run_argv, run_replay_cli, sigkill, wait_for_size
-
-
-def _free_base(lo: int, hi: int, n: int) -> int:
-    return free_base_port(n, lo, hi + 1000)
+from support import free_base_port, run_argv, run_replay_cli, sigkill, wait_for_size
+from uav_twin.missions.executor import RunOptions, demo_plan, run_plan
+from uav_twin.tools.replay import comparable, replay_log, serve, write_plots
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +24,7 @@ def log(tmp_path_factory):
         d / "day.mcap",
         RunOptions(
             speed=None,
-            base_port=_free_base(25800, 26000, 2),
+            base_port=free_base_port(2),
             progress=False,
             print_summary=False,
             quiet=True,
@@ -107,13 +103,13 @@ def test_serve_streams_over_the_foxglove_websocket(log):
 
 
 def test_a_killed_run_leaves_a_log_that_replays(tmp_path):
-    from missions.mcaplog import LogReader
+    from uav_twin.missions.mcaplog import LogReader
 
     plan = tmp_path / "p.json"
     demo_plan([[1, 0], [1, 1], [0, 2], [2, 1]], spread_m=40.0).save(plan)
     out = tmp_path / "killed.mcap"
     proc = subprocess.Popen(
-        run_argv(plan, out, "--speed", "1800", "--base-port", str(_free_base(26000, 26200, 2)), "--quiet"),
+        run_argv(plan, out, "--speed", "1800", "--base-port", str(free_base_port(2)), "--quiet"),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
@@ -137,7 +133,7 @@ def test_foxglove_layout_points_at_topics_the_log_has(log):
     import re
     from pathlib import Path
 
-    from tools.replay import foxglove_layout
+    from uav_twin.tools.replay import foxglove_layout
 
     rep = replay_log(log.log_path)
     text = foxglove_layout(2)

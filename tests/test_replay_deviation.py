@@ -10,12 +10,9 @@ import subprocess
 
 import pytest
 
-from missions.executor import demo_plan
-from tools.replay import check_deviation, format_summary, replay_log
-from twin.testing import free_base_port, run_argv, run_replay_cli
-
-# executor tests: 25000-29999; bases 27000-27199 (the vehicle ports, +1000, stay below 28200)
-PORT_LO, PORT_HI = 27000, 27200
+from support import free_base_port, run_argv, run_replay_cli
+from uav_twin.missions.executor import demo_plan
+from uav_twin.tools.replay import check_deviation, format_summary, replay_log
 
 CLOUDY = [[0, 0]] * 8 + [[2, 1], [2, 2], [1, 2]]  # 2 UAVs, 11 h: charging under --cloud 8-11=0.2
 REPLAN = [[1, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]  # uav0 serves 2 h: with half a battery it cannot
@@ -25,7 +22,7 @@ def _run(d, sched, *flags):
     plan = d / "p.json"
     demo_plan(sched, spread_m=40.0, **{"service.p_min": 0.3}).save(plan)
     out = d / "day.mcap"
-    base = free_base_port(len(sched[0]), PORT_LO, PORT_HI + 1000)
+    base = free_base_port(len(sched[0]))
     proc = subprocess.run(
         run_argv(plan, out, "--base-port", str(base), "--speed", "max", "--quiet", *flags),
         capture_output=True,
@@ -33,7 +30,7 @@ def _run(d, sched, *flags):
         timeout=90,
         cwd=d,
     )
-    assert proc.returncode in (0, 1), proc.stderr[-2000:]
+    assert proc.returncode in (0, 1) and "Traceback" not in proc.stderr, proc.stderr[-2000:]
     return out
 
 

@@ -7,8 +7,8 @@ import socket
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from twin.errors import UavTwinError
-from twin.signing import enable_signing, load_key, signing_stats
+from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.signing import enable_signing, load_key, signing_stats
 
 KEY = bytes(range(32))
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin.testing import Gcs, free_base_port
+from support import Gcs, free_base_port
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, "-m", "uav_twin", "twin"]

@@ -11,9 +11,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin.fleet import FleetEmulator
-from twin.scenario import Scenario
-from twin.testing import free_base_port
+from support import free_base_port
+from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.scenario import Scenario
 
 M = mavlink
 ADDR = ("127.0.0.1", 9)

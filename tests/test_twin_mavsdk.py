@@ -15,9 +15,9 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync  # noqa: E402
 
-from twin.fleet import FleetEmulator  # noqa: E402
-from twin.scenario import Scenario  # noqa: E402
-from twin.testing import free_base_port  # noqa: E402
+from support import free_base_port  # noqa: E402
+from uav_twin.twin.fleet import FleetEmulator  # noqa: E402
+from uav_twin.twin.scenario import Scenario  # noqa: E402
 
 
 async def _until(fn, timeout: float = 10.0, every: float = 0.05):

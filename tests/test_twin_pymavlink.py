@@ -11,12 +11,12 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-import twin.mav
-from twin import physics as ph
-from twin.fleet import FleetEmulator
-from twin.mavcodec import px4_custom_mode
-from twin.scenario import Scenario
-from twin.testing import free_base_port, paused_fleet, schedule_mission
+from support import free_base_port, paused_fleet, schedule_mission
+from uav_twin.twin import mav
+from uav_twin.twin import physics as ph
+from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.mavcodec import px4_custom_mode
+from uav_twin.twin.scenario import Scenario
 
 M = mavlink
 
@@ -138,8 +138,8 @@ def test_mission_protocol_and_errors(fleet1, monkeypatch) -> None:
     assert gcs.recv_type("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
     assert fleet.vehicles[0].mission == []
     # a stalled upload is re-requested, then cancelled (timeouts shortened for the test)
-    monkeypatch.setattr(twin.mav, "MISSION_RETRY_S", 0.2)
-    monkeypatch.setattr(twin.mav, "MISSION_MAX_RETRIES", 2)
+    monkeypatch.setattr(mav, "MISSION_RETRY_S", 0.2)
+    monkeypatch.setattr(mav, "MISSION_MAX_RETRIES", 2)
     gcs.send(M.MAVLink_mission_count_message(1, 1, 1, 0))
     seqs = [gcs.recv_type("MISSION_REQUEST_INT").seq for _ in range(3)]
     assert seqs == [0, 0, 0]

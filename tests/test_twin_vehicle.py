@@ -9,12 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from twin import physics as ph
-from twin.clock import SimClock, parse_speed
-from twin.errors import UavTwinError
-from twin.scenario import Scenario
-from twin.testing import schedule_mission
-from twin.vehicle import (
+from support import schedule_mission
+from uav_twin.twin import physics as ph
+from uav_twin.twin.clock import SimClock, parse_speed
+from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.vehicle import (
     DO_CHANGE_SPEED,
     LANDED_IN_AIR,
     LANDED_ON_GROUND,

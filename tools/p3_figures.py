@@ -22,13 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from policies.common.problem import make_problem
-from policies.planners import default_mapping, make_schedule
-from twin import physics as P  # noqa: N812
-from twin.mapping import load_mapping
-from twin.scenario import Scenario
+from uav_twin.policies.common.problem import make_problem
+from uav_twin.policies.planners import default_mapping, make_schedule
+from uav_twin.twin import physics as P  # noqa: N812
+from uav_twin.twin.mapping import load_mapping
+from uav_twin.twin.scenario import Scenario
 
 
 def fig2(scenario: Scenario, mapping, out: Path) -> None:
@@ -96,7 +94,7 @@ def fig4(
             b.plot(np.cumsum(ev.served_users), label=lab, lw=1.2)
             lines.append(f"{lab}: objective {ev.objective:.1f}, served {ev.served_users.sum():.0f}")
     for d in ddpg:
-        from policies.ddpg.policy import load_actor
+        from uav_twin.policies.ddpg.policy import load_actor
 
         _, meta = load_actor(d)
         s = Scenario.from_dict(meta["scenario"])

@@ -18,13 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from missions.executor import SUMMARY_INPUTS, DaySummary
-from missions.executor import format_summary as _format_day
-from missions.mcaplog import LogReader
-from missions.plan import Plan, plan_from_dict
-from twin.errors import PlanError, UavTwinError
-from twin.evaluate import min_serving
-from twin.io import atomic_write_bytes, atomic_write_text
+from uav_twin.missions.executor import SUMMARY_INPUTS, DaySummary
+from uav_twin.missions.executor import format_summary as _format_day
+from uav_twin.missions.mcaplog import LogReader
+from uav_twin.missions.plan import Plan, plan_from_dict
+from uav_twin.twin.errors import PlanError, UavTwinError
+from uav_twin.twin.evaluate import min_serving
+from uav_twin.twin.io import atomic_write_bytes, atomic_write_text
 
 _TOPIC = re.compile(r"/uav(\d+)/mavlink/([A-Z0-9_]+)$")
 
@@ -225,7 +225,7 @@ def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> D
     a boundary-triggered record must be the BATT_WH the log holds at that hour (within
     ``BATT_WH_TOL``), where the log holds one.
     """
-    from missions.replan import forecast
+    from uav_twin.missions.replan import forecast
 
     chk = DeviationCheck()
     out = chk.mismatches
@@ -536,7 +536,7 @@ def foxglove_layout(n_uavs: int = 17) -> str:
     return layout.to_json()
 
 
-if __name__ == "__main__":  # python -m tools.replay  -> regenerate tools/foxglove_layout.json
+if __name__ == "__main__":  # python -m uav_twin.tools.replay  -> regenerate tools/foxglove_layout.json
     import sys as _sys
 
     n = int(_sys.argv[1]) if len(_sys.argv) > 1 else 17

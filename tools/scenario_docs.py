@@ -1,13 +1,13 @@
 """Regenerate the "Every field" table of docs/scenario.md from twin.scenario.
 
-Run: ``python -m tools.scenario_docs`` (tests check that the table lists every field).
+Run: ``python -m uav_twin.tools.scenario_docs`` (tests check that the table lists every field).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from twin.scenario import field_docs
+from uav_twin.twin.scenario import field_docs
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "scenario.md"
 HEADER = "## Every field\n"

@@ -16,7 +16,7 @@ import math
 import threading
 import time
 
-from twin.errors import UavTwinError
+from uav_twin.twin.errors import UavTwinError
 
 
 def parse_speed(value: str | float | None) -> float | None:

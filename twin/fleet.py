@@ -2,7 +2,7 @@
 
 ::
 
-    from twin.fleet import FleetEmulator
+    from uav_twin.twin.fleet import FleetEmulator
     with FleetEmulator(scenario, n_uavs=3, base_port=14540, speed=720.0) as fleet:
         ...  # vehicle i (sysid i+1) sends to 127.0.0.1:14540+i and answers whoever writes to it
         fleet.wait_day_end(timeout_s=300)
@@ -28,14 +28,14 @@ import traceback
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from twin.clock import SimClock
-from twin.errors import UavTwinError
-from twin.faults import VehicleFault
-from twin.geo import LocalFrame
-from twin.mav import HEARTBEAT_PERIOD_S, VehicleLink
-from twin.netem import LinkFaults
-from twin.scenario import Scenario
-from twin.vehicle import Vehicle
+from uav_twin.twin.clock import SimClock
+from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.faults import VehicleFault
+from uav_twin.twin.geo import LocalFrame
+from uav_twin.twin.mav import HEARTBEAT_PERIOD_S, VehicleLink
+from uav_twin.twin.netem import LinkFaults
+from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.vehicle import Vehicle
 
 _MAX_STEP_S = 10.0  # max mode: never jump more than this much simulated time per turn
 _TURN_BUDGET_S = 0.02  # wall: at most this long simulating before servicing I/O again

@@ -16,16 +16,17 @@ import math
 import socket
 import struct
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin import physics as ph
-from twin.geo import LocalFrame
-from twin.mavcodec import ENC, Encoder, FrameWriter, px4_custom_mode, px4_mode_name
-from twin.netem import ImpairedLink, LinkFaults
-from twin.signing import enable_signing
-from twin.vehicle import (
+from uav_twin.twin import physics as ph
+from uav_twin.twin.clock import SimClock
+from uav_twin.twin.geo import LocalFrame
+from uav_twin.twin.mavcodec import ENC, Encoder, FrameWriter, px4_custom_mode, px4_mode_name
+from uav_twin.twin.netem import ImpairedLink, LinkFaults
+from uav_twin.twin.signing import enable_signing
+from uav_twin.twin.vehicle import (
     ACCEPTED,
     DENIED,
     DO_CHANGE_SPEED,
@@ -46,8 +47,15 @@ from twin.vehicle import (
     Vehicle,
 )
 
-if TYPE_CHECKING:  # pragma: no cover
-    from twin.fleet import FleetEmulator
+
+class FleetHost(Protocol):
+    """What a vehicle link needs of the fleet that runs it (:class:`twin.fleet.FleetEmulator`)."""
+
+    clock: SimClock
+    muted: bool
+
+    def sync_vehicle(self, link: VehicleLink) -> None: ...
+
 
 M = mavlink
 HEARTBEAT_PERIOD_S = 0.5  # wall clock
@@ -134,7 +142,7 @@ class VehicleLink:
 
     def __init__(
         self,
-        fleet: FleetEmulator,
+        fleet: FleetHost,
         vehicle: Vehicle,
         sock: socket.socket,
         remote: tuple[str, int],

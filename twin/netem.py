@@ -15,7 +15,7 @@ import heapq
 import random
 from dataclasses import dataclass, field, fields
 
-from twin.errors import UavTwinError
+from uav_twin.twin.errors import UavTwinError
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twin.scenario import Scenario
+from uav_twin.twin.scenario import Scenario
 
 GROUND, SERVE, CHARGE = 0, 1, 2
 LEVEL_NAMES = ("ground", "serve", "charge")

@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from twin.errors import ScenarioError
-from twin.io import atomic_write_text
+from uav_twin.twin.errors import ScenarioError
+from uav_twin.twin.io import atomic_write_text
 
 
 def _f(
@@ -134,8 +134,8 @@ class Radio:
     min_rate_bps: float = _f(1.0e6, "bit/s", "minimum user rate r_u", lo=0.0, lo_open=True)
 
 
-# Users per hour, calibrated (python -m policies.p2.calibrate) so that the fewest serving UAVs reaching the
-# 85 % service rate is, hour by hour, the authors' published profile (docs/scenario-p2.md).
+# Users per hour, calibrated (python -m uav_twin.policies.p2.calibrate) so that the fewest serving UAVs
+# reaching the 85 % service rate is, hour by hour, the authors' published profile (docs/scenario-p2.md).
 _USERS_PER_HOUR = (
     0, 0, 0, 0, 0, 59, 159, 396, 402, 646, 647, 510, 514, 642, 643, 642, 644, 389, 400, 159, 159, 50, 0, 0,
 )  # fmt: skip

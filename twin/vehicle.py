@@ -32,8 +32,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from twin import physics as ph
-from twin.scenario import Scenario
+from uav_twin.twin import physics as ph
+from uav_twin.twin.scenario import Scenario
 
 # MAV_CMD values the mission executor supports
 NAV_WAYPOINT = 16

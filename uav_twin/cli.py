@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from twin.errors import UavTwinError
+    from uav_twin.twin.errors import UavTwinError
 
     parser = build_parser()
     args = parser.parse_args(argv)

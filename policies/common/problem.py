@@ -12,11 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twin.errors import UavTwinError
-from twin.evaluate import Evaluation, evaluate, min_serving
-from twin.mapping import ServiceMap
-from twin.physics import TransitionTable, charging_pays, transition_table
-from twin.scenario import Scenario
+from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.evaluate import Evaluation, evaluate, min_serving
+from uav_twin.twin.mapping import ServiceMap
+from uav_twin.twin.physics import TransitionTable, charging_pays, transition_table
+from uav_twin.twin.scenario import Scenario
 
 
 @dataclass(frozen=True)

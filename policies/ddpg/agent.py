@@ -33,8 +33,8 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as nnf
 
-from policies.common.problem import P3Problem
-from policies.p3.env import P3Batch, action_to_levels
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.policies.p3.env import P3Batch, action_to_levels
 
 TABLE_II: dict[str, Any] = {
     "net_arch": [400, 400],
@@ -288,7 +288,7 @@ class ClippedDDPG(DDPG):
     def _return_explore(self, action: np.ndarray) -> np.ndarray:
         """``explore_return``: overwrite the actions of this hour's return-then-explore episodes
         (drawn per environment at hour 0) with the kept day's / the move / the noise-free actor's."""
-        from policies.rollout import sample_move
+        from uav_twin.policies.rollout import sample_move
 
         batch = self.env.batch  # type: ignore[union-attr]
         t, T, n = int(batch.t), batch.problem.n_hours, action.shape[0]
@@ -323,7 +323,7 @@ class ClippedDDPG(DDPG):
 
     def _policy_returns(self, obs: np.ndarray) -> np.ndarray:
         """[B]: the current actor's exact discounted, scaled return from each state (known model)."""
-        from policies.ddpg.rollout import actor_returns
+        from uav_twin.policies.ddpg.rollout import actor_returns
 
         venv = self.env
         batch = venv.batch  # type: ignore[union-attr]
@@ -383,8 +383,8 @@ class ClippedDDPG(DDPG):
     def _repaired_centres(self, obs: th.Tensor, x: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """For actions ``x`` [B, N] at states ``obs``: the centre of the level the env's repair
         applies, and a 0/1 mask of the slots where that differs from the actor's own level."""
-        from policies.ddpg.rollout import state_from_obs
-        from policies.p3.env import apply_repair
+        from uav_twin.policies.ddpg.rollout import state_from_obs
+        from uav_twin.policies.p3.env import apply_repair
 
         batch = self.env.batch  # type: ignore[union-attr]
         p = batch.problem
@@ -412,7 +412,7 @@ class ClippedDDPG(DDPG):
         if best is None:
             return False
         if self._sil_check < 0 or self._n_updates - self._sil_check >= every:
-            from policies.ddpg.policy import rollout
+            from uav_twin.policies.ddpg.policy import rollout
 
             batch = self.env.batch  # type: ignore[union-attr]
             p = batch.problem

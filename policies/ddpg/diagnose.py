@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from policies.common.problem import P3Problem
-from policies.greedy import greedy_levels
-from policies.p3.env import P3Batch
-from twin.physics import SERVE
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.policies.greedy import greedy_levels
+from uav_twin.policies.p3.env import P3Batch
+from uav_twin.twin.physics import SERVE
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ def _actor_value(
     problem: P3Problem, model: Any, obs: np.ndarray, repair: str, order: str, scale: float
 ) -> float:
     """The model's actor's exact return from ``obs`` [1, 2N + 1] (the V of an advantage critic)."""
-    from policies.ddpg.rollout import actor_returns
+    from uav_twin.policies.ddpg.rollout import actor_returns
 
     g = actor_returns(
         problem, model.actor, obs, gamma=float(model.gamma), reward_scale=scale, repair=repair, order=order
@@ -98,7 +98,7 @@ def critic_calibration(
     """Rows for the hours with a floor > 0 (``model``: a trained :class:`ClippedDDPG`)."""
     import torch as th
 
-    from policies.ddpg.agent import level_to_action
+    from uav_twin.policies.ddpg.agent import level_to_action
 
     gamma = float(model.gamma)
     rows: list[CalibrationRow] = []

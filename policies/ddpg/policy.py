@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from policies.common.problem import P3Problem
-from policies.p3.env import P3Batch, action_to_levels, repair_mode
-from twin.errors import UavTwinError
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.policies.p3.env import P3Batch, action_to_levels, repair_mode
+from uav_twin.twin.errors import UavTwinError
 
 MODEL_FORMAT = "uav-twin.ddpg/1"
 
@@ -40,7 +40,7 @@ def save_actor(model_dir: str | Path, mu: Any, meta: dict[str, Any]) -> None:
 
     import torch as th
 
-    from twin.io import atomic_write_bytes, atomic_write_text
+    from uav_twin.twin.io import atomic_write_bytes, atomic_write_text
 
     d = Path(model_dir)
     buf = io.BytesIO()
@@ -80,7 +80,7 @@ def rollout(
     problem: P3Problem, act_fn: Any, *, repair: bool | str, order: str = "index"
 ) -> NDArray[np.int64]:
     """The applied levels [T, N] of one deterministic episode; ``act_fn(obs[1, 2N+1]) -> [1, N]``."""
-    from policies.rollout import actor_base, base_day
+    from uav_twin.policies.rollout import actor_base, base_day
 
     return base_day(problem, actor_base(act_fn), repair, order)
 
@@ -184,7 +184,7 @@ def ddpg_schedule(
     if refine:
         import torch as th
 
-        from policies.rollout import actor_base, rollout_schedule
+        from uav_twin.policies.rollout import actor_base, rollout_schedule
 
         ev = problem.evaluate(sched)
         threads = th.get_num_threads()

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from policies.common.problem import P3Problem
-from policies.p3.env import P3Batch
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.policies.p3.env import P3Batch
 
 
 def state_from_obs(

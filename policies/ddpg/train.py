@@ -21,12 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from policies.common.problem import P3Problem
-from policies.ddpg.agent import TABLE_II, ClippedDDPG, P3VecEnv, level_to_action, make_agent
-from policies.ddpg.policy import rollout, save_actor, torch_act_fn
-from policies.greedy import greedy_levels
-from policies.p3.env import P3Batch, repair_mode
-from twin.io import atomic_write_text
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.policies.ddpg.agent import TABLE_II, ClippedDDPG, P3VecEnv, level_to_action, make_agent
+from uav_twin.policies.ddpg.policy import rollout, save_actor, torch_act_fn
+from uav_twin.policies.greedy import greedy_levels
+from uav_twin.policies.p3.env import P3Batch, repair_mode
+from uav_twin.twin.io import atomic_write_text
 
 
 def _eval(problem: P3Problem, mu: Any, repair: bool | str = True, order: str = "index") -> dict[str, Any]:

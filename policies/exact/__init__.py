@@ -1,5 +1,5 @@
 """Exact P3 planner: an integer flow of N identical UAVs through (hour, level, battery bin), HiGHS."""
 
-from policies.exact.flow import ExactResult, FlowModel, build_flow, infeasible_hours, solve_exact
+from uav_twin.policies.exact.flow import ExactResult, FlowModel, build_flow, infeasible_hours, solve_exact
 
 __all__ = ["ExactResult", "FlowModel", "build_flow", "infeasible_hours", "solve_exact"]

@@ -29,8 +29,8 @@ import highspy
 import numpy as np
 from numpy.typing import NDArray
 
-from policies.common.problem import P3Problem
-from twin.physics import GROUND, SERVE
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.twin.physics import GROUND, SERVE
 
 _TOL = 1e-7
 
@@ -514,7 +514,7 @@ def _solve_tail(
     t0: float,
 ) -> ExactResult:
     """solve_exact for the rest of a day from a measured state (no bound: the start is binned down)."""
-    from twin.evaluate import evaluate
+    from uav_twin.twin.evaluate import evaluate
 
     N = problem.n_uavs
     info: dict[str, Any] = {"bin_wh": fm.bin_wh, "floor_arcs": fm.n_arcs, "start_hour": fm.start_hour}

@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from policies.common.problem import P3Problem
-from twin.physics import CHARGE, GROUND, SERVE
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.twin.physics import CHARGE, GROUND, SERVE
 
 _TOL = 1e-9
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from twin.mapping import ServiceMap, load_mapping
+from uav_twin.twin.mapping import ServiceMap, load_mapping
 
 DEFAULT_MAPPING_PATH = Path(__file__).resolve().parent.parent / "data" / "default_mapping.json"
 

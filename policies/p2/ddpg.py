@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from policies.p2.env import PlacementEnv
-from policies.p2.placement import PlacementResult
-from twin.radio import RadioModel
+from uav_twin.policies.p2.env import PlacementEnv
+from uav_twin.policies.p2.placement import PlacementResult
+from uav_twin.twin.radio import RadioModel
 
 
 def ddpg_place(

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from twin.radio import RadioModel, associate
+from uav_twin.twin.radio import RadioModel, associate
 
 
 class PlacementEnv(gym.Env):

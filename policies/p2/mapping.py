@@ -7,12 +7,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from policies.p2.placement import PlacementResult, greedy_curve, harmless_spot, random_placement
-from policies.p2.users import check_p2, hour_users
-from twin.errors import UavTwinError
-from twin.mapping import ServiceMap
-from twin.radio import RadioModel, associate
-from twin.scenario import Scenario
+from uav_twin.policies.p2.placement import PlacementResult, greedy_curve, harmless_spot, random_placement
+from uav_twin.policies.p2.users import check_p2, hour_users
+from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.mapping import ServiceMap
+from uav_twin.twin.radio import RadioModel, associate
+from uav_twin.twin.scenario import Scenario
 
 METHODS = ("greedy", "ddpg", "best", "random")
 
@@ -45,7 +45,7 @@ def hour_curve(
             out.positions.append(P)
         return out
     if method in ("ddpg", "best"):
-        from policies.p2.ddpg import ddpg_curve
+        from uav_twin.policies.p2.ddpg import ddpg_curve
 
         d = ddpg_curve(users, n_max, model, steps=ddpg_steps, seed=seed)
         if method == "ddpg":

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from twin.radio import RadioModel, associate
+from uav_twin.twin.radio import RadioModel, associate
 
 _DIRS = np.array(
     [

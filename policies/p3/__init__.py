@@ -1,6 +1,6 @@
 """The P3 environment of the seed paper, Sec. IV-B (gymnasium), batched in numpy."""
 
-from policies.p3.env import (
+from uav_twin.policies.p3.env import (
     P3Batch,
     P3Env,
     action_to_levels,

@@ -41,8 +41,8 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from policies.common.problem import P3Problem
-from twin.physics import CHARGE, GROUND, SERVE
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.twin.physics import CHARGE, GROUND, SERVE
 
 _TOL = 1e-9
 REPAIR_MODES = ("none", "floor", "promote", "promote-rollout")
@@ -204,7 +204,7 @@ def _day_value(
     objective on the rest of the day); feasible: C3.1, C3.2 and a non-empty battery hold in
     every one of those hours, all on the exact hourly table.
     """
-    from policies.greedy import greedy_levels
+    from uav_twin.policies.greedy import greedy_levels
 
     tab = problem.table
     C = problem.c_energy

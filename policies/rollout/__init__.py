@@ -1,6 +1,6 @@
 """Fortified rollout: a policy-improvement planner over the exact hourly model (not the paper)."""
 
-from policies.rollout.fortified import (
+from uav_twin.policies.rollout.fortified import (
     MOVES,
     BasePolicy,
     RolloutResult,

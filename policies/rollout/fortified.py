@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from policies.common.problem import P3Problem
-from policies.greedy import greedy_levels
-from policies.p3.env import P3Batch, action_to_levels
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.policies.greedy import greedy_levels
+from uav_twin.policies.p3.env import P3Batch, action_to_levels
 
 MOVES = ("single", "pair", "block")
 _TOL = 1e-6

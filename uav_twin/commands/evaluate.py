@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from missions.plan import load_plan
+from uav_twin.missions.plan import load_plan
 
 
 def register(sub: argparse._SubParsersAction) -> None:

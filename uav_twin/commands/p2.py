@@ -41,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _parse_hours(text: str | None, T: int) -> list[int] | None:
-    from twin.errors import UavTwinError
+    from uav_twin.twin.errors import UavTwinError
 
     if text is None:
         return None
@@ -64,9 +64,9 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from policies.p2.mapping import compute_mapping
-    from twin.errors import UavTwinError
-    from twin.scenario import load_scenario
+    from uav_twin.policies.p2.mapping import compute_mapping
+    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     if args.uavs is not None:
@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         f"{mapping.meta['compute_s']:.1f} s)"
     )
     if args.figures:
-        from tools.p2_figures import write_figures
+        from uav_twin.tools.p2_figures import write_figures
 
         for path in write_figures(scenario, mapping, args.figures, hour=args.figure_hour):
             print(f"wrote {path}")

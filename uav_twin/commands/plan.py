@@ -43,10 +43,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def load_inputs(args: argparse.Namespace):
     """(scenario, mapping, mapping source) from --scenario / --uavs / --mapping."""
-    from policies.planners import default_mapping
-    from twin.errors import UavTwinError
-    from twin.mapping import load_mapping
-    from twin.scenario import load_scenario
+    from uav_twin.policies.planners import default_mapping
+    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.mapping import load_mapping
+    from uav_twin.twin.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     if getattr(args, "uavs", None) is not None:
@@ -57,17 +57,17 @@ def load_inputs(args: argparse.Namespace):
         mapping, source = load_mapping(args.mapping), args.mapping
     else:
         mapping, source = default_mapping(scenario.fleet.n_uavs)
-    from policies.common.problem import check_mapping
+    from uav_twin.policies.common.problem import check_mapping
 
     check_mapping(scenario, mapping, source if args.mapping else "default mapping")
     return scenario, mapping, source
 
 
 def run(args: argparse.Namespace) -> int:
-    from missions.plan import make_plan
-    from policies.common.problem import make_problem
-    from policies.planners import make_schedule
-    from twin.errors import UavTwinError
+    from uav_twin.missions.plan import make_plan
+    from uav_twin.policies.common.problem import make_problem
+    from uav_twin.policies.planners import make_schedule
+    from uav_twin.twin.errors import UavTwinError
 
     if args.time_limit <= 0 or args.bin_wh <= 0:
         raise UavTwinError("--time-limit and --bin-wh: expected positive numbers")

@@ -30,8 +30,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tools.replay import comparable, format_summary, replay_log, serve, write_plots, write_replay_outputs
-    from twin.errors import UavTwinError
+    from uav_twin.tools.replay import (
+        comparable,
+        format_summary,
+        replay_log,
+        serve,
+        write_plots,
+        write_replay_outputs,
+    )
+    from uav_twin.twin.errors import UavTwinError
 
     log = Path(args.log)
     if args.speed <= 0:

@@ -87,10 +87,10 @@ def default_plan_path() -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from missions.executor import RunOptions, run_plan
-    from missions.plan import load_plan
-    from twin.clock import parse_speed
-    from twin.errors import UavTwinError
+    from uav_twin.missions.executor import RunOptions, run_plan
+    from uav_twin.missions.plan import load_plan
+    from uav_twin.twin.clock import parse_speed
+    from uav_twin.twin.errors import UavTwinError
 
     speed = parse_speed(args.speed)
     if not 1 <= args.base_port <= 65535 - 300:
@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--timeout: expected a positive number of seconds, got {args.timeout}")
     key = None
     if args.signing_key:
-        from twin.signing import load_key
+        from uav_twin.twin.signing import load_key
 
         key = load_key(args.signing_key)
     plan_path = Path(args.plan) if args.plan else default_plan_path()
@@ -151,9 +151,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _fault_options(args: argparse.Namespace, plan) -> dict:
     """The fault flags as RunOptions fields (one-line UavTwinError on bad input)."""
-    from twin.errors import UavTwinError
-    from twin.faults import VehicleFault, apply_clouds, parse_index_list, parse_time_of_day
-    from twin.netem import LinkFaults
+    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.faults import VehicleFault, apply_clouds, parse_index_list, parse_time_of_day
+    from uav_twin.twin.netem import LinkFaults
 
     lf = LinkFaults(
         loss=args.loss, delay=args.delay, jitter=args.jitter, duplicate=args.duplicate, reorder=args.reorder
@@ -212,7 +212,7 @@ def replan_rest_of_day(
     same state with each battery clipped at what it holds now.  The better one is returned."""
     import numpy as np
 
-    from missions.replan import better, forecast
+    from uav_twin.missions.replan import better, forecast
 
     served = np.asarray(served, dtype=float)
     total = np.asarray(total, dtype=float)
@@ -237,9 +237,9 @@ def replan_rest_of_day(
 
 
 def _problem(scenario, served, total):
-    from policies.common.problem import P3Problem
-    from twin.evaluate import min_serving
-    from twin.physics import charging_pays, transition_table
+    from uav_twin.policies.common.problem import P3Problem
+    from uav_twin.twin.evaluate import min_serving
+    from uav_twin.twin.physics import charging_pays, transition_table
 
     table = transition_table(scenario)
     return P3Problem(
@@ -256,8 +256,8 @@ def _problem(scenario, served, total):
 def _exact_tail(scenario, served, total, start_hour, initial_wh, initial_level, dead):
     import numpy as np
 
-    from policies.exact import solve_exact
-    from twin.physics import GROUND
+    from uav_twin.policies.exact import solve_exact
+    from uav_twin.twin.physics import GROUND
 
     N = served.shape[1] - 1
     alive = np.nonzero(~dead)[0]
@@ -283,8 +283,8 @@ def _exact_tail(scenario, served, total, start_hour, initial_wh, initial_level, 
 def _greedy_tail(scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead):
     import numpy as np
 
-    from policies.greedy.greedy import greedy_levels
-    from twin.physics import GROUND
+    from uav_twin.policies.greedy.greedy import greedy_levels
+    from uav_twin.twin.physics import GROUND
 
     prob = _problem(scenario, served, total)
     T, N = served.shape[0], served.shape[1] - 1

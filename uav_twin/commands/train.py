@@ -169,7 +169,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _resolve_preset(args: argparse.Namespace) -> dict:
     """Fill the flags left unset from ``--preset``, then from the Table II defaults; returns the hp."""
-    from policies.ddpg.agent import PRESETS, resolve_preset
+    from uav_twin.policies.ddpg.agent import PRESETS, resolve_preset
 
     hp = dict(PRESETS[args.preset])
     base = {
@@ -200,9 +200,9 @@ def _resolve_preset(args: argparse.Namespace) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from policies.common.problem import make_problem
-    from twin.errors import UavTwinError
     from uav_twin.commands.plan import load_inputs
+    from uav_twin.policies.common.problem import make_problem
+    from uav_twin.twin.errors import UavTwinError
 
     hp = _resolve_preset(args)
 
@@ -235,7 +235,7 @@ def run(args: argparse.Namespace) -> int:
     if over:
         scenario = scenario.override(**over)
     problem = make_problem(scenario, mapping, source)
-    from policies.ddpg.train import train_ddpg
+    from uav_twin.policies.ddpg.train import train_ddpg
 
     res = train_ddpg(
         problem,

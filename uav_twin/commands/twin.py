@@ -67,13 +67,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from twin.clock import parse_speed
-    from twin.errors import UavTwinError
-    from twin.faults import VehicleFault, apply_clouds, parse_index_list
-    from twin.fleet import FleetEmulator
-    from twin.netem import LinkFaults
-    from twin.scenario import load_scenario
-    from twin.signing import load_key
+    from uav_twin.twin.clock import parse_speed
+    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.faults import VehicleFault, apply_clouds, parse_index_list
+    from uav_twin.twin.fleet import FleetEmulator
+    from uav_twin.twin.netem import LinkFaults
+    from uav_twin.twin.scenario import load_scenario
+    from uav_twin.twin.signing import load_key
 
     speed = parse_speed(args.speed)
     scenario = load_scenario(args.scenario)

@@ -27,8 +27,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin.fleet import FleetEmulator
-from twin.scenario import Scenario
+from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.scenario import Scenario
 
 M = mavlink
 
@@ -44,8 +44,16 @@ def port_free(port: int) -> bool:
         s.close()
 
 
-def free_base_port(n: int, lo: int = 20000, hi: int = 24999, offset: int = 1000, tries: int = 200) -> int:
-    """A base in [lo, hi - offset - n] whose base+i and base+offset+i ports are free (UDP, loopback)."""
+#: The UDP ranges ports are drawn from: the tests', and the benchmarks'.
+TEST_PORTS = (20000, 39999)
+BENCH_PORTS = (40000, 49999)
+
+
+def free_base_port(n: int, offset: int = 1000, ports: tuple[int, int] = TEST_PORTS, tries: int = 400) -> int:
+    """A base port for ``n`` vehicles: base + i (the client side) and base + offset + i (the twin's own
+    ports) all free right now (UDP, loopback), drawn at random from ``ports`` so that runs side by
+    side on one machine rarely meet."""
+    lo, hi = ports
     rng = random.Random()
     top = hi - offset - n
     for _ in range(tries):

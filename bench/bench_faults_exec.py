@@ -38,7 +38,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' support module
 
 from support import port_free, run_argv, sigkill_when_grown, twin_argv, udpin_urls  # noqa: E402
-from uav_twin.missions.executor import RunOptions, demo_plan, run_plan  # noqa: E402
+from uav_twin.missions.demo import demo_plan  # noqa: E402
+from uav_twin.missions.executor import RunOptions, run_plan  # noqa: E402
 from uav_twin.tools.replay import replay_log  # noqa: E402
 from uav_twin.twin.scenario import save_scenario  # noqa: E402
 

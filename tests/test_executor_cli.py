@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from support import free_base_port
-from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.mcaplog import LogReader
 from uav_twin.twin.fleet import FleetEmulator
 

@@ -9,8 +9,10 @@ import pytest
 from mcap.reader import make_reader
 
 from support import free_base_port
-from uav_twin.missions.executor import RunOptions, day_epoch_ns, demo_plan, run_plan
+from uav_twin.missions.demo import demo_plan
+from uav_twin.missions.executor import RunOptions, run_plan
 from uav_twin.missions.mcaplog import LOCATION_FIX, LOG, SCENE_UPDATE
+from uav_twin.missions.summary import day_epoch_ns
 from uav_twin.tools.replay import comparable, replay_log
 
 # ground 0, serve 1, charge 2; positions within 60 m of home keep level flights short

@@ -13,7 +13,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from uav_twin.missions import gcs
-from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.items import plan_missions
 
 

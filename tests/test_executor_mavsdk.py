@@ -16,7 +16,7 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 
 from uav_twin.missions import gcs
-from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.items import f32, plan_missions
 from uav_twin.twin.fleet import FleetEmulator
 

@@ -10,7 +10,7 @@ import subprocess
 import pytest
 
 from support import free_base_port, run_argv
-from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.demo import demo_plan
 from uav_twin.tools.replay import replay_log
 
 

@@ -6,7 +6,8 @@ import threading
 import time
 
 from support import free_base_port, udpin_urls
-from uav_twin.missions.executor import RunOptions, demo_plan, run_plan
+from uav_twin.missions.demo import demo_plan
+from uav_twin.missions.executor import RunOptions, run_plan
 from uav_twin.tools.replay import replay_log
 from uav_twin.twin.fleet import FleetEmulator
 

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from support import free_base_port, run_argv, sigkill_when_grown, twin_argv, udpin_urls, wait_for_size
 from uav_twin.missions import gcs
-from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.mcaplog import LogReader
 from uav_twin.tools.replay import replay_log
 from uav_twin.twin.scenario import save_scenario

@@ -7,7 +7,7 @@ import math
 import pymap3d
 import pytest
 
-from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.items import (
     MAV_CMD_NAV_DELAY,
     MAV_CMD_NAV_LAND,

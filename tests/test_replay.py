@@ -11,7 +11,8 @@ import time
 import pytest
 
 from support import free_base_port, run_argv, run_replay_cli, sigkill, wait_for_size
-from uav_twin.missions.executor import RunOptions, demo_plan, run_plan
+from uav_twin.missions.demo import demo_plan
+from uav_twin.missions.executor import RunOptions, run_plan
 from uav_twin.tools.replay import comparable, replay_log, serve, write_plots
 
 

@@ -11,7 +11,7 @@ import subprocess
 import pytest
 
 from support import free_base_port, run_argv, run_replay_cli
-from uav_twin.missions.executor import demo_plan
+from uav_twin.missions.demo import demo_plan
 from uav_twin.tools.replay import check_deviation, format_summary, replay_log
 
 CLOUDY = [[0, 0]] * 8 + [[2, 1], [2, 2], [1, 2]]  # 2 UAVs, 11 h: charging under --cloud 8-11=0.2

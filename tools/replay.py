@@ -2,7 +2,7 @@
 
 The plan is read from the log's ``plan.json`` attachment (or its ``plan`` metadata); the
 telemetry from its ``/uav<i>/mavlink/*`` channels is fed, in file order, to the same
-:class:`missions.executor.DaySummary` the live run used, so the two summaries are equal.  A
+:class:`missions.summary.DaySummary` the live run used, so the two summaries are equal.  A
 truncated log (a killed run) replays up to its last whole chunk, with a warning.
 """
 
@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from uav_twin.missions.executor import SUMMARY_INPUTS, DaySummary
-from uav_twin.missions.executor import format_summary as _format_day
 from uav_twin.missions.mcaplog import LogReader
 from uav_twin.missions.plan import Plan, plan_from_dict
+from uav_twin.missions.summary import SUMMARY_INPUTS, DaySummary
+from uav_twin.missions.summary import format_summary as _format_day
 from uav_twin.twin.errors import PlanError, UavTwinError
 from uav_twin.twin.evaluate import min_serving
 from uav_twin.twin.io import atomic_write_bytes, atomic_write_text

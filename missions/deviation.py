@@ -1,0 +1,233 @@
+"""Deviations from the plan during the day: the measured state (or a vehicle's battery fault) against
+the prediction, the rest of the day forecast from it (:func:`missions.replan.forecast`), and with a
+re-planner the rest of the day re-planned and the changed UAVs sent new missions."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from typing import Any
+
+import numpy as np
+
+from uav_twin.missions.items import MissionItem, home_xy, plan_missions
+from uav_twin.missions.plan import Plan
+from uav_twin.missions.summary import BATTERY_TOL_FRAC, LOG_INFO, LOG_WARN, rounded
+from uav_twin.twin import physics
+
+
+def waypoints_for(plan: Plan, schedule: np.ndarray) -> tuple:
+    """Serving positions per hour for ``schedule`` (re-planned): the plan's own where the number of
+    serving UAVs is unchanged, else P2's positions for that many (the plan's ``mapping_waypoints``;
+    without them the plan's positions are reused in turn)."""
+    out = []
+    for t, row in enumerate(schedule):
+        m = int((np.asarray(row) == physics.SERVE).sum())
+        own = plan.waypoints[t]
+        if m == len(own):
+            out.append(own)
+        elif plan.mapping_waypoints is not None and m < len(plan.mapping_waypoints[t]):
+            out.append(tuple(tuple(float(c) for c in pt) for pt in plan.mapping_waypoints[t][m]))
+        elif own:
+            out.append(tuple(own[k % len(own)] for k in range(m)))
+        else:
+            s = plan.scenario
+            out.append(tuple(home_xy(s, k) for k in range(m)))
+    return tuple(out)
+
+
+class DeviationWatch:
+    """What the run knows of each battery and of the schedule it flies, checked at every hour."""
+
+    def __init__(self, mon: Any):
+        self.mon = mon  # the :class:`missions.monitor.Monitor` of the run
+        s = mon.plan.scenario
+        N = mon.N
+        self.cap = [float(s.battery.capacity_wh)] * N  # what each battery holds now (faults)
+        self.failed = [False] * N
+        self._fault_news = False
+        self._fault_events: list[tuple[int, float, float]] = []  # (uav, sim s, BATT_WH before)
+        self.schedule = mon.plan.schedule_array()  # the schedule being flown (re-planned: changed)
+        self.pred = np.asarray(mon.summary.pred_batt, dtype=float).copy()  # [T, N] its battery
+        self._next_b = 1  # next hour boundary to check the measured state at
+        self._reported: str | None = None
+        self.forecasts: list[dict[str, Any]] = []
+        self.replans: list[dict[str, Any]] = []
+        self.planned_outcome: dict[str, Any] | None = None
+
+    def battery_news(self, i: int, text: str) -> None:
+        """The twin's STATUSTEXTs about its battery: capacity lost, battery failed / empty."""
+        m = re.match(r"Battery capacity dropped to (\d+(?:\.\d+)?) %", text)
+        t_f = (self.mon.clock.last[i] - self.mon.clock.epoch_ns) / 1e9
+        if m:
+            self.cap[i] *= float(m.group(1)) / 100.0
+            self._fault_news = True
+            self._fault_events.append((i, t_f, self.mon.batt[i]))
+        elif text.startswith(("Battery failure", "Battery empty")) and not self.failed[i]:
+            self.failed[i] = True
+            self._fault_news = True
+            self._fault_events.append((i, t_f, self.mon.batt[i]))
+
+    def check_hours(self, sim: float) -> None:
+        """Does the measured state still fit the plan?  Checked when a vehicle reports a battery
+        fault (from the measured drop: the state expected at the end of that hour) and at each hour
+        boundary b once every UAV's battery at b is measured."""
+        T = self.mon.summary.T
+        while self._fault_events:
+            i, t_f, before = self._fault_events[0]
+            ser = self.mon.summary.batt[i]
+            if not (ser.t and ser.t[-1] > t_f) and not self.failed[i] and sim < t_f + 600:
+                break  # wait for the first battery sample after the fault
+            self._fault_events.pop(0)
+            h = int(t_f // 3600)
+            if not 0 <= h < T - 1:
+                continue
+            e = self.pred[h].copy()
+            drop = (ser.v[-1] - before) if ser.t and math.isfinite(before) else 0.0
+            e[i] = 0.0 if self.failed[i] else min(max(e[i] + drop, 0.0), self.cap[i])
+            self._fault_news = False
+            what = (
+                "battery failed" if self.failed[i] else f"capacity now {self.cap[i]:.0f} Wh, {drop:+.1f} Wh"
+            )
+            self.deviation(h + 1, e, self.schedule[h], f"uav{i} {what} at {t_f / 3600:.2f} h", False)
+        while self._next_b < T:
+            b = self._next_b
+            vals = [ser.at_b[b] for ser in self.mon.summary.batt]
+            if (
+                not all(math.isfinite(v) or self.mon.silent[k] for k, v in enumerate(vals))
+                and sim < b * 3600 + 900
+            ):
+                return
+            self._next_b += 1
+            e = np.array([v if math.isfinite(v) else self.pred[b - 1, k] for k, v in enumerate(vals)])
+            dev = np.abs(e - self.pred[b - 1]) > BATTERY_TOL_FRAC * self.mon.plan.scenario.battery.capacity_wh
+            if dev.any() or self._fault_news:
+                self._fault_news = False
+                lv = self.mon.summary.levels_at(b, self.schedule[b - 1])
+                why = ", ".join(f"uav{k} {e[k] - self.pred[b - 1, k]:+.1f} Wh" for k in np.nonzero(dev)[0])
+                self.deviation(
+                    b, e, lv, f"battery at {b:02d}:00 off the plan: {why or 'fault reported'}", True
+                )
+
+    def deviation(self, b: int, e: np.ndarray, lv: Any, why: str, underway: bool) -> None:
+        """The state at the start of hour ``b`` (measured, or expected from a fault's measured drop)
+        does not fit the plan: forecast the rest of the day; with a replanner, re-plan it.
+
+        ``underway``: hour b has begun (a boundary check), so it is flown as planned and the re-plan
+        starts at b + 1; else (a fault mid hour b - 1) the re-plan starts at b."""
+        from uav_twin.missions.replan import better, forecast
+
+        plan, s = self.mon.plan, self.mon.plan.scenario
+        T = self.mon.summary.T
+        t_ns = self.mon.clock.now_ns()
+        served, total = np.asarray(plan.served_users), np.asarray(plan.total_users)
+        cap = np.asarray(self.cap)
+        lv = np.asarray(lv, dtype=np.int64)
+        fc = forecast(s, self.schedule[b:], served, total, b, e, lv, cap, self.failed)
+        rec: dict[str, Any] = {
+            "at_h": round(self.mon.t_h(t_ns), 4),
+            "state_at_hour": b,
+            "trigger": why,
+            "underway": underway,
+            "state_wh": [rounded(v, 3) for v in e],
+            "capacity_wh": list(map(rounded, cap)),
+            "failed": list(self.failed),
+            "forecast": fc.to_dict(),
+            "breaks": fc.describe(s) if fc.breaks else None,
+        }
+        self.forecasts.append(rec)
+        if self.planned_outcome is None:
+            self.planned_outcome = {
+                "objective": rounded(self.mon.summary.ev.objective),
+                "served_users": rounded(self.mon.summary.ev.served_users.sum()),
+            }
+        msg = f"deviation ({why}); the rest of the day from {b:02d}:00 as planned: {fc.describe(s)}"
+        if msg != self._reported:
+            self._reported = msg
+            self.mon.event(LOG_WARN if fc.breaks else LOG_INFO, msg, t_ns, kind="forecast")
+        if not underway:
+            self.pred[b - 1] = e  # the end of the current hour as now expected
+        self.pred[b:] = fc.battery_end_wh  # later deviations: from this forecast (re-planned: replaced)
+        r = b + 1 if underway else b  # first hour that may change
+        if not fc.breaks or self.mon.opts.replanner is None or r >= T:
+            rec["replanned"] = False
+            return
+        e_r, lv_r = (fc.battery_end_wh[0], fc.schedule[0]) if underway else (e, lv)
+        try:
+            tail = np.asarray(
+                self.mon.opts.replanner(s, served, total, r, e_r, lv_r, cap, self.failed), dtype=np.int64
+            )
+        except Exception as err:  # a planner failure must not end the day: report it
+            self.mon.event(LOG_WARN, f"re-planning from hour {r} failed: {err}", t_ns, kind="replan")
+            rec["replanned"] = False
+            return
+        new = self.schedule.copy()
+        new[r:] = tail
+        new = np.where(np.asarray(self.failed)[None, :], physics.GROUND, new)
+        new[:r] = self.schedule[:r]
+        fc_new = forecast(s, new[b:], served, total, b, e, lv, cap, self.failed)
+        rec["replan_forecast"] = fc_new.to_dict()
+        if not better(fc_new, fc):
+            rec["replanned"] = False
+            self.mon.event(
+                LOG_WARN, f"re-plan from hour {r}: no better schedule found; flying on", t_ns, kind="replan"
+            )
+            return
+        rec["replanned"] = True
+        rec["replan_breaks"] = fc_new.describe(s) if fc_new.breaks else None
+        self.adopt(r, b, new, fc_new, t_ns)
+
+    def adopt(self, r: int, b: int, new: np.ndarray, fc_new: Any, t_ns: int) -> None:
+        """Fly ``new`` from hour r on (``fc_new``: its forecast from hour b): new missions to the UAVs
+        whose part changed.  A new mission holds the items of hours >= r - 1 (those of the hour under
+        way are flown again from where the UAV is: a NAV_DELAY whose time has passed goes on at once),
+        so the upload, which restarts the mission at item 0, never cuts a move short."""
+        b0 = max(r - 1, 0)
+        plan = self.mon.plan
+        newplan = dataclasses.replace(
+            plan,
+            schedule=tuple(tuple(int(v) for v in row) for row in new),
+            waypoints=waypoints_for(plan, new),
+        )
+        missions = plan_missions(newplan)
+        changed = []
+        for i in range(self.mon.N):
+            if self.failed[i]:
+                continue  # its battery failed: the twin lands it; nothing to fly
+            tail = [it for it in missions[i] if it.hour >= b0]
+            old = [it for it in self.mon.summary.missions[i] if it.hour >= b0]
+            if [it.key() for it in tail] == [it.key() for it in old]:
+                continue
+            changed.append(i)
+            # items of the hour under way are flown again now: not late
+            tail = [dataclasses.replace(it, expect_s=math.inf) if it.hour < r else it for it in tail]
+            items = [dataclasses.replace(it, seq=k, current=1 if k == 0 else 0) for k, it in enumerate(tail)]
+
+            def done(i: int = i, tail: list[MissionItem] = tail) -> None:
+                self.mon.summary.replace_tail(i, b0, self.mon.summary.missions[i], tail)
+
+            self.mon.jobs.add(i, self.mon.jobs.upload(self.mon.links[i], items, 0, on_done=done))
+        pred = self.pred.copy()
+        pred[b:] = fc_new.battery_end_wh
+        self.schedule = new
+        self.pred = pred
+        self.mon.summary.replace_schedule(new, pred)
+        self.mon.summary.replanned_from = r
+        self.replans.append(
+            {
+                "at_h": round(self.mon.t_h(t_ns), 4),
+                "from_hour": r,
+                "uavs_uploaded": changed,
+                "schedule": new[r:].tolist(),
+                "forecast": fc_new.to_dict(),
+            }
+        )
+        self.mon.event(
+            LOG_WARN,
+            f"re-planned hours {r}-{self.mon.summary.T - 1} from the measured state: new missions for "
+            f"{', '.join(f'uav{i}' for i in changed) or 'no UAV'}; forecast objective {fc_new.objective:.1f}"
+            f" (served {fc_new.served_users.sum():.1f}): {fc_new.describe(plan.scenario)}",
+            t_ns,
+            kind="replan",
+        )

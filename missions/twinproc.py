@@ -1,0 +1,232 @@
+"""The embedded twin as the executor runs it: in-process (:class:`twin.fleet.FleetEmulator`) or in a
+child process (:class:`FleetProcess`, ``python -c`` with a line protocol on its stdin, so the twin
+and the executor each get a core and a GIL)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from typing import Any
+
+from uav_twin.missions.plan import Plan
+from uav_twin.twin.errors import UavTwinError
+
+
+def _link_faults(plan: Plan, opts: Any) -> Any:
+    if opts.link_faults is None or not opts.link_faults.active:
+        return None
+    idx = range(plan.n_uavs) if opts.faulty_uavs is None else sorted(opts.faulty_uavs)
+    return {i: opts.link_faults for i in idx}
+
+
+def start_fleet(plan: Plan, opts: Any) -> Any:
+    """Start the embedded twin for ``plan`` with the executor's options (``missions.executor.RunOptions``)."""
+    scen = opts.twin_scenario if opts.twin_scenario is not None else plan.scenario
+    lf = _link_faults(plan, opts)
+    if opts.twin_process:
+        return FleetProcess(
+            scen,
+            plan.n_uavs,
+            opts.base_port,
+            opts.speed,
+            link_faults=lf,
+            fault_seed=opts.fault_seed,
+            faults=opts.faults,
+        )
+    try:
+        from uav_twin.twin.fleet import FleetEmulator
+    except ImportError as err:  # pragma: no cover - the twin ships with uav-twin
+        raise UavTwinError(f"the embedded twin is not available ({err}); use --connect") from None
+    fleet = FleetEmulator(
+        scen,
+        n_uavs=plan.n_uavs,
+        base_port=opts.base_port,
+        speed=opts.speed,
+        bind="127.0.0.1",
+        start_paused=True,
+        link_faults=lf,
+        fault_seed=opts.fault_seed,
+        faults=opts.faults,
+    )
+    fleet.start()
+    return fleet
+
+
+# --------------------------------------------------------------------------- the twin in a process
+def _fleet_child() -> None:
+    """Child process (``python -c``): run a FleetEmulator; commands come as lines on stdin.
+
+    First line: JSON ``{"scenario", "n", "base_port", "speed"}`` (and optionally ``link_faults``
+    ``{index: LinkFaults fields}``, ``fault_seed``, ``faults`` ``[[uav, at_s, kind, value]]``).  Then
+    ``limit T`` (sim s, or ``none``), ``resume``, ``mute``, ``stats``, ``unplug I WALL_S``,
+    ``fault I KIND VALUE [AT_S]``, ``stop``.  Answers are JSON lines on stdout.
+    """
+    import signal
+
+    from uav_twin.twin.fleet import FleetEmulator
+    from uav_twin.twin.scenario import Scenario
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the executor's: it lands the UAVs, then stops us
+
+    def say(obj: Any) -> None:
+        sys.stdout.write(json.dumps(obj) + "\n")
+        sys.stdout.flush()
+
+    from uav_twin.twin.faults import VehicleFault
+    from uav_twin.twin.netem import LinkFaults
+
+    cfg = json.loads(sys.stdin.readline())
+    try:
+        fleet = FleetEmulator(
+            Scenario.from_dict(cfg["scenario"]),
+            n_uavs=cfg["n"],
+            base_port=cfg["base_port"],
+            speed=cfg["speed"],
+            bind="127.0.0.1",
+            start_paused=True,
+            link_faults={int(i): LinkFaults(**f) for i, f in (cfg.get("link_faults") or {}).items()},
+            fault_seed=int(cfg.get("fault_seed", 0)),
+            faults=[VehicleFault(*f) for f in cfg.get("faults", ())],
+        )
+        fleet.start()
+    except UavTwinError as err:
+        say({"error": str(err)})
+        return
+    say({"ready": fleet.clock.epoch_unix})
+    try:
+        for line in sys.stdin:
+            cmd, _, arg = line.strip().partition(" ")
+            if cmd == "limit":
+                fleet.clock.set_limit(None if arg == "none" else float(arg))
+            elif cmd == "resume":
+                fleet.clock.resume()
+            elif cmd == "mute":
+                fleet.set_muted(True)
+                say({"ok": True})
+            elif cmd == "stats":
+                say(fleet.stats())
+            elif cmd == "unplug":  # unplug I WALL_S
+                i, wall_s = arg.split()
+                fleet.unplug(int(i), float(wall_s))
+            elif cmd == "fault":  # fault I KIND VALUE [AT_S]
+                a = arg.split()
+                fleet.schedule_fault(int(a[0]), a[1], float(a[2]), float(a[3]) if len(a) > 3 else None)
+            elif cmd == "stop":
+                break
+    except (KeyboardInterrupt, OSError, ValueError):
+        pass
+    finally:
+        fleet.stop()
+
+
+class _ClockProxy:
+    """The parts of the twin's clock the executor uses, across the process boundary."""
+
+    def __init__(self, proc: FleetProcess, speed: float | None, epoch_unix: float):
+        self.is_max = speed is None
+        self.epoch_unix = epoch_unix
+        self._proc = proc
+        self._sent: float | None = None
+        self.paused = True
+
+    def now(self) -> float:
+        return 0.0  # used only before the first SYSTEM_TIME (the paused 00:00)
+
+    def set_limit(self, sim_t: float | None) -> None:
+        if sim_t != self._sent:  # the executor moves it in 10 s steps: a line per step
+            self._sent = sim_t
+            self._proc.send("limit none" if sim_t is None else f"limit {sim_t:.3f}")
+
+    def resume(self) -> None:
+        self.paused = False
+        self._proc.send("resume")
+
+
+class FleetProcess:
+    """:class:`twin.fleet.FleetEmulator` in a child process, with the calls the executor makes:
+    ``clock.set_limit``, ``clock.resume``, ``set_muted``, ``stats``, ``stop``.  The twin and the
+    executor then each have a core (and a GIL) of their own."""
+
+    def __init__(
+        self,
+        scenario: Any,
+        n: int,
+        base_port: int,
+        speed: float | None,
+        timeout_s: float = 60.0,
+        link_faults: dict[int, Any] | None = None,
+        fault_seed: int = 0,
+        faults: list[Any] = (),
+    ):
+        import dataclasses
+        import subprocess
+
+        code = "from uav_twin.missions.twinproc import _fleet_child; _fleet_child()"
+        self._p = subprocess.Popen(
+            [sys.executable, "-c", code],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+        )
+        cfg = {
+            "scenario": scenario.to_dict(),
+            "n": n,
+            "base_port": base_port,
+            "speed": speed,
+            "link_faults": {str(i): dataclasses.asdict(f) for i, f in (link_faults or {}).items()},
+            "fault_seed": fault_seed,
+            "faults": [[f.uav, f.at_s, f.kind, f.value] for f in faults],
+        }
+        self.send(json.dumps(cfg))
+        first = self._answer(timeout_s)
+        if "error" in first:
+            self.stop()
+            raise UavTwinError(first["error"])
+        self.clock = _ClockProxy(self, speed, first["ready"])
+
+    def send(self, line: str) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            self._p.stdin.write(line + "\n")
+            self._p.stdin.flush()
+
+    def _answer(self, timeout_s: float) -> dict[str, Any]:
+        import select as _select
+
+        ready, _, _ = _select.select([self._p.stdout], [], [], timeout_s)
+        line = self._p.stdout.readline() if ready else ""
+        if not line:
+            self.stop()
+            raise UavTwinError("the embedded twin did not start (or stopped); run with --connect to see why")
+        return json.loads(line)
+
+    def set_muted(self, muted: bool) -> None:
+        if muted:
+            self.send("mute")
+            self._answer(10.0)
+
+    def stats(self) -> dict[str, float]:
+        self.send("stats")
+        return self._answer(10.0)
+
+    def unplug(self, i: int, wall_s: float) -> None:
+        """Vehicle ``i``'s link silent both ways for ``wall_s`` wall seconds (FleetEmulator.unplug)."""
+        self.send(f"unplug {int(i)} {float(wall_s)!r}")
+
+    def schedule_fault(self, i: int, kind: str, value: float = 0.0, at_s: float | None = None) -> None:
+        self.send(f"fault {int(i)} {kind} {float(value)!r}" + ("" if at_s is None else f" {float(at_s)!r}"))
+
+    def stop(self) -> None:
+        import subprocess
+
+        if self._p.poll() is None:
+            self.send("stop")
+            try:
+                self._p.wait(10.0)
+            except subprocess.TimeoutExpired:
+                self._p.kill()
+                self._p.wait(5.0)
+        for f in (self._p.stdin, self._p.stdout):
+            with contextlib.suppress(OSError, ValueError):
+                f.close()

@@ -1,0 +1,115 @@
+"""Per-link jobs beside the flown day: a vehicle back from a silence (does it still hold its mission?),
+a new mission after a re-plan.  Each job is a generator of protocol transactions
+(:mod:`missions.gcs`); a link runs one transaction at a time, the others go on meanwhile."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from uav_twin.missions import gcs
+from uav_twin.missions.items import MissionItem
+from uav_twin.missions.summary import LOG_ERROR, LOG_INFO, LOG_WARN
+
+
+class UploadJobs:
+    """The jobs of every link, advanced by :meth:`run` from the monitor's poll loop."""
+
+    def __init__(self, mon: Any):
+        self.mon = mon  # the :class:`missions.monitor.Monitor` of the run
+        self.queues: dict[int, list[Any]] = {}  # per link: generators yielding transactions, run in turn
+        self._tx: dict[int, Any] = {}
+        self.uploads = 0  # missions uploaded during the day (re-plans, a vehicle that lost its mission)
+        self.missions_lost = 0  # a vehicle that came back without the mission it held
+
+    def __bool__(self) -> bool:
+        return bool(self.queues)
+
+    def add(self, i: int, job: Any) -> None:
+        """Queue ``job`` (a generator of transactions) on link ``i``."""
+        self.queues.setdefault(i, []).append(job)
+
+    def run(self, gs: gcs.GroundStation) -> None:
+        """Advance the per-link jobs (generators of transactions; each link runs one at a time)."""
+        for i in list(self.queues):
+            tx = self._tx.get(i)
+            if tx is not None and not tx.done:
+                continue
+            queue_ = self.queues[i]
+            while queue_:
+                try:
+                    tx = queue_[0].send(None) if tx is not None else next(queue_[0])
+                except StopIteration:
+                    queue_.pop(0)
+                    tx = None
+                    continue
+                gs.begin(tx)
+                self._tx[i] = tx
+                break
+            else:
+                self._tx.pop(i, None)
+                gs.transactions.pop(i, None)
+                del self.queues[i]
+
+    def back(self, lk: gcs.Link, rec: dict[str, Any]):
+        """A vehicle that was silent is back: does it still hold its mission?  Re-upload only if not."""
+        i = lk.index
+        d = gcs.Download(link=lk)
+        yield d
+        want = self.flying_mission(i)
+        if d.error:
+            rec["holds_mission"] = None
+            self.mon.event(
+                LOG_WARN, f"uav{i}: back, but its mission could not be read ({d.error})", kind="back"
+            )
+            return
+        if [it.key() for it in d.items] == [it.key() for it in want]:
+            rec["holds_mission"] = True
+            self.mon.event(
+                LOG_INFO,
+                f"uav{i}: back, holds its mission ({len(want)} items, at item {self.mon.current[i]}): "
+                "not re-uploaded",
+            )
+            return
+        rec["holds_mission"] = False
+        self.missions_lost += 1
+        self.mon.event(
+            LOG_WARN, f"uav{i}: back without its mission ({len(d.items)} items held): re-uploading"
+        )
+        yield from self.upload(lk, want, start_at=self.mon.current[i])
+
+    def flying_mission(self, i: int) -> list[MissionItem]:
+        """The mission vehicle ``i`` should hold now (re-planned: the tail it was sent)."""
+        off = self.mon.summary.seq_offset[i]
+        tail = self.mon.summary.missions[i][off:]
+        return [dataclasses.replace(it, seq=k, current=1 if k == 0 else 0) for k, it in enumerate(tail)]
+
+    def upload(self, lk: gcs.Link, items: list[MissionItem], start_at: int = 0, on_done=None):
+        i = lk.index
+        up = None
+        for _ in range(max(1, self.mon.opts.upload_attempts)):
+            if up is not None:
+                lk.retried(f"mission upload repeated from the start ({up.error})")
+            up = gcs.Upload(link=lk, items=items)
+            yield up
+            if up.error is None:
+                break
+        if up.error is not None:
+            self.missions_lost += 1
+            self.mon.event(LOG_ERROR, f"uav{i}: mission upload failed: {up.error}", kind="upload")
+            return
+        self.uploads += 1
+        if on_done is not None:
+            on_done()
+        if items:
+            c = gcs.Command(
+                link=lk,
+                command=gcs.mavlink.MAV_CMD_MISSION_START,
+                params=(float(start_at), float(len(items) - 1)),
+            )
+            yield c
+            if c.error:
+                self.mon.event(LOG_WARN, f"uav{i}: MISSION_START after the upload: {c.error}", kind="upload")
+        self.mon.event(
+            LOG_INFO, f"uav{i}: new mission uploaded ({len(items)} items) and started at item {start_at}"
+        )

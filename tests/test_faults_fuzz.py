@@ -159,9 +159,9 @@ def test_bad_sequence_numbers(fleet_gcs) -> None:
 
 
 def test_stale_upload_of_another_partner_does_not_lock_the_vehicle(fleet_gcs, monkeypatch) -> None:
-    from uav_twin.twin import mav
+    from uav_twin.twin.link import mission as link_mission
 
-    monkeypatch.setattr(mav, "MISSION_RETRY_S", 0.3)
+    monkeypatch.setattr(link_mission, "MISSION_RETRY_S", 0.3)
     fleet, gcs = fleet_gcs
     other = M.MAVLink(None, srcSystem=42, srcComponent=190)
     gcs.send_raw(M.MAVLink_mission_count_message(1, 1, 5, 0).pack(other))  # then never sends items

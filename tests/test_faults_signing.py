@@ -81,7 +81,7 @@ def test_signed_fleet_rejects_unsigned_commands_and_uploads() -> None:
             time.sleep(0.3)
             got = {m.get_type() for m in plain.poll()}
             assert not got & {"COMMAND_ACK", "MISSION_REQUEST_INT", "MISSION_ACK"}
-            assert not v0.armed and fleet.links[0].upload is None
+            assert not v0.armed and fleet.links[0].mission.upload is None
             # wrongly signed: rejected and counted as a bad signature
             wrong_mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
             enable_signing(wrong_mav, bytes(32), link_id=5)

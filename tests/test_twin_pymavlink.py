@@ -12,9 +12,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from support import free_base_port, paused_fleet, schedule_mission
-from uav_twin.twin import mav
 from uav_twin.twin import physics as ph
 from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.link import mission as link_mission
 from uav_twin.twin.mavcodec import px4_custom_mode
 from uav_twin.twin.scenario import Scenario
 
@@ -138,8 +138,8 @@ def test_mission_protocol_and_errors(fleet1, monkeypatch) -> None:
     assert gcs.recv_type("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
     assert fleet.vehicles[0].mission == []
     # a stalled upload is re-requested, then cancelled (timeouts shortened for the test)
-    monkeypatch.setattr(mav, "MISSION_RETRY_S", 0.2)
-    monkeypatch.setattr(mav, "MISSION_MAX_RETRIES", 2)
+    monkeypatch.setattr(link_mission, "MISSION_RETRY_S", 0.2)
+    monkeypatch.setattr(link_mission, "MISSION_MAX_RETRIES", 2)
     gcs.send(M.MAVLink_mission_count_message(1, 1, 1, 0))
     seqs = [gcs.recv_type("MISSION_REQUEST_INT").seq for _ in range(3)]
     assert seqs == [0, 0, 0]
@@ -166,7 +166,7 @@ def test_commands_params_streams(fleet1) -> None:
     pv = gcs.recv_type("PARAM_VALUE")
     assert pv.param_id == "TWIN_V_UP" and pv.param_value == pytest.approx(4.0)
     gcs.send(M.MAVLink_param_request_list_message(1, 1))
-    names = {gcs.recv_type("PARAM_VALUE").param_id for _ in range(len(fleet.links[0].params))}
+    names = {gcs.recv_type("PARAM_VALUE").param_id for _ in range(len(fleet.links[0].params.names))}
     assert {"MIS_TAKEOFF_ALT", "TWIN_P_HOVER", "TWIN_CAP_WH"} <= names
     # arm, take off to MIS_TAKEOFF_ALT (param7 NaN, as MAVSDK sends), mode, land
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED

@@ -32,7 +32,7 @@ from uav_twin.twin.clock import SimClock
 from uav_twin.twin.errors import UavTwinError
 from uav_twin.twin.faults import VehicleFault
 from uav_twin.twin.geo import LocalFrame
-from uav_twin.twin.mav import HEARTBEAT_PERIOD_S, VehicleLink
+from uav_twin.twin.link import HEARTBEAT_PERIOD_S, VehicleLink
 from uav_twin.twin.netem import LinkFaults
 from uav_twin.twin.scenario import Scenario
 from uav_twin.twin.vehicle import Vehicle
@@ -250,7 +250,7 @@ class FleetEmulator:
         """Counters since start: frames / datagrams / bytes sent, worst heartbeat gap (wall s),
         what was received and dropped (bad = garbage / bad CRC / truncated, wrong_target,
         rejected = unsigned or badly signed), link-fault losses, and ``vehicles``: one dict of
-        counters per vehicle (:meth:`twin.mav.VehicleLink.counters`)."""
+        counters per vehicle (:meth:`twin.link.VehicleLink.counters`)."""
         links = self.links
         per = [lk.counters() for lk in links]
 

@@ -147,6 +147,7 @@ ENC = {
         "param_value",
         "autopilot_version",
         "timesync",
+        "message_interval",
     )
 }
 

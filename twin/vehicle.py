@@ -1,5 +1,5 @@
 """One emulated UAV: kinematics, the paper's energy model integrated exactly, and a PX4-like
-mission executor with "continue after land".  No networking here (see ``twin.mav``).
+mission executor with "continue after land".  No networking here (see ``twin.link``).
 
 Motion is a queue of primitive operations, each with a constant power draw:
 

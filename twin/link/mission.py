@@ -1,0 +1,342 @@
+"""The MAVLink mission protocol of one vehicle (mission type MISSION; fence and rally stay empty).
+
+* Upload: MISSION_COUNT, then the vehicle asks for each item in turn (MISSION_REQUEST_INT, or
+  MISSION_REQUEST once a legacy MISSION_ITEM came) and applies the mission only when the last item
+  is accepted, never half of one.  A missing item is asked for again after :data:`MISSION_RETRY_S`
+  wall seconds, :data:`MISSION_MAX_RETRIES` times, then the upload is cancelled.  One partner
+  uploads at a time; an upload whose partner has been silent for :data:`MISSION_RETRY_S` gives way
+  to a new one.
+* Download: MISSION_REQUEST_LIST, MISSION_REQUEST_INT / MISSION_REQUEST.
+* MISSION_CLEAR_ALL, MISSION_SET_CURRENT, MISSION_ACK (the end of a download, or a cancel).
+
+Items arrive in a global frame (relative, terrain or AMSL altitude) and are converted to
+:class:`~twin.vehicle.MissionItem` with their local ENU target; what the vehicle cannot fly is
+refused with the MISSION_ACK the mission spec names.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from uav_twin.twin.geo import LocalFrame
+from uav_twin.twin.link.streams import Telemetry
+from uav_twin.twin.vehicle import (
+    ACCEPTED,
+    DO_CHANGE_SPEED,
+    NAV_DELAY,
+    NAV_LAND,
+    NAV_LOITER_TIME,
+    NAV_LOITER_UNLIM,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    SEV_WARNING,
+    SUPPORTED_MISSION_COMMANDS,
+    MissionItem,
+    Vehicle,
+)
+
+M = mavlink
+MAX_MISSION_ITEMS = 1000
+MISSION_RETRY_S = 1.5  # wall: re-request a missing item after this long (MAVLink mission spec)
+MISSION_MAX_RETRIES = 5
+_POSITION_COMMANDS = {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_LAND, NAV_TAKEOFF}
+#: frames whose z is metres above the ground
+REL_FRAMES = {
+    M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    M.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+}
+_AMSL_FRAMES = {M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT}
+_INT_FRAME = {M.MAV_FRAME_GLOBAL: M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT: 6, 10: 11}
+_FLOAT_FRAME = {v: k for k, v in _INT_FRAME.items()}
+
+
+class _Upload:
+    """One upload in progress: its partner (sysid, compid), the items so far, wall times."""
+
+    __slots__ = (
+        "count", "expected", "int_mode", "items", "last_rx", "last_tx", "mission_type", "partner", "retries",
+    )  # fmt: skip
+
+    def __init__(self, partner: tuple[int, int], count: int, mission_type: int, now: float):
+        self.partner = partner
+        self.count = count
+        self.mission_type = mission_type
+        self.items: list[MissionItem] = []
+        self.expected = 0
+        self.int_mode = True
+        self.last_tx = now
+        self.last_rx = now  # wall time the partner last moved the upload on
+        self.retries = 0
+
+
+class MissionProtocol:
+    """Upload, download, clear and set-current for one vehicle; answers go to the telemetry queue."""
+
+    def __init__(self, vehicle: Vehicle, telemetry: Telemetry, frame: LocalFrame):
+        self.v = vehicle
+        self.telemetry = telemetry
+        self.geo = frame
+        self.ground_amsl = vehicle.s.site.origin_alt  # m AMSL of the flat ground
+        self.upload: _Upload | None = None
+        self._last_upload_done: tuple[tuple[int, int], int] | None = None  # (partner, count)
+        self.refused = 0  # MISSION_ACKs sent with an error (upload refused or cancelled)
+
+    def handlers(self) -> dict[str, Callable[[Any, tuple[int, int]], None]]:
+        """The messages this protocol answers: MAVLink type name -> handler(msg, partner)."""
+        return {
+            "MISSION_COUNT": self.on_count,
+            "MISSION_ITEM_INT": self.on_item_int,
+            "MISSION_ITEM": self.on_item,
+            "MISSION_REQUEST_LIST": self.on_request_list,
+            "MISSION_REQUEST_INT": self.on_request_int,
+            "MISSION_REQUEST": self.on_request,
+            "MISSION_ACK": self.on_ack,
+            "MISSION_CLEAR_ALL": self.on_clear_all,
+            "MISSION_SET_CURRENT": self.on_set_current,
+        }
+
+    def _ack(self, partner: tuple[int, int], result: int, mission_type: int = 0) -> None:
+        """Queue MISSION_ACK ``result`` (a MAV_MISSION_RESULT) to ``partner``; errors are counted."""
+        if result != M.MAV_MISSION_ACCEPTED:
+            self.refused += 1
+        self.telemetry.reply("mission_ack", partner[0], partner[1], result, mission_type)
+
+    def _request_item(self, up: _Upload) -> None:
+        """Ask the uploading partner for the item it owes next."""
+        name = "mission_request_int" if up.int_mode else "mission_request"
+        self.telemetry.reply(name, up.partner[0], up.partner[1], up.expected, up.mission_type)
+        up.last_tx = time.monotonic()
+
+    # ------------------------------------------------------------------ upload
+    def on_count(self, msg: Any, partner: tuple[int, int]) -> None:
+        """MISSION_COUNT: start an upload (0 items: clear the mission)."""
+        mt = getattr(msg, "mission_type", 0)
+        if mt != M.MAV_MISSION_TYPE_MISSION:
+            self._ack(partner, M.MAV_MISSION_UNSUPPORTED, mt)
+            return
+        up = self.upload
+        if up is not None and up.partner != partner:
+            if time.monotonic() - up.last_rx < MISSION_RETRY_S:
+                self._ack(partner, M.MAV_MISSION_DENIED, mt)
+                return
+            # an upload its partner abandoned does not lock the vehicle: cancel it, take the new one
+            self._ack(up.partner, M.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
+            self.upload = None
+        if msg.count > MAX_MISSION_ITEMS:
+            self.upload = None
+            self._ack(partner, M.MAV_MISSION_NO_SPACE, mt)
+            return
+        if msg.count == 0:
+            self.upload = None
+            self.v.clear_mission()
+            self._ack(partner, M.MAV_MISSION_ACCEPTED, mt)
+            return
+        self.upload = _Upload(partner, msg.count, mt, time.monotonic())
+        self._request_item(self.upload)
+
+    def on_item_int(self, msg: Any, partner: tuple[int, int]) -> None:
+        self._on_item(msg, partner, is_int=True)
+
+    def on_item(self, msg: Any, partner: tuple[int, int]) -> None:
+        self._on_item(msg, partner, is_int=False)
+
+    def _on_item(self, msg: Any, partner: tuple[int, int], is_int: bool) -> None:
+        """One uploaded item: the next one is requested, and the last one applies the mission."""
+        mt = getattr(msg, "mission_type", 0)
+        up = self.upload
+        if up is None or up.partner != partner:
+            done = self._last_upload_done
+            if done is not None and done[0] == partner and msg.seq == done[1] - 1:
+                self._ack(partner, M.MAV_MISSION_ACCEPTED, mt)  # our ACK was lost
+            else:
+                self._ack(partner, M.MAV_MISSION_ERROR, mt)
+            return
+        if mt != up.mission_type:
+            self.upload = None
+            self._ack(partner, M.MAV_MISSION_ERROR, mt)
+            return
+        if not is_int:
+            up.int_mode = False
+        if msg.seq != up.expected:
+            self._request_item(up)  # out of order: ask again for the one we need
+            return
+        try:
+            item, err = self._convert_item(msg, is_int)
+        except (ValueError, OverflowError):  # a non-finite value where a number is needed
+            item, err = None, M.MAV_MISSION_INVALID
+        if err != M.MAV_MISSION_ACCEPTED:
+            self.upload = None
+            self._ack(partner, err, mt)
+            return
+        up.items.append(item)  # type: ignore[arg-type]
+        up.expected += 1
+        up.retries = 0
+        up.last_rx = time.monotonic()
+        if up.expected < up.count:
+            self._request_item(up)
+            return
+        self.upload = None
+        self._last_upload_done = (partner, up.count)
+        self.v.set_mission(up.items)
+        self._ack(partner, M.MAV_MISSION_ACCEPTED, mt)
+
+    def tick(self, wall_now: float) -> bool:
+        """Re-request a missing item, or cancel the upload after its retries (wall s); True if
+        something was queued."""
+        up = self.upload
+        if up is None or wall_now - up.last_tx < MISSION_RETRY_S:
+            return False
+        if up.retries >= MISSION_MAX_RETRIES:
+            self.upload = None
+            self._ack(up.partner, M.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
+        else:
+            up.retries += 1
+            self._request_item(up)
+        return True
+
+    # ------------------------------------------------------------------ item conversion
+    def _convert_item(self, msg: Any, is_int: bool) -> tuple[MissionItem | None, int]:
+        """MISSION_ITEM(_INT) -> (MissionItem, MAV_MISSION_ACCEPTED), or (None, the refusal)."""
+        cmd = msg.command
+        if cmd not in SUPPORTED_MISSION_COMMANDS:
+            return None, M.MAV_MISSION_UNSUPPORTED
+        frame = msg.frame
+        if is_int:
+            xi, yi = int(msg.x), int(msg.y)
+        else:
+            if not (math.isfinite(msg.x) and math.isfinite(msg.y)):
+                return None, M.MAV_MISSION_INVALID_PARAM5_X
+            xi, yi = round(msg.x * 1e7), round(msg.y * 1e7)
+            frame = _INT_FRAME.get(frame, frame)
+        z = float(msg.z)
+        rel, local = 0.0, None
+        if cmd in _POSITION_COMMANDS:
+            err, rel, local = self._target(cmd, frame, xi, yi, z)
+        else:
+            err = _check_params(msg, cmd)
+        if err != M.MAV_MISSION_ACCEPTED:
+            return None, err
+        item = MissionItem(
+            seq=msg.seq,
+            frame=frame,
+            command=cmd,
+            current=msg.current,
+            autocontinue=msg.autocontinue,
+            param1=msg.param1,
+            param2=msg.param2,
+            param3=msg.param3,
+            param4=msg.param4,
+            x=xi,
+            y=yi,
+            z=z,
+            mission_type=getattr(msg, "mission_type", 0),
+            local=local,
+            rel_alt=rel,
+        )
+        return item, M.MAV_MISSION_ACCEPTED
+
+    def _target(
+        self, cmd: int, frame: int, xi: int, yi: int, z: float
+    ) -> tuple[int, float, tuple[float, float] | None]:
+        """(MAV_MISSION_RESULT, altitude m above the ground, local ENU target m or None = here) of
+        a position item at lat ``xi``, lon ``yi`` (degE7) and ``z`` (m, per ``frame``)."""
+        if frame in REL_FRAMES:
+            rel = z
+        elif frame in _AMSL_FRAMES:
+            rel = z - self.ground_amsl
+        else:
+            return M.MAV_MISSION_UNSUPPORTED_FRAME, 0.0, None
+        if not math.isfinite(z) or (rel < 0.0 and cmd != NAV_LAND):
+            return M.MAV_MISSION_INVALID_PARAM7, 0.0, None
+        if abs(xi) > 900_000_000:
+            return M.MAV_MISSION_INVALID_PARAM5_X, 0.0, None
+        if abs(yi) > 1_800_000_000:
+            return M.MAV_MISSION_INVALID_PARAM6_Y, 0.0, None
+        local = None
+        if xi != 0 or yi != 0:
+            local = self.geo.to_local(xi / 1e7, yi / 1e7, max(rel, 0.0))
+        return M.MAV_MISSION_ACCEPTED, rel, local
+
+    # ------------------------------------------------------------------ download and the rest
+    def on_request_list(self, msg: Any, partner: tuple[int, int]) -> None:
+        """MISSION_REQUEST_LIST: MISSION_COUNT (0 for fence and rally)."""
+        mt = getattr(msg, "mission_type", 0)
+        n = len(self.v.mission) if mt == M.MAV_MISSION_TYPE_MISSION else 0
+        self.telemetry.reply("mission_count", partner[0], partner[1], n, mt)
+
+    def on_request_int(self, msg: Any, partner: tuple[int, int]) -> None:
+        self._send_item(msg, partner, True)
+
+    def on_request(self, msg: Any, partner: tuple[int, int]) -> None:
+        self._send_item(msg, partner, False)
+
+    def _send_item(self, msg: Any, partner: tuple[int, int], as_int: bool) -> None:
+        """Item ``msg.seq`` as MISSION_ITEM_INT (degE7) or MISSION_ITEM (float degrees)."""
+        mt = getattr(msg, "mission_type", 0)
+        items = self.v.mission if mt == M.MAV_MISSION_TYPE_MISSION else []
+        if not 0 <= msg.seq < len(items):
+            self._ack(partner, M.MAV_MISSION_INVALID_SEQUENCE, mt)
+            return
+        it = items[msg.seq]
+        cur = 1 if it.seq == self.v.current else 0
+        reply = self.telemetry.reply
+        if as_int:
+            reply(
+                "mission_item_int",
+                partner[0], partner[1], it.seq, it.frame, it.command, cur, it.autocontinue,
+                it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mt,
+            )  # fmt: skip
+        else:
+            reply(
+                "mission_item",
+                partner[0], partner[1], it.seq, _FLOAT_FRAME.get(it.frame, it.frame), it.command, cur,
+                it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x / 1e7, it.y / 1e7, it.z, mt,
+            )  # fmt: skip
+
+    def on_ack(self, msg: Any, partner: tuple[int, int]) -> None:
+        """The end of a download (nothing to keep), or the partner cancelling its upload."""
+        if self.upload is not None and self.upload.partner == partner:
+            self.upload = None
+
+    def on_clear_all(self, msg: Any, partner: tuple[int, int]) -> None:
+        """MISSION_CLEAR_ALL: clears the mission (and any upload); fence and rally are empty anyway."""
+        mt = getattr(msg, "mission_type", 0)
+        if mt in (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_ALL):
+            self.upload = None
+            self.v.clear_mission()
+        self._ack(partner, M.MAV_MISSION_ACCEPTED, mt)
+
+    def on_set_current(self, msg: Any, partner: tuple[int, int]) -> None:
+        """MISSION_SET_CURRENT: jump to item ``msg.seq``; answered with MISSION_CURRENT."""
+        tm = self.telemetry
+        if self.v.set_current(msg.seq) != ACCEPTED:
+            tm.say(SEV_WARNING, f"Mission item {msg.seq} does not exist")
+        tm.flush_events()
+        tm.queue.append(tm.build("mission_current"))
+
+
+def _check_params(msg: Any, cmd: int) -> int:
+    """MAV_MISSION_RESULT of the parameters of a NAV_DELAY or DO_CHANGE_SPEED item (others pass)."""
+    if cmd == NAV_DELAY:
+        if not math.isfinite(msg.param1):
+            return M.MAV_MISSION_INVALID_PARAM1
+        if msg.param1 < 0:  # wait until param2:param3:param4 (h:m:s UTC)
+            if not (0 <= msg.param2 < 24):
+                return M.MAV_MISSION_INVALID_PARAM2
+            if not (0 <= msg.param3 < 60):
+                return M.MAV_MISSION_INVALID_PARAM3
+            if not (0 <= msg.param4 < 60):
+                return M.MAV_MISSION_INVALID_PARAM4
+    elif cmd == DO_CHANGE_SPEED:
+        if msg.param1 not in (0.0, 1.0, 2.0, 3.0):
+            return M.MAV_MISSION_INVALID_PARAM1
+        if not math.isfinite(msg.param2):
+            return M.MAV_MISSION_INVALID_PARAM2
+    return M.MAV_MISSION_ACCEPTED

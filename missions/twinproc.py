@@ -20,6 +20,16 @@ def _link_faults(plan: Plan, opts: Any) -> Any:
     return {i: opts.link_faults for i in idx}
 
 
+def _vehicle_options(opts: Any) -> dict[str, Any]:
+    """The twin's vehicle options among the executor's: ``twin_autopilot`` (default px4),
+    ``twin_t0_s`` (default 0: 00:00), ``twin_initial_wh`` (default: the scenario's)."""
+    return {
+        "autopilot": getattr(opts, "twin_autopilot", None) or "px4",
+        "t0_s": float(getattr(opts, "twin_t0_s", 0.0) or 0.0),
+        "initial_wh": getattr(opts, "twin_initial_wh", None),
+    }
+
+
 def start_fleet(plan: Plan, opts: Any) -> Any:
     """Start the embedded twin for ``plan`` with the executor's options (``missions.executor.RunOptions``)."""
     scen = opts.twin_scenario if opts.twin_scenario is not None else plan.scenario
@@ -33,6 +43,7 @@ def start_fleet(plan: Plan, opts: Any) -> Any:
             link_faults=lf,
             fault_seed=opts.fault_seed,
             faults=opts.faults,
+            **_vehicle_options(opts),
         )
     try:
         from uav_twin.twin.fleet import FleetEmulator
@@ -48,6 +59,7 @@ def start_fleet(plan: Plan, opts: Any) -> Any:
         link_faults=lf,
         fault_seed=opts.fault_seed,
         faults=opts.faults,
+        **_vehicle_options(opts),
     )
     fleet.start()
     return fleet
@@ -58,7 +70,9 @@ def _fleet_child() -> None:
     """Child process (``python -c``): run a FleetEmulator; commands come as lines on stdin.
 
     First line: JSON ``{"scenario", "n", "base_port", "speed"}`` (and optionally ``link_faults``
-    ``{index: LinkFaults fields}``, ``fault_seed``, ``faults`` ``[[uav, at_s, kind, value]]``).  Then
+    ``{index: LinkFaults fields}``, ``fault_seed``, ``faults`` ``[[uav, at_s, kind, value]]``,
+    ``autopilot`` ``"px4"`` | ``"ardupilot"``, ``t0_s`` (the day starts there, s since 00:00),
+    ``initial_wh`` (one battery per vehicle, Wh, or one for all)).  Then
     ``limit T`` (sim s, or ``none``), ``resume``, ``mute``, ``stats``, ``unplug I WALL_S``,
     ``fault I KIND VALUE [AT_S]``, ``stop``.  Answers are JSON lines on stdout.
     """
@@ -88,6 +102,9 @@ def _fleet_child() -> None:
             link_faults={int(i): LinkFaults(**f) for i, f in (cfg.get("link_faults") or {}).items()},
             fault_seed=int(cfg.get("fault_seed", 0)),
             faults=[VehicleFault(*f) for f in cfg.get("faults", ())],
+            autopilot=cfg.get("autopilot", "px4"),
+            t0_s=float(cfg.get("t0_s", 0.0)),
+            initial_wh=cfg.get("initial_wh"),
         )
         fleet.start()
     except UavTwinError as err:
@@ -120,6 +137,10 @@ def _fleet_child() -> None:
         fleet.stop()
 
 
+def _floats(x: Any) -> float | list[float]:
+    return float(x) if isinstance(x, int | float) else [float(e) for e in x]
+
+
 class _ClockProxy:
     """The parts of the twin's clock the executor uses, across the process boundary."""
 
@@ -131,7 +152,7 @@ class _ClockProxy:
         self.paused = True
 
     def now(self) -> float:
-        return 0.0  # used only before the first SYSTEM_TIME (the paused 00:00)
+        return self.t0_s  # used only before the first SYSTEM_TIME (the paused start)
 
     def set_limit(self, sim_t: float | None) -> None:
         if sim_t != self._sent:  # the executor moves it in 10 s steps: a line per step
@@ -158,6 +179,9 @@ class FleetProcess:
         link_faults: dict[int, Any] | None = None,
         fault_seed: int = 0,
         faults: list[Any] = (),
+        autopilot: str = "px4",
+        t0_s: float = 0.0,
+        initial_wh: float | list[float] | None = None,
     ):
         import dataclasses
         import subprocess
@@ -178,6 +202,9 @@ class FleetProcess:
             "link_faults": {str(i): dataclasses.asdict(f) for i, f in (link_faults or {}).items()},
             "fault_seed": fault_seed,
             "faults": [[f.uav, f.at_s, f.kind, f.value] for f in faults],
+            "autopilot": autopilot,
+            "t0_s": t0_s,
+            "initial_wh": None if initial_wh is None else _floats(initial_wh),
         }
         self.send(json.dumps(cfg))
         first = self._answer(timeout_s)
@@ -185,6 +212,7 @@ class FleetProcess:
             self.stop()
             raise UavTwinError(first["error"])
         self.clock = _ClockProxy(self, speed, first["ready"])
+        self.clock.t0_s = float(t0_s)
 
     def send(self, line: str) -> None:
         with contextlib.suppress(OSError, ValueError):

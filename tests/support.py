@@ -3,7 +3,8 @@
 * :func:`free_base_port` - a base port where both the client ports (base + i) and the
   vehicles' own ports (base + 1000 + i) are free right now, inside a given range.
 * :func:`schedule_mission` - an hourly level schedule (0 ground, 1 serve, 2 charge) as
-  MISSION_ITEM_INT tuples with "continue after land" (NAV_DELAY to each hour that changes).
+  MISSION_ITEM_INT tuples in PX4's mission format (a wait to each hour that changes, the mission
+  going on after a landing); :data:`DAY_PARAMS` - what such a day needs set on PX4.
 * :class:`Gcs` - a minimal pymavlink ground station on one UDP port (``udpin`` style).
 * :func:`paused_fleet` - a started, paused in-process fleet with a :class:`Gcs` that heard it.
 * :func:`run_argv`, :func:`twin_argv`, :func:`udpin_urls` - command lines for ``uav-twin run`` /
@@ -27,6 +28,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from uav_twin.twin import physics
 from uav_twin.twin.fleet import FleetEmulator
 from uav_twin.twin.scenario import Scenario
 
@@ -64,26 +66,38 @@ def free_base_port(n: int, offset: int = 1000, ports: tuple[int, int] = TEST_POR
     raise RuntimeError(f"no free UDP ports for {n} vehicles in {lo}-{hi}")
 
 
+#: What a day of :func:`schedule_mission` needs on PX4: no preflight auto-disarm while the vehicle
+#: waits on the ground for its first take-off.
+DAY_PARAMS = {"COM_DISARM_PRFLT": -1.0}
+
+
 def schedule_mission(s: Scenario, schedule: Sequence[int], start_level: int = 0) -> list[tuple]:
-    """Mission items for an hourly schedule of levels; each tuple is
+    """Mission items for an hourly schedule of levels, started at 00:00, as PX4 flies them: a
+    NAV_DELAY (seconds, frame MISSION) waits on the ground and a NAV_LOITER_TIME here in the air up
+    to each hour that changes; the first take-off is a NAV_TAKEOFF and a take-off after a landing a
+    NAV_WAYPOINT (PX4 takes one NAV_TAKEOFF per mission).  Each tuple is
     (command, frame, p1, p2, p3, p4, x, y, z) for MISSION_ITEM_INT (x = y = 0: "here")."""
     heights = [h - s.levels.ground for h in s.heights]
+    rel = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     items: list[tuple] = []
     prev = start_level
+    t = 0.0  # when the previous item is done, simulated s
+    took_off = False
     for hour, a in enumerate(schedule):
         if a == prev:
             continue
-        items.append((M.MAV_CMD_NAV_DELAY, M.MAV_FRAME_MISSION, -1, hour, 0, 0, 0, 0, 0.0))
-        if a == 0:
-            items.append((M.MAV_CMD_NAV_LAND, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0, 0, 0, 0, 0, 0, 0.0))
-        elif prev == 0:
-            items.append(
-                (M.MAV_CMD_NAV_TAKEOFF, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0, 0, 0, 0, 0, 0, heights[a])
-            )
+        wait = hour * 3600.0 - t
+        if prev == 0:
+            items.append((M.MAV_CMD_NAV_DELAY, M.MAV_FRAME_MISSION, wait, -1, -1, -1, 0, 0, 0.0))
         else:
-            items.append(
-                (M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0, 0, 0, 0, 0, 0, heights[a])
-            )
+            items.append((M.MAV_CMD_NAV_LOITER_TIME, rel, wait, 0, 0, 0, 0, 0, heights[prev]))
+        if a == 0:
+            items.append((M.MAV_CMD_NAV_LAND, rel, 0, 0, 0, 0, 0, 0, 0.0))
+        else:
+            cmd = M.MAV_CMD_NAV_TAKEOFF if prev == 0 and not took_off else M.MAV_CMD_NAV_WAYPOINT
+            took_off = took_off or prev == 0
+            items.append((cmd, rel, 0, 0, 0, 0, 0, 0, heights[a]))
+        t = hour * 3600.0 + float(physics.transit_time(s, prev, a))
         prev = a
     return items
 
@@ -163,6 +177,11 @@ class Gcs:
         self.send(M.MAVLink_command_long_message(self.target, 1, cmd, 0, *p))
         return self.recv_type("COMMAND_ACK", timeout, command=cmd).result
 
+    def set_param(self, name: str, value: float, timeout: float = 2.0) -> float:
+        """PARAM_SET ``name`` = ``value`` (REAL32); returns the value the echo carries."""
+        self.send(M.MAVLink_param_set_message(self.target, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32))
+        return self.recv_type("PARAM_VALUE", timeout, param_id=name).param_value
+
     def upload(self, items: Sequence[tuple], timeout: float = 5.0) -> int:
         """Upload (command, frame, p1..p4, x, y, z) tuples; returns the MISSION_ACK type."""
         self.send(M.MAVLink_mission_count_message(self.target, 1, len(items), 0))
@@ -184,16 +203,18 @@ class Gcs:
 
 @contextmanager
 def paused_fleet(
-    base_port: int, n_uavs: int = 1, scenario: Scenario | None = None
+    base_port: int, n_uavs: int = 1, scenario: Scenario | None = None, params: dict | None = None
 ) -> Iterator[tuple[FleetEmulator, Gcs]]:
-    """A started :class:`FleetEmulator` (``speed=None``, paused) on ``base_port`` and a :class:`Gcs`
-    on ``base_port`` that has heard vehicle 1's heartbeat (3 s at most); both closed on exit."""
+    """A started :class:`FleetEmulator` (``speed=None``, paused; ``params`` default
+    :data:`DAY_PARAMS`) on ``base_port`` and a :class:`Gcs` on ``base_port`` that has heard vehicle
+    1's heartbeat (3 s at most); both closed on exit."""
     fleet = FleetEmulator(
         scenario if scenario is not None else Scenario(),
         n_uavs=n_uavs,
         base_port=base_port,
         speed=None,
         start_paused=True,
+        params=DAY_PARAMS if params is None else params,
     )
     fleet.start()
     try:

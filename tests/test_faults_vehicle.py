@@ -10,7 +10,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from support import Gcs, free_base_port, schedule_mission
+from support import DAY_PARAMS, Gcs, free_base_port, schedule_mission
 from uav_twin.twin import physics as ph
 from uav_twin.twin.errors import UavTwinError
 from uav_twin.twin.faults import VehicleFault, apply_clouds, parse_index_list
@@ -29,7 +29,7 @@ def _items(tuples: list[tuple]) -> list[MissionItem]:
 
 
 def _flying(s: Scenario, schedule: list[int]) -> Vehicle:
-    v = Vehicle(s, 0)
+    v = Vehicle(s, 0, params=DAY_PARAMS)
     v.set_mission(_items(schedule_mission(s, schedule)))
     v.start_mission(0)
     return v

@@ -11,7 +11,7 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from support import Gcs, free_base_port, schedule_mission
+from support import DAY_PARAMS, Gcs, free_base_port, schedule_mission
 from uav_twin.twin.fleet import FleetEmulator
 from uav_twin.twin.scenario import Scenario
 
@@ -23,7 +23,7 @@ def test_seventeen_uavs_max_speed_heartbeats_on_time() -> None:
     s = Scenario()
     base = free_base_port(n)
     gcs = [Gcs(base + i, target=i + 1) for i in range(n)]
-    fleet = FleetEmulator(s, n_uavs=n, base_port=base, speed=None, start_paused=True)
+    fleet = FleetEmulator(s, n_uavs=n, base_port=base, speed=None, start_paused=True, params=DAY_PARAMS)
     fleet.start()
     try:
         for i, g in enumerate(gcs):
@@ -89,7 +89,7 @@ def test_finite_speed_keeps_pace() -> None:
         # samples are current: at most 1 s of wall time (3600 s simulated) behind the clock
         assert t and s2 - 3600.0 <= max(t) / 1000.0 <= s2 + 0.01
         st = gcs.recv_type("SYSTEM_TIME")
-        assert abs(st.time_unix_usec / 1e6 - (fleet.clock.epoch_unix + st.time_boot_ms / 1000.0)) < 1e-3
+        assert abs(st.time_unix_usec / 1e6 - time.time()) < 2.0  # PX4: UTC is the host clock's
 
 
 def test_client_sees_heartbeats_on_time_from_a_twin_process_at_max_speed() -> None:
@@ -110,6 +110,8 @@ def test_client_sees_heartbeats_on_time_from_a_twin_process_at_max_speed() -> No
             g.wait_heartbeat(15.0)
             sched = [0] * (3 + i % 3) + [1] * 2 + [2] * 8 + [1] * 2 + [0] * 9
             assert g.upload(schedule_mission(s, sched)) == M.MAV_MISSION_ACCEPTED
+            for name, value in DAY_PARAMS.items():
+                assert g.set_param(name, value) == value
         sel = selectors.DefaultSelector()
         for i, g in enumerate(gcs):
             assert g.command(M.MAV_CMD_MISSION_START) == M.MAV_RESULT_ACCEPTED

@@ -11,7 +11,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from support import free_base_port, paused_fleet, schedule_mission
+from support import DAY_PARAMS, free_base_port, paused_fleet, schedule_mission
 from uav_twin.twin import physics as ph
 from uav_twin.twin.fleet import FleetEmulator
 from uav_twin.twin.link import mission as link_mission
@@ -252,7 +252,7 @@ def test_mavutil_udpin_client() -> None:
     from pymavlink import mavutil
 
     base = free_base_port(1)
-    with FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=100.0):
+    with FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=100.0, params=DAY_PARAMS):
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base}", source_system=255, dialect="common")
         try:
             hb = conn.wait_heartbeat(timeout=5)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from support import schedule_mission
+from support import DAY_PARAMS, schedule_mission
 from uav_twin.twin import physics as ph
 from uav_twin.twin.clock import SimClock, parse_speed
 from uav_twin.twin.errors import UavTwinError
@@ -38,7 +39,7 @@ def items_from(tuples: list[tuple]) -> list[MissionItem]:
 
 
 def run_schedule(s: Scenario, schedule: list[int]) -> tuple[list[float], Vehicle]:
-    v = Vehicle(s, 0)
+    v = Vehicle(s, 0, params=DAY_PARAMS)
     v.set_mission(items_from(schedule_mission(s, schedule)))
     v.start_mission(0)
     out = []
@@ -78,7 +79,7 @@ def test_charge_day_matches_physics_each_hour() -> None:
 
 def test_phase_energies_exact() -> None:
     s = Scenario()
-    v = Vehicle(s, 2)
+    v = Vehicle(s, 2, params=DAY_PARAMS)
     assert v.home == (2 * s.site.home_spacing_m, 0.0)
     v.set_mission(items_from(schedule_mission(s, [0, 0, 2, 2, 0])))
     v.start_mission(0)
@@ -96,7 +97,7 @@ def test_phase_energies_exact() -> None:
 
 def test_harvest_interval_exact_when_not_full() -> None:
     s = Scenario().override(**{"battery.initial_wh": 200.0})
-    v = Vehicle(s, 0)
+    v = Vehicle(s, 0, params=DAY_PARAMS)
     v.set_mission(items_from(schedule_mission(s, [0] * 8 + [2] * 3)))
     v.start_mission(0)
     v.advance(8 * 3600.0)
@@ -161,7 +162,7 @@ def test_mission_items_and_positions() -> None:
             1, 6, NAV_WAYPOINT, 0, 1, 30.0, 0, 0, 0, 1, 1, 100.0, local=(600.0, 800.0), rel_alt=100.0
         ),
         MissionItem(2, 6, NAV_LOITER_TIME, 0, 1, 60.0, 0, 0, 0, 0, 0, 100.0, rel_alt=100.0),
-        MissionItem(3, 2, NAV_DELAY, 0, 1, 120.0, 0, 0, 0, 0, 0, 0.0),
+        MissionItem(3, 6, NAV_LOITER_TIME, 0, 1, 120.0, 0, 0, 0, 0, 0, 100.0, rel_alt=100.0),
         MissionItem(4, 6, NAV_LAND, 0, 1, 0, 0, 0, 0, 1, 1, 0.0, local=(0.0, 0.0)),
     ]
     v.set_mission(items)
@@ -186,20 +187,32 @@ def test_mission_items_and_positions() -> None:
 
 
 def test_delay_time_of_day_and_past() -> None:
+    """ArduPilot waits for hh:mm:ss of its UTC, and for the next day when that time has passed;
+    PX4 takes only the seconds form (a time of day completes at once)."""
     s = Scenario()
-    v = Vehicle(s, 0)
-    v.set_mission(
-        [
-            MissionItem(0, 2, NAV_DELAY, 0, 1, -1, 5, 30, 15, 0, 0, 0.0),
-            MissionItem(1, 2, NAV_DELAY, 0, 1, -1, 1, 0, 0, 0, 0, 0.0),  # already past: go on
-            MissionItem(2, 6, NAV_TAKEOFF, 0, 1, 0, 0, 0, 0, 0, 0, 10.0, rel_alt=10.0),
-        ]
-    )
-    v.start_mission(0)
+    tod = [
+        MissionItem(1, 2, NAV_DELAY, 0, 1, -1, 5, 30, 15, 0, 0, 0.0),
+        MissionItem(2, 2, NAV_DELAY, 0, 1, -1, 1, 0, 0, 0, 0, 0.0),  # already past: the next day
+        MissionItem(3, 6, NAV_TAKEOFF, 0, 1, 0, 0, 0, 0, 0, 0, 10.0, rel_alt=10.0),
+    ]
+    home = MissionItem(0, 0, NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, 0, 0, 0.0)
+    v = Vehicle(s, 0, autopilot="ardupilot", params={"DISARM_DELAY": 0})
+    v.set_mission([home, *tod])
+    assert v.set_mode("GUIDED") == 0 and v.arm(True) == 0
+    assert v.start_mission(None) == 0 and v.mode == "AUTO"
     v.advance(5 * 3600 + 30 * 60 + 14.9)
-    assert v.current == 0 and not v.armed
+    assert v.current == 1 and v.armed and v.alt == 0.0
     v.advance(5 * 3600 + 30 * 60 + 15.5)
-    assert v.current == 2 and v.armed and v.alt == pytest.approx(2.0)
+    assert v.current == 2 and ("text", 6, f"Delaying {86400 - 4 * 3600 - 30 * 60 - 15} sec") in v.outbox
+    v.advance(25 * 3600 - 0.1)
+    assert v.current == 2
+    v.advance(25 * 3600 + 1.0)
+    assert v.current == 3 and v.armed and v.alt == pytest.approx(4.0)
+    px4 = Vehicle(s, 0, params=DAY_PARAMS)
+    px4.set_mission([dataclasses.replace(it, seq=k) for k, it in enumerate(tod)])
+    px4.start_mission(0)
+    px4.advance(1.0)
+    assert px4.current == 2 and px4.alt == pytest.approx(4.0)
 
 
 def test_commands_and_modes() -> None:
@@ -268,7 +281,7 @@ def test_rtl_and_change_speed_items() -> None:
 
 def test_second_day_harvest_exact() -> None:
     s = Scenario().override(**{"battery.initial_wh": 300.0})
-    v = Vehicle(s, 0)
+    v = Vehicle(s, 0, params=DAY_PARAMS)
     v.set_mission(
         [
             MissionItem(0, 2, NAV_DELAY, 0, 1, 30 * 3600.0, 0, 0, 0, 0, 0, 0.0),

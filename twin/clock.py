@@ -38,15 +38,16 @@ def parse_speed(value: str | float | None) -> float | None:
 
 
 class SimClock:
-    """Simulated seconds since 00:00 UTC of ``date``; ``speed=None`` means as fast as possible."""
+    """Simulated seconds since 00:00 UTC of ``date``, from ``t0`` (s); ``speed=None`` means as fast
+    as possible."""
 
-    def __init__(self, date: str, speed: float | None = 720.0, start_paused: bool = False):
+    def __init__(self, date: str, speed: float | None = 720.0, start_paused: bool = False, t0: float = 0.0):
         day = _dt.date.fromisoformat(date)
         #: unix time (s) of 00:00 UTC of the simulated day
         self.epoch_unix: float = float(calendar.timegm(day.timetuple()))
         self.speed: float | None = parse_speed(speed)
         self._lock = threading.Lock()
-        self._sim0 = 0.0  # simulated time at the wall reference (or the driven time in max mode)
+        self._sim0 = float(t0)  # simulated time at the wall reference (or the driven time in max mode)
         self._wall0 = time.monotonic()
         self._paused = bool(start_paused)
         self._limit: float | None = None  # max mode: never advance past this (backpressure)

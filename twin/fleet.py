@@ -25,7 +25,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from uav_twin.twin.clock import SimClock
@@ -34,12 +34,36 @@ from uav_twin.twin.faults import VehicleFault
 from uav_twin.twin.geo import LocalFrame
 from uav_twin.twin.link import HEARTBEAT_PERIOD_S, VehicleLink
 from uav_twin.twin.netem import LinkFaults
+from uav_twin.twin.personality import personality
 from uav_twin.twin.scenario import Scenario
 from uav_twin.twin.vehicle import Vehicle
 
 _MAX_STEP_S = 10.0  # max mode: never jump more than this much simulated time per turn
 _TURN_BUDGET_S = 0.02  # wall: at most this long simulating before servicing I/O again
 _IDLE_WAIT_S = 0.05
+
+
+def _check_t0(t0_s: float) -> float:
+    t0 = float(t0_s)
+    if not (math.isfinite(t0) and t0 >= 0.0):
+        raise UavTwinError(f"t0_s: expected simulated seconds since 00:00 (>= 0), got {t0_s!r}")
+    return t0
+
+
+def _initial_batteries(s: Scenario, n: int, initial_wh: float | Sequence[float] | None) -> list[float]:
+    """Each vehicle's battery at the start, Wh (checked against the scenario's capacity)."""
+    if initial_wh is None:
+        return [float(s.battery.initial_wh)] * n
+    values = (
+        [float(initial_wh)] * n if isinstance(initial_wh, int | float) else [float(x) for x in initial_wh]
+    )
+    if len(values) != n:
+        raise UavTwinError(f"initial_wh: expected one battery per vehicle ({n}), got {len(values)}")
+    cap = s.battery.capacity_wh
+    for i, e in enumerate(values):
+        if not (math.isfinite(e) and 0.0 <= e <= cap):
+            raise UavTwinError(f"initial_wh: vehicle {i}: expected 0 to {cap:g} Wh, got {e!r}")
+    return values
 
 
 class FleetEmulator:
@@ -58,6 +82,16 @@ class FleetEmulator:
       motor failure) applied at their exact simulated instant; :meth:`schedule_fault` at run time.
     * ``signing_key``: 32 bytes; every vehicle not in ``unsigned_uavs`` signs what it sends and
       rejects (and counts) unsigned or wrongly signed messages except HEARTBEAT / RADIO_STATUS.
+
+    The vehicles and their start:
+
+    * ``autopilot``: ``"px4"`` (default) or ``"ardupilot"``: the personality every vehicle has
+      (:mod:`twin.personality`: identity, modes, mission protocol, parameters, as that autopilot);
+    * ``t0_s``: the simulated time the day starts at (s since 00:00, e.g. to fly a window of a plan)
+      and ``initial_wh``: each vehicle's battery then (one value for all, or one per vehicle;
+      default the scenario's ``battery.initial_wh``);
+    * ``params``: parameters set on every vehicle before it starts (name -> value, the autopilot's
+      unit), e.g. ``{"COM_DISARM_PRFLT": -1}``.
     """
 
     def __init__(
@@ -75,6 +109,10 @@ class FleetEmulator:
         faults: Iterable[VehicleFault] = (),
         signing_key: bytes | None = None,
         unsigned_uavs: Iterable[int] = (),
+        autopilot: str = "px4",
+        t0_s: float = 0.0,
+        initial_wh: float | Sequence[float] | None = None,
+        params: Mapping[str, float] | None = None,
     ):
         self.scenario = scenario if scenario is not None else Scenario()
         n = self.scenario.fleet.n_uavs if n_uavs is None else int(n_uavs)
@@ -90,9 +128,18 @@ class FleetEmulator:
                 raise UavTwinError(f"{what}: {port} + {n} vehicles must stay within 1..65535")
         self.bind = bind
         self.remote_host = remote_host
-        self.clock = SimClock(self.scenario.site.date, speed, start_paused)
+        self.personality = personality(autopilot)
+        self.t0_s = _check_t0(t0_s)
+        self.clock = SimClock(self.scenario.site.date, speed, start_paused, t0=self.t0_s)
         self.frame = LocalFrame(self.scenario)
-        self.vehicles: list[Vehicle] = [Vehicle(self.scenario, i) for i in range(n)]
+        batteries = _initial_batteries(self.scenario, n, initial_wh)
+        self.vehicles: list[Vehicle] = [
+            Vehicle(self.scenario, i, self.t0_s, self.personality, batteries[i], params or {})
+            for i in range(n)
+        ]
+        bad = sorted(set(params or {}) - set(self.vehicles[0].params.names))
+        if bad:
+            raise UavTwinError(f"params: {bad[0]} is not a {self.personality.name} parameter of the twin")
         if isinstance(link_faults, LinkFaults):
             self.link_faults: dict[int, LinkFaults] = dict.fromkeys(range(n), link_faults)
         else:
@@ -285,7 +332,8 @@ class FleetEmulator:
         out = []
         for i, link in enumerate(self.links):
             line = (
-                f"UAV {i + 1}: sysid {i + 1} compid 1, listens on {self.bind}:{self.local_ports[i]}, "
+                f"UAV {i + 1}: {self.personality.name}, sysid {i + 1} compid 1, "
+                f"listens on {self.bind}:{self.local_ports[i]}, "
                 f"sends to {self.remote_host}:{self.base_port + i}"
             )
             if self.signing_key is not None:

@@ -16,6 +16,7 @@ import struct
 import time
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega
 from pymavlink.dialects.v20 import common as mavlink
 
 _REFLECT = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
@@ -148,8 +149,11 @@ ENC = {
         "autopilot_version",
         "timesync",
         "message_interval",
+        "gps_raw_int",
     )
 }
+#: ArduPilot's own messages (ardupilotmega dialect)
+ENC["ekf_status_report"] = Encoder(ardupilotmega.MAVLink_ekf_status_report_message)
 
 # ----------------------------------------------------------------------------- PX4 modes
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}

@@ -1,13 +1,19 @@
-"""One emulated UAV: kinematics, the paper's energy model integrated exactly, and a PX4-like
-mission executor with "continue after land".  No networking here (see ``twin.link``).
+"""One emulated UAV: kinematics and the paper's energy model integrated exactly; what it decides to
+do (commands, arming, the mission executor) is :class:`twin.autopilot.Autopilot`, as its personality
+(PX4 or ArduPilot, :mod:`twin.personality`) says.  No networking here (see ``twin.link``).
 
 Motion is a queue of primitive operations, each with a constant power draw:
 
-* ``vert``  - climb at v_up / descend at v_dn to an altitude (power ``total_power(s, 0, +-v)``)
+* ``vert``  - climb at v_up / descend at v_dn (or the op's own speed: a landing's last metres) to
+  an altitude (power ``total_power(s, 0, +-v)``)
 * ``level`` - fly level at v_lv to (x, y) (power ``total_power(s, v_lv, 0)``)
 * ``wait``  - hold until a time (hover power in the air, 0 on the ground; solar harvest when
   holding within 1 m of the charging level, exact via ``harvest_energy``)
 * ``call``  - run a callback (mission bookkeeping, disarm after touchdown)
+
+Timers (:meth:`Vehicle._schedule`: scheduled faults, auto-disarms) run at their exact instant.
+The speeds are the personality's speed parameters (:mod:`twin.params`), which default to the
+scenario's ``airframe.v_up / v_dn / v_lv``.
 
 With no operation queued the vehicle holds where it is.  :meth:`Vehicle.advance` walks the
 queue to a simulated time, integrating energy per phase exactly: the hold-at-charge phase is
@@ -24,94 +30,73 @@ about the scenario origin; ``alt`` is metres above the ground (flat ground at ``
 from __future__ import annotations
 
 import bisect
+import heapq
 import math
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 
 import numpy as np
 
 from uav_twin.twin import physics as ph
-from uav_twin.twin.scenario import Scenario
-
-# MAV_CMD values the mission executor supports
-NAV_WAYPOINT = 16
-NAV_LOITER_UNLIM = 17
-NAV_LOITER_TIME = 19
-NAV_RETURN_TO_LAUNCH = 20
-NAV_LAND = 21
-NAV_TAKEOFF = 22
-NAV_DELAY = 93
-DO_CHANGE_SPEED = 178
-SUPPORTED_MISSION_COMMANDS = frozenset(
-    {
-        NAV_WAYPOINT,
-        NAV_LOITER_UNLIM,
-        NAV_LOITER_TIME,
-        NAV_RETURN_TO_LAUNCH,
-        NAV_LAND,
-        NAV_TAKEOFF,
-        NAV_DELAY,
-        DO_CHANGE_SPEED,
-    }
+from uav_twin.twin.autopilot import (  # noqa: F401  (re-exported: the vehicle's vocabulary)
+    ACCEPTED,
+    DENIED,
+    DO_CHANGE_SPEED,
+    FAILED,
+    LANDED_IN_AIR,
+    LANDED_LANDING,
+    LANDED_ON_GROUND,
+    LANDED_TAKEOFF,
+    MS_ACTIVE,
+    MS_COMPLETE,
+    MS_NO_MISSION,
+    MS_NOT_STARTED,
+    MS_PAUSED,
+    NAV_DELAY,
+    NAV_LAND,
+    NAV_LOITER_TIME,
+    NAV_LOITER_UNLIM,
+    NAV_RETURN_TO_LAUNCH,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    SEV_CRITICAL,
+    SEV_INFO,
+    SEV_NOTICE,
+    SEV_WARNING,
+    SUPPORTED_MISSION_COMMANDS,
+    TEMPORARILY_REJECTED,
+    UNSUPPORTED,
+    Autopilot,
+    MissionItem,
+    Op,
+    hms,
 )
-
-# MAV_LANDED_STATE
-LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
-# MISSION_STATE
-MS_NO_MISSION, MS_NOT_STARTED, MS_ACTIVE, MS_PAUSED, MS_COMPLETE = 1, 2, 3, 4, 5
-# MAV_RESULT
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-# MAV_SEVERITY
-SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
+from uav_twin.twin.params import ParamTable
+from uav_twin.twin.personality import Personality, personality
+from uav_twin.twin.scenario import Scenario
 
 LEVEL_TOL_M = 1.0  # a vehicle is "at" a level within this many metres
 _EPS_T = 1e-9
 
 
-@dataclass
-class MissionItem:
-    """One mission item as uploaded (raw MAVLink fields) plus its local target.
+class Vehicle(Autopilot):
+    """One UAV of the fleet.  ``index`` is 0-based (sysid = index + 1); it starts at simulated ``t0``
+    with ``initial_wh`` (default the scenario's ``battery.initial_wh``) on the ground at its home;
+    ``autopilot``: the personality (``"px4"``, ``"ardupilot"`` or a :class:`Personality`);
+    ``params``: parameters set before it starts (name -> value in the autopilot's unit)."""
 
-    ``local`` is the (x, y) target in the ENU frame, or None for lat = lon = 0 ("here").
-    ``z`` is metres above home/ground (frames are normalised at upload).
-    """
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-    mission_type: int = 0
-    local: tuple[float, float] | None = None
-    rel_alt: float = 0.0
-
-
-class _Op:
-    __slots__ = ("a", "b", "fn", "kind", "started", "tag")
-
-    def __init__(self, kind: str, a: float = 0.0, b: float = 0.0, fn: Callable | None = None, tag: str = ""):
-        self.kind = kind
-        self.a = a
-        self.b = b
-        self.fn = fn
-        self.started = False
-        self.tag = tag
-
-
-class Vehicle:
-    """One UAV of the fleet.  ``index`` is 0-based (sysid = index + 1)."""
-
-    def __init__(self, s: Scenario, index: int, t0: float = 0.0):
+    def __init__(
+        self,
+        s: Scenario,
+        index: int,
+        t0: float = 0.0,
+        autopilot: str | Personality = "px4",
+        initial_wh: float | None = None,
+        params: dict[str, float] | Sequence[tuple[str, float]] = (),
+    ):
         self.s = s
+        self.p = personality(autopilot)
         self.index = index
         self.sysid = index + 1
         self.home = s.home_xy(index)
@@ -119,9 +104,10 @@ class Vehicle:
         self.alt = 0.0
         self.t = float(t0)
         self.cap = float(s.battery.capacity_wh)
-        self.battery_wh = float(s.battery.initial_wh)
+        self.initial_wh = float(s.battery.initial_wh if initial_wh is None else initial_wh)
+        self.battery_wh = min(self.initial_wh, self.cap)
         self.armed = False
-        self.mode = "AUTO.LOITER"
+        self.mode = self.p.boot_mode
         self.failed = False  # battery ran empty
         self.used_wh = 0.0  # energy drawn from the battery
         self.harvested_wh = 0.0  # solar energy stored in the battery (after clipping)
@@ -132,17 +118,16 @@ class Vehicle:
         self.no_climb = False  # motor fault: climbs are refused, the vehicle keeps its altitude
         self.fault_lost_wh = 0.0  # stored energy lost to capacity faults
         self.faults_applied: list[tuple[float, str]] = []  # (sim t, what) for each fault applied
-        self._faults: list[tuple[float, int, str, float]] = []  # scheduled (t, n, kind, value), sorted
-        af = s.airframe
-        self.v_lv, self.v_up, self.v_dn = af.v_lv, af.v_up, af.v_dn
-        self.takeoff_alt = 2.5  # MIS_TAKEOFF_ALT (PX4 default)
-        self.mission: list[MissionItem] = []
-        self.current = 0
-        self.mission_state = MS_NO_MISSION
-        self.mission_id = 0
+        self._timers: list[tuple[float, int, Callable[[], None]]] = []  # (t, n, fn), a heap
+        self._n_timers = 0
+        self.params = ParamTable(self.p, s, self.home[0])
+        for name, value in dict(params).items():
+            self.params.set(name, float(value))
+        self._apply_params()
+        self._init_autopilot()
         self.outbox: list[tuple] = []  # ('text', severity, str) | ('current',) | ('reached', seq)
         self.rate_changed = False
-        self._ops: deque[_Op] = deque()
+        self._ops: deque[Op] = deque()
         self._op_start = (0.0, 0.0, 0.0, 0.0)  # (t, x, y, alt) where the running op began
         self._hover = ph.hover_power(s)
         self._powers: dict[tuple[float, float], float] = {}
@@ -220,23 +205,27 @@ class Vehicle:
     def advance(self, t_target: float, stop_on_rate: bool = False) -> float:
         """Run to simulated time ``t_target``; returns the time reached.
 
-        Scheduled faults (:meth:`schedule_fault`) are applied at their exact instant on the way.
+        Timers (scheduled faults, auto-disarms: :meth:`_schedule`) run at their exact instant.
         """
-        faults = self._faults
-        while faults and faults[0][0] <= t_target + _EPS_T:
-            tf = faults[0][0]
+        timers = self._timers
+        while timers and timers[0][0] <= t_target + _EPS_T:
+            tf = timers[0][0]
             if self.t < tf - _EPS_T:
                 r = self._advance(tf, stop_on_rate)
                 if r < tf - _EPS_T:
                     return r  # stopped where a vertical move started or ended
-            _t, _n, kind, value = faults.pop(0)
-            self.inject(kind, value)
+            heapq.heappop(timers)[2]()
             if stop_on_rate and self.rate_changed:
                 return self.t
         return self._advance(t_target, stop_on_rate)
 
+    def _schedule(self, t: float, fn: Callable[[], None]) -> None:
+        """Run ``fn`` at simulated time ``t`` (s), exactly (in the order scheduled at equal times)."""
+        self._n_timers += 1
+        heapq.heappush(self._timers, (max(float(t), self.t), self._n_timers, fn))
+
     def _advance(self, t_target: float, stop_on_rate: bool = False) -> float:
-        """:meth:`advance` without the scheduled faults.
+        """:meth:`advance` without the timers.
 
         ``rate_changed`` is set when a vertical move starts or ends; with ``stop_on_rate`` the
         run stops right there (the fleet re-grids the telemetry streams, then goes on).
@@ -265,6 +254,8 @@ class Vehicle:
                         while self._ops and self._ops[0].kind == "level":
                             self._ops.popleft()
                     continue
+                if kind == "vert" and op.a > self.alt + 1e-9 and self.alt <= 1e-6:
+                    self._on_liftoff()
                 op.started = True
                 self._op_start = (self.t, self.x, self.y, self.alt)
                 if kind == "wait" and op.fn is not None:
@@ -277,7 +268,7 @@ class Vehicle:
                         return self.t
             if kind == "vert":
                 dz = op.a - self.alt
-                v = self.v_up if dz > 0 else self.v_dn
+                v = self._vert_speed(op, dz)
                 if dz != 0.0:  # (re)set: DO_CHANGE_SPEED may have changed v mid-move
                     self._vel = (0.0, 0.0, v if dz > 0 else -v)
                 end = self.t + abs(dz) / v
@@ -334,15 +325,15 @@ class Vehicle:
         self._ops.popleft()
         self._set_vel(0.0, 0.0, 0.0)
 
-    def _start_vel(self, op: _Op) -> None:
+    def _vert_speed(self, op: Op, dz: float) -> float:
+        """The speed of vertical op ``op`` for a move of ``dz`` m: its own, else climb or descent."""
+        return op.b if op.b > 0.0 else (self.v_up if dz > 0 else self.v_dn)
+
+    def _start_vel(self, op: Op) -> None:
         if op.kind == "vert":
             dz = op.a - self.alt
-            if dz > 0:
-                self._set_vel(0.0, 0.0, self.v_up)
-            elif dz < 0:
-                self._set_vel(0.0, 0.0, -self.v_dn)
-            else:
-                self._set_vel(0.0, 0.0, 0.0)
+            v = self._vert_speed(op, dz)
+            self._set_vel(0.0, 0.0, v if dz > 0 else -v if dz < 0 else 0.0)
         elif op.kind == "level":
             dx, dy = op.a - self.x, op.b - self.y
             d = math.hypot(dx, dy)
@@ -472,15 +463,13 @@ class Vehicle:
         """The battery reached zero: failsafe landing, STATUSTEXT, health flag."""
         self.battery_wh = 0.0
         self.failed = True
-        self.outbox.append(("text", SEV_CRITICAL, f"{what} at {_hms(self.t)}: failsafe landing"))
+        self.outbox.append(("text", SEV_CRITICAL, f"{what} at {hms(self.t)}: failsafe landing"))
         if self.mission_state == MS_ACTIVE:
             self.mission_state = MS_PAUSED
         self._ops.clear()
         self._set_vel(0.0, 0.0, 0.0)
-        self.mode = "AUTO.LAND"
-        if self.alt > 1e-6:
-            self._ops.append(_Op("vert", 0.0, tag="land"))
-        self._ops.append(_Op("call", fn=self._touchdown))
+        self.mode = self.p.land_mode
+        self._queue_land(None, self._touchdown)
 
     # ------------------------------------------------------------------ injected faults
     def inject(self, kind: str, value: float = 0.0) -> int:
@@ -502,14 +491,14 @@ class Vehicle:
             self.fault_lost_wh += lost
             self.battery_fault = self.battery_fault or "capacity"
             self.outbox.append(
-                ("text", SEV_CRITICAL, f"Battery capacity dropped to {100 * value:.0f} % at {_hms(self.t)}")
+                ("text", SEV_CRITICAL, f"Battery capacity dropped to {100 * value:.0f} % at {hms(self.t)}")
             )
         elif kind == "motor_off":
             self.no_climb = True
             op = self._ops[0] if self._ops else None
             if op is not None and op.kind == "vert" and op.started and op.a > self.alt:
                 op.a = self.alt  # stop the climb here
-            self.outbox.append(("text", SEV_CRITICAL, f"Motor failure at {_hms(self.t)}: cannot climb"))
+            self.outbox.append(("text", SEV_CRITICAL, f"Motor failure at {hms(self.t)}: cannot climb"))
         elif kind == "motor_ok":
             if self.no_climb:
                 self.no_climb = False
@@ -521,266 +510,40 @@ class Vehicle:
 
     def schedule_fault(self, t: float, kind: str, value: float = 0.0) -> None:
         """Apply :meth:`inject` ``(kind, value)`` at simulated time ``t`` (s), exactly."""
-        self._faults.append((float(t), len(self._faults) + len(self.faults_applied), kind, value))
-        self._faults.sort()
+        self._schedule(t, lambda: self.inject(kind, value))
 
-    # ------------------------------------------------------------------ primitives
-    def _touchdown(self) -> None:
-        if self.armed:
-            self.armed = False
-            self.outbox.append(("text", SEV_INFO, "Landing detected, disarmed"))
-
-    def _try_arm(self) -> bool:
-        if self.armed:
-            return True
-        if self.failed:
-            self.outbox.append(("text", SEV_CRITICAL, "Arming denied: battery empty"))
-            return False
-        self.armed = True
-        self.outbox.append(("text", SEV_INFO, "Armed"))
-        return True
+    # ------------------------------------------------------------------ motion primitives
+    def _apply_params(self) -> None:
+        """The speeds of the personality's speed parameters (m/s; a zero or negative one: the
+        scenario's), the landing's low speed and the altitude below which it applies."""
+        p, si, af = self.p, self.params.si, self.s.airframe
+        self.v_up = si(p.climb_param) if si(p.climb_param) > 0 else af.v_up
+        self.v_dn = si(p.descent_param) if si(p.descent_param) > 0 else af.v_dn
+        self.v_lv = si(p.level_param) if si(p.level_param) > 0 else af.v_lv
+        high = si(p.land_high_param) if p.land_high_param else 0.0
+        self.v_land_high = high if high > 0 else self.v_dn
+        low = si(p.land_param)
+        # within 1 cm/s of the high speed: the same speed (an integer cm/s cannot hold it exactly)
+        self.v_land = self.v_land_high if low <= 0 or abs(low - self.v_land_high) < 0.01 else low
+        self.land_alt_low = max(0.0, si(p.land_alt_param))
 
     def _queue_goto(self, target: tuple[float, float] | None, alt: float, tag: str = "") -> None:
         """Altitude first (vertical), then level flight to the target (None = stay)."""
-        self._ops.append(_Op("vert", max(0.0, alt), tag=tag))
+        self._ops.append(Op("vert", max(0.0, alt), tag=tag))
         if target is not None:
-            self._ops.append(_Op("level", target[0], target[1]))
+            self._ops.append(Op("level", target[0], target[1]))
 
-    def _queue_land(self, target: tuple[float, float] | None) -> None:
+    def _queue_land(self, target: tuple[float, float] | None, then: Callable[[], None]) -> None:
+        """Level flight to the target (None = here), the descent (above ``land_alt_low`` at
+        ``v_land_high``, below it at ``v_land``), then ``then`` at touchdown."""
         if target is not None:
-            self._ops.append(_Op("level", target[0], target[1]))
-        self._ops.append(_Op("vert", 0.0, tag="land"))
-        self._ops.append(_Op("call", fn=self._touchdown))
-
-    def _replace_ops(self) -> None:
-        self._ops.clear()
-        self._set_vel(0.0, 0.0, 0.0)
-        self.rate_changed = True
-
-    # ------------------------------------------------------------------ commands
-    def arm(self, arm: bool, force: bool = False) -> int:
-        if arm:
-            if self.armed:
-                return ACCEPTED
-            return ACCEPTED if self._try_arm() else DENIED
-        if not self.armed:
-            return ACCEPTED
-        if not self.on_ground and not force:
-            self.outbox.append(("text", SEV_WARNING, "Disarming denied: not landed"))
-            return DENIED
-        self.armed = False
-        self.outbox.append(("text", SEV_INFO, "Disarmed"))
-        return ACCEPTED
-
-    def takeoff(self, alt: float | None = None) -> int:
-        if not self.armed:
-            self.outbox.append(("text", SEV_WARNING, "Takeoff denied: disarmed"))
-            return DENIED
-        if self.no_climb:
-            self.outbox.append(("text", SEV_WARNING, "Takeoff denied: motor failure"))
-            return DENIED
-        self._pause_mission()
-        self._replace_ops()
-        self.mode = "AUTO.TAKEOFF"
-        target = self.takeoff_alt if alt is None or not math.isfinite(alt) else alt
-        self._ops.append(_Op("vert", max(0.0, target), tag="takeoff"))
-        self._ops.append(_Op("call", fn=lambda: self._set_mode_quiet("AUTO.LOITER")))
-        return ACCEPTED
-
-    def land(self) -> int:
-        self._pause_mission()
-        self._replace_ops()
-        self.mode = "AUTO.LAND"
-        self._queue_land(None)
-        return ACCEPTED
-
-    def return_to_launch(self) -> int:
-        self._pause_mission()
-        self._replace_ops()
-        self.mode = "AUTO.RTL"
-        if self.alt > 1e-6:
-            self._queue_land(self.home)
-        return ACCEPTED
-
-    def hold(self, mode: str = "AUTO.LOITER") -> int:
-        self._pause_mission()
-        self._replace_ops()
-        self.mode = mode
-        return ACCEPTED
-
-    def set_mode(self, mode: str) -> int:
-        if mode == "AUTO.MISSION":
-            return self.start_mission(None)
-        if mode == "AUTO.TAKEOFF":
-            return self.takeoff(None)
-        if mode == "AUTO.LAND":
-            return self.land()
-        if mode == "AUTO.RTL":
-            return self.return_to_launch()
-        if mode in ("AUTO.LOITER", "POSCTL", "ALTCTL", "MANUAL", "STABILIZED", "AUTO.READY"):
-            return self.hold(mode)
-        return UNSUPPORTED
-
-    def _set_mode_quiet(self, mode: str) -> None:
-        self.mode = mode
-
-    def change_speed(self, kind: int, speed: float) -> int:
-        """DO_CHANGE_SPEED: kind 0/1 level, 2 climb, 3 descent; speed -1 no change, -2 default."""
-        af = self.s.airframe
-        if not math.isfinite(speed) or speed == -1.0:
-            return ACCEPTED
-        if kind in (0, 1):
-            self.v_lv = af.v_lv if speed == -2.0 else speed
-        elif kind == 2:
-            self.v_up = af.v_up if speed == -2.0 else speed
-        elif kind == 3:
-            self.v_dn = af.v_dn if speed == -2.0 else speed
+            self._ops.append(Op("level", target[0], target[1]))
+        if self.v_land != self.v_land_high and self.alt > self.land_alt_low:
+            self._ops.append(Op("vert", self.land_alt_low, self.v_land_high, tag="land"))
+            self._ops.append(Op("vert", 0.0, self.v_land, tag="land"))
         else:
-            return DENIED
-        for attr, default in (("v_lv", af.v_lv), ("v_up", af.v_up), ("v_dn", af.v_dn)):
-            if getattr(self, attr) <= 0.0:
-                setattr(self, attr, default)
-        return ACCEPTED
-
-    # ------------------------------------------------------------------ mission
-    def set_mission(self, items: list[MissionItem]) -> None:
-        """Replace the mission (after a complete upload).  In AUTO.MISSION it restarts at 0."""
-        self.mission = list(items)
-        self.mission_id = (self.mission_id + 1) & 0xFFFFFFFF
-        self.current = 0
-        for it in self.mission:
-            if it.current:
-                self.current = it.seq
-                break
-        if not self.mission:
-            self.mission_state = MS_NO_MISSION
-            if self.mode == "AUTO.MISSION":
-                self.hold()
-            self.outbox.append(("current",))
-            return
-        self.mission_state = MS_NOT_STARTED
-        if self.mode == "AUTO.MISSION":
-            self.mission_state = MS_ACTIVE
-            self._replace_ops()
-            self._begin_item(self.current)
-        self.outbox.append(("current",))
-
-    def clear_mission(self) -> None:
-        self.set_mission([])
-
-    def start_mission(self, first: int | None, last: int | None = None) -> int:
-        """MISSION_START / mode AUTO.MISSION: run from ``first`` (None = resume the current)."""
-        if not self.mission:
-            self.outbox.append(("text", SEV_WARNING, "Mission start denied: no mission"))
-            return DENIED
-        if first is not None:
-            if not 0 <= first < len(self.mission):
-                return DENIED
-            self.current = first
-        self.mode = "AUTO.MISSION"
-        self._replace_ops()
-        if self.mission_state == MS_COMPLETE and first is None:
-            self.outbox.append(("current",))
-            return ACCEPTED
-        self.mission_state = MS_ACTIVE
-        self._begin_item(self.current)
-        return ACCEPTED
-
-    def set_current(self, seq: int) -> int:
-        if not 0 <= seq < len(self.mission):
-            return DENIED
-        self.current = seq
-        if self.mode == "AUTO.MISSION":
-            self.mission_state = MS_ACTIVE
-            self._replace_ops()
-            self._begin_item(seq)
-        elif self.mission_state == MS_COMPLETE:
-            self.mission_state = MS_PAUSED
-        self.outbox.append(("current",))
-        return ACCEPTED
-
-    def _pause_mission(self) -> None:
-        if self.mission_state == MS_ACTIVE:
-            self.mission_state = MS_PAUSED
-
-    def _begin_item(self, i: int) -> None:
-        if i >= len(self.mission):
-            self.mission_state = MS_COMPLETE
-            self.outbox.append(("current",))
-            self.outbox.append(("text", SEV_INFO, "Mission finished"))
-            return
-        self.current = i
-        self.outbox.append(("current",))
-        it = self.mission[i]
-        cmd = it.command
-        ops = self._ops
-        if cmd == NAV_TAKEOFF:
-            if not self._try_arm():
-                self._abort_mission()
-                return
-            alt = it.rel_alt if it.rel_alt > 0 else self.takeoff_alt
-            self._queue_goto(it.local, alt, tag="takeoff" if self.alt <= 1e-6 else "")
-            ops.append(_Op("call", fn=lambda: self._reached(i)))
-        elif cmd in (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM):
-            if it.rel_alt > 1e-6 and not self._try_arm():
-                self._abort_mission()
-                return
-            self._queue_goto(it.local, it.rel_alt, tag="takeoff" if self.alt <= 1e-6 else "")
-            ops.append(_Op("call", fn=lambda: self.outbox.append(("reached", i))))
-            if cmd == NAV_LOITER_UNLIM:
-                ops.append(_Op("wait", 0.0, math.inf))
-                return
-            hold = max(0.0, it.param1) if math.isfinite(it.param1) else 0.0
-            if hold > 0.0:
-                ops.append(_Op("wait", fn=lambda h=hold: self.t + h))
-            ops.append(_Op("call", fn=lambda: self._next(i)))
-        elif cmd == NAV_DELAY:
-            ops.append(_Op("wait", fn=lambda: self._delay_until(it)))
-            ops.append(_Op("call", fn=lambda: self._reached(i)))
-        elif cmd in (NAV_LAND, NAV_RETURN_TO_LAUNCH):
-            if self.alt > 1e-6:
-                self._queue_land(it.local if cmd == NAV_LAND else self.home)
-            else:
-                ops.append(_Op("call", fn=self._touchdown))
-            ops.append(_Op("call", fn=lambda: self._reached(i)))
-        elif cmd == DO_CHANGE_SPEED:
-            self.change_speed(int(it.param1), it.param2)
-            ops.append(_Op("call", fn=lambda: self._reached(i)))
-        else:  # pragma: no cover - refused at upload
-            ops.append(_Op("call", fn=lambda: self._reached(i)))
-
-    def _reached(self, i: int) -> None:
-        self.outbox.append(("reached", i))
-        self._next(i)
-
-    def _next(self, i: int) -> None:
-        if self.mission_state != MS_ACTIVE or self.current != i:
-            return
-        it = self.mission[i]
-        if not it.autocontinue:
-            return  # hold here until told otherwise
-        self._begin_item(i + 1)
-
-    def _abort_mission(self) -> None:
-        self.mission_state = MS_PAUSED
-        self._ops.clear()
-        self.mode = "AUTO.LOITER"
-
-    def _delay_until(self, it: MissionItem) -> float:
-        if it.param1 >= 0.0:
-            return self.t + it.param1
-        day0 = math.floor(self.t / 86400.0) * 86400.0
-        h = max(0.0, it.param2) if math.isfinite(it.param2) else 0.0
-        m = max(0.0, it.param3) if math.isfinite(it.param3) else 0.0
-        sec = max(0.0, it.param4) if math.isfinite(it.param4) else 0.0
-        return max(self.t, day0 + h * 3600.0 + m * 60.0 + sec)
-
-
-def _hms(t: float) -> str:
-    t = max(0.0, t)
-    h = int(t // 3600)
-    m = int(t % 3600 // 60)
-    return f"{h:02d}:{m:02d}:{t % 60:06.3f}"
+            self._ops.append(Op("vert", 0.0, self.v_land_high, tag="land"))
+        self._ops.append(Op("call", fn=then))
 
 
 @lru_cache(maxsize=32)

@@ -18,8 +18,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from uav_twin.twin.clock import SimClock
 from uav_twin.twin.link.mission import REL_FRAMES
 from uav_twin.twin.link.params import ParamProtocol
-from uav_twin.twin.link.streams import STREAMS, StreamScheduler, Telemetry
-from uav_twin.twin.mavcodec import ENC, px4_mode_name
+from uav_twin.twin.link.streams import StreamScheduler, Telemetry
+from uav_twin.twin.mavcodec import ENC
 from uav_twin.twin.vehicle import ACCEPTED, DENIED, SEV_WARNING, UNSUPPORTED, Vehicle
 
 M = mavlink
@@ -90,10 +90,10 @@ class CommandProtocol:
         self._command(msg.command, p, partner, frame=msg.frame)
 
     def on_set_mode(self, msg: Any, partner: tuple[int, int]) -> None:
-        """Legacy SET_MODE (MAVProxy, pymavlink set_mode): PX4 custom mode, no ACK defined."""
+        """Legacy SET_MODE (MAVProxy, pymavlink set_mode): the personality's custom mode, no ACK."""
         if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return
-        name = px4_mode_name((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
+        name = self.v.p.mode_of(msg.custom_mode)
         if name:
             self._switch_mode(name)
         self.telemetry.flush_events()
@@ -113,9 +113,9 @@ class CommandProtocol:
         tm.flush_events()
 
     def _switch_mode(self, name: str) -> int:
-        """Set PX4 mode ``name``; AUTO.MISSION also starts a paused clock.  MAV_RESULT."""
+        """Set mode ``name``; the mission mode also starts a paused clock.  MAV_RESULT."""
         res = self.v.set_mode(name)
-        if name == "AUTO.MISSION" and res == ACCEPTED:
+        if name == self.v.p.mission_mode and res == ACCEPTED:
             self.clock.resume()
         return res
 
@@ -136,27 +136,31 @@ class CommandProtocol:
         return self.v.takeoff(alt if math.isfinite(alt) else None), ()
 
     def _set_mode(self, p: Params, frame: int | None) -> Answer:
-        """MAV_CMD_DO_SET_MODE: param1 base mode (custom mode flag), param2 / param3 PX4 main / sub."""
-        name = (
-            px4_mode_name(int(p[1]), int(p[2])) if int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED else None
-        )
+        """MAV_CMD_DO_SET_MODE: param1 base mode (custom mode flag); param2 / param3 the custom mode
+        (PX4: main / sub mode, ArduPilot: the mode number in param2)."""
+        if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return UNSUPPORTED, ()
+        s2, s3 = self.v.p.mode_params
+        custom = int(p[1]) << s2 | (int(p[2]) << s3 if s3 is not None else 0)
+        name = self.v.p.mode_of(custom)
         return (self._switch_mode(name) if name else UNSUPPORTED), ()
 
     def _mission_start(self, p: Params, frame: int | None) -> Answer:
-        """param1: first item (0 unless a positive number); starts a paused clock."""
-        first = int(p[0]) if math.isfinite(p[0]) and p[0] > 0 else 0
-        res = self.v.start_mission(first)
+        """param1 / param2: first / last item, as the personality takes them; starts a paused clock."""
+        res = self.v.mission_start(p[0], p[1])
         if res == ACCEPTED:
             self.clock.resume()
         return res, ()
 
     def _set_mission_current(self, p: Params, frame: int | None) -> Answer:
-        """MAV_CMD_DO_SET_MISSION_CURRENT param1: the item to jump to."""
+        """MAV_CMD_DO_SET_MISSION_CURRENT param1: the item to jump to (PX4: unsupported)."""
+        if not self.v.p.do_set_current:
+            return UNSUPPORTED, ()
         return (self.v.set_current(int(p[0])) if math.isfinite(p[0]) else DENIED), ()
 
     def _inject_failure(self, p: Params) -> int:
         """MAV_CMD_INJECT_FAILURE, as PX4 (needs SYS_FAILURE_EN = 1) for the units the twin models."""
-        if self.params.failure_enabled != 1:
+        if self.v.params.get("SYS_FAILURE_EN", 1.0) != 1:
             self.telemetry.say(SEV_WARNING, "Failure injection disabled (SYS_FAILURE_EN)")
             return DENIED
         unit, ftype = int(p[0]), int(p[1])
@@ -179,14 +183,14 @@ class CommandProtocol:
             return self._send("autopilot_version")
         if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
             return ACCEPTED, [self.heartbeat(time.monotonic())]
-        if msgid in STREAMS:
+        if msgid in self.telemetry.streams:
             return ACCEPTED, self.telemetry.stream(msgid)
         return UNSUPPORTED, ()
 
     def _get_message_interval(self, p: Params, frame: int | None) -> Answer:
         """MAV_CMD_GET_MESSAGE_INTERVAL param1: a stream's message id; MESSAGE_INTERVAL follows."""
         msgid = int(p[0])
-        if msgid not in STREAMS:
+        if msgid not in self.telemetry.streams:
             return UNSUPPORTED, ()
         frame = self.telemetry.w.frame(ENC["message_interval"], msgid, self.streams.interval_us(msgid))
         return ACCEPTED, [frame]

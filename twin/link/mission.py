@@ -1,7 +1,8 @@
 """The MAVLink mission protocol of one vehicle (mission type MISSION; fence and rally stay empty).
 
 * Upload: MISSION_COUNT, then the vehicle asks for each item in turn (MISSION_REQUEST_INT, or
-  MISSION_REQUEST once a legacy MISSION_ITEM came) and applies the mission only when the last item
+  MISSION_REQUEST once a legacy MISSION_ITEM came or where the personality always does) and applies
+  the mission only when the last item
   is accepted, never half of one.  A missing item is asked for again after :data:`MISSION_RETRY_S`
   wall seconds, :data:`MISSION_MAX_RETRIES` times, then the upload is cancelled.  One partner
   uploads at a time; an upload whose partner has been silent for :data:`MISSION_RETRY_S` gives way
@@ -11,7 +12,9 @@
 
 Items arrive in a global frame (relative, terrain or AMSL altitude) and are converted to
 :class:`~twin.vehicle.MissionItem` with their local ENU target; what the vehicle cannot fly is
-refused with the MISSION_ACK the mission spec names.
+refused with the MISSION_ACK the mission spec names.  The personality (:mod:`twin.personality`)
+adds its own: which frames a NAV_DELAY may have, whether seq 0 is the home, and how items read back
+(frames, NaN parameters, the ``current`` flag).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from uav_twin.twin.geo import LocalFrame
 from uav_twin.twin.link.streams import Telemetry
+from uav_twin.twin.personality import Personality
 from uav_twin.twin.vehicle import (
     ACCEPTED,
     DO_CHANGE_SPEED,
@@ -64,13 +68,15 @@ class _Upload:
         "count", "expected", "int_mode", "items", "last_rx", "last_tx", "mission_type", "partner", "retries",
     )  # fmt: skip
 
-    def __init__(self, partner: tuple[int, int], count: int, mission_type: int, now: float):
+    def __init__(
+        self, partner: tuple[int, int], count: int, mission_type: int, now: float, int_mode: bool = True
+    ):
         self.partner = partner
         self.count = count
         self.mission_type = mission_type
         self.items: list[MissionItem] = []
         self.expected = 0
-        self.int_mode = True
+        self.int_mode = int_mode
         self.last_tx = now
         self.last_rx = now  # wall time the partner last moved the upload on
         self.retries = 0
@@ -138,7 +144,7 @@ class MissionProtocol:
             self.v.clear_mission()
             self._ack(partner, M.MAV_MISSION_ACCEPTED, mt)
             return
-        self.upload = _Upload(partner, msg.count, mt, time.monotonic())
+        self.upload = _Upload(partner, msg.count, mt, time.monotonic(), self.v.p.request_int)
         self._request_item(self.upload)
 
     def on_item_int(self, msg: Any, partner: tuple[int, int]) -> None:
@@ -205,7 +211,12 @@ class MissionProtocol:
     def _convert_item(self, msg: Any, is_int: bool) -> tuple[MissionItem | None, int]:
         """MISSION_ITEM(_INT) -> (MissionItem, MAV_MISSION_ACCEPTED), or (None, the refusal)."""
         cmd = msg.command
+        p = self.v.p
+        if p.home_slot and msg.seq == 0:
+            return self._home_item(msg), M.MAV_MISSION_ACCEPTED  # whatever comes: the home
         if cmd not in SUPPORTED_MISSION_COMMANDS:
+            return None, M.MAV_MISSION_UNSUPPORTED
+        if cmd == NAV_DELAY and p.delay_frames is not None and msg.frame not in p.delay_frames:
             return None, M.MAV_MISSION_UNSUPPORTED
         frame = msg.frame
         if is_int:
@@ -242,6 +253,23 @@ class MissionProtocol:
         )
         return item, M.MAV_MISSION_ACCEPTED
 
+    def _home_item(self, msg: Any) -> MissionItem:
+        """ArduPilot's seq 0: the home (NAV_WAYPOINT, frame GLOBAL, home lat/lon, AMSL altitude)."""
+        tm = self.telemetry
+        return MissionItem(
+            seq=0, frame=M.MAV_FRAME_GLOBAL, command=NAV_WAYPOINT, current=0, autocontinue=1,
+            param1=0.0, param2=0.0, param3=0.0, param4=0.0, x=tm.home_lat_e7, y=tm.home_lon_e7,
+            z=float(self.ground_amsl), mission_type=getattr(msg, "mission_type", 0), local=self.v.home,
+        )  # fmt: skip
+
+    def _items(self, mission_type: int) -> list[MissionItem]:
+        """The stored items of ``mission_type`` (ArduPilot's mission always holds its home)."""
+        if mission_type != M.MAV_MISSION_TYPE_MISSION:
+            return []
+        if not self.v.mission and self.v.p.home_slot:
+            return [self._home_item(None)]
+        return self.v.mission
+
     def _target(
         self, cmd: int, frame: int, xi: int, yi: int, z: float
     ) -> tuple[int, float, tuple[float, float] | None]:
@@ -268,8 +296,7 @@ class MissionProtocol:
     def on_request_list(self, msg: Any, partner: tuple[int, int]) -> None:
         """MISSION_REQUEST_LIST: MISSION_COUNT (0 for fence and rally)."""
         mt = getattr(msg, "mission_type", 0)
-        n = len(self.v.mission) if mt == M.MAV_MISSION_TYPE_MISSION else 0
-        self.telemetry.reply("mission_count", partner[0], partner[1], n, mt)
+        self.telemetry.reply("mission_count", partner[0], partner[1], len(self._items(mt)), mt)
 
     def on_request_int(self, msg: Any, partner: tuple[int, int]) -> None:
         self._send_item(msg, partner, True)
@@ -278,26 +305,29 @@ class MissionProtocol:
         self._send_item(msg, partner, False)
 
     def _send_item(self, msg: Any, partner: tuple[int, int], as_int: bool) -> None:
-        """Item ``msg.seq`` as MISSION_ITEM_INT (degE7) or MISSION_ITEM (float degrees)."""
+        """Item ``msg.seq`` as MISSION_ITEM_INT (degE7) or MISSION_ITEM (float degrees), in the
+        personality's read-back form (:func:`readback`)."""
         mt = getattr(msg, "mission_type", 0)
-        items = self.v.mission if mt == M.MAV_MISSION_TYPE_MISSION else []
+        items = self._items(mt)
         if not 0 <= msg.seq < len(items):
             self._ack(partner, M.MAV_MISSION_INVALID_SEQUENCE, mt)
             return
         it = items[msg.seq]
-        cur = 1 if it.seq == self.v.current else 0
+        p = self.v.p
+        cur = 1 if p.readback_marks_current and it.seq == self.v.current else 0
+        frame, params = readback(p, it)
         reply = self.telemetry.reply
         if as_int:
             reply(
                 "mission_item_int",
-                partner[0], partner[1], it.seq, it.frame, it.command, cur, it.autocontinue,
-                it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mt,
+                partner[0], partner[1], it.seq, frame, it.command, cur, it.autocontinue,
+                *params, it.x, it.y, it.z, mt,
             )  # fmt: skip
         else:
             reply(
                 "mission_item",
-                partner[0], partner[1], it.seq, _FLOAT_FRAME.get(it.frame, it.frame), it.command, cur,
-                it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x / 1e7, it.y / 1e7, it.z, mt,
+                partner[0], partner[1], it.seq, _FLOAT_FRAME.get(frame, frame), it.command, cur,
+                it.autocontinue, *params, it.x / 1e7, it.y / 1e7, it.z, mt,
             )  # fmt: skip
 
     def on_ack(self, msg: Any, partner: tuple[int, int]) -> None:
@@ -316,10 +346,27 @@ class MissionProtocol:
     def on_set_current(self, msg: Any, partner: tuple[int, int]) -> None:
         """MISSION_SET_CURRENT: jump to item ``msg.seq``; answered with MISSION_CURRENT."""
         tm = self.telemetry
-        if self.v.set_current(msg.seq) != ACCEPTED:
-            tm.say(SEV_WARNING, f"Mission item {msg.seq} does not exist")
+        if self.v.set_current(msg.seq) != ACCEPTED and self.v.p.set_current_error:
+            tm.say(SEV_WARNING, self.v.p.set_current_error)
         tm.flush_events()
         tm.queue.append(tm.build("mission_current"))
+
+
+def readback(p: Personality, it: MissionItem) -> tuple[int, tuple[float, float, float, float]]:
+    """(frame, param1..param4) of a stored item as personality ``p`` reads it back."""
+    frame = p.readback_command_frames.get(it.command, p.readback_frames.get(it.frame, it.frame))
+    params = [it.param1, it.param2, it.param3, it.param4]
+    for cmd, k, only_nan, value in p.readback_rules:
+        if cmd == it.command and (not only_nan or math.isnan(params[k - 1])):
+            params[k - 1] = value
+    if p.readback_nan is not None:
+        params = [p.readback_nan if math.isnan(x) else x for x in params]
+    return frame, (params[0], params[1], params[2], params[3])
+
+
+def _dont_care(x: float) -> bool:
+    """A NAV_DELAY hour / minute / second that does not count: -1 (or NaN)."""
+    return x == -1.0 or math.isnan(x)
 
 
 def _check_params(msg: Any, cmd: int) -> int:
@@ -327,13 +374,14 @@ def _check_params(msg: Any, cmd: int) -> int:
     if cmd == NAV_DELAY:
         if not math.isfinite(msg.param1):
             return M.MAV_MISSION_INVALID_PARAM1
-        if msg.param1 < 0:  # wait until param2:param3:param4 (h:m:s UTC)
-            if not (0 <= msg.param2 < 24):
-                return M.MAV_MISSION_INVALID_PARAM2
-            if not (0 <= msg.param3 < 60):
-                return M.MAV_MISSION_INVALID_PARAM3
-            if not (0 <= msg.param4 < 60):
-                return M.MAV_MISSION_INVALID_PARAM4
+        if msg.param1 < 0:  # wait until param2:param3:param4 (h:m:s UTC; -1: any)
+            for x, hi, err in (
+                (msg.param2, 24, M.MAV_MISSION_INVALID_PARAM2),
+                (msg.param3, 60, M.MAV_MISSION_INVALID_PARAM3),
+                (msg.param4, 60, M.MAV_MISSION_INVALID_PARAM4),
+            ):
+                if not (_dont_care(x) or 0 <= x < hi):
+                    return err
     elif cmd == DO_CHANGE_SPEED:
         if msg.param1 not in (0.0, 1.0, 2.0, 3.0):
             return M.MAV_MISSION_INVALID_PARAM1

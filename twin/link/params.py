@@ -1,37 +1,46 @@
 """The MAVLink parameter protocol of one vehicle: PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET.
 
-Two parameters can be written: ``MIS_TAKEOFF_ALT`` (m above the ground, what takeoff climbs to when
-no altitude is given) and ``SYS_FAILURE_EN`` (INT32; 1 lets MAV_CMD_INJECT_FAILURE act, the twin's
-default since it is made for fault tests).  The ``TWIN_*`` parameters publish the physical model
-read-only: setting one answers with the unchanged value and a STATUSTEXT.
+The table is the vehicle's (:class:`twin.params.ParamTable`: the personality's parameters with their
+real names, types and defaults, then the read-only ``TWIN_*`` ones).  On the wire, integer parameters
+travel as the personality does: PX4 puts the integer's bytes in the float field (bytewise) and ignores
+an integer sent with type REAL32; ArduPilot sends the value itself (C cast), echoes a set with the
+parameter's own type whatever type was sent, and does not answer for a name it does not know.
 """
 
 from __future__ import annotations
 
-import math
 import struct
 from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from uav_twin.twin import physics as ph
 from uav_twin.twin.link.streams import Telemetry
 from uav_twin.twin.mavcodec import ENC
 from uav_twin.twin.vehicle import SEV_WARNING, Vehicle
 
 M = mavlink
+_REAL32 = M.MAV_PARAM_TYPE_REAL32
 
 
 class ParamProtocol:
-    """The parameter table of one vehicle and the messages that read and write it."""
+    """The messages that read and write one vehicle's parameter table."""
 
     def __init__(self, vehicle: Vehicle, telemetry: Telemetry):
         self.v = vehicle
         self.telemetry = telemetry
-        self.failure_enabled = 1  # SYS_FAILURE_EN (PX4's default is 0; the twin is for fault tests)
-        self.table = self._make_table()  # name -> (value, writable)
-        self.names = list(self.table)  # in PARAM_VALUE param_index order
+        self.table = vehicle.params
+        self.bytewise = vehicle.p.param_bytewise
+
+    @property
+    def names(self) -> list[str]:
+        """The parameter names in PARAM_VALUE.param_index order."""
+        return self.table.names
+
+    @property
+    def failure_enabled(self) -> int:
+        """SYS_FAILURE_EN (1: MAV_CMD_INJECT_FAILURE acts; also where the table has no such)."""
+        return 1 if self.table.get("SYS_FAILURE_EN", 1.0) == 1 else 0
 
     def handlers(self) -> dict[str, Callable[[Any, tuple[int, int]], None]]:
         """The messages this protocol answers: MAVLink type name -> handler(msg, partner)."""
@@ -41,78 +50,54 @@ class ParamProtocol:
             "PARAM_SET": self.on_set,
         }
 
-    def _make_table(self) -> dict[str, tuple[float, bool]]:
-        """Speeds m/s, capacity Wh, levels m, powers W, weight N, panel m², efficiency, home east m."""
-        s = self.v.s
-        af = s.airframe
-        return {
-            "MIS_TAKEOFF_ALT": (self.v.takeoff_alt, True),
-            "SYS_FAILURE_EN": (1.0, True),
-            "TWIN_V_LV": (af.v_lv, False),
-            "TWIN_V_UP": (af.v_up, False),
-            "TWIN_V_DN": (af.v_dn, False),
-            "TWIN_CAP_WH": (s.battery.capacity_wh, False),
-            "TWIN_H_GND": (s.levels.ground, False),
-            "TWIN_H_SRV": (s.levels.serve, False),
-            "TWIN_H_CHG": (s.levels.charge, False),
-            "TWIN_P_HOVER": (ph.hover_power(s), False),
-            "TWIN_P_CLIMB": (ph.climb_power(s), False),
-            "TWIN_P_DESC": (ph.descent_power(s), False),
-            "TWIN_P_LEVEL": (float(ph.total_power(s, af.v_lv, 0.0)), False),
-            "TWIN_WEIGHT_N": (af.weight_n, False),
-            "TWIN_PANEL_M2": (s.solar.panel_area, False),
-            "TWIN_ETA_C": (s.solar.eta_c, False),
-            "TWIN_HOME_E": (self.v.home[0], False),
-        }
-
-    def _value(self, name: str) -> bytes:
-        """PARAM_VALUE of ``name``, with its current value."""
-        value, _rw = self.table[name]
-        ptype = M.MAV_PARAM_TYPE_REAL32
-        if name == "MIS_TAKEOFF_ALT":
-            value = self.v.takeoff_alt
-        elif name == "SYS_FAILURE_EN":  # INT32, bytes of the int in the float field (as PX4)
-            ptype = M.MAV_PARAM_TYPE_INT32
-            value = struct.unpack("<f", struct.pack("<i", self.failure_enabled))[0]
-        idx = self.names.index(name)
+    def _value(self, name: str, value: float | None = None, index: int | None = None) -> bytes:
+        """PARAM_VALUE of ``name`` (its current value unless ``value``; its index unless ``index``)."""
+        t = self.table
+        spec = t.specs[name]
+        v = t.get(name) if value is None else value
+        if spec.ptype != _REAL32 and self.bytewise:
+            v = struct.unpack("<f", struct.pack("<i", int(v)))[0]
+        idx = t.names.index(name) if index is None else index
         return self.telemetry.w.frame(
-            ENC["param_value"], name.encode(), float(value), ptype, len(self.table), idx
+            ENC["param_value"], name.encode(), float(v), spec.ptype, len(t.names), idx
         )
 
     def on_request_list(self, msg: Any, partner: tuple[int, int]) -> None:
         """Every parameter, in index order."""
-        self.telemetry.queue.extend(self._value(n) for n in self.names)
+        self.telemetry.queue.extend(self._value(n) for n in self.table.names)
 
     def on_request_read(self, msg: Any, partner: tuple[int, int]) -> None:
         """One parameter by index (param_index >= 0) or by name; unknown ones get no answer."""
-        name = _pname(msg.param_id)
+        names = self.table.names
         if msg.param_index >= 0:
-            if msg.param_index < len(self.names):
-                self.telemetry.queue.append(self._value(self.names[msg.param_index]))
+            if msg.param_index < len(names):
+                self.telemetry.queue.append(self._value(names[msg.param_index]))
             return
+        name = _pname(msg.param_id)
         if name in self.table:
-            self.telemetry.queue.append(self._value(name))
+            self.telemetry.queue.append(self._value(name, index=self.v.p.read_by_name_index))
 
     def on_set(self, msg: Any, partner: tuple[int, int]) -> None:
-        """Write a writable parameter (non-finite values are ignored); answer with its value."""
+        """Write a parameter (non-finite values keep the old one); answer with its PARAM_VALUE, then
+        those of the parameters the write clamped."""
         name = _pname(msg.param_id)
         tm = self.telemetry
+        p = self.v.p
         if name not in self.table:
-            tm.say(SEV_WARNING, f"Unknown parameter {name}")
+            if p.unknown_param_text:
+                tm.say(SEV_WARNING, f"Unknown parameter {name}")
             return
-        _value, rw = self.table[name]
-        if rw and math.isfinite(msg.param_value):
-            if name == "MIS_TAKEOFF_ALT":
-                self.v.takeoff_alt = max(0.0, float(msg.param_value))
-            elif name == "SYS_FAILURE_EN":
-                if msg.param_type == M.MAV_PARAM_TYPE_REAL32:
-                    iv = round(msg.param_value)
-                else:
-                    iv = struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
-                self.failure_enabled = 1 if iv == 1 else 0
-        elif not rw:
+        spec = self.table.specs[name]
+        value = float(msg.param_value)
+        if spec.ptype != _REAL32 and self.bytewise:
+            if msg.param_type == _REAL32 and p.int_by_value_ignored:
+                return  # PX4: an integer parameter sent as a float gets no answer
+            if msg.param_type != _REAL32:
+                value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+        if not spec.writable:
             tm.say(SEV_WARNING, f"Parameter {name} is read-only")
-        tm.queue.append(self._value(name))
+        for changed, v, _text in self.v.set_param(name, value):
+            tm.queue.append(self._value(changed, v))
 
 
 def _pname(raw: Any) -> str:

@@ -6,13 +6,16 @@ HEARTBEAT, STATUSTEXT, the vehicle's mission events) with the link's one
 datagram.  :class:`StreamScheduler` says which streams are due when.
 
 Stream intervals are in *simulated* seconds: each stream samples on a grid aligned to multiples of
-its interval (10 s by default, 1 s while the vehicle changes altitude), the hourly streams also at
-every whole simulated hour, and SET_MESSAGE_INTERVAL overrides the default per stream.
+its interval (10 s by default, 1 s while the vehicle changes altitude; GPS_RAW_INT and
+EKF_STATUS_REPORT every 60 s), the hourly streams also at every whole simulated hour, and
+SET_MESSAGE_INTERVAL overrides the default per stream.  What the messages say follows the vehicle's
+personality (:mod:`twin.personality`): identity and modes, system state, GPS fix, the UTC clock.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -20,8 +23,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from uav_twin.twin import physics as ph
 from uav_twin.twin.clock import SimClock
 from uav_twin.twin.geo import LocalFrame
-from uav_twin.twin.mavcodec import ENC, FrameWriter, px4_custom_mode
-from uav_twin.twin.vehicle import ACCEPTED, DENIED, MS_NO_MISSION, UNSUPPORTED, Vehicle
+from uav_twin.twin.mavcodec import ENC, FrameWriter
+from uav_twin.twin.vehicle import ACCEPTED, DENIED, UNSUPPORTED, Vehicle
 
 M = mavlink
 DEFAULT_INTERVAL_S = 10.0  # simulated
@@ -39,7 +42,12 @@ STREAMS = {
     M.MAVLINK_MSG_ID_HOME_POSITION: "home_position",
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "extended_sys_state",
     M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: "named_values",
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: "gps_raw_int",
 }
+EKF_STATUS_REPORT = 193  # ardupilotmega; sent by personalities with ``ekf_status``
+#: streams whose default interval is this, simulated s, whether or not the vehicle climbs
+SLOW_INTERVAL_S = 60.0
+_SLOW = {M.MAVLINK_MSG_ID_GPS_RAW_INT, EKF_STATUS_REPORT}
 # streams sampled at every whole simulated hour too (exact end-of-hour battery for executors)
 _HOURLY = {
     M.MAVLINK_MSG_ID_SYSTEM_TIME,
@@ -56,6 +64,9 @@ _SENSORS = (
     | M.MAV_SYS_STATUS_SENSOR_BATTERY
     | M.MAV_SYS_STATUS_PREARM_CHECK
 )
+# reported healthy though not present: no fence is configured (MAVProxy reads a fence breach otherwise)
+_HEALTHY_ABSENT = M.MAV_SYS_STATUS_GEOFENCE
+_EKF_OK = 0x33F  # attitude, velocities, positions (what ArduPilot reports once its EKF uses GPS)
 _CAPS = (
     M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
     | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
@@ -86,7 +97,12 @@ class Telemetry:
         home_lat, home_lon = frame.to_geodetic(vehicle.home[0], vehicle.home[1], 0.0)
         self.home_lat_e7 = round(home_lat * 1e7)  # degE7
         self.home_lon_e7 = round(home_lon * 1e7)
+        self.p = vehicle.p
         self.queue: list[bytes] = []
+        self.heartbeats = 0  # built so far
+        self.streams = dict(STREAMS)  # msgid -> builder name of the streams this vehicle has
+        if self.p.ekf_status:
+            self.streams[EKF_STATUS_REPORT] = "ekf_status_report"
         self._builders = {
             "sys_status": self._sys_status,
             "system_time": self._system_time,
@@ -97,6 +113,8 @@ class Telemetry:
             "home_position": self._home_position,
             "extended_sys_state": self._extended_sys_state,
             "autopilot_version": self._autopilot_version,
+            "gps_raw_int": self._gps_raw_int,
+            "ekf_status_report": self._ekf_status_report,
         }
 
     # ------------------------------------------------------------------ the queue
@@ -138,7 +156,7 @@ class Telemetry:
 
     def stream(self, msgid: int) -> list[bytes]:
         """The frames of one sample of stream ``msgid`` (five for the named values)."""
-        name = STREAMS[msgid]
+        name = self.streams[msgid]
         if name == "named_values":
             return self._named_values()
         return [self._builders[name]()]
@@ -148,32 +166,31 @@ class Telemetry:
         return self.w.frame(ENC["statustext"], severity, text.encode()[:50], 0, 0)
 
     def heartbeat(self) -> bytes:
-        """HEARTBEAT: a PX4 quadrotor, its custom mode, armed flag and system state."""
-        v = self.v
-        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        """HEARTBEAT: a quadrotor of the personality's autopilot, its mode (custom_mode and base_mode
+        flags), armed flag and system state."""
+        v, p = self.v, self.p
+        mode = p.modes[v.mode]
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mode.base_flags
         if v.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        if v.mode.startswith("AUTO"):
-            base |= (
-                M.MAV_MODE_FLAG_AUTO_ENABLED
-                | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-                | M.MAV_MODE_FLAG_GUIDED_ENABLED
-            )
-        else:
-            base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         if v.failed:
             status = M.MAV_STATE_EMERGENCY if v.armed else M.MAV_STATE_CRITICAL
+        elif self.heartbeats == 0 and p.boot_status is not None:
+            status = p.boot_status
+        elif v.armed and not (p.active_in_air_only and v.on_ground):
+            status = M.MAV_STATE_ACTIVE
         else:
-            status = M.MAV_STATE_ACTIVE if v.armed else M.MAV_STATE_STANDBY
+            status = M.MAV_STATE_STANDBY
+        self.heartbeats += 1
         return self.w.frame(
-            ENC["heartbeat"],
-            M.MAV_TYPE_QUADROTOR,
-            M.MAV_AUTOPILOT_PX4,
-            base,
-            px4_custom_mode(v.mode),
-            status,
-            3,
+            ENC["heartbeat"], M.MAV_TYPE_QUADROTOR, p.autopilot, base, mode.custom_mode, status, 3
         )
+
+    def utc_us(self) -> int:
+        """The vehicle's UTC, µs: the host clock (PX4) or the simulated day's 00:00 + simulated time."""
+        if self.p.host_utc:
+            return int(time.time() * 1e6)
+        return int((self.clock.epoch_unix + self.v.t) * 1e6)
 
     def _time_boot_ms(self) -> int:
         return int(self.v.t * 1000.0) & 0xFFFFFFFF  # simulated ms since 00:00, wrapped to 32 bits
@@ -223,7 +240,7 @@ class Telemetry:
         """Voltage (mV), current (cA = net W / V), consumed (mAh, hJ), remaining (%), state."""
         v = self.v
         soc, volt, net_w = self._pack()
-        consumed_wh = self.s.battery.initial_wh - v.battery_wh
+        consumed_wh = v.initial_wh - v.battery_wh
         if v.failed:
             state = M.MAV_BATTERY_CHARGE_STATE_FAILED
         elif net_w < 0:
@@ -256,7 +273,7 @@ class Telemetry:
         """Sensors (battery and pre-arm unhealthy once failed), voltage (mV), current (cA), %."""
         soc, volt, net_w = self._pack()
         bad = M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
-        health = _SENSORS & ~bad if self.v.failed else _SENSORS  # empty: not armable
+        health = (_SENSORS | _HEALTHY_ABSENT) & ~(bad if self.v.failed else 0)  # empty: not armable
         return self.w.frame(
             ENC["sys_status"],
             _SENSORS,
@@ -270,10 +287,38 @@ class Telemetry:
         )
 
     def _system_time(self) -> bytes:
-        """Simulated unix time (µs) and time since boot (simulated ms since 00:00)."""
+        """The vehicle's UTC (µs, :meth:`utc_us`) and time since boot (simulated ms since 00:00)."""
+        return self.w.frame(ENC["system_time"], self.utc_us(), self._time_boot_ms())
+
+    def _gps_raw_int(self) -> bytes:
+        """A GPS fix (the personality's fix type, 10 satellites) at the vehicle's position."""
+        v = self.v
+        lat, lon = self.geo.to_geodetic(v.x, v.y, v.alt)
+        alt_mm = round((self.ground_amsl + v.alt) * 1000.0)
+        vx, vy, _vz = v.velocity
         return self.w.frame(
-            ENC["system_time"], int((self.clock.epoch_unix + self.v.t) * 1e6), self._time_boot_ms()
+            ENC["gps_raw_int"],
+            self._time_boot_ms() * 1000,
+            self.p.gps_fix,
+            round(lat * 1e7),
+            round(lon * 1e7),
+            alt_mm,
+            70,
+            100,
+            round(math.hypot(vx, vy) * 100.0),
+            round(math.degrees(v.heading) * 100.0) % 36000,
+            10,
+            alt_mm,
+            300,
+            500,
+            100,
+            0,
+            0,
         )
+
+    def _ekf_status_report(self) -> bytes:
+        """ArduPilot's EKF status: attitude, velocities and positions good (flags 0x33f)."""
+        return self.w.frame(ENC["ekf_status_report"], _EKF_OK, 0.01, 0.01, 0.01, 0.01, 0.0, 0.0)
 
     def _attitude(self) -> bytes:
         """Level attitude; yaw (rad, -pi..pi) is the direction of the last level flight."""
@@ -301,27 +346,25 @@ class Telemetry:
             0.0,
             0.0,
             0.0,
-            int((self.clock.epoch_unix + v.t) * 1e6),
+            self.utc_us(),
         )
 
     def _mission_current(self) -> bytes:
-        """Current item, total (65535: no mission), MISSION_STATE and mission_mode."""
-        v = self.v
+        """Current item, total (items after the home slot; 65535: no mission on PX4), MISSION_STATE and
+        mission_mode (1 in the mission mode, else the personality's)."""
+        v, p = self.v, self.p
         n = len(v.mission)
         seq = min(v.current, max(0, n - 1)) if n else 0
-        return self.w.frame(
-            ENC["mission_current"],
-            seq,
-            n if v.mission_state != MS_NO_MISSION else 65535,
-            v.mission_state,
-            1 if v.mode == "AUTO.MISSION" else 0,
-        )
+        total = max(0, n - p.first_item) if n else (0 if p.home_slot else 65535)
+        mode = 1 if v.mode == p.mission_mode else p.mission_mode_other
+        return self.w.frame(ENC["mission_current"], seq, total, v.mission_state, mode)
 
     def _autopilot_version(self) -> bytes:
-        """Capabilities and version of a PX4 v1.15.0 release; uid = sysid."""
+        """Capabilities (the twin's, no MAVLink FTP, and the personality's parameter encoding), version
+        of a v1.15.0 release; uid = sysid."""
         return self.w.frame(
             ENC["autopilot_version"],
-            _CAPS,
+            _CAPS | self.p.capabilities,
             _PX4_VERSION,
             0,
             0,
@@ -343,7 +386,7 @@ class StreamScheduler:
         self.v = vehicle
         self.telemetry = telemetry
         self.override: dict[int, float] = {}  # msgid -> interval s (inf = off)
-        self.due: dict[int, float] = dict.fromkeys(STREAMS, 0.0)  # msgid -> next sample, s
+        self.due: dict[int, float] = dict.fromkeys(telemetry.streams, 0.0)  # msgid -> next sample, s
         self.next_due = 0.0  # the earliest of ``due``
 
     def interval(self, msgid: int) -> float:
@@ -351,12 +394,14 @@ class StreamScheduler:
         iv = self.override.get(msgid)
         if iv is not None:
             return iv
+        if msgid in _SLOW:
+            return SLOW_INTERVAL_S
         return VERTICAL_INTERVAL_S if self.v.vertical else DEFAULT_INTERVAL_S
 
     def regrid(self, t: float) -> None:
         """A vertical move started or ended at ``t``: default-rate streams sample now."""
         for msgid in self.due:
-            if msgid not in self.override:
+            if msgid not in self.override and msgid not in _SLOW:
                 self.due[msgid] = min(self.due[msgid], t)
         self.next_due = min(self.due.values())
 
@@ -377,7 +422,7 @@ class StreamScheduler:
 
     def set_interval(self, msgid: int, interval_us: float) -> int:
         """SET_MESSAGE_INTERVAL: ``interval_us`` simulated µs, 0 = default, < 0 = off; MAV_RESULT."""
-        if msgid not in STREAMS:
+        if msgid not in self.due:
             return UNSUPPORTED if msgid != M.MAVLINK_MSG_ID_HEARTBEAT else ACCEPTED
         if not math.isfinite(interval_us):
             return DENIED

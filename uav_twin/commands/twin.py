@@ -39,6 +39,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--scenario", metavar="FILE", help="TOML or JSON scenario (default: built-in)")
     p.add_argument(
+        "--autopilot",
+        default="px4",
+        choices=("px4", "ardupilot"),
+        help="which autopilot the vehicles behave as: identity, modes, mission protocol, parameters "
+        "(default px4; see docs/autopilots.md)",
+    )
+    p.add_argument(
         "--bind", default="127.0.0.1", metavar="ADDR", help="address the vehicles bind (default 127.0.0.1)"
     )
     p.add_argument(
@@ -105,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         faults=[VehicleFault.parse(f) for f in args.fault],
         signing_key=key,
         unsigned_uavs=unsigned,
+        autopilot=args.autopilot,
     )
     stop = threading.Event()
 
@@ -121,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
             else f"{speed:g}x (the {day_s / 3600:g} h day in {day_s / speed:.0f} s)"
         )
         print(
-            f"uav-twin twin: {fleet.n_uavs} UAVs, speed {pace}, day {scenario.site.date}"
+            f"uav-twin twin: {fleet.n_uavs} UAVs as {args.autopilot}, speed {pace}, day {scenario.site.date}"
             f"{', clock paused until MISSION_START' if args.start_paused else ''}"
             + (
                 f", clouds {' '.join(args.cloud)} (harvest factors by hour: "

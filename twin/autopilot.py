@@ -1,0 +1,525 @@
+"""The autopilot logic of one emulated UAV: commands, arming and disarming, and the mission executor,
+as the vehicle's personality (:mod:`twin.personality`: PX4 or ArduPilot) says.
+
+:class:`Autopilot` is the half of :class:`twin.vehicle.Vehicle` that decides *what* the vehicle does;
+the vehicle's motion and energy (the queue of operations, :class:`Op`) carry it out.  Everything here
+runs at the vehicle's simulated time; timed events (auto-disarm, the land detector) are timers that
+the vehicle fires at their exact instant.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from uav_twin.twin.params import ParamTable
+from uav_twin.twin.personality import Personality
+
+# MAV_CMD values the mission executor supports
+NAV_WAYPOINT = 16
+NAV_LOITER_UNLIM = 17
+NAV_LOITER_TIME = 19
+NAV_RETURN_TO_LAUNCH = 20
+NAV_LAND = 21
+NAV_TAKEOFF = 22
+NAV_DELAY = 93
+DO_CHANGE_SPEED = 178
+SUPPORTED_MISSION_COMMANDS = frozenset(
+    {
+        NAV_WAYPOINT,
+        NAV_LOITER_UNLIM,
+        NAV_LOITER_TIME,
+        NAV_RETURN_TO_LAUNCH,
+        NAV_LAND,
+        NAV_TAKEOFF,
+        NAV_DELAY,
+        DO_CHANGE_SPEED,
+    }
+)
+_POSITION = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM)
+
+# MAV_LANDED_STATE
+LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
+# MISSION_STATE
+MS_NO_MISSION, MS_NOT_STARTED, MS_ACTIVE, MS_PAUSED, MS_COMPLETE = 1, 2, 3, 4, 5
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_SEVERITY
+SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
+
+
+@dataclass
+class MissionItem:
+    """One mission item as uploaded (raw MAVLink fields) plus its local target.
+
+    ``local`` is the (x, y) target in the ENU frame, or None for lat = lon = 0 ("here").
+    ``z`` is metres above home/ground (frames are normalised at upload).
+    """
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = 0
+    local: tuple[float, float] | None = None
+    rel_alt: float = 0.0
+
+
+class Op:
+    """One operation of the motion queue: ``vert`` (to altitude ``a`` at speed ``b``, 0: the
+    vehicle's climb or descent speed), ``level`` (to ``a``, ``b``), ``wait`` (until ``b``, or the time
+    ``fn`` gives when it begins) or ``call`` (run ``fn``)."""
+
+    __slots__ = ("a", "b", "fn", "kind", "started", "tag")
+
+    def __init__(self, kind: str, a: float = 0.0, b: float = 0.0, fn: Callable | None = None, tag: str = ""):
+        self.kind = kind
+        self.a = a
+        self.b = b
+        self.fn = fn
+        self.started = False
+        self.tag = tag
+
+
+def hms(t: float) -> str:
+    """Simulated seconds as hh:mm:ss.sss."""
+    t = max(0.0, t)
+    h = int(t // 3600)
+    m = int(t % 3600 // 60)
+    return f"{h:02d}:{m:02d}:{t % 60:06.3f}"
+
+
+class Autopilot:
+    """Commands, arming and the mission executor of :class:`twin.vehicle.Vehicle` (a mixin: the
+    vehicle owns the state named below)."""
+
+    p: Personality
+    params: ParamTable
+    t: float
+    alt: float
+    armed: bool
+    failed: bool
+    no_climb: bool
+    mode: str
+    home: tuple[float, float]
+    v_up: float
+    v_dn: float
+    v_lv: float
+    outbox: list[tuple]
+    rate_changed: bool
+    _ops: deque[Op]
+    on_ground: bool
+    _set_vel: Callable[[float, float, float], None]
+    _schedule: Callable[[float, Callable[[], None]], None]
+    _apply_params: Callable[[], None]
+    _queue_land: Callable[..., None]
+
+    def _init_autopilot(self) -> None:
+        self.mission: list[MissionItem] = []
+        self.current = self.p.first_item
+        self.mission_state = MS_NO_MISSION
+        self.mission_valid = True
+        self.mission_id = 0
+        self._blocked: int | None = None  # an item that waits for the vehicle to be armed
+        self._taken_off = False  # since the last arming
+        self._ground_gen = 0  # bumped at every arm, disarm and take-off: stale timers do nothing
+
+    def _say(self, severity: int, text: str) -> None:
+        if text:
+            self.outbox.append(("text", severity, text))
+
+    @property
+    def takeoff_alt(self) -> float:
+        """MIS_TAKEOFF_ALT (PX4), m; 2.5 where the table has no such parameter."""
+        return max(0.0, self.params.get("MIS_TAKEOFF_ALT", 2.5))
+
+    @takeoff_alt.setter
+    def takeoff_alt(self, value: float) -> None:
+        if "MIS_TAKEOFF_ALT" in self.params:
+            self.params.set("MIS_TAKEOFF_ALT", max(0.0, float(value)))
+
+    def set_param(self, name: str, value: float) -> list[tuple[str, float, str]]:
+        """Set a parameter (see :meth:`twin.params.ParamTable.set`); speeds take effect at once."""
+        out = self.params.set(name, value)
+        self._apply_params()
+        for _name, _value, text in out[1:]:
+            self._say(SEV_CRITICAL, text)
+        return out
+
+    # ------------------------------------------------------------------ arming
+    def _try_arm(self) -> bool:
+        if self.armed:
+            return True
+        if self.failed:
+            self._say(SEV_CRITICAL, "Arming denied: battery empty")
+            return False
+        self.armed = True
+        self._taken_off = False
+        self._ground_gen += 1
+        self._say(SEV_INFO, "Armed")
+        self._arm_timers()
+        if self._blocked is not None and self.mode == self.p.mission_mode:
+            i, self._blocked = self._blocked, None
+            self._begin_item(i)
+        return True
+
+    def _arm_timers(self) -> None:
+        """At arming: PX4's preflight auto-disarm, ArduPilot's on-the-ground auto-disarm."""
+        p = self.p
+        if p.preflight_disarm:
+            self._disarm_after(self.params.get(p.preflight_disarm), "Disarmed by auto preflight disarming")
+        if p.ground_disarm and self.on_ground:
+            self._disarm_after(self.params.get(p.ground_disarm), "Disarming motors")
+
+    def _disarm_after(self, delay_s: float, text: str) -> None:
+        """Disarm ``delay_s`` s from now (<= 0: never) unless the vehicle takes off or is re-armed."""
+        if not delay_s > 0.0:
+            return
+        gen = self._ground_gen
+
+        def fire() -> None:
+            if gen == self._ground_gen and self.armed and self.on_ground:
+                self._disarm(text)
+
+        self._schedule(self.t + delay_s, fire)
+
+    def _on_liftoff(self) -> None:
+        """A climb starts from the ground: the pending auto-disarms no longer apply."""
+        self._taken_off = True
+        self._ground_gen += 1
+
+    def _disarm(self, text: str) -> None:
+        """Disarm; ArduPilot then restarts the mission at its first item (still in AUTO)."""
+        self.armed = False
+        self._ground_gen += 1
+        self._say(SEV_INFO, text)
+        p = self.p
+        if p.disarm_resets_mission and self.mode == p.mission_mode and self.mission_valid and self.mission:
+            self._replace_ops()
+            self.mission_state = MS_ACTIVE
+            self._begin_item(p.first_item)
+
+    def _touchdown(self) -> None:
+        if self.armed:
+            self._disarm("Landing detected, disarmed")
+
+    # ------------------------------------------------------------------ commands
+    def arm(self, arm: bool, force: bool = False) -> int:
+        if arm:
+            if self.armed:
+                return ACCEPTED
+            if self.mode in self.p.unarmable_modes:
+                self._say(SEV_CRITICAL, self.p.unarmable_text)
+                return FAILED
+            return ACCEPTED if self._try_arm() else DENIED
+        if not self.armed:
+            return ACCEPTED
+        if not self.on_ground and not force:
+            self._say(SEV_WARNING, "Disarming denied: not landed")
+            return DENIED
+        self._disarm("Disarmed")
+        return ACCEPTED
+
+    def takeoff(self, alt: float | None = None) -> int:
+        if not self.armed:
+            self._say(SEV_WARNING, "Takeoff denied: disarmed")
+            return DENIED
+        if self.no_climb:
+            self._say(SEV_WARNING, "Takeoff denied: motor failure")
+            return DENIED
+        self._pause_mission()
+        self._replace_ops()
+        self.mode = self.p.takeoff_mode
+        target = self.takeoff_alt if alt is None or not math.isfinite(alt) else alt
+        self._ops.append(Op("vert", max(0.0, target), tag="takeoff"))
+        self._ops.append(Op("call", fn=lambda: self._set_mode_quiet(self.p.after_takeoff_mode)))
+        return ACCEPTED
+
+    def land(self) -> int:
+        self._pause_mission()
+        self._replace_ops()
+        self.mode = self.p.land_mode
+        self._queue_land(None, self._touchdown)
+        return ACCEPTED
+
+    def return_to_launch(self) -> int:
+        self._pause_mission()
+        self._replace_ops()
+        self.mode = self.p.rtl_mode
+        if self.alt > 1e-6:
+            self._queue_land(self.home, self._touchdown)
+        return ACCEPTED
+
+    def hold(self, mode: str | None = None) -> int:
+        self._pause_mission()
+        self._replace_ops()
+        self.mode = mode or self.p.hold_mode
+        return ACCEPTED
+
+    def set_mode(self, mode: str) -> int:
+        """Switch to the personality's mode ``mode``; the mode's role says what that does."""
+        m = self.p.modes.get(mode)
+        if m is None:
+            return UNSUPPORTED
+        run: dict[str, Callable[[], int]] = {
+            "mission": lambda: self.start_mission(None, arm=False),
+            "takeoff": lambda: self.takeoff(None),
+            "land": self.land,
+            "rtl": self.return_to_launch,
+        }
+        return run[m.role]() if m.role in run else self.hold(mode)
+
+    def _set_mode_quiet(self, mode: str) -> None:
+        self.mode = mode
+
+    def change_speed(self, kind: int, speed: float) -> int:
+        """DO_CHANGE_SPEED: kind 0/1 level, 2 climb, 3 descent; speed -1 no change, -2 default."""
+        if not math.isfinite(speed) or speed == -1.0:
+            return ACCEPTED
+        attr = {0: "v_lv", 1: "v_lv", 2: "v_up", 3: "v_dn"}.get(kind)
+        if attr is None:
+            return DENIED
+        if speed == -2.0 or speed <= 0.0:
+            self._apply_params()
+        else:
+            setattr(self, attr, speed)
+        return ACCEPTED
+
+    def _replace_ops(self) -> None:
+        self._ops.clear()
+        self._set_vel(0.0, 0.0, 0.0)
+        self.rate_changed = True
+        self._blocked = None
+
+    # ------------------------------------------------------------------ mission
+    def set_mission(self, items: list[MissionItem]) -> None:
+        """Replace the mission (after a complete upload).  The current item is the one flagged
+        current, else the previous one while in range; in the mission mode that item restarts."""
+        p = self.p
+        self.mission = list(items)
+        self.mission_id = (self.mission_id + 1) & 0xFFFFFFFF
+        n = len(self.mission)
+        flagged = [it.seq for it in self.mission if it.current]
+        cur = flagged[0] if flagged else min(self.current, n - 1)
+        self.current = max(cur, min(p.first_item, n - 1), 0)
+        takeoffs = [it for it in self.mission if it.command == NAV_TAKEOFF]
+        two = len(takeoffs) > 1 or any(t.rel_alt <= 0 for t in takeoffs)
+        self.mission_valid = not (p.single_takeoff and two)
+        running = self.mode == p.mission_mode and self.mission_state in (MS_ACTIVE, MS_COMPLETE)
+        if not self.mission or not self.mission_valid:
+            self.mission_state = MS_NO_MISSION
+            if self.mode == p.mission_mode:
+                self.hold()
+        elif running:
+            self.mission_state = MS_ACTIVE
+            self._replace_ops()
+            self._begin_item(self.current)
+        else:
+            self.mission_state = MS_NOT_STARTED
+        self.outbox.append(("current",))
+
+    def clear_mission(self) -> None:
+        self.set_mission([])
+
+    def mission_start(self, first: float, last: float) -> int:
+        """MAV_CMD_MISSION_START(first, last) as the personality answers it."""
+        if self.p.start_params_denied:  # ArduPilot: from the current item; after the end, from the first
+            if first != 0.0 or last != 0.0:
+                return DENIED
+            return self.start_mission(self.p.first_item if self.mission_state == MS_COMPLETE else None)
+        return self.start_mission(int(first) if math.isfinite(first) and first > 0 else 0)
+
+    def start_mission(self, first: int | None, arm: bool | None = None) -> int:
+        """Run the mission from ``first`` (None: the current item); ``arm`` (default: whether the
+        personality's MISSION_START arms) arms the vehicle first."""
+        p = self.p
+        if not self.mission or not self.mission_valid:
+            self._say(SEV_CRITICAL, p.invalid_text or "Mission start denied: no mission")
+            return DENIED
+        if first is not None:
+            if not 0 <= first < len(self.mission):
+                return DENIED
+            self.current = max(first, p.first_item) if len(self.mission) > p.first_item else first
+        grounded = self.armed and self.on_ground
+        if p.start_needs_takeoff and grounded and not self._next_is_takeoff(self.current):
+            self._say(SEV_CRITICAL, "Auto: Missing Takeoff Cmd")
+            self._say(SEV_CRITICAL, f"Mode change to {p.mission_mode} failed: init failed")
+            return FAILED
+        if (p.start_arms if arm is None else arm) and not self._try_arm():
+            return DENIED
+        self.mode = p.mission_mode
+        self._replace_ops()
+        if self.mission_state == MS_COMPLETE and first is None:
+            self.outbox.append(("current",))
+            return ACCEPTED
+        self.mission_state = MS_ACTIVE
+        self._begin_item(self.current)
+        return ACCEPTED
+
+    def set_current(self, seq: int) -> int:
+        if not 0 <= seq < len(self.mission):
+            return DENIED
+        self.current = seq
+        if self.mode == self.p.mission_mode and self.mission_valid:
+            self.mission_state = MS_ACTIVE
+            self._replace_ops()
+            self._begin_item(seq)
+        elif self.mission_state == MS_COMPLETE:
+            self.mission_state = MS_PAUSED
+        self.outbox.append(("current",))
+        return ACCEPTED
+
+    def _pause_mission(self) -> None:
+        if self.mission_state == MS_ACTIVE:
+            self.mission_state = MS_PAUSED
+
+    def _next_is_takeoff(self, j: int) -> bool:
+        """The first item from ``j`` on that is not a NAV_DELAY is a NAV_TAKEOFF (ArduPilot's test)."""
+        for it in self.mission[j:]:
+            if it.command != NAV_DELAY:
+                return it.command == NAV_TAKEOFF
+        return False
+
+    def _begin_item(self, i: int) -> None:
+        if i >= len(self.mission):
+            self._mission_finished()
+            return
+        self.current = i
+        self.outbox.append(("current",))
+        it = self.mission[i]
+        cmd = it.command
+        ops = self._ops
+        flies = cmd == NAV_TAKEOFF or (cmd in _POSITION and it.rel_alt > 1e-6)
+        if flies and not self.armed:
+            self._blocked = i  # waits on the ground until the vehicle is armed
+            return
+        if cmd == NAV_TAKEOFF:
+            alt = it.rel_alt if it.rel_alt > 0 else self.takeoff_alt
+            self._queue_goto(it.local, alt, tag="takeoff" if self.alt <= 1e-6 else "")
+            ops.append(Op("call", fn=lambda: self._reached(i)))
+        elif cmd in _POSITION:
+            self._begin_position(i, it)
+        elif cmd == NAV_DELAY:
+            self._begin_delay(i, it)
+        elif cmd in (NAV_LAND, NAV_RETURN_TO_LAUNCH):
+            if self.alt > 1e-6:
+                self._queue_land(it.local if cmd == NAV_LAND else self.home, lambda: self._mission_landed(i))
+            else:
+                ops.append(Op("call", fn=lambda: self._mission_landed(i)))
+        else:  # DO_CHANGE_SPEED (other commands are refused at upload)
+            if cmd == DO_CHANGE_SPEED:
+                self.change_speed(int(it.param1), it.param2)
+            ops.append(Op("call", fn=lambda: self._reached(i)))
+
+    def _begin_position(self, i: int, it: MissionItem) -> None:
+        """NAV_WAYPOINT / NAV_LOITER_TIME / NAV_LOITER_UNLIM: go there, then hold (timer from arrival);
+        reached once the hold is over (NAV_LOITER_UNLIM: on arrival)."""
+        ops = self._ops
+        self._queue_goto(it.local, it.rel_alt, tag="takeoff" if self.alt <= 1e-6 else "")
+        if it.command == NAV_LOITER_UNLIM:
+            ops.append(Op("call", fn=lambda: self.outbox.append(("reached", i))))
+            ops.append(Op("wait", 0.0, math.inf))
+            return
+        hold = max(0.0, it.param1) if math.isfinite(it.param1) else 0.0
+        if hold > 0.0:
+            ops.append(Op("wait", fn=lambda h=hold: self.t + h))
+        ops.append(Op("call", fn=lambda: self._reached(i)))
+
+    def _begin_delay(self, i: int, it: MissionItem) -> None:
+        """NAV_DELAY: wait where the vehicle is (PX4 sinks at its descent speed in the air)."""
+        ops = self._ops
+        end = self._delay_until(it)
+        if self.p.air_delay_sinks and self.alt > 1e-6:
+            ops.append(Op("vert", max(0.0, self.alt - self.v_dn * (end - self.t))))
+        ops.append(Op("wait", fn=lambda: max(self.t, end)))
+        ops.append(Op("call", fn=lambda: self._reached(i)))
+
+    def _mission_landed(self, i: int) -> None:
+        """A NAV_LAND (or RTL) item touched down: the land detector, then the personality decides
+        whether the mission goes on, or the vehicle disarms."""
+        p = self.p
+        goes_on = not p.land_disarms or (
+            int(self.params.get(p.continue_param)) & p.continue_bit and self._next_is_takeoff(i + 1)
+        )
+
+        def done() -> None:
+            if goes_on:
+                if p.ground_disarm:
+                    self._disarm_after(self.params.get(p.ground_disarm), "Disarming motors")
+                self._reached(i)
+            elif self.armed:
+                self._disarm("Disarming motors")
+
+        if p.land_complete_s > 0.0:
+            self._ops.append(Op("wait", fn=lambda: self.t + p.land_complete_s))
+        self._ops.append(Op("call", fn=done))
+
+    def _mission_finished(self) -> None:
+        self.mission_state = MS_COMPLETE
+        self.outbox.append(("current",))
+        self._say(SEV_INFO, "Mission finished")
+        p = self.p
+        if p.final_land_disarm and self.armed and self.on_ground and self.params.get(p.final_land_disarm) > 0:
+            self._disarm("Disarmed by landing")
+
+    def _reached(self, i: int) -> None:
+        self.outbox.append(("reached", i))
+        self._next(i)
+
+    def _next(self, i: int) -> None:
+        if self.mission_state != MS_ACTIVE or self.current != i:
+            return
+        if not self.mission[i].autocontinue:
+            return  # hold here until told otherwise
+        self._begin_item(i + 1)
+
+    def _delay_until(self, it: MissionItem) -> float:
+        """When a NAV_DELAY that begins now ends: param1 seconds, or (ArduPilot, param1 <= 0) the next
+        hh:mm:ss of the vehicle's UTC (the simulated day's 00:00 + simulated time)."""
+        p1 = it.param1 if math.isfinite(it.param1) else 0.0
+        if not self.p.time_of_day_delay:
+            return self.t + max(0.0, p1)  # PX4: only seconds; a time of day completes at once
+        if p1 > 0.0:
+            wait = p1
+        else:
+            wait = utc_wait_s(self.t % 86400.0, *(_hms_field(v) for v in (it.param2, it.param3, it.param4)))
+        if self.p.delay_text:
+            self._say(SEV_INFO, f"Delaying {int(wait)} sec")
+        return self.t + wait
+
+
+def _hms_field(v: Any) -> int:
+    """A NAV_DELAY hour / minute / second as ArduPilot stores it (truncated; NaN: -1, don't care)."""
+    return int(v) if math.isfinite(v) else -1
+
+
+def utc_wait_s(tod_s: float, hour: int, minute: int, sec: int) -> float:
+    """Seconds from time of day ``tod_s`` to ``hour:minute:sec`` (-1: don't care), as ArduPilot's
+    AP_RTC::get_time_utc computes it (with ms = 0): fields below the largest one given count as
+    given (-1 included), and a target already passed is the next one (next second, minute, hour
+    or day)."""
+    cur = (int(tod_s // 3600), int(tod_s % 3600 // 60), int(tod_s % 60))
+    largest = 4 if hour != -1 else 3 if minute != -1 else 2 if sec != -1 else 1
+    total_ms = -(tod_s - math.floor(tod_s)) * 1000.0  # ms = 0 minus the current ms
+    wraps = {1: 1000.0, 2: 60_000.0, 3: 3_600_000.0, 4: 86_400_000.0}
+    units = ((2, sec, cur[2], 1000.0), (3, minute, cur[1], 60_000.0), (4, hour, cur[0], 3_600_000.0))
+    if largest == 1:
+        return (total_ms + (wraps[1] if total_ms < 0 else 0.0)) / 1000.0
+    for level, want, now, unit in units:
+        total_ms += (want - now) * unit
+        if level == largest:
+            break
+    if total_ms < 0:
+        total_ms += wraps[largest]
+    return total_ms / 1000.0

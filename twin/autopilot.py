@@ -134,6 +134,7 @@ class Autopilot:
         self._blocked: int | None = None  # an item that waits for the vehicle to be armed
         self._taken_off = False  # since the last arming
         self._ground_gen = 0  # bumped at every arm, disarm and take-off: stale timers do nothing
+        self._last_reached: tuple[float, tuple] | None = None  # (t, outbox entry) of the last reached
 
     def _say(self, severity: int, text: str) -> None:
         if text:
@@ -474,7 +475,18 @@ class Autopilot:
             self._disarm("Disarmed by landing")
 
     def _reached(self, i: int) -> None:
-        self.outbox.append(("reached", i))
+        ev = ("reached", i)
+        last = self._last_reached
+        if (
+            self.p.reached_last_of_instant
+            and last is not None
+            and last[0] == self.t
+            and last[1] in self.outbox
+        ):
+            self.outbox[self.outbox.index(last[1])] = ev  # PX4 reports the last item done in a cycle
+        else:
+            self.outbox.append(ev)
+        self._last_reached = (self.t, ev)
         self._next(i)
 
     def _next(self, i: int) -> None:

@@ -137,9 +137,6 @@ class FleetEmulator:
             Vehicle(self.scenario, i, self.t0_s, self.personality, batteries[i], params or {})
             for i in range(n)
         ]
-        bad = sorted(set(params or {}) - set(self.vehicles[0].params.names))
-        if bad:
-            raise UavTwinError(f"params: {bad[0]} is not a {self.personality.name} parameter of the twin")
         if isinstance(link_faults, LinkFaults):
             self.link_faults: dict[int, LinkFaults] = dict.fromkeys(range(n), link_faults)
         else:

@@ -84,6 +84,7 @@ class Personality:
     land_mode: str  # the mode of MAV_CMD_NAV_LAND and of a failsafe landing
     rtl_mode: str
     mode_params: tuple[int, int | None]  # DO_SET_MODE: bit shift of param2 and param3 into custom_mode
+    unknown_mode_result: int  # DO_SET_MODE's MAV_RESULT for a mode the autopilot does not have
     mission_mode_other: int  # MISSION_CURRENT.mission_mode outside the mission mode
     boot_status: int | None  # system_status of the first HEARTBEAT (None: STANDBY at once)
     active_in_air_only: bool  # system_status ACTIVE only in the air (else: whenever armed)
@@ -122,6 +123,7 @@ class Personality:
     continue_param: str  # param whose ``continue_bit`` lets a NAV_LAND followed by a takeoff go on
     continue_bit: int
     final_land_reached: bool  # MISSION_ITEM_REACHED for a final NAV_LAND
+    reached_last_of_instant: bool  # items done at the same instant: MISSION_ITEM_REACHED for the last only
     disarm_resets_mission: bool  # a disarm in the mission mode restarts the mission at its first item
     # parameters
     params: tuple[ParamSpec, ...]
@@ -193,6 +195,7 @@ PX4 = Personality(
     land_mode="AUTO.LAND",
     rtl_mode="AUTO.RTL",
     mode_params=(16, 24),
+    unknown_mode_result=3,  # UNSUPPORTED
     mission_mode_other=2,
     boot_status=None,
     active_in_air_only=False,
@@ -228,6 +231,7 @@ PX4 = Personality(
     continue_param="",
     continue_bit=0,
     final_land_reached=True,
+    reached_last_of_instant=True,
     disarm_resets_mission=False,
     params=(
         ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5),
@@ -289,6 +293,7 @@ ARDUPILOT = Personality(
     land_mode="LAND",
     rtl_mode="RTL",
     mode_params=(0, None),
+    unknown_mode_result=4,  # FAILED
     mission_mode_other=0,
     boot_status=BOOT,
     active_in_air_only=True,
@@ -328,6 +333,7 @@ ARDUPILOT = Personality(
     continue_param="MIS_OPTIONS",
     continue_bit=4,
     final_land_reached=False,
+    reached_last_of_instant=False,
     disarm_resets_mission=True,
     params=(
         ParamSpec("DISARM_DELAY", INT8, 10.0),

@@ -72,6 +72,7 @@ from uav_twin.twin.autopilot import (  # noqa: F401  (re-exported: the vehicle's
     Op,
     hms,
 )
+from uav_twin.twin.errors import UavTwinError
 from uav_twin.twin.params import ParamTable
 from uav_twin.twin.personality import Personality, personality
 from uav_twin.twin.scenario import Scenario
@@ -122,6 +123,8 @@ class Vehicle(Autopilot):
         self._n_timers = 0
         self.params = ParamTable(self.p, s, self.home[0])
         for name, value in dict(params).items():
+            if name not in self.params:
+                raise UavTwinError(f"params: {name} is not a {self.p.name} parameter of the twin")
             self.params.set(name, float(value))
         self._apply_params()
         self._init_autopilot()
@@ -542,7 +545,8 @@ class Vehicle(Autopilot):
             self._ops.append(Op("vert", self.land_alt_low, self.v_land_high, tag="land"))
             self._ops.append(Op("vert", 0.0, self.v_land, tag="land"))
         else:
-            self._ops.append(Op("vert", 0.0, self.v_land_high, tag="land"))
+            v = self.v_land if self.alt <= self.land_alt_low else self.v_land_high
+            self._ops.append(Op("vert", 0.0, v, tag="land"))
         self._ops.append(Op("call", fn=then))
 
 

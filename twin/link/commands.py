@@ -143,7 +143,7 @@ class CommandProtocol:
         s2, s3 = self.v.p.mode_params
         custom = int(p[1]) << s2 | (int(p[2]) << s3 if s3 is not None else 0)
         name = self.v.p.mode_of(custom)
-        return (self._switch_mode(name) if name else UNSUPPORTED), ()
+        return (self._switch_mode(name) if name else self.v.p.unknown_mode_result), ()
 
     def _mission_start(self, p: Params, frame: int | None) -> Answer:
         """param1 / param2: first / last item, as the personality takes them; starts a paused clock."""

@@ -100,6 +100,7 @@ class Telemetry:
         self.p = vehicle.p
         self.queue: list[bytes] = []
         self.heartbeats = 0  # built so far
+        self._hb_key: tuple[str, bool] = (vehicle.mode, vehicle.armed)  # what the last one said
         self.streams = dict(STREAMS)  # msgid -> builder name of the streams this vehicle has
         if self.p.ekf_status:
             self.streams[EKF_STATUS_REPORT] = "ekf_status_report"
@@ -133,8 +134,12 @@ class Telemetry:
         self.queue.append(self.statustext(severity, text))
 
     def flush_events(self) -> None:
-        """Turn the vehicle's outbox (texts, current item, item reached) into queued frames."""
+        """Turn the vehicle's outbox (texts, current item, item reached) into queued frames; a mode
+        or arming change also gets a HEARTBEAT at once (the regular ones are 2 Hz of wall time, which
+        is many simulated seconds at a high speed)."""
         v = self.v
+        if (v.mode, v.armed) != self._hb_key:
+            self.queue.append(self.heartbeat())
         if not v.outbox:
             return
         out = self.queue
@@ -182,6 +187,7 @@ class Telemetry:
         else:
             status = M.MAV_STATE_STANDBY
         self.heartbeats += 1
+        self._hb_key = (v.mode, v.armed)
         return self.w.frame(
             ENC["heartbeat"], M.MAV_TYPE_QUADROTOR, p.autopilot, base, mode.custom_mode, status, 3
         )

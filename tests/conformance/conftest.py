@@ -1,0 +1,122 @@
+"""Conformance of the twin's personalities with the real autopilots' SITL builds.
+
+Every case runs the same scripted ground-station session (:mod:`session`) against a twin vehicle of
+one personality and against the matching SITL build, and compares what the ground station observed.
+The SITL builds are looked for where :func:`uav_twin.missions.sitl.find_build` looks
+(``UAV_TWIN_SITL_DIR``, ``shared/sitl`` beside the project), then in ``/work/shared/sitl``; without
+one, the cases of that autopilot are skipped with one line saying how to point at one.
+
+Vehicles: :func:`vehicle` starts one (``"twin"`` or ``"sitl"``) at the scenario's origin, waits
+until it may fly, and gives its :class:`session.Session`.  SITL speeds: ArduCopter ``--speedup 50``
+(about 50x), PX4 SIH speed factor 10 (about 9x); the twin runs at :data:`TWIN_SPEED`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+_HERE = Path(__file__).resolve().parent
+sys.path[:0] = [str(_HERE), str(_HERE.parent)]  # session.py here, support.py in tests/
+
+from session import M, Session  # noqa: E402
+
+from support import free_base_port  # noqa: E402
+from uav_twin.missions.sitl import SitlError, SitlFleet, find_build  # noqa: E402
+from uav_twin.twin.fleet import FleetEmulator  # noqa: E402
+from uav_twin.twin.scenario import Scenario  # noqa: E402
+
+AUTOPILOTS = ("px4", "ardupilot")
+SPEEDUP = {"px4": 10.0, "ardupilot": 50.0}
+TWIN_SPEED = 30.0
+READY_WALL_S = {"px4": 40.0, "ardupilot": 40.0}
+_FALLBACK = Path("/work/shared/sitl")
+
+#: PX4's high-rate default streams, turned off (ATTITUDE, HIGHRES_IMU, ODOMETRY, ...)
+_PX4_NOISY = (30, 31, 105, 331, 32, 141, 132, 83, 85, 36, 74, 230, 12901, 12902, 241, 65, 62, 29)
+#: what every session reads, Hz of simulated time
+STREAMS = (
+    (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
+    (M.MAVLINK_MSG_ID_SYSTEM_TIME, 2.0),
+    (M.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
+    (M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
+    (M.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
+    (M.MAVLINK_MSG_ID_HOME_POSITION, 1.0),
+    (M.MAVLINK_MSG_ID_MISSION_CURRENT, 2.0),
+    (M.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 1.0),
+)
+
+
+def sitl_build(autopilot: str):
+    """The SITL build of ``autopilot``, or a skip with one line saying how to point at one."""
+    try:
+        return find_build(autopilot)
+    except SitlError as err:
+        if (_FALLBACK / ("arducopter" if autopilot == "ardupilot" else "px4") / "run.sh").is_file():
+            return find_build(autopilot, _FALLBACK)
+        pytest.skip(str(err))
+
+
+def ready(sess: Session, autopilot: str, wall_s: float) -> None:
+    """Wait for the first HEARTBEAT, ask for the streams, wait until the vehicle may fly."""
+    assert sess.until(lambda: sess.target is not None, wall_s), "no HEARTBEAT"
+    if autopilot == "px4":
+        for mid in _PX4_NOISY:
+            sess.set_interval(mid, 0.0)
+    for mid, hz in STREAMS:
+        sess.set_interval(mid, hz)
+    st = sess.state
+
+    def flyable() -> bool:
+        if st["fix"] < 3 or st["home"] is None or sess.hb is None:
+            return False
+        if autopilot == "ardupilot":
+            return st["ekf"] & 0x33F == 0x33F
+        return sess.hb.system_status == M.MAV_STATE_STANDBY
+
+    assert sess.until(flyable, wall_s), f"not ready: {st} {sess.hb}"
+
+
+@contextlib.contextmanager
+def vehicle(kind: str, autopilot: str) -> Iterator[Session]:
+    """One ready vehicle: a twin of personality ``autopilot`` or its SITL build (``kind``)."""
+    s = Scenario()
+    base = free_base_port(1)
+    home = (s.site.origin_lat, s.site.origin_lon, s.site.origin_alt)
+    with contextlib.ExitStack() as stack:
+        if kind == "twin":
+            stack.enter_context(
+                FleetEmulator(s, n_uavs=1, base_port=base, speed=TWIN_SPEED, autopilot=autopilot)
+            )
+            sess = Session(base)
+        else:
+            build = sitl_build(autopilot)
+            fleet = stack.enter_context(SitlFleet(build, [home], speedup=SPEEDUP[autopilot], base_port=base))
+            v = fleet.vehicles[0]
+            sess = Session(v.port, remote=v.remote)
+        stack.callback(sess.close)
+        ready(sess, autopilot, READY_WALL_S[autopilot])
+        yield sess
+
+
+@pytest.fixture(scope="module")
+def ground(request: pytest.FixtureRequest) -> Iterator[dict[str, Session]]:
+    """A twin and a SITL vehicle of the autopilot ``request.param`` (parametrize with
+    ``indirect=True``), kept for the cases on the ground of one module: ``{"twin": ..., "sitl": ...}``.
+    pytest runs a module's cases of one autopilot together, so only one SITL build runs at a time."""
+    autopilot = request.param
+    sitl_build(autopilot)  # skip before starting anything
+    with vehicle("twin", autopilot) as twin, vehicle("sitl", autopilot) as sitl:
+        yield {"twin": twin, "sitl": sitl}
+
+
+def tolerance(sitl_s: float) -> float:
+    """How far (simulated s) the twin's time between two events may be from the SITL's (``sitl_s``):
+    8 s + 25 %.  The twin has no spool-up, take-off ramp or acceleration, no position controller
+    settling and (PX4) no land detector: PX4 SITL takes about 9 s for a 5 m take-off the twin flies in
+    under 2 s, and reports a landing 3-4 s after the twin would."""
+    return 8.0 + 0.25 * abs(sitl_s)

@@ -1,0 +1,174 @@
+"""Conformance in flight, ArduPilot (ArduCopter): the start sequence (MISSION_START with items
+DENIED, no arming in AUTO, GUIDED + arm + MISSION_START), the final NAV_LAND (no REACHED, disarm,
+mission back to item 1), DISARM_DELAY on the ground (disarm, mission restarts), a landing inside the
+mission (goes on only with DISARM_DELAY 0 and MIS_OPTIONS 4 and a NAV_TAKEOFF next), the time-of-day
+NAV_DELAY (the vehicle's UTC; a time passed waits for the next day) and the airborne NAV_DELAY (holds).
+Times are simulated seconds, compared within :func:`conftest.tolerance`."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+from flights import ap_speeds, flight, fly, north, same_times
+from session import Item, M, Session
+
+AP = "ardupilot"
+GUIDED, AUTO = 4, 3
+INT8, INT16 = M.MAV_PARAM_TYPE_INT8, M.MAV_PARAM_TYPE_INT16
+MISSION = M.MAV_FRAME_MISSION
+DAY = (("DISARM_DELAY", 0.0, INT8), ("MIS_OPTIONS", 4.0, INT16))  # what a day with landings needs
+
+
+def _both(script) -> dict:
+    return {k: fly(AP, k, script) for k in ("twin", "sitl")}
+
+
+def _mode(sess: Session) -> tuple[int, bool]:
+    """(custom_mode, armed) of the newest HEARTBEAT after a short while."""
+    sess.pump(0.2)
+    return sess.hb.custom_mode, sess.armed
+
+
+def _guided_arm_start(sess: Session) -> tuple:
+    """GUIDED, arm, MISSION_START(0, 0): their results, and the simulated time of the start."""
+    res = sess.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED)
+    arm = sess.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    t0 = sess.sim
+    return (res, arm, sess.command(M.MAV_CMD_MISSION_START, 0, 0)), t0
+
+
+def _fly_until_disarmed(sess: Session, t0: float, sim_s: float) -> None:
+    sess.until(lambda: sess.armed, 5.0)
+    sess.until(lambda: not sess.armed or sess.sim > t0 + sim_s, sim_s / 10.0 + 20.0)
+    sess.wait_sim(3.0, 5.0)
+
+
+def _here_items(sess: Session, *cmds: tuple) -> list[Item]:
+    """seq 0 (the home slot) and the items ``(command, z, p1)`` at the vehicle's position."""
+    h = north(sess)
+    items = [Item(M.MAV_CMD_NAV_WAYPOINT, x=h[0], y=h[1])]
+    for cmd, z, p1 in cmds:
+        frame = MISSION if cmd == M.MAV_CMD_NAV_DELAY else M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        pos = (0, 0) if cmd == M.MAV_CMD_NAV_DELAY else h
+        hms = (-1.0, -1.0, -1.0) if cmd == M.MAV_CMD_NAV_DELAY else (0.0, 0.0, 0.0)
+        items.append(Item(cmd, frame, p1, *hms, x=pos[0], y=pos[1], z=z))
+    return items
+
+
+TK, LAND, DELAY = M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_DELAY
+
+
+def test_start_sequence_and_final_land() -> None:
+    def script(sess: Session) -> dict:
+        ap_speeds(sess)
+        assert sess.upload(_here_items(sess, (TK, 5.0, 0.0), (LAND, 0.0, 0.0)))[0] == M.MAV_MISSION_ACCEPTED
+        out = {"start 1 2": sess.command(M.MAV_CMD_MISSION_START, 1, 2)}
+        out["start disarmed"] = (sess.command(M.MAV_CMD_MISSION_START, 0, 0), _mode(sess))
+        out["arm in AUTO"] = (sess.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1), _mode(sess))
+        out["guided arm start"], t0 = _guided_arm_start(sess)
+        _fly_until_disarmed(sess, t0, 60.0)
+        out["flying"] = (AUTO, True) in [(c, a) for t, c, a in sess.obs.modes if t >= t0 - 1.0]
+        return {**out, **flight(sess, t0), "end": sess.cur[:3]}
+
+    out = _both(script)
+    tw, si = out["twin"], out["sitl"]
+    for key in ("start 1 2", "start disarmed", "arm in AUTO", "guided arm start", "flying"):
+        assert tw[key] == si[key], (key, tw[key], si[key])
+    assert si["start 1 2"] == M.MAV_RESULT_DENIED and si["start disarmed"] == (0, (AUTO, False))
+    assert si["arm in AUTO"][0] == M.MAV_RESULT_FAILED and si["flying"]
+    same_times(tw["reached"], si["reached"], "MISSION_ITEM_REACHED")
+    same_times(tw["arming"], si["arming"], "armed / disarmed (from the last reached)", legs=False)
+    assert [q for _t, q in si["reached"]] == [1]  # no MISSION_ITEM_REACHED for the final NAV_LAND
+    assert tw["end"][0] == si["end"][0] == 1  # the mission is back at item 1
+
+
+def test_disarm_delay_on_the_ground_restarts_the_mission() -> None:
+    def script(sess: Session) -> dict:
+        assert sess.set_param("DISARM_DELAY", 4.0, INT8)[0].param_value == 4.0
+        sess.upload(_here_items(sess, (DELAY, 0.0, 20.0), (TK, 5.0, 0.0), (LAND, 0.0, 0.0)))
+        _res, t0 = _guided_arm_start(sess)
+        sess.until(lambda: sess.armed, 5.0)
+        sess.until(lambda: not sess.armed, 10.0)
+        t_off = sess.sim - t0
+        sess.until(lambda: sess.cur[0] == 2 or sess.sim > t0 + 60.0, 10.0)
+        sess.wait_sim(3.0, 5.0)
+        f = flight(sess, t0)
+        top = max((a for t, a in sess.obs.alts if t >= t0), default=0.0)
+        return {**f, "t_off": t_off, "top": top, "end": sess.cur[:3]}
+
+    out = _both(script)
+    tw, si = out["twin"], out["sitl"]
+    same_times(tw["arming"], si["arming"], "armed / disarmed", legs=False)
+    for o in (tw, si):
+        t_reached = {q: t for t, q in o["reached"]}[1]
+        assert abs(t_reached - (o["t_off"] + 20.0)) < 1.5, o  # the delay began again at the disarm
+        assert o["end"][0] == 2 and o["top"] < 1.0 and o["arming"][-1][1] is False  # no take-off
+    assert abs(tw["t_off"] - si["t_off"]) < 1.5
+
+
+def test_landing_inside_the_mission_goes_on_only_with_the_day_params() -> None:
+    def script(sess: Session) -> dict:
+        ap_speeds(sess, DAY)
+        items = _here_items(
+            sess, (TK, 5.0, 0.0), (LAND, 0.0, 0.0), (DELAY, 0.0, 3.0), (TK, 5.0, 0.0), (LAND, 0.0, 0.0)
+        )
+        sess.upload(items)
+        _res, t0 = _guided_arm_start(sess)
+        _fly_until_disarmed(sess, t0, 90.0)
+        day = {**flight(sess, t0), "end": sess.cur[:3]}
+        sess.set_param("MIS_OPTIONS", 0.0, INT16)  # without ContinueAfterLand: the first landing ends it
+        _res, t1 = _guided_arm_start(sess)
+        _fly_until_disarmed(sess, t1, 60.0)
+        return {"day": day, "no continue": {**flight(sess, t1), "end": sess.cur[:3]}}
+
+    out = _both(script)
+    for case, reached in (("day", [1, 2, 3, 4]), ("no continue", [1])):
+        tw, si = out["twin"][case], out["sitl"][case]
+        same_times(tw["reached"], si["reached"], f"{case}: MISSION_ITEM_REACHED")
+        same_times(tw["arming"], si["arming"], f"{case}: armed / disarmed", legs=False)
+        assert [q for _t, q in si["reached"]] == reached and [a for _t, a in si["arming"]] == [True, False]
+        assert tw["end"][0] == si["end"][0] == 1
+
+
+def test_time_of_day_delay_and_airborne_delay() -> None:
+    def script(sess: Session) -> dict:
+        ap_speeds(sess, DAY)
+        off = sess.state["utc_off"]
+        now = dt.datetime.fromtimestamp(off + sess.sim, dt.UTC)
+        target, passed = now + dt.timedelta(seconds=25), now - dt.timedelta(seconds=60)
+        items = _here_items(sess, (DELAY, 0.0, -1.0), (TK, 10.0, 0.0), (DELAY, 0.0, 4.0), (DELAY, 0.0, -1.0))
+        items += _here_items(sess, (LAND, 0.0, 0.0))[1:]
+        for k, t in ((1, target), (4, passed)):
+            items[k].p2, items[k].p3, items[k].p4 = t.hour, t.minute, t.second
+        sess.upload(items)
+        _res, t0 = _guided_arm_start(sess)
+        start_utc = off + t0
+        sess.until(lambda: sess.cur[0] == 4, 60.0)
+        t4 = sess.sim
+        sess.wait_sim(8.0, 5.0)
+        stuck = sess.cur[0] == 4
+        sess.send(M.MAVLink_mission_set_current_message(sess.target, 1, 5))
+        _fly_until_disarmed(sess, t0, 120.0)
+        f = flight(sess, t0)
+        r = {q: t0 + t for t, q in f["reached"]}
+        waits = [int(x.split()[1]) for x in sess.texts_since(t0) if x.startswith("Delaying")]
+        alts = [a for t, a in sess.obs.alts if r[2] + 0.5 <= t <= r[3]]
+        return {
+            "at target": abs(off + r[1] - target.replace(microsecond=0).timestamp()),
+            "first wait": waits[0] - (target.replace(microsecond=0).timestamp() - start_utc)
+            if waits
+            else None,
+            "waits": waits,
+            "stuck": stuck and t4 > 0,
+            "hold": max(alts) - min(alts),
+            **f,
+        }
+
+    out = _both(script)
+    tw, si = out["twin"], out["sitl"]
+    same_times(tw["reached"], si["reached"], "MISSION_ITEM_REACHED")
+    for o in (tw, si):
+        assert o["at target"] < 1.5, o  # the wait ended at hh:mm:ss of the vehicle's UTC
+        assert o["stuck"] and len(o["waits"]) >= 3 and o["waits"][-1] > 80_000, o  # passed: the next day
+        assert o["hold"] < 1.0, o  # the airborne NAV_DELAY holds its altitude
+        assert abs(o["first wait"]) <= 1.5, o  # "Delaying N sec": N from the start to the target

@@ -1,0 +1,306 @@
+"""Conformance on the ground (one twin and one SITL vehicle per autopilot for the whole module):
+identity and modes, parameters, mission upload and read-back, NAV_DELAY frames, an invalid mission,
+MISSION_SET_CURRENT."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+from conftest import AUTOPILOTS
+from session import NAN, REL, Item, M, Session
+
+from uav_twin.missions.items import f32
+
+KINDS = ("twin", "sitl")
+PX4, AP = "px4", "ardupilot"
+
+
+BOTH = pytest.mark.parametrize("ground", AUTOPILOTS, indirect=True)
+PX4_ONLY = pytest.mark.parametrize("ground", [PX4], indirect=True)
+AP_ONLY = pytest.mark.parametrize("ground", [AP], indirect=True)
+
+
+def both(ground, script) -> dict[str, object]:
+    """``script(session)`` on the twin, then on the SITL vehicle: {"twin": result, "sitl": result}."""
+    return {k: script(ground[k]) for k in KINDS}
+
+
+def _autopilot(ground) -> str:
+    return PX4 if ground["sitl"].hb.autopilot == M.MAV_AUTOPILOT_PX4 else AP
+
+
+def agree(out: dict[str, object]) -> object:
+    assert out["twin"] == out["sitl"], f"twin {out['twin']}\n sitl {out['sitl']}"
+    return out["sitl"]
+
+
+def _prearm_healthy(sess: Session) -> bool:
+    """SYS_STATUS reports the pre-arm checks healthy (within a few wall seconds of ready)."""
+    bit = M.MAV_SYS_STATUS_PREARM_CHECK
+    return sess.recv("SYS_STATUS", 5.0, lambda m: m.onboard_control_sensors_health & bit) is not None
+
+
+@BOTH
+def test_identity_and_ready_state(ground) -> None:
+    autopilot = _autopilot(ground)
+
+    def script(sess: Session) -> tuple:
+        hb = sess.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS)
+        st = sess.state
+        return (
+            hb.autopilot, hb.type, hb.base_mode, hb.custom_mode, hb.system_status,
+            st["fix"] >= 3, _prearm_healthy(sess), st["landed"], st["ekf"] & 0x33F,
+        )  # fmt: skip
+
+    got = agree(both(ground, script))
+    assert got[0] == (M.MAV_AUTOPILOT_PX4 if autopilot == PX4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    assert got[4] == M.MAV_STATE_STANDBY and got[5] and got[6]
+
+
+MODES = {  # DO_SET_MODE (param2, param3) on the ground, disarmed
+    PX4: [(3, 0), (4, 3), (4, 6), (4, 3)],  # POSCTL, AUTO.LOITER, AUTO.LAND, AUTO.LOITER
+    AP: [(4, 0), (5, 0), (17, 0), (99, 0), (0, 0)],  # GUIDED, LOITER, BRAKE, no such mode, STABILIZE
+}
+
+
+@BOTH
+def test_modes_on_the_ground(ground) -> None:
+    autopilot = _autopilot(ground)
+
+    def script(sess: Session) -> list:
+        out = []
+        for p2, p3 in MODES[autopilot]:
+            res = sess.command(
+                M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, second_s=0.3
+            )
+            hb = sess.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS)
+            hb = sess.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS) or hb
+            out.append((res, hb.custom_mode, hb.base_mode))
+        return out
+
+    got = agree(both(ground, script))
+    assert len({c for _ok, c, _b in got}) >= 2  # the mode did change
+
+
+def _decode(pv, bytewise: bool) -> float:
+    if pv.param_type != M.MAV_PARAM_TYPE_REAL32 and bytewise:
+        return struct.unpack("<i", struct.pack("<f", pv.param_value))[0]
+    return pv.param_value
+
+
+def _int32(v: int) -> float:
+    return struct.unpack("<f", struct.pack("<i", v))[0]
+
+
+@PX4_ONLY
+def test_px4_parameters_and_speed_clamp(ground) -> None:
+    real = M.MAV_PARAM_TYPE_REAL32
+
+    def script(sess: Session) -> dict:
+        out = {}
+        for name in (
+            "COM_DISARM_PRFLT",
+            "COM_DISARM_LAND",
+            "NAV_DLL_ACT",
+            "MIS_TAKEOFF_ALT",
+            "MPC_LAND_ALT1",
+        ):
+            pv = sess.get_param(name)
+            out[name] = (pv.param_type, _decode(pv, True))
+        for name in (
+            "MPC_Z_VEL_MAX_UP",
+            "MPC_Z_V_AUTO_UP",
+            "MPC_XY_CRUISE",
+            "MPC_TKO_SPEED",
+            "MPC_LAND_SPEED",
+        ):
+            out[name] = sess.get_param(name).param_type  # the values are the scenario's on the twin
+        out["max"] = [pv.param_value for pv in sess.set_param("MPC_Z_VEL_MAX_UP", 3.0, real)]
+        t0 = sess.sim
+        echo = sess.set_param("MPC_Z_V_AUTO_UP", 4.0, real)
+        out["echo"] = echo[0].param_value
+        sess.pump(0.5)
+        out["after"] = sess.get_param("MPC_Z_V_AUTO_UP").param_value
+        out["text"] = any("constrained by max speed" in x for x in sess.texts_since(t0))
+        out["int_as_int"] = [
+            _decode(pv, True) for pv in sess.set_param("NAV_DLL_ACT", _int32(0), M.MAV_PARAM_TYPE_INT32)
+        ]
+        out["int_as_float"] = len(sess.set_param("NAV_DLL_ACT", 0.0, real, wall_s=0.6))
+        out["unknown"] = len(sess.set_param("NO_SUCH_PARAM", 1.0, real, wall_s=0.6))
+        return out
+
+    got = agree(both(ground, script))
+    assert got["echo"] == 4.0 and got["after"] == 3.0 and got["text"]
+    assert got["COM_DISARM_PRFLT"] == (real, 10.0) and got["NAV_DLL_ACT"][0] == M.MAV_PARAM_TYPE_INT32
+
+
+@AP_ONLY
+def test_ardupilot_parameters_c_cast(ground) -> None:
+    real = M.MAV_PARAM_TYPE_REAL32
+
+    def script(sess: Session) -> dict:
+        out = {}
+        for name in ("DISARM_DELAY", "MIS_OPTIONS", "LAND_SPEED_HIGH", "LAND_ALT_LOW", "WPNAV_ACCEL_Z"):
+            pv = sess.get_param(name)
+            out[name] = (pv.param_type, pv.param_value, pv.param_index)
+        for name in ("WPNAV_SPEED", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN", "LAND_SPEED"):
+            out[name] = sess.get_param(name).param_type
+        for value in (2.7, 300.0, -3.0, 10.0):
+            pv = sess.set_param("DISARM_DELAY", value, real, wall_s=0.5)
+            out[f"dd {value}"] = [(v.param_type, v.param_value) for v in pv]
+        out["up"] = [
+            (v.param_type, v.param_value) for v in sess.set_param("WPNAV_SPEED_UP", 400.0, real, 0.5)
+        ]
+        sess.set_param("WPNAV_SPEED_UP", 250.0, real, 0.3)
+        out["unknown"] = len(sess.set_param("NO_SUCH_PARAM", 1.0, real, wall_s=0.6))
+        out["unknown read"] = sess.get_param("NO_SUCH_PARAM", tries=1)
+        return out
+
+    got = agree(both(ground, script))
+    assert got["DISARM_DELAY"] == (M.MAV_PARAM_TYPE_INT8, 10.0, 65535)
+    assert got["dd 2.7"] == [(M.MAV_PARAM_TYPE_INT8, 2.0)] and got["dd 300.0"] == [
+        (M.MAV_PARAM_TYPE_INT8, 127.0)
+    ]
+
+
+def _readback_items(autopilot: str, here: tuple[int, int]) -> list[Item]:
+    lat, lon = here
+    north = lat + 900  # about 10 m
+    if autopilot == PX4:
+        return [
+            Item(M.MAV_CMD_NAV_TAKEOFF, REL, 0, 0, 0, NAN, 0, 0, 10.0),
+            Item(
+                M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, NAN, NAN, NAN, NAN, north, lon, 12.0
+            ),
+            Item(M.MAV_CMD_NAV_LOITER_TIME, REL, 10, NAN, NAN, NAN, north, lon, 12.0),
+            Item(M.MAV_CMD_NAV_DELAY, M.MAV_FRAME_MISSION, 5, -1, -1, -1),
+            Item(M.MAV_CMD_NAV_DELAY, M.MAV_FRAME_MISSION, -1, 12, 34, 56),
+            Item(M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_GLOBAL, 0, 0, 0, 0, lat, lon, 300.0),
+            Item(M.MAV_CMD_NAV_LAND, REL, NAN, NAN, NAN, NAN, lat, lon, 0.0),
+        ]
+    return [
+        Item(M.MAV_CMD_NAV_WAYPOINT, REL, 0, 0, 0, 0, north, lon, 50.0),  # seq 0: becomes the home
+        Item(M.MAV_CMD_NAV_DELAY, M.MAV_FRAME_MISSION, -1, 5, 10, 0),
+        Item(M.MAV_CMD_NAV_DELAY, REL, -1, 5, 11, 30),
+        Item(M.MAV_CMD_NAV_DELAY, M.MAV_FRAME_GLOBAL, 15, -1, -1, -1),
+        Item(M.MAV_CMD_NAV_TAKEOFF, REL, 0, 0, 0, NAN, 0, 0, 30.0),
+        Item(M.MAV_CMD_NAV_WAYPOINT, REL, 0, 2.0, 0, NAN, north, lon, 40.0),
+        Item(M.MAV_CMD_NAV_LOITER_TIME, REL, 20, 0, 5, 1, north, lon, 40.0),
+        Item(M.MAV_CMD_NAV_LAND, REL, 0, 0, 0, NAN, 0, 0, 0.0),
+    ]
+
+
+def _item_key(it) -> tuple:
+    return (it.seq, it.frame, it.command, it.autocontinue, it.mission_type)
+
+
+@BOTH
+def test_upload_and_read_back(ground) -> None:
+    autopilot = _autopilot(ground)
+
+    def script(sess: Session) -> dict:
+        here = (sess.state["lat"], sess.state["lon"])
+        items = _readback_items(autopilot, here)
+        ack, asked = sess.upload(items)
+        back = sess.readback()
+        params = [[(p, getattr(it, f"param{p}")) for p in (1, 2, 3, 4)] for it in back]
+        home = back[0]
+        out = {
+            "ack": ack,
+            "asked": sorted(set(asked)),
+            "count": len(back),
+            "items": [_item_key(it) for it in back],
+            "params": [[("nan" if v != v else v) for _p, v in ps] for ps in params],
+            "xyz sent": [
+                (it.x, it.y, f32(it.z)) == (i.x, i.y, f32(i.z)) for it, i in zip(back, items, strict=True)
+            ],
+            "home_cmd": (home.command, home.frame),
+        }
+        hp = sess.state["home"]
+        out["home_at_home"] = abs(home.x - hp.latitude) < 20 and abs(home.y - hp.longitude) < 20
+        out["home_amsl"] = abs(home.z - hp.altitude / 1000.0) < 1.0
+        return out
+
+    got = agree(both(ground, script))
+    assert got["ack"] == M.MAV_MISSION_ACCEPTED and got["count"] == len(_readback_items(autopilot, (0, 0)))
+    assert (got["home_cmd"] == (16, 0) and got["home_at_home"]) == (autopilot == AP)
+
+
+@PX4_ONLY
+def test_px4_nav_delay_frames(ground) -> None:
+    def script(sess: Session) -> list:
+        base = [Item(M.MAV_CMD_NAV_TAKEOFF, z=10.0), Item(M.MAV_CMD_NAV_LAND)]
+        out = [sess.upload(base)[0]]
+        for frame in (M.MAV_FRAME_MISSION, REL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL):
+            items = [base[0], Item(M.MAV_CMD_NAV_DELAY, frame, 5, -1, -1, -1), base[1], base[1]]
+            ack, asked = sess.upload(items)
+            back = sess.readback()
+            out.append((frame, ack, len(asked), [it.command for it in back]))
+        return out
+
+    got = agree(both(ground, script))
+    assert got[1][1] == M.MAV_MISSION_ACCEPTED and got[2][1] == M.MAV_MISSION_UNSUPPORTED
+
+
+@PX4_ONLY
+def test_px4_second_takeoff_makes_the_mission_invalid(ground) -> None:
+    def script(sess: Session) -> list:
+        out = []
+        for second in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_WAYPOINT):
+            items = [
+                Item(M.MAV_CMD_NAV_TAKEOFF, z=10.0),
+                Item(M.MAV_CMD_NAV_LAND),
+                Item(M.MAV_CMD_NAV_DELAY, M.MAV_FRAME_MISSION, 3, -1, -1, -1),
+                Item(second, z=10.0),
+                Item(M.MAV_CMD_NAV_LAND),
+            ]
+            ack, _ = sess.upload(items)
+            sess.pump(1.0)
+            state = sess.cur[2]
+            if second == M.MAV_CMD_NAV_TAKEOFF:
+                t0 = sess.sim
+                res = sess.command(M.MAV_CMD_MISSION_START, 0, len(items) - 1)
+                text = sess.until(
+                    lambda t0=t0: any("No valid mission" in x for x in sess.texts_since(t0)), 5.0
+                )
+                out.append((ack, state, res, text, sess.armed))
+            else:
+                out.append((ack, state))
+        return out
+
+    got = agree(both(ground, script))
+    assert got[0] == (M.MAV_MISSION_ACCEPTED, 1, M.MAV_RESULT_DENIED, True, False)
+    assert got[1] == (M.MAV_MISSION_ACCEPTED, 2)
+
+
+@BOTH
+def test_mission_set_current(ground) -> None:
+    autopilot = _autopilot(ground)
+
+    def script(sess: Session) -> dict:
+        items = [Item(M.MAV_CMD_NAV_TAKEOFF, z=10.0)] + [
+            Item(M.MAV_CMD_NAV_WAYPOINT, z=10.0 + k) for k in range(3)
+        ]
+        items.append(Item(M.MAV_CMD_NAV_LAND))
+        if autopilot == AP:
+            items.insert(0, Item(M.MAV_CMD_NAV_WAYPOINT))
+        sess.upload(items)
+        sess.pump(0.5)
+        out = {}
+        t0 = sess.sim
+        sess.send(M.MAVLink_mission_set_current_message(sess.target, 1, 2))
+        cur = sess.recv("MISSION_CURRENT", 3.0, lambda m: m.seq == 2)
+        out["set 2"] = (cur is not None and cur.seq, cur is not None and cur.mission_state)
+        sess.send(M.MAVLink_mission_set_current_message(sess.target, 1, 40))
+        sess.pump(1.0)
+        out["set 40"] = (sess.cur[0], any("Not in list" in x for x in sess.texts_since(t0)))
+        out["acks"] = [m.get_type() for m in sess.inbox if m.get_type() in ("MISSION_ACK", "COMMAND_ACK")]
+        res = sess.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 3)
+        sess.pump(0.5)
+        out["do 3"] = (res, sess.cur[0])
+        return out
+
+    got = agree(both(ground, script))
+    assert got["set 2"][0] == 2 and got["set 40"][0] == 2
+    assert got["do 3"] == ((M.MAV_RESULT_UNSUPPORTED, 2) if autopilot == PX4 else (M.MAV_RESULT_ACCEPTED, 3))

@@ -1,0 +1,124 @@
+"""Conformance in flight, PX4: MISSION_START arms, a final NAV_LAND disarms, a landing inside the
+mission goes on (NAV_WAYPOINT takes off again), an airborne NAV_DELAY sinks where NAV_LOITER_TIME
+holds, and a time-of-day NAV_DELAY completes at once.  Reach times are simulated seconds from the
+MISSION_START, compared within :func:`conftest.tolerance`."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+from flights import flight, fly, north, px4_speeds, px4_start, same_times, when
+from session import Item, M, Session
+
+PX4 = "px4"
+MISSION = M.MAV_FRAME_MISSION
+
+
+def _run(sess: Session, items: list[Item], sim_s: float) -> dict:
+    """Upload, start, fly until disarmed after having been armed (or ``sim_s``)."""
+    px4_speeds(sess)
+    assert sess.upload(items)[0] == M.MAV_MISSION_ACCEPTED
+    t0 = sess.sim
+    res = px4_start(sess, len(items))
+    sess.until(lambda: sess.armed, 10.0)
+    mode = sess.hb.custom_mode
+    sess.until(lambda: not sess.armed or sess.sim > t0 + sim_s, sim_s / 5.0 + 20.0)
+    sess.wait_sim(2.0, 5.0)
+    return {"start": res, "mode": mode, "t0": t0, **flight(sess, t0), "end": sess.cur}
+
+
+def _both(script) -> dict:
+    return {k: fly(PX4, k, script) for k in ("twin", "sitl")}
+
+
+def test_mission_start_arms_and_final_land_disarms() -> None:
+    def script(sess: Session) -> dict:
+        h, n = north(sess), north(sess, 10.0)
+        items = [
+            Item(M.MAV_CMD_NAV_TAKEOFF, x=h[0], y=h[1], z=5.0),
+            Item(M.MAV_CMD_NAV_WAYPOINT, x=n[0], y=n[1], z=5.0),
+        ]
+        items.append(Item(M.MAV_CMD_NAV_LAND, x=n[0], y=n[1]))
+        return _run(sess, items, 90.0)
+
+    out = _both(script)
+    tw, si = out["twin"], out["sitl"]
+    assert (tw["start"], tw["mode"]) == (si["start"], si["mode"]) == (M.MAV_RESULT_ACCEPTED, 0x04040000)
+    same_times(tw["reached"], si["reached"], "MISSION_ITEM_REACHED")
+    same_times(
+        tw["arming"], si["arming"], "armed (from the start) / disarmed (from the last reached)", legs=False
+    )
+    assert [s for _t, s in si["reached"]] == [0, 1, 2] and [a for _t, a in si["armed"]] == [True, False]
+    assert tw["end"][2] == si["end"][2] == 5  # mission complete
+
+
+def test_landing_inside_the_mission_goes_on() -> None:
+    def script(sess: Session) -> dict:
+        h, n = north(sess), north(sess, 10.0)
+        items = [
+            Item(M.MAV_CMD_NAV_TAKEOFF, x=h[0], y=h[1], z=5.0),
+            Item(M.MAV_CMD_NAV_LAND, x=h[0], y=h[1]),
+            Item(M.MAV_CMD_NAV_DELAY, MISSION, 3, -1, -1, -1),
+            Item(M.MAV_CMD_NAV_WAYPOINT, x=n[0], y=n[1], z=5.0),
+            Item(M.MAV_CMD_NAV_LAND, x=n[0], y=n[1]),
+        ]
+        out = _run(sess, items, 150.0)
+        t_land = when(out["reached"], 1) + out["t0"]
+        out["delay_landed"] = landed_at(sess, t_land + 1.5)
+        return out
+
+    out = _both(script)
+    tw, si = out["twin"], out["sitl"]
+    same_times(tw["reached"], si["reached"], "MISSION_ITEM_REACHED")
+    same_times(
+        tw["arming"], si["arming"], "armed (from the start) / disarmed (from the last reached)", legs=False
+    )
+    assert [s for _t, s in si["reached"]] == [0, 1, 2, 3, 4] and [a for _t, a in si["armed"]] == [True, False]
+    assert tw["delay_landed"] == si["delay_landed"] == 1  # on the ground, armed, during the delay
+
+
+def _airborne(sess: Session) -> dict:
+    """TK 10 m, LOITER_TIME 4 s, NAV_DELAY to a time of day 2 min ahead, NAV_DELAY 4 s, WP, LAND."""
+    utc = dt.datetime.fromtimestamp(sess.state["utc_us"] / 1e6, dt.UTC) + dt.timedelta(seconds=120)
+    h, n = north(sess), north(sess, 10.0)
+    items = [
+        Item(M.MAV_CMD_NAV_TAKEOFF, x=h[0], y=h[1], z=10.0),
+        Item(M.MAV_CMD_NAV_LOITER_TIME, p1=4.0, x=h[0], y=h[1], z=10.0),
+        Item(M.MAV_CMD_NAV_DELAY, MISSION, -1, utc.hour, utc.minute, utc.second),
+        Item(M.MAV_CMD_NAV_DELAY, MISSION, 4, -1, -1, -1),
+        Item(M.MAV_CMD_NAV_WAYPOINT, x=n[0], y=n[1], z=10.0),
+        Item(M.MAV_CMD_NAV_LAND, x=n[0], y=n[1]),
+    ]
+    out = _run(sess, items, 150.0)
+    r = {q: t for t, q in out["reached"]}
+    t0 = out["t0"]
+    out["hold"] = sess_alt_at(sess, t0 + r[0] + 1.0) - sess_alt_at(sess, t0 + r[2])  # seq 1, ended by 2
+    out["sink"] = sess_alt_at(sess, t0 + r[2]) - sess_alt_at(sess, t0 + r[3])
+    return out
+
+
+def test_airborne_delay_sinks_loiter_holds_time_of_day_at_once() -> None:
+    out = _both(_airborne)
+    tw, si = out["twin"], out["sitl"]
+    # seq 1 ends where seq 2 (no wait) ends too: PX4 reports only seq 2 when both end in one cycle,
+    # both when seq 2 ends a cycle later; the twin reports the last of the items done at one instant
+    r_tw, r_si = ([(t, q) for t, q in o["reached"] if q != 1] for o in (tw, si))
+    same_times(r_tw, r_si, "MISSION_ITEM_REACHED")
+    assert [q for _t, q in r_si] == [0, 2, 3, 4, 5]
+    for o in (tw, si):
+        assert abs(o["hold"]) < 1.5, o["hold"]  # NAV_LOITER_TIME holds its altitude
+        assert o["sink"] > 3.0, o["sink"]  # NAV_DELAY descends (about 1.5 m/s)
+    r_tw, r_si = {q: t for t, q in tw["reached"]}, {q: t for t, q in si["reached"]}
+    assert abs((r_tw[2] - r_tw[0]) - (r_si[2] - r_si[0])) < 2.0  # the time-of-day wait took no time
+
+
+def landed_at(sess: Session, t: float) -> int | None:
+    """The landed state last reported at or before simulated ``t``."""
+    states = [v for s, v in sess.obs.landed if s <= t]
+    return states[-1] if states else None
+
+
+def sess_alt_at(sess: Session, t: float) -> float:
+    """The relative altitude last reported at or before simulated ``t``."""
+    alts = [a for s, a in sess.obs.alts if s <= t]
+    return alts[-1] if alts else float("nan")

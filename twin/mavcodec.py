@@ -150,6 +150,7 @@ ENC = {
         "timesync",
         "message_interval",
         "gps_raw_int",
+        "file_transfer_protocol",
     )
 }
 #: ArduPilot's own messages (ardupilotmega dialect)

@@ -20,6 +20,7 @@ speed, and so are link faults and mission-upload retries.
 from __future__ import annotations
 
 import socket
+import struct
 import time
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -39,6 +40,7 @@ from uav_twin.twin.vehicle import Vehicle
 
 M = mavlink
 HEARTBEAT_PERIOD_S = 0.5  # wall clock
+_FTP_NAK, _FTP_UNKNOWN_COMMAND = 129, 7  # MAVLink FTP opcode Nack, error UnknownCommand
 
 
 class FleetHost(Protocol):
@@ -84,6 +86,7 @@ class VehicleLink:
             **self.mission.handlers(),
             "TIMESYNC": self._on_timesync,
             "HEARTBEAT": self._on_heartbeat,
+            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }
         # counters
         self.bytes_sent = 0
@@ -332,6 +335,18 @@ class VehicleLink:
         """TIMESYNC request (tc1 = 0): answered with the simulated time, ns."""
         if msg.tc1 == 0:
             self.telemetry.reply("timesync", int(self.v.t * 1e9), msg.ts1)
+
+    def _on_ftp(self, msg: Any, partner: tuple[int, int]) -> None:
+        """MAVLink FTP: the twin has none (AUTOPILOT_VERSION does not claim it), and NAKs every
+        request (UnknownCommand), so a client that tries FTP first (MAVProxy's parameter download)
+        goes to PARAM_REQUEST_LIST at once instead of waiting for its FTP timeouts."""
+        req = bytes(msg.payload)
+        if len(req) < 12:
+            return
+        seq, session, opcode = struct.unpack_from("<HBB", req)
+        nak = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, _FTP_NAK, 1, opcode, 0, 0, 0)
+        payload = list((nak + bytes((_FTP_UNKNOWN_COMMAND,))).ljust(251, b"\0"))
+        self.telemetry.reply("file_transfer_protocol", 0, partner[0], partner[1], payload)
 
     def _on_heartbeat(self, msg: Any, partner: tuple[int, int]) -> None:
         """A client's HEARTBEAT: nothing to answer (handling it syncs the vehicle, as any message)."""

@@ -1,0 +1,72 @@
+"""MAVProxy (1.8.75, headless, its default modules) against ``uav-twin twin``: no fence breach on
+connect (SYS_STATUS: no fence, reported healthy), the parameters come by PARAM_REQUEST_LIST at once
+(the twin NAKs MAVLink FTP), and a parameter reads back."""
+
+from __future__ import annotations
+
+import os
+import select
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from support import free_base_port, twin_argv
+
+MAVPROXY = shutil.which(
+    "mavproxy.py", path=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
+)
+pytestmark = pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed (pip install MAVProxy)")
+
+
+def _read_until(proc: subprocess.Popen, needle: str, timeout: float, seen: list[str]) -> bool:
+    """Read ``proc``'s stdout lines into ``seen`` until one holds ``needle`` (False after ``timeout``)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        ready, _, _ = select.select([proc.stdout], [], [], 0.2)
+        if ready:
+            line = proc.stdout.readline()  # type: ignore[union-attr]
+            if not line:
+                return False
+            seen.append(line)
+            if needle in line:
+                return True
+    return False
+
+
+def test_mavproxy_connects_and_reads_parameters(tmp_path: Path) -> None:
+    base = free_base_port(1)
+    scenario = tmp_path / "scenario.toml"
+    scenario.write_text("")
+    twin = subprocess.Popen(twin_argv(1, base, scenario, "--speed", "10"), stdout=subprocess.DEVNULL)
+    mp = subprocess.Popen(
+        [MAVPROXY, "--master", f"udpin:127.0.0.1:{base}"],  # type: ignore[list-item]
+        cwd=tmp_path,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    seen: list[str] = []
+    try:
+        t0 = time.monotonic()
+        assert _read_until(mp, "Received", 20.0, seen), "".join(seen)
+        assert time.monotonic() - t0 < 10.0  # no FTP timeouts first
+        mp.stdin.write("param show MIS_TAKEOFF_ALT\n")  # type: ignore[union-attr]
+        mp.stdin.flush()  # type: ignore[union-attr]
+        assert _read_until(mp, "MIS_TAKEOFF_ALT", 10.0, seen), "".join(seen)
+        assert seen[-1].split()[-1] == "2.5"
+        _read_until(mp, "never", 1.0, seen)  # what else it says on the way
+        text = "".join(seen)
+        assert "fence breach" not in text and "FTP: request timed out" not in text, text
+    finally:
+        for p in (mp, twin):
+            p.terminate()
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)

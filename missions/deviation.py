@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from uav_twin.missions.items import MissionItem, home_xy, plan_missions
+from uav_twin.missions.items import MOVE, WAIT, MissionItem, home_xy, uav_legs
 from uav_twin.missions.plan import Plan
 from uav_twin.missions.summary import BATTERY_TOL_FRAC, LOG_INFO, LOG_WARN, rounded
 from uav_twin.twin import physics
@@ -35,6 +35,11 @@ def waypoints_for(plan: Plan, schedule: np.ndarray) -> tuple:
             s = plan.scenario
             out.append(tuple(home_xy(s, k) for k in range(m)))
     return tuple(out)
+
+
+def _move(it: MissionItem) -> tuple:
+    """What a move item does (not when): command, target, level."""
+    return (it.command, it.x, it.y, it.z, it.hour)
 
 
 class DeviationWatch:
@@ -178,11 +183,20 @@ class DeviationWatch:
         rec["replan_breaks"] = fc_new.describe(s) if fc_new.breaks else None
         self.adopt(r, b, new, fc_new, t_ns)
 
+    def _tail(self, plan: Plan, i: int, b0: int, r: int, now_s: float) -> list[MissionItem]:
+        """UAV ``i``'s new mission: its steps of hours >= ``b0`` in its dialect, from now (a wait whose
+        hour has begun is left out: the moves of the hour under way are flown again from where it is,
+        and are not late)."""
+        legs = [g for g in uav_legs(plan, i) if g.hour >= b0 and not (g.kind == WAIT and g.expect_s <= now_s)]
+        shift = self.mon.clock.shift_ns[i] / 1e9
+        d = self.mon.dialects[i]
+        items = d.render(legs, plan.origin, home_xy(plan.scenario, i), now_s, shift)
+        return [dataclasses.replace(it, expect_s=math.inf) if 0 <= it.hour < r else it for it in items]
+
     def adopt(self, r: int, b: int, new: np.ndarray, fc_new: Any, t_ns: int) -> None:
         """Fly ``new`` from hour r on (``fc_new``: its forecast from hour b): new missions to the UAVs
-        whose part changed.  A new mission holds the items of hours >= r - 1 (those of the hour under
-        way are flown again from where the UAV is: a NAV_DELAY whose time has passed goes on at once),
-        so the upload, which restarts the mission at item 0, never cuts a move short."""
+        whose moves changed.  A new mission holds the steps of hours >= r - 1 (those of the hour under
+        way are flown again from where the UAV is), so its start never cuts a move short."""
         b0 = max(r - 1, 0)
         plan = self.mon.plan
         newplan = dataclasses.replace(
@@ -190,21 +204,20 @@ class DeviationWatch:
             schedule=tuple(tuple(int(v) for v in row) for row in new),
             waypoints=waypoints_for(plan, new),
         )
-        missions = plan_missions(newplan)
+        now_s = (t_ns - self.mon.clock.epoch_ns) / 1e9
         changed = []
         for i in range(self.mon.N):
             if self.failed[i]:
                 continue  # its battery failed: the twin lands it; nothing to fly
-            tail = [it for it in missions[i] if it.hour >= b0]
-            old = [it for it in self.mon.summary.missions[i] if it.hour >= b0]
-            if [it.key() for it in tail] == [it.key() for it in old]:
+            items = self._tail(newplan, i, b0, r, now_s)
+            moves = [_move(it) for it in items if it.kind == MOVE]
+            if moves == [
+                _move(it) for it in self.mon.summary.missions[i] if it.hour >= b0 and it.kind == MOVE
+            ]:
                 continue
             changed.append(i)
-            # items of the hour under way are flown again now: not late
-            tail = [dataclasses.replace(it, expect_s=math.inf) if it.hour < r else it for it in tail]
-            items = [dataclasses.replace(it, seq=k, current=1 if k == 0 else 0) for k, it in enumerate(tail)]
 
-            def done(i: int = i, tail: list[MissionItem] = tail) -> None:
+            def done(i: int = i, tail: list[MissionItem] = items) -> None:
                 self.mon.summary.replace_tail(i, b0, self.mon.summary.missions[i], tail)
 
             self.mon.jobs.add(i, self.mon.jobs.upload(self.mon.links[i], items, 0, on_done=done))

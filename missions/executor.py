@@ -1,15 +1,14 @@
-"""Fly a plan's day: missions up, start, watch every vehicle, log everything, summarise.
+"""Fly a plan's day: bring the vehicles up, missions up, start, watch every vehicle, log everything.
 
-:func:`run_plan` is ``uav-twin run``.  It listens on one UDP endpoint per UAV, starts the
-embedded twin (:class:`twin.fleet.FleetEmulator`, paused at 00:00) unless ``connect`` names
-vehicles that already run, uploads every UAV's mission concurrently (read back and
-compared), sends MISSION_START, and then, until the end of the plan's last hour, logs every
-MAVLink message to the MCAP log (:mod:`missions.mcaplog`) and watches heartbeats, mission
-progress, battery and level against the plan's prediction.
-
-:class:`DaySummary` turns the logged telemetry into the measured-vs-predicted summary.  It is
-fed the exact dicts that go into the log, so ``uav-twin replay`` (which feeds it the decoded
-log) reproduces the live summary exactly.
+:func:`run_plan` is ``uav-twin run``.  It listens on one UDP endpoint per UAV and starts the
+vehicles: the embedded twin (:class:`twin.fleet.FleetEmulator`, paused at 00:00), one SITL autopilot
+per UAV (:mod:`missions.sitl`), or none when ``connect`` names vehicles that already run.  It brings
+them up each in its own autopilot's dialect (:mod:`missions.bringup`, :mod:`missions.dialects`: which
+autopilot, ready to fly, telemetry, parameters), makes each UAV's mission for its autopilot, uploads
+them all concurrently (read back and compared by meaning), starts them, and then, until the end of the
+flown window, logs every MAVLink message to the MCAP log (:mod:`missions.mcaplog`) and watches the day
+against the plan's prediction (:mod:`missions.monitor`).  The summary (:mod:`missions.summary`) is fed
+the exact dicts that go into the log, so ``uav-twin replay`` reproduces it.
 """
 
 from __future__ import annotations
@@ -24,10 +23,23 @@ from pathlib import Path
 from typing import Any
 
 from uav_twin.missions import gcs
-from uav_twin.missions.items import MissionItem, plan_missions
+from uav_twin.missions.bringup import (
+    first_item,
+    identify,
+    own_battery,
+    param_job,
+    run_jobs,
+    start_job,
+    stream_job,
+    wait_ready,
+)
+from uav_twin.missions.clocks import VehicleClocks
+from uav_twin.missions.dialects import uav_mission
+from uav_twin.missions.items import MissionItem, uav_legs
 from uav_twin.missions.mcaplog import McapLog
-from uav_twin.missions.monitor import Monitor, VehicleClocks
+from uav_twin.missions.monitor import Monitor
 from uav_twin.missions.plan import Plan
+from uav_twin.missions.shadow import EnergyShadow
 from uav_twin.missions.summary import (
     LOG_ERROR,
     LOG_INFO,
@@ -40,8 +52,25 @@ from uav_twin.missions.twinproc import FleetProcess, start_fleet
 from uav_twin.twin.errors import UavTwinError
 from uav_twin.twin.io import atomic_write_text
 
+#: SITL speed-up by autopilot (simulated s per wall s): at most (``[0]``), and what the machine's cores
+#: sustain for the whole fleet (``[1]``: speed-up x vehicles).  ArduCopter runs in lockstep up to about
+#: 50x at two thirds of a core; PX4 SIH takes a core at 10x (9x achieved), and a PX4 starved of CPU stops
+#: answering its parameter protocol, so a fleet shares about 1.4 cores.
+SITL_SPEED = {"ardupilot": (50.0, 115.0), "px4": (10.0, 14.0)}
 
-# --------------------------------------------------------------------------- the run
+
+def sitl_speed(autopilot: str, n: int) -> float:
+    """The default SITL speed-up for ``n`` vehicles of ``autopilot`` on this machine."""
+    top, fleet = SITL_SPEED[autopilot]
+    return round(min(top, fleet / max(1, n)), 1)
+
+
+CONNECT_SPEED = 100.0  # the speed assumed of --connect vehicles for the bring-up's allowance
+MARGIN_S = 60.0  # simulated s between a window's first moves being done and its first hour
+BRINGUP_SIM_S = 60.0  # simulated s a vehicle needs to be ready (ArduCopter: its EKF uses GPS at ~42 s)
+BRINGUP_WALL_S = 8.0  # wall s the bring-up, upload and start may take
+
+
 @dataclass
 class RunOptions:
     speed: float | None = 720.0  # None: as fast as possible
@@ -75,6 +104,13 @@ class RunOptions:
     upload_attempts: int = 3  # whole mission uploads per vehicle (each with the protocol's 5 retries)
     # --- deviations and re-planning
     replanner: Any = None  # missions.replan.Replanner: re-plan the rest of the day when it breaks
+    # --- real autopilots
+    sitl: str | None = None  # "ardupilot" | "px4": one SITL vehicle per UAV instead of the twin
+    sitl_dir: str | None = None  # where the SITL builds are (default: missions.sitl.default_sitl_dirs)
+    sitl_speed: float | None = None  # SITL speed-up (default: :func:`sitl_speed`)
+    first_hour: int = 0  # the flown window: from first_hour:00 (from the plan's state then) ...
+    end_s: float | None = None  # ... to this simulated time (s since 00:00; None: the end of the plan)
+    ready_timeout_s: float = 180.0  # wall s for every vehicle to be ready to fly (EKF, GPS, home)
 
 
 @dataclass
@@ -88,46 +124,254 @@ class RunResult:
     mcap_bytes: int = 0
 
 
-def _fleet_mismatch(plan: Plan, n_links: int) -> str | None:
-    if n_links != plan.n_uavs:
-        return f"the plan's fleet has {plan.n_uavs} UAVs but {n_links} vehicles were given (--connect)"
-    return None
+@dataclass(frozen=True)
+class Window:
+    """The flown part of the plan: from ``first_hour``:00 (from the plan's state then) to ``end_s``;
+    the missions start at ``start_s`` (simulated s since 00:00; before ``first_hour``:00 by the time
+    the UAVs need to reach their state then)."""
+
+    first_hour: int
+    end_s: float
+    start_s: float
 
 
-def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> RunResult:
-    """Fly ``plan``'s day; write the MCAP log at ``out`` and ``summary.json`` beside it.
+def _window(plan: Plan, opts: RunOptions) -> tuple[int, float]:
+    T = plan.n_hours
+    a, end = int(opts.first_hour), float(T * 3600.0 if opts.end_s is None else opts.end_s)
+    if not 0 <= a < T or not a * 3600.0 < end <= T * 3600.0:
+        raise UavTwinError(
+            f"--hours {a}-{end / 3600:g}: the plan has hours 0-{T}; give A-B with 0 <= A < B <= {T}"
+        )
+    if a and not (opts.sitl or opts.connect):
+        raise UavTwinError("--hours: a window starting after 00:00 flies on --sitl or --connect vehicles")
+    return a, end
 
-    Raises :class:`UavTwinError` (one line) for bad input: a fleet that does not fit, a port in
-    use, a vehicle that never answers, a mission the vehicle refuses.  The log is then closed and
-    readable and no summary is written.
-    """
-    opts = opts or RunOptions()
-    out = Path(out)
-    wall0 = time.monotonic()
-    N, T = plan.n_uavs, plan.n_hours
-    epoch_ns = day_epoch_ns(plan)
+
+def _prelude_s(plan: Plan, first_hour: int) -> float:
+    """Simulated s the slowest UAV needs to reach its state at ``first_hour``:00 from its home."""
+    if first_hour == 0:
+        return 0.0
+    done = [
+        max(
+            (leg.expect_s for leg in uav_legs(plan, i, first_hour, start_s=0.0) if leg.hour < first_hour),
+            default=0.0,
+        )
+        for i in range(plan.n_uavs)
+    ]
+    return max(done)
+
+
+def _endpoints(plan: Plan, opts: RunOptions, sitl: Any) -> list[tuple[str, int]]:
     if opts.connect:
-        bad = _fleet_mismatch(plan, len(opts.connect))
-        if bad:
-            raise UavTwinError(bad)
-        endpoints = [gcs.parse_url(u) for u in opts.connect]
-    else:
-        endpoints = [("127.0.0.1", opts.base_port + i) for i in range(N)]
-    if out.exists() and out.is_dir():
-        raise UavTwinError(f"--out {out}: is a folder; give a file name such as {out / 'day.mcap'}")
-    spath = summary_path(out)
-    missions = plan_missions(plan)
+        if len(opts.connect) != plan.n_uavs:
+            raise UavTwinError(
+                f"the plan's fleet has {plan.n_uavs} UAVs but {len(opts.connect)} vehicles were given "
+                "(--connect)"
+            )
+        return [gcs.parse_url(u) for u in opts.connect]
+    if sitl is not None:
+        return sitl.endpoints
+    return [("127.0.0.1", opts.base_port + i) for i in range(plan.n_uavs)]
 
-    gs = gcs.GroundStation.listen(endpoints)  # port in use -> LinkError, before anything else starts
+
+def _start_sitl(plan: Plan, opts: RunOptions, start_s: float) -> Any:
+    """One SITL vehicle per UAV at its home, its clock at the window's start, or None."""
+    if not opts.sitl:
+        return None
+    if opts.connect or opts.attach:
+        raise UavTwinError("--sitl starts its own vehicles: leave out --connect and --attach")
+    return sitl_fleet(plan, opts.sitl, opts.sitl_dir, opts.sitl_speed, start_s, opts.base_port).__enter__()
+
+
+def sitl_fleet(
+    plan: Plan, autopilot: str, sitl_dir: str | None, speed: float | None, start_s: float, base_port: int
+) -> Any:
+    """A :class:`missions.sitl.SitlFleet` for ``plan`` (not started): one vehicle per UAV at its home,
+    ArduCopter's UTC at the window's start ``start_s`` of the plan's day."""
+    from uav_twin.missions.items import enu_to_latlon_e7, home_xy
+    from uav_twin.missions.sitl import SitlFleet, find_build
+
+    build = find_build(autopilot, sitl_dir)
+    homes = []
+    for i in range(plan.n_uavs):
+        lat, lon = enu_to_latlon_e7(*home_xy(plan.scenario, i), plan.origin)
+        homes.append((lat / 1e7, lon / 1e7, plan.origin[2]))
+    start_unix = day_epoch_ns(plan) / 1e9 + start_s
+    return SitlFleet(build, homes, speed or sitl_speed(autopilot, plan.n_uavs), start_unix, base_port)
+
+
+def _open_links(plan: Plan, opts: RunOptions, sitl: Any) -> gcs.GroundStation:
+    gs = gcs.GroundStation.listen(_endpoints(plan, opts, sitl))  # port in use -> LinkError
+    if sitl is not None:
+        for lk, v in zip(gs.links, sitl.vehicles, strict=True):
+            lk.remote = v.remote  # PX4 answers whoever writes to its link first
     if opts.signing_key is not None:
         from uav_twin.twin.signing import enable_signing
 
         for lk in gs.links:
             enable_signing(lk.mav, opts.signing_key, link_id=lk.index)
-    fleet = None
-    log: McapLog | None = None
+    return gs
+
+
+def _wait_heartbeats(gs: gcs.GroundStation, opts: RunOptions, sitl: Any) -> None:
+    silent = gs.wait_heartbeats(opts.answer_timeout_s)
+    if sitl is not None and sitl.dead():
+        raise gcs.LinkError(sitl.dead()[0])
+    if silent:
+        lk = silent[0]
+        more = f" (and {len(silent) - 1} more)" if len(silent) > 1 else ""
+        raise gcs.LinkError(
+            f"vehicle {lk.index} (udp {lk.host}:{lk.port}) never answered: no HEARTBEAT in "
+            f"{opts.answer_timeout_s:g} s{more}"
+        )
+
+
+def _streams(lk: gcs.Link, d: Any, shadow: bool):
+    yield from stream_job(lk, d, ready=True)
+    if shadow:
+        yield from stream_job(lk, d)
+    return None
+
+
+def _bring_up(gs: gcs.GroundStation, ex: Monitor, plan: Plan, opts: RunOptions, sitl: Any) -> None:
+    """Autopilots, readiness, the fleet check, telemetry and parameters, every vehicle at once."""
+    _wait_heartbeats(gs, opts, sitl)
+    ex.dialects = identify(gs)
+    # a vehicle that reports no battery energy of its own gets the energy shadow and its telemetry,
+    # asked for (and the rest turned down) at once; every vehicle what tells when it may fly
+    own = own_battery(gs, ex)
+    jobs = {i: _streams(gs.links[i], ex.dialects[i], not own[i]) for i in range(plan.n_uavs)}
+    run_jobs(gs, jobs, deadline_s=30.0)
+    wait_ready(gs, ex, opts.ready_timeout_s)
+    ex.check_fleet(gs)
+    shadow = [not b for b in own]
+    ex.params = [[] for _ in range(plan.n_uavs)]
+    jobs = {i: param_job(lk, ex.dialects[i], plan.scenario, ex.params[i]) for i, lk in enumerate(gs.links)}
+    for i, err in run_jobs(gs, jobs, deadline_s=120.0).items():
+        if err:
+            raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {err}")
+    ex.event(LOG_INFO, "vehicles ready: " + ", ".join(f"uav{i} {d.name}" for i, d in enumerate(ex.dialects)))
+    ex.wants_shadow = shadow
+
+
+def window_start_s(plan: Plan, first_hour: int, sitl: str | None = None, speed: float | None = None) -> float:
+    """When the flown window's vehicles start (simulated s since 00:00): at once for a day flown from
+    00:00 (the embedded twin waits, paused); for a later window, early enough that every UAV is in its
+    state at first_hour:00, after a margin and the bring-up (at the vehicles' speed: ``sitl``'s, else
+    that assumed of --connect vehicles)."""
+    if first_hour == 0:
+        return 0.0
+    speed = speed or (sitl_speed(sitl, plan.n_uavs) if sitl else CONNECT_SPEED)
+    lead = MARGIN_S + BRINGUP_SIM_S + BRINGUP_WALL_S * speed
+    return first_hour * 3600.0 - _prelude_s(plan, first_hour) - lead
+
+
+def _make_missions(ex: Monitor, plan: Plan, first_hour: int, end_s: float, start_s: float) -> tuple:
+    """Each vehicle's mission for its dialect, on its clock; returns (missions, window)."""
+    clock = ex.clock
+    late = [
+        i
+        for i in range(plan.n_uavs)
+        if clock.plan_s(i) + _prelude_s(plan, first_hour) > first_hour * 3600.0 - MARGIN_S / 2 and first_hour
+    ]
+    if late:
+        ex.event(
+            LOG_WARN, f"uav{late[0]}: the bring-up took longer than allowed: its first moves may be late"
+        )
+    missions = [
+        uav_mission(plan, i, d, first_hour, math.ceil(end_s / 3600.0), start_s, clock.shift_ns[i] / 1e9)
+        for i, d in enumerate(ex.dialects)
+    ]
+    return missions, Window(first_hour, end_s, start_s)
+
+
+def _begin_shadows(ex: Monitor, plan: Plan, day: Window) -> None:
+    s = plan.scenario
+    pred = ex.summary.pred_batt
+    for i, want in enumerate(ex.wants_shadow):
+        if want:
+            e0 = float(pred[day.first_hour - 1][i]) if day.first_hour else float(s.battery.initial_wh)
+            ex.shadows[i] = EnergyShadow(s, e0, day.first_hour * 3600.0)
+
+
+def _upload(gs, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions) -> list[bool]:
+    N = len(missions)
+    why = _held_missions(gs, ex, missions) if opts.attach else ["not attached"] * N
+    held = [w is None for w in why]
+    todo = [i for i in range(N) if not held[i]]
+    if todo:
+        sub = gcs.GroundStation([gs.links[i] for i in todo])
+        sub.on_message = gs.on_message
+        cmp = [ex.dialects[i].first_difference for i in todo]
+        errors = gcs.upload_and_verify(sub, [missions[i] for i in todo], opts.upload_attempts, cmp)
+        for i, e in zip(todo, errors, strict=True):
+            if e:
+                raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {e}")
+    if opts.attach:
+        ex.event(LOG_INFO, f"attached: {sum(held)} UAV(s) hold their mission, {len(todo)} re-uploaded")
+        for i in todo:
+            ex.event(LOG_INFO, f"uav{i}: re-uploaded: {why[i]}")
+    else:
+        n = sum(1 for m in missions for it in m if it.kind != "home")
+        ex.event(LOG_INFO, f"missions uploaded and verified: {n} items on {N} UAVs")
+    return held
+
+
+def _start(gs, ex: Monitor, missions, opts: RunOptions, held: list[bool], fleet: Any) -> None:
+    """Every UAV's start sequence at once (its dialect's); the embedded twin's clock waits for all."""
+    fc = ex.clock.fleet_clock
+    if fc is not None and getattr(fc, "is_max", False) and hasattr(fc, "set_limit"):
+        # the first MISSION_START resumes the clock: hold it at 00:00 until every UAV has started
+        fc.set_limit(0.0)
+        if isinstance(fleet, FleetProcess):
+            fleet.stats()  # a round trip: the child has applied the limit
+    jobs = {}
+    for lk, m in zip(gs.links, missions, strict=True):
+        i = lk.index
+        # a UAV that stays on the ground all day has no mission; attached, one that flies it goes on
+        if not m or (opts.attach and held[i] and ex.mode[i] in ("AUTO.MISSION", "AUTO")):
+            continue
+        first = ex.current[i] if opts.attach else first_item(ex.dialects[i], m)
+        jobs[i] = start_job(lk, ex.dialects[i], m, first)
+    errors = run_jobs(gs, jobs, deadline_s=60.0)
+    again = {}
+    for i, err in errors.items():  # a lost ack on a lossy link: the vehicle may have started anyway
+        if err and "not acknowledged" in err and opts.upload_attempts > 1:
+            gs.links[i].retried(f"mission start repeated ({err})")
+            again[i] = start_job(
+                gs.links[i], ex.dialects[i], missions[i], first_item(ex.dialects[i], missions[i])
+            )
+    errors.update(run_jobs(gs, again, deadline_s=60.0))
+    for i, err in sorted(errors.items()):
+        if err:
+            raise gcs.LinkError(f"vehicle {i}: {err}")
+    if fleet is not None and hasattr(fleet, "clock"):
+        fleet.clock.resume()  # also when no UAV has a mission (nothing was started)
+    ex.event(LOG_INFO, "mission started on every UAV")
+
+
+def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> RunResult:
+    """Fly ``plan``'s day (or its window); write the MCAP log at ``out`` and ``summary.json`` beside it.
+
+    Raises :class:`UavTwinError` (one line) for bad input: a fleet that does not fit, a port in
+    use, a vehicle that never answers or is not ready, an autopilot uav-twin cannot fly, a mission the
+    vehicle refuses, a SITL build that is missing or does not start.  The log is then closed and
+    readable, no summary is written, and every vehicle uav-twin started is stopped.
+    """
+    opts = opts or RunOptions()
+    out = Path(out)
+    wall0 = time.monotonic()
+    first_hour, end_s = _window(plan, opts)
+    epoch_ns = day_epoch_ns(plan)
+    if out.exists() and out.is_dir():
+        raise UavTwinError(f"--out {out}: is a folder; give a file name such as {out / 'day.mcap'}")
+    spath = summary_path(out)
+    sitl = fleet = log = gs = None
     warnings: list[str] = []
+    start_s = window_start_s(plan, first_hour, opts.sitl, opts.sitl_speed)
     try:
+        sitl = _start_sitl(plan, opts, start_s)
+        gs = _open_links(plan, opts, sitl)
         with contextlib.suppress(FileNotFoundError):
             old = json.loads(spath.read_text()) if spath.exists() else None
             if old and old.get("log") == out.name:
@@ -136,71 +380,26 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             log = McapLog(out, flush_every_s=opts.flush_every_s)
         except Exception as err:
             raise UavTwinError(f"--out {out}: cannot write the log ({err})") from None
-        _write_header(log, plan, missions, epoch_ns, opts)
-        if not opts.connect and not opts.attach:
+        _write_header(log, plan, epoch_ns)
+        if not opts.connect and not opts.attach and sitl is None:
             fleet = start_fleet(plan, opts)
-        clock = VehicleClocks(epoch_ns, N, getattr(fleet, "clock", None) if fleet is not None else None)
-        ex = Monitor(plan, missions, log, clock, opts, warnings)
+        fleet_clock = getattr(fleet, "clock", None)
+        latest_s = first_hour * 3600.0 - _prelude_s(plan, first_hour) - MARGIN_S
+        clock = VehicleClocks(epoch_ns, plan.n_uavs, start_s, bool(opts.attach), fleet_clock, latest_s)
+        ex = Monitor(plan, log, clock, opts, warnings)
         ex.fleet = fleet
         gs.on_message = ex.on_message
         for lk in gs.links:
             lk.on_retry = ex.on_retry
             lk.timeout_s = opts.protocol_timeout_s
-
-        silent = gs.wait_heartbeats(opts.answer_timeout_s)
-        if silent:
-            lk = silent[0]
-            more = f" (and {len(silent) - 1} more)" if len(silent) > 1 else ""
-            raise gcs.LinkError(
-                f"vehicle {lk.index} (udp {lk.host}:{lk.port}) never answered: no HEARTBEAT in "
-                f"{opts.answer_timeout_s:g} s{more}"
-            )
-        ex.check_fleet(gs)
-        held = _held_missions(gs, missions) if opts.attach else [False] * N
-        todo = [i for i in range(N) if not held[i]]
-        if todo:
-            sub = gcs.GroundStation([gs.links[i] for i in todo])
-            sub.on_message = gs.on_message
-            errors = gcs.upload_and_verify(sub, [missions[i] for i in todo], attempts=opts.upload_attempts)
-            for i, e in zip(todo, errors, strict=True):
-                if e:
-                    raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {e}")
-        if opts.attach:
-            ex.event(LOG_INFO, f"attached: {sum(held)} UAV(s) hold their mission, {len(todo)} re-uploaded")
-        else:
-            ex.event(
-                LOG_INFO, f"missions uploaded and verified: {sum(len(m) for m in missions)} items on {N} UAVs"
-            )
-        fc = clock.fleet_clock
-        if fc is not None and getattr(fc, "is_max", False) and hasattr(fc, "set_limit"):
-            # the first MISSION_START resumes the clock: hold it at 00:00 until every UAV has started
-            fc.set_limit(0.0)
-            if isinstance(fleet, FleetProcess):
-                fleet.stats()  # a round trip: the child has applied the limit
-        starts = [
-            gcs.Command(
-                link=lk,
-                command=gcs.mavlink.MAV_CMD_MISSION_START,
-                params=(float(ex.current[lk.index]) if opts.attach else 0.0, float(len(m) - 1)),
-            )
-            for lk, m in zip(gs.links, missions, strict=True)
-            # a UAV that stays on the ground all day has no mission; attached, one that flies it goes on
-            if m and not (opts.attach and held[lk.index] and ex.mode[lk.index] == "AUTO.MISSION")
-        ]
-        gs.run_all(starts, deadline_s=30.0)
-        for c in starts:  # a lost ack on a lossy link: the vehicle may have started anyway; ask again
-            if c.error and "not acknowledged" in c.error and opts.upload_attempts > 1:
-                c.link.retried(f"command MISSION_START repeated ({c.error})")
-                again = gcs.Command(link=c.link, command=c.command, params=c.params)
-                gs.run_all([again], deadline_s=30.0)
-                c.error = again.error
-        for c in starts:
-            if c.error:
-                raise gcs.LinkError(f"vehicle {c.link.index}: MISSION_START: {c.error}")
-        if fleet is not None and hasattr(fleet, "clock"):
-            fleet.clock.resume()  # also when no UAV has a mission (nothing was started)
-        ex.event(LOG_INFO, "mission started on every UAV")
-        stopped = ex.fly(gs, T * 3600.0)
+        _bring_up(gs, ex, plan, opts, sitl)
+        missions, day = _make_missions(ex, plan, first_hour, end_s, start_s)
+        ex.begin(missions, day.end_s)
+        _begin_shadows(ex, plan, day)
+        _write_run(log, ex, missions, opts, day)
+        held = _upload(gs, ex, missions, opts)
+        _start(gs, ex, missions, opts, held, fleet)
+        stopped = ex.fly(gs, day.end_s)
         if stopped:
             _stop_vehicles(gs, ex, opts.on_stop)
         if fleet is not None and hasattr(fleet, "set_muted"):
@@ -208,56 +407,7 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             quiet_end = time.monotonic() + 0.15
             while time.monotonic() < quiet_end:
                 gs.poll(0.02)
-        summary = ex.summary.result()
-        summary["log"] = out.name
-        summary["run"] = {
-            "speed": "max" if opts.speed is None else opts.speed,
-            "wall_s": round(time.monotonic() - wall0, 3),
-            "messages_logged": log.messages,
-            "mavlink_messages": ex.rx,
-            "warnings": len(warnings),
-            "connect": list(opts.connect or []),
-            "bad_frames": sum(lk.bad[0] for lk in gs.links),
-            "attached": bool(opts.attach),
-            "signed": opts.signing_key is not None,
-            "retries": {
-                "total": sum(lk.retries for lk in gs.links),
-                "per_uav": [lk.retries for lk in gs.links],
-                "items_inferred": sum(ex.summary.inferred),
-            },
-            "missions_uploaded": ex.jobs.uploads,
-            "missions_lost": ex.jobs.missions_lost,
-            "silences": ex.silences,
-        }
-        if opts.link_faults is not None or opts.faults or opts.unplugs:
-            summary["run"]["faults"] = {
-                "link": None if opts.link_faults is None else dict(vars(opts.link_faults)),
-                "faulty_uavs": None if opts.faulty_uavs is None else sorted(opts.faulty_uavs),
-                "vehicle": [[f.uav, f.at_s, f.kind, f.value] for f in opts.faults],
-                "unplugs": [list(u) for u in opts.unplugs],
-            }
-        if ex.deviations.forecasts or ex.deviations.replans:
-            summary["deviation"] = {
-                "forecasts": ex.deviations.forecasts,
-                "replans": ex.deviations.replans,
-                "planned": ex.deviations.planned_outcome,
-            }
-        if stopped:
-            summary["run"]["stopped"] = {
-                "signal": stopped,
-                "at_h": round((clock.now_ns() - epoch_ns) / 3.6e12, 4),
-                "on_stop": opts.on_stop,
-            }
-        if fleet is not None and hasattr(fleet, "stats"):
-            with contextlib.suppress(Exception):
-                st = fleet.stats()
-                summary["run"]["twin_frames_sent"] = int(st["frames_sent"])
-                summary["run"]["twin_heartbeat_max_gap_s"] = round(st["heartbeat_max_gap_s"], 3)
-                # frames the twin put on the wire that we never got (link faults drop before the wire)
-                summary["run"]["mavlink_lost"] = int(st["frames_sent"]) - ex.rx
-                summary["run"]["link_lost"] = {
-                    k: int(st.get(k, 0)) for k in ("tx_lost", "rx_lost", "tx_unplugged", "rx_unplugged")
-                }
+        summary = _summary(ex, gs, plan, opts, day, out, wall0, stopped, fleet, sitl)
         log.metadata("summary", {"json": json.dumps(summary)})
         log.close()
         atomic_write_text(spath, json.dumps(summary, indent=1) + "\n")
@@ -284,20 +434,87 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
                 log.close()
         raise
     finally:
-        if fleet is not None:
-            with contextlib.suppress(Exception):
-                fleet.stop()
-        gs.close()
+        for vehicles in (fleet, sitl):
+            if vehicles is not None:
+                with contextlib.suppress(Exception):
+                    vehicles.stop()
+        if gs is not None:
+            gs.close()
         if log is not None and not log.closed:
             log.close()
 
 
-def _held_missions(gs: gcs.GroundStation, missions: list[list[MissionItem]]) -> list[bool]:
-    """Attach: which vehicles already hold exactly their mission (downloaded and compared)."""
+def _summary(
+    ex: Monitor, gs, plan: Plan, opts: RunOptions, day: Window, out: Path, wall0, stopped, fleet, sitl
+):
+    """The summary document: the day's (:meth:`DaySummary.result`) and the run's block."""
+    summary = ex.summary.result()
+    summary["log"] = out.name
+    summary["run"] = {
+        "speed": "max" if opts.speed is None else opts.speed,
+        "wall_s": round(time.monotonic() - wall0, 3),
+        "messages_logged": ex.log.messages,
+        "mavlink_messages": ex.rx,
+        "warnings": len(ex.warnings),
+        "connect": list(opts.connect or []),
+        "sitl": opts.sitl,
+        "autopilots": [d.name for d in ex.dialects],
+        "window": {"first_hour": day.first_hour, "start_s": round(day.start_s, 3), "end_s": day.end_s},
+        "params": [[[n, a, round(r, 6)] for n, a, r in ps] for ps in ex.params],
+        "bad_frames": sum(lk.bad[0] for lk in gs.links),
+        "attached": bool(opts.attach),
+        "signed": opts.signing_key is not None,
+        "retries": {
+            "total": sum(lk.retries for lk in gs.links),
+            "per_uav": [lk.retries for lk in gs.links],
+            "items_inferred": sum(ex.summary.inferred),
+        },
+        "missions_uploaded": ex.jobs.uploads,
+        "missions_lost": ex.jobs.missions_lost,
+        "silences": ex.silences,
+    }
+    if sitl is not None:
+        summary["run"]["sitl_speedup"] = sitl.speedup
+    if opts.link_faults is not None or opts.faults or opts.unplugs:
+        summary["run"]["faults"] = {
+            "link": None if opts.link_faults is None else dict(vars(opts.link_faults)),
+            "faulty_uavs": None if opts.faulty_uavs is None else sorted(opts.faulty_uavs),
+            "vehicle": [[f.uav, f.at_s, f.kind, f.value] for f in opts.faults],
+            "unplugs": [list(u) for u in opts.unplugs],
+        }
+    dev = ex.deviations
+    if dev is not None and (dev.forecasts or dev.replans):
+        summary["deviation"] = {
+            "forecasts": dev.forecasts,
+            "replans": dev.replans,
+            "planned": dev.planned_outcome,
+        }
+    if stopped:
+        summary["run"]["stopped"] = {
+            "signal": stopped,
+            "at_h": round((ex.clock.now_ns() - ex.clock.epoch_ns) / 3.6e12, 4),
+            "on_stop": opts.on_stop,
+        }
+    if fleet is not None and hasattr(fleet, "stats"):
+        with contextlib.suppress(Exception):
+            st = fleet.stats()
+            summary["run"]["twin_frames_sent"] = int(st["frames_sent"])
+            summary["run"]["twin_heartbeat_max_gap_s"] = round(st["heartbeat_max_gap_s"], 3)
+            # frames the twin put on the wire that we never got (link faults drop before the wire)
+            summary["run"]["mavlink_lost"] = int(st["frames_sent"]) - ex.rx
+            summary["run"]["link_lost"] = {
+                k: int(st.get(k, 0)) for k in ("tx_lost", "rx_lost", "tx_unplugged", "rx_unplugged")
+            }
+    return summary
+
+
+def _held_missions(gs: gcs.GroundStation, ex: Monitor, missions: list[list[MissionItem]]) -> list[str | None]:
+    """Attach: per vehicle None when it already holds its mission (downloaded and compared by
+    meaning), else why not."""
     downs = [gcs.Download(link=lk) for lk in gs.links]
     gs.run_all(downs)
     return [
-        d.error is None and [it.key() for it in d.items] == [it.key() for it in m]
+        d.error or ex.dialects[d.link.index].first_difference(m, d.items)
         for d, m in zip(downs, missions, strict=True)
     ]
 
@@ -318,10 +535,7 @@ def _stop_vehicles(gs: gcs.GroundStation, ex: Monitor, on_stop: str) -> None:
     else:
         cmds = [
             gcs.Command(
-                link=lk,
-                command=M.MAV_CMD_DO_SET_MODE,
-                params=(float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 4.0, 3.0),
-                retries=2,
+                link=lk, command=M.MAV_CMD_DO_SET_MODE, params=ex.dialects[lk.index].hold_mode, retries=2
             )
             for lk in gs.links
         ]
@@ -334,22 +548,29 @@ def _stop_vehicles(gs: gcs.GroundStation, ex: Monitor, on_stop: str) -> None:
             ex.event(LOG_INFO, f"uav{c.link.index}: told to {what}: accepted")
 
 
-def _write_header(
-    log: McapLog, plan: Plan, missions: list[list[MissionItem]], epoch_ns: int, opts: RunOptions
-):
+def _write_header(log: McapLog, plan: Plan, epoch_ns: int) -> None:
     plan_json = json.dumps(plan.to_dict())
     scen_json = json.dumps(plan.scenario.to_dict())
     log.metadata("plan", {"json": plan_json, "n_uavs": str(plan.n_uavs), "n_hours": str(plan.n_hours)})
     log.metadata("scenario", {"json": scen_json})
+    log.attach("plan.json", "application/json", plan_json.encode(), epoch_ns)
+    log.attach("scenario.json", "application/json", scen_json.encode(), epoch_ns)
+    log.flush()
+
+
+def _write_run(log: McapLog, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions, day) -> None:
+    """The run's metadata, once the missions are made: what replay needs to summarise the same day."""
     log.metadata(
         "run",
         {
             "speed": "max" if opts.speed is None else str(opts.speed),
             "connect": " ".join(opts.connect or []),
+            "sitl": opts.sitl or "",
             "started_utc": dt.datetime.now(dt.UTC).isoformat(),
+            "autopilots": json.dumps([d.name for d in ex.dialects]),
+            "window": json.dumps({"first_hour": day.first_hour, "start_s": day.start_s, "end_s": day.end_s}),
+            "shadow": json.dumps([sh is not None for sh in ex.shadows]),
             "missions": json.dumps([[it.to_dict() for it in m] for m in missions]),
         },
     )
-    log.attach("plan.json", "application/json", plan_json.encode(), epoch_ns)
-    log.attach("scenario.json", "application/json", scen_json.encode(), epoch_ns)
     log.flush()

@@ -1,18 +1,19 @@
-"""Plan -> one MAVLink mission per UAV (MISSION_ITEM_INT, ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``).
+"""A plan's day per UAV as steps (:class:`Leg`), and the mission item they become (:class:`MissionItem`).
 
-For UAV ``i`` the day becomes, for every hour whose action or position changes::
+For UAV ``i``, every hour whose action or position changes becomes::
 
-    NAV_DELAY  (param1 = -1, param2/3/4 = hh/mm/ss of simulated UTC: wait for the hour)
-    serve:  NAV_TAKEOFF to the serving level (from the ground), then
-            NAV_WAYPOINT to the hour's P2 position at the serving level
-    charge: NAV_TAKEOFF (from the ground) or NAV_WAYPOINT straight up/down to the charging level
-    land:   NAV_LAND where the UAV is
+    wait    until the hour begins, where the UAV is
+    serve:  take off to the serving level (from the ground), then go to the hour's P2 position
+    charge: take off (from the ground) or go straight up/down to the charging level
+    land:   land where the UAV is
 
-Hours that keep the same action (and, serving, the same position) add nothing.  East/north
-metres become lat/lon with pymap3d's ENU local tangent plane at the plan's origin (WGS-84).
+Hours that keep the same action (and, serving, the same position) add nothing.  Each autopilot's
+dialect (:mod:`missions.dialects`) turns the steps into MAVLink mission items: which command waits
+for the hour, in which frame, whether seq 0 is the home.  East/north metres become lat/lon with
+pymap3d's ENU local tangent plane at the plan's origin (WGS-84).
 
 Every item carries its expectation (hour, action, when it should be reached) for the executor.
-Parameters are stored as float32-exact values so a read-back compares bit for bit.
+Parameters are stored as float32-exact values.
 """
 
 from __future__ import annotations
@@ -29,8 +30,11 @@ from uav_twin.twin.physics import CHARGE, GROUND, SERVE
 from uav_twin.twin.scenario import Scenario
 
 # MAVLink enum values (common.xml), kept literal so this module needs no pymavlink import.
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_MISSION = 2
 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LOITER_TIME = 19
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_NAV_DELAY = 93
@@ -38,10 +42,12 @@ MAV_MISSION_TYPE_MISSION = 0
 
 COMMAND_NAMES = {
     MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT",
+    MAV_CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME",
     MAV_CMD_NAV_LAND: "NAV_LAND",
     MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF",
     MAV_CMD_NAV_DELAY: "NAV_DELAY",
 }
+HOME, WAIT, MOVE = "home", "wait", "move"  # MissionItem.kind
 
 
 def f32(v: float) -> float:
@@ -70,6 +76,10 @@ class MissionItem:
     hour: int = field(default=-1, compare=False)
     action: int = field(default=-1, compare=False)
     expect_s: float = field(default=math.nan, compare=False)  # sim s since 00:00 when it should be reached
+    kind: str = field(default=MOVE, compare=False)  # HOME (the vehicle's home slot), WAIT or MOVE
+
+    def params(self) -> tuple[float, float, float, float]:
+        return (self.param1, self.param2, self.param3, self.param4)
 
     def key(self) -> tuple:
         """What must survive an upload / download round trip (``current`` reflects state: ignored)."""
@@ -93,14 +103,38 @@ class MissionItem:
             "seq": self.seq,
             "command": self.command,
             "name": COMMAND_NAMES.get(self.command, str(self.command)),
-            "params": [self.param1, self.param2, self.param3, self.param4],
+            "params": [None if math.isnan(v) else v for v in self.params()],
             "x": self.x,
             "y": self.y,
             "z": self.z,
             "hour": self.hour,
             "action": self.action,
-            "expect_s": None if math.isnan(self.expect_s) else round(self.expect_s, 3),
+            "expect_s": None if not math.isfinite(self.expect_s) else round(self.expect_s, 3),
+            "kind": self.kind,
+            "frame": self.frame,
         }
+
+
+def item_from_dict(d: dict[str, Any]) -> MissionItem:
+    """The inverse of :meth:`MissionItem.to_dict` (a mission logged in an MCAP header)."""
+    p = [math.nan if v is None else float(v) for v in d["params"]]
+    e = d.get("expect_s")
+    return MissionItem(
+        seq=int(d["seq"]),
+        command=int(d["command"]),
+        param1=p[0],
+        param2=p[1],
+        param3=p[2],
+        param4=p[3],
+        x=int(d["x"]),
+        y=int(d["y"]),
+        z=float(d["z"]),
+        frame=int(d.get("frame", MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)),
+        hour=int(d["hour"]),
+        action=int(d["action"]),
+        expect_s=math.inf if e is None else float(e),
+        kind=str(d.get("kind", MOVE)),
+    )
 
 
 def home_xy(scenario: Scenario, uav: int) -> tuple[float, float]:
@@ -120,69 +154,76 @@ def latlon_e7_to_enu(lat_e7: int, lon_e7: int, origin: tuple[float, float, float
     return float(e), float(n)
 
 
-def uav_mission(plan: Any, uav: int) -> list[MissionItem]:
-    """The day of UAV ``uav`` (index into the plan's fleet) as a list of mission items."""
+@dataclass(frozen=True)
+class Leg:
+    """One step of a UAV's day, before any autopilot's dialect turns it into mission items.
+
+    ``kind``: "wait" (until ``expect_s``, the hour's start, where the UAV is), "takeoff" (from the
+    ground straight up to ``alt``), "goto" (to ``x, y`` at ``alt``) or "land" (where the UAV is).
+    ``expect_s``: simulated seconds since 00:00 when it should be done (inf: before the flown window
+    begins, as soon as it can).  ``air``: the UAV is in the air when the step begins."""
+
+    kind: str
+    hour: int
+    action: int
+    x: float
+    y: float
+    alt: float
+    expect_s: float
+    air: bool
+    relanding: bool = False  # a take-off after a landing inside the same mission
+
+
+def uav_legs(
+    plan: Any, uav: int, first_hour: int = 0, end_hour: int | None = None, start_s: float = math.inf
+) -> list[Leg]:
+    """The steps of UAV ``uav`` for hours ``first_hour`` .. ``end_hour`` - 1 of the plan.
+
+    A window that starts later than 00:00 starts from the plan's state at ``first_hour``: first the
+    steps that bring the UAV there from the ground at its home, at once from ``start_s`` (simulated s
+    since 00:00; inf: when it can), then the hours."""
     s: Scenario = plan.scenario
+    end = plan.n_hours if end_hour is None else end_hour
     heights = s.heights
-    origin = plan.origin
     x, y = home_xy(s, uav)
-    prev_action = GROUND
-    prev_pos: tuple[float, float] | None = None
-    items: list[MissionItem] = []
-
-    def add(cmd: int, hour: int, action: int, expect_s: float, alt: float, pos, p=(0.0, 0.0, 0.0, 0.0)):
-        lat, lon = enu_to_latlon_e7(pos[0], pos[1], origin)
-        items.append(
-            MissionItem(
-                seq=len(items),
-                command=cmd,
-                param1=f32(p[0]),
-                param2=f32(p[1]),
-                param3=f32(p[2]),
-                param4=f32(p[3]),
-                x=lat,
-                y=lon,
-                z=f32(alt),
-                current=1 if not items else 0,
-                hour=hour,
-                action=action,
-                expect_s=expect_s,
-            )
-        )
-
-    for hour in range(plan.n_hours):
+    legs: list[Leg] = []
+    landed = False
+    prev, prev_pos = GROUND, None
+    if first_hour > 0:
+        h0 = first_hour - 1
+        prev = int(plan.schedule[h0][uav])
+        prev_pos = plan.serving_position(h0, uav) if prev == SERVE else None
+        if prev != GROUND:
+            t_up = start_s + float(physics.transit_time(s, GROUND, prev))
+            legs.append(Leg("takeoff", h0, prev, x, y, heights[prev], t_up, False))
+            if prev_pos is not None:
+                t_at = t_up + math.hypot(prev_pos[0] - x, prev_pos[1] - y) / s.airframe.v_lv
+                legs.append(Leg("goto", h0, prev, *prev_pos, heights[prev], t_at, True))
+                x, y = prev_pos
+    for hour in range(first_hour, end):
         action = int(plan.schedule[hour][uav])
         pos = plan.serving_position(hour, uav) if action == SERVE else None
-        if action == prev_action and (action != SERVE or pos == prev_pos):
+        if action == prev and (action != SERVE or pos == prev_pos):
             continue
         t0 = hour * physics.SECONDS_PER_HOUR
-        # the hour boundary: hh:mm:ss of simulated UTC (hour < 24, the day's own date)
-        add(MAV_CMD_NAV_DELAY, hour, action, t0, heights[prev_action], (x, y), (-1.0, hour, 0.0, 0.0))
-        vert_s = float(physics.transit_time(s, prev_action, action))
+        air = prev != GROUND
+        legs.append(Leg("wait", hour, action, x, y, heights[prev], t0, air))
+        vert_s = float(physics.transit_time(s, prev, action))
         if action == SERVE:
-            if prev_action == GROUND:
-                add(MAV_CMD_NAV_TAKEOFF, hour, action, t0 + vert_s, heights[SERVE], (x, y))
+            if not air:
+                legs.append(Leg("takeoff", hour, action, x, y, heights[SERVE], t0 + vert_s, False, landed))
             assert pos is not None
             horiz_s = math.hypot(pos[0] - x, pos[1] - y) / s.airframe.v_lv
-            add(MAV_CMD_NAV_WAYPOINT, hour, action, t0 + vert_s + horiz_s, heights[SERVE], pos)
+            legs.append(Leg("goto", hour, action, *pos, heights[SERVE], t0 + vert_s + horiz_s, True))
             x, y = pos
         elif action == CHARGE:
-            cmd = MAV_CMD_NAV_TAKEOFF if prev_action == GROUND else MAV_CMD_NAV_WAYPOINT
-            add(cmd, hour, action, t0 + vert_s, heights[CHARGE], (x, y))
+            kind = "goto" if air else "takeoff"
+            legs.append(Leg(kind, hour, action, x, y, heights[CHARGE], t0 + vert_s, air, landed and not air))
         else:
-            add(MAV_CMD_NAV_LAND, hour, action, t0 + vert_s, heights[GROUND], (x, y))
-        prev_action, prev_pos = action, pos
-    return items
-
-
-def plan_missions(plan: Any) -> list[list[MissionItem]]:
-    """One mission per UAV of the plan's fleet."""
-    return [uav_mission(plan, i) for i in range(plan.n_uavs)]
-
-
-def expected_levels(plan: Any, uav: int) -> list[int]:
-    """Per hour, the level (0/1/2) UAV ``uav`` should hold once its move of the hour is done."""
-    return [int(plan.schedule[h][uav]) for h in range(plan.n_hours)]
+            legs.append(Leg("land", hour, action, x, y, heights[GROUND], t0 + vert_s, True))
+            landed = True
+        prev, prev_pos = action, pos
+    return legs
 
 
 def level_of_alt(scenario: Scenario, rel_alt_m: float, tol_m: float = 5.0) -> int:

@@ -10,14 +10,18 @@ from typing import Any
 import pymap3d
 
 from uav_twin.missions import gcs
+from uav_twin.missions.clocks import VehicleClocks
 from uav_twin.missions.deviation import DeviationWatch
-from uav_twin.missions.items import COMMAND_NAMES, home_xy, level_of_alt
+from uav_twin.missions.dialects import DIALECTS, Dialect
+from uav_twin.missions.items import COMMAND_NAMES, HOME, WAIT, MissionItem, home_xy, level_of_alt
 from uav_twin.missions.mcaplog import McapLog, scene_entity
 from uav_twin.missions.plan import Plan
+from uav_twin.missions.shadow import EnergyShadow
 from uav_twin.missions.summary import (
     BATTERY_TOL_FRAC,
     LOG_INFO,
     LOG_WARN,
+    SHADOW_TOPIC,
     SUMMARY_INPUTS,
     DaySummary,
 )
@@ -25,6 +29,20 @@ from uav_twin.missions.uploads import UploadJobs
 from uav_twin.twin import physics
 from uav_twin.twin.errors import UavTwinError
 
+GATE_TOL_S = 1.0  # a wait still under way this long (sim s) after its hour began is ended
+GATE_RETRY_S = 2.0  # wall s before a MISSION_SET_CURRENT that changed nothing is sent again
+SHADOW_SCHEMA = {
+    "title": "uavtwin.ShadowBattery",
+    "description": "The executor's energy shadow: twin.physics over this vehicle's flown motion",
+    "type": "object",
+    "properties": {
+        "battery_wh": {"type": "number", "description": "battery the plan's model gives, Wh"},
+        "harvest_wh": {"type": "number", "description": "solar energy stored since the window began, Wh"},
+        "used_wh": {"type": "number", "description": "energy used since the window began, Wh"},
+        "power_w": {"type": "number", "description": "power drawn now, W"},
+    },
+    "required": ["battery_wh", "harvest_wh", "used_wh"],
+}
 RETRY_SCHEMA = {
     "title": "uavtwin.Retry",
     "description": "A protocol retry of the executor (a step resent after its timeout, an item re-requested)",
@@ -38,84 +56,15 @@ RETRY_SCHEMA = {
     "required": ["uav", "what", "retries"],
 }
 
-PX4_MODES = {
-    (1, 0): "MANUAL",
-    (2, 0): "ALTCTL",
-    (3, 0): "POSCTL",
-    (4, 1): "AUTO.READY",
-    (4, 2): "AUTO.TAKEOFF",
-    (4, 3): "AUTO.LOITER",
-    (4, 4): "AUTO.MISSION",
-    (4, 5): "AUTO.RTL",
-    (4, 6): "AUTO.LAND",
-    (4, 8): "AUTO.FOLLOW",
-    (4, 9): "AUTO.PRECLAND",
-    (5, 0): "ACRO",
-    (6, 0): "OFFBOARD",
-    (7, 0): "STABILIZED",
-}
-
-
-def px4_mode_name(custom_mode: int) -> str:
-    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-    return PX4_MODES.get((main, sub)) or PX4_MODES.get((main, 0)) or f"mode {main}.{sub}"
-
-
-class VehicleClocks:
-    """Simulated time of each vehicle's messages.
-
-    SYSTEM_TIME pairs the vehicle's UTC (``time_unix_usec``; the simulated UTC on the twin) with
-    its ``time_boot_ms``; from it every message that carries ``time_boot_ms`` is stamped exactly,
-    the others with the vehicle's latest time.  Before the first SYSTEM_TIME (uploads at 00:00,
-    paused) the embedded fleet's clock, else the start of the day, stands in.
-    """
-
-    def __init__(self, epoch_ns: int, n: int, fleet_clock: Any = None):
-        self.epoch_ns = epoch_ns
-        self.fleet_clock = fleet_clock
-        self.offset = [None] * n  # unix ns at time_boot_ms = 0
-        self.last = [epoch_ns] * n
-
-    def system_time(self, i: int, unix_usec: int, boot_ms: int) -> None:
-        if unix_usec <= 0:
-            return
-        off = int(unix_usec) * 1000 - int(boot_ms) * 1_000_000
-        off -= off % 1_000_000  # whole ms: the twin's time_boot_ms is truncated to the ms
-        cur = self.offset[i]
-        if cur is None or abs(off - cur) > 1_000_000_000:  # first, or the vehicle rebooted / jumped
-            self.offset[i] = off
-
-    def stamp(self, i: int, boot_ms: int | None) -> int:
-        off = self.offset[i]
-        if boot_ms is not None and off is not None:
-            t = off + boot_ms * 1_000_000
-            if t > self.last[i]:
-                self.last[i] = t
-            return t
-        if off is None and self.fleet_clock is not None:
-            t = self.epoch_ns + int(self.fleet_clock.now() * 1e9)
-            if t > self.last[i]:
-                self.last[i] = t
-        elif off is None and boot_ms is not None:
-            # no SYSTEM_TIME yet (attaching mid-day): the twin boots at 00:00, so boot time is time of day;
-            # a real autopilot's guess is corrected by its first SYSTEM_TIME (the summary waits for it)
-            return self.epoch_ns + boot_ms * 1_000_000
-        return self.last[i]
-
-    def now_ns(self) -> int:
-        """The run's time: the slowest vehicle's latest time."""
-        return min(self.last)
-
 
 class Monitor:
     """Per-message work of the run: log, summary, live checks, Foxglove views."""
 
-    def __init__(
-        self, plan: Plan, missions, log: McapLog, clock: VehicleClocks, opts: Any, warnings: list[str]
-    ):
-        self.plan, self.missions, self.log, self.clock, self.opts = plan, missions, log, clock, opts
+    def __init__(self, plan: Plan, log: McapLog, clock: VehicleClocks, opts: Any, warnings: list[str]):
+        self.plan, self.log, self.clock, self.opts = plan, log, clock, opts
         self.warnings = warnings
-        self.summary = DaySummary(plan, missions)
+        self.missions: list[list[MissionItem]] = []  # set by :meth:`begin`
+        self.summary: DaySummary | None = None
         s = plan.scenario
         self.origin = plan.origin
         self.N = plan.n_uavs
@@ -145,6 +94,20 @@ class Monitor:
         self._silent_at = [0.0] * self.N
         self._unplugs = sorted(opts.unplugs, key=lambda u: u[1])
         self.jobs = UploadJobs(self)
+        self.deviations: DeviationWatch | None = None
+        # the vehicles as they are: autopilot dialect, readiness, energy shadow, hour gates
+        self.dialects: list[Dialect | None] = [None] * self.N
+        self.state: list[dict[str, Any]] = [{} for _ in range(self.N)]
+        self.shadows: list[EnergyShadow | None] = [None] * self.N
+        self._gated: dict[int, tuple[int, float]] = {}  # uav -> (wait seq ended, wall s sent)
+        self._reported_seq = [-1] * self.N  # the last MISSION_ITEM_REACHED logged, per UAV
+        self.wants_shadow = [False] * self.N  # reports no battery energy: the shadow stands in
+        self.params: list[list[tuple[str, float, float]]] = [[] for _ in range(self.N)]  # set, read back
+
+    def begin(self, missions: list[list[MissionItem]], end_s: float) -> None:
+        """The day's missions are known (made for each vehicle's dialect): the summary starts."""
+        self.missions = missions
+        self.summary = DaySummary(self.plan, missions, end_s=end_s)
         self.deviations = DeviationWatch(self)
 
     def event(self, level: int, text: str, t_ns: int | None = None, kind: str = "") -> None:
@@ -177,13 +140,17 @@ class Monitor:
         t_ns = clock.stamp(i, d.get("time_boot_ms"))
         self.log.mavlink_fast(i, mt, d, t_ns)
         if name in self._inputs:
-            if clock.offset[i] is not None:  # the summary needs exact times
+            if clock.based(i) and self.summary is not None:  # the summary needs exact times
                 for lvl, text in self.summary.feed(i, t_ns, name, d):
                     self.event(lvl, text, t_ns, kind=name)
             if name == "GLOBAL_POSITION_INT":
                 self._position(i, d, t_ns)
+                if self.shadows[i] is not None:
+                    self._shadow(i, d, t_ns)
             elif name == "MISSION_ITEM_REACHED":
                 self._reached(i, d["seq"], t_ns)
+            elif name == "MISSION_CURRENT":
+                self.current[i] = d["seq"]
             elif name == "NAMED_VALUE_FLOAT" and d["name"] == "BATT_WH":
                 self.batt[i] = d["value"]
         elif name == "HEARTBEAT":
@@ -198,7 +165,12 @@ class Monitor:
                     {"uav": i, "silent_wall_s": round(gone, 2), "back_at_h": round(self.t_h(t_ns), 4)}
                 )
                 self.jobs.add(i, self.jobs.back(lk, self.silences[-1]))
-            mode = px4_mode_name(d["custom_mode"])
+            self.state[i]["system_status"] = d["system_status"]
+            if self.dialects[i] is None and d["autopilot"] in DIALECTS:
+                self.dialects[i] = DIALECTS[d["autopilot"]]
+                self.clock.set_mode(i, self.dialects[i].clock)
+            dia = self.dialects[i]
+            mode = dia.mode_name(d["custom_mode"]) if dia is not None else f"mode {d['custom_mode']}"
             armed = bool(d["base_mode"] & gcs.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             if mode != self.mode[i]:
                 if self.mode[i] is not None:
@@ -212,13 +184,17 @@ class Monitor:
             self.yaw[i] = d["yaw"] or 0.0
         elif name == "HOME_POSITION":
             self.homes[i] = (d["latitude"], d["longitude"])
-        elif name == "MISSION_CURRENT":
-            self.current[i] = d["seq"]
+            self.state[i]["home"] = True
+        elif name == "GPS_RAW_INT":
+            self.state[i]["fix"] = d["fix_type"]
+        elif name == "EKF_STATUS_REPORT":
+            self.state[i]["ekf_flags"] = d["flags"]
         elif name == "STATUSTEXT":
             sev = d["severity"]
             text = d["text"]
             self.event(LOG_WARN if sev <= 4 else LOG_INFO, f"uav{i}: {text}", t_ns)
-            self.deviations.battery_news(i, text)
+            if self.deviations is not None:
+                self.deviations.battery_news(i, text)
 
     def _position(self, i: int, d: dict[str, Any], t_ns: int) -> None:
         alt = d["relative_alt"] / 1000.0
@@ -255,12 +231,73 @@ class Monitor:
             self.log.scene(ents, t_ns)
 
     def _reached(self, i: int, seq: int, t_ns: int) -> None:
-        items = self.missions[i]
-        if 0 <= seq < len(items):
-            it = items[seq]
+        """Log a MISSION_ITEM_REACHED as the item of the day it is (the vehicle's seq counts in the
+        mission it holds now, which after a re-plan starts later in the day)."""
+        if self.summary is None or self._reported_seq[i] == seq:
+            return  # PX4 repeats the last MISSION_ITEM_REACHED about once a second
+        self._reported_seq[i] = seq
+        items = self.summary.missions[i]
+        k = seq + self.summary.seq_offset[i]
+        if 0 <= k < len(items):
+            it = items[k]
             what = COMMAND_NAMES.get(it.command, str(it.command))
             act = physics.LEVEL_NAMES[it.action] if 0 <= it.action <= 2 else "?"
-            self.log.event(LOG_INFO, f"uav{i}: reached item {seq} {what} (hour {it.hour}, {act})", t_ns)
+            self.log.event(
+                LOG_INFO, f"uav{i}: reached item {k} of the day, {what} (hour {it.hour}, {act})", t_ns
+            )
+
+    def _shadow(self, i: int, d: dict[str, Any], t_ns: int) -> None:
+        """Advance vehicle ``i``'s energy shadow with this GLOBAL_POSITION_INT; log and summarise it."""
+        sh = self.shadows[i]
+        assert sh is not None
+        t = (t_ns - self.clock.epoch_ns) / 1e9
+        vz_up = -d["vz"] / 100.0  # NED cm/s -> m/s up
+        vh = math.hypot(d["vx"], d["vy"]) / 100.0
+        times = sh.sample(t, d["relative_alt"] / 1000.0, vz_up, vh)
+        for k, ts in enumerate(times):
+            b, h, u = sh.start if k < len(times) - 1 else (sh.battery_wh, sh.harvest_wh, sh.used_wh)
+            rec = {
+                "battery_wh": round(b, 4),
+                "harvest_wh": round(h, 4),
+                "used_wh": round(u, 4),
+                "power_w": round(sh.power_w, 3),
+            }
+            ts_ns = self.clock.epoch_ns + round(ts * 1e9)
+            self.log.write(f"/uav{i}/{SHADOW_TOPIC}", SHADOW_SCHEMA, rec, ts_ns)
+            if self.summary is not None and self.clock.based(i):
+                for lvl, text in self.summary.feed(i, ts_ns, "TWIN_BATTERY", rec):
+                    self.event(lvl, text, ts_ns, kind="TWIN_BATTERY")
+        self.batt[i] = sh.battery_wh
+
+    def gate_hours(self, gs: gcs.GroundStation) -> None:
+        """End a wait still under way once its hour has begun on the vehicle's own clock (dialects whose
+        waits count planned seconds: the moves before them may have taken longer than planned)."""
+        if self.summary is None:
+            return
+        now = time.monotonic()
+        for i, lk in enumerate(gs.links):
+            d = self.dialects[i]
+            if d is None or not d.gate_hours or self.silent[i]:
+                continue
+            seq = self.current[i]
+            items = self.summary.missions[i]
+            k = seq + self.summary.seq_offset[i]
+            if not 0 <= k < len(items) - 1 or items[k].kind != WAIT:
+                continue
+            if self.clock.plan_s(i) < items[k].expect_s + GATE_TOL_S:
+                continue
+            sent = self._gated.get(i)
+            if sent is not None and sent[0] == seq and now - sent[1] < GATE_RETRY_S:
+                continue  # asked already: MISSION_CURRENT will say when it moved on
+            lk.send(gcs.mavlink.MAVLink_mission_set_current_message(lk.sysid, lk.compid, seq + 1))
+            if sent is not None and sent[0] == seq:
+                lk.retried(f"hour gate: MISSION_SET_CURRENT {seq + 1} repeated")
+            self._gated[i] = (seq, now)
+            self.log.event(
+                LOG_INFO,
+                f"uav{i}: {items[k].hour:02d}:00 began during its wait (item {seq}): on to item {seq + 1}",
+                self.clock.last[i],
+            )
 
     # ------------------------------------------------------------------ faults, silences, re-planning
     def t_h(self, t_ns: int) -> float:
@@ -404,7 +441,9 @@ class Monitor:
                 live = [t for t, quiet in zip(self.clock.last, self.silent, strict=True) if not quiet]
                 sim = ((min(live) if live else self.clock.now_ns()) - self.clock.epoch_ns) / 1e9
                 self._run_unplugs(sim)
-                self.deviations.check_hours(sim)
+                if self.deviations is not None:
+                    self.deviations.check_hours(sim)
+                self.gate_hours(gs)
                 if pace:
                     # backpressure for the embedded twin at speed max: it may run at most `lead`
                     # simulated seconds ahead of what we logged (UDP would drop what we can't read)
@@ -465,8 +504,10 @@ class Monitor:
         t = self.clock.now_ns()
         if stopped:
             return stopped
-        for i, items in enumerate(self.missions):
-            missed = [k for k in range(len(items)) if k not in self.summary.reached[i]]
+        day = self.summary
+        for i, items in enumerate(day.missions if day is not None else []):
+            due = [k for k, it in enumerate(items) if it.kind != HOME and it.expect_s <= day.end_s]
+            missed = [k for k in due if k not in day.reached[i]]
             if missed and not self.opts.attach:
                 self.event(
                     LOG_WARN, f"uav{i}: {len(missed)} mission item(s) never reached (first: {missed[0]})", t

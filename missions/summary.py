@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from uav_twin.missions import gcs
-from uav_twin.missions.items import COMMAND_NAMES, MissionItem, level_of_alt, plan_missions
+from uav_twin.missions.dialects import plan_missions
+from uav_twin.missions.items import COMMAND_NAMES, HOME, MAV_CMD_NAV_LAND, MissionItem, level_of_alt
 from uav_twin.missions.plan import Plan
 from uav_twin.twin import physics
 from uav_twin.twin.evaluate import min_serving
@@ -28,7 +29,11 @@ SUMMARY_INPUTS = (
     "MISSION_ITEM_REACHED",
     "BATTERY_STATUS",
     "MISSION_CURRENT",  # items whose MISSION_ITEM_REACHED was lost on a lossy link
+    "EXTENDED_SYS_STATE",  # a landing that sends no MISSION_ITEM_REACHED (ArduCopter's last NAV_LAND)
+    "TWIN_BATTERY",  # the executor's energy shadow of a vehicle that reports no battery energy
 )
+#: the log topic of the energy shadow (``/uav<i>/twin/battery``): BATT_WH, E_HARV, E_USED as the twin's
+SHADOW_TOPIC = "twin/battery"
 BATTERY_TOL_FRAC = 0.01  # deviation warning: 1 % of capacity
 LATE_TOL_S = 60.0  # an item reached more than this after its expected time is late (sim s)
 MAX_GAP_S = 120.0  # telemetry gap (sim s) across an hour boundary beyond which that boundary is not observed
@@ -93,7 +98,10 @@ class DaySummary:
     capacity, wrong level; late items).  :meth:`result` gives the summary document.
     """
 
-    def __init__(self, plan: Plan, missions: list[list[MissionItem]] | None = None):
+    def __init__(
+        self, plan: Plan, missions: list[list[MissionItem]] | None = None, end_s: float | None = None
+    ):
+
         self.plan = plan
         s = plan.scenario
         self.T, self.N = plan.n_hours, plan.n_uavs
@@ -115,7 +123,9 @@ class DaySummary:
         self.late: list[list[int]] = [[] for _ in range(N)]
         self.inferred = [0] * N  # items known reached from MISSION_CURRENT only (their REACHED was lost)
         self.seq_offset = [0] * N  # re-planned: the vehicle's seq k is item seq_offset + k of self.missions
+        self.current = [0] * N  # the furthest current item of each mission (index into self.missions)
         self.replanned_from: int | None = None
+        self.end_s = float(T * physics.SECONDS_PER_HOUR if end_s is None else end_s)  # the flown window's end
 
     def replace_tail(self, uav: int, hour: int, items: list[MissionItem], tail: list[MissionItem]) -> None:
         """UAV ``uav`` now flies ``tail`` (its new mission, hours >= ``hour``): the summary checks the
@@ -123,6 +133,7 @@ class DaySummary:
         keep = [it for it in self.missions[uav] if it.hour < hour]
         self.missions[uav] = keep + list(tail)
         self.seq_offset[uav] = len(keep)
+        self.current[uav] = len(keep)
         self.reached[uav] = {k: t for k, t in self.reached[uav].items() if k < len(keep)}
         self.late[uav] = [k for k in self.late[uav] if k < len(keep)]
 
@@ -139,7 +150,12 @@ class DaySummary:
             return []
         t = (t_ns - self.epoch_ns) / 1e9
         events: list[tuple[int, str]] = []
-        if name == "NAMED_VALUE_FLOAT":
+        if name == "TWIN_BATTERY":
+            for b in self.batt[uav].add(t, d["battery_wh"]):
+                events += self._check_battery(uav, b)
+            self.harv[uav].add(t, d["harvest_wh"])
+            self.used[uav].add(t, d["used_wh"])
+        elif name == "NAMED_VALUE_FLOAT":
             key = d["name"]
             if key == "BATT_WH":
                 for b in self.batt[uav].add(t, d["value"]):
@@ -156,14 +172,21 @@ class DaySummary:
                 self.batt_status[uav].add(t, d["battery_remaining"] / 100.0 * self.cap)
         elif name == "MISSION_CURRENT":
             off = self.seq_offset[uav]
+            items = self.missions[uav]
             upto = d["seq"] + off  # items before the current one are done
             if d.get("mission_state") == gcs.mavlink.MISSION_STATE_COMPLETE:
-                upto = len(self.missions[uav])
-            r = self.reached[uav]
-            for k in range(off, min(upto, len(self.missions[uav]))):
-                if k not in r:
-                    r[k] = t
-                    self.inferred[uav] += 1
+                upto = len(items)
+            # the furthest: a vehicle that restarts its mission after the last landing (ArduCopter) did
+            # not undo its day
+            self.current[uav] = max(self.current[uav], min(upto, len(items) - 1))
+            for k in range(off, min(upto, len(items))):
+                self._infer(uav, k, t)
+        elif name == "EXTENDED_SYS_STATE":
+            k = self.current[uav]
+            items = self.missions[uav]
+            on_ground = d["landed_state"] == gcs.mavlink.MAV_LANDED_STATE_ON_GROUND
+            if on_ground and 0 <= k < len(items) and items[k].command == MAV_CMD_NAV_LAND:
+                self._infer(uav, k, t)  # on the ground at its landing: the landing is done
         elif name == "MISSION_ITEM_REACHED":
             seq = d["seq"] + self.seq_offset[uav]
             if seq not in self.reached[uav]:
@@ -181,6 +204,12 @@ class DaySummary:
                             )
                         )
         return events
+
+    def _infer(self, uav: int, k: int, t: float) -> None:
+        """Item ``k`` of ``uav``'s mission is known done at ``t`` without its MISSION_ITEM_REACHED."""
+        if k not in self.reached[uav] and self.missions[uav][k].kind != HOME:
+            self.reached[uav][k] = t
+            self.inferred[uav] += 1
 
     def _battery_series(self, uav: int) -> _Series:
         return self.batt[uav] if self.batt[uav].t else self.batt_status[uav]
@@ -299,6 +328,7 @@ class DaySummary:
         for i in range(N):
             dev = batt[:, i] - pred[:, i]
             items = self.missions[i]
+            flown = [k for k, it in enumerate(items) if it.kind != HOME]
             uavs.append(
                 {
                     "uav": i,
@@ -318,11 +348,13 @@ class DaySummary:
                     "harvest_wh_predicted": rounded(ev.harvest_wh[:, i].sum()),
                     "consumption_wh": rounded(np.nansum(used[:, i])),
                     "consumption_wh_predicted": rounded(ev.consumption_wh[:, i].sum()),
-                    "items": len(items),
-                    "items_reached": sum(1 for k in self.reached[i] if 0 <= k < len(items)),
+                    "items": len(flown),
+                    "items_reached": sum(1 for k in flown if k in self.reached[i]),
                     # items due while the log was watching (all of them, unless it attached mid-day)
                     "items_missed": sum(
-                        1 for k, it in enumerate(items) if it.expect_s >= t_first and k not in self.reached[i]
+                        1
+                        for k in flown
+                        if t_first <= items[k].expect_s <= self.end_s and k not in self.reached[i]
                     ),
                     "items_late": len(self.late[i]),
                     "items_inferred": self.inferred[i],

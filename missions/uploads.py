@@ -8,7 +8,8 @@ import dataclasses
 from typing import Any
 
 from uav_twin.missions import gcs
-from uav_twin.missions.items import MissionItem
+from uav_twin.missions.bringup import restart_job
+from uav_twin.missions.items import HOME, MissionItem
 from uav_twin.missions.summary import LOG_ERROR, LOG_INFO, LOG_WARN
 
 
@@ -63,7 +64,7 @@ class UploadJobs:
                 LOG_WARN, f"uav{i}: back, but its mission could not be read ({d.error})", kind="back"
             )
             return
-        if [it.key() for it in d.items] == [it.key() for it in want]:
+        if self.mon.dialects[i].first_difference(want, d.items) is None:
             rec["holds_mission"] = True
             self.mon.event(
                 LOG_INFO,
@@ -82,7 +83,8 @@ class UploadJobs:
         """The mission vehicle ``i`` should hold now (re-planned: the tail it was sent)."""
         off = self.mon.summary.seq_offset[i]
         tail = self.mon.summary.missions[i][off:]
-        return [dataclasses.replace(it, seq=k, current=1 if k == 0 else 0) for k, it in enumerate(tail)]
+        first = next((k for k, it in enumerate(tail) if it.kind != HOME), 0)
+        return [dataclasses.replace(it, seq=k, current=int(k == first)) for k, it in enumerate(tail)]
 
     def upload(self, lk: gcs.Link, items: list[MissionItem], start_at: int = 0, on_done=None):
         i = lk.index
@@ -101,15 +103,12 @@ class UploadJobs:
         self.uploads += 1
         if on_done is not None:
             on_done()
+        first = max(start_at, next((it.seq for it in items if it.kind != HOME), 0))
         if items:
-            c = gcs.Command(
-                link=lk,
-                command=gcs.mavlink.MAV_CMD_MISSION_START,
-                params=(float(start_at), float(len(items) - 1)),
-            )
-            yield c
-            if c.error:
-                self.mon.event(LOG_WARN, f"uav{i}: MISSION_START after the upload: {c.error}", kind="upload")
+            in_auto = self.mon.mode[i] in ("AUTO.MISSION", "AUTO")
+            err = yield from restart_job(lk, self.mon.dialects[i], items, first, in_auto)
+            if err:
+                self.mon.event(LOG_WARN, f"uav{i}: starting the new mission: {err}", kind="upload")
         self.mon.event(
-            LOG_INFO, f"uav{i}: new mission uploaded ({len(items)} items) and started at item {start_at}"
+            LOG_INFO, f"uav{i}: new mission uploaded ({len(items)} items) and started at item {first}"
         )

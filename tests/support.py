@@ -421,3 +421,59 @@ def fuzz_fleet(
         if last[i] is not None:
             gap[i] = max(gap[i], now - last[i])  # type: ignore[operator]
     return {"sent": sent, "hb_max_gap_s": max(gap), "heartbeats": beats, "received": received}
+
+
+def sitl_build_or_skip(autopilot: str):
+    """The SITL build of ``autopilot`` (``UAV_TWIN_SITL_DIR``, else shared/sitl beside the project), or
+    skip the test with one line saying how to point at one."""
+    import pytest
+
+    from uav_twin.missions.sitl import SitlError, find_build
+
+    try:
+        return find_build(autopilot)
+    except SitlError:
+        pytest.skip(
+            f"no {autopilot} SITL build: set UAV_TWIN_SITL_DIR to a folder holding arducopter/run.sh and "
+            "px4/run.sh (the workspace's shared/sitl)"
+        )
+
+
+def child_pids(pid: int) -> list[int]:
+    """The live child processes of ``pid`` (Linux /proc)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    """Is process ``pid`` running (not a zombie)?"""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def log_events(path: str | Path) -> list[str]:
+    """The /events lines of an MCAP log so far (a log still being written, or cut short, reads to its
+    last whole chunk)."""
+    import json
+
+    from uav_twin.missions.mcaplog import LogReader
+
+    if not Path(path).is_file():
+        return []
+    reader = LogReader(path)
+    out = []
+    for ch, _t, data in reader.records():
+        if reader.channels.get(ch, ("",))[0] == "/events":
+            out.append(json.loads(data).get("message", ""))
+    return out

@@ -10,7 +10,7 @@ import re
 import struct
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 try:  # pymavlink's own C CRC when fastcrc is installed
     from pymavlink.generator.mavcrc import mcrf4xx as _mcrf4xx

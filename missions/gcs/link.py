@@ -11,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uav_twin.twin.errors import UavTwinError
 
@@ -51,6 +51,7 @@ class Link:
     remote: tuple[str, int] | None = None
     sysid: int = 0
     compid: int = 0
+    autopilot: int = 0  # HEARTBEAT.autopilot of the vehicle (MAV_AUTOPILOT)
     last_rx_wall: float = 0.0
     rx_count: int = 0
     bad: list[int] = field(default_factory=lambda: [0, 0])  # bad CRC, unknown id

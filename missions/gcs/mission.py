@@ -4,10 +4,11 @@ MISSION_COUNT -> MISSION_REQUEST_INT (seq) -> MISSION_ITEM_INT ... -> MISSION_AC
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uav_twin.missions.gcs.link import Link
 from uav_twin.missions.gcs.station import GroundStation
@@ -166,21 +167,44 @@ class Download(Transaction):
         return f"mission download timed out at {stage} ({self.retries} retries of {self.timeout_s:g} s)"
 
 
+Compare = Callable[[list[MissionItem], list[MissionItem]], "str | None"]
+
+
+def key_compare(sent: list[MissionItem], got: list[MissionItem]) -> str | None:
+    """Bit for bit (the twin's read-back); None when equal, else the first difference."""
+    want = [it.key() for it in sent]
+    have = [it.key() for it in got]
+    if want == have:
+        return None
+    bad = next(
+        (j for j, (a, b) in enumerate(zip(want, have, strict=False)) if a != b), min(len(want), len(have))
+    )
+    return f"mission read back differs from the upload at item {bad} ({len(have)} of {len(want)} items)"
+
+
 def upload_and_verify(
-    gs: GroundStation, missions: list[list[MissionItem]], attempts: int = 1
+    gs: GroundStation,
+    missions: list[list[MissionItem]],
+    attempts: int = 1,
+    compare: list[Compare] | None = None,
 ) -> list[str | None]:
     """Upload each link's mission concurrently, download it back and compare; per link an error or None.
 
-    ``attempts`` > 1: a link whose upload or read-back failed (e.g. its 5 protocol retries ran out on
-    a lossy link) is uploaded again from MISSION_COUNT, up to ``attempts`` times in all; each repeat
-    counts as a retry of the link."""
+    ``compare`` (per link; default bit for bit) says whether a read-back means what was sent: each
+    autopilot reads some fields back its own way (its dialect's ``first_difference``).  ``attempts`` > 1:
+    a link whose upload or read-back failed (e.g. its 5 protocol retries ran out on a lossy link) is
+    uploaded again from MISSION_COUNT, up to ``attempts`` times in all; each repeat counts as a retry of
+    the link."""
+    cmp = compare or [key_compare] * len(gs.links)
     errors: list[str | None] = [None] * len(gs.links)
     todo = list(range(len(gs.links)))
     for attempt in range(max(1, attempts)):
         if attempt:
             for k in todo:
                 gs.links[k].retried(f"mission upload repeated from the start ({errors[k]})")
-        errs = _upload_and_verify_once(gs, [gs.links[k] for k in todo], [missions[k] for k in todo])
+        errs = _upload_and_verify_once(
+            gs, [gs.links[k] for k in todo], [missions[k] for k in todo], [cmp[k] for k in todo]
+        )
         for k, e in zip(todo, errs, strict=True):
             errors[k] = e
         todo = [k for k in todo if errors[k] is not None]
@@ -190,7 +214,7 @@ def upload_and_verify(
 
 
 def _upload_and_verify_once(
-    gs: GroundStation, links: list[Link], missions: list[list[MissionItem]]
+    gs: GroundStation, links: list[Link], missions: list[list[MissionItem]], compare: list[Compare]
 ) -> list[str | None]:
     ups = [Upload(link=lk, items=m) for lk, m in zip(links, missions, strict=True)]
     gs.run_all(ups)
@@ -200,17 +224,5 @@ def _upload_and_verify_once(
     gs.run_all(downs)
     for d in downs:
         k = pos[d.link.index]
-        if d.error:
-            errors[k] = d.error
-            continue
-        want = [it.key() for it in missions[k]]
-        got = [it.key() for it in d.items]
-        if want != got:
-            bad = next(
-                (j for j, (a, b) in enumerate(zip(want, got, strict=False)) if a != b),
-                min(len(want), len(got)),
-            )
-            errors[k] = (
-                f"mission read back differs from the upload at item {bad} ({len(got)} of {len(want)} items)"
-            )
+        errors[k] = d.error or compare[k](missions[k], d.items)
     return errors

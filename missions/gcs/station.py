@@ -9,11 +9,16 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uav_twin.missions.gcs.codec import Msg, MsgType, decode_datagram
 from uav_twin.missions.gcs.link import Link, open_link
 from uav_twin.missions.gcs.transaction import Transaction
+
+
+def _is_vehicle(hb: dict[str, Any]) -> bool:
+    """A HEARTBEAT from an autopilot (not a ground station, camera or gimbal)."""
+    return hb["type"] != mavlink.MAV_TYPE_GCS and hb["autopilot"] != mavlink.MAV_AUTOPILOT_INVALID
 
 
 class GroundStation:
@@ -91,8 +96,8 @@ class GroundStation:
                     continue
                 lk.last_rx_wall = now
                 for t, src, comp, d in decoded:
-                    if not lk.sysid and t.msgid == 0 and d["type"] != mavlink.MAV_TYPE_GCS:
-                        lk.sysid, lk.compid = src, comp
+                    if not lk.sysid and t.msgid == 0 and _is_vehicle(d):
+                        lk.sysid, lk.compid, lk.autopilot = src, comp, d["autopilot"]
                     n += 1
                     if tx is not None and not tx.done:
                         tx.on_message(Msg(t, d, src, comp))

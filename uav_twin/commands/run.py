@@ -77,6 +77,28 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="when the measured state breaks the rest of the plan, re-plan the remaining hours from it "
         "and upload the changed missions (without: report which constraint breaks and when)",
     )
+    g = p.add_argument_group("real autopilots (SITL)")
+    g.add_argument(
+        "--sitl",
+        choices=("ardupilot", "px4"),
+        help="fly on one SITL vehicle per UAV (ArduCopter or PX4 SIH) instead of the twin, each at its home",
+    )
+    g.add_argument(
+        "--sitl-dir",
+        metavar="DIR",
+        help="folder with the SITL builds (arducopter/, px4/); default: $UAV_TWIN_SITL_DIR, else shared/sitl",
+    )
+    g.add_argument(
+        "--sitl-speed",
+        type=float,
+        metavar="X",
+        help="SITL speed-up (default: what 2 cores sustain for the fleet; ArduCopter up to 50, PX4 up to 10)",
+    )
+    p.add_argument(
+        "--hours",
+        metavar="A-B",
+        help="fly the window from A:00 (from the plan's state then) to B (H or H:MM), e.g. 5-8 or 5-5:20",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
@@ -110,6 +132,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"{plan_path.stem}.mcap"
     if out.suffix.lower() != ".mcap":
         raise UavTwinError(f"--out {out}: expected a .mcap file name")
+    first_hour, end_s = parse_hours(args.hours, plan.n_hours) if args.hours else (0, None)
+    if args.sitl_speed is not None and not 0 < args.sitl_speed <= 1000:
+        raise UavTwinError(f"--sitl-speed: expected a speed-up in (0, 1000], got {args.sitl_speed:g}")
     stop = threading.Event()
     stop.reason = ""  # type: ignore[attr-defined]
 
@@ -134,6 +159,11 @@ def run(args: argparse.Namespace) -> int:
             signing_key=key,
             protocol_timeout_s=args.protocol_timeout,
             replanner=replan_rest_of_day if args.replan else None,
+            sitl=args.sitl,
+            sitl_dir=args.sitl_dir,
+            sitl_speed=args.sitl_speed,
+            first_hour=first_hour,
+            end_s=end_s,
             **faults,
         )
         res = run_plan(plan, out, opts)
@@ -147,6 +177,28 @@ def run(args: argparse.Namespace) -> int:
         return 128 + int(getattr(signal, stop.reason, signal.SIGINT))  # type: ignore[attr-defined]
     # 0: the day was flown as planned (battery deviations are reported, not failures); 1: it was not
     return 0 if t["schedule_followed"] and t["items_missed"] == 0 else 1
+
+
+def parse_hours(spec: str, n_hours: int) -> tuple[int, float]:
+    """``A-B`` (``B`` as H or H:MM) -> (first hour, end in simulated s since 00:00); one line if bad."""
+    from uav_twin.twin.errors import UavTwinError
+
+    a, sep, b = spec.partition("-")
+    try:
+        first = int(a)
+        h, _, m = b.partition(":")
+        end_s = int(h) * 3600.0 + (int(m) * 60.0 if m else 0.0)
+        if m and not 0 <= int(m) < 60:
+            raise ValueError
+    except ValueError:
+        raise UavTwinError(
+            f"--hours {spec!r}: expected A-B, e.g. 5-8 or 5-5:20 (hours of the plan)"
+        ) from None
+    if not sep or not 0 <= first < n_hours or not first * 3600.0 < end_s <= n_hours * 3600.0:
+        raise UavTwinError(
+            f"--hours {spec!r}: the plan has hours 0-{n_hours}; give A-B with 0 <= A < B <= {n_hours}"
+        )
+    return first, end_s
 
 
 def _fault_options(args: argparse.Namespace, plan) -> dict:

@@ -1,0 +1,225 @@
+"""Bringing a fleet up before its day: which autopilot each vehicle is, until it may fly, the telemetry
+the executor needs, the parameters the plan needs, and the start sequence, each as that vehicle's
+dialect (:mod:`missions.dialects`) says.
+
+Every step runs on all vehicles at once: a per-vehicle job is a generator of protocol transactions
+(:mod:`missions.gcs`), :func:`run_jobs` drives them together and returns each job's one-line error.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Generator, Iterator
+from typing import Any
+
+from uav_twin.missions import gcs
+from uav_twin.missions.dialects import Dialect, dialect_for
+from uav_twin.missions.items import HOME, MissionItem
+from uav_twin.twin.scenario import Scenario
+
+M = gcs.mavlink
+Job = Generator[Any, None, str | None]
+
+
+def run_jobs(
+    gs: gcs.GroundStation, jobs: dict[int, Iterator], deadline_s: float = 60.0
+) -> dict[int, str | None]:
+    """Run one job per link (``{link index: generator}``) together; ``{index: error or None}``.
+
+    A job yields transactions (each runs to its end before the job goes on), or None to wait a poll
+    (a pause); it returns its error line, or None."""
+    out: dict[int, str | None] = {}
+    cur: dict[int, Any] = {}
+    end = time.monotonic() + deadline_s
+    todo = dict(jobs)
+    while todo:
+        for i, job in list(todo.items()):
+            tx = cur.get(i)
+            if tx is not None and not tx.done:
+                continue
+            try:
+                tx = next(job)
+            except StopIteration as stop:
+                out[i] = stop.value
+                del todo[i]
+                gs.transactions.pop(i, None)
+                continue
+            cur[i] = tx
+            if tx is not None:
+                gs.begin(tx)
+        gs.poll(0.02)
+        if time.monotonic() > end:
+            for i in todo:
+                out[i] = f"not done in {deadline_s:g} s"
+                gs.transactions.pop(i, None)
+            break
+    return out
+
+
+def pause(wall_s: float) -> Iterator[None]:
+    """Yield None (a poll each) for ``wall_s`` wall seconds: a job's wait."""
+    end = time.monotonic() + wall_s
+    while time.monotonic() < end:
+        yield None
+
+
+def identify(gs: gcs.GroundStation) -> list[Dialect]:
+    """Each vehicle's dialect from its HEARTBEAT.autopilot; one line for a vehicle uav-twin cannot fly."""
+    return [dialect_for(lk.autopilot, f"vehicle {lk.index} (udp {lk.host}:{lk.port})") for lk in gs.links]
+
+
+def not_ready(dialect: Dialect, state: dict[str, Any]) -> str:
+    """Why a vehicle may not fly yet, from its latest telemetry (for the timeout's line)."""
+    bits = [f"system status {state.get('system_status', '?')}"]
+    if "ekf_flags" in state:
+        bits.append(f"EKF flags 0x{state['ekf_flags']:x}")
+    bits.append(f"GPS fix {state.get('fix', 'none')}")
+    bits.append("home " + ("known" if state.get("home") else "not yet"))
+    return ", ".join(bits)
+
+
+def wait_ready(gs: gcs.GroundStation, mon: Any, timeout_s: float) -> None:
+    """Poll until every vehicle's dialect says it may fly; :class:`gcs.LinkError` after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    asked = False
+    while True:
+        waiting = [i for i, d in enumerate(mon.dialects) if not d.ready(mon.state[i])]
+        if not waiting:
+            return
+        if not asked:  # a home and the GPS fix, asked once (a vehicle that streams nothing yet)
+            asked = True
+            asks = {i: _ask_home(gs.links[i]) for i in waiting}
+            run_jobs(gs, asks, deadline_s=10.0)
+            continue
+        if time.monotonic() > end:
+            i = waiting[0]
+            d = mon.dialects[i]
+            raise gcs.LinkError(
+                f"vehicle {i} ({d.name}) is not ready to fly after {timeout_s:g} s: "
+                f"{not_ready(d, mon.state[i])} (is its simulator running?)"
+            )
+        gs.poll(0.05)
+
+
+def _ask_home(lk: gcs.Link) -> Job:
+    for msgid in (M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_GPS_RAW_INT, M.MAVLINK_MSG_ID_SYSTEM_TIME):
+        yield gcs.Command(link=lk, command=M.MAV_CMD_REQUEST_MESSAGE, params=(float(msgid),), retries=1)
+    return None
+
+
+def send_command(lk: gcs.Link, command: int, *params: float) -> None:
+    """A COMMAND_LONG sent once, its ack not waited for (best effort)."""
+    p = (tuple(params) + (0.0,) * 7)[:7]
+    lk.send(M.MAVLink_command_long_message(lk.sysid, lk.compid, command, 0, *p))
+
+
+def stream_job(lk: gcs.Link, dialect: Dialect, ready: bool = False) -> Job:
+    """Ask for the telemetry the executor needs and turn the rest down (SET_MESSAGE_INTERVAL; with
+    ``ready``, only what tells when the vehicle may fly).  Best effort, all at once: every request is
+    sent twice without waiting for its ack (a vehicle that floods its link loses some of them, and a
+    message it cannot stream is simply left as it is)."""
+    table = dialect.ready_streams if ready else dialect.streams
+    for _ in range(2):
+        for msgid, hz in table:
+            interval_us = 1e6 / hz if hz > 0 else -1.0
+            cmd = M.MAV_CMD_SET_MESSAGE_INTERVAL
+            lk.send(
+                M.MAVLink_command_long_message(
+                    lk.sysid, lk.compid, cmd, 0, float(msgid), interval_us, 0, 0, 0, 0, 0
+                )
+            )
+        yield from pause(0.3)
+    return None
+
+
+def own_battery(gs: gcs.GroundStation, mon: Any, wall_s: float = 1.0) -> list[bool]:
+    """Which vehicles report their battery energy (the twin's NAMED_VALUE_FLOAT BATT_WH); the others
+    get the executor's energy shadow."""
+    for lk in gs.links:
+        send_command(lk, M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT))
+    end = time.monotonic() + wall_s
+    while time.monotonic() < end and any(math.isnan(b) for b in mon.batt):
+        gs.poll(0.05)
+    return [not math.isnan(b) for b in mon.batt]
+
+
+def param_job(lk: gcs.Link, dialect: Dialect, scenario: Scenario, record: list) -> Job:
+    """Set the dialect's parameters in order, then read each back: it must hold what was set (an
+    autopilot may clamp a value after echoing it).  ``record`` gets (name, asked, read)."""
+    ps = dialect.params(scenario)
+    for p in ps:
+        tx = gcs.ParamSet(link=lk, name=p.name, want=p.value, ptype=p.ptype, bytewise=dialect.param_bytewise)
+        yield tx
+        if tx.error:
+            return f"{dialect.name} parameter {p.name}: {tx.error}"
+    yield from pause(0.3)  # an autopilot applies its limits a moment after the echo (PX4)
+    for p in ps:
+        rd = gcs.ParamRead(link=lk, name=p.name, bytewise=dialect.param_bytewise)
+        yield rd
+        if rd.error:
+            return f"{dialect.name} parameter {p.name}: {rd.error}"
+        record.append((p.name, p.value, rd.value))
+        if not math.isclose(rd.value, p.value, rel_tol=1e-5, abs_tol=1e-4):
+            return (
+                f"{dialect.name} parameter {p.name} reads {rd.value:g} after setting {p.value:g} "
+                "(the vehicle limits it: see docs/autopilots.md)"
+            )
+    return None
+
+
+def start_job(
+    lk: gcs.Link, dialect: Dialect, items: list[MissionItem], first: int, retry_s: float = 5.0
+) -> Job:
+    """Start the mission at item ``first``: arm first where MISSION_START does not (ArduPilot, in the
+    dialect's arm mode), make ``first`` the current item where MISSION_START starts from it, and ask
+    again while the vehicle still denies it (PX4 for a moment after an upload)."""
+    if not items:
+        return None
+    if dialect.arm_first:
+        if dialect.arm_mode is not None:
+            mode = gcs.Command(link=lk, command=M.MAV_CMD_DO_SET_MODE, params=dialect.arm_mode)
+            yield mode
+            if mode.error:
+                return f"set mode to arm: {mode.error}"
+        arm = gcs.Command(link=lk, command=M.MAV_CMD_COMPONENT_ARM_DISARM, params=(1.0,))
+        yield arm
+        if arm.error:
+            return f"arm: {arm.error}"
+    if not dialect.start_last_item:  # MISSION_START(0, 0) starts from the current item
+        lk.send(M.MAVLink_mission_set_current_message(lk.sysid, lk.compid, first))
+        yield from pause(0.2)
+    last = float(len(items) - 1) if dialect.start_last_item else 0.0
+    params = (float(first) if dialect.start_last_item else 0.0, last)
+    end = time.monotonic() + retry_s
+    while True:
+        c = gcs.Command(link=lk, command=M.MAV_CMD_MISSION_START, params=params)
+        yield c
+        if not c.error or c.result != M.MAV_RESULT_DENIED or time.monotonic() > end:
+            break
+        yield from pause(0.2)
+    return f"MISSION_START: {c.error}" if c.error else None
+
+
+def restart_job(lk: gcs.Link, dialect: Dialect, items: list[MissionItem], first: int, in_auto: bool) -> Job:
+    """Fly a mission just uploaded to a vehicle that is under way, from item ``first``: MISSION_START
+    with the first item where the autopilot takes one (PX4, the twin); else make it the current item
+    (ArduPilot keeps flying AUTO from its current item) and MISSION_START if it is not in AUTO."""
+    if dialect.start_last_item:
+        c = gcs.Command(
+            link=lk, command=M.MAV_CMD_MISSION_START, params=(float(first), float(len(items) - 1))
+        )
+        yield c
+        return f"MISSION_START: {c.error}" if c.error else None
+    lk.send(M.MAVLink_mission_set_current_message(lk.sysid, lk.compid, first))
+    yield from pause(0.2)
+    if in_auto:
+        return None
+    c = gcs.Command(link=lk, command=M.MAV_CMD_MISSION_START, params=(0.0, 0.0))
+    yield c
+    return f"MISSION_START: {c.error}" if c.error else None
+
+
+def first_item(dialect: Dialect, items: list[MissionItem]) -> int:
+    """The seq a mission starts from (after the home slot)."""
+    return next((it.seq for it in items if it.kind != HOME), 0)

@@ -1,0 +1,284 @@
+"""Real autopilots as the executor's vehicles: one SITL process per UAV (ArduCopter or PX4 SIH).
+
+:func:`find_build` locates a build (``--sitl-dir``, else ``UAV_TWIN_SITL_DIR``, else ``shared/sitl``
+beside the project); :class:`SitlFleet` starts one vehicle per UAV at that UAV's home, each with its
+own system id, ports and working folder, and stops them all again.  The children die with the
+executor however it ends: a clean exit or an exception stops them (SIGTERM, then SIGKILL), and the
+kernel kills them if the executor itself is killed (``PR_SET_PDEATHSIG``), so no SITL process is
+ever left behind.
+
+Ports.  ArduCopter SITL sends its MAVLink to ``127.0.0.1:PORT`` (``run.sh PORT SPEEDUP INSTANCE``)
+and binds TCP 5760 + 10 * INSTANCE (and the next ports) for its other serial ports.  PX4 instance k
+binds its API link on UDP 14580 + k (and 18570 + k, 14280 + k, 13030 + k, 19450 + k for its other
+links) and sends to 14540 + k, but to 14549 for every k > 9; so the ground station listens on a
+port of its own and writes to 14580 + k first, and PX4 answers to whoever wrote (its MAVLink UDP
+link adopts the first peer).  Every port is probed free before a vehicle starts.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from uav_twin.twin.errors import UavTwinError
+
+AUTOPILOTS = ("ardupilot", "px4")
+_FOLDERS = {"ardupilot": "arducopter", "px4": "px4"}
+SITL_ENV = "UAV_TWIN_SITL_DIR"
+_HOW = (
+    "point --sitl-dir (or UAV_TWIN_SITL_DIR) at a folder holding arducopter/run.sh and px4/run.sh, "
+    "e.g. the shared/sitl folder of the uav-twin workspace"
+)
+
+
+class SitlError(UavTwinError):
+    """A SITL build is missing, or a SITL vehicle cannot be started."""
+
+
+@dataclass(frozen=True)
+class SitlBuild:
+    """One autopilot's SITL build: the folder with its ``run.sh``."""
+
+    autopilot: str  # "ardupilot" | "px4"
+    root: Path
+
+    @property
+    def run_sh(self) -> Path:
+        return self.root / "run.sh"
+
+
+def default_sitl_dirs() -> list[Path]:
+    """Where a SITL folder is looked for when none is named: ``UAV_TWIN_SITL_DIR``, then ``shared/sitl``
+    beside the project checkout and beside the working directory."""
+    out = []
+    if os.environ.get(SITL_ENV):
+        out.append(Path(os.environ[SITL_ENV]))
+    here = Path(__file__).resolve().parents[1]  # the project root (the folder of missions/)
+    out += [here.parent / "shared" / "sitl", Path.cwd().parent / "shared" / "sitl"]
+    return out
+
+
+def find_build(autopilot: str, sitl_dir: str | Path | None = None) -> SitlBuild:
+    """The SITL build of ``autopilot`` in ``sitl_dir`` (a folder holding ``arducopter/`` and ``px4/``,
+    or the autopilot's own folder), else in :func:`default_sitl_dirs`; :class:`SitlError` if none."""
+    if autopilot not in AUTOPILOTS:
+        raise SitlError(f"--sitl {autopilot!r}: expected one of {', '.join(AUTOPILOTS)}")
+    sub = _FOLDERS[autopilot]
+    if sitl_dir is not None:
+        d = Path(sitl_dir)
+        for cand in (d / sub, d):
+            if (cand / "run.sh").is_file():
+                return SitlBuild(autopilot, cand.resolve())
+        raise SitlError(f"--sitl-dir {d}: no {sub}/run.sh there ({_HOW})")
+    for d in default_sitl_dirs():
+        if (d / sub / "run.sh").is_file():
+            return SitlBuild(autopilot, (d / sub).resolve())
+    raise SitlError(f"no {autopilot} SITL build found: {_HOW}")
+
+
+def _udp_free(port: int) -> bool:
+    return _free(socket.SOCK_DGRAM, port)
+
+
+def _tcp_free(port: int) -> bool:
+    return _free(socket.SOCK_STREAM, port)
+
+
+def _free(kind: int, port: int) -> bool:
+    s = socket.socket(socket.AF_INET, kind)
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """The child gets SIGKILL when the executor dies, however it dies (Linux prctl)."""
+    with contextlib.suppress(Exception):
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    os.setpgrp()  # its own process group: a Ctrl-C at the terminal goes to the executor alone
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """One started SITL vehicle: where its MAVLink arrives, its system id and instance."""
+
+    index: int
+    port: int  # the UDP port the ground station listens on
+    sysid: int
+    instance: int
+    remote: tuple[str, int] | None = None  # where the ground station writes first (PX4), else None
+
+
+def _px4_bin_dir(build: SitlBuild, work: Path) -> Path | None:
+    """PX4's shell scripts call ``px4-<command>`` clients, links to the ``px4`` binary.  A build
+    copied without links holds small text files there instead: make real links in ``work``."""
+    bins = sorted(p for p in (build.root / "bin").glob("px4-*") if p.name != "px4-alias.sh")
+    if not bins or all(os.access(p, os.X_OK) for p in bins):
+        return None
+    out = work / "px4-bin"
+    out.mkdir(exist_ok=True)
+    for p in bins:
+        link = out / p.name
+        if not link.exists():
+            link.symlink_to(build.root / "bin" / "px4")
+    return out
+
+
+@dataclass
+class SitlFleet:
+    """One SITL vehicle per UAV.  ``homes``: (lat, lon, alt AMSL m) per UAV; ``speedup``: simulated
+    seconds per wall second asked of the autopilot; ``start_unix`` (ArduCopter): the vehicle's UTC at
+    boot; ``params``: PX4 parameters set at boot (``PX4_PARAM_<NAME>``), e.g. for logging."""
+
+    build: SitlBuild
+    homes: list[tuple[float, float, float]]
+    speedup: float = 10.0
+    start_unix: float | None = None
+    base_port: int = 14540
+    params: dict[str, float] = field(default_factory=dict)
+    vehicles: list[Vehicle] = field(default_factory=list)
+    _procs: list[subprocess.Popen] = field(default_factory=list)
+    _logs: list[Path] = field(default_factory=list)
+    _work: Path | None = None
+
+    def __enter__(self) -> SitlFleet:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def endpoints(self) -> list[tuple[str, int]]:
+        """(host, port) the ground station listens on, per UAV."""
+        return [("127.0.0.1", v.port) for v in self.vehicles]
+
+    def start(self) -> None:
+        if not os.access(self.build.run_sh, os.X_OK):
+            raise SitlError(f"{self.build.run_sh}: not executable ({_HOW})")
+        self._work = Path(tempfile.mkdtemp(prefix=f"uav-twin-{self.build.autopilot}-"))
+        try:
+            ports: set[int] = set()
+            instances: set[int] = set()
+            for i, home in enumerate(self.homes):
+                v = self._pick(i, ports, instances)
+                self.vehicles.append(v)
+                self._spawn(v, home)
+        except BaseException:
+            self.stop()
+            raise
+
+    def _pick(self, i: int, taken: set[int], instances: set[int]) -> Vehicle:
+        """A free listen port and a free autopilot instance for UAV ``i``.  PX4 instances 0-9 send to
+        14540 + k, where the ground station then listens (a plain ``--connect`` reaches them); later ones
+        need the ground station to write first."""
+        for k in range(200):
+            if k in instances:
+                continue
+            if self.build.autopilot == "px4":
+                port = 14540 + k if k <= 9 else self._free_port(taken)
+                bound = (14580, 18570, 14280, 13030, 19450)
+                if port in taken or not _udp_free(port) or not all(_udp_free(b + k) for b in bound):
+                    continue
+                taken.add(port)
+                instances.add(k)
+                return Vehicle(i, port, k + 1, k, remote=("127.0.0.1", 14580 + k))  # MAV_SYS_ID = k + 1
+            if all(_tcp_free(5760 + 10 * k + d) for d in (0, 2, 3)):
+                instances.add(k)
+                return Vehicle(i, self._free_port(taken), i + 1, k)
+        raise SitlError(f"no free ports for a {self.build.autopilot} SITL instance for uav{i}")
+
+    def _free_port(self, taken: set[int]) -> int:
+        port = self.base_port
+        while port in taken or not _udp_free(port):
+            port += 1
+        taken.add(port)
+        return port
+
+    def _spawn(self, v: Vehicle, home: tuple[float, float, float]) -> None:
+        assert self._work is not None
+        work = self._work / f"uav{v.index}"
+        work.mkdir()
+        env = dict(os.environ)
+        lat, lon, alt = home
+        speed = f"{self.speedup:g}"
+        if self.build.autopilot == "ardupilot":
+            argv = [str(self.build.run_sh), str(v.port), speed, str(v.instance)]
+            argv += ["--home", f"{lat:.7f},{lon:.7f},{alt:.2f},0"]
+            if self.start_unix is not None:
+                argv += ["--start-time", str(int(self.start_unix))]
+            env.update(SITL_DIR=str(work), SYSID=str(v.sysid))
+        else:
+            argv = [str(self.build.run_sh), speed, str(v.instance)]
+            env.update(PX4_DIR=str(work / "px4"), PX4_HOME_LAT=f"{lat:.7f}", PX4_HOME_LON=f"{lon:.7f}")
+            env["PX4_HOME_ALT"] = f"{alt:.2f}"
+            env.update({f"PX4_PARAM_{k}": f"{val:g}" for k, val in self.params.items()})
+            bins = _px4_bin_dir(self.build, self._work)
+            if bins is not None:
+                env["PATH"] = f"{bins}{os.pathsep}{env.get('PATH', '')}"
+        log = work / "console.log"
+        self._logs.append(log)
+        with open(log, "wb") as out:
+            try:
+                p = subprocess.Popen(
+                    argv,
+                    cwd=work,
+                    env=env,
+                    stdin=subprocess.DEVNULL,
+                    stdout=out,
+                    stderr=subprocess.STDOUT,
+                    preexec_fn=_die_with_parent,
+                )
+            except OSError as err:
+                raise SitlError(f"{self.build.run_sh}: cannot start ({err.strerror}; {_HOW})") from None
+        self._procs.append(p)
+
+    def dead(self) -> list[str]:
+        """One line per vehicle whose process has ended: its exit status and the last console line."""
+        out = []
+        for v, p, log in zip(self.vehicles, self._procs, self._logs, strict=False):
+            if p.poll() is not None:
+                tail = ""
+                with contextlib.suppress(OSError):
+                    lines = [s for s in log.read_text(errors="replace").splitlines() if s.strip()]
+                    tail = lines[-1][-160:] if lines else ""
+                out.append(f"uav{v.index}: the {self.build.autopilot} SITL exited ({p.returncode}): {tail}")
+        return out
+
+    @property
+    def pids(self) -> list[int]:
+        return [p.pid for p in self._procs]
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """SIGTERM every vehicle, SIGKILL what is still there after ``timeout_s``; remove the work
+        folders."""
+        for p in self._procs:
+            if p.poll() is None:
+                with contextlib.suppress(OSError):
+                    p.send_signal(signal.SIGTERM)
+        end = time.monotonic() + timeout_s
+        for p in self._procs:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(max(0.1, end - time.monotonic()))
+            if p.poll() is None:
+                with contextlib.suppress(OSError):
+                    p.kill()
+                p.wait()
+        self._procs.clear()
+        if self._work is not None:
+            shutil.rmtree(self._work, ignore_errors=True)
+            self._work = None

@@ -1,0 +1,57 @@
+"""``uav-twin sitl``: start one real SITL autopilot per UAV of a plan, each at its home, until Ctrl-C."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sitl",
+        help="start one SITL autopilot (ArduCopter or PX4 SIH) per UAV of a plan, for uav-twin run --connect",
+        description="Start one SITL vehicle per UAV of the plan at that UAV's home, with distinct system ids "
+        "and ports, and print the --connect URLs for `uav-twin run` (ArduCopter's clock starts at the "
+        "window's start on the plan's day).  Runs until Ctrl-C or SIGTERM, then stops every vehicle.",
+    )
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"), required=True, help="which autopilot")
+    p.add_argument("--plan", metavar="PLAN.json", help="plan file (default: the bundled default plan)")
+    p.add_argument(
+        "--hours", metavar="A-B", help="the window `uav-twin run --hours A-B` will fly (sets the clock)"
+    )
+    p.add_argument("--sitl-dir", metavar="DIR", help="folder with the SITL builds (arducopter/, px4/)")
+    p.add_argument("--sitl-speed", type=float, metavar="X", help="speed-up (default: what 2 cores sustain)")
+    p.add_argument("--base-port", type=int, default=14540, metavar="P", help="first listen port (14540)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from uav_twin.commands.run import default_plan_path, parse_hours
+    from uav_twin.missions.executor import sitl_fleet, window_start_s
+    from uav_twin.missions.plan import load_plan
+
+    plan = load_plan(Path(args.plan) if args.plan else default_plan_path())
+    first_hour, _ = parse_hours(args.hours, plan.n_hours) if args.hours else (0, None)
+    start_s = window_start_s(plan, first_hour, args.autopilot, args.sitl_speed)
+    fleet = sitl_fleet(plan, args.autopilot, args.sitl_dir, args.sitl_speed, start_s, args.base_port)
+    stop = threading.Event()
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with fleet:
+            for v in fleet.vehicles:
+                print(f"uav{v.index}: {args.autopilot} sysid {v.sysid}, connect udpin://127.0.0.1:{v.port}")
+            urls = " ".join(f"udpin://127.0.0.1:{v.port}" for v in fleet.vehicles)
+            print(f"uav-twin run --connect {urls}", flush=True)
+            while not stop.wait(0.5):
+                dead = fleet.dead()
+                if dead:
+                    print(f"uav-twin sitl: {dead[0]}", file=sys.stderr)
+                    return 1
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0

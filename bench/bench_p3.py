@@ -1,12 +1,8 @@
 """P3 benchmark: planner quality against the exact optimum, training cost, env throughput, exact timing.
 
-    .venv/bin/python bench/bench_p3.py [--ddpg-minutes 4] [--models DIR] [--skip-ddpg] [--quick]
-        [--repair {none,floor,promote,promote-rollout}] [--only N,C,drag]
-        [--order {index,battery}] [--store-action {applied,chosen}] [--target-discrete]
-        [--critic-target {td,rollout-adv}] [--repair-pull X] [--refresh-every K] [--actor-share F]
-        [--noise-var V] [--eval-every E] [--explore-eps P] [--preact-margin Z] [--sil-weight W]
-        [--explore-return R]
-        [--preset NAME]
+    .venv/bin/python bench/bench_p3.py [--ddpg-minutes 4] [--models DIR] [--reuse] [--skip-ddpg]
+        [--quick] [--only N,C,drag;...] [--seed S] [--eval-every E] [--json FILE]
+        [--preset {table-ii,model-pi}] [learner flags, as 'uav-twin train': --sil-weight W, ...]
 
 (1) env throughput: environment transitions per second (all N UAVs of one env for one hour),
     batched in numpy, without the repair layer and with each repair mode;
@@ -22,12 +18,13 @@
     the actor as its base policy ("ddpg+rollout", ``uav-twin plan --policy ddpg --refine``);
 (4) training cost: wall time and episodes of each DDPG run, and the first evaluated episode
     whose (repaired) plan reached 97 % of the exact objective; and the critic's calibration along the
-    greedy day (policies.ddpg.diagnose: Q against the true return, and the sign of the advantage of
+    greedy day (policies.actor.diagnose: Q against the true return, and the sign of the advantage of
     one extra server, the move by which the optimum beats greedy).
-``--repair`` is the training repair mode (default 'promote', not the paper; 'floor' is the
-feasibility repair only, 'none' the paper); DDPG plans with the mode it was trained with.
-DDPG models are trained here (``--ddpg-minutes`` each, in ``--models``; an existing model folder
-is reused, a checkpoint resumed).  The mapping is the shipped P2 default (synthetic if absent).
+The learner is ``--preset``'s (default table-ii, the paper's DDPG) with the learner flags given
+(one per option of policies.actor.learners, as for ``uav-twin train``); DDPG plans with the
+repair it was trained with.  DDPG models are trained here (``--ddpg-minutes`` each, in
+``--models``; an existing model folder is reused, a checkpoint resumed).  The mapping is the
+shipped P2 default (synthetic if absent).
 Timings on the shared 2-core machine are noisy: compare within one run.
 """
 
@@ -41,10 +38,12 @@ from pathlib import Path
 
 import numpy as np
 
+from uav_twin.policies.actor.learners import PRESETS, add_config_flags
 from uav_twin.policies.common.problem import make_problem
 from uav_twin.policies.exact import solve_exact
-from uav_twin.policies.greedy import greedy_levels, greedy_schedule
+from uav_twin.policies.greedy import greedy_schedule
 from uav_twin.policies.p3 import P3Batch
+from uav_twin.policies.p3.day import base_day, greedy_base
 from uav_twin.policies.planners import default_mapping, make_schedule
 from uav_twin.twin.scenario import Scenario
 
@@ -84,38 +83,19 @@ def exact_timing(mapping, time_limit: float) -> None:
 
 
 def _train(problem, folder: Path, minutes: float, args) -> dict:
-    from uav_twin.policies.ddpg.train import train_ddpg
+    from uav_twin.policies.actor.learners import config_from_flags
+    from uav_twin.policies.actor.run import TrainRun
+    from uav_twin.policies.actor.train import train_actor
 
-    hp = {
-        "sil_weight": args.sil_weight,
-        "explore_return": args.explore_return,
-        "explore_eps": args.explore_eps,
-        "preact_margin": args.preact_margin,
-        "preact_l2": args.preact_l2,
-        "store_action": args.store_action,
-        "target_discrete": args.target_discrete,
-        "critic_target": args.critic_target,
-        "repair_pull": args.repair_pull,
-        "refresh_every": args.refresh_every,
-        "actor_share": args.actor_share,
-    }
-    if args.noise_var is not None:  # a constant exploration variance instead of Table II's decay
-        hp.update(noise_var=args.noise_var, noise_var_min=args.noise_var)
-    res = train_ddpg(
-        problem,
-        folder,
+    run = TrainRun(
         episodes=10**6,
         seed=args.seed,
-        time_limit_s=minutes * 60.0,
+        time_limit_min=minutes,
         eval_every=args.eval_every,
         checkpoint_every=1000,
         progress=False,
-        repair=args.repair,
-        warm_start=None if args.warm_start == "none" else args.warm_start,
-        hp=hp,
-        order=args.order,
     )
-    return res
+    return train_actor(problem, folder, config_from_flags(args.preset, args), run)
 
 
 def _first_reach(folder: Path, target: float) -> tuple[int | None, float | None]:
@@ -157,7 +137,8 @@ def quality(mapping, args) -> list[dict]:
             row["rollout_s"] = ri["plan_time_s"]
             row["rollout_viol"] = (int(ri["c31_violations"]), int(ri["c32_violations"]))
             if not args.skip_ddpg:
-                from uav_twin.policies.ddpg.policy import ddpg_schedule
+                from uav_twin.policies.actor.model import load_meta
+                from uav_twin.policies.actor.plan import ddpg_schedule
 
                 name = f"N{n}_C{c}_{'drag' if drag else 'nodrag'}"
                 folders = [Path(m) / name for m in args.models.split(",")]
@@ -166,7 +147,7 @@ def quality(mapping, args) -> list[dict]:
                     _train(p, folders[0], args.ddpg_minutes, args)
                 folder, scores = _best_model(p, folders)
                 row["seed_objectives"] = scores
-                meta = json.loads((folder / "meta.json").read_text())
+                meta = load_meta(folder)
                 for rep in (None, False):  # None: the model's training repair mode
                     sched, _ = ddpg_schedule(p, folder, repair=rep)
                     e2 = p.evaluate(sched)
@@ -183,10 +164,10 @@ def quality(mapping, args) -> list[dict]:
                     if (folder / "checkpoint" / "state.json").is_file()
                     else {}
                 )
-                row["ddpg_repair_mode"] = meta.get("repair")
-                row["train_episodes"] = st.get("episodes", meta.get("episodes"))
-                row["train_wall_s"] = st.get("wall_s", meta.get("wall_s"))
-                row["best_episode"] = meta.get("episodes")
+                row["ddpg_repair_mode"] = meta.config.repair
+                row["train_episodes"] = st.get("episodes", meta.episodes)
+                row["train_wall_s"] = st.get("wall_s", meta.wall_s)
+                row["best_episode"] = meta.episodes
                 row["reach97_episode"], row["reach97_wall_s"] = _first_reach(folder, 0.97 * ex.objective)
                 row["bench_wall_s"] = time.perf_counter() - t0
                 row["critic"] = _calibration(p, folder, meta)
@@ -207,7 +188,7 @@ def quality(mapping, args) -> list[dict]:
 def _best_model(p, folders: list[Path]) -> tuple[Path, list[float | None]]:
     """Of models trained apart (e.g. one seed per core), the one whose plan scores best
     (feasible first); with the objective of each (None: infeasible)."""
-    from uav_twin.policies.ddpg.policy import ddpg_schedule
+    from uav_twin.policies.actor.plan import ddpg_schedule
 
     scores: list[float | None] = []
     for f in folders:
@@ -219,31 +200,23 @@ def _best_model(p, folders: list[Path]) -> tuple[Path, list[float | None]]:
     return folders[max(ok, key=lambda i: scores[i] or 0.0)], scores
 
 
-def _calibration(p, folder: Path, meta: dict) -> dict | None:
-    """The critic's Q against the true return along the greedy day (policies.ddpg.diagnose)."""
-    from uav_twin.policies.ddpg.agent import ClippedDDPG
-    from uav_twin.policies.ddpg.diagnose import critic_calibration, summarise
-    from uav_twin.policies.p3.env import repair_mode
+def _calibration(p, folder: Path, meta) -> dict | None:
+    """The critic's Q against the true return along the greedy day (policies.actor.diagnose)."""
+    from uav_twin.policies.actor.diagnose import critic_calibration, summarise
+    from uav_twin.policies.actor.learners import agent_class
 
     zp = folder / "model.zip"
     if not zp.is_file():
         return None
-    rep = meta.get("repair", True)
-    rep = "floor" if rep is False else repair_mode(rep)
-    model = ClippedDDPG.load(zp, device="cpu")
-    rows = critic_calibration(p, model, repair=rep, order=meta.get("order", "index"))
+    rep = "floor" if meta.config.repair == "none" else meta.config.repair
+    model = agent_class(meta.config).load(zp, device="cpu")
+    rows = critic_calibration(p, model, repair=rep, order=meta.config.order)
     return summarise(rows)
 
 
 def _greedy_promote(p):
     """The greedy plan passed through the 'promote' repair (what that repair alone is worth)."""
-    env = P3Batch(p, 1, repair="promote")
-    env.reset()
-    out = np.zeros((p.n_hours, p.n_uavs), dtype=np.int64)
-    for t in range(p.n_hours):
-        _, comps = env.step_levels(greedy_levels(p, t, env.prev, env.e))
-        out[t] = comps["levels"][0]
-    return out
+    return base_day(p, greedy_base(p), "promote", "index")
 
 
 def _parse_only(text: str) -> set:
@@ -292,31 +265,6 @@ def _print_row(r: dict) -> None:
     print(line, flush=True)
 
 
-# The bench's historical defaults, used where neither a flag nor --preset sets a value.
-BENCH_DEFAULTS = {
-    "preact_l2": 0.01,
-    "repair": "promote",
-    "order": "index",
-    "store_action": "applied",
-    "critic_target": "td",
-    "repair_pull": 0.0,
-    "refresh_every": 2000,
-    "actor_share": 1.0,
-    "explore_eps": 0.0,
-    "preact_margin": 0.0,
-    "sil_weight": 0.0,
-    "explore_return": 0.0,
-}
-
-
-def _fill_defaults(args) -> None:
-    """Flags left unset take the --preset's value (its hp and training keys), else BENCH_DEFAULTS."""
-    from uav_twin.policies.ddpg.agent import resolve_preset
-
-    for name, value in resolve_preset(args.preset, vars(args), {**BENCH_DEFAULTS, "noise_var": None}).items():
-        setattr(args, name, value)
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description="P3 benchmark")
     ap.add_argument("--quick", action="store_true", help="short throughput runs, no exact timing section")
@@ -329,47 +277,22 @@ def main() -> int:
     )
     ap.add_argument("--reuse", action="store_true", help="reuse finished models in --models without training")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--warm-start", choices=("none", "greedy"), default="none")
-    ap.add_argument("--preact-l2", type=float, default=None)
-    ap.add_argument("--time-limit", type=float, default=120.0)
-    ap.add_argument(
-        "--repair",
-        choices=("none", "floor", "promote", "promote-rollout"),
-        default=None,
-        help="DDPG training repair mode (default promote; not the paper)",
-    )
+    ap.add_argument("--time-limit", type=float, default=120.0, help="exact planner's limit, s")
     ap.add_argument(
         "--only",
         type=_parse_only,
         help="quality section only for these cases, e.g. '17,0.1,drag;15,0.5,nodrag'",
     )
-    ap.add_argument("--order", choices=("index", "battery"), default=None, help="DDPG UAV order")
-    ap.add_argument("--store-action", choices=("applied", "chosen"), default=None)
-    ap.add_argument(
-        "--target-discrete", action="store_true", help="bootstrap from the discretised target action"
-    )
-    ap.add_argument("--critic-target", choices=("td", "rollout-adv"), default=None)
-    ap.add_argument("--repair-pull", type=float, default=None, help="actor pull towards repaired levels")
-    ap.add_argument("--refresh-every", type=int, default=None, help="rollout-adv: updates per target refresh")
-    ap.add_argument("--actor-share", type=float, default=None, help="rollout-adv: actor's share of a cycle")
-    ap.add_argument("--explore-eps", type=float, default=None, help="per-slot chance of another level")
-    ap.add_argument("--preact-margin", type=float, default=None, help="preact_l2 only beyond this |z|")
-    ap.add_argument("--sil-weight", type=float, default=None, help="self-imitation weight (0 = off)")
-    ap.add_argument(
-        "--explore-return", type=float, default=None, help="share of return-then-explore episodes"
-    )
     ap.add_argument(
         "--preset",
-        choices=("table-ii", "model-pi"),
-        help="fill the DDPG flags left unset from this preset (policies.ddpg.agent.PRESETS)",
+        choices=tuple(PRESETS),
+        default="table-ii",
+        help="the learner's preset; the learner flags given override it (policies.actor.learners)",
     )
-    ap.add_argument(
-        "--noise-var", type=float, help="constant exploration variance (default: Table II's decay)"
-    )
+    add_config_flags(ap.add_argument_group("learner options (default: the preset's value)"))
     ap.add_argument("--eval-every", type=int, default=200, help="episodes between evaluations")
     ap.add_argument("--json", help="also write the quality rows as JSON here")
     args = ap.parse_args()
-    _fill_defaults(args)
     import torch
 
     torch.set_num_threads(1)

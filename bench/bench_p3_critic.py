@@ -5,13 +5,13 @@
 Policy evaluation only, no actor: the policy is fixed to greedy (policies.greedy, acting by
 battery rank), the data are 16 x 256 greedy days with Table II's exploration noise (variance
 0.2 in relaxed units; ``--noise-var``) through the floor repair, storing the applied action.
-Every target is exact, run out on the known hourly model (policies.ddpg.rollout):
+Every target is exact, run out on the known hourly model (policies.p3.day.policy_returns):
 
   Q   the critic learns Q(s, a) = r + gamma V(s')                (the quantity DDPG's critic learns)
   A   the critic learns A(s, a) = r + gamma V(s') - V(s)         (critic_target="rollout-adv")
 
 A 2 x 400 ReLU critic (Adam, lr 1e-4, L2 1e-4, clip 1, batch 512, as Table II) is fitted to each,
-and along the greedy day (policies.ddpg.diagnose.extra_server_points) we print, at several update
+and along the greedy day (policies.actor.diagnose.extra_server_points) we print, at several update
 counts: the share of hours where the critic's advantage of one extra server has the true sign,
 and its mean absolute error against the mean true advantage.  This separates "the critic cannot
 represent or fit the signal" from "the bootstrap / moving policy spoils it".
@@ -25,12 +25,12 @@ import time
 
 import numpy as np
 
+from uav_twin.policies.actor.diagnose import extra_server_points
 from uav_twin.policies.common.problem import make_problem
-from uav_twin.policies.ddpg.agent import level_to_action
-from uav_twin.policies.ddpg.diagnose import extra_server_points
-from uav_twin.policies.ddpg.rollout import policy_returns, state_from_obs
 from uav_twin.policies.greedy import greedy_levels
 from uav_twin.policies.p3 import P3Batch
+from uav_twin.policies.p3.day import policy_returns
+from uav_twin.policies.p3.env import level_to_action, state_from_obs
 from uav_twin.policies.planners import default_mapping
 from uav_twin.twin.scenario import Scenario
 

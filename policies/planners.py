@@ -111,7 +111,7 @@ def make_schedule(
             raise UavTwinError(res.message or f"exact planner found no plan ({res.status})")
         sched = res.schedule
     else:
-        from uav_twin.policies.ddpg.policy import ddpg_schedule
+        from uav_twin.policies.actor.plan import ddpg_schedule
 
         model = kw.get("model") or DEFAULT_DDPG_MODEL
         sched, dinfo = ddpg_schedule(

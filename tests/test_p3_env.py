@@ -222,7 +222,8 @@ def test_target_snapping_matches_the_env_discretisation():
     """The DDPG target's level centres (torch) are exactly the env's rounding, boundaries included."""
     import torch as th
 
-    from uav_twin.policies.ddpg.agent import level_to_action, snap_to_level_centres
+    from uav_twin.policies.ddpg.agent import snap_to_level_centres
+    from uav_twin.policies.p3.env import level_to_action
 
     x = np.concatenate([np.linspace(-1.2, 1.2, 4801), [-1 / 3, 1 / 3, -1 / 3 - 1e-7, 1 / 3 - 1e-7]])
     x = x.astype(np.float32)

@@ -86,10 +86,10 @@ def test_train_then_plan_ddpg_end_to_end(tmp_path, capsys):
     plan = load_plan(plan_path)
     assert plan.n_uavs == 3 and plan.generator["policy"] == "ddpg"
     meta = json.loads((out / "meta.json").read_text())
-    assert meta["n_uavs"] == 3 and meta["net_arch"] == [400, 400]
+    assert meta["n_uavs"] == 3 and meta["learner"] == "ddpg" and meta["config"]["net_arch"] == [400, 400]
     rc = main(["plan", "--policy", "ddpg", "--model", str(out), "--mapping", str(mp), "--uavs", "2",
                "--out", str(tmp_path / "x.json")])  # fmt: skip
-    assert rc == 2 and "trained for N = 3" in capsys.readouterr().err
+    assert rc == 2 and "fleet.n_uavs 3 != 2" in capsys.readouterr().err
     assert np.asarray(plan.schedule).shape == (24, 3)
 
 
@@ -102,16 +102,15 @@ def test_shipped_ddpg_model_plans_default_day(tmp_path):
     assert main(["plan", "--policy", "ddpg", "--out", str(out)]) == 0
     plan = load_plan(out)
     assert plan.n_uavs == 17 and plan.evaluate().feasible
-    meta = json.loads((DEFAULT_DDPG_MODEL / "meta.json").read_text())
-    from uav_twin.policies.p3.env import repair_mode
+    from uav_twin.policies.actor.model import load_meta
+    from uav_twin.policies.mbpi import MODEL_PI
 
-    # plans with the repair it was trained with (meta: True = "floor", as models before the modes)
-    assert repair_mode(plan.generator["repair"]) == repair_mode(meta["repair"])
-    assert meta["order"] == "battery" and meta["table_ii"]["critic_target"] == "rollout-adv"  # model-pi
-    assert meta["table_ii"]["sil_weight"] == 1.0  # session 5's model-pi: self-imitation
-    assert meta["table_ii"]["explore_return"] == 0.5  # session 6's: return-then-explore
+    meta = load_meta(DEFAULT_DDPG_MODEL)
+    assert meta.learner == "mbpi" and meta.config == MODEL_PI  # trained with the model-pi preset
+    assert plan.generator["learner"] == "mbpi" and plan.generator["repair"] == meta.config.repair == "floor"
     # the plan is the day the model was kept for (its evaluation on the hourly model when trained)
-    assert plan.generator["objective"] == pytest.approx(meta["eval"]["objective_repair"], rel=1e-9)
+    assert meta.eval is not None
+    assert plan.generator["objective"] == pytest.approx(meta.eval["objective_repair"], rel=1e-9)
 
 
 def test_shipped_default_plan_is_feasible():
@@ -125,7 +124,8 @@ def test_shipped_default_plan_is_feasible():
 
 def test_train_battery_order_chosen_actions_then_plan(tmp_path):
     """A model trained with --order battery --store-action chosen remembers both and plans with its order."""
-    from uav_twin.policies.ddpg.policy import ddpg_schedule, load_actor
+    from uav_twin.policies.actor.model import load_actor
+    from uav_twin.policies.actor.plan import ddpg_schedule
 
     mp = tmp_path / "m3.json"
     profile = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
@@ -137,22 +137,22 @@ def test_train_battery_order_chosen_actions_then_plan(tmp_path):
             "--out", str(out)]  # fmt: skip
     assert main(args) == 0
     mu, meta = load_actor(out)
-    assert meta["order"] == "battery" and meta["table_ii"]["store_action"] == "chosen"
-    assert meta["table_ii"]["target_discrete"] is True
+    assert meta.config.order == "battery" and meta.config.store_action == "chosen"
+    assert meta.config.target_discrete is True
     from uav_twin.twin.mapping import load_mapping
 
     problem = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), load_mapping(mp))
     sched, info = ddpg_schedule(problem, out)
     assert info["order"] == "battery" and sched.shape == (24, 3)
     # the plan is the actor's, acting by rank: replay it by hand through the ordered env
-    from uav_twin.policies.ddpg.policy import rollout, torch_act_fn
+    from uav_twin.policies.actor.plan import rollout, torch_act_fn
 
     assert np.array_equal(sched, rollout(problem, torch_act_fn(mu), repair="floor", order="battery"))
     # the replay buffer holds level centres (-2/3, 0, 2/3): the discretised chosen actions
     from uav_twin.policies.ddpg.agent import ClippedDDPG
 
     model = ClippedDDPG.load(out / "model.zip", device="cpu")
-    assert model.store_action == "chosen"
+    assert model.config.store_action == "chosen"
     with np.load(out / "checkpoint" / "replay.npz") as z:
         acts = z["actions"][: int(z["pos"])]
     assert acts.size and np.allclose(np.sort(np.unique(np.round(acts, 5))), [-2 / 3, 0.0, 2 / 3], atol=1e-5)
@@ -160,13 +160,15 @@ def test_train_battery_order_chosen_actions_then_plan(tmp_path):
 
 def test_critic_calibration_true_values_are_the_greedy_returns():
     """diagnose's true values are the discounted, scaled greedy returns from each hour (any critic)."""
-    from uav_twin.policies.ddpg.agent import P3VecEnv, make_agent
-    from uav_twin.policies.ddpg.diagnose import critic_calibration, summarise
+    from uav_twin.policies.actor.diagnose import critic_calibration, summarise
+    from uav_twin.policies.ddpg import TABLE_II
+    from uav_twin.policies.ddpg.agent import ClippedDDPG
     from uav_twin.policies.p3 import P3Batch
+    from uav_twin.policies.p3.vecenv import P3VecEnv
 
     profile = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
     problem = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), synthetic_mapping(3, profile))
-    model = make_agent(P3VecEnv(problem, 2, repair="floor"), seed=0, hp={"buffer_size": 1000})
+    model = ClippedDDPG.from_config(P3VecEnv(problem, 2, repair="floor"), TABLE_II.replace(buffer_size=1000))
     rows = critic_calibration(problem, model, repair="floor")
     assert [r.hour for r in rows] == [t for t in range(24) if problem.min_serving[t] > 0]
     sched = greedy_schedule(problem)

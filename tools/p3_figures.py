@@ -94,13 +94,13 @@ def fig4(
             b.plot(np.cumsum(ev.served_users), label=lab, lw=1.2)
             lines.append(f"{lab}: objective {ev.objective:.1f}, served {ev.served_users.sum():.0f}")
     for d in ddpg:
-        from uav_twin.policies.ddpg.policy import load_actor
+        from uav_twin.policies.actor.model import load_meta
 
-        _, meta = load_actor(d)
-        s = Scenario.from_dict(meta["scenario"])
+        meta = load_meta(d)
+        s = Scenario.from_dict(meta.scenario) if meta.scenario else scenario
         sched, _ = make_schedule("ddpg", s, mapping, model=d)
         ev = make_problem(s, mapping).evaluate(sched)
-        lab = f"ddpg {Path(d).name} N={meta['n_uavs']}"
+        lab = f"ddpg {Path(d).name} N={meta.n_uavs}"
         a.step(np.arange(len(ev.n_serving)), ev.n_serving, where="post", ls="--", label=lab)
         b.plot(np.cumsum(ev.served_users), ls="--", label=lab)
         lines.append(f"{lab}: objective {ev.objective:.1f}, served {ev.served_users.sum():.0f}")

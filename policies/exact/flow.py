@@ -1,4 +1,4 @@
-"""The exact P3 planner (issue 4): integer flow through a time-expanded graph, solved by HiGHS.
+"""The exact P3 planner: integer flow through a time-expanded graph, solved by HiGHS.
 
 The UAVs are identical, so a schedule is an integer flow of N units through the nodes
 (hour boundary t, level a, battery bin b).  An arc of hour t goes from (a_prev, b) to

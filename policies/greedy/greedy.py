@@ -1,4 +1,4 @@
-"""Greedy P3 baseline (issue 4).
+"""Greedy P3 baseline.
 
 Each hour, from the battery state reached so far (exactly, via ``TransitionTable.step``):
 

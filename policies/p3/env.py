@@ -47,6 +47,7 @@ from uav_twin.twin.physics import CHARGE, GROUND, SERVE
 _TOL = 1e-9
 REPAIR_MODES = ("none", "floor", "promote", "promote-rollout")
 ORDERS = ("index", "battery")
+RELAXED_HALF_RANGE = 1.5  # [-1, 1] -> (-0.5, 2.5): relaxed = 1 + 1.5 x
 
 
 def check_order(order: str) -> str:
@@ -90,8 +91,13 @@ def apply_repair(
 
 def action_to_levels(x: NDArray[np.floating]) -> NDArray[np.int64]:
     """[-1, 1] -> relaxed (-0.5, 2.5) -> nearest of {0, 1, 2} (ties round up)."""
-    relaxed = 1.0 + 1.5 * np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0)
+    relaxed = 1.0 + RELAXED_HALF_RANGE * np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0)
     return np.clip(np.floor(relaxed + 0.5), 0, 2).astype(np.int64)
+
+
+def level_to_action(levels: NDArray) -> NDArray[np.float32]:
+    """The centre of each level's interval in the agent's [-1, 1]: 0 -> -2/3, 1 -> 0, 2 -> 2/3."""
+    return ((np.asarray(levels, dtype=np.float64) - 1.0) / RELAXED_HALF_RANGE).astype(np.float32)
 
 
 def observe(problem: P3Problem, e: NDArray, prev: NDArray, t: NDArray | int) -> NDArray[np.float32]:
@@ -104,6 +110,21 @@ def observe(problem: P3Problem, e: NDArray, prev: NDArray, t: NDArray | int) -> 
         [e / problem.table.capacity_wh, heights[np.asarray(prev)], tt / problem.n_hours], axis=-1
     )
     return np.clip(obs, 0.0, 1.0).astype(np.float32)
+
+
+def state_from_obs(
+    problem: P3Problem, obs: NDArray[np.floating]
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
+    """Invert :func:`observe`: obs [B, 2N + 1] -> (battery Wh [B, N], level [B, N], hour [B]).
+    The level is the nearest of the scenario's heights; the hour is rounded."""
+    N, T = problem.n_uavs, problem.n_hours
+    obs = np.asarray(obs, dtype=np.float64)
+    s = problem.scenario
+    heights = np.asarray(s.heights, dtype=np.float64) / s.levels.charge
+    e = obs[:, :N] * problem.table.capacity_wh
+    lv = np.abs(obs[:, N : 2 * N, None] - heights[None, None, :]).argmin(axis=-1).astype(np.int64)
+    t = np.rint(obs[:, 2 * N] * T).astype(np.int64)
+    return e, lv, np.clip(t, 0, T)
 
 
 def repair_levels(

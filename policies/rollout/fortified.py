@@ -35,32 +35,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
-from uav_twin.policies.greedy import greedy_levels
-from uav_twin.policies.p3.env import P3Batch, action_to_levels
+from uav_twin.policies.p3.day import Flight, Policy, base_day, fly, greedy_base
+from uav_twin.policies.p3.env import P3Batch
 
 MOVES = ("single", "pair", "block")
 _TOL = 1e-6
 
-BasePolicy = Callable[[P3Batch], NDArray[np.int64]]
+BasePolicy = Policy
 """levels [B, N] per UAV (UAV order) for the batch's current state (hour ``batch.t``)."""
-
-
-def greedy_base(problem: P3Problem, extra_serving: int = 0) -> BasePolicy:
-    """The greedy baseline (``extra_serving`` UAVs over each hour's floor) as a base policy."""
-
-    def base(b: P3Batch) -> NDArray[np.int64]:
-        return greedy_levels(problem, b.t, b.prev, b.e, extra_serving=extra_serving)
-
-    return base
-
-
-def actor_base(act_fn: Callable[[NDArray[np.float32]], NDArray[np.floating]]) -> BasePolicy:
-    """A trained actor (obs [B, 2N + 1] -> actions in [-1, 1] [B, N]) as a base policy."""
-
-    def base(b: P3Batch) -> NDArray[np.int64]:
-        return b.to_uav_order(action_to_levels(act_fn(b.obs())))
-
-    return base
 
 
 def joint_moves(center: NDArray[np.int64], moves: Sequence[str] = MOVES) -> NDArray[np.int64]:
@@ -157,36 +139,13 @@ def finite_or_none(v: float, digits: int = 4) -> float | None:
     return round(float(v), digits) if np.isfinite(v) else None
 
 
-def _finish(
-    problem: P3Problem, w: P3Batch, how: str, base: BasePolicy, inc: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.bool_], list[NDArray[np.int64]]]:
-    """Run ``w`` to the end of the day with heuristic ``how``; (value, feasible, levels per hour)."""
-    val = np.zeros(w.n_envs)
-    ok = np.ones(w.n_envs, dtype=bool)
-    levels: list[NDArray[np.int64]] = []
-    while w.t < problem.n_hours:
-        if how == "base":
-            lv = base(w)
-        elif how == "greedy":
-            lv = greedy_levels(problem, w.t, w.prev, w.e)
-        else:  # follow the incumbent's levels per UAV
-            lv = np.broadcast_to(inc[w.t], w.e.shape)
-        _, comps = w.step_levels(lv)
-        val += comps["objective"]
-        ok &= ~(comps["c31"] | comps["c32"])
-        levels.append(comps["levels"])
-    return val, ok, levels
-
-
-def base_day(problem: P3Problem, base: BasePolicy, repair: bool | str, order: str) -> NDArray[np.int64]:
-    """The applied levels [T, N] (UAV order) of the day ``base`` flies from the start."""
-    b = P3Batch(problem, 1, repair=repair, order=order)
-    b.reset()
-    sched = np.zeros((problem.n_hours, problem.n_uavs), dtype=np.int64)
-    for t in range(problem.n_hours):
-        _, comps = b.step_levels(base(b))
-        sched[t] = comps["levels"][0]
-    return sched
+def _finish(problem: P3Problem, w: P3Batch, how: str, base: BasePolicy, inc: NDArray[np.int64]) -> Flight:
+    """Fly ``w`` to the end of the day with heuristic ``how`` (base, greedy or the incumbent)."""
+    if how == "base":
+        return fly(w, base)
+    if how == "greedy":
+        return fly(w, greedy_base(problem))
+    return fly(w, lambda b: np.broadcast_to(inc[b.t], b.e.shape))  # the incumbent's levels per UAV
 
 
 def _one_pass(
@@ -220,12 +179,12 @@ def _one_pass(
         for how in heuristics:  # each finishes the day from the same hour t + 1 states
             w = P3Batch(problem, B, repair=repair, order=order)
             w.t, w.e, w.prev = w0.t, w0.e.copy(), w0.prev.copy()
-            v_rest, ok, levels = _finish(problem, w, how, base, inc)
-            v = np.where(ok, v_now + v_rest, -np.inf)
+            rest = _finish(problem, w, how, base, inc)
+            v = np.where(rest.feasible, v_now + rest.objective, -np.inf)
             i = int(np.argmax(v))
             if v[i] > best_v + _TOL:
                 best_v = float(v[i])
-                best_lv = np.concatenate([c0["levels"][i][None], *[lv[i][None] for lv in levels]])
+                best_lv = np.concatenate([c0["levels"][i][None], rest.levels[:, i]])
         if best_lv is not None and past + best_v > inc_val + _TOL:  # a strictly better day
             inc = np.concatenate([sched[:t], best_lv])
             inc_val = past + best_v

@@ -63,8 +63,18 @@ def load_inputs(args: argparse.Namespace):
     return scenario, mapping, source
 
 
+def _train_command(args: argparse.Namespace, preset: str | None) -> str:
+    """The ``uav-twin train`` line that trains a model (with ``preset``) for this plan's scenario."""
+    parts = ["uav-twin train"] + ([f"--preset {preset}"] if preset else [])
+    for flag, value in (("--scenario", args.scenario), ("--uavs", args.uavs), ("--mapping", args.mapping)):
+        if value is not None:
+            parts.append(f"{flag} {value}")
+    return " ".join([*parts, "--out DIR"])
+
+
 def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.plan import make_plan
+    from uav_twin.policies.actor.model import ScenarioMismatchError
     from uav_twin.policies.common.problem import make_problem
     from uav_twin.policies.planners import make_schedule
     from uav_twin.twin.errors import UavTwinError
@@ -81,7 +91,11 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--{'model' if args.model else 'refine'}: only used with --policy ddpg")
     if args.policy == "rollout":
         kw = {"progress": lambda line: print(line, file=sys.stderr, flush=True)}
-    sched, info = make_schedule(args.policy, scenario, mapping, **kw)
+    try:
+        sched, info = make_schedule(args.policy, scenario, mapping, **kw)
+    except ScenarioMismatchError as err:
+        fix = _train_command(args, err.preset)
+        raise ScenarioMismatchError(err.model_dir, err.differences, fix=fix) from None
     generator = {
         "policy": args.policy,
         "mapping": source,

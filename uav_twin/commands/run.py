@@ -61,7 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--signing-key", metavar="FILE", help="sign everything sent (MAVLink 2 signing, key file)")
     g = p.add_argument_group(
-        "faults of the embedded twin (issue 7; not with --connect: give them to `uav-twin twin` there)"
+        "faults of the embedded twin (not with --connect: give them to `uav-twin twin` there)"
     )
     add_fault_args(g)
     g.add_argument(

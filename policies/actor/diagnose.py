@@ -1,4 +1,4 @@
-"""Critic diagnostics for a trained P3 DDPG agent: is its Q right where the decisions are made?
+"""Critic diagnostics for a trained P3 agent (either learner): is its Q right where the decisions are made?
 
 Along the greedy day (the baseline every repaired plan starts from), for each hour with a service
 floor, compare the critic's Q with the true discounted, scaled return of (that hour's action, then
@@ -18,7 +18,8 @@ import numpy as np
 
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.greedy import greedy_levels
-from uav_twin.policies.p3.env import P3Batch
+from uav_twin.policies.p3.day import fly, greedy_base
+from uav_twin.policies.p3.env import P3Batch, level_to_action
 from uav_twin.twin.physics import SERVE
 
 
@@ -32,21 +33,20 @@ class CalibrationRow:
 
 
 def _greedy_return(b: P3Batch, first_agent: np.ndarray, gamma: float, scale: float) -> float:
-    p = b.problem
-    r, _ = b.step_agent_levels(first_agent)
-    tot, g = scale * float(r[0]), 1.0
-    while b.t < p.n_hours:
-        g *= gamma
-        r, _ = b.step_levels(greedy_levels(p, b.t, b.prev[0], b.e[0])[None])
-        tot += g * scale * float(r[0])
-    return tot
+    """Discounted, scaled return of ``first_agent`` (agent slots) this hour, then greedy."""
+    t0, greedy = b.t, greedy_base(b.problem)
+
+    def policy(x: P3Batch) -> np.ndarray:
+        return x.to_uav_order(first_agent) if x.t == t0 else greedy(x)
+
+    return float(fly(b, policy, gamma=gamma, scale=scale).ret[0])
 
 
 def _actor_value(
     problem: P3Problem, model: Any, obs: np.ndarray, repair: str, order: str, scale: float
 ) -> float:
     """The model's actor's exact return from ``obs`` [1, 2N + 1] (the V of an advantage critic)."""
-    from uav_twin.policies.ddpg.rollout import actor_returns
+    from uav_twin.policies.mbpi.agent import actor_returns
 
     g = actor_returns(
         problem, model.actor, obs, gamma=float(model.gamma), reward_scale=scale, repair=repair, order=order
@@ -95,10 +95,8 @@ def extra_server_points(
 def critic_calibration(
     problem: P3Problem, model: Any, *, repair: str = "floor", order: str = "index", reward_scale: float = 0.01
 ) -> list[CalibrationRow]:
-    """Rows for the hours with a floor > 0 (``model``: a trained :class:`ClippedDDPG`)."""
+    """Rows for the hours with a floor > 0 (``model``: a trained agent of either learner)."""
     import torch as th
-
-    from uav_twin.policies.ddpg.agent import level_to_action
 
     gamma = float(model.gamma)
     rows: list[CalibrationRow] = []
@@ -110,7 +108,7 @@ def critic_calibration(
         act = level_to_action(np.stack([pt.greedy, pt.extra]))
         with th.no_grad():
             q = model.critic.q1_forward(th.as_tensor(obs), th.as_tensor(act)).numpy()[:, 0]
-        if getattr(model, "critic_target_mode", "td") == "rollout-adv":  # an advantage critic: + V
+        if getattr(model.config, "critic_target", "td") == "rollout-adv":  # an advantage critic: + V
             q = q + _actor_value(problem, model, obs[:1], repair, order, reward_scale)
         rows.append(
             CalibrationRow(pt.hour, pt.v_greedy, float(q[0]), pt.v_extra - pt.v_greedy, float(q[1] - q[0]))

@@ -1,0 +1,153 @@
+"""Planning with a trained actor (either learner's): the ``ddpg`` planner of ``uav-twin plan``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uav_twin.policies.actor.learners import PRESETS
+from uav_twin.policies.actor.model import ModelMeta, ScenarioMismatchError, load_actor, scenario_differences
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.policies.p3.day import ActFn, actor_base, base_day, fly
+from uav_twin.policies.p3.env import P3Batch, action_to_levels, repair_mode
+from uav_twin.twin.errors import UavTwinError
+
+
+def torch_act_fn(mu: Any) -> ActFn:
+    """A torch actor as a numpy function, run without gradients."""
+    import torch as th
+
+    def act(obs: NDArray[np.float32]) -> NDArray[np.float64]:
+        with th.no_grad():
+            return mu(th.as_tensor(obs, dtype=th.float32)).numpy().astype(np.float64)
+
+    return act
+
+
+def rollout(
+    problem: P3Problem, act_fn: ActFn, *, repair: bool | str, order: str = "index"
+) -> NDArray[np.int64]:
+    """The applied levels [T, N] of the actor's deterministic day."""
+    return base_day(problem, actor_base(act_fn), repair, order)
+
+
+def sample_rollouts(
+    problem: P3Problem,
+    act_fn: ActFn,
+    *,
+    samples: int,
+    std: float = 0.3,
+    seed: int = 0,
+    repair: bool | str = True,
+    order: str = "index",
+) -> tuple[NDArray[np.int64] | None, float, int]:
+    """Best feasible of ``samples`` noisy days of the actor (Gaussian ``std`` on [-1, 1]).
+
+    Returns (schedule or None, its objective, number of feasible samples); every candidate is
+    scored by the one evaluator.
+    """
+    rng = np.random.default_rng(seed)
+    env = P3Batch(problem, samples, repair=repair, order=order)
+    env.reset()
+
+    def noisy(b: P3Batch) -> NDArray[np.int64]:
+        x = act_fn(b.obs()) + std * rng.standard_normal((samples, problem.n_uavs))
+        return b.to_uav_order(action_to_levels(x))
+
+    levels = fly(env, noisy).levels
+    best, best_obj, n_ok = None, -np.inf, 0
+    for k in range(samples):
+        ev = problem.evaluate(levels[:, k, :])
+        if ev.feasible:
+            n_ok += 1
+            if ev.objective > best_obj:
+                best, best_obj = levels[:, k, :].copy(), ev.objective
+    return best, float(best_obj), n_ok
+
+
+def check_fits(problem: P3Problem, meta: ModelMeta, model_dir: str | Path) -> None:
+    """Raise a one-line error where the model was trained for another fleet, day or scenario."""
+    if meta.scenario is not None:
+        diffs = scenario_differences(meta.scenario, problem.scenario)
+        if diffs:
+            preset = next((name for name, c in PRESETS.items() if c == meta.config), None)
+            raise ScenarioMismatchError(model_dir, diffs, preset=preset)
+    if meta.n_uavs != problem.n_uavs or meta.n_hours != problem.n_hours:
+        raise UavTwinError(
+            f"{model_dir}: model was trained for N = {meta.n_uavs}, {meta.n_hours} h; the fleet has "
+            f"N = {problem.n_uavs}, {problem.n_hours} h "
+            f"(train one with 'uav-twin train --uavs {problem.n_uavs}')"
+        )
+
+
+def _refine(
+    problem: P3Problem, act: ActFn, sched: NDArray[np.int64], repair: str, order: str, info: dict[str, Any]
+) -> NDArray[np.int64]:
+    """The actor's day improved by fortified rollout with the actor as base (never worse)."""
+    import torch as th
+
+    from uav_twin.policies.rollout import rollout_schedule
+
+    ev = problem.evaluate(sched)
+    threads = th.get_num_threads()
+    th.set_num_threads(1)  # small batched forwards: extra threads only spin against each other
+    try:
+        res = rollout_schedule(
+            problem, base=actor_base(act), repair=repair if repair != "none" else "floor", order=order
+        )
+    finally:
+        th.set_num_threads(threads)
+    info.update(actor_objective=float(ev.objective) if ev.feasible else None, **res.info())
+    return res.schedule if res.objective > (ev.objective if ev.feasible else -np.inf) else sched
+
+
+def ddpg_schedule(
+    problem: P3Problem,
+    model_dir: str | Path,
+    *,
+    repair: bool | str | None = None,
+    samples: int = 0,
+    seed: int = 0,
+    refine: bool = False,
+) -> tuple[NDArray[np.int64], dict[str, Any]]:
+    """Plan with a trained actor; ``repair`` applies the env's repair layer.
+
+    ``repair=None`` (default): the mode the model was trained with ('floor' for a model trained
+    without one: a raw actor still plans repaired); False: the raw actor; True / 'floor' /
+    'promote': that mode.  ``samples = K > 0`` (a stated search trick, not the paper): also K
+    noisy days of the actor, keeping the best feasible plan by the evaluator (the deterministic
+    one included).  ``refine=True`` (decision-time planning, not the paper): the day is then
+    improved by fortified rollout with the actor as its base policy (:mod:`policies.rollout`);
+    the actor's own day is kept in ``info["actor_objective"]``.  A model trained for another
+    scenario raises :class:`ScenarioMismatchError` naming the fields that differ.
+    """
+    mu, meta = load_actor(model_dir)
+    check_fits(problem, meta, model_dir)
+    if repair is None:
+        repair = "floor" if meta.config.repair == "none" else meta.config.repair
+    repair = repair_mode(repair)
+    act = torch_act_fn(mu)
+    order = meta.config.order
+    sched = rollout(problem, act, repair=repair, order=order)
+    info: dict[str, Any] = {
+        "model": str(model_dir),
+        "learner": meta.learner,
+        "repair": repair,
+        "order": order,
+        "trained_episodes": meta.episodes,
+    }
+    if samples > 0:
+        ev = problem.evaluate(sched)
+        det = ev.objective if ev.feasible else -np.inf
+        cand, obj, n_ok = sample_rollouts(
+            problem, act, samples=samples, seed=seed, repair=repair, order=order
+        )
+        info.update(samples=samples, feasible_samples=n_ok, deterministic_objective=float(ev.objective))
+        if cand is not None and obj > det:
+            sched = cand
+    if refine:
+        sched = _refine(problem, act, sched, repair, order, info)
+    return sched, info

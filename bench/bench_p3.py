@@ -137,52 +137,59 @@ def quality(mapping, args) -> list[dict]:
             row["rollout_s"] = ri["plan_time_s"]
             row["rollout_viol"] = (int(ri["c31_violations"]), int(ri["c32_violations"]))
             if not args.skip_ddpg:
-                from uav_twin.policies.actor.model import load_meta
-                from uav_twin.policies.actor.plan import ddpg_schedule
-
-                name = f"N{n}_C{c}_{'drag' if drag else 'nodrag'}"
-                folders = [Path(m) / name for m in args.models.split(",")]
-                t0 = time.perf_counter()
-                if len(folders) == 1 and not (args.reuse and (folders[0] / "actor.pt").is_file()):
-                    _train(p, folders[0], args.ddpg_minutes, args)
-                folder, scores = _best_model(p, folders)
-                row["seed_objectives"] = scores
-                meta = load_meta(folder)
-                for rep in (None, False):  # None: the model's training repair mode
-                    sched, _ = ddpg_schedule(p, folder, repair=rep)
-                    e2 = p.evaluate(sched)
-                    tag = "ddpg" if rep is None else "ddpg_raw"
-                    row[tag] = e2.objective if e2.feasible else None
-                    row[tag + "_obj"] = e2.objective
-                    row[tag + "_viol"] = (
-                        len(e2.c31_violations),
-                        len(e2.c32_violations),
-                        len(e2.empty_battery),
-                    )
-                st = (
-                    json.loads((folder / "checkpoint" / "state.json").read_text())
-                    if (folder / "checkpoint" / "state.json").is_file()
-                    else {}
-                )
-                row["ddpg_repair_mode"] = meta.config.repair
-                row["train_episodes"] = st.get("episodes", meta.episodes)
-                row["train_wall_s"] = st.get("wall_s", meta.wall_s)
-                row["best_episode"] = meta.episodes
-                row["reach97_episode"], row["reach97_wall_s"] = _first_reach(folder, 0.97 * ex.objective)
-                row["bench_wall_s"] = time.perf_counter() - t0
-                row["critic"] = _calibration(p, folder, meta)
-                refined = []  # decision-time rollout with each run's actor as the base policy
-                for f in folders:
-                    t1 = time.perf_counter()
-                    sched, _ = ddpg_schedule(p, f, refine=True)
-                    e3 = p.evaluate(sched)
-                    refined.append((e3.objective if e3.feasible else None, time.perf_counter() - t1))
-                row["ddpg_refine_runs"] = [v for v, _ in refined]
-                row["ddpg_refine"] = max((v for v, _ in refined if v is not None), default=None)
-                row["ddpg_refine_s"] = max(dt for _, dt in refined)
+                row.update(_ddpg_columns(p, f"N{n}_C{c}_{'drag' if drag else 'nodrag'}", ex.objective, args))
             rows.append(row)
             _print_row(row)
     return rows
+
+
+def _ddpg_columns(p, name: str, exact: float, args) -> dict:
+    """Train (or reuse) the case's models; the best one's plan with and without its repair, its
+    training cost, its critic's calibration, and each model's day refined by rollout."""
+    from uav_twin.policies.actor.model import load_meta
+    from uav_twin.policies.actor.plan import ddpg_schedule
+
+    row: dict = {}
+    folders = [Path(m) / name for m in args.models.split(",")]
+    t0 = time.perf_counter()
+    if len(folders) == 1 and not (args.reuse and (folders[0] / "actor.pt").is_file()):
+        _train(p, folders[0], args.ddpg_minutes, args)
+    folder, scores = _best_model(p, folders)
+    row["seed_objectives"] = scores
+    meta = load_meta(folder)
+    for rep in (None, False):  # None: the model's training repair mode
+        sched, _ = ddpg_schedule(p, folder, repair=rep)
+        e2 = p.evaluate(sched)
+        tag = "ddpg" if rep is None else "ddpg_raw"
+        row[tag] = e2.objective if e2.feasible else None
+        row[tag + "_obj"] = e2.objective
+        row[tag + "_viol"] = (
+            len(e2.c31_violations),
+            len(e2.c32_violations),
+            len(e2.empty_battery),
+        )
+    st = (
+        json.loads((folder / "checkpoint" / "state.json").read_text())
+        if (folder / "checkpoint" / "state.json").is_file()
+        else {}
+    )
+    row["ddpg_repair_mode"] = meta.config.repair
+    row["train_episodes"] = st.get("episodes", meta.episodes)
+    row["train_wall_s"] = st.get("wall_s", meta.wall_s)
+    row["best_episode"] = meta.episodes
+    row["reach97_episode"], row["reach97_wall_s"] = _first_reach(folder, 0.97 * exact)
+    row["bench_wall_s"] = time.perf_counter() - t0
+    row["critic"] = _calibration(p, folder, meta)
+    refined = []  # decision-time rollout with each run's actor as the base policy
+    for f in folders:
+        t1 = time.perf_counter()
+        sched, _ = ddpg_schedule(p, f, refine=True)
+        e3 = p.evaluate(sched)
+        refined.append((e3.objective if e3.feasible else None, time.perf_counter() - t1))
+    row["ddpg_refine_runs"] = [v for v, _ in refined]
+    row["ddpg_refine"] = max((v for v, _ in refined if v is not None), default=None)
+    row["ddpg_refine_s"] = max(dt for _, dt in refined)
+    return row
 
 
 def _best_model(p, folders: list[Path]) -> tuple[Path, list[float | None]]:

@@ -126,28 +126,25 @@ def ddpg_schedule(
     """
     mu, meta = load_actor(model_dir)
     check_fits(problem, meta, model_dir)
-    if repair is None:
-        repair = "floor" if meta.config.repair == "none" else meta.config.repair
-    repair = repair_mode(repair)
+    trained = "floor" if meta.config.repair == "none" else meta.config.repair  # a raw model plans repaired
+    mode = repair_mode(trained if repair is None else repair)
     act = torch_act_fn(mu)
     order = meta.config.order
-    sched = rollout(problem, act, repair=repair, order=order)
+    sched = rollout(problem, act, repair=mode, order=order)
     info: dict[str, Any] = {
         "model": str(model_dir),
         "learner": meta.learner,
-        "repair": repair,
+        "repair": mode,
         "order": order,
         "trained_episodes": meta.episodes,
     }
     if samples > 0:
         ev = problem.evaluate(sched)
         det = ev.objective if ev.feasible else -np.inf
-        cand, obj, n_ok = sample_rollouts(
-            problem, act, samples=samples, seed=seed, repair=repair, order=order
-        )
+        cand, obj, n_ok = sample_rollouts(problem, act, samples=samples, seed=seed, repair=mode, order=order)
         info.update(samples=samples, feasible_samples=n_ok, deterministic_objective=float(ev.objective))
         if cand is not None and obj > det:
             sched = cand
     if refine:
-        sched = _refine(problem, act, sched, repair, order, info)
+        sched = _refine(problem, act, sched, mode, order, info)
     return sched, info

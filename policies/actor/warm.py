@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +33,7 @@ def _demonstrations(
             nxt, r, done, comps = batch.step(level_to_action(noisy))
             X.append(obs)
             Y.append(level_to_action(lv))
-            infos = [{} for _ in range(n)]
+            infos: list[dict[str, Any]] = [{} for _ in range(n)]
             stored = level_to_action(noisy if chosen else comps["agent_levels"])
             rb.add(obs, nxt, stored, (r * env.reward_scale).astype(np.float32),
                    np.full(n, bool(done)), infos)  # fmt: skip

@@ -69,7 +69,7 @@ def option(default: Any, doc: str, check: Check | None = None) -> Any:
 def redefault(cls: type, name: str, default: Any) -> Any:
     """Field ``name`` of config class ``cls`` (its doc and check) with another default, for a
     config that extends ``cls``."""
-    f = cls.__dataclass_fields__[name]
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
     return dataclasses.field(default=default, metadata=f.metadata)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,10 +19,10 @@ from numpy.typing import NDArray
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.p3.env import P3Batch, action_to_levels, state_from_obs
 
-Policy = Callable[[P3Batch], NDArray[np.int64]]
+Policy: TypeAlias = Callable[[P3Batch], NDArray[np.int64]]
 """levels [B, N] per UAV (UAV order) for the batch's current state (hour ``batch.t``)."""
 
-ActFn = Callable[[NDArray[np.float32]], NDArray[np.floating]]
+ActFn: TypeAlias = Callable[[NDArray[np.float32]], NDArray[np.floating]]
 """A trained actor: observations [B, 2N + 1] -> actions in [-1, 1] [B, N]."""
 
 

@@ -29,7 +29,7 @@ import itertools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,7 +41,7 @@ from uav_twin.policies.p3.env import P3Batch
 MOVES = ("single", "pair", "block")
 _TOL = 1e-6
 
-BasePolicy = Policy
+BasePolicy: TypeAlias = Policy
 """levels [B, N] per UAV (UAV order) for the batch's current state (hour ``batch.t``)."""
 
 

@@ -181,3 +181,19 @@ def test_plan_with_a_model_for_another_scenario_names_the_fields_and_the_fix(tmp
     same = tmp_path / "reward.toml"
     same.write_text("[reward]\nenergy_weight = 0.0\nc1 = 2.0\n")
     assert main(["plan", "--policy", "ddpg", "--scenario", str(same), "--out", str(out)]) == 0
+
+
+def test_resuming_with_other_learner_options_is_refused(tmp_path, capsys):
+    mp = tmp_path / "m3.json"
+    synthetic_mapping(3).save(mp)
+    out = tmp_path / "model"
+    args = ["train", "--mapping", str(mp), "--uavs", "3", "--episodes", "8", "--n-envs", "8",
+            "--gradient-steps", "1", "--learning-starts", "1", "--eval-every", "8", "--quiet",
+            "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    assert state["learner"] == "ddpg" and state["config"]["n_envs"] == 8
+    capsys.readouterr()
+    assert main([*args, "--preact-l2", "0.5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "other options (preact_l2)" in err and "another --out" in err

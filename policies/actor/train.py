@@ -148,14 +148,18 @@ class _Trainer:
     def _resume(self, config: DDPGConfig) -> ClippedDDPG:
         self.state = json.loads((self.ck / "state.json").read_text())
         saved = self.state.get("learner")
-        if saved is not None:
-            was = config_from_dict(saved, self.state.get("config") or {})
-            if was != config:
-                diff = [k for k, v in config.to_dict().items() if was.to_dict().get(k) != v]
-                raise UavTwinError(
-                    f"{self.out}: the checkpoint there trained {saved} with other options "
-                    f"({', '.join(diff) or 'the learner'}); resume with them or train into another --out"
-                )
+        if saved is None:
+            raise UavTwinError(
+                f"{self.out}: the checkpoint there does not name its learner (an earlier version wrote "
+                "it); train into another --out"
+            )
+        was = config_from_dict(saved, self.state.get("config") or {})
+        if was != config:
+            diff = [k for k, v in config.to_dict().items() if was.to_dict().get(k) != v]
+            raise UavTwinError(
+                f"{self.out}: the checkpoint there trained {saved} with other options "
+                f"({', '.join(diff) or 'the learner'}); resume with them or train into another --out"
+            )
         model = agent_class(config).load(self.ck / "model.zip", env=self.env, device="cpu")
         if (self.ck / "replay.npz").is_file():
             load_replay(model, self.env, self.ck / "replay.npz")

@@ -559,7 +559,9 @@ def _write_header(log: McapLog, plan: Plan, epoch_ns: int) -> None:
 
 
 def _write_run(log: McapLog, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions, day) -> None:
-    """The run's metadata, once the missions are made: what replay needs to summarise the same day."""
+    """The run's metadata, once the missions are made: what replay needs to summarise the same day
+    (which also begins here: what was logged before is in an earlier chunk)."""
+    log.flush()
     log.metadata(
         "run",
         {

@@ -358,6 +358,12 @@ class DaySummary:
                     ),
                     "items_late": len(self.late[i]),
                     "items_inferred": self.inferred[i],
+                    # flown against planned timing: [item of the day, hour, expected s, reached s]
+                    "timing": [
+                        [k, items[k].hour, rounded(items[k].expect_s, 2), rounded(self.reached[i][k], 2)]
+                        for k in flown
+                        if k in self.reached[i] and math.isfinite(items[k].expect_s)
+                    ],
                     "hours_off_level": int((levels[seen[:, i], i] != sched[seen[:, i], i]).sum()),
                     "hours_unobserved": int((observed & ~seen[:, i]).sum()),
                     "lowest_level_alt_m": rounded(min(heights)),

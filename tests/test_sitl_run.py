@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 
 from support import alive, child_pids, free_base_port, log_events, sigkill, sitl_build_or_skip, uav_twin_argv
 from uav_twin.missions.demo import demo_plan
+from uav_twin.tools.replay import comparable, replay_log
 
 # uav0 takes off at 01:00 to serve; uav1 charges from 00:00 (its state at 01:00: at the charging level)
 SCHED = [[0, 2], [1, 2], [1, 1], [0, 0]]
@@ -59,6 +60,9 @@ def test_run_sitl_flies_a_window_end_to_end(tmp_path, autopilot):
     assert hb["autopilot"] == AUTOPILOT_ID[autopilot]
     shadow = [json.loads(m.data)["battery_wh"] for m in topics["/uav1/twin/battery"]]
     assert shadow[0] > shadow[-1] > 0  # uav1 hovers at the charging level: the shadow battery drains
+    timing = s["uavs"][0]["timing"]
+    assert timing and all(reached >= hour * 3600.0 - 1.0 for _k, hour, _e, reached in timing)  # not early
+    assert comparable(replay_log(out).summary) == comparable(s)  # replay recomputes the live summary
 
 
 @pytest.mark.slow

@@ -18,15 +18,17 @@ from typing import Any
 
 import numpy as np
 
+from uav_twin.missions.items import item_from_dict
 from uav_twin.missions.mcaplog import LogReader
 from uav_twin.missions.plan import Plan, plan_from_dict
-from uav_twin.missions.summary import SUMMARY_INPUTS, DaySummary
+from uav_twin.missions.summary import SHADOW_TOPIC, SUMMARY_INPUTS, DaySummary
 from uav_twin.missions.summary import format_summary as _format_day
 from uav_twin.twin.errors import PlanError, UavTwinError
 from uav_twin.twin.evaluate import min_serving
 from uav_twin.twin.io import atomic_write_bytes, atomic_write_text
 
 _TOPIC = re.compile(r"/uav(\d+)/mavlink/([A-Z0-9_]+)$")
+_SHADOW = re.compile(r"/uav(\d+)/" + re.escape(SHADOW_TOPIC) + "$")
 
 
 @dataclass
@@ -99,6 +101,19 @@ def _plan_of(reader: LogReader, path: Path) -> Plan:
         raise UavTwinError(f"{path}: the plan stored in the log is unreadable ({err})") from None
 
 
+def _day_of(reader: LogReader, path: Path) -> DaySummary:
+    """The summary the live run kept: its plan, the missions it flew (each vehicle's dialect) and its
+    window, from the log's header."""
+    plan = _plan_of(reader, path)
+    run = reader.metadata.get("run", {})
+    try:
+        missions = [[item_from_dict(d) for d in m] for m in json.loads(run["missions"])]
+        end_s = json.loads(run["window"])["end_s"] if "window" in run else None
+    except (KeyError, TypeError, ValueError):
+        return DaySummary(plan)  # a log from before the run began (cut short), or without missions
+    return DaySummary(plan, missions, end_s=end_s)
+
+
 def replay_log(path: str | Path) -> Replay:
     """Read ``path`` once and recompute the day's summary."""
     p = Path(path)
@@ -121,6 +136,8 @@ def replay_log(path: str | Path) -> Replay:
             topic = reader.channels[cid][0]
             m = _TOPIC.match(topic)
             route = (int(m.group(1)), m.group(2)) if m and m.group(2) in inputs else None
+            if (s := _SHADOW.match(topic)) is not None:
+                route = (int(s.group(1)), "TWIN_BATTERY")
             if topic == "/events":
                 route = (-1, "/events")
             feed_ids[cid] = route
@@ -128,16 +145,17 @@ def replay_log(path: str | Path) -> Replay:
         topics[topic] = topics.get(topic, 0) + 1
         if route is None:
             continue
-        if day is None:
-            day = DaySummary(_plan_of(reader, p))
         if route[0] < 0:
             d = loads(data)
             events.append((t_ns, d.get("level", 0), d.get("message", "")))
             continue
+        if day is None:
+            if "run" not in reader.metadata:
+                continue  # the bring-up: the day's summary begins with its missions
+            day = _day_of(reader, p)
         day.feed(route[0], t_ns, route[1], loads(data))
     if day is None:
-        plan = _plan_of(reader, p)
-        day = DaySummary(plan)
+        day = _day_of(reader, p)
     summary = day.result()
     summary["log"] = p.name
     live = None

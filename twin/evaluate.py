@@ -79,6 +79,7 @@ def evaluate(
     initial_level: ArrayLike | None = None,
     start_hour: int = 0,
     level_m: ArrayLike | None = None,
+    capacity_wh: ArrayLike | None = None,
 ) -> Evaluation:
     """Score ``schedule`` [T, N] (0 ground, 1 serve, 2 charge).
 
@@ -88,6 +89,8 @@ def evaluate(
     ``start_hour``/``initial_*`` evaluate a tail of the day from a measured state.
     ``level_m[t, i]`` (optional) is the distance UAV i flies level at the serving altitude in hour
     t (to its P2 position); it costs level-flight instead of hover power for that time (A5).
+    ``capacity_wh`` [N] (optional): what each battery holds at most, Wh (a capacity fault); charging
+    clips there instead of at the scenario's capacity.
     """
     sched = np.asarray(schedule, dtype=np.int64)
     if sched.ndim != 2:
@@ -112,7 +115,7 @@ def evaluate(
     legs = None if level_m is None else level_leg_delta_wh(scenario, np.asarray(level_m, dtype=float))
     for k in range(T):
         starts[k] = e
-        e, harv[k], used[k], lows[k] = tab.step(start_hour + k, prev, sched[k], e)
+        e, harv[k], used[k], lows[k] = tab.step(start_hour + k, prev, sched[k], e, capacity_wh)
         if legs is not None:
             # Level legs happen at the serving level, where nothing is harvested: no clipping.
             e = e - legs[k]
@@ -131,7 +134,7 @@ def evaluate(
     c32 = [start_hour + int(t) for t in np.nonzero(served < scenario.service.p_min * total - tol)[0]]
     empty = [(start_hour + int(t), int(i)) for t, i in zip(*np.nonzero(lows < -tol), strict=True)]
     C = scenario.service.c_energy
-    objective = float(served.sum() + C * (harv.sum() - used.sum()))
+    objective = float(np.sum(hour_objective(scenario, served, harv.sum(axis=1), used.sum(axis=1))))
     return Evaluation(
         battery_start_wh=starts,
         battery_end_wh=ends,
@@ -147,6 +150,15 @@ def evaluate(
         c32_violations=c32,
         empty_battery=empty,
     )
+
+
+def hour_objective(scenario: Scenario, served: ArrayLike, stored_wh: ArrayLike, used_wh: ArrayLike) -> Any:
+    """P3's objective of an hour (elementwise over hours or batches): served users plus C times the
+    fleet's stored harvest minus its consumption, Wh (C = ``service.c_energy``).  Every objective in
+    uav-twin is this one: the evaluator's, the executor's measured day, the re-plan forecast's and the
+    P3 environment's."""
+    s, h, u = (np.asarray(x, dtype=float) for x in (served, stored_wh, used_wh))
+    return s + scenario.service.c_energy * (h - u)
 
 
 def min_serving(served_users: ArrayLike, total_users: ArrayLike, p_min: float) -> NDArray[np.int64]:

@@ -241,18 +241,25 @@ class TransitionTable:
         return int(self.used_wh.shape[0])
 
     def step(
-        self, t: ArrayLike, a_prev: ArrayLike, a: ArrayLike, e0: ArrayLike
+        self,
+        t: ArrayLike,
+        a_prev: ArrayLike,
+        a: ArrayLike,
+        e0: ArrayLike,
+        capacity_wh: ArrayLike | None = None,
     ) -> tuple[Float, Float, Float, Float]:
         """Battery over hour ``t`` for moves a_prev -> a from battery ``e0`` (Wh), vectorised.
 
         Returns (e_end, harvest stored, energy used, lowest battery within the hour), Wh.
-        The battery is clipped at capacity exactly (upper reflection of the net-energy path).
+        The battery is clipped at capacity exactly (upper reflection of the net-energy path): the
+        scenario's, or ``capacity_wh`` per UAV (a battery that holds less after a fault).
         """
         idx = (np.asarray(t), np.asarray(a_prev), np.asarray(a))
         e0 = np.asarray(e0, dtype=float)
         used = self.used_wh[idx]
         net = self.harvest_wh[idx] - used
-        spill = np.maximum(0.0, e0 + self.peak_wh[idx] - self.capacity_wh)
+        cap = self.capacity_wh if capacity_wh is None else np.asarray(capacity_wh, dtype=float)
+        spill = np.maximum(0.0, e0 + self.peak_wh[idx] - cap)
         e_end = e0 + net - spill
         stored = self.harvest_wh[idx] - spill
         e_low = np.minimum(e0 + self.low_wh[idx], e_end)

@@ -103,7 +103,7 @@ class RunOptions:
     protocol_timeout_s: float = 1.5  # per mission / command protocol step (the protocol's default)
     upload_attempts: int = 3  # whole mission uploads per vehicle (each with the protocol's 5 retries)
     # --- deviations and re-planning
-    replanner: Any = None  # missions.replan.Replanner: re-plan the rest of the day when it breaks
+    replanner: Any = None  # twin.forecast.Replanner: re-plan the rest of the day when it breaks
     # --- real autopilots
     sitl: str | None = None  # "ardupilot" | "px4": one SITL vehicle per UAV instead of the twin
     sitl_dir: str | None = None  # where the SITL builds are (default: missions.sitl.default_sitl_dirs)

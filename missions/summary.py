@@ -19,7 +19,7 @@ from uav_twin.missions.dialects import plan_missions
 from uav_twin.missions.items import COMMAND_NAMES, HOME, MAV_CMD_NAV_LAND, MissionItem, level_of_alt
 from uav_twin.missions.plan import Plan
 from uav_twin.twin import physics
-from uav_twin.twin.evaluate import min_serving
+from uav_twin.twin.evaluate import hour_objective, min_serving
 
 SUMMARY_FORMAT = "uav-twin.summary/1"
 #: MAVLink messages the summary reads (live and in replay)
@@ -369,7 +369,6 @@ class DaySummary:
                     "lowest_level_alt_m": rounded(min(heights)),
                 }
             )
-        C = s.service.c_energy
         tot_h = float(np.nansum(harv))
         tot_u = float(np.nansum(used))
         totals = {
@@ -379,7 +378,7 @@ class DaySummary:
             "harvest_wh_predicted": rounded(ev.harvest_wh.sum()),
             "consumption_wh": rounded(tot_u),
             "consumption_wh_predicted": rounded(ev.consumption_wh.sum()),
-            "objective": rounded(served.sum() + C * (tot_h - tot_u)),
+            "objective": rounded(hour_objective(s, served.sum(), tot_h, tot_u)),
             "objective_predicted": rounded(ev.objective),
             "service_ok_hours": int(sum(h["service_ok"] for h in hours if h["observed"])),
             "sustainable_hours": int(sum(h["sustainable"] for h in hours if h["observed"])),

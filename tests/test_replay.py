@@ -139,6 +139,9 @@ def test_foxglove_layout_points_at_topics_the_log_has(log):
     rep = replay_log(log.log_path)
     text = foxglove_layout(2)
     topics = set(re.findall(r'"(/[A-Za-z0-9_/]+)', text))  # a message path's topic ends at { or .
-    assert topics and topics <= set(rep.topics), topics - set(rep.topics)
+    # the energy shadow's topic is in logs of real autopilots only (the twin reports its own battery)
+    shadow = {f"/uav{i}/twin/battery" for i in range(2)}
+    assert topics - shadow and topics - shadow <= set(rep.topics), topics - shadow - set(rep.topics)
+    assert shadow <= topics
     shipped = json.loads((Path(__file__).resolve().parents[1] / "tools" / "foxglove_layout.json").read_text())
     assert shipped["content"]["type"] == "split"

@@ -204,7 +204,7 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 
 def _compare_forecast(where: str, logged: Any, fc: Any, out: list[str]) -> None:
-    """Does the re-derived :class:`missions.replan.Forecast` ``fc`` reproduce ``logged`` (its to_dict)?"""
+    """Does the re-derived :class:`twin.forecast.Forecast` ``fc`` reproduce ``logged`` (its to_dict)?"""
     if not isinstance(logged, dict):
         out.append(f"{where}: no forecast logged")
         return
@@ -233,7 +233,7 @@ def _compare_forecast(where: str, logged: Any, fc: Any, out: list[str]) -> None:
 def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> DeviationCheck:
     """Re-derive the live executor's ``deviation`` block (``summary["deviation"]``) from the log.
 
-    Each forecast record is re-run with :func:`missions.replan.forecast` from its own inputs: the
+    Each forecast record is re-run with :func:`twin.forecast.forecast` from its own inputs: the
     plan's scenario and P2 tables; the schedule then in force (the plan's, with the schedule of each
     re-plan adopted by an earlier record from its ``from_hour`` on); ``state_at_hour``, ``state_wh``,
     ``capacity_wh``, ``failed``; and the levels the executor used, which it does not record: for a
@@ -243,7 +243,7 @@ def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> D
     a boundary-triggered record must be the BATT_WH the log holds at that hour (within
     ``BATT_WH_TOL``), where the log holds one.
     """
-    from uav_twin.missions.replan import forecast
+    from uav_twin.twin.forecast import forecast
 
     chk = DeviationCheck()
     out = chk.mismatches
@@ -496,7 +496,17 @@ def foxglove_layout(n_uavs: int = 17) -> str:
         )
 
     uavs = range(n_uavs)
-    battery = plot("Battery (BATT_WH)", [(nvf(i, "BATT_WH"), f"uav{i}") for i in uavs], "Wh")
+    battery = plot(
+        "Battery, the plan's model (twin BATT_WH; energy shadow on a real autopilot)",
+        [(nvf(i, "BATT_WH"), f"uav{i}") for i in uavs]
+        + [(f"/uav{i}/{SHADOW_TOPIC}.battery_wh", f"uav{i} shadow") for i in uavs],
+        "Wh",
+    )
+    reported = plot(
+        "Battery the vehicle reports (BATTERY_STATUS)",
+        [(f"/uav{i}/mavlink/BATTERY_STATUS.battery_remaining", f"uav{i}") for i in uavs],
+        "%",
+    )
     altitude = plot(
         "Altitude above home",
         [(f"/uav{i}/mavlink/GLOBAL_POSITION_INT.relative_alt", f"uav{i}") for i in uavs],
@@ -542,6 +552,7 @@ def foxglove_layout(n_uavs: int = 17) -> str:
                         direction="column",
                         items=[
                             fl.SplitItem(proportion=1, content=battery),
+                            fl.SplitItem(proportion=0.7, content=reported),
                             fl.SplitItem(proportion=1, content=altitude),
                             fl.SplitItem(proportion=1, content=harvest),
                             fl.SplitItem(proportion=0.6, content=events),

@@ -68,7 +68,14 @@ def make_problem(scenario: Scenario, mapping: ServiceMap, source: str = "mapping
     check_mapping(scenario, mapping, source)
     N, T = scenario.fleet.n_uavs, scenario.fleet.n_hours
     served = mapping.served_array()[:T, : N + 1].copy()
-    total = np.asarray(mapping.total_users[:T], dtype=float)
+    return problem_from_tables(scenario, served, mapping.total_users[:T])
+
+
+def problem_from_tables(scenario: Scenario, served: ArrayLike, total: ArrayLike) -> P3Problem:
+    """The instance from P2's tables as arrays: ``served`` [T][N+1] users per hour and serving UAVs,
+    ``total`` [T] users per hour."""
+    served = np.asarray(served, dtype=float)
+    total = np.asarray(total, dtype=float)
     table = transition_table(scenario)
     mins = min_serving(served, total, scenario.service.p_min)
     full = min_serving(served, total, 1.0)

@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
+from uav_twin.twin.evaluate import hour_objective
 from uav_twin.twin.physics import CHARGE, GROUND, SERVE
 
 _TOL = 1e-9
@@ -228,7 +229,6 @@ def _day_value(
     from uav_twin.policies.greedy import greedy_levels
 
     tab = problem.table
-    C = problem.c_energy
     floor = problem.scenario.service.p_min * problem.total
     B = e.shape[0]
     ok = np.ones(B, dtype=bool)
@@ -242,7 +242,7 @@ def _day_value(
         served = problem.served[t, np.minimum(n_srv, problem.n_uavs)]
         ok &= ~((e_new < tab.e_min_wh[lv] - _TOL) | (low < -_TOL)).any(axis=1)
         ok &= served >= floor[t] - _TOL
-        val += served + C * (stored - used).sum(axis=1)
+        val += hour_objective(problem.scenario, served, stored.sum(axis=1), used.sum(axis=1))
         e, prev = e_new, lv
     return ok, val
 
@@ -387,7 +387,7 @@ class P3Batch:
             "r3": r3,
             "served": served,
             "energy_wh": energy,
-            "objective": served + p.c_energy * energy,  # the evaluator's objective of this hour
+            "objective": hour_objective(p.scenario, served, energy, 0.0),  # the evaluator's, this hour
             "c31": c31,
             "c32": c32,
             "levels": act,

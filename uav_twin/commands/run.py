@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import signal
 import sys
 import threading
@@ -111,6 +110,7 @@ def default_plan_path() -> Path:
 def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.executor import RunOptions, run_plan
     from uav_twin.missions.plan import load_plan
+    from uav_twin.policies.replan import replan_rest_of_day
     from uav_twin.twin.clock import parse_speed
     from uav_twin.twin.errors import UavTwinError
 
@@ -250,105 +250,3 @@ def _fault_options(args: argparse.Namespace, plan) -> dict:
         "twin_scenario": twin_scenario,
         "unplugs": unplugs,
     }
-
-
-def replan_rest_of_day(
-    scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh=None, failed=None
-):
-    """The re-planner ``uav-twin run --replan`` injects into the executor (missions/ never imports
-    policies/): the remaining hours ``start_hour .. T-1`` from the measured (level, battery) of each UAV.
-
-    Two candidates, scored by :func:`missions.replan.forecast` (per-UAV capacity, failed UAVs grounded):
-    the exact planner from that state (policies.exact, one flow source per UAV state; failed UAVs left
-    out; it assumes the scenario's capacity for every battery) and the greedy hourly rule run from the
-    same state with each battery clipped at what it holds now.  The better one is returned."""
-    import numpy as np
-
-    from uav_twin.missions.replan import better, forecast
-
-    served = np.asarray(served, dtype=float)
-    total = np.asarray(total, dtype=float)
-    N = served.shape[1] - 1
-    dead = np.zeros(N, bool) if failed is None else np.asarray(failed, bool)
-    cands = []
-    with contextlib.suppress(Exception):  # no exact plan (infeasible from here, solver limit): greedy only
-        cands.append(_exact_tail(scenario, served, total, start_hour, initial_wh, initial_level, dead))
-    cands.append(
-        _greedy_tail(scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead)
-    )
-    best = None
-    for sched in cands:
-        if sched is None:
-            continue
-        fc = forecast(
-            scenario, sched, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead
-        )
-        if best is None or better(fc, best[1]):
-            best = (sched, fc)
-    return best[0]
-
-
-def _problem(scenario, served, total):
-    from uav_twin.policies.common.problem import P3Problem
-    from uav_twin.twin.evaluate import min_serving
-    from uav_twin.twin.physics import charging_pays, transition_table
-
-    table = transition_table(scenario)
-    return P3Problem(
-        scenario=scenario,
-        table=table,
-        served=served,
-        total=total,
-        min_serving=min_serving(served, total, scenario.service.p_min),
-        full_serving=min_serving(served, total, 1.0),
-        pays=charging_pays(scenario, table),
-    )
-
-
-def _exact_tail(scenario, served, total, start_hour, initial_wh, initial_level, dead):
-    import numpy as np
-
-    from uav_twin.policies.exact import solve_exact
-    from uav_twin.twin.physics import GROUND
-
-    N = served.shape[1] - 1
-    alive = np.nonzero(~dead)[0]
-    if not len(alive):
-        return None
-    sc = scenario.override(**{"fleet.n_uavs": len(alive)}) if len(alive) != N else scenario
-    prob = _problem(sc, served[:, : len(alive) + 1], total)
-    res = solve_exact(
-        prob,
-        bin_wh=2.0,
-        time_limit=20.0,
-        start_hour=int(start_hour),
-        initial_wh=np.asarray(initial_wh, dtype=float)[alive],
-        initial_level=np.asarray(initial_level, dtype=np.int64)[alive],
-    )
-    if res.schedule is None:
-        return None
-    out = np.full((served.shape[0] - start_hour, N), GROUND, dtype=np.int64)
-    out[:, alive] = res.schedule
-    return out
-
-
-def _greedy_tail(scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead):
-    import numpy as np
-
-    from uav_twin.policies.greedy.greedy import greedy_levels
-    from uav_twin.twin.physics import GROUND
-
-    prob = _problem(scenario, served, total)
-    T, N = served.shape[0], served.shape[1] - 1
-    e = np.asarray(initial_wh, dtype=float).copy()
-    prev = np.asarray(initial_level, dtype=np.int64).copy()
-    cap = np.full(N, scenario.battery.capacity_wh) if capacity_wh is None else np.asarray(capacity_wh, float)
-    out = np.zeros((T - start_hour, N), dtype=np.int64)
-    for k, t in enumerate(range(start_hour, T)):
-        act = greedy_levels(prob, t, prev, e)
-        act[dead] = GROUND
-        out[k] = act
-        e, _, _, _ = prob.table.step(t, prev, act, e)
-        e = np.minimum(e, cap)
-        prev = act
-    return out

@@ -1,17 +1,20 @@
-"""The rest of the day from a measured state: forecast (which constraint breaks, when) and re-plan.
+"""The rest of the day from a measured state: which constraint breaks, and when.
 
-Used by the executor at each hour's end once the measured state deviates from the plan (battery off
-by more than 1 % of capacity, a battery fault reported by the vehicle).  The forecast is the one
-evaluator (:func:`twin.evaluate.evaluate` with ``start_hour`` / ``initial_wh`` / ``initial_level``),
-run per UAV where a vehicle's capacity is no longer the scenario's (a capacity fault), so charging
-clips at what the battery can hold now.  A UAV whose battery failed stays on the ground.
+The executor forecasts the rest of the day at each hour's end once the measured state deviates from
+the plan (a battery off by more than 1 % of capacity, a battery fault reported by the vehicle), and
+re-planners compare their candidates with it.  The forecast is the one evaluator
+(:func:`twin.evaluate.evaluate` with ``start_hour`` / ``initial_wh`` / ``initial_level`` and each
+battery's capacity now: after a capacity fault, charging clips at what it can hold).  A UAV whose
+battery failed stays on the ground.
 
-Re-planning is injected: ``missions/`` does not import ``policies/``.  A *replanner* is a callable
+A *replanner* (``missions.executor.RunOptions.replanner``) is a callable
 
-    replanner(scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh) -> [T - h, N]
+    replanner(scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, failed)
+        -> schedule [T - h, N]
 
 (``served`` [T][N+1] and ``total`` [T] are the plan's whole-day P2 tables; the schedule it returns
-covers hours ``start_hour .. T-1``); ``uav-twin run --replan`` passes one built on ``policies/``.
+covers hours ``start_hour .. T-1``); ``uav-twin run --replan`` passes
+:func:`policies.replan.replan_rest_of_day`.
 """
 
 from __future__ import annotations
@@ -28,7 +31,6 @@ from uav_twin.twin.evaluate import evaluate
 from uav_twin.twin.scenario import Scenario
 
 Replanner = Callable[..., Any]
-_TOL = 1e-9
 
 
 @dataclass
@@ -118,44 +120,28 @@ def forecast(
         sched[:, i] = physics.GROUND
         e0[i] = 0.0
         lv0[i] = physics.GROUND
-    ev = evaluate(scenario, sched, served, total, start_hour=start_hour, initial_wh=e0, initial_level=lv0)
-    ends = ev.battery_end_wh.copy()
-    lows = ev.battery_low_wh.copy()
-    harv = ev.harvest_wh.copy()
-    used = ev.consumption_wh.copy()
-    for i in range(N):  # a smaller battery (capacity fault): charge clips lower, per UAV
-        if dead[i] or caps[i] >= cap0 - 1e-9:
-            continue
-        sc = scenario.override(
-            **{"battery.capacity_wh": float(caps[i]), "battery.initial_wh": min(float(e0[i]), float(caps[i]))}
-        )
-        one = evaluate(
-            sc,
-            sched[:, [i]],
-            np.asarray(served)[:, :2],
-            total,
-            start_hour=start_hour,
-            initial_wh=[min(e0[i], caps[i])],
-            initial_level=[lv0[i]],
-        )
-        ends[:, i], lows[:, i] = one.battery_end_wh[:, 0], one.battery_low_wh[:, 0]
-        harv[:, i], used[:, i] = one.harvest_wh[:, 0], one.consumption_wh[:, 0]
-    e_min = np.asarray(physics.e_min(scenario, sched))
-    alive = ~dead[None, :]
-    c31 = [
-        (start_hour + int(t), int(i)) for t, i in zip(*np.nonzero(alive & (ends < e_min - _TOL)), strict=True)
-    ]
-    empty = [(start_hour + int(t), int(i)) for t, i in zip(*np.nonzero(alive & (lows < -_TOL)), strict=True)]
-    C = scenario.service.c_energy
+    caps = np.minimum(caps, cap0)
+    e0 = np.minimum(e0, caps)
+    ev = evaluate(
+        scenario,
+        sched,
+        served,
+        total,
+        start_hour=start_hour,
+        initial_wh=e0,
+        initial_level=lv0,
+        capacity_wh=caps,
+    )
+    alive = ~dead
     return Forecast(
         start_hour=start_hour,
         schedule=sched,
-        battery_end_wh=ends,
+        battery_end_wh=ev.battery_end_wh,
         served_users=ev.served_users,
-        objective=float(ev.served_users.sum() + C * (harv.sum() - used.sum())),
-        c31=c31,
+        objective=ev.objective,
+        c31=[(h, i) for h, i in ev.c31_violations if alive[i]],
         c32=list(ev.c32_violations),
-        empty=empty,
+        empty=[(h, i) for h, i in ev.empty_battery if alive[i]],
         grounded=sorted(grounded),
     )
 

@@ -49,7 +49,7 @@ def make_schedule(
     """Plan the day with ``policy`` ('exact', 'ddpg', 'greedy' or 'rollout').
 
     Keywords: exact: ``bin_wh``, ``time_limit``, ``threads``, ``bound``; ddpg: ``model`` (dir,
-    default the shipped model), ``repair`` (False, True / 'floor', 'promote'; default: the
+    default the shipped model), ``repair`` ('none', 'floor', 'promote', 'promote-rollout'; default: the
     model's own training mode), ``samples`` (best of K noisy rollouts, default 0), ``refine``
     (True: improve the actor's day by fortified rollout with the actor as base, see
     :mod:`policies.rollout`); greedy: ``extra_serving``; rollout: ``starts`` (greedy bases by

@@ -153,15 +153,15 @@ def test_promote_repair_serves_beyond_floor_when_it_pays():
     assert 0 < k < cap
     floor_only = repair_levels(free, t, prev, e, asked)
     assert (floor_only == SERVE).sum() == k
-    lv = repair_levels(free, t, prev, e, asked, promote=True)
+    lv = repair_levels(free, t, prev, e, asked, promote="marginal")
     assert (lv == SERVE).sum() == cap  # energy is free: serve up to 100 % service, never beyond
-    veto = repair_levels(free, t, prev, e, np.array([CHARGE, GROUND, GROUND, GROUND]), promote=True)
+    veto = repair_levels(free, t, prev, e, np.array([CHARGE, GROUND, GROUND, GROUND]), promote="marginal")
     assert (veto == SERVE).sum() == k  # landing vetoes the promotion (UAV 0 already serves)
     dear = make_problem(Scenario().override(**{"fleet.n_uavs": 4, "service.c_energy": 100.0}), mapping)
-    lv = repair_levels(dear, t, prev, e, asked, promote=True)
+    lv = repair_levels(dear, t, prev, e, asked, promote="marginal")
     assert (lv == SERVE).sum() == int(dear.min_serving[t])  # energy too dear: the floor only
     # a promotion that leaves the greedy baseline unable to finish the day is refused
-    tight = repair_levels(free, 9, prev, e, asked, promote=True)
+    tight = repair_levels(free, 9, prev, e, asked, promote="marginal")
     assert (tight == SERVE).sum() == int(free.min_serving[9])
     b = P3Batch(free, 2, repair="promote")
     assert b.repair and b.repair_mode == "promote"

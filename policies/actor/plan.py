@@ -12,7 +12,7 @@ from uav_twin.policies.actor.learners import PRESETS
 from uav_twin.policies.actor.model import ModelMeta, ScenarioMismatchError, load_actor, scenario_differences
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.p3.day import ActFn, actor_base, base_day, fly
-from uav_twin.policies.p3.env import P3Batch, action_to_levels, repair_mode
+from uav_twin.policies.p3.env import P3Batch, Repair, action_to_levels, repair_mode
 from uav_twin.twin.errors import UavTwinError
 
 
@@ -27,9 +27,7 @@ def torch_act_fn(mu: Any) -> ActFn:
     return act
 
 
-def rollout(
-    problem: P3Problem, act_fn: ActFn, *, repair: bool | str, order: str = "index"
-) -> NDArray[np.int64]:
+def rollout(problem: P3Problem, act_fn: ActFn, *, repair: Repair, order: str = "index") -> NDArray[np.int64]:
     """The applied levels [T, N] of the actor's deterministic day."""
     return base_day(problem, actor_base(act_fn), repair, order)
 
@@ -41,7 +39,7 @@ def sample_rollouts(
     samples: int,
     std: float = 0.3,
     seed: int = 0,
-    repair: bool | str = True,
+    repair: Repair = "floor",
     order: str = "index",
 ) -> tuple[NDArray[np.int64] | None, float, int]:
     """Best feasible of ``samples`` noisy days of the actor (Gaussian ``std`` on [-1, 1]).
@@ -108,7 +106,7 @@ def ddpg_schedule(
     problem: P3Problem,
     model_dir: str | Path,
     *,
-    repair: bool | str | None = None,
+    repair: Repair | None = None,
     samples: int = 0,
     seed: int = 0,
     refine: bool = False,

@@ -43,7 +43,7 @@ def evaluate_actor(problem: P3Problem, mu: Any, repair: str, order: str) -> dict
     mu.eval()
     act = torch_act_fn(mu)
     out: dict[str, Any] = {}
-    for tag, rep in (("repair", repair if repair != "none" else "floor"), ("raw", False)):
+    for tag, rep in (("repair", repair if repair != "none" else "floor"), ("raw", "none")):
         ev = problem.evaluate(rollout(problem, act, repair=rep, order=order))
         out[f"objective_{tag}"] = float(ev.objective)
         out[f"feasible_{tag}"] = bool(ev.feasible)

@@ -26,7 +26,7 @@ from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.ddpg.agent import ClippedDDPG
 from uav_twin.policies.mbpi.config import MODEL_PI, MBPIConfig
 from uav_twin.policies.p3.day import actor_base, base_day, policy_returns
-from uav_twin.policies.p3.env import action_to_levels, apply_repair, level_to_action, state_from_obs
+from uav_twin.policies.p3.env import Repair, action_to_levels, apply_repair, level_to_action, state_from_obs
 from uav_twin.policies.p3.vecenv import P3VecEnv
 
 _STATE = ("_adv", "_adv_pos", "_adv_age", "_sil_check", "_sil_on", "_ret_plan")  # rebuilt after a load
@@ -34,7 +34,7 @@ _STATE = ("_adv", "_adv_pos", "_adv_age", "_sil_check", "_sil_on", "_ret_plan") 
 
 def actor_returns(
     problem: P3Problem, actor: Any, obs: NDArray[np.floating], *, gamma: float, reward_scale: float,
-    repair: bool | str, order: str,
+    repair: Repair, order: str,
 ) -> NDArray[np.float64]:  # fmt: skip
     """:func:`~uav_twin.policies.p3.day.policy_returns` of a torch actor (obs -> tanh actions),
     run without gradients."""

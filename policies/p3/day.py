@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
-from uav_twin.policies.p3.env import P3Batch, action_to_levels, state_from_obs
+from uav_twin.policies.p3.env import P3Batch, Repair, action_to_levels, state_from_obs
 
 Policy: TypeAlias = Callable[[P3Batch], NDArray[np.int64]]
 """levels [B, N] per UAV (UAV order) for the batch's current state (hour ``batch.t``)."""
@@ -88,7 +88,7 @@ def fly(
     return Flight(levels, objective, feasible, ret)
 
 
-def base_day(problem: P3Problem, base: Policy, repair: bool | str, order: str) -> NDArray[np.int64]:
+def base_day(problem: P3Problem, base: Policy, repair: Repair, order: str) -> NDArray[np.int64]:
     """The applied levels [T, N] (UAV order) of the day ``base`` flies from the start."""
     b = P3Batch(problem, 1, repair=repair, order=order)
     b.reset()
@@ -102,7 +102,7 @@ def policy_returns(
     *,
     gamma: float,
     reward_scale: float,
-    repair: bool | str,
+    repair: Repair,
     order: str,
 ) -> NDArray[np.float64]:
     """Discounted, scaled return [B] of the actor ``act`` from each state in ``obs`` [B, 2N + 1]

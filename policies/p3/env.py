@@ -24,7 +24,7 @@
 * 24 hourly steps; an episode always runs the whole horizon (violations are penalised,
   never terminate), so a batch of environments stays in lockstep.
 
-``repair=True`` (off by default, *not* the paper: see :func:`repair_levels`) replaces
+``repair="floor"`` (off by default, *not* the paper: see :func:`repair_levels`) replaces
 dominated or unsafe actions and promotes the fullest UAVs to serving until the hour's floor
 is met.  ``repair="promote"`` (also not the paper) further promotes UAVs to serving beyond
 the floor while the marginal users served beat the energy given up (``C`` x the Wh), decided
@@ -35,7 +35,8 @@ pays.  See :func:`repair_levels` step 4.
 
 from __future__ import annotations
 
-from typing import Any
+import typing
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -46,7 +47,11 @@ from uav_twin.twin.evaluate import hour_objective
 from uav_twin.twin.physics import CHARGE, GROUND, SERVE
 
 _TOL = 1e-9
-REPAIR_MODES = ("none", "floor", "promote", "promote-rollout")
+#: the env's repair of the agent's levels (not the paper; see :func:`repair_levels`)
+Repair = Literal["none", "floor", "promote", "promote-rollout"]
+REPAIR_MODES: tuple[Repair, ...] = ("none", "floor", "promote", "promote-rollout")
+#: whether the repair also promotes UAVs to serving beyond the floor, and by which rule
+Promote = Literal["none", "marginal", "rollout"]
 ORDERS = ("index", "battery")
 RELAXED_HALF_RANGE = 1.5  # [-1, 1] -> (-0.5, 2.5): relaxed = 1 + 1.5 x
 
@@ -68,25 +73,21 @@ def rank_uavs(e: NDArray, prev: NDArray) -> NDArray[np.int64]:
     return np.argsort(key, axis=-1, kind="stable")
 
 
-def repair_mode(repair: bool | str | None) -> str:
-    """Normalise a repair switch: False/None -> 'none', True -> 'floor', or a name of REPAIR_MODES."""
-    if repair is None or repair is False:
-        return "none"
-    if repair is True:
-        return "floor"
+def repair_mode(repair: str) -> Repair:
+    """``repair`` checked: one of :data:`REPAIR_MODES`."""
     if repair not in REPAIR_MODES:
-        raise ValueError(f"repair must be a bool or one of {REPAIR_MODES}, got {repair!r}")
-    return str(repair)
+        raise ValueError(f"repair must be one of {REPAIR_MODES}, got {repair!r}")
+    return typing.cast(Repair, repair)
 
 
 def apply_repair(
-    problem: P3Problem, mode: str, t: int, prev: NDArray, e: NDArray, levels: NDArray
+    problem: P3Problem, mode: Repair, t: int, prev: NDArray, e: NDArray, levels: NDArray
 ) -> NDArray[np.int64]:
     """The levels the env applies in hour ``t`` under repair ``mode`` (a name of REPAIR_MODES):
     ``levels`` unchanged for 'none', else :func:`repair_levels` with that mode's promotion."""
     if mode == "none":
         return np.asarray(levels, dtype=np.int64)
-    promote: bool | str = "rollout" if mode == "promote-rollout" else mode == "promote"
+    promote: Promote = {"promote": "marginal", "promote-rollout": "rollout"}.get(mode, "none")  # type: ignore[assignment]
     return repair_levels(problem, t, prev, e, levels, promote=promote)
 
 
@@ -135,7 +136,7 @@ def repair_levels(
     e: NDArray,
     levels: NDArray,
     *,
-    promote: bool | str = False,
+    promote: Promote = "none",
 ) -> NDArray[np.int64]:
     """Feasibility repair (batched [B, N] or [N]); stated, not part of the paper's DDPG.
 
@@ -161,7 +162,7 @@ def repair_levels(
        server, up to the fewest UAVs that reach 100 % service.  It is kept where the rest of
        the day stays feasible with the greedy baseline finishing it from the state it leaves
        (exact hourly table), and it is worth it: the users it adds this hour (P2 mapping)
-       beat C x the Wh it gives up this hour (``promote=True``), or also the objective of the
+       beat C x the Wh it gives up this hour (``promote="marginal"``), or also the objective of the
        rest of the day (users + C x (harvest - consumption), greedy finishing it) beats not
        promoting it (``promote="rollout"``: a one-step rollout of the greedy baseline, for
        full batteries whose charge would spill anyway).  The first candidate not worth it
@@ -170,7 +171,7 @@ def repair_levels(
     """
     tab = problem.table
     T = problem.n_hours
-    extra = bool(promote)
+    extra = promote != "none"
     by_rollout = promote == "rollout"
     single = np.ndim(levels) == 1
     prev2 = np.atleast_2d(prev)
@@ -299,9 +300,7 @@ def _promote_extra(
 class P3Batch:
     """B copies of the P3 day in lockstep, pure numpy (the throughput path)."""
 
-    def __init__(
-        self, problem: P3Problem, n_envs: int = 1, *, repair: bool | str = False, order: str = "index"
-    ):
+    def __init__(self, problem: P3Problem, n_envs: int = 1, *, repair: Repair = "none", order: str = "index"):
         self.problem = problem
         self.n_envs = int(n_envs)
         self.order = check_order(order)
@@ -407,7 +406,7 @@ class P3Env(gym.Env):
 
     metadata = {"render_modes": []}  # noqa: RUF012
 
-    def __init__(self, problem: P3Problem, *, repair: bool | str = False, order: str = "index"):
+    def __init__(self, problem: P3Problem, *, repair: Repair = "none", order: str = "index"):
         super().__init__()
         self.problem = problem
         N = problem.n_uavs

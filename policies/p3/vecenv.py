@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
 from uav_twin.policies.common.problem import P3Problem
-from uav_twin.policies.p3.env import P3Batch, level_to_action
+from uav_twin.policies.p3.env import P3Batch, Repair, level_to_action
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ class P3VecEnv(VecEnv):
         problem: P3Problem,
         n_envs: int,
         *,
-        repair: bool | str = False,
+        repair: Repair = "none",
         reward_scale: float = 0.01,
         order: str = "index",
     ):

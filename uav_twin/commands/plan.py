@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     if args.policy == "ddpg":
         if args.no_repair and args.repair:
             raise UavTwinError("--no-repair and --repair: choose one")
-        kw = {"model": args.model, "repair": False if args.no_repair else args.repair, "refine": args.refine}
+        kw = {"model": args.model, "repair": "none" if args.no_repair else args.repair, "refine": args.refine}
     elif args.model or args.refine:
         raise UavTwinError(f"--{'model' if args.model else 'refine'}: only used with --policy ddpg")
     if args.policy == "rollout":

@@ -1,4 +1,4 @@
-"""Benchmark: the twin under faults and hostile input (issue 7, the twin's side).
+"""Benchmark: the twin under faults and hostile input.
 
 Sections (``--only NAME`` runs one):
 

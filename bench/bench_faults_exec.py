@@ -1,4 +1,4 @@
-"""Benchmark: the executor's fault matrix (issue 7, "Measured").
+"""Benchmark: the executor's fault matrix.
 
 Every row flies the same short plan (3 UAVs, 4 h, ``ROWS`` below) through ``uav-twin run`` (the
 front door; the embedded twin in its child process unless the row needs a twin of its own) and

@@ -93,7 +93,7 @@ class RunOptions:
     )
     signing_key: bytes | None = None  # MAVLink 2 signing of everything we send
     quiet: bool = False
-    # --- faults of the embedded twin (issue 7); vehicle indices 0-based
+    # --- faults of the embedded twin; vehicle indices 0-based
     link_faults: Any = None  # twin.netem.LinkFaults for the links of `faulty_uavs` (None: all) both ways
     faulty_uavs: set[int] | None = None
     fault_seed: int = 0

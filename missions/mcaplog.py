@@ -8,11 +8,13 @@ Layout (every message JSON-encoded, every channel with a JSON Schema):
 * ``/scene`` ``foxglove.SceneUpdate``: every UAV, its level and its coverage disk (3D panel);
 * ``/tf`` ``foxglove.FrameTransform``: ``site`` (ENU at the plan origin) -> ``uav<i>``;
 * ``/events`` ``foxglove.Log``: item reached, mode changes, deviations, warnings;
-* ``/executor/hour`` ``uavtwin.HourSummary``: the executor's measured hour (for plots);
-* metadata ``plan``/``scenario``/``run`` and attachments ``plan.json``/``scenario.json``.
+* ``/uav<i>/twin/battery`` ``uavtwin.ShadowBattery``: the energy shadow of a vehicle that reports no
+  battery energy of its own (a real autopilot);
+* ``/executor/retries`` ``uavtwin.Retry``: every protocol retry;
+* metadata ``plan``/``scenario``/``run``/``summary`` and attachments ``plan.json``/``scenario.json``.
 
 ``log_time`` is simulated time: nanoseconds since the Unix epoch of the real UTC instant in the
-simulated day.  Chunks (zstd) are closed at least every ``flush_every_s`` of wall time, so a run
+simulated day.  Chunks (LZ4) are closed at least every ``flush_every_s`` of wall time, so a run
 killed with SIGKILL leaves a file readable up to its last whole chunk.
 """
 

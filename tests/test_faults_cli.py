@@ -1,4 +1,4 @@
-"""``uav-twin twin`` fault and security flags as a real process, and --bind (issue 7): vehicles
+"""``uav-twin twin`` fault and security flags as a real process, and --bind: vehicles
 bind 127.0.0.1 unless told otherwise and print where they listen; bad fault / key / bind input
 exits 2 with one line."""
 

@@ -1,4 +1,4 @@
-"""Hostile and malformed input (issue 7) over real loopback UDP: random bytes, truncated frames,
+"""Hostile and malformed input over real loopback UDP: random bytes, truncated frames,
 bad CRCs, valid frames with random fields and messages for other targets sent to every vehicle
 for a bounded time.  No crash, heartbeats keep their 2 Hz, a mission upload right after works,
 and the twin counts what it dropped.  Bad mission items get the right MISSION_ACK and never a

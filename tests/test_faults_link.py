@@ -1,4 +1,4 @@
-"""Link faults in the twin (issue 7) over real loopback UDP: loss, delay, duplication per vehicle
+"""Link faults in the twin over real loopback UDP: loss, delay, duplication per vehicle
 (both directions, seeded twin.netem.ImpairedLink), an unplugged link, counters in fleet.stats()."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""MAVSDK 4.1's failure plugin against the twin (issue 7): it reads SYS_FAILURE_EN (INT32, as PX4)
+"""MAVSDK 4.1's failure plugin against the twin: it reads SYS_FAILURE_EN (INT32, as PX4)
 and sends MAV_CMD_INJECT_FAILURE; the twin's battery and motor faults answer it."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""MAVLink 2 signing in the twin (issue 7): the fast encoder signs byte-identically to pymavlink;
+"""MAVLink 2 signing in the twin: the fast encoder signs byte-identically to pymavlink;
 with a key, vehicles sign what they send (readable without the key, verifiable with it) and reject
 and count unsigned or wrongly signed commands and mission uploads; unsigned_uavs stay open."""
 

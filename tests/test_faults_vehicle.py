@@ -1,4 +1,4 @@
-"""Vehicle faults (issue 7): scheduled faults at their exact instant, MAV_CMD_INJECT_FAILURE over
+"""Vehicle faults: scheduled faults at their exact instant, MAV_CMD_INJECT_FAILURE over
 real loopback UDP (pymavlink), a cloudy hour harvesting less, and the --fault spec."""
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from uav_twin.missions import gcs
 from uav_twin.missions.demo import demo_plan
-from uav_twin.missions.items import plan_missions
+from uav_twin.missions.dialects import plan_missions
 
 
 def _pymav_dict(msg) -> dict:

@@ -17,7 +17,8 @@ from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 
 from uav_twin.missions import gcs
 from uav_twin.missions.demo import demo_plan
-from uav_twin.missions.items import f32, plan_missions
+from uav_twin.missions.dialects import plan_missions
+from uav_twin.missions.items import f32
 from uav_twin.twin.fleet import FleetEmulator
 
 SCHEDULE = [[1, 0], [2, 1], [1, 1], [0, 2]]

@@ -1,33 +1,40 @@
-"""Plan -> MISSION_ITEM_INT missions (missions.items)."""
+"""Plan -> steps -> each autopilot's mission items (missions.items, missions.dialects)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pymap3d
 import pytest
 
 from uav_twin.missions.demo import demo_plan
+from uav_twin.missions.dialects import ARDUPILOT, PX4, dialect_for, uav_mission
 from uav_twin.missions.items import (
+    HOME,
     MAV_CMD_NAV_DELAY,
     MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TIME,
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_MISSION,
+    WAIT,
     enu_to_latlon_e7,
     f32,
     home_xy,
+    item_from_dict,
     latlon_e7_to_enu,
     level_of_alt,
-    plan_missions,
-    uav_mission,
+    uav_legs,
 )
+from uav_twin.twin.errors import UavTwinError
 
 SCHED = [
     [1, 0, 0],  # h0: uav0 takes off to serve
-    [1, 1, 2],  # h1: uav0 keeps serving (moves? depends on waypoints), uav1 serves, uav2 charges
+    [1, 1, 2],  # h1: uav0 keeps serving, uav1 serves, uav2 charges
     [0, 1, 1],  # h2: uav0 lands, uav2 goes charge -> serve
-    [0, 2, 0],  # h3: uav1 serve -> charge, uav2 lands
+    [1, 2, 0],  # h3: uav0 takes off again, uav1 serve -> charge, uav2 lands
 ]
 
 
@@ -36,44 +43,70 @@ def plan():
     return demo_plan(SCHED, spread_m=120.0)
 
 
+def _flown(items):
+    return [it for it in items if it.kind != HOME]
+
+
 def _cmds(items):
-    return [it.command for it in items]
+    return [it.command for it in _flown(items)]
 
 
-def test_every_item_is_global_relative_alt_int_and_first_is_current(plan):
-    for items in plan_missions(plan):
-        assert items[0].current == 1
-        assert all(it.current == 0 for it in items[1:])
-        assert [it.seq for it in items] == list(range(len(items)))
-        for it in items:
-            assert it.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-            assert it.autocontinue == 1
-            assert it.mission_type == 0
-
-
-def test_uav0_serve_then_land(plan):
-    items = uav_mission(plan, 0)
-    s = plan.scenario
-    # hour 0: delay, takeoff to serving level at home, waypoint to P2 at serving level
-    assert items[0].command == MAV_CMD_NAV_DELAY
-    assert (items[0].param1, items[0].param2, items[0].param3, items[0].param4) == (-1.0, 0.0, 0.0, 0.0)
-    assert items[1].command == MAV_CMD_NAV_TAKEOFF and items[1].z == s.levels.serve
-    hx, hy = home_xy(s, 0)
-    assert latlon_e7_to_enu(items[1].x, items[1].y, plan.origin) == pytest.approx((hx, hy), abs=0.02)
-    assert items[2].command == MAV_CMD_NAV_WAYPOINT and items[2].z == s.levels.serve
-    p0 = plan.serving_position(0, 0)
-    assert latlon_e7_to_enu(items[2].x, items[2].y, plan.origin) == pytest.approx(p0, abs=0.02)
-    # the land hour lands where the UAV is
-    land = [it for it in items if it.command == MAV_CMD_NAV_LAND]
-    assert len(land) == 1 and land[0].hour == 2 and land[0].z == 0.0
-    before = items[land[0].seq - 2]  # the waypoint before the hour-2 delay
-    assert (land[0].x, land[0].y) == (before.x, before.y)
-
-
-def test_delays_only_at_changing_hours(plan):
+@pytest.mark.parametrize("d", [PX4, ARDUPILOT], ids=lambda d: d.name)
+def test_every_position_is_relative_alt_int_and_the_first_flown_item_is_current(plan, d):
     for uav in range(plan.n_uavs):
-        items = uav_mission(plan, uav)
-        delay_hours = [int(it.param2) for it in items if it.command == MAV_CMD_NAV_DELAY]
+        items = uav_mission(plan, uav, d)
+        assert [it.seq for it in items] == list(range(len(items)))
+        assert (items[0].kind == HOME) == d.home_slot
+        flown = _flown(items)
+        assert flown[0].current == 1 and all(it.current == 0 for it in items if it is not flown[0])
+        for it in flown:
+            if it.kind != WAIT or it.command == MAV_CMD_NAV_LOITER_TIME:
+                assert it.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+            else:
+                assert it.frame == MAV_FRAME_MISSION and (it.x, it.y) == (0, 0)  # no position
+
+
+def test_px4_waits_count_seconds_and_hold_altitude_in_the_air(plan):
+    for uav in range(plan.n_uavs):
+        items = _flown(uav_mission(plan, uav, PX4))
+        waits = [it for it in items if it.kind == WAIT]
+        legs = [g for g in uav_legs(plan, uav) if g.kind == WAIT]
+        assert [w.hour for w in waits] == [g.hour for g in legs]
+        # on the ground a NAV_DELAY (the only frame PX4 takes it in), in the air NAV_LOITER_TIME (holds)
+        want = [MAV_CMD_NAV_LOITER_TIME if g.air else MAV_CMD_NAV_DELAY for g in legs]
+        assert [w.command for w in waits] == want
+        for w in waits:  # from the previous item's expected end (the day's start) to the hour
+            k = items.index(w)
+            before = items[k - 1].expect_s if k else 0.0
+            assert w.param1 == pytest.approx(w.expect_s - before, abs=0.01)
+    air = [it for it in _flown(uav_mission(plan, 1, PX4)) if it.kind == WAIT and it.hour == 3]
+    assert air[0].command == MAV_CMD_NAV_LOITER_TIME and air[0].z == plan.scenario.levels.serve
+
+
+def test_px4_takes_off_again_with_a_waypoint_ardupilot_with_a_takeoff(plan):
+    # uav0 lands in hour 2 and serves again in hour 3: a second NAV_TAKEOFF invalidates a PX4 mission
+    px4 = [it for it in _flown(uav_mission(plan, 0, PX4)) if it.hour == 3]
+    ap = [it for it in _flown(uav_mission(plan, 0, ARDUPILOT)) if it.hour == 3]
+    assert _cmds(px4) == [MAV_CMD_NAV_DELAY, MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_WAYPOINT]
+    assert _cmds(ap) == [MAV_CMD_NAV_DELAY, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT]
+    assert sum(it.command == MAV_CMD_NAV_TAKEOFF for it in uav_mission(plan, 0, PX4)) == 1
+
+
+def test_ardupilot_waits_for_the_time_of_day_on_its_clock(plan):
+    items = uav_mission(plan, 0, ARDUPILOT)
+    waits = [it for it in items if it.kind == WAIT]
+    hours = [g.hour for g in uav_legs(plan, 0) if g.kind == WAIT]
+    assert [(w.param1, w.param2, w.param3, w.param4) for w in waits] == [
+        (-1.0, float(h), 0.0, 0.0) for h in hours
+    ]
+    assert all(w.command == MAV_CMD_NAV_DELAY for w in waits)  # in the air too: ArduCopter holds
+    shifted = [it for it in uav_mission(plan, 0, ARDUPILOT, utc_offset_s=5 * 3600 + 61) if it.kind == WAIT]
+    assert (shifted[-1].param2, shifted[-1].param3, shifted[-1].param4) == (hours[-1] + 5.0, 1.0, 1.0)
+
+
+def test_waits_only_at_changing_hours(plan):
+    for uav in range(plan.n_uavs):
+        hours = [g.hour for g in uav_legs(plan, uav) if g.kind == WAIT]
         prev, prev_pos, want = 0, None, []
         for h in range(plan.n_hours):
             a = plan.schedule[h][uav]
@@ -81,50 +114,91 @@ def test_delays_only_at_changing_hours(plan):
             if a != prev or (a == 1 and pos != prev_pos):
                 want.append(h)
             prev, prev_pos = a, pos
-        assert delay_hours == want
+        assert hours == want
 
 
-def test_hours_that_keep_action_and_position_add_nothing():
-    plan = demo_plan([[1, 0], [1, 0], [1, 0]], spread_m=100.0)
-    # same P2 point every hour for m = 1? make it so by construction: force equal waypoints
-    items = uav_mission(plan, 1)
-    assert items == []  # uav1 stays on the ground all day: empty mission
-    ground_then_charge = uav_mission(demo_plan([[0], [2], [2], [0]]), 0)
-    assert _cmds(ground_then_charge) == [
-        MAV_CMD_NAV_DELAY,
-        MAV_CMD_NAV_TAKEOFF,
-        MAV_CMD_NAV_DELAY,
-        MAV_CMD_NAV_LAND,
-    ]
-    assert ground_then_charge[1].z == 1400.0
-    assert [int(it.param2) for it in ground_then_charge if it.command == MAV_CMD_NAV_DELAY] == [1, 3]
+def test_a_uav_on_the_ground_all_day_has_no_mission():
+    p = demo_plan([[1, 0], [1, 0], [1, 0]], spread_m=100.0)
+    for d in (PX4, ARDUPILOT):
+        assert uav_mission(p, 1, d) == []
 
 
-def test_charge_from_serve_goes_straight_up(plan):
-    items = uav_mission(plan, 1)
-    i = next(k for k, it in enumerate(items) if it.hour == 3 and it.command != MAV_CMD_NAV_DELAY)
-    up = items[i]
-    assert up.command == MAV_CMD_NAV_WAYPOINT and up.z == plan.scenario.levels.charge
-    prev_wp = [it for it in items[:i] if it.command == MAV_CMD_NAV_WAYPOINT][-1]
-    assert (up.x, up.y) == (prev_wp.x, prev_wp.y)
-
-
-def test_serve_from_charge_is_a_waypoint_not_a_takeoff(plan):
-    items = uav_mission(plan, 2)
-    h2 = [it for it in items if it.hour == 2]
-    assert _cmds(h2) == [MAV_CMD_NAV_DELAY, MAV_CMD_NAV_WAYPOINT]
-    assert h2[1].z == plan.scenario.levels.serve
+def test_serving_moves_land_where_the_uav_is_and_charge_goes_straight_up(plan):
+    s = plan.scenario
+    items = _flown(uav_mission(plan, 0, PX4))
+    assert items[1].command == MAV_CMD_NAV_TAKEOFF and items[1].z == s.levels.serve
+    hx, hy = home_xy(s, 0)
+    assert latlon_e7_to_enu(items[1].x, items[1].y, plan.origin) == pytest.approx((hx, hy), abs=0.02)
+    assert latlon_e7_to_enu(items[2].x, items[2].y, plan.origin) == pytest.approx(
+        plan.serving_position(0, 0), abs=0.02
+    )
+    land = [k for k, it in enumerate(items) if it.command == MAV_CMD_NAV_LAND]
+    assert len(land) == 1 and items[land[0]].hour == 2
+    last = next(it for it in reversed(items[: land[0]]) if it.kind != WAIT)  # where the UAV was
+    assert (items[land[0]].x, items[land[0]].y) == (last.x, last.y)
+    up = next(it for it in _flown(uav_mission(plan, 1, PX4)) if it.hour == 3 and it.kind != WAIT)
+    assert up.command == MAV_CMD_NAV_WAYPOINT and up.z == s.levels.charge
 
 
 def test_expected_times_follow_the_energy_model(plan):
     s = plan.scenario
-    items = uav_mission(plan, 0)
+    items = _flown(uav_mission(plan, 0, ARDUPILOT))
     assert items[1].expect_s == pytest.approx(s.levels.serve / s.airframe.v_up)
     p0 = plan.serving_position(0, 0)
     hx, hy = home_xy(s, 0)
     assert items[2].expect_s == pytest.approx(
         items[1].expect_s + math.hypot(p0[0] - hx, p0[1] - hy) / s.airframe.v_lv
     )
+
+
+def test_a_window_starts_from_the_plans_state_then():
+    s_plan = demo_plan([[2, 1], [2, 1], [0, 1]], spread_m=60.0)
+    s = s_plan.scenario
+    start = 3600.0 - 1000.0
+    items = _flown(uav_mission(s_plan, 0, PX4, first_hour=1, start_s=start))
+    # uav0 charges at 01:00: it takes off to the charging level first, at once, then waits
+    assert items[0].command == MAV_CMD_NAV_TAKEOFF and items[0].z == s.levels.charge and items[0].hour == 0
+    assert items[0].expect_s == pytest.approx(start + s.levels.charge / s.airframe.v_up)
+    wait = items[1]
+    assert wait.kind == WAIT and wait.command == MAV_CMD_NAV_LOITER_TIME and wait.hour == 2
+    assert all(it.hour >= 0 for it in items)
+    legs = uav_legs(s_plan, 1, 1, start_s=start)  # uav1 serves at 01:00: take-off, then its position
+    assert [g.kind for g in legs[:2]] == ["takeoff", "goto"] and legs[0].hour == 0
+
+
+def test_read_back_compares_by_meaning():
+    plan = demo_plan([[1], [0]], spread_m=50.0)
+    sent = uav_mission(plan, 0, ARDUPILOT)
+    got = [dataclasses.replace(sent[0], x=sent[0].x + 7, z=584.09)]  # the vehicle's home in seq 0
+    for it in sent[1:]:
+        frame = 0 if it.frame == MAV_FRAME_MISSION else 3  # ArduCopter's read-back frames
+        got.append(dataclasses.replace(it, frame=frame, current=0))
+    assert ARDUPILOT.first_difference(sent, got) is None
+    moved = list(got)
+    moved[2] = dataclasses.replace(moved[2], z=moved[2].z + 1.0)
+    assert "item 2" in ARDUPILOT.first_difference(sent, moved)
+    nan = [dataclasses.replace(sent[1], param4=math.nan)]
+    assert ARDUPILOT.same_item(nan[0], dataclasses.replace(sent[1], param4=0.0))  # NaN reads back as 0
+    assert "items" in ARDUPILOT.first_difference(sent, got[:-1])
+    assert PX4.first_difference(uav_mission(plan, 0, PX4), uav_mission(plan, 0, PX4)) is None
+
+
+def test_items_round_trip_through_the_log_header(plan):
+    for d in (PX4, ARDUPILOT):
+        items = uav_mission(plan, 1, d)
+        back = [item_from_dict(it.to_dict()) for it in items]
+        assert [it.key() for it in back] == [it.key() for it in items]
+        assert [(it.kind, it.hour, it.action) for it in back] == [
+            (it.kind, it.hour, it.action) for it in items
+        ]
+
+
+def test_an_autopilot_uav_twin_cannot_fly_is_one_line():
+    assert dialect_for(12) is PX4 and dialect_for(3) is ARDUPILOT
+    with pytest.raises(
+        UavTwinError, match="autopilot is MAV_AUTOPILOT_GENERIC: uav-twin flies PX4 and ArduPilot"
+    ):
+        dialect_for(0, "vehicle 0")
 
 
 def test_latlon_is_pymap3d_enu():
@@ -136,8 +210,7 @@ def test_latlon_is_pymap3d_enu():
 
 
 def test_key_is_float32_exact():
-    items = uav_mission(demo_plan([[1]]), 0)
-    for it in items:
+    for it in uav_mission(demo_plan([[1]]), 0, PX4):
         k = it.key()
         assert k[4:8] == tuple(f32(v) for v in (it.param1, it.param2, it.param3, it.param4))
         assert f32(k[10]) == k[10]

@@ -49,7 +49,7 @@ def make_schedule(
     """Plan the day with ``policy`` ('exact', 'ddpg', 'greedy' or 'rollout').
 
     Keywords: exact: ``bin_wh``, ``time_limit``, ``threads``, ``bound``; ddpg: ``model`` (dir,
-    default the shipped model), ``repair`` (False, True / 'floor', 'promote'; default: the
+    default the shipped model), ``repair`` ('none', 'floor', 'promote', 'promote-rollout'; default: the
     model's own training mode), ``samples`` (best of K noisy rollouts, default 0), ``refine``
     (True: improve the actor's day by fortified rollout with the actor as base, see
     :mod:`policies.rollout`); greedy: ``extra_serving``; rollout: ``starts`` (greedy bases by
@@ -111,7 +111,7 @@ def make_schedule(
             raise UavTwinError(res.message or f"exact planner found no plan ({res.status})")
         sched = res.schedule
     else:
-        from uav_twin.policies.ddpg.policy import ddpg_schedule
+        from uav_twin.policies.actor.plan import ddpg_schedule
 
         model = kw.get("model") or DEFAULT_DDPG_MODEL
         sched, dinfo = ddpg_schedule(

@@ -18,15 +18,17 @@ from typing import Any
 
 import numpy as np
 
+from uav_twin.missions.items import item_from_dict
 from uav_twin.missions.mcaplog import LogReader
 from uav_twin.missions.plan import Plan, plan_from_dict
-from uav_twin.missions.summary import SUMMARY_INPUTS, DaySummary
+from uav_twin.missions.summary import SHADOW_TOPIC, SUMMARY_INPUTS, DaySummary
 from uav_twin.missions.summary import format_summary as _format_day
 from uav_twin.twin.errors import PlanError, UavTwinError
 from uav_twin.twin.evaluate import min_serving
 from uav_twin.twin.io import atomic_write_bytes, atomic_write_text
 
 _TOPIC = re.compile(r"/uav(\d+)/mavlink/([A-Z0-9_]+)$")
+_SHADOW = re.compile(r"/uav(\d+)/" + re.escape(SHADOW_TOPIC) + "$")
 
 
 @dataclass
@@ -99,6 +101,19 @@ def _plan_of(reader: LogReader, path: Path) -> Plan:
         raise UavTwinError(f"{path}: the plan stored in the log is unreadable ({err})") from None
 
 
+def _day_of(reader: LogReader, path: Path) -> DaySummary:
+    """The summary the live run kept: its plan, the missions it flew (each vehicle's dialect) and its
+    window, from the log's header."""
+    plan = _plan_of(reader, path)
+    run = reader.metadata.get("run", {})
+    try:
+        missions = [[item_from_dict(d) for d in m] for m in json.loads(run["missions"])]
+        end_s = json.loads(run["window"])["end_s"] if "window" in run else None
+    except (KeyError, TypeError, ValueError):
+        return DaySummary(plan)  # a log from before the run began (cut short), or without missions
+    return DaySummary(plan, missions, end_s=end_s)
+
+
 def replay_log(path: str | Path) -> Replay:
     """Read ``path`` once and recompute the day's summary."""
     p = Path(path)
@@ -121,6 +136,8 @@ def replay_log(path: str | Path) -> Replay:
             topic = reader.channels[cid][0]
             m = _TOPIC.match(topic)
             route = (int(m.group(1)), m.group(2)) if m and m.group(2) in inputs else None
+            if (s := _SHADOW.match(topic)) is not None:
+                route = (int(s.group(1)), "TWIN_BATTERY")
             if topic == "/events":
                 route = (-1, "/events")
             feed_ids[cid] = route
@@ -128,16 +145,17 @@ def replay_log(path: str | Path) -> Replay:
         topics[topic] = topics.get(topic, 0) + 1
         if route is None:
             continue
-        if day is None:
-            day = DaySummary(_plan_of(reader, p))
         if route[0] < 0:
             d = loads(data)
             events.append((t_ns, d.get("level", 0), d.get("message", "")))
             continue
+        if day is None:
+            if "run" not in reader.metadata:
+                continue  # the bring-up: the day's summary begins with its missions
+            day = _day_of(reader, p)
         day.feed(route[0], t_ns, route[1], loads(data))
     if day is None:
-        plan = _plan_of(reader, p)
-        day = DaySummary(plan)
+        day = _day_of(reader, p)
     summary = day.result()
     summary["log"] = p.name
     live = None
@@ -186,7 +204,7 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 
 def _compare_forecast(where: str, logged: Any, fc: Any, out: list[str]) -> None:
-    """Does the re-derived :class:`missions.replan.Forecast` ``fc`` reproduce ``logged`` (its to_dict)?"""
+    """Does the re-derived :class:`twin.forecast.Forecast` ``fc`` reproduce ``logged`` (its to_dict)?"""
     if not isinstance(logged, dict):
         out.append(f"{where}: no forecast logged")
         return
@@ -215,7 +233,7 @@ def _compare_forecast(where: str, logged: Any, fc: Any, out: list[str]) -> None:
 def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> DeviationCheck:
     """Re-derive the live executor's ``deviation`` block (``summary["deviation"]``) from the log.
 
-    Each forecast record is re-run with :func:`missions.replan.forecast` from its own inputs: the
+    Each forecast record is re-run with :func:`twin.forecast.forecast` from its own inputs: the
     plan's scenario and P2 tables; the schedule then in force (the plan's, with the schedule of each
     re-plan adopted by an earlier record from its ``from_hour`` on); ``state_at_hour``, ``state_wh``,
     ``capacity_wh``, ``failed``; and the levels the executor used, which it does not record: for a
@@ -225,7 +243,7 @@ def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> D
     a boundary-triggered record must be the BATT_WH the log holds at that hour (within
     ``BATT_WH_TOL``), where the log holds one.
     """
-    from uav_twin.missions.replan import forecast
+    from uav_twin.twin.forecast import forecast
 
     chk = DeviationCheck()
     out = chk.mismatches
@@ -478,7 +496,17 @@ def foxglove_layout(n_uavs: int = 17) -> str:
         )
 
     uavs = range(n_uavs)
-    battery = plot("Battery (BATT_WH)", [(nvf(i, "BATT_WH"), f"uav{i}") for i in uavs], "Wh")
+    battery = plot(
+        "Battery, the plan's model (twin BATT_WH; energy shadow on a real autopilot)",
+        [(nvf(i, "BATT_WH"), f"uav{i}") for i in uavs]
+        + [(f"/uav{i}/{SHADOW_TOPIC}.battery_wh", f"uav{i} shadow") for i in uavs],
+        "Wh",
+    )
+    reported = plot(
+        "Battery the vehicle reports (BATTERY_STATUS)",
+        [(f"/uav{i}/mavlink/BATTERY_STATUS.battery_remaining", f"uav{i}") for i in uavs],
+        "%",
+    )
     altitude = plot(
         "Altitude above home",
         [(f"/uav{i}/mavlink/GLOBAL_POSITION_INT.relative_alt", f"uav{i}") for i in uavs],
@@ -524,6 +552,7 @@ def foxglove_layout(n_uavs: int = 17) -> str:
                         direction="column",
                         items=[
                             fl.SplitItem(proportion=1, content=battery),
+                            fl.SplitItem(proportion=0.7, content=reported),
                             fl.SplitItem(proportion=1, content=altitude),
                             fl.SplitItem(proportion=1, content=harvest),
                             fl.SplitItem(proportion=0.6, content=events),

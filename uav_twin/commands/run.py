@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import signal
 import sys
 import threading
@@ -61,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--signing-key", metavar="FILE", help="sign everything sent (MAVLink 2 signing, key file)")
     g = p.add_argument_group(
-        "faults of the embedded twin (issue 7; not with --connect: give them to `uav-twin twin` there)"
+        "faults of the embedded twin (not with --connect: give them to `uav-twin twin` there)"
     )
     add_fault_args(g)
     g.add_argument(
@@ -77,6 +76,28 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="when the measured state breaks the rest of the plan, re-plan the remaining hours from it "
         "and upload the changed missions (without: report which constraint breaks and when)",
     )
+    g = p.add_argument_group("real autopilots (SITL)")
+    g.add_argument(
+        "--sitl",
+        choices=("ardupilot", "px4"),
+        help="fly on one SITL vehicle per UAV (ArduCopter or PX4 SIH) instead of the twin, each at its home",
+    )
+    g.add_argument(
+        "--sitl-dir",
+        metavar="DIR",
+        help="folder with the SITL builds (arducopter/, px4/); default: $UAV_TWIN_SITL_DIR, else shared/sitl",
+    )
+    g.add_argument(
+        "--sitl-speed",
+        type=float,
+        metavar="X",
+        help="SITL speed-up (default: what 2 cores sustain for the fleet; ArduCopter up to 50, PX4 up to 10)",
+    )
+    p.add_argument(
+        "--hours",
+        metavar="A-B",
+        help="fly the window from A:00 (from the plan's state then) to B (H or H:MM), e.g. 5-8 or 5-5:20",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
@@ -89,6 +110,7 @@ def default_plan_path() -> Path:
 def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.executor import RunOptions, run_plan
     from uav_twin.missions.plan import load_plan
+    from uav_twin.policies.replan import replan_rest_of_day
     from uav_twin.twin.clock import parse_speed
     from uav_twin.twin.errors import UavTwinError
 
@@ -110,6 +132,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"{plan_path.stem}.mcap"
     if out.suffix.lower() != ".mcap":
         raise UavTwinError(f"--out {out}: expected a .mcap file name")
+    first_hour, end_s = parse_hours(args.hours, plan.n_hours) if args.hours else (0, None)
+    if args.sitl_speed is not None and not 0 < args.sitl_speed <= 1000:
+        raise UavTwinError(f"--sitl-speed: expected a speed-up in (0, 1000], got {args.sitl_speed:g}")
     stop = threading.Event()
     stop.reason = ""  # type: ignore[attr-defined]
 
@@ -134,6 +159,11 @@ def run(args: argparse.Namespace) -> int:
             signing_key=key,
             protocol_timeout_s=args.protocol_timeout,
             replanner=replan_rest_of_day if args.replan else None,
+            sitl=args.sitl,
+            sitl_dir=args.sitl_dir,
+            sitl_speed=args.sitl_speed,
+            first_hour=first_hour,
+            end_s=end_s,
             **faults,
         )
         res = run_plan(plan, out, opts)
@@ -147,6 +177,28 @@ def run(args: argparse.Namespace) -> int:
         return 128 + int(getattr(signal, stop.reason, signal.SIGINT))  # type: ignore[attr-defined]
     # 0: the day was flown as planned (battery deviations are reported, not failures); 1: it was not
     return 0 if t["schedule_followed"] and t["items_missed"] == 0 else 1
+
+
+def parse_hours(spec: str, n_hours: int) -> tuple[int, float]:
+    """``A-B`` (``B`` as H or H:MM) -> (first hour, end in simulated s since 00:00); one line if bad."""
+    from uav_twin.twin.errors import UavTwinError
+
+    a, sep, b = spec.partition("-")
+    try:
+        first = int(a)
+        h, _, m = b.partition(":")
+        end_s = int(h) * 3600.0 + (int(m) * 60.0 if m else 0.0)
+        if m and not 0 <= int(m) < 60:
+            raise ValueError
+    except ValueError:
+        raise UavTwinError(
+            f"--hours {spec!r}: expected A-B, e.g. 5-8 or 5-5:20 (hours of the plan)"
+        ) from None
+    if not sep or not 0 <= first < n_hours or not first * 3600.0 < end_s <= n_hours * 3600.0:
+        raise UavTwinError(
+            f"--hours {spec!r}: the plan has hours 0-{n_hours}; give A-B with 0 <= A < B <= {n_hours}"
+        )
+    return first, end_s
 
 
 def _fault_options(args: argparse.Namespace, plan) -> dict:
@@ -198,105 +250,3 @@ def _fault_options(args: argparse.Namespace, plan) -> dict:
         "twin_scenario": twin_scenario,
         "unplugs": unplugs,
     }
-
-
-def replan_rest_of_day(
-    scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh=None, failed=None
-):
-    """The re-planner ``uav-twin run --replan`` injects into the executor (missions/ never imports
-    policies/): the remaining hours ``start_hour .. T-1`` from the measured (level, battery) of each UAV.
-
-    Two candidates, scored by :func:`missions.replan.forecast` (per-UAV capacity, failed UAVs grounded):
-    the exact planner from that state (policies.exact, one flow source per UAV state; failed UAVs left
-    out; it assumes the scenario's capacity for every battery) and the greedy hourly rule run from the
-    same state with each battery clipped at what it holds now.  The better one is returned."""
-    import numpy as np
-
-    from uav_twin.missions.replan import better, forecast
-
-    served = np.asarray(served, dtype=float)
-    total = np.asarray(total, dtype=float)
-    N = served.shape[1] - 1
-    dead = np.zeros(N, bool) if failed is None else np.asarray(failed, bool)
-    cands = []
-    with contextlib.suppress(Exception):  # no exact plan (infeasible from here, solver limit): greedy only
-        cands.append(_exact_tail(scenario, served, total, start_hour, initial_wh, initial_level, dead))
-    cands.append(
-        _greedy_tail(scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead)
-    )
-    best = None
-    for sched in cands:
-        if sched is None:
-            continue
-        fc = forecast(
-            scenario, sched, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead
-        )
-        if best is None or better(fc, best[1]):
-            best = (sched, fc)
-    return best[0]
-
-
-def _problem(scenario, served, total):
-    from uav_twin.policies.common.problem import P3Problem
-    from uav_twin.twin.evaluate import min_serving
-    from uav_twin.twin.physics import charging_pays, transition_table
-
-    table = transition_table(scenario)
-    return P3Problem(
-        scenario=scenario,
-        table=table,
-        served=served,
-        total=total,
-        min_serving=min_serving(served, total, scenario.service.p_min),
-        full_serving=min_serving(served, total, 1.0),
-        pays=charging_pays(scenario, table),
-    )
-
-
-def _exact_tail(scenario, served, total, start_hour, initial_wh, initial_level, dead):
-    import numpy as np
-
-    from uav_twin.policies.exact import solve_exact
-    from uav_twin.twin.physics import GROUND
-
-    N = served.shape[1] - 1
-    alive = np.nonzero(~dead)[0]
-    if not len(alive):
-        return None
-    sc = scenario.override(**{"fleet.n_uavs": len(alive)}) if len(alive) != N else scenario
-    prob = _problem(sc, served[:, : len(alive) + 1], total)
-    res = solve_exact(
-        prob,
-        bin_wh=2.0,
-        time_limit=20.0,
-        start_hour=int(start_hour),
-        initial_wh=np.asarray(initial_wh, dtype=float)[alive],
-        initial_level=np.asarray(initial_level, dtype=np.int64)[alive],
-    )
-    if res.schedule is None:
-        return None
-    out = np.full((served.shape[0] - start_hour, N), GROUND, dtype=np.int64)
-    out[:, alive] = res.schedule
-    return out
-
-
-def _greedy_tail(scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead):
-    import numpy as np
-
-    from uav_twin.policies.greedy.greedy import greedy_levels
-    from uav_twin.twin.physics import GROUND
-
-    prob = _problem(scenario, served, total)
-    T, N = served.shape[0], served.shape[1] - 1
-    e = np.asarray(initial_wh, dtype=float).copy()
-    prev = np.asarray(initial_level, dtype=np.int64).copy()
-    cap = np.full(N, scenario.battery.capacity_wh) if capacity_wh is None else np.asarray(capacity_wh, float)
-    out = np.zeros((T - start_hour, N), dtype=np.int64)
-    for k, t in enumerate(range(start_hour, T)):
-        act = greedy_levels(prob, t, prev, e)
-        act[dead] = GROUND
-        out[k] = act
-        e, _, _, _ = prob.table.step(t, prev, act, e)
-        e = np.minimum(e, cap)
-        prev = act
-    return out

@@ -49,6 +49,7 @@ from uav_twin.missions.summary import (
     summary_path,
 )
 from uav_twin.missions.twinproc import FleetProcess, start_fleet
+from uav_twin.twin import physics
 from uav_twin.twin.errors import UavTwinError
 from uav_twin.twin.io import atomic_write_text
 
@@ -86,6 +87,7 @@ class RunOptions:
     end_grace_s: float = 2.0  # wall s to wait for the end-of-day samples
     max_lead_s: float = 120.0  # speed max, embedded twin: how far (sim s) it may run ahead of the log
     twin_process: bool = True  # embedded twin in its own process (its own GIL: runs beside the executor)
+    twin_autopilot: str = "px4"  # the autopilot the embedded twin claims and behaves as: "px4" | "ardupilot"
     on_stop: str = "land"  # SIGINT/SIGTERM (stop_event) during the day: "land" or "hold" every UAV
     stop_event: Any = None  # a threading.Event: set it to end the day early, cleanly
     attach: bool = (
@@ -142,8 +144,6 @@ def _window(plan: Plan, opts: RunOptions) -> tuple[int, float]:
         raise UavTwinError(
             f"--hours {a}-{end / 3600:g}: the plan has hours 0-{T}; give A-B with 0 <= A < B <= {T}"
         )
-    if a and not (opts.sitl or opts.connect):
-        raise UavTwinError("--hours: a window starting after 00:00 flies on --sitl or --connect vehicles")
     return a, end
 
 
@@ -159,6 +159,29 @@ def _prelude_s(plan: Plan, first_hour: int) -> float:
         for i in range(plan.n_uavs)
     ]
     return max(done)
+
+
+def _twin_batteries(plan: Plan, first_hour: int, start_s: float) -> list[float] | None:
+    """The embedded twin's batteries at ``start_s`` for a window from ``first_hour``: the plan's at
+    first_hour:00 plus what each UAV spends (by the paper's model) reaching its state then and holding
+    it until the hour (None for a day from 00:00: the scenario's)."""
+    if first_hour == 0:
+        return None
+    s = plan.scenario
+    pred = plan.evaluate().battery_end_wh[first_hour - 1]
+    out = []
+    for i in range(plan.n_uavs):
+        e = float(pred[i])
+        moves = [g for g in uav_legs(plan, i, first_hour, start_s=start_s) if g.hour < first_hour]
+        if moves:
+            lv = moves[-1].action
+            arrive = moves[-1].expect_s
+            e += float(physics.transit_energy(s, physics.GROUND, lv))
+            e += float(physics.hover_power(s)) * max(0.0, first_hour * 3600.0 - arrive) / 3600.0
+            if len(moves) > 1:  # the level leg to its serving position
+                e += float(physics.level_flight_power(s)) * (moves[1].expect_s - moves[0].expect_s) / 3600.0
+        out.append(min(e, float(s.battery.capacity_wh)))
+    return out
 
 
 def _endpoints(plan: Plan, opts: RunOptions, sitl: Any) -> list[tuple[str, int]]:
@@ -382,7 +405,7 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             raise UavTwinError(f"--out {out}: cannot write the log ({err})") from None
         _write_header(log, plan, epoch_ns)
         if not opts.connect and not opts.attach and sitl is None:
-            fleet = start_fleet(plan, opts)
+            fleet = start_fleet(plan, opts, start_s, _twin_batteries(plan, first_hour, start_s))
         fleet_clock = getattr(fleet, "clock", None)
         latest_s = first_hour * 3600.0 - _prelude_s(plan, first_hour) - MARGIN_S
         clock = VehicleClocks(epoch_ns, plan.n_uavs, start_s, bool(opts.attach), fleet_clock, latest_s)

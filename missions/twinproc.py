@@ -20,18 +20,15 @@ def _link_faults(plan: Plan, opts: Any) -> Any:
     return {i: opts.link_faults for i in idx}
 
 
-def _vehicle_options(opts: Any) -> dict[str, Any]:
-    """The twin's vehicle options among the executor's: ``twin_autopilot`` (default px4),
-    ``twin_t0_s`` (default 0: 00:00), ``twin_initial_wh`` (default: the scenario's)."""
-    return {
-        "autopilot": getattr(opts, "twin_autopilot", None) or "px4",
-        "t0_s": float(getattr(opts, "twin_t0_s", 0.0) or 0.0),
-        "initial_wh": getattr(opts, "twin_initial_wh", None),
-    }
+def _vehicle_options(opts: Any, t0_s: float, initial_wh: Any) -> dict[str, Any]:
+    """The twin's vehicle options: the autopilot it claims (``opts.twin_autopilot``), when its day
+    starts (``t0_s``, s since 00:00) and its batteries then (``initial_wh``, Wh; None: the scenario's)."""
+    return {"autopilot": opts.twin_autopilot, "t0_s": float(t0_s), "initial_wh": initial_wh}
 
 
-def start_fleet(plan: Plan, opts: Any) -> Any:
-    """Start the embedded twin for ``plan`` with the executor's options (``missions.executor.RunOptions``)."""
+def start_fleet(plan: Plan, opts: Any, t0_s: float = 0.0, initial_wh: Any = None) -> Any:
+    """Start the embedded twin for ``plan`` with the executor's options (``missions.executor.RunOptions``),
+    its day from ``t0_s`` with batteries ``initial_wh``."""
     scen = opts.twin_scenario if opts.twin_scenario is not None else plan.scenario
     lf = _link_faults(plan, opts)
     if opts.twin_process:
@@ -43,7 +40,7 @@ def start_fleet(plan: Plan, opts: Any) -> Any:
             link_faults=lf,
             fault_seed=opts.fault_seed,
             faults=opts.faults,
-            **_vehicle_options(opts),
+            **_vehicle_options(opts, t0_s, initial_wh),
         )
     try:
         from uav_twin.twin.fleet import FleetEmulator
@@ -59,7 +56,7 @@ def start_fleet(plan: Plan, opts: Any) -> Any:
         link_faults=lf,
         fault_seed=opts.fault_seed,
         faults=opts.faults,
-        **_vehicle_options(opts),
+        **_vehicle_options(opts, t0_s, initial_wh),
     )
     fleet.start()
     return fleet

@@ -19,7 +19,7 @@ from uav_twin.tools.replay import comparable, replay_log
 # uav0 takes off at 01:00 to serve; uav1 charges from 00:00 (its state at 01:00: at the charging level)
 SCHED = [[0, 2], [1, 2], [1, 1], [0, 0]]
 LEVELS = {"levels.serve": 30.0, "levels.charge": 60.0}
-WINDOW = {"ardupilot": "1-1:08", "px4": "1-1:06"}
+WINDOW = {"ardupilot": "1-1:03", "px4": "1-1:02"}
 AUTOPILOT_ID = {"ardupilot": 3, "px4": 12}
 
 

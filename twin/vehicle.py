@@ -146,21 +146,6 @@ class Vehicle(Autopilot):
 
     # ------------------------------------------------------------------ state views
     @property
-    def x_m(self) -> float:
-        """East of the scenario origin, m."""
-        return self.x
-
-    @property
-    def y_m(self) -> float:
-        """North of the scenario origin, m."""
-        return self.y
-
-    @property
-    def alt_m(self) -> float:
-        """Above the ground, m."""
-        return self.alt
-
-    @property
     def level(self) -> int | None:
         """0 / 1 / 2 when holding at (within 1 m of) a level, None in transit."""
         if self._vel != (0.0, 0.0, 0.0):

@@ -94,6 +94,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="SITL speed-up (default: what 2 cores sustain for the fleet; ArduCopter up to 50, PX4 up to 10)",
     )
     p.add_argument(
+        "--twin-autopilot",
+        choices=("px4", "ardupilot"),
+        default="px4",
+        help="the autopilot the embedded twin claims and behaves as (default px4)",
+    )
+    p.add_argument(
         "--hours",
         metavar="A-B",
         help="fly the window from A:00 (from the plan's state then) to B (H or H:MM), e.g. 5-8 or 5-5:20",
@@ -160,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
             protocol_timeout_s=args.protocol_timeout,
             replanner=replan_rest_of_day if args.replan else None,
             sitl=args.sitl,
+            twin_autopilot=args.twin_autopilot,
             sitl_dir=args.sitl_dir,
             sitl_speed=args.sitl_speed,
             first_hour=first_hour,

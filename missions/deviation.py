@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from typing import Any
 
 import numpy as np
 
+from uav_twin.missions import gcs
 from uav_twin.missions.items import MOVE, WAIT, MissionItem, home_xy, uav_legs
 from uav_twin.missions.plan import Plan
 from uav_twin.missions.summary import BATTERY_TOL_FRAC, LOG_INFO, LOG_WARN, rounded
@@ -37,6 +37,9 @@ def waypoints_for(plan: Plan, schedule: np.ndarray) -> tuple:
     return tuple(out)
 
 
+CAP_TOL_WH = 0.5  # a capacity this much below the one known is a capacity fault
+
+
 def _move(it: MissionItem) -> tuple:
     """What a move item does (not when): command, target, level."""
     return (it.command, it.x, it.y, it.z, it.hour)
@@ -61,18 +64,19 @@ class DeviationWatch:
         self.replans: list[dict[str, Any]] = []
         self.planned_outcome: dict[str, Any] | None = None
 
-    def battery_news(self, i: int, text: str) -> None:
-        """The twin's STATUSTEXTs about its battery: capacity lost, battery failed / empty."""
-        m = re.match(r"Battery capacity dropped to (\d+(?:\.\d+)?) %", text)
-        t_f = (self.mon.clock.last[i] - self.mon.clock.epoch_ns) / 1e9
-        if m:
-            self.cap[i] *= float(m.group(1)) / 100.0
+    def capacity(self, i: int, wh: float, t_s: float) -> None:
+        """Vehicle ``i`` reports its battery holds at most ``wh`` now (NAMED_VALUE_FLOAT BATT_CAP)."""
+        if wh < self.cap[i] - CAP_TOL_WH and not self.failed[i]:
+            self.cap[i] = wh
             self._fault_news = True
-            self._fault_events.append((i, t_f, self.mon.batt[i]))
-        elif text.startswith(("Battery failure", "Battery empty")) and not self.failed[i]:
+            self._fault_events.append((i, t_s - 1e-3, self.mon.batt[i]))  # before this sample's BATT_WH
+
+    def battery_state(self, i: int, charge_state: int, t_s: float) -> None:
+        """Vehicle ``i``'s BATTERY_STATUS.charge_state: FAILED means its battery is gone."""
+        if charge_state == gcs.mavlink.MAV_BATTERY_CHARGE_STATE_FAILED and not self.failed[i]:
             self.failed[i] = True
             self._fault_news = True
-            self._fault_events.append((i, t_f, self.mon.batt[i]))
+            self._fault_events.append((i, t_s - 1e-3, self.mon.batt[i]))
 
     def check_hours(self, sim: float) -> None:
         """Does the measured state still fit the plan?  Checked when a vehicle reports a battery

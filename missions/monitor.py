@@ -153,6 +153,10 @@ class Monitor:
                 self.current[i] = d["seq"]
             elif name == "NAMED_VALUE_FLOAT" and d["name"] == "BATT_WH":
                 self.batt[i] = d["value"]
+            elif name == "NAMED_VALUE_FLOAT" and d["name"] == "BATT_CAP" and self.deviations is not None:
+                self.deviations.capacity(i, d["value"], (t_ns - clock.epoch_ns) / 1e9)
+            elif name == "BATTERY_STATUS" and self.deviations is not None:
+                self.deviations.battery_state(i, d["charge_state"], (t_ns - clock.epoch_ns) / 1e9)
         elif name == "HEARTBEAT":
             if d["type"] == gcs.mavlink.MAV_TYPE_GCS:
                 return
@@ -193,8 +197,6 @@ class Monitor:
             sev = d["severity"]
             text = d["text"]
             self.event(LOG_WARN if sev <= 4 else LOG_INFO, f"uav{i}: {text}", t_ns)
-            if self.deviations is not None:
-                self.deviations.battery_news(i, text)
 
     def _position(self, i: int, d: dict[str, Any], t_ns: int) -> None:
         alt = d["relative_alt"] / 1000.0

@@ -72,7 +72,7 @@ class FleetEmulator:
     ``vehicle_port_base``: vehicle i binds ``vehicle_port_base + i`` (default
     ``base_port + 1000``; 0 = any free port).
 
-    Faults and security (issue 7), vehicle indices 0-based (sysid - 1):
+    Faults and security, vehicle indices 0-based (sysid - 1):
 
     * ``link_faults``: a :class:`~twin.netem.LinkFaults` for every vehicle, or
       ``{index: LinkFaults}``; both directions of each impaired link get their own seeded

@@ -452,6 +452,7 @@ class Vehicle(Autopilot):
         self.battery_wh = 0.0
         self.failed = True
         self.outbox.append(("text", SEV_CRITICAL, f"{what} at {hms(self.t)}: failsafe landing"))
+        self.outbox.append(("battery",))
         if self.mission_state == MS_ACTIVE:
             self.mission_state = MS_PAUSED
         self._ops.clear()
@@ -481,6 +482,7 @@ class Vehicle(Autopilot):
             self.outbox.append(
                 ("text", SEV_CRITICAL, f"Battery capacity dropped to {100 * value:.0f} % at {hms(self.t)}")
             )
+            self.outbox.append(("battery",))
         elif kind == "motor_off":
             self.no_climb = True
             op = self._ops[0] if self._ops else None

@@ -151,6 +151,9 @@ class Telemetry:
                 out.append(self._mission_current())
             elif kind == "reached":
                 out.append(self.w.frame(ENC["mission_item_reached"], ev[1]))
+            elif kind == "battery":  # a battery fault: its capacity and state, at once
+                out.append(self._named_values()[0])
+                out.append(self._battery_status())
         v.outbox.clear()
 
     # ------------------------------------------------------------------ builders
@@ -160,7 +163,7 @@ class Telemetry:
         return self._builders[name]()
 
     def stream(self, msgid: int) -> list[bytes]:
-        """The frames of one sample of stream ``msgid`` (five for the named values)."""
+        """The frames of one sample of stream ``msgid`` (six for the named values)."""
         name = self.streams[msgid]
         if name == "named_values":
             return self._named_values()
@@ -202,13 +205,15 @@ class Telemetry:
         return int(self.v.t * 1000.0) & 0xFFFFFFFF  # simulated ms since 00:00, wrapped to 32 bits
 
     def _named_values(self) -> list[bytes]:
-        """IRRAD (W/m² above the clouds), P_HARV (W), BATT_WH, E_HARV, E_USED (Wh)."""
+        """BATT_CAP (what the battery holds at most now, Wh), IRRAD (W/m² above the clouds), P_HARV (W),
+        BATT_WH, E_HARV, E_USED (Wh)."""
         v = self.v
         tb = self._time_boot_ms()
         enc = ENC["named_value_float"]
         irr = float(ph.irradiance(self.s, v.t / 3600.0))
         f = self.w.frame
         return [
+            f(enc, tb, b"BATT_CAP", v.cap),
             f(enc, tb, b"IRRAD", irr),
             f(enc, tb, b"P_HARV", v.harvest_power_now()),
             f(enc, tb, b"BATT_WH", v.battery_wh),

@@ -87,12 +87,16 @@ class UploadJobs:
         return [dataclasses.replace(it, seq=k, current=int(k == first)) for k, it in enumerate(tail)]
 
     def upload(self, lk: gcs.Link, items: list[MissionItem], start_at: int = 0, on_done=None):
+        """Upload ``items`` (whole uploads repeated up to the run's ``upload_attempts``) and fly them from
+        ``start_at``; ``on_done`` is called once, as soon as the vehicle may fly the new mission (its last
+        item sent: the messages after it are about the new mission)."""
         i = lk.index
         up = None
+        once = _Once(on_done)
         for _ in range(max(1, self.mon.opts.upload_attempts)):
             if up is not None:
                 lk.retried(f"mission upload repeated from the start ({up.error})")
-            up = gcs.Upload(link=lk, items=items)
+            up = gcs.Upload(link=lk, items=items, on_last_sent=once)
             yield up
             if up.error is None:
                 break
@@ -101,8 +105,7 @@ class UploadJobs:
             self.mon.event(LOG_ERROR, f"uav{i}: mission upload failed: {up.error}", kind="upload")
             return
         self.uploads += 1
-        if on_done is not None:
-            on_done()
+        once()  # an empty mission has no last item
         first = max(start_at, next((it.seq for it in items if it.kind != HOME), 0))
         if items:
             in_auto = self.mon.mode[i] in ("AUTO.MISSION", "AUTO")
@@ -112,3 +115,15 @@ class UploadJobs:
         self.mon.event(
             LOG_INFO, f"uav{i}: new mission uploaded ({len(items)} items) and started at item {first}"
         )
+
+
+class _Once:
+    """Call ``fn`` (if any) the first time this is called."""
+
+    def __init__(self, fn: Any):
+        self.fn = fn
+
+    def __call__(self) -> None:
+        fn, self.fn = self.fn, None
+        if fn is not None:
+            fn()

@@ -1,4 +1,4 @@
-"""Issue 7, executor side, through the front door (`uav-twin run` with the embedded twin's faults):
+"""The executor through the front door (`uav-twin run` with the embedded twin's faults):
 link loss (retries logged and counted, every mission up, the day completes), a link unplugged
 and picked up again without a re-upload, and a battery fault: reported, or re-planned (--replan)."""
 
@@ -97,3 +97,45 @@ def test_battery_fault_is_reported_or_replanned(tmp_path, replan):
     assert summary["uavs"][0]["battery_end_wh"] > 0.0  # it never ran empty
     assert summary["totals"]["served_users"] >= 160.0  # the day's service kept (or more)
     assert "re-planned:" in proc.stdout
+
+
+LATE_REPLAN = [
+    [1, 0, 0],
+    [0, 0, 0],
+    [1, 0, 0],
+    [1, 1, 0],
+    [1, 0, 1],
+    [0, 0, 0],
+]  # uav0 serves at 00:00 and 02:00-05:00
+
+
+def test_items_reached_after_a_replan_name_the_item_of_the_day(tmp_path):
+    """A re-plan mid-day sends a mission that starts later in the day: the vehicle's item numbers count
+    from there, and each reached item is logged as the day's item it is (its hour, never an earlier one)."""
+    flags = ["--speed", "max", "--fault", "uav=0,at=02:30,battery=0.4", "--replan"]
+    proc, out, summary = run_cli(tmp_path, LATE_REPLAN, *flags)
+    assert proc.returncode in (0, 1), proc.stderr[-2000:]
+    rp = summary["deviation"]["replans"]
+    assert rp and rp[0]["from_hour"] >= 3 and 0 in rp[0]["uavs_uploaded"]
+    reached = []
+    for ch, t_ns, data in _records(out):
+        if ch == "/events":
+            text = json.loads(data)["message"]
+            if text.startswith("uav0: reached item"):
+                hour = int(text.split("(hour ", 1)[1].split(",", 1)[0])
+                reached.append((t_ns, hour))
+    t0 = min(t for t, _h in reached)
+    day0 = t0 - (t0 - (t0 // 86_400_000_000_000) * 86_400_000_000_000)
+    # (a MISSION_ITEM_REACHED carries no time: it is stamped with the vehicle's latest sample, which the
+    # twin sends every 10 s simulated)
+    late = [(round((t - day0) / 3.6e12, 3), h) for t, h in reached if h > (t - day0 + 60e9) / 3.6e12]
+    early = [(round((t - day0) / 3.6e12, 3), h) for t, h in reached if (t - day0) / 3.6e12 >= h + 2]
+    assert reached and not late and not early, (late, early)  # reached in its own hour (or the next)
+
+
+def _records(path):
+    from uav_twin.missions.mcaplog import LogReader
+
+    r = LogReader(path)
+    for cid, t_ns, data in r.records():
+        yield r.channels[cid][0], t_ns, data

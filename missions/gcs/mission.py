@@ -56,7 +56,11 @@ def item_from_msg(m: Any) -> MissionItem:
 
 @dataclass
 class Upload(Transaction):
+    """Upload ``items``; ``on_last_sent`` is called when the last item is first sent: a vehicle may fly
+    the new mission from the moment it has it, before its MISSION_ACK arrives (PX4, the twin)."""
+
     items: list[MissionItem] = field(default_factory=list)
+    on_last_sent: Callable[[], None] | None = None
     _last_sent: int = -1
     requested: int = 0
     _sent_seqs: set[int] = field(default_factory=set)
@@ -90,6 +94,9 @@ class Upload(Transaction):
             self._sent_seqs.add(seq)
             self.link.send(item_msg(self.link, self.items[seq]))
             self._last_sent = seq
+            if seq == len(self.items) - 1 and self.on_last_sent is not None:
+                self.on_last_sent()
+                self.on_last_sent = None
             self.requested += 1
             self._tries = 0
             self._arm()

@@ -122,6 +122,46 @@ def test_vehicle_never_answers(tmp_path):
     assert rd.complete and "plan" in rd.metadata
 
 
+def test_a_vehicle_that_is_neither_px4_nor_ardupilot(tmp_path):
+    """A vehicle whose HEARTBEAT names another autopilot: one line naming it, exit 2."""
+    import socket
+    import threading
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    plan = tmp_path / "p1.json"
+    demo_plan([[1]]).save(plan)
+    base = free_base_port(1)
+    stop = threading.Event()
+
+    def vehicle() -> None:  # a generic MAVLink autopilot that only says hello
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        hb = mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, mavlink.MAV_STATE_STANDBY, 3
+        )
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            while not stop.wait(0.2):
+                s.sendto(hb.pack(mav), ("127.0.0.1", base))
+
+    th = threading.Thread(target=vehicle, daemon=True)
+    th.start()
+    try:
+        r = cli(
+            "run",
+            "--plan",
+            str(plan),
+            "--out",
+            str(tmp_path / "x.mcap"),
+            "--connect",
+            f"udpin://127.0.0.1:{base}",
+        )
+    finally:
+        stop.set()
+        th.join(5)
+    one_line_error(r, "MAV_AUTOPILOT_GENERIC", "PX4 and ArduPilot")
+    assert not (tmp_path / "summary.json").exists()
+
+
 def test_vehicles_that_are_not_the_plans_fleet(plan_file, tmp_path):
     plan = demo_plan([[1, 0, 0], [0, 1, 0]], spread_m=50.0)
     other = plan.scenario.override(**{"site.home_spacing_m": 200.0})

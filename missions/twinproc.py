@@ -78,34 +78,15 @@ def _fleet_child() -> None:
     """
     import signal
 
-    from uav_twin.twin.fleet import FleetEmulator
-    from uav_twin.twin.scenario import Scenario
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the executor's: it lands the UAVs, then stops us
 
     def say(obj: Any) -> None:
         sys.stdout.write(json.dumps(obj) + "\n")
         sys.stdout.flush()
 
-    from uav_twin.twin.faults import VehicleFault
-    from uav_twin.twin.netem import LinkFaults
-
     cfg = json.loads(sys.stdin.readline())
     try:
-        fleet = FleetEmulator(
-            Scenario.from_dict(cfg["scenario"]),
-            n_uavs=cfg["n"],
-            base_port=cfg["base_port"],
-            speed=cfg["speed"],
-            bind="127.0.0.1",
-            start_paused=True,
-            link_faults={int(i): LinkFaults(**f) for i, f in (cfg.get("link_faults") or {}).items()},
-            fault_seed=int(cfg.get("fault_seed", 0)),
-            faults=[VehicleFault(*f) for f in cfg.get("faults", ())],
-            autopilot=cfg.get("autopilot", "px4"),
-            t0_s=float(cfg.get("t0_s", 0.0)),
-            initial_wh=cfg.get("initial_wh"),
-        )
+        fleet = _child_fleet(cfg)
         fleet.start()
     except UavTwinError as err:
         say({"error": str(err)})
@@ -139,6 +120,29 @@ def _fleet_child() -> None:
 
 def _floats(x: Any) -> float | list[float]:
     return float(x) if isinstance(x, int | float) else [float(e) for e in x]
+
+
+def _child_fleet(cfg: dict[str, Any]) -> Any:
+    """The child's FleetEmulator from its config line (see :func:`_fleet_child`)."""
+    from uav_twin.twin.faults import VehicleFault
+    from uav_twin.twin.fleet import FleetEmulator
+    from uav_twin.twin.netem import LinkFaults
+    from uav_twin.twin.scenario import Scenario
+
+    return FleetEmulator(
+        Scenario.from_dict(cfg["scenario"]),
+        n_uavs=cfg["n"],
+        base_port=cfg["base_port"],
+        speed=cfg["speed"],
+        bind="127.0.0.1",
+        start_paused=True,
+        link_faults={int(i): LinkFaults(**f) for i, f in (cfg.get("link_faults") or {}).items()},
+        fault_seed=int(cfg.get("fault_seed", 0)),
+        faults=[VehicleFault(*f) for f in cfg.get("faults", ())],
+        autopilot=cfg.get("autopilot", "px4"),
+        t0_s=float(cfg.get("t0_s", 0.0)),
+        initial_wh=cfg.get("initial_wh"),
+    )
 
 
 class _ClockProxy:

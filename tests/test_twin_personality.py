@@ -13,9 +13,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from support import DAY_PARAMS, Gcs, free_base_port
 from uav_twin.missions.twinproc import FleetProcess
 from uav_twin.twin import physics as ph
-from uav_twin.twin.autopilot import utc_wait_s
 from uav_twin.twin.errors import UavTwinError
 from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.mission import utc_wait_s
 from uav_twin.twin.personality import ARDUPILOT, PX4, personality
 from uav_twin.twin.scenario import Scenario
 from uav_twin.twin.vehicle import (

@@ -43,6 +43,20 @@ _TURN_BUDGET_S = 0.02  # wall: at most this long simulating before servicing I/O
 _IDLE_WAIT_S = 0.05
 
 
+def _check_ports(base_port: int, vehicle_port_base: int, n: int) -> None:
+    for port, what in ((base_port, "--base-port"), (vehicle_port_base, "vehicle port base")):
+        if (port != 0 or what == "--base-port") and not 1 <= port <= 65535 - n:
+            raise UavTwinError(f"{what}: {port} + {n} vehicles must stay within 1..65535")
+
+
+def _check_indices(n: int, *named: tuple[str, set[int]]) -> None:
+    """Every 0-based vehicle index of each (what, indices) is in 0..n-1; else one line naming it."""
+    for what, idx in named:
+        bad = sorted(i for i in idx if not 0 <= i < n)
+        if bad:
+            raise UavTwinError(f"{what}: vehicle index {bad[0]} out of range 0..{n - 1} (0-based)")
+
+
 def _check_t0(t0_s: float) -> float:
     t0 = float(t0_s)
     if not (math.isfinite(t0) and t0 >= 0.0):
@@ -123,9 +137,7 @@ class FleetEmulator:
         self.vehicle_port_base = (
             self.base_port + 1000 if vehicle_port_base is None else int(vehicle_port_base)
         )
-        for port, what in ((self.base_port, "--base-port"), (self.vehicle_port_base, "vehicle port base")):
-            if (port != 0 or what == "--base-port") and not 1 <= port <= 65535 - n:
-                raise UavTwinError(f"{what}: {port} + {n} vehicles must stay within 1..65535")
+        _check_ports(self.base_port, self.vehicle_port_base, n)
         self.bind = bind
         self.remote_host = remote_host
         self.personality = personality(autopilot)
@@ -147,14 +159,12 @@ class FleetEmulator:
         self.signing_key = signing_key
         self.unsigned_uavs = set(unsigned_uavs)
         self.faults = list(faults)
-        for what, idx in (
+        _check_indices(
+            n,
             ("link faults", set(self.link_faults)),
             ("--unsigned-uavs", self.unsigned_uavs),
             ("--fault", {f.uav for f in self.faults}),
-        ):
-            bad = sorted(i for i in idx if not 0 <= i < n)
-            if bad:
-                raise UavTwinError(f"{what}: vehicle index {bad[0]} out of range 0..{n - 1} (0-based)")
+        )
         for f in self.faults:
             self.vehicles[f.uav].schedule_fault(f.at_s, f.kind, f.value)
         self._fault_queue: queue.SimpleQueue[tuple[int, float | None, str, float]] = queue.SimpleQueue()

@@ -1,6 +1,7 @@
-"""One emulated UAV: kinematics and the paper's energy model integrated exactly; what it decides to
-do (commands, arming, the mission executor) is :class:`twin.autopilot.Autopilot`, as its personality
-(PX4 or ArduPilot, :mod:`twin.personality`) says.  No networking here (see ``twin.link``).
+"""One emulated UAV: kinematics, with the paper's energy model integrated exactly
+(:class:`twin.energy.Energy`); what it decides to do (commands, arming, the mission executor) is
+:class:`twin.autopilot.Autopilot`, as its personality (PX4 or ArduPilot, :mod:`twin.personality`)
+says.  No networking here (see ``twin.link``).
 
 Motion is a queue of primitive operations, each with a constant power draw:
 
@@ -29,17 +30,16 @@ about the scenario origin; ``alt`` is metres above the ground (flat ground at ``
 
 from __future__ import annotations
 
-import bisect
 import heapq
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
-from functools import lru_cache
-
-import numpy as np
 
 from uav_twin.twin import physics as ph
-from uav_twin.twin.autopilot import (  # noqa: F401  (re-exported: the vehicle's vocabulary)
+from uav_twin.twin.autopilot import Autopilot
+from uav_twin.twin.energy import Energy, critical_times
+from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.mission import (  # noqa: F401  (re-exported: the vehicle's vocabulary)
     ACCEPTED,
     DENIED,
     DO_CHANGE_SPEED,
@@ -67,12 +67,10 @@ from uav_twin.twin.autopilot import (  # noqa: F401  (re-exported: the vehicle's
     SUPPORTED_MISSION_COMMANDS,
     TEMPORARILY_REJECTED,
     UNSUPPORTED,
-    Autopilot,
     MissionItem,
     Op,
     hms,
 )
-from uav_twin.twin.errors import UavTwinError
 from uav_twin.twin.params import ParamTable
 from uav_twin.twin.personality import Personality, personality
 from uav_twin.twin.scenario import Scenario
@@ -81,7 +79,7 @@ LEVEL_TOL_M = 1.0  # a vehicle is "at" a level within this many metres
 _EPS_T = 1e-9
 
 
-class Vehicle(Autopilot):
+class Vehicle(Energy, Autopilot):
     """One UAV of the fleet.  ``index`` is 0-based (sysid = index + 1); it starts at simulated ``t0``
     with ``initial_wh`` (default the scenario's ``battery.initial_wh``) on the ground at its home;
     ``autopilot``: the personality (``"px4"``, ``"ardupilot"`` or a :class:`Personality`);
@@ -136,7 +134,7 @@ class Vehicle(Autopilot):
         self._powers: dict[tuple[float, float], float] = {}
         self._charge_alt = s.levels.charge
         self._heights = s.heights
-        self._crit = _critical_times(s, self._hover)
+        self._crit = critical_times(s, self._hover)
         self._vel = (0.0, 0.0, 0.0)  # current ENU velocity, m/s
         self.heading = 0.0  # rad from north, clockwise (the last direction of level flight)
         self.power_w = 0.0  # power drawn in the current phase
@@ -244,74 +242,21 @@ class Vehicle(Autopilot):
                 self._set_vel(0.0, 0.0, 0.0)
                 self._hold(self.t, t_target)
                 continue
-            kind = op.kind
-            if kind == "call":
+            if op.kind == "call":
                 self._ops.popleft()
                 op.fn()  # type: ignore[misc]
                 continue
             if not op.started:
-                if kind == "vert" and self.no_climb and op.a > self.alt + 1e-9:
-                    self._ops.popleft()  # motor fault: the climb is refused, altitude kept
-                    self.outbox.append(("text", SEV_WARNING, "Climb refused: motor failure"))
-                    if self.alt <= 1e-6:  # still on the ground: no level flight either
-                        while self._ops and self._ops[0].kind == "level":
-                            self._ops.popleft()
-                    continue
-                if kind == "vert" and op.a > self.alt + 1e-9 and self.alt <= 1e-6:
-                    self._on_liftoff()
-                op.started = True
-                self._op_start = (self.t, self.x, self.y, self.alt)
-                if kind == "wait" and op.fn is not None:
-                    op.b = op.fn()  # until-time computed when the wait begins
-                was_vertical = self.vertical
-                self._start_vel(op)
-                if self.vertical != was_vertical:
-                    self.rate_changed = True
-                    if stop_on_rate:
-                        return self.t
-            if kind == "vert":
-                dz = op.a - self.alt
-                v = self._vert_speed(op, dz)
-                if dz != 0.0:  # (re)set: DO_CHANGE_SPEED may have changed v mid-move
-                    self._vel = (0.0, 0.0, v if dz > 0 else -v)
-                end = self.t + abs(dz) / v
-                p = self._power(0.0, v if dz > 0 else -v)
-                t1 = min(end, t_target)
-                te = self._spend(self.t, t1, p, False)
-                if te is not None:
-                    self._move_to(te)
-                    self._on_empty()
-                    continue
-                if t1 >= end - _EPS_T:
-                    moved = self.vertical
-                    self.alt = op.a
-                    self.t = max(self.t, end)
-                    self._finish_op()
-                    if moved:
-                        self.rate_changed = True
-                        if stop_on_rate:
-                            return self.t
-                else:
-                    self._move_to(t1)
-            elif kind == "level":
-                dx, dy = op.a - self.x, op.b - self.y
-                dist = math.hypot(dx, dy)
-                if dist > 0.0:
-                    self._vel = (dx / dist * self.v_lv, dy / dist * self.v_lv, 0.0)
-                end = self.t + dist / self.v_lv
-                p = self._power(self.v_lv, 0.0)
-                t1 = min(end, t_target)
-                te = self._spend(self.t, t1, p, False)
-                if te is not None:
-                    self._move_to(te)
-                    self._on_empty()
-                    continue
-                if t1 >= end - _EPS_T:
-                    self.x, self.y = op.a, op.b
-                    self.t = max(self.t, end)
-                    self._finish_op()
-                else:
-                    self._move_to(t1)
+                started, changed = self._start_op(op)
+                if not started:
+                    continue  # refused (motor fault)
+                if changed and stop_on_rate:
+                    return self.t
+            if op.kind == "vert":
+                if self._run_vert(op, t_target) and stop_on_rate:
+                    return self.t
+            elif op.kind == "level":
+                self._run_level(op, t_target)
             else:  # wait
                 t1 = max(self.t, min(op.b, t_target))
                 self._hold(self.t, t1)
@@ -323,6 +268,72 @@ class Vehicle(Autopilot):
                 break
             self._ops.popleft().fn()  # type: ignore[misc]
         return self.t
+
+    def _start_op(self, op: Op) -> tuple[bool, bool]:
+        """Begin ``op`` now: (started, vertical motion changed).  Not started: a climb refused by a
+        motor fault (dropped).  ``rate_changed`` is set when the vehicle starts or stops moving
+        vertically."""
+        kind = op.kind
+        if kind == "vert" and self.no_climb and op.a > self.alt + 1e-9:
+            self._ops.popleft()  # motor fault: the climb is refused, altitude kept
+            self.outbox.append(("text", SEV_WARNING, "Climb refused: motor failure"))
+            if self.alt <= 1e-6:  # still on the ground: no level flight either
+                while self._ops and self._ops[0].kind == "level":
+                    self._ops.popleft()
+            return False, False
+        if kind == "vert" and op.a > self.alt + 1e-9 and self.alt <= 1e-6:
+            self._on_liftoff()
+        op.started = True
+        self._op_start = (self.t, self.x, self.y, self.alt)
+        if kind == "wait" and op.fn is not None:
+            op.b = op.fn()  # until-time computed when the wait begins
+        was_vertical = self.vertical
+        self._start_vel(op)
+        changed = self.vertical != was_vertical
+        if changed:
+            self.rate_changed = True
+        return True, changed
+
+    def _run_vert(self, op: Op, t_target: float) -> bool:
+        """Climb or descend toward ``op.a`` until ``t_target``; True when the move just ended."""
+        dz = op.a - self.alt
+        v = self._vert_speed(op, dz)
+        if dz != 0.0:  # (re)set: DO_CHANGE_SPEED may have changed v mid-move
+            self._vel = (0.0, 0.0, v if dz > 0 else -v)
+        if not self._fly(self.t + abs(dz) / v, self._power(0.0, v if dz > 0 else -v), t_target):
+            return False
+        moved = self.vertical
+        self.alt = op.a
+        self._finish_op()
+        if moved:
+            self.rate_changed = True
+        return moved
+
+    def _run_level(self, op: Op, t_target: float) -> None:
+        """Fly level toward ``(op.a, op.b)`` until ``t_target``."""
+        dx, dy = op.a - self.x, op.b - self.y
+        dist = math.hypot(dx, dy)
+        if dist > 0.0:
+            self._vel = (dx / dist * self.v_lv, dy / dist * self.v_lv, 0.0)
+        if self._fly(self.t + dist / self.v_lv, self._power(self.v_lv, 0.0), t_target):
+            self.x, self.y = op.a, op.b
+            self._finish_op()
+
+    def _fly(self, end: float, p: float, t_target: float) -> bool:
+        """Move at the current velocity drawing ``p`` W until ``end`` (the move's end) or ``t_target``;
+        True when ``end`` was reached (the caller sets the final position).  A battery that runs
+        empty on the way starts the failsafe landing (False)."""
+        t1 = min(end, t_target)
+        te = self._spend(self.t, t1, p, False)
+        if te is not None:
+            self._move_to(te)
+            self._on_empty()
+            return False
+        if t1 >= end - _EPS_T:
+            self.t = max(self.t, end)
+            return True
+        self._move_to(t1)
+        return False
 
     def _finish_op(self) -> None:
         self._ops.popleft()
@@ -390,77 +401,6 @@ class Vehicle(Autopilot):
             self._on_empty()
             return
         self.t = t1
-
-    # ------------------------------------------------------------------ energy
-    def _spend(self, t0: float, t1: float, p: float, harvest: bool) -> float | None:
-        """Integrate the battery from t0 to t1 at power ``p`` (W), harvesting if asked.
-
-        Exact: returns the instant the battery reaches zero (it stays at zero), else None.
-        """
-        self.power_w = p
-        if t1 <= t0:
-            return None
-        if self.failed:
-            self.deficit_wh += p * (t1 - t0) / 3600.0
-            return None
-        if not harvest:
-            need = p * (t1 - t0) / 3600.0
-            if need <= self.battery_wh:
-                self.battery_wh -= need
-                self.used_wh += need
-                return None
-            te = t0 + self.battery_wh * 3600.0 / p
-            self.used_wh += self.battery_wh
-            self.battery_wh = 0.0
-            return te
-        s = self.s
-        a = t0
-        while a < t1:
-            b = min(t1, self._next_crit(a))
-            h = float(ph.harvest_energy(s, a / 3600.0, b / 3600.0))
-            u = p * (b - a) / 3600.0
-            e = self.battery_wh + h - u
-            if e > self.cap:
-                self.spilled_wh += e - self.cap
-                self.harvested_wh += h - (e - self.cap)
-                e = self.cap
-            elif e < 0.0:
-                te = self._empty_time(a, b, p)
-                self.used_wh += p * (te - a) / 3600.0
-                self.harvested_wh += float(ph.harvest_energy(s, a / 3600.0, te / 3600.0))
-                self.battery_wh = 0.0
-                return te
-            else:
-                self.harvested_wh += h
-            self.used_wh += u
-            self.battery_wh = e
-            a = b
-        return None
-
-    def _next_crit(self, t: float) -> float:
-        """The first instant after ``t`` where harvest - hover may change sign (or a day starts)."""
-        day = math.floor(t / 86400.0)
-        tod = t - day * 86400.0
-        crit = self._crit
-        i = bisect.bisect_right(crit, tod)
-        if i < len(crit):
-            return day * 86400.0 + crit[i]
-        return (day + 1) * 86400.0
-
-    def _empty_time(self, a: float, b: float, p: float) -> float:
-        """Instant in [a, b] where battery + harvest - p*t reaches zero (net rate < 0 there)."""
-        e0 = self.battery_wh
-        lo, hi = a, b
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            e = e0 + float(ph.harvest_energy(self.s, a / 3600.0, mid / 3600.0)) - p * (mid - a) / 3600.0
-            if e > 0.0:
-                lo = mid
-            else:
-                hi = mid
-            if hi - lo < 1e-6:
-                break
-        return hi
 
     def _on_empty(self, what: str = "Battery empty") -> None:
         """The battery reached zero: failsafe landing, STATUSTEXT, health flag."""
@@ -548,18 +488,3 @@ class Vehicle(Autopilot):
             v = self.v_land if self.alt <= self.land_alt_low else self.v_land_high
             self._ops.append(Op("vert", 0.0, v, tag="land"))
         self._ops.append(Op("call", fn=then))
-
-
-@lru_cache(maxsize=32)
-def _critical_times(s: Scenario, p_hold: float) -> list[float]:
-    """Seconds of the day where harvest - p_hold may change sign (and hour edges with clouds)."""
-    out: list[float] = [0.0]
-    cloudy = bool(s.solar.cloud_factor)
-    for h in range(24):
-        if cloudy:
-            out.append(h * 3600.0)
-        t_on, t_off = ph.charge_window(s, p_hold, h)
-        for tt in (t_on, t_off):
-            if np.isfinite(tt) and h <= tt < h + 1:
-                out.append(float(tt) * 3600.0)
-    return sorted(set(out))

@@ -123,22 +123,7 @@ def run(args: argparse.Namespace) -> int:
     fleet.start()
     try:
         day_s = scenario.fleet.n_hours * 3600.0
-        pace = (
-            "as fast as possible"
-            if speed is None
-            else f"{speed:g}x (the {day_s / 3600:g} h day in {day_s / speed:.0f} s)"
-        )
-        print(
-            f"uav-twin twin: {fleet.n_uavs} UAVs as {args.autopilot}, speed {pace}, day {scenario.site.date}"
-            f"{', clock paused until MISSION_START' if args.start_paused else ''}"
-            + (
-                f", clouds {' '.join(args.cloud)} (harvest factors by hour: "
-                f"{' '.join(f'{x:g}' for x in scenario.solar.cloud_factor)})"
-                if args.cloud
-                else ""
-            ),
-            flush=True,
-        )
+        print(_banner(args, fleet.n_uavs, scenario, speed), flush=True)
         for line in fleet.describe():
             print(line, flush=True)
         print("ready (Ctrl-C or SIGTERM to stop)", flush=True)
@@ -164,3 +149,23 @@ def run(args: argparse.Namespace) -> int:
         flush=True,
     )
     return 0
+
+
+def _banner(args: argparse.Namespace, n: int, scenario, speed: float | None) -> str:
+    """The first line: how many UAVs as which autopilot, the pace, the day, paused, clouds."""
+    day_s = scenario.fleet.n_hours * 3600.0
+    pace = (
+        "as fast as possible"
+        if speed is None
+        else f"{speed:g}x (the {day_s / 3600:g} h day in {day_s / speed:.0f} s)"
+    )
+    clouds = (
+        f", clouds {' '.join(args.cloud)} (harvest factors by hour: "
+        f"{' '.join(f'{x:g}' for x in scenario.solar.cloud_factor)})"
+        if args.cloud
+        else ""
+    )
+    paused = ", clock paused until MISSION_START" if args.start_paused else ""
+    return (
+        f"uav-twin twin: {n} UAVs as {args.autopilot}, speed {pace}, day {scenario.site.date}{paused}{clouds}"
+    )

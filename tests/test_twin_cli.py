@@ -72,3 +72,25 @@ def test_cli_bad_input_exits_2_with_one_line() -> None:
         busy.close()
     assert r.returncode == 2 and "already in use" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_cli_autopilot_ardupilot() -> None:
+    base = free_base_port(1)
+    with Gcs(base) as gcs:
+        proc = subprocess.Popen(
+            [*CLI, "--uavs", "1", "--base-port", str(base), "--speed", "10", "--autopilot", "ardupilot"],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            first = proc.stdout.readline()  # type: ignore[union-attr]
+            assert "1 UAVs as ardupilot" in first and "ardupilot, sysid 1" in proc.stdout.readline()  # type: ignore[union-attr]
+            hb = gcs.wait_heartbeat(5.0)
+            assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0  # STABILIZE
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            proc.communicate(timeout=10)
+    r = _run("--autopilot", "apm")
+    assert r.returncode == 2 and "--autopilot" in r.stderr

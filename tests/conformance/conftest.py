@@ -1,13 +1,13 @@
 """Conformance of the twin's personalities with the real autopilots' SITL builds.
 
-Every case runs the same scripted ground-station session (:mod:`session`) against a twin vehicle of
+Every case runs the same scripted ground station (:mod:`station`) against a twin vehicle of
 one personality and against the matching SITL build, and compares what the ground station observed.
 The SITL builds are looked for where :func:`uav_twin.missions.sitl.find_build` looks
 (``UAV_TWIN_SITL_DIR``, ``shared/sitl`` beside the project), then in ``/work/shared/sitl``; without
 one, the cases of that autopilot are skipped with one line saying how to point at one.
 
 Vehicles: :func:`vehicle` starts one (``"twin"`` or ``"sitl"``) at the scenario's origin, waits
-until it may fly, and gives its :class:`session.Session`.  SITL speeds: ArduCopter ``--speedup 50``
+until it may fly, and gives its :class:`station.Station`.  SITL speeds: ArduCopter ``--speedup 50``
 (about 50x), PX4 SIH speed factor 10 (about 9x); the twin runs at :data:`TWIN_SPEED`.
 """
 
@@ -21,9 +21,9 @@ from pathlib import Path
 import pytest
 
 _HERE = Path(__file__).resolve().parent
-sys.path[:0] = [str(_HERE), str(_HERE.parent)]  # session.py here, support.py in tests/
+sys.path[:0] = [str(_HERE), str(_HERE.parent)]  # station.py here, support.py in tests/
 
-from session import M, Session  # noqa: E402
+from station import M, Station  # noqa: E402
 
 from support import free_base_port  # noqa: E402
 from uav_twin.missions.sitl import SitlError, SitlFleet, find_build  # noqa: E402
@@ -38,7 +38,7 @@ _FALLBACK = Path("/work/shared/sitl")
 
 #: PX4's high-rate default streams, turned off (ATTITUDE, HIGHRES_IMU, ODOMETRY, ...)
 _PX4_NOISY = (30, 31, 105, 331, 32, 141, 132, 83, 85, 36, 74, 230, 12901, 12902, 241, 65, 62, 29)
-#: what every session reads, Hz of simulated time
+#: what every ground station reads, Hz of simulated time
 STREAMS = (
     (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
     (M.MAVLINK_MSG_ID_SYSTEM_TIME, 2.0),
@@ -61,28 +61,28 @@ def sitl_build(autopilot: str):
         pytest.skip(str(err))
 
 
-def ready(sess: Session, autopilot: str, wall_s: float) -> None:
+def ready(gs: Station, autopilot: str, wall_s: float) -> None:
     """Wait for the first HEARTBEAT, ask for the streams, wait until the vehicle may fly."""
-    assert sess.until(lambda: sess.target is not None, wall_s), "no HEARTBEAT"
+    assert gs.until(lambda: gs.target is not None, wall_s), "no HEARTBEAT"
     if autopilot == "px4":
         for mid in _PX4_NOISY:
-            sess.set_interval(mid, 0.0)
+            gs.set_interval(mid, 0.0)
     for mid, hz in STREAMS:
-        sess.set_interval(mid, hz)
-    st = sess.state
+        gs.set_interval(mid, hz)
+    st = gs.state
 
     def flyable() -> bool:
-        if st["fix"] < 3 or st["home"] is None or sess.hb is None:
+        if st["fix"] < 3 or st["home"] is None or gs.hb is None:
             return False
         if autopilot == "ardupilot":
             return st["ekf"] & 0x33F == 0x33F
-        return sess.hb.system_status == M.MAV_STATE_STANDBY
+        return gs.hb.system_status == M.MAV_STATE_STANDBY
 
-    assert sess.until(flyable, wall_s), f"not ready: {st} {sess.hb}"
+    assert gs.until(flyable, wall_s), f"not ready: {st} {gs.hb}"
 
 
 @contextlib.contextmanager
-def vehicle(kind: str, autopilot: str) -> Iterator[Session]:
+def vehicle(kind: str, autopilot: str) -> Iterator[Station]:
     """One ready vehicle: a twin of personality ``autopilot`` or its SITL build (``kind``)."""
     s = Scenario()
     base = free_base_port(1)
@@ -92,19 +92,19 @@ def vehicle(kind: str, autopilot: str) -> Iterator[Session]:
             stack.enter_context(
                 FleetEmulator(s, n_uavs=1, base_port=base, speed=TWIN_SPEED, autopilot=autopilot)
             )
-            sess = Session(base)
+            gs = Station(base)
         else:
             build = sitl_build(autopilot)
             fleet = stack.enter_context(SitlFleet(build, [home], speedup=SPEEDUP[autopilot], base_port=base))
             v = fleet.vehicles[0]
-            sess = Session(v.port, remote=v.remote)
-        stack.callback(sess.close)
-        ready(sess, autopilot, READY_WALL_S[autopilot])
-        yield sess
+            gs = Station(v.port, remote=v.remote)
+        stack.callback(gs.close)
+        ready(gs, autopilot, READY_WALL_S[autopilot])
+        yield gs
 
 
 @pytest.fixture(scope="module")
-def ground(request: pytest.FixtureRequest) -> Iterator[dict[str, Session]]:
+def ground(request: pytest.FixtureRequest) -> Iterator[dict[str, Station]]:
     """A twin and a SITL vehicle of the autopilot ``request.param`` (parametrize with
     ``indirect=True``), kept for the cases on the ground of one module: ``{"twin": ..., "sitl": ...}``.
     pytest runs a module's cases of one autopilot together, so only one SITL build runs at a time."""

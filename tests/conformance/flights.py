@@ -7,7 +7,7 @@ import math
 from typing import Any
 
 from conftest import tolerance, vehicle
-from session import M, Session
+from station import M, Station
 
 REAL = M.MAV_PARAM_TYPE_REAL32
 #: the SITL builds' defaults, set on both sides (the twin's defaults are its scenario's speeds)
@@ -27,54 +27,54 @@ AP_SPEEDS = (
 )
 
 
-def px4_speeds(sess: Session) -> None:
+def px4_speeds(gs: Station) -> None:
     for name, value in PX4_SPEEDS:
-        assert _set(sess, name, value, REAL), name
+        assert _set(gs, name, value, REAL), name
 
 
-def ap_speeds(sess: Session, extra: tuple = ()) -> None:
+def ap_speeds(gs: Station, extra: tuple = ()) -> None:
     for name, value, ptype in (*AP_SPEEDS, *extra):
-        assert _set(sess, name, value, ptype), name
+        assert _set(gs, name, value, ptype), name
 
 
-def _set(sess: Session, name: str, value: float, ptype: int) -> bool:
+def _set(gs: Station, name: str, value: float, ptype: int) -> bool:
     """PARAM_SET until echoed or read back with the value (PX4 does not always echo a set that
     changes nothing)."""
     for _ in range(3):
-        if sess.set_param(name, value, ptype, wall_s=0.5, settle_s=0.0):
+        if gs.set_param(name, value, ptype, wall_s=0.5, settle_s=0.0):
             return True
-        pv = sess.get_param(name, tries=1)
+        pv = gs.get_param(name, tries=1)
         if pv is not None and pv.param_value == value:
             return True
     return False
 
 
-def north(sess: Session, m: float = 0.0) -> tuple[int, int]:
+def north(gs: Station, m: float = 0.0) -> tuple[int, int]:
     """(lat, lon) degE7 ``m`` metres north of where the vehicle is (PX4 flies to lat = lon = 0 if
     told so: every position item names its position)."""
-    return sess.state["lat"] + round(m / 111_319.5 * 1e7), sess.state["lon"]
+    return gs.state["lat"] + round(m / 111_319.5 * 1e7), gs.state["lon"]
 
 
-def px4_start(sess: Session, n: int) -> int | None:
+def px4_start(gs: Station, n: int) -> int | None:
     """MISSION_START(0, n - 1), asked again while PX4 still checks the fresh upload (DENIED)."""
     for _ in range(20):
-        res = sess.command(M.MAV_CMD_MISSION_START, 0, n - 1)
+        res = gs.command(M.MAV_CMD_MISSION_START, 0, n - 1)
         if res == M.MAV_RESULT_ACCEPTED:
             return res
-        sess.pump(0.1)
+        gs.pump(0.1)
     return res
 
 
 def fly(autopilot: str, kind: str, script) -> Any:
-    """``script(session)`` on a fresh vehicle of ``kind``."""
-    with vehicle(kind, autopilot) as sess:
-        return script(sess)
+    """``script(station)`` on a fresh vehicle of ``kind``."""
+    with vehicle(kind, autopilot) as gs:
+        return script(gs)
 
 
-def flight(sess: Session, t0: float) -> dict[str, Any]:
+def flight(gs: Station, t0: float) -> dict[str, Any]:
     """The flight since simulated ``t0``: first reach times, arming changes, MISSION_CURRENT changes
     (times in simulated s from ``t0``)."""
-    o = sess.obs
+    o = gs.obs
     reached = [(t - t0, seq) for seq, t in o.reached if t >= t0 - 1e-6]
     armed = _changes([(t - t0, a) for t, _c, a in o.modes if t >= t0 - 1e-6])
     return {

@@ -10,7 +10,7 @@ from __future__ import annotations
 import datetime as dt
 
 from flights import ap_speeds, flight, fly, north, same_times
-from session import Item, M, Session
+from station import Item, M, Station
 
 AP = "ardupilot"
 GUIDED, AUTO = 4, 3
@@ -23,29 +23,29 @@ def _both(script) -> dict:
     return {k: fly(AP, k, script) for k in ("twin", "sitl")}
 
 
-def _mode(sess: Session) -> tuple[int, bool]:
+def _mode(gs: Station) -> tuple[int, bool]:
     """(custom_mode, armed) of the newest HEARTBEAT after a short while."""
-    sess.pump(0.2)
-    return sess.hb.custom_mode, sess.armed
+    gs.pump(0.2)
+    return gs.hb.custom_mode, gs.armed
 
 
-def _guided_arm_start(sess: Session) -> tuple:
+def _guided_arm_start(gs: Station) -> tuple:
     """GUIDED, arm, MISSION_START(0, 0): their results, and the simulated time of the start."""
-    res = sess.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED)
-    arm = sess.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    t0 = sess.sim
-    return (res, arm, sess.command(M.MAV_CMD_MISSION_START, 0, 0)), t0
+    res = gs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED)
+    arm = gs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    t0 = gs.sim
+    return (res, arm, gs.command(M.MAV_CMD_MISSION_START, 0, 0)), t0
 
 
-def _fly_until_disarmed(sess: Session, t0: float, sim_s: float) -> None:
-    sess.until(lambda: sess.armed, 5.0)
-    sess.until(lambda: not sess.armed or sess.sim > t0 + sim_s, sim_s / 10.0 + 20.0)
-    sess.wait_sim(3.0, 5.0)
+def _fly_until_disarmed(gs: Station, t0: float, sim_s: float) -> None:
+    gs.until(lambda: gs.armed, 5.0)
+    gs.until(lambda: not gs.armed or gs.sim > t0 + sim_s, sim_s / 10.0 + 20.0)
+    gs.wait_sim(3.0, 5.0)
 
 
-def _here_items(sess: Session, *cmds: tuple) -> list[Item]:
+def _here_items(gs: Station, *cmds: tuple) -> list[Item]:
     """seq 0 (the home slot) and the items ``(command, z, p1)`` at the vehicle's position."""
-    h = north(sess)
+    h = north(gs)
     items = [Item(M.MAV_CMD_NAV_WAYPOINT, x=h[0], y=h[1])]
     for cmd, z, p1 in cmds:
         frame = MISSION if cmd == M.MAV_CMD_NAV_DELAY else M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
@@ -59,16 +59,16 @@ TK, LAND, DELAY = M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_DELAY
 
 
 def test_start_sequence_and_final_land() -> None:
-    def script(sess: Session) -> dict:
-        ap_speeds(sess)
-        assert sess.upload(_here_items(sess, (TK, 5.0, 0.0), (LAND, 0.0, 0.0)))[0] == M.MAV_MISSION_ACCEPTED
-        out = {"start 1 2": sess.command(M.MAV_CMD_MISSION_START, 1, 2)}
-        out["start disarmed"] = (sess.command(M.MAV_CMD_MISSION_START, 0, 0), _mode(sess))
-        out["arm in AUTO"] = (sess.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1), _mode(sess))
-        out["guided arm start"], t0 = _guided_arm_start(sess)
-        _fly_until_disarmed(sess, t0, 60.0)
-        out["flying"] = (AUTO, True) in [(c, a) for t, c, a in sess.obs.modes if t >= t0 - 1.0]
-        return {**out, **flight(sess, t0), "end": sess.cur[:3]}
+    def script(gs: Station) -> dict:
+        ap_speeds(gs)
+        assert gs.upload(_here_items(gs, (TK, 5.0, 0.0), (LAND, 0.0, 0.0)))[0] == M.MAV_MISSION_ACCEPTED
+        out = {"start 1 2": gs.command(M.MAV_CMD_MISSION_START, 1, 2)}
+        out["start disarmed"] = (gs.command(M.MAV_CMD_MISSION_START, 0, 0), _mode(gs))
+        out["arm in AUTO"] = (gs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1), _mode(gs))
+        out["guided arm start"], t0 = _guided_arm_start(gs)
+        _fly_until_disarmed(gs, t0, 60.0)
+        out["flying"] = (AUTO, True) in [(c, a) for t, c, a in gs.obs.modes if t >= t0 - 1.0]
+        return {**out, **flight(gs, t0), "end": gs.cur[:3]}
 
     out = _both(script)
     tw, si = out["twin"], out["sitl"]
@@ -83,18 +83,18 @@ def test_start_sequence_and_final_land() -> None:
 
 
 def test_disarm_delay_on_the_ground_restarts_the_mission() -> None:
-    def script(sess: Session) -> dict:
-        assert sess.set_param("DISARM_DELAY", 4.0, INT8)[0].param_value == 4.0
-        sess.upload(_here_items(sess, (DELAY, 0.0, 20.0), (TK, 5.0, 0.0), (LAND, 0.0, 0.0)))
-        _res, t0 = _guided_arm_start(sess)
-        sess.until(lambda: sess.armed, 5.0)
-        sess.until(lambda: not sess.armed, 10.0)
-        t_off = sess.sim - t0
-        sess.until(lambda: sess.cur[0] == 2 or sess.sim > t0 + 60.0, 10.0)
-        sess.wait_sim(3.0, 5.0)
-        f = flight(sess, t0)
-        top = max((a for t, a in sess.obs.alts if t >= t0), default=0.0)
-        return {**f, "t_off": t_off, "top": top, "end": sess.cur[:3]}
+    def script(gs: Station) -> dict:
+        assert gs.set_param("DISARM_DELAY", 4.0, INT8)[0].param_value == 4.0
+        gs.upload(_here_items(gs, (DELAY, 0.0, 20.0), (TK, 5.0, 0.0), (LAND, 0.0, 0.0)))
+        _res, t0 = _guided_arm_start(gs)
+        gs.until(lambda: gs.armed, 5.0)
+        gs.until(lambda: not gs.armed, 10.0)
+        t_off = gs.sim - t0
+        gs.until(lambda: gs.cur[0] == 2 or gs.sim > t0 + 60.0, 10.0)
+        gs.wait_sim(3.0, 5.0)
+        f = flight(gs, t0)
+        top = max((a for t, a in gs.obs.alts if t >= t0), default=0.0)
+        return {**f, "t_off": t_off, "top": top, "end": gs.cur[:3]}
 
     out = _both(script)
     tw, si = out["twin"], out["sitl"]
@@ -107,19 +107,19 @@ def test_disarm_delay_on_the_ground_restarts_the_mission() -> None:
 
 
 def test_landing_inside_the_mission_goes_on_only_with_the_day_params() -> None:
-    def script(sess: Session) -> dict:
-        ap_speeds(sess, DAY)
+    def script(gs: Station) -> dict:
+        ap_speeds(gs, DAY)
         items = _here_items(
-            sess, (TK, 5.0, 0.0), (LAND, 0.0, 0.0), (DELAY, 0.0, 3.0), (TK, 5.0, 0.0), (LAND, 0.0, 0.0)
+            gs, (TK, 5.0, 0.0), (LAND, 0.0, 0.0), (DELAY, 0.0, 3.0), (TK, 5.0, 0.0), (LAND, 0.0, 0.0)
         )
-        sess.upload(items)
-        _res, t0 = _guided_arm_start(sess)
-        _fly_until_disarmed(sess, t0, 90.0)
-        day = {**flight(sess, t0), "end": sess.cur[:3]}
-        sess.set_param("MIS_OPTIONS", 0.0, INT16)  # without ContinueAfterLand: the first landing ends it
-        _res, t1 = _guided_arm_start(sess)
-        _fly_until_disarmed(sess, t1, 60.0)
-        return {"day": day, "no continue": {**flight(sess, t1), "end": sess.cur[:3]}}
+        gs.upload(items)
+        _res, t0 = _guided_arm_start(gs)
+        _fly_until_disarmed(gs, t0, 90.0)
+        day = {**flight(gs, t0), "end": gs.cur[:3]}
+        gs.set_param("MIS_OPTIONS", 0.0, INT16)  # without ContinueAfterLand: the first landing ends it
+        _res, t1 = _guided_arm_start(gs)
+        _fly_until_disarmed(gs, t1, 60.0)
+        return {"day": day, "no continue": {**flight(gs, t1), "end": gs.cur[:3]}}
 
     out = _both(script)
     for case, reached in (("day", [1, 2, 3, 4]), ("no continue", [1])):
@@ -131,28 +131,28 @@ def test_landing_inside_the_mission_goes_on_only_with_the_day_params() -> None:
 
 
 def test_time_of_day_delay_and_airborne_delay() -> None:
-    def script(sess: Session) -> dict:
-        ap_speeds(sess, DAY)
-        off = sess.state["utc_off"]
-        now = dt.datetime.fromtimestamp(off + sess.sim, dt.UTC)
+    def script(gs: Station) -> dict:
+        ap_speeds(gs, DAY)
+        off = gs.state["utc_off"]
+        now = dt.datetime.fromtimestamp(off + gs.sim, dt.UTC)
         target, passed = now + dt.timedelta(seconds=25), now - dt.timedelta(seconds=60)
-        items = _here_items(sess, (DELAY, 0.0, -1.0), (TK, 10.0, 0.0), (DELAY, 0.0, 4.0), (DELAY, 0.0, -1.0))
-        items += _here_items(sess, (LAND, 0.0, 0.0))[1:]
+        items = _here_items(gs, (DELAY, 0.0, -1.0), (TK, 10.0, 0.0), (DELAY, 0.0, 4.0), (DELAY, 0.0, -1.0))
+        items += _here_items(gs, (LAND, 0.0, 0.0))[1:]
         for k, t in ((1, target), (4, passed)):
             items[k].p2, items[k].p3, items[k].p4 = t.hour, t.minute, t.second
-        sess.upload(items)
-        _res, t0 = _guided_arm_start(sess)
+        gs.upload(items)
+        _res, t0 = _guided_arm_start(gs)
         start_utc = off + t0
-        sess.until(lambda: sess.cur[0] == 4, 60.0)
-        t4 = sess.sim
-        sess.wait_sim(8.0, 5.0)
-        stuck = sess.cur[0] == 4
-        sess.send(M.MAVLink_mission_set_current_message(sess.target, 1, 5))
-        _fly_until_disarmed(sess, t0, 120.0)
-        f = flight(sess, t0)
+        gs.until(lambda: gs.cur[0] == 4, 60.0)
+        t4 = gs.sim
+        gs.wait_sim(8.0, 5.0)
+        stuck = gs.cur[0] == 4
+        gs.send(M.MAVLink_mission_set_current_message(gs.target, 1, 5))
+        _fly_until_disarmed(gs, t0, 120.0)
+        f = flight(gs, t0)
         r = {q: t0 + t for t, q in f["reached"]}
-        waits = [int(x.split()[1]) for x in sess.texts_since(t0) if x.startswith("Delaying")]
-        alts = [a for t, a in sess.obs.alts if r[2] + 0.5 <= t <= r[3]]
+        waits = [int(x.split()[1]) for x in gs.texts_since(t0) if x.startswith("Delaying")]
+        alts = [a for t, a in gs.obs.alts if r[2] + 0.5 <= t <= r[3]]
         return {
             "at target": abs(off + r[1] - target.replace(microsecond=0).timestamp()),
             "first wait": waits[0] - (target.replace(microsecond=0).timestamp() - start_utc)

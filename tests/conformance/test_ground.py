@@ -8,7 +8,7 @@ import struct
 
 import pytest
 from conftest import AUTOPILOTS
-from session import NAN, REL, Item, M, Session
+from station import NAN, REL, Item, M, Station
 
 from uav_twin.missions.items import f32
 
@@ -22,7 +22,7 @@ AP_ONLY = pytest.mark.parametrize("ground", [AP], indirect=True)
 
 
 def both(ground, script) -> dict[str, object]:
-    """``script(session)`` on the twin, then on the SITL vehicle: {"twin": result, "sitl": result}."""
+    """``script(station)`` on the twin, then on the SITL vehicle: {"twin": result, "sitl": result}."""
     return {k: script(ground[k]) for k in KINDS}
 
 
@@ -35,22 +35,22 @@ def agree(out: dict[str, object]) -> object:
     return out["sitl"]
 
 
-def _prearm_healthy(sess: Session) -> bool:
+def _prearm_healthy(gs: Station) -> bool:
     """SYS_STATUS reports the pre-arm checks healthy (within a few wall seconds of ready)."""
     bit = M.MAV_SYS_STATUS_PREARM_CHECK
-    return sess.recv("SYS_STATUS", 5.0, lambda m: m.onboard_control_sensors_health & bit) is not None
+    return gs.recv("SYS_STATUS", 5.0, lambda m: m.onboard_control_sensors_health & bit) is not None
 
 
 @BOTH
 def test_identity_and_ready_state(ground) -> None:
     autopilot = _autopilot(ground)
 
-    def script(sess: Session) -> tuple:
-        hb = sess.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS)
-        st = sess.state
+    def script(gs: Station) -> tuple:
+        hb = gs.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS)
+        st = gs.state
         return (
             hb.autopilot, hb.type, hb.base_mode, hb.custom_mode, hb.system_status,
-            st["fix"] >= 3, _prearm_healthy(sess), st["landed"], st["ekf"] & 0x33F,
+            st["fix"] >= 3, _prearm_healthy(gs), st["landed"], st["ekf"] & 0x33F,
         )  # fmt: skip
 
     got = agree(both(ground, script))
@@ -68,14 +68,12 @@ MODES = {  # DO_SET_MODE (param2, param3) on the ground, disarmed
 def test_modes_on_the_ground(ground) -> None:
     autopilot = _autopilot(ground)
 
-    def script(sess: Session) -> list:
+    def script(gs: Station) -> list:
         out = []
         for p2, p3 in MODES[autopilot]:
-            res = sess.command(
-                M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, second_s=0.3
-            )
-            hb = sess.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS)
-            hb = sess.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS) or hb
+            res = gs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, second_s=0.3)
+            hb = gs.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS)
+            hb = gs.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS) or hb
             out.append((res, hb.custom_mode, hb.base_mode))
         return out
 
@@ -97,7 +95,7 @@ def _int32(v: int) -> float:
 def test_px4_parameters_and_speed_clamp(ground) -> None:
     real = M.MAV_PARAM_TYPE_REAL32
 
-    def script(sess: Session) -> dict:
+    def script(gs: Station) -> dict:
         out = {}
         for name in (
             "COM_DISARM_PRFLT",
@@ -106,7 +104,7 @@ def test_px4_parameters_and_speed_clamp(ground) -> None:
             "MIS_TAKEOFF_ALT",
             "MPC_LAND_ALT1",
         ):
-            pv = sess.get_param(name)
+            pv = gs.get_param(name)
             out[name] = (pv.param_type, _decode(pv, True))
         for name in (
             "MPC_Z_VEL_MAX_UP",
@@ -115,19 +113,19 @@ def test_px4_parameters_and_speed_clamp(ground) -> None:
             "MPC_TKO_SPEED",
             "MPC_LAND_SPEED",
         ):
-            out[name] = sess.get_param(name).param_type  # the values are the scenario's on the twin
-        out["max"] = [pv.param_value for pv in sess.set_param("MPC_Z_VEL_MAX_UP", 3.0, real)]
-        t0 = sess.sim
-        echo = sess.set_param("MPC_Z_V_AUTO_UP", 4.0, real)
+            out[name] = gs.get_param(name).param_type  # the values are the scenario's on the twin
+        out["max"] = [pv.param_value for pv in gs.set_param("MPC_Z_VEL_MAX_UP", 3.0, real)]
+        t0 = gs.sim
+        echo = gs.set_param("MPC_Z_V_AUTO_UP", 4.0, real)
         out["echo"] = echo[0].param_value
-        sess.pump(0.5)
-        out["after"] = sess.get_param("MPC_Z_V_AUTO_UP").param_value
-        out["text"] = any("constrained by max speed" in x for x in sess.texts_since(t0))
+        gs.pump(0.5)
+        out["after"] = gs.get_param("MPC_Z_V_AUTO_UP").param_value
+        out["text"] = any("constrained by max speed" in x for x in gs.texts_since(t0))
         out["int_as_int"] = [
-            _decode(pv, True) for pv in sess.set_param("NAV_DLL_ACT", _int32(0), M.MAV_PARAM_TYPE_INT32)
+            _decode(pv, True) for pv in gs.set_param("NAV_DLL_ACT", _int32(0), M.MAV_PARAM_TYPE_INT32)
         ]
-        out["int_as_float"] = len(sess.set_param("NAV_DLL_ACT", 0.0, real, wall_s=0.6))
-        out["unknown"] = len(sess.set_param("NO_SUCH_PARAM", 1.0, real, wall_s=0.6))
+        out["int_as_float"] = len(gs.set_param("NAV_DLL_ACT", 0.0, real, wall_s=0.6))
+        out["unknown"] = len(gs.set_param("NO_SUCH_PARAM", 1.0, real, wall_s=0.6))
         return out
 
     got = agree(both(ground, script))
@@ -139,22 +137,20 @@ def test_px4_parameters_and_speed_clamp(ground) -> None:
 def test_ardupilot_parameters_c_cast(ground) -> None:
     real = M.MAV_PARAM_TYPE_REAL32
 
-    def script(sess: Session) -> dict:
+    def script(gs: Station) -> dict:
         out = {}
         for name in ("DISARM_DELAY", "MIS_OPTIONS", "LAND_SPEED_HIGH", "LAND_ALT_LOW", "WPNAV_ACCEL_Z"):
-            pv = sess.get_param(name)
+            pv = gs.get_param(name)
             out[name] = (pv.param_type, pv.param_value, pv.param_index)
         for name in ("WPNAV_SPEED", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN", "LAND_SPEED"):
-            out[name] = sess.get_param(name).param_type
+            out[name] = gs.get_param(name).param_type
         for value in (2.7, 300.0, -3.0, 10.0):
-            pv = sess.set_param("DISARM_DELAY", value, real, wall_s=0.5)
+            pv = gs.set_param("DISARM_DELAY", value, real, wall_s=0.5)
             out[f"dd {value}"] = [(v.param_type, v.param_value) for v in pv]
-        out["up"] = [
-            (v.param_type, v.param_value) for v in sess.set_param("WPNAV_SPEED_UP", 400.0, real, 0.5)
-        ]
-        sess.set_param("WPNAV_SPEED_UP", 250.0, real, 0.3)
-        out["unknown"] = len(sess.set_param("NO_SUCH_PARAM", 1.0, real, wall_s=0.6))
-        out["unknown read"] = sess.get_param("NO_SUCH_PARAM", tries=1)
+        out["up"] = [(v.param_type, v.param_value) for v in gs.set_param("WPNAV_SPEED_UP", 400.0, real, 0.5)]
+        gs.set_param("WPNAV_SPEED_UP", 250.0, real, 0.3)
+        out["unknown"] = len(gs.set_param("NO_SUCH_PARAM", 1.0, real, wall_s=0.6))
+        out["unknown read"] = gs.get_param("NO_SUCH_PARAM", tries=1)
         return out
 
     got = agree(both(ground, script))
@@ -199,11 +195,11 @@ def _item_key(it) -> tuple:
 def test_upload_and_read_back(ground) -> None:
     autopilot = _autopilot(ground)
 
-    def script(sess: Session) -> dict:
-        here = (sess.state["lat"], sess.state["lon"])
+    def script(gs: Station) -> dict:
+        here = (gs.state["lat"], gs.state["lon"])
         items = _readback_items(autopilot, here)
-        ack, asked = sess.upload(items)
-        back = sess.readback()
+        ack, asked = gs.upload(items)
+        back = gs.readback()
         params = [[(p, getattr(it, f"param{p}")) for p in (1, 2, 3, 4)] for it in back]
         home = back[0]
         out = {
@@ -217,7 +213,7 @@ def test_upload_and_read_back(ground) -> None:
             ],
             "home_cmd": (home.command, home.frame),
         }
-        hp = sess.state["home"]
+        hp = gs.state["home"]
         out["home_at_home"] = abs(home.x - hp.latitude) < 20 and abs(home.y - hp.longitude) < 20
         out["home_amsl"] = abs(home.z - hp.altitude / 1000.0) < 1.0
         return out
@@ -229,13 +225,13 @@ def test_upload_and_read_back(ground) -> None:
 
 @PX4_ONLY
 def test_px4_nav_delay_frames(ground) -> None:
-    def script(sess: Session) -> list:
+    def script(gs: Station) -> list:
         base = [Item(M.MAV_CMD_NAV_TAKEOFF, z=10.0), Item(M.MAV_CMD_NAV_LAND)]
-        out = [sess.upload(base)[0]]
+        out = [gs.upload(base)[0]]
         for frame in (M.MAV_FRAME_MISSION, REL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL):
             items = [base[0], Item(M.MAV_CMD_NAV_DELAY, frame, 5, -1, -1, -1), base[1], base[1]]
-            ack, asked = sess.upload(items)
-            back = sess.readback()
+            ack, asked = gs.upload(items)
+            back = gs.readback()
             out.append((frame, ack, len(asked), [it.command for it in back]))
         return out
 
@@ -245,7 +241,7 @@ def test_px4_nav_delay_frames(ground) -> None:
 
 @PX4_ONLY
 def test_px4_second_takeoff_makes_the_mission_invalid(ground) -> None:
-    def script(sess: Session) -> list:
+    def script(gs: Station) -> list:
         out = []
         for second in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_WAYPOINT):
             items = [
@@ -255,16 +251,14 @@ def test_px4_second_takeoff_makes_the_mission_invalid(ground) -> None:
                 Item(second, z=10.0),
                 Item(M.MAV_CMD_NAV_LAND),
             ]
-            ack, _ = sess.upload(items)
-            sess.pump(1.0)
-            state = sess.cur[2]
+            ack, _ = gs.upload(items)
+            gs.pump(1.0)
+            state = gs.cur[2]
             if second == M.MAV_CMD_NAV_TAKEOFF:
-                t0 = sess.sim
-                res = sess.command(M.MAV_CMD_MISSION_START, 0, len(items) - 1)
-                text = sess.until(
-                    lambda t0=t0: any("No valid mission" in x for x in sess.texts_since(t0)), 5.0
-                )
-                out.append((ack, state, res, text, sess.armed))
+                t0 = gs.sim
+                res = gs.command(M.MAV_CMD_MISSION_START, 0, len(items) - 1)
+                text = gs.until(lambda t0=t0: any("No valid mission" in x for x in gs.texts_since(t0)), 5.0)
+                out.append((ack, state, res, text, gs.armed))
             else:
                 out.append((ack, state))
         return out
@@ -278,27 +272,27 @@ def test_px4_second_takeoff_makes_the_mission_invalid(ground) -> None:
 def test_mission_set_current(ground) -> None:
     autopilot = _autopilot(ground)
 
-    def script(sess: Session) -> dict:
+    def script(gs: Station) -> dict:
         items = [Item(M.MAV_CMD_NAV_TAKEOFF, z=10.0)] + [
             Item(M.MAV_CMD_NAV_WAYPOINT, z=10.0 + k) for k in range(3)
         ]
         items.append(Item(M.MAV_CMD_NAV_LAND))
         if autopilot == AP:
             items.insert(0, Item(M.MAV_CMD_NAV_WAYPOINT))
-        sess.upload(items)
-        sess.pump(0.5)
+        gs.upload(items)
+        gs.pump(0.5)
         out = {}
-        t0 = sess.sim
-        sess.send(M.MAVLink_mission_set_current_message(sess.target, 1, 2))
-        cur = sess.recv("MISSION_CURRENT", 3.0, lambda m: m.seq == 2)
+        t0 = gs.sim
+        gs.send(M.MAVLink_mission_set_current_message(gs.target, 1, 2))
+        cur = gs.recv("MISSION_CURRENT", 3.0, lambda m: m.seq == 2)
         out["set 2"] = (cur is not None and cur.seq, cur is not None and cur.mission_state)
-        sess.send(M.MAVLink_mission_set_current_message(sess.target, 1, 40))
-        sess.pump(1.0)
-        out["set 40"] = (sess.cur[0], any("Not in list" in x for x in sess.texts_since(t0)))
-        out["acks"] = [m.get_type() for m in sess.inbox if m.get_type() in ("MISSION_ACK", "COMMAND_ACK")]
-        res = sess.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 3)
-        sess.pump(0.5)
-        out["do 3"] = (res, sess.cur[0])
+        gs.send(M.MAVLink_mission_set_current_message(gs.target, 1, 40))
+        gs.pump(1.0)
+        out["set 40"] = (gs.cur[0], any("Not in list" in x for x in gs.texts_since(t0)))
+        out["acks"] = [m.get_type() for m in gs.inbox if m.get_type() in ("MISSION_ACK", "COMMAND_ACK")]
+        res = gs.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 3)
+        gs.pump(0.5)
+        out["do 3"] = (res, gs.cur[0])
         return out
 
     got = agree(both(ground, script))

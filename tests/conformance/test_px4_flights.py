@@ -8,23 +8,23 @@ from __future__ import annotations
 import datetime as dt
 
 from flights import flight, fly, north, px4_speeds, px4_start, same_times, when
-from session import Item, M, Session
+from station import Item, M, Station
 
 PX4 = "px4"
 MISSION = M.MAV_FRAME_MISSION
 
 
-def _run(sess: Session, items: list[Item], sim_s: float) -> dict:
+def _run(gs: Station, items: list[Item], sim_s: float) -> dict:
     """Upload, start, fly until disarmed after having been armed (or ``sim_s``)."""
-    px4_speeds(sess)
-    assert sess.upload(items)[0] == M.MAV_MISSION_ACCEPTED
-    t0 = sess.sim
-    res = px4_start(sess, len(items))
-    sess.until(lambda: sess.armed, 10.0)
-    mode = sess.hb.custom_mode
-    sess.until(lambda: not sess.armed or sess.sim > t0 + sim_s, sim_s / 5.0 + 20.0)
-    sess.wait_sim(2.0, 5.0)
-    return {"start": res, "mode": mode, "t0": t0, **flight(sess, t0), "end": sess.cur}
+    px4_speeds(gs)
+    assert gs.upload(items)[0] == M.MAV_MISSION_ACCEPTED
+    t0 = gs.sim
+    res = px4_start(gs, len(items))
+    gs.until(lambda: gs.armed, 10.0)
+    mode = gs.hb.custom_mode
+    gs.until(lambda: not gs.armed or gs.sim > t0 + sim_s, sim_s / 5.0 + 20.0)
+    gs.wait_sim(2.0, 5.0)
+    return {"start": res, "mode": mode, "t0": t0, **flight(gs, t0), "end": gs.cur}
 
 
 def _both(script) -> dict:
@@ -32,14 +32,14 @@ def _both(script) -> dict:
 
 
 def test_mission_start_arms_and_final_land_disarms() -> None:
-    def script(sess: Session) -> dict:
-        h, n = north(sess), north(sess, 10.0)
+    def script(gs: Station) -> dict:
+        h, n = north(gs), north(gs, 10.0)
         items = [
             Item(M.MAV_CMD_NAV_TAKEOFF, x=h[0], y=h[1], z=5.0),
             Item(M.MAV_CMD_NAV_WAYPOINT, x=n[0], y=n[1], z=5.0),
         ]
         items.append(Item(M.MAV_CMD_NAV_LAND, x=n[0], y=n[1]))
-        return _run(sess, items, 90.0)
+        return _run(gs, items, 90.0)
 
     out = _both(script)
     tw, si = out["twin"], out["sitl"]
@@ -53,8 +53,8 @@ def test_mission_start_arms_and_final_land_disarms() -> None:
 
 
 def test_landing_inside_the_mission_goes_on() -> None:
-    def script(sess: Session) -> dict:
-        h, n = north(sess), north(sess, 10.0)
+    def script(gs: Station) -> dict:
+        h, n = north(gs), north(gs, 10.0)
         items = [
             Item(M.MAV_CMD_NAV_TAKEOFF, x=h[0], y=h[1], z=5.0),
             Item(M.MAV_CMD_NAV_LAND, x=h[0], y=h[1]),
@@ -62,9 +62,9 @@ def test_landing_inside_the_mission_goes_on() -> None:
             Item(M.MAV_CMD_NAV_WAYPOINT, x=n[0], y=n[1], z=5.0),
             Item(M.MAV_CMD_NAV_LAND, x=n[0], y=n[1]),
         ]
-        out = _run(sess, items, 150.0)
+        out = _run(gs, items, 150.0)
         t_land = when(out["reached"], 1) + out["t0"]
-        out["delay_landed"] = landed_at(sess, t_land + 1.5)
+        out["delay_landed"] = landed_at(gs, t_land + 1.5)
         return out
 
     out = _both(script)
@@ -77,10 +77,10 @@ def test_landing_inside_the_mission_goes_on() -> None:
     assert tw["delay_landed"] == si["delay_landed"] == 1  # on the ground, armed, during the delay
 
 
-def _airborne(sess: Session) -> dict:
+def _airborne(gs: Station) -> dict:
     """TK 10 m, LOITER_TIME 4 s, NAV_DELAY to a time of day 2 min ahead, NAV_DELAY 4 s, WP, LAND."""
-    utc = dt.datetime.fromtimestamp(sess.state["utc_us"] / 1e6, dt.UTC) + dt.timedelta(seconds=120)
-    h, n = north(sess), north(sess, 10.0)
+    utc = dt.datetime.fromtimestamp(gs.state["utc_us"] / 1e6, dt.UTC) + dt.timedelta(seconds=120)
+    h, n = north(gs), north(gs, 10.0)
     items = [
         Item(M.MAV_CMD_NAV_TAKEOFF, x=h[0], y=h[1], z=10.0),
         Item(M.MAV_CMD_NAV_LOITER_TIME, p1=4.0, x=h[0], y=h[1], z=10.0),
@@ -89,11 +89,11 @@ def _airborne(sess: Session) -> dict:
         Item(M.MAV_CMD_NAV_WAYPOINT, x=n[0], y=n[1], z=10.0),
         Item(M.MAV_CMD_NAV_LAND, x=n[0], y=n[1]),
     ]
-    out = _run(sess, items, 150.0)
+    out = _run(gs, items, 150.0)
     r = {q: t for t, q in out["reached"]}
     t0 = out["t0"]
-    out["hold"] = sess_alt_at(sess, t0 + r[0] + 1.0) - sess_alt_at(sess, t0 + r[2])  # seq 1, ended by 2
-    out["sink"] = sess_alt_at(sess, t0 + r[2]) - sess_alt_at(sess, t0 + r[3])
+    out["hold"] = alt_at(gs, t0 + r[0] + 1.0) - alt_at(gs, t0 + r[2])  # seq 1, ended by 2
+    out["sink"] = alt_at(gs, t0 + r[2]) - alt_at(gs, t0 + r[3])
     return out
 
 
@@ -112,13 +112,13 @@ def test_airborne_delay_sinks_loiter_holds_time_of_day_at_once() -> None:
     assert abs((r_tw[2] - r_tw[0]) - (r_si[2] - r_si[0])) < 2.0  # the time-of-day wait took no time
 
 
-def landed_at(sess: Session, t: float) -> int | None:
+def landed_at(gs: Station, t: float) -> int | None:
     """The landed state last reported at or before simulated ``t``."""
-    states = [v for s, v in sess.obs.landed if s <= t]
+    states = [v for s, v in gs.obs.landed if s <= t]
     return states[-1] if states else None
 
 
-def sess_alt_at(sess: Session, t: float) -> float:
+def alt_at(gs: Station, t: float) -> float:
     """The relative altitude last reported at or before simulated ``t``."""
-    alts = [a for s, a in sess.obs.alts if s <= t]
+    alts = [a for s, a in gs.obs.alts if s <= t]
     return alts[-1] if alts else float("nan")

@@ -1,6 +1,6 @@
 """A scripted pymavlink ground station that talks to a twin vehicle or a SITL vehicle alike.
 
-:class:`Session` listens on one UDP port (where the vehicle sends), writes to whoever it last heard
+:class:`Station` listens on one UDP port (where the vehicle sends), writes to whoever it last heard
 (or first to a given address: PX4 SITL answers whoever wrote to it first), sends a GCS HEARTBEAT
 every wall second, and records what a ground station observes: the simulated time (newest
 ``time_boot_ms``), HEARTBEAT mode / armed / system state and their transitions, MISSION_CURRENT,
@@ -40,7 +40,7 @@ class Item:
 
 @dataclass
 class Observed:
-    """What the session saw, in simulated seconds (the vehicle's ``time_boot_ms``)."""
+    """What the ground station saw, in simulated seconds (the vehicle's ``time_boot_ms``)."""
 
     reached: list[tuple[int, float]] = field(default_factory=list)  # (seq, first sim s)
     texts: list[tuple[float, int, str]] = field(default_factory=list)
@@ -50,7 +50,7 @@ class Observed:
     landed: list[tuple[float, int]] = field(default_factory=list)  # (sim s, MAV_LANDED_STATE) changes
 
 
-class Session:
+class Station:
     """One ground station (sysid 255, compid 190) for one vehicle on ``port``."""
 
     def __init__(self, port: int, remote: tuple[str, int] | None = None):

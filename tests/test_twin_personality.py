@@ -262,7 +262,9 @@ def test_ardupilot_parameters_over_mavlink() -> None:
     base = free_base_port(1)
     with (
         Gcs(base) as gcs,
-        FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=None, autopilot="ardupilot"),
+        FleetEmulator(
+            Scenario(), n_uavs=1, base_port=base, speed=None, start_paused=True, autopilot="ardupilot"
+        ),
     ):
         gcs.wait_heartbeat(3.0)
         for value, want in ((2.7, 2.0), (300.0, 127.0), (-3.0, -3.0)):
@@ -283,7 +285,7 @@ def test_ardupilot_parameters_over_mavlink() -> None:
 
 def test_px4_integer_parameters_travel_bytewise() -> None:
     base = free_base_port(1)
-    with Gcs(base) as gcs, FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=None):
+    with Gcs(base) as gcs, FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=None, start_paused=True):
         gcs.wait_heartbeat(3.0)
         gcs.send(M.MAVLink_param_set_message(1, 1, b"NAV_DLL_ACT", _int32(2), M.MAV_PARAM_TYPE_INT32))
         pv = gcs.recv_type("PARAM_VALUE")
@@ -349,3 +351,15 @@ def test_hourly_samples_on_both_personalities() -> None:
                     if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "E_USED":
                         hours.add(m.time_boot_ms)
             assert want <= hours
+
+
+def test_ardupilot_start_on_the_ground_needs_a_takeoff_next() -> None:
+    v = _ap(DISARM_DELAY=0)
+    v.set_mission(
+        [_home(), item(1, NAV_DELAY, p1=5.0, frame=2), item(2, NAV_TAKEOFF, 8.0), item(3, NAV_WAYPOINT, 8.0)]
+    )
+    v.set_mode("GUIDED")
+    v.arm(True)
+    assert v.set_current(3) == 0 and v.mission_start(0, 0) == 4  # a waypoint first: FAILED
+    assert "Auto: Missing Takeoff Cmd" in texts(v) and v.mode == "GUIDED"
+    assert v.set_current(1) == 0 and v.mission_start(0, 0) == 0  # a NAV_DELAY, then the take-off

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the te
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402, N812
 
-from support import BENCH_PORTS, Gcs, free_base_port, fuzz_fleet, schedule_mission  # noqa: E402
+from support import BENCH_PORTS, DAY_PARAMS, Gcs, free_base_port, fuzz_fleet, schedule_mission  # noqa: E402
 from uav_twin.twin.fleet import FleetEmulator  # noqa: E402
 from uav_twin.twin.netem import LinkFaults  # noqa: E402
 from uav_twin.twin.scenario import Scenario  # noqa: E402
@@ -80,7 +80,14 @@ def bench_fuzz(n: int, seconds: float) -> None:
     unsigned = set(range(n)) - signed
     items = schedule_mission(s, [0] * 6 + [2] * 8 + [1] * 4 + [0] * 6)
     with FleetEmulator(
-        s, n_uavs=n, base_port=base, speed=720.0, start_paused=True, signing_key=KEY, unsigned_uavs=unsigned
+        s,
+        n_uavs=n,
+        base_port=base,
+        speed=720.0,
+        start_paused=True,
+        signing_key=KEY,
+        unsigned_uavs=unsigned,
+        params=DAY_PARAMS,
     ) as fleet:
         gcss = [Gcs(base + i, target=i + 1) for i in range(n)]
         for i, g in enumerate(gcss):

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the te
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402, N812
 
-from support import BENCH_PORTS, Gcs, free_base_port, schedule_mission  # noqa: E402
+from support import BENCH_PORTS, DAY_PARAMS, Gcs, free_base_port, schedule_mission  # noqa: E402
 from uav_twin.twin.scenario import Scenario  # noqa: E402
 
 
@@ -62,6 +62,8 @@ def main() -> int:
         for i, g in enumerate(gcs):
             ack = g.upload(schedule_mission(s, schedule_for(i, s.fleet.n_hours)))
             assert ack == M.MAV_MISSION_ACCEPTED, ack
+            for name, value in DAY_PARAMS.items():  # no preflight auto-disarm in the first ground wait
+                assert g.set_param(name, value) == value
         sel = selectors.DefaultSelector()
         for i, g in enumerate(gcs):
             g.sock.setblocking(False)

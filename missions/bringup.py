@@ -146,13 +146,14 @@ def own_battery(gs: gcs.GroundStation, mon: Any, wall_s: float = 1.0) -> list[bo
 
 def param_job(lk: gcs.Link, dialect: Dialect, scenario: Scenario, record: list) -> Job:
     """Set the dialect's parameters in order, then read each back: it must hold what was set (an
-    autopilot may clamp a value after echoing it).  ``record`` gets (name, asked, read)."""
+    autopilot may clamp a value after echoing it, or not echo a value it already held).  ``record``
+    gets (name, asked, read)."""
     ps = dialect.params(scenario)
     for p in ps:
         tx = gcs.ParamSet(link=lk, name=p.name, want=p.value, ptype=p.ptype, bytewise=dialect.param_bytewise)
         yield tx
-        if tx.error:
-            return f"{dialect.name} parameter {p.name}: {tx.error}"
+        if tx.error:  # PX4 echoes nothing for a value it already holds: the read-back below tells
+            lk.retried(f"parameter {p.name}: no echo of the set ({tx.error}); reading it back")
     yield from pause(0.3)  # an autopilot applies its limits a moment after the echo (PX4)
     for p in ps:
         rd = gcs.ParamRead(link=lk, name=p.name, bytewise=dialect.param_bytewise)

@@ -35,7 +35,7 @@ from uav_twin.missions.bringup import (
 )
 from uav_twin.missions.clocks import VehicleClocks
 from uav_twin.missions.dialects import uav_mission
-from uav_twin.missions.items import MissionItem, uav_legs
+from uav_twin.missions.items import MissionItem
 from uav_twin.missions.mcaplog import McapLog
 from uav_twin.missions.monitor import Monitor
 from uav_twin.missions.plan import Plan
@@ -49,27 +49,16 @@ from uav_twin.missions.summary import (
     summary_path,
 )
 from uav_twin.missions.twinproc import FleetProcess, start_fleet
-from uav_twin.twin import physics
+from uav_twin.missions.window import (
+    MARGIN_S,
+    Window,
+    check_window,
+    prelude_s,
+    twin_batteries,
+    window_start_s,
+)
 from uav_twin.twin.errors import UavTwinError
 from uav_twin.twin.io import atomic_write_text
-
-#: SITL speed-up by autopilot (simulated s per wall s): at most (``[0]``), and what the machine's cores
-#: sustain for the whole fleet (``[1]``: speed-up x vehicles).  ArduCopter runs in lockstep up to about
-#: 50x at two thirds of a core; PX4 SIH takes a core at 10x (9x achieved), and a PX4 starved of CPU stops
-#: answering its parameter protocol, so a fleet shares about 1.4 cores.
-SITL_SPEED = {"ardupilot": (50.0, 115.0), "px4": (10.0, 14.0)}
-
-
-def sitl_speed(autopilot: str, n: int) -> float:
-    """The default SITL speed-up for ``n`` vehicles of ``autopilot`` on this machine."""
-    top, fleet = SITL_SPEED[autopilot]
-    return round(min(top, fleet / max(1, n)), 1)
-
-
-CONNECT_SPEED = 100.0  # the speed assumed of --connect vehicles for the bring-up's allowance
-MARGIN_S = 60.0  # simulated s between a window's first moves being done and its first hour
-BRINGUP_SIM_S = 60.0  # simulated s a vehicle needs to be ready (ArduCopter: its EKF uses GPS at ~42 s)
-BRINGUP_WALL_S = 8.0  # wall s the bring-up, upload and start may take
 
 
 @dataclass
@@ -126,64 +115,6 @@ class RunResult:
     mcap_bytes: int = 0
 
 
-@dataclass(frozen=True)
-class Window:
-    """The flown part of the plan: from ``first_hour``:00 (from the plan's state then) to ``end_s``;
-    the missions start at ``start_s`` (simulated s since 00:00; before ``first_hour``:00 by the time
-    the UAVs need to reach their state then)."""
-
-    first_hour: int
-    end_s: float
-    start_s: float
-
-
-def _window(plan: Plan, opts: RunOptions) -> tuple[int, float]:
-    T = plan.n_hours
-    a, end = int(opts.first_hour), float(T * 3600.0 if opts.end_s is None else opts.end_s)
-    if not 0 <= a < T or not a * 3600.0 < end <= T * 3600.0:
-        raise UavTwinError(
-            f"--hours {a}-{end / 3600:g}: the plan has hours 0-{T}; give A-B with 0 <= A < B <= {T}"
-        )
-    return a, end
-
-
-def _prelude_s(plan: Plan, first_hour: int) -> float:
-    """Simulated s the slowest UAV needs to reach its state at ``first_hour``:00 from its home."""
-    if first_hour == 0:
-        return 0.0
-    done = [
-        max(
-            (leg.expect_s for leg in uav_legs(plan, i, first_hour, start_s=0.0) if leg.hour < first_hour),
-            default=0.0,
-        )
-        for i in range(plan.n_uavs)
-    ]
-    return max(done)
-
-
-def _twin_batteries(plan: Plan, first_hour: int, start_s: float) -> list[float] | None:
-    """The embedded twin's batteries at ``start_s`` for a window from ``first_hour``: the plan's at
-    first_hour:00 plus what each UAV spends (by the paper's model) reaching its state then and holding
-    it until the hour (None for a day from 00:00: the scenario's)."""
-    if first_hour == 0:
-        return None
-    s = plan.scenario
-    pred = plan.evaluate().battery_end_wh[first_hour - 1]
-    out = []
-    for i in range(plan.n_uavs):
-        e = float(pred[i])
-        moves = [g for g in uav_legs(plan, i, first_hour, start_s=start_s) if g.hour < first_hour]
-        if moves:
-            lv = moves[-1].action
-            arrive = moves[-1].expect_s
-            e += float(physics.transit_energy(s, physics.GROUND, lv))
-            e += float(physics.hover_power(s)) * max(0.0, first_hour * 3600.0 - arrive) / 3600.0
-            if len(moves) > 1:  # the level leg to its serving position
-                e += float(physics.level_flight_power(s)) * (moves[1].expect_s - moves[0].expect_s) / 3600.0
-        out.append(min(e, float(s.battery.capacity_wh)))
-    return out
-
-
 def _endpoints(plan: Plan, opts: RunOptions, sitl: Any) -> list[tuple[str, int]]:
     if opts.connect:
         if len(opts.connect) != plan.n_uavs:
@@ -203,24 +134,9 @@ def _start_sitl(plan: Plan, opts: RunOptions, start_s: float) -> Any:
         return None
     if opts.connect or opts.attach:
         raise UavTwinError("--sitl starts its own vehicles: leave out --connect and --attach")
+    from uav_twin.missions.sitl import sitl_fleet
+
     return sitl_fleet(plan, opts.sitl, opts.sitl_dir, opts.sitl_speed, start_s, opts.base_port).__enter__()
-
-
-def sitl_fleet(
-    plan: Plan, autopilot: str, sitl_dir: str | None, speed: float | None, start_s: float, base_port: int
-) -> Any:
-    """A :class:`missions.sitl.SitlFleet` for ``plan`` (not started): one vehicle per UAV at its home,
-    ArduCopter's UTC at the window's start ``start_s`` of the plan's day."""
-    from uav_twin.missions.items import enu_to_latlon_e7, home_xy
-    from uav_twin.missions.sitl import SitlFleet, find_build
-
-    build = find_build(autopilot, sitl_dir)
-    homes = []
-    for i in range(plan.n_uavs):
-        lat, lon = enu_to_latlon_e7(*home_xy(plan.scenario, i), plan.origin)
-        homes.append((lat / 1e7, lon / 1e7, plan.origin[2]))
-    start_unix = day_epoch_ns(plan) / 1e9 + start_s
-    return SitlFleet(build, homes, speed or sitl_speed(autopilot, plan.n_uavs), start_unix, base_port)
 
 
 def _open_links(plan: Plan, opts: RunOptions, sitl: Any) -> gcs.GroundStation:
@@ -277,25 +193,13 @@ def _bring_up(gs: gcs.GroundStation, ex: Monitor, plan: Plan, opts: RunOptions, 
     ex.wants_shadow = shadow
 
 
-def window_start_s(plan: Plan, first_hour: int, sitl: str | None = None, speed: float | None = None) -> float:
-    """When the flown window's vehicles start (simulated s since 00:00): at once for a day flown from
-    00:00 (the embedded twin waits, paused); for a later window, early enough that every UAV is in its
-    state at first_hour:00, after a margin and the bring-up (at the vehicles' speed: ``sitl``'s, else
-    that assumed of --connect vehicles)."""
-    if first_hour == 0:
-        return 0.0
-    speed = speed or (sitl_speed(sitl, plan.n_uavs) if sitl else CONNECT_SPEED)
-    lead = MARGIN_S + BRINGUP_SIM_S + BRINGUP_WALL_S * speed
-    return first_hour * 3600.0 - _prelude_s(plan, first_hour) - lead
-
-
 def _make_missions(ex: Monitor, plan: Plan, first_hour: int, end_s: float, start_s: float) -> tuple:
     """Each vehicle's mission for its dialect, on its clock; returns (missions, window)."""
     clock = ex.clock
     late = [
         i
         for i in range(plan.n_uavs)
-        if clock.plan_s(i) + _prelude_s(plan, first_hour) > first_hour * 3600.0 - MARGIN_S / 2 and first_hour
+        if clock.plan_s(i) + prelude_s(plan, first_hour) > first_hour * 3600.0 - MARGIN_S / 2 and first_hour
     ]
     if late:
         ex.event(
@@ -384,7 +288,7 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
     opts = opts or RunOptions()
     out = Path(out)
     wall0 = time.monotonic()
-    first_hour, end_s = _window(plan, opts)
+    first_hour, end_s = check_window(plan, opts.first_hour, opts.end_s)
     epoch_ns = day_epoch_ns(plan)
     if out.exists() and out.is_dir():
         raise UavTwinError(f"--out {out}: is a folder; give a file name such as {out / 'day.mcap'}")
@@ -405,16 +309,8 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             raise UavTwinError(f"--out {out}: cannot write the log ({err})") from None
         _write_header(log, plan, epoch_ns)
         if not opts.connect and not opts.attach and sitl is None:
-            fleet = start_fleet(plan, opts, start_s, _twin_batteries(plan, first_hour, start_s))
-        fleet_clock = getattr(fleet, "clock", None)
-        latest_s = first_hour * 3600.0 - _prelude_s(plan, first_hour) - MARGIN_S
-        clock = VehicleClocks(epoch_ns, plan.n_uavs, start_s, bool(opts.attach), fleet_clock, latest_s)
-        ex = Monitor(plan, log, clock, opts, warnings)
-        ex.fleet = fleet
-        gs.on_message = ex.on_message
-        for lk in gs.links:
-            lk.on_retry = ex.on_retry
-            lk.timeout_s = opts.protocol_timeout_s
+            fleet = start_fleet(plan, opts, start_s, twin_batteries(plan, first_hour, start_s))
+        ex = _monitor(gs, plan, log, opts, warnings, fleet, start_s, first_hour)
         _bring_up(gs, ex, plan, opts, sitl)
         missions, day = _make_missions(ex, plan, first_hour, end_s, start_s)
         ex.begin(missions, day.end_s)
@@ -431,23 +327,7 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             while time.monotonic() < quiet_end:
                 gs.poll(0.02)
         summary = _summary(ex, gs, plan, opts, day, out, wall0, stopped, fleet, sitl)
-        log.metadata("summary", {"json": json.dumps(summary)})
-        log.close()
-        atomic_write_text(spath, json.dumps(summary, indent=1) + "\n")
-        if opts.print_summary and not opts.quiet:
-            print(format_summary(summary))
-            print(
-                f"log: {out} ({out.stat().st_size / 1e6:.1f} MB, {log.messages} messages); summary: {spath}"
-            )
-        return RunResult(
-            summary=summary,
-            log_path=out,
-            summary_path=spath,
-            messages=log.messages,
-            wall_s=time.monotonic() - wall0,
-            warnings=warnings,
-            mcap_bytes=out.stat().st_size,
-        )
+        return _finish(summary, log, out, spath, opts, wall0, warnings)
     except BaseException as err:
         if log is not None and not log.closed:
             with contextlib.suppress(Exception):
@@ -465,6 +345,45 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
             gs.close()
         if log is not None and not log.closed:
             log.close()
+
+
+def _monitor(
+    gs: gcs.GroundStation, plan: Plan, log: McapLog, opts: RunOptions, warnings: list[str], fleet: Any,
+    start_s: float, first_hour: int,
+) -> Monitor:  # fmt: skip
+    """The run's monitor, its vehicles' clocks, wired to every link."""
+    latest_s = first_hour * 3600.0 - prelude_s(plan, first_hour) - MARGIN_S
+    clock = VehicleClocks(
+        day_epoch_ns(plan), plan.n_uavs, start_s, bool(opts.attach), getattr(fleet, "clock", None), latest_s
+    )
+    ex = Monitor(plan, log, clock, opts, warnings)
+    ex.fleet = fleet
+    gs.on_message = ex.on_message
+    for lk in gs.links:
+        lk.on_retry = ex.on_retry
+        lk.timeout_s = opts.protocol_timeout_s
+    return ex
+
+
+def _finish(
+    summary: dict[str, Any], log: McapLog, out: Path, spath: Path, opts: RunOptions, wall0: float, warnings
+) -> RunResult:
+    """The summary into the log (closed) and beside it, printed; the run's result."""
+    log.metadata("summary", {"json": json.dumps(summary)})
+    log.close()
+    atomic_write_text(spath, json.dumps(summary, indent=1) + "\n")
+    if opts.print_summary and not opts.quiet:
+        print(format_summary(summary))
+        print(f"log: {out} ({out.stat().st_size / 1e6:.1f} MB, {log.messages} messages); summary: {spath}")
+    return RunResult(
+        summary=summary,
+        log_path=out,
+        summary_path=spath,
+        messages=log.messages,
+        wall_s=time.monotonic() - wall0,
+        warnings=warnings,
+        mcap_bytes=out.stat().st_size,
+    )
 
 
 def _summary(

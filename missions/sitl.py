@@ -28,6 +28,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from uav_twin.twin.errors import UavTwinError
 
@@ -282,3 +283,21 @@ class SitlFleet:
         if self._work is not None:
             shutil.rmtree(self._work, ignore_errors=True)
             self._work = None
+
+
+def sitl_fleet(
+    plan: Any, autopilot: str, sitl_dir: str | None, speed: float | None, start_s: float, base_port: int
+) -> Any:
+    """A :class:`missions.sitl.SitlFleet` for ``plan`` (not started): one vehicle per UAV at its home,
+    ArduCopter's UTC at the window's start ``start_s`` of the plan's day."""
+    from uav_twin.missions.items import enu_to_latlon_e7, home_xy
+    from uav_twin.missions.summary import day_epoch_ns
+    from uav_twin.missions.window import sitl_speed
+
+    build = find_build(autopilot, sitl_dir)
+    homes = []
+    for i in range(plan.n_uavs):
+        lat, lon = enu_to_latlon_e7(*home_xy(plan.scenario, i), plan.origin)
+        homes.append((lat / 1e7, lon / 1e7, plan.origin[2]))
+    start_unix = day_epoch_ns(plan) / 1e9 + start_s
+    return SitlFleet(build, homes, speed or sitl_speed(autopilot, plan.n_uavs), start_unix, base_port)

@@ -3,8 +3,8 @@
 Every case runs the same scripted ground station (:mod:`station`) against a twin vehicle of
 one personality and against the matching SITL build, and compares what the ground station observed.
 The SITL builds are looked for where :func:`uav_twin.missions.sitl.find_build` looks
-(``UAV_TWIN_SITL_DIR``, ``shared/sitl`` beside the project), then in ``/work/shared/sitl``; without
-one, the cases of that autopilot are skipped with one line saying how to point at one.
+(``UAV_TWIN_SITL_DIR``, ``shared/sitl`` beside the project); without one, the cases of that
+autopilot are skipped with one line saying how to point at one.
 
 Vehicles: :func:`vehicle` starts one (``"twin"`` or ``"sitl"``) at the scenario's origin, waits
 until it may fly, and gives its :class:`station.Station`.  SITL speeds: ArduCopter ``--speedup 50``
@@ -25,8 +25,8 @@ sys.path[:0] = [str(_HERE), str(_HERE.parent)]  # station.py here, support.py in
 
 from station import M, Station  # noqa: E402
 
-from support import free_base_port  # noqa: E402
-from uav_twin.missions.sitl import SitlError, SitlFleet, find_build  # noqa: E402
+from support import free_base_port, sitl_build_or_skip  # noqa: E402
+from uav_twin.missions.sitl import SitlFleet  # noqa: E402
 from uav_twin.twin.fleet import FleetEmulator  # noqa: E402
 from uav_twin.twin.scenario import Scenario  # noqa: E402
 
@@ -34,7 +34,6 @@ AUTOPILOTS = ("px4", "ardupilot")
 SPEEDUP = {"px4": 10.0, "ardupilot": 50.0}
 TWIN_SPEED = 30.0
 READY_WALL_S = {"px4": 40.0, "ardupilot": 40.0}
-_FALLBACK = Path("/work/shared/sitl")
 
 #: PX4's high-rate default streams, turned off (ATTITUDE, HIGHRES_IMU, ODOMETRY, ...)
 _PX4_NOISY = (30, 31, 105, 331, 32, 141, 132, 83, 85, 36, 74, 230, 12901, 12902, 241, 65, 62, 29)
@@ -53,12 +52,7 @@ STREAMS = (
 
 def sitl_build(autopilot: str):
     """The SITL build of ``autopilot``, or a skip with one line saying how to point at one."""
-    try:
-        return find_build(autopilot)
-    except SitlError as err:
-        if (_FALLBACK / ("arducopter" if autopilot == "ardupilot" else "px4") / "run.sh").is_file():
-            return find_build(autopilot, _FALLBACK)
-        pytest.skip(str(err))
+    return sitl_build_or_skip(autopilot)
 
 
 def ready(gs: Station, autopilot: str, wall_s: float) -> None:

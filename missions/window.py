@@ -1,0 +1,100 @@
+"""The flown window of a plan: from A:00 (from the plan's state then) to B, when its vehicles must start
+to be there in time, and the SITL speed-ups this machine sustains."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from uav_twin.missions.items import uav_legs
+from uav_twin.missions.plan import Plan
+from uav_twin.twin import physics
+from uav_twin.twin.errors import UavTwinError
+
+#: SITL speed-up by autopilot (simulated s per wall s): at most (``[0]``), and what the machine's cores
+#: sustain for the whole fleet (``[1]``: speed-up x vehicles).  ArduCopter runs in lockstep up to about
+#: 50x at two thirds of a core; PX4 SIH takes a core at 10x (9x achieved), and a PX4 starved of CPU stops
+#: answering its parameter protocol, so a fleet shares about 1.4 cores.
+SITL_SPEED = {"ardupilot": (50.0, 115.0), "px4": (10.0, 14.0)}
+
+
+def sitl_speed(autopilot: str, n: int) -> float:
+    """The default SITL speed-up for ``n`` vehicles of ``autopilot`` on this machine."""
+    top, fleet = SITL_SPEED[autopilot]
+    return round(min(top, fleet / max(1, n)), 1)
+
+
+CONNECT_SPEED = 100.0  # the speed assumed of --connect vehicles for the bring-up's allowance
+MARGIN_S = 60.0  # simulated s between a window's first moves being done and its first hour
+BRINGUP_SIM_S = 60.0  # simulated s a vehicle needs to be ready (ArduCopter: its EKF uses GPS at ~42 s)
+BRINGUP_WALL_S = 8.0  # wall s the bring-up, upload and start may take
+
+
+@dataclass(frozen=True)
+class Window:
+    """The flown part of the plan: from ``first_hour``:00 (from the plan's state then) to ``end_s``;
+    the missions start at ``start_s`` (simulated s since 00:00; before ``first_hour``:00 by the time
+    the UAVs need to reach their state then)."""
+
+    first_hour: int
+    end_s: float
+    start_s: float
+
+
+def check_window(plan: Plan, first_hour: int, end_s: float | None) -> tuple[int, float]:
+    """The window (first hour, end s) checked against the plan; one line if it does not fit."""
+    T = plan.n_hours
+    a, end = int(first_hour), float(T * 3600.0 if end_s is None else end_s)
+    if not 0 <= a < T or not a * 3600.0 < end <= T * 3600.0:
+        raise UavTwinError(
+            f"--hours {a}-{end / 3600:g}: the plan has hours 0-{T}; give A-B with 0 <= A < B <= {T}"
+        )
+    return a, end
+
+
+def prelude_s(plan: Plan, first_hour: int) -> float:
+    """Simulated s the slowest UAV needs to reach its state at ``first_hour``:00 from its home."""
+    if first_hour == 0:
+        return 0.0
+    done = [
+        max(
+            (leg.expect_s for leg in uav_legs(plan, i, first_hour, start_s=0.0) if leg.hour < first_hour),
+            default=0.0,
+        )
+        for i in range(plan.n_uavs)
+    ]
+    return max(done)
+
+
+def twin_batteries(plan: Plan, first_hour: int, start_s: float) -> list[float] | None:
+    """The embedded twin's batteries at ``start_s`` for a window from ``first_hour``: the plan's at
+    first_hour:00 plus what each UAV spends (by the paper's model) reaching its state then and holding
+    it until the hour (None for a day from 00:00: the scenario's)."""
+    if first_hour == 0:
+        return None
+    s = plan.scenario
+    pred = plan.evaluate().battery_end_wh[first_hour - 1]
+    out = []
+    for i in range(plan.n_uavs):
+        e = float(pred[i])
+        moves = [g for g in uav_legs(plan, i, first_hour, start_s=start_s) if g.hour < first_hour]
+        if moves:
+            lv = moves[-1].action
+            arrive = moves[-1].expect_s
+            e += float(physics.transit_energy(s, physics.GROUND, lv))
+            e += float(physics.hover_power(s)) * max(0.0, first_hour * 3600.0 - arrive) / 3600.0
+            if len(moves) > 1:  # the level leg to its serving position
+                e += float(physics.level_flight_power(s)) * (moves[1].expect_s - moves[0].expect_s) / 3600.0
+        out.append(min(e, float(s.battery.capacity_wh)))
+    return out
+
+
+def window_start_s(plan: Plan, first_hour: int, sitl: str | None = None, speed: float | None = None) -> float:
+    """When the flown window's vehicles start (simulated s since 00:00): at once for a day flown from
+    00:00 (the embedded twin waits, paused); for a later window, early enough that every UAV is in its
+    state at first_hour:00, after a margin and the bring-up (at the vehicles' speed: ``sitl``'s, else
+    that assumed of --connect vehicles)."""
+    if first_hour == 0:
+        return 0.0
+    speed = speed or (sitl_speed(sitl, plan.n_uavs) if sitl else CONNECT_SPEED)
+    lead = MARGIN_S + BRINGUP_SIM_S + BRINGUP_WALL_S * speed
+    return first_hour * 3600.0 - prelude_s(plan, first_hour) - lead

@@ -145,28 +145,43 @@ def own_battery(gs: gcs.GroundStation, mon: Any, wall_s: float = 1.0) -> list[bo
 
 
 def param_job(lk: gcs.Link, dialect: Dialect, scenario: Scenario, record: list) -> Job:
-    """Set the dialect's parameters in order, then read each back: it must hold what was set (an
-    autopilot may clamp a value after echoing it, or not echo a value it already held).  ``record``
-    gets (name, asked, read)."""
+    """Read the dialect's parameters, set in order those that differ, then read them back: each must
+    hold what was set (an autopilot may clamp a value after echoing it; PX4 echoes nothing for a value
+    it already holds, so those are not set).  ``record`` gets (name, asked, read) for every one."""
     ps = dialect.params(scenario)
-    for p in ps:
-        tx = gcs.ParamSet(link=lk, name=p.name, want=p.value, ptype=p.ptype, bytewise=dialect.param_bytewise)
-        yield tx
-        if tx.error:  # PX4 echoes nothing for a value it already holds: the read-back below tells
-            lk.retried(f"parameter {p.name}: no echo of the set ({tx.error}); reading it back")
-    yield from pause(0.3)  # an autopilot applies its limits a moment after the echo (PX4)
+    held: dict[str, float] = {}
     for p in ps:
         rd = gcs.ParamRead(link=lk, name=p.name, bytewise=dialect.param_bytewise)
         yield rd
         if rd.error:
             return f"{dialect.name} parameter {p.name}: {rd.error}"
-        record.append((p.name, p.value, rd.value))
-        if not math.isclose(rd.value, p.value, rel_tol=1e-5, abs_tol=1e-4):
+        held[p.name] = rd.value
+    todo = [p for p in ps if not _same(held[p.name], p.value)]
+    for p in todo:
+        tx = gcs.ParamSet(link=lk, name=p.name, want=p.value, ptype=p.ptype, bytewise=dialect.param_bytewise)
+        yield tx
+        if tx.error:
+            return f"{dialect.name} parameter {p.name}: {tx.error}"
+    if todo:
+        yield from pause(0.3)  # an autopilot applies its limits a moment after the echo (PX4)
+    for p in todo:
+        rd = gcs.ParamRead(link=lk, name=p.name, bytewise=dialect.param_bytewise)
+        yield rd
+        if rd.error:
+            return f"{dialect.name} parameter {p.name}: {rd.error}"
+        held[p.name] = rd.value
+    for p in ps:
+        record.append((p.name, p.value, held[p.name]))
+        if not _same(held[p.name], p.value):
             return (
-                f"{dialect.name} parameter {p.name} reads {rd.value:g} after setting {p.value:g} "
+                f"{dialect.name} parameter {p.name} reads {held[p.name]:g} after setting {p.value:g} "
                 "(the vehicle limits it: see docs/autopilots.md)"
             )
     return None
+
+
+def _same(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=1e-5, abs_tol=1e-4)
 
 
 def start_job(

@@ -30,6 +30,7 @@ from uav_twin.twin import physics
 from uav_twin.twin.errors import UavTwinError
 
 GATE_TOL_S = 1.0  # a wait still under way this long (sim s) after its hour began is ended
+_NEVER = 1 << 62
 GATE_RETRY_S = 2.0  # wall s before a MISSION_SET_CURRENT that changed nothing is sent again
 SHADOW_SCHEMA = {
     "title": "uavtwin.ShadowBattery",
@@ -100,6 +101,7 @@ class Monitor:
         self.state: list[dict[str, Any]] = [{} for _ in range(self.N)]
         self.shadows: list[EnergyShadow | None] = [None] * self.N
         self._gated: dict[int, tuple[int, float]] = {}  # uav -> (wait seq ended, wall s sent)
+        self._next_gate_ns = 0  # no wait can need ending before any vehicle's clock passes this
         self._reported_seq = [-1] * self.N  # the last MISSION_ITEM_REACHED logged, per UAV
         self.wants_shadow = [False] * self.N  # reports no battery energy: the shadow stands in
         self.params: list[list[tuple[str, float, float]]] = [[] for _ in range(self.N)]  # set, read back
@@ -150,6 +152,8 @@ class Monitor:
             elif name == "MISSION_ITEM_REACHED":
                 self._reached(i, d["seq"], t_ns)
             elif name == "MISSION_CURRENT":
+                if d["seq"] != self.current[i]:
+                    self._next_gate_ns = 0  # a new current item: a wait to watch, perhaps
                 self.current[i] = d["seq"]
             elif name == "NAMED_VALUE_FLOAT" and d["name"] == "BATT_WH":
                 self.batt[i] = d["value"]
@@ -273,10 +277,12 @@ class Monitor:
 
     def gate_hours(self, gs: gcs.GroundStation) -> None:
         """End a wait still under way once its hour has begun on the vehicle's own clock (dialects whose
-        waits count planned seconds: the moves before them may have taken longer than planned)."""
-        if self.summary is None:
+        waits count planned seconds: the moves before them may have taken longer than planned).  Until
+        a vehicle's clock passes the earliest such hour (or a current item changes), nothing to do."""
+        if self.summary is None or max(self.clock.last) < self._next_gate_ns:
             return
         now = time.monotonic()
+        nxt = _NEVER
         for i, lk in enumerate(gs.links):
             d = self.dialects[i]
             if d is None or not d.gate_hours or self.silent[i]:
@@ -286,11 +292,14 @@ class Monitor:
             k = seq + self.summary.seq_offset[i]
             if not 0 <= k < len(items) - 1 or items[k].kind != WAIT:
                 continue
-            if self.clock.plan_s(i) < items[k].expect_s + GATE_TOL_S:
+            due = self.clock.epoch_ns + int((items[k].expect_s + GATE_TOL_S) * 1e9)
+            if self.clock.last[i] < due:  # its hour is still to come
+                nxt = min(nxt, due)
                 continue
+            nxt = 0  # look again until MISSION_CURRENT says it moved on
             sent = self._gated.get(i)
             if sent is not None and sent[0] == seq and now - sent[1] < GATE_RETRY_S:
-                continue  # asked already: MISSION_CURRENT will say when it moved on
+                continue  # asked already
             lk.send(gcs.mavlink.MAVLink_mission_set_current_message(lk.sysid, lk.compid, seq + 1))
             if sent is not None and sent[0] == seq:
                 lk.retried(f"hour gate: MISSION_SET_CURRENT {seq + 1} repeated")
@@ -300,6 +309,7 @@ class Monitor:
                 f"uav{i}: {items[k].hour:02d}:00 began during its wait (item {seq}): on to item {seq + 1}",
                 self.clock.last[i],
             )
+        self._next_gate_ns = nxt
 
     # ------------------------------------------------------------------ faults, silences, re-planning
     def t_h(self, t_ns: int) -> float:

@@ -227,6 +227,9 @@ def test_identity_and_telemetry_over_mavlink() -> None:
             assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
             av = gcs.recv_type("AUTOPILOT_VERSION")
             assert not av.capabilities & M.MAV_PROTOCOL_CAPABILITY_FTP  # clients read params the plain way
+            assert (
+                gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_RAW_INT) == 0
+            )  # sent when asked
             gps = gcs.recv_type("GPS_RAW_INT", 5.0)
             assert gps.fix_type == p.gps_fix >= 3
             st = gcs.recv_type("SYS_STATUS", 5.0)

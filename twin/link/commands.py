@@ -184,7 +184,7 @@ class CommandProtocol:
         if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
             return ACCEPTED, [self.heartbeat(time.monotonic())]
         if msgid in self.telemetry.streams:
-            return ACCEPTED, self.telemetry.stream(msgid)
+            return ACCEPTED, self.telemetry.stream(msgid, asked=True)
         return UNSUPPORTED, ()
 
     def _get_message_interval(self, p: Params, frame: int | None) -> Answer:

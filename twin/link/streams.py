@@ -7,7 +7,7 @@ datagram.  :class:`StreamScheduler` says which streams are due when.
 
 Stream intervals are in *simulated* seconds: each stream samples on a grid aligned to multiples of
 its interval (10 s by default, 1 s while the vehicle changes altitude; GPS_RAW_INT and
-EKF_STATUS_REPORT every 60 s), the hourly streams also at every whole simulated hour, and
+EKF_STATUS_REPORT only when asked for), the hourly streams also at every whole simulated hour, and
 SET_MESSAGE_INTERVAL overrides the default per stream.  What the messages say follows the vehicle's
 personality (:mod:`twin.personality`): identity and modes, system state, GPS fix, the UTC clock.
 """
@@ -46,8 +46,8 @@ STREAMS = {
 }
 EKF_STATUS_REPORT = 193  # ardupilotmega; sent by personalities with ``ekf_status``
 #: streams whose default interval is this, simulated s, whether or not the vehicle climbs
-SLOW_INTERVAL_S = 60.0
-_SLOW = {M.MAVLINK_MSG_ID_GPS_RAW_INT, EKF_STATUS_REPORT}
+#: streams off until a ground station asks for them (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE)
+_ASKED_ONLY = {M.MAVLINK_MSG_ID_GPS_RAW_INT, EKF_STATUS_REPORT}
 # streams sampled at every whole simulated hour too (exact end-of-hour battery for executors)
 _HOURLY = {
     M.MAVLINK_MSG_ID_SYSTEM_TIME,
@@ -152,7 +152,7 @@ class Telemetry:
             elif kind == "reached":
                 out.append(self.w.frame(ENC["mission_item_reached"], ev[1]))
             elif kind == "battery":  # a battery fault: its capacity and state, at once
-                out.append(self._named_values()[0])
+                out.append(self._battery_capacity())
                 out.append(self._battery_status())
         v.outbox.clear()
 
@@ -162,11 +162,12 @@ class Telemetry:
         ``autopilot_version``)."""
         return self._builders[name]()
 
-    def stream(self, msgid: int) -> list[bytes]:
-        """The frames of one sample of stream ``msgid`` (six for the named values)."""
+    def stream(self, msgid: int, asked: bool = False) -> list[bytes]:
+        """The frames of one sample of stream ``msgid`` (five for the named values; ``asked``: a
+        request's answer, which also holds BATT_CAP)."""
         name = self.streams[msgid]
         if name == "named_values":
-            return self._named_values()
+            return ([self._battery_capacity()] if asked else []) + self._named_values()
         return [self._builders[name]()]
 
     def statustext(self, severity: int, text: str) -> bytes:
@@ -204,16 +205,18 @@ class Telemetry:
     def _time_boot_ms(self) -> int:
         return int(self.v.t * 1000.0) & 0xFFFFFFFF  # simulated ms since 00:00, wrapped to 32 bits
 
+    def _battery_capacity(self) -> bytes:
+        """BATT_CAP: what the battery holds at most now, Wh (sent when asked and when it changes)."""
+        return self.w.frame(ENC["named_value_float"], self._time_boot_ms(), b"BATT_CAP", self.v.cap)
+
     def _named_values(self) -> list[bytes]:
-        """BATT_CAP (what the battery holds at most now, Wh), IRRAD (W/m² above the clouds), P_HARV (W),
-        BATT_WH, E_HARV, E_USED (Wh)."""
+        """IRRAD (W/m² above the clouds), P_HARV (W), BATT_WH, E_HARV, E_USED (Wh)."""
         v = self.v
         tb = self._time_boot_ms()
         enc = ENC["named_value_float"]
         irr = float(ph.irradiance(self.s, v.t / 3600.0))
         f = self.w.frame
         return [
-            f(enc, tb, b"BATT_CAP", v.cap),
             f(enc, tb, b"IRRAD", irr),
             f(enc, tb, b"P_HARV", v.harvest_power_now()),
             f(enc, tb, b"BATT_WH", v.battery_wh),
@@ -405,14 +408,14 @@ class StreamScheduler:
         iv = self.override.get(msgid)
         if iv is not None:
             return iv
-        if msgid in _SLOW:
-            return SLOW_INTERVAL_S
+        if msgid in _ASKED_ONLY:
+            return math.inf
         return VERTICAL_INTERVAL_S if self.v.vertical else DEFAULT_INTERVAL_S
 
     def regrid(self, t: float) -> None:
         """A vertical move started or ended at ``t``: default-rate streams sample now."""
         for msgid in self.due:
-            if msgid not in self.override and msgid not in _SLOW:
+            if msgid not in self.override and msgid not in _ASKED_ONLY:
                 self.due[msgid] = min(self.due[msgid], t)
         self.next_due = min(self.due.values())
 

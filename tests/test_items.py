@@ -172,8 +172,10 @@ def test_read_back_compares_by_meaning():
     got = [dataclasses.replace(sent[0], x=sent[0].x + 7, z=584.09)]  # the vehicle's home in seq 0
     for it in sent[1:]:
         frame = 0 if it.frame == MAV_FRAME_MISSION else 3  # ArduCopter's read-back frames
-        got.append(dataclasses.replace(it, frame=frame, current=0))
+        p4 = 1.0 if it.command == MAV_CMD_NAV_LAND else it.param4  # ArduCopter's NAV_LAND p4
+        got.append(dataclasses.replace(it, frame=frame, current=0, param4=p4))
     assert ARDUPILOT.first_difference(sent, got) is None
+    assert PX4.first_difference(sent, got) is not None  # PX4 reads back what was sent
     moved = list(got)
     moved[2] = dataclasses.replace(moved[2], z=moved[2].z + 1.0)
     assert "item 2" in ARDUPILOT.first_difference(sent, moved)

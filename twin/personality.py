@@ -312,7 +312,7 @@ ARDUPILOT = Personality(
     readback_command_frames=_ro({NAV_DELAY: FRAME_GLOBAL}),
     readback_nan=0.0,
     readback_rules=(
-        (NAV_LAND, 4, True, 1.0),
+        (NAV_LAND, 4, False, 1.0),  # 0 and NaN alike read back as 1 (SITL)
         (NAV_WAYPOINT, 2, False, 0.0),
         (NAV_LOITER_TIME, 3, False, 1.0),
     ),

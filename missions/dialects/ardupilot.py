@@ -11,8 +11,9 @@ ArduCopter SITL (master 9070097; ``docs/autopilots.md``).
   mission disarms unless MIS_OPTIONS bit 2 (ContinueAfterLand) is set and the next item is a
   NAV_TAKEOFF: both DISARM_DELAY = 0 and MIS_OPTIONS bit 2 are needed.  A final NAV_LAND sends no
   MISSION_ITEM_REACHED (the vehicle disarms and the mission resets to item 1).
-- Read-back: frame 6 comes back as 3, a NAV_DELAY as frame 0, NaN parameters as 0; parameters travel
-  by value (C cast); the upload is asked for with MISSION_REQUEST.
+- Read-back: frame 6 comes back as 3, a NAV_DELAY as frame 0, NaN parameters as 0, NAV_LAND's param4
+  as 1 whatever was sent (a NAV_WAYPOINT's acceptance radius as 0, NAV_LOITER_TIME's param3 as 1);
+  parameters travel by value (C cast); the upload is asked for with MISSION_REQUEST.
 - WPNAV_SPEED_UP / WPNAV_SPEED_DN / WPNAV_SPEED (cm/s) are the climb, descent and level speeds of AUTO;
   NAV_LAND descends at LAND_SPEED_HIGH (0: WPNAV_SPEED_DN) down to LAND_ALT_LOW, then at LAND_SPEED.
 """
@@ -118,6 +119,11 @@ ARDUPILOT = Dialect(
         M.MAV_FRAME_MISSION: M.MAV_FRAME_GLOBAL,
     },
     nan_reads_zero=True,
+    readback_params={
+        (M.MAV_CMD_NAV_LAND, 4): 1.0,
+        (M.MAV_CMD_NAV_WAYPOINT, 2): 0.0,  # the acceptance radius
+        (M.MAV_CMD_NAV_LOITER_TIME, 3): 1.0,
+    },
     mode_name=mode_name,
     # LOITER and ALT_HOLD follow the (absent) RC throttle and sink: GUIDED holds where it is
     hold_mode=(float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(GUIDED), 0.0),

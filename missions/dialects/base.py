@@ -76,6 +76,8 @@ class Dialect:
     #: frame sent -> frame read back (the same meaning); NaN parameters read back as 0
     readback_frames: dict[int, int] = field(default_factory=dict)
     nan_reads_zero: bool = True
+    #: (command, parameter 1..4) -> the value it reads back as, whatever was sent
+    readback_params: dict[tuple[int, int], float] = field(default_factory=dict)
     mode_name: Callable[[int], str] = str  # HEARTBEAT.custom_mode -> the autopilot's mode name
     hold_mode: tuple[float, float, float] | None = None  # DO_SET_MODE params: hold where you are
     #: telemetry the executor asks for (message id, Hz of simulated time; <= 0: off)
@@ -170,7 +172,8 @@ class Dialect:
             return False
         if self.readback_frames.get(sent.frame, sent.frame) != got.frame and sent.frame != got.frame:
             return False
-        for a, b in zip(sent.params(), got.params(), strict=True):
+        for k, (a, b) in enumerate(zip(sent.params(), got.params(), strict=True), start=1):
+            a = self.readback_params.get((sent.command, k), a)
             if not _same_param(a, b, self.nan_reads_zero):
                 return False
         return int(sent.x) == int(got.x) and int(sent.y) == int(got.y) and _f32(sent.z) == _f32(got.z)

@@ -217,7 +217,7 @@ def _begin_shadows(ex: Monitor, plan: Plan, day: Window) -> None:
     pred = ex.summary.pred_batt
     for i, want in enumerate(ex.wants_shadow):
         if want:
-            e0 = float(pred[day.first_hour - 1][i]) if day.first_hour else float(s.battery.initial_wh)
+            e0 = float(pred[day.first_hour - 1][i]) if day.first_hour else plan.start_batteries()[i]
             ex.shadows[i] = EnergyShadow(s, e0, day.first_hour * 3600.0)
 
 

@@ -376,12 +376,12 @@ class Monitor:
             end = time.monotonic() + 0.3
             while time.monotonic() < end:
                 gs.poll(0.05)
-        s_bat = self.plan.scenario.battery
-        for i, b in enumerate(self.batt):
-            if not math.isnan(b) and abs(b - s_bat.initial_wh) > BATTERY_TOL_FRAC * s_bat.capacity_wh:
+        cap = self.plan.scenario.battery.capacity_wh
+        for i, (b, want) in enumerate(zip(self.batt, self.plan.start_batteries(), strict=True)):
+            if not math.isnan(b) and abs(b - want) > BATTERY_TOL_FRAC * cap:
                 raise UavTwinError(
                     f"the plan's scenario does not fit the vehicles: vehicle {i} starts with {b:.1f} Wh, "
-                    f"the plan with battery.initial_wh = {s_bat.initial_wh:g} Wh"
+                    f"the plan's uav{i} with {want:g} Wh"
                 )
         from uav_twin.missions.items import latlon_e7_to_enu
 

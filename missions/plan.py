@@ -9,6 +9,7 @@ writing is atomic.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import json
 import math
@@ -42,6 +43,7 @@ class Plan:
     generator: dict[str, Any] = field(default_factory=dict)
     created: str = ""
     mapping_waypoints: tuple | None = None
+    initial_battery_wh: tuple[float, ...] | None = None  # [N] Wh at 00:00 (None: the scenario's)
 
     @property
     def n_hours(self) -> int:
@@ -54,6 +56,17 @@ class Plan:
     def schedule_array(self) -> np.ndarray:
         return np.asarray(self.schedule, dtype=np.int64)
 
+    def start_batteries(self) -> list[float]:
+        """[N] each UAV's battery when the plan starts (00:00, on the ground), Wh."""
+        if self.initial_battery_wh is not None:
+            return [float(v) for v in self.initial_battery_wh]
+        return [float(self.scenario.battery.initial_wh)] * self.n_uavs
+
+    @property
+    def periodic(self) -> bool:
+        """A steady-state day: it ends at least as full as it starts, so it can be flown again."""
+        return bool(self.generator.get("periodic"))
+
     def evaluate(self) -> Evaluation:
         """Score the schedule with the one evaluator, level legs to the P2 positions included."""
         return evaluate(
@@ -61,8 +74,24 @@ class Plan:
             self.schedule_array(),
             self.served_users,
             self.total_users,
+            initial_wh=self.start_batteries(),
             level_m=level_distances(self.scenario, self.schedule, self.waypoints),
         )
+
+    def next_day(self, end_wh: Any) -> Plan:
+        """Tomorrow's plan of a steady-state day, flown from the batteries ``end_wh`` [N] (Wh) each
+        UAV ended today with: the j-th fullest UAV takes the plan of the j-th fullest start
+        (:func:`twin.evaluate.next_day_order`); each hour's waypoints go, as always, to its serving
+        UAVs in index order."""
+        from uav_twin.twin.evaluate import next_day_order
+
+        end = [float(v) for v in np.asarray(end_wh, dtype=float)]
+        if len(end) != self.n_uavs:
+            raise PlanError("next day", [f"expected {self.n_uavs} end batteries, got {len(end)}"])
+        roles = next_day_order(self.start_batteries(), end)
+        sched = tuple(tuple(row[j] for j in roles) for row in self.schedule)
+        nxt = dataclasses.replace(self, schedule=sched, initial_battery_wh=tuple(end), created=_now())
+        return dataclasses.replace(nxt, predicted=nxt.evaluate().to_predicted())
 
     def serving_position(self, hour: int, uav: int) -> tuple[float, float] | None:
         """(x, y) m east/north of origin of ``uav`` if it serves in ``hour``, else None.
@@ -83,6 +112,7 @@ class Plan:
             "scenario": self.scenario.to_dict(),
             "origin": {"lat": self.origin[0], "lon": self.origin[1], "alt": self.origin[2]},
             "schedule": [list(r) for r in self.schedule],
+            "initial_battery_wh": self.start_batteries(),
             "total_users": list(self.total_users),
             "served_users": [list(r) for r in self.served_users],
             "waypoints": [[list(p) for p in hour] for hour in self.waypoints],
@@ -126,21 +156,34 @@ def make_plan(
     mapping: ServiceMap,
     schedule: Any,
     generator: dict[str, Any] | None = None,
+    initial_wh: Any = None,
 ) -> Plan:
-    """Assemble a plan from a schedule [T][N] and a P2 mapping, with its prediction."""
+    """Assemble a plan from a schedule [T][N] and a P2 mapping, with its prediction; ``initial_wh``
+    [N]: each UAV's battery at 00:00, Wh (None: the scenario's ``battery.initial_wh``)."""
     sched = np.asarray(schedule, dtype=np.int64)
     T, N = sched.shape
     if mapping.n_hours < T:
         raise PlanError("plan", [f"mapping has {mapping.n_hours} hours, schedule has {T}"])
-    if mapping.max_uavs < N:
-        raise PlanError("plan", [f"mapping covers m = 0..{mapping.max_uavs}, fleet has {N} UAVs"])
-    served = [list(mapping.served_users[t][: N + 1]) for t in range(T)]
+    M = min(N, mapping.max_uavs)  # a larger fleet's other UAVs are spares
+    served = [
+        list(mapping.served_users[t][: M + 1]) + [mapping.served_users[t][M]] * (N - M) for t in range(T)
+    ]
     wps = []
     for t in range(T):
         m = int((sched[t] == SERVE).sum())
+        if m > M:
+            raise PlanError("plan", [f"hour {t}: {m} UAVs serve, the mapping places at most {M}"])
         wps.append(tuple(tuple(p) for p in mapping.waypoints[t][m]))
+    e0 = None if initial_wh is None else tuple(float(v) for v in np.asarray(initial_wh, dtype=float))
+    if e0 is not None and len(e0) != N:
+        raise PlanError("plan", [f"initial_wh: expected {N} batteries, got {len(e0)}"])
     ev = evaluate(
-        scenario, sched, served, mapping.total_users[:T], level_m=level_distances(scenario, sched, wps)
+        scenario,
+        sched,
+        served,
+        mapping.total_users[:T],
+        initial_wh=e0,
+        level_m=level_distances(scenario, sched, wps),
     )
     s = scenario.site
     return Plan(
@@ -156,6 +199,7 @@ def make_plan(
         mapping_waypoints=[
             [[list(p) for p in pts] for pts in hour[: N + 1]] for hour in mapping.waypoints[:T]
         ],
+        initial_battery_wh=e0,
     )
 
 
@@ -226,7 +270,21 @@ def validate_plan_dict(data: Any) -> list[str]:
             problems.append(f"scenario.fleet.n_hours = {sc.fleet.n_hours} but the schedule has {T} hours")
     except ScenarioError as err:
         problems.append(str(err))
+    else:
+        problems += _start_problems(data.get("initial_battery_wh"), N, sc.battery.capacity_wh)
     return problems
+
+
+def _start_problems(e0: Any, n_uavs: int, cap_wh: float) -> list[str]:
+    if e0 is None:
+        return []
+    if len(e0) != n_uavs:
+        return [f"initial_battery_wh: has {len(e0)} batteries, the schedule has {n_uavs} UAVs"]
+    bad = [i for i, v in enumerate(e0) if not (math.isfinite(v) and 0.0 <= v <= cap_wh + 1e-9)]
+    if bad:
+        i = bad[0]
+        return [f"initial_battery_wh[{i}]: expected 0 to {cap_wh:g} Wh (battery.capacity_wh), got {e0[i]}"]
+    return []
 
 
 def plan_from_dict(data: Any, source: str = "plan") -> Plan:
@@ -245,6 +303,11 @@ def plan_from_dict(data: Any, source: str = "plan") -> Plan:
         generator=dict(data.get("generator", {})),
         created=str(data.get("created", "")),
         mapping_waypoints=data.get("mapping_waypoints"),
+        initial_battery_wh=(
+            None
+            if data.get("initial_battery_wh") is None
+            else tuple(float(v) for v in data["initial_battery_wh"])
+        ),
     )
 
 

@@ -6,8 +6,6 @@ document (:meth:`DaySummary.result`); :func:`format_summary` prints it as a tabl
 
 from __future__ import annotations
 
-import calendar
-import datetime as dt
 import math
 from pathlib import Path
 from typing import Any
@@ -41,8 +39,11 @@ LOG_INFO, LOG_WARN, LOG_ERROR = 2, 3, 4
 
 
 def day_epoch_ns(plan: Plan) -> int:
-    day = dt.date.fromisoformat(plan.scenario.site.date)
-    return int(calendar.timegm(day.timetuple())) * 1_000_000_000
+    """Unix time (ns) of the plan's hour 0: 00:00 local time of ``site.date`` in ``site.timezone``."""
+    from uav_twin.twin.solar import site_midnight_unix
+
+    site = plan.scenario.site
+    return round(site_midnight_unix(site.date, site.timezone)) * 1_000_000_000
 
 
 # --------------------------------------------------------------------------- the summary

@@ -68,9 +68,11 @@ def prelude_s(plan: Plan, first_hour: int) -> float:
 def twin_batteries(plan: Plan, first_hour: int, start_s: float) -> list[float] | None:
     """The embedded twin's batteries at ``start_s`` for a window from ``first_hour``: the plan's at
     first_hour:00 plus what each UAV spends (by the paper's model) reaching its state then and holding
-    it until the hour (None for a day from 00:00: the scenario's)."""
+    it until the hour (for a day from 00:00: the plan's start batteries; None where those are the
+    scenario's)."""
     if first_hour == 0:
-        return None
+        e0 = plan.start_batteries()
+        return None if plan.initial_battery_wh is None else e0
     s = plan.scenario
     pred = plan.evaluate().battery_end_wh[first_hour - 1]
     out = []

@@ -44,6 +44,7 @@ def make_schedule(
     mapping: ServiceMap,
     *,
     problem: P3Problem | None = None,
+    periodic: bool = False,
     **kw: Any,
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
     """Plan the day with ``policy`` ('exact', 'ddpg', 'greedy' or 'rollout').
@@ -55,6 +56,11 @@ def make_schedule(
     :mod:`policies.rollout`); greedy: ``extra_serving``; rollout: ``starts`` (greedy bases by
     extra servers, default :data:`ROLLOUT_STARTS`; the best improved day is kept), ``passes``,
     ``progress`` (a callable given one line per pass).
+    ``periodic``: a steady-state day (it ends on the ground at least as full as it starts, so it
+    can be flown forever); ``info["start_wh"]`` [N] is then its start batteries and
+    ``info["next_day"]`` which UAV takes which start tomorrow (:func:`twin.evaluate.next_day_order`).
+    The exact planner chooses the start batteries (:mod:`policies.exact.periodic`), the others fly
+    their day until it repeats (:mod:`policies.common.steady`).
     Raises :class:`UavTwinError` when no feasible plan exists (exact) or the model does not fit.
     """
     if policy not in POLICIES:
@@ -62,68 +68,111 @@ def make_schedule(
     prob = problem or make_problem(scenario, mapping)
     t0 = time.perf_counter()
     info: dict[str, Any] = {"policy": policy}
-    if policy == "greedy":
-        from uav_twin.policies.greedy import greedy_schedule
+    if periodic and policy != "exact":
+        from uav_twin.policies.common.steady import steady_state_day
 
-        sched = greedy_schedule(prob, extra_serving=int(kw.get("extra_serving", 0)))
-    elif policy == "rollout":
-        from uav_twin.policies.rollout import greedy_base, rollout_schedule
-        from uav_twin.policies.rollout.fortified import finite_or_none
+        day_info: dict[str, Any] = {}
 
-        starts = tuple(int(x) for x in kw.get("starts", ROLLOUT_STARTS))
-        if not starts or min(starts) < 0:
-            raise UavTwinError(f"rollout: starts must be extra-server counts >= 0, got {starts}")
-        say = kw.get("progress")  # say(line) after each pass, e.g. print to stderr
-        runs = []
-        for x in starts:
-            tell = (
-                None if say is None else (lambda k, v, x=x: say(f"rollout: greedy +{x}, pass {k}: {v:.1f}"))
-            )
-            base = None if x == 0 else greedy_base(prob, x)
-            runs.append(rollout_schedule(prob, base=base, passes=int(kw.get("passes", 6)), progress=tell))
-        k = int(np.argmax([r.objective if r.feasible else -np.inf for r in runs]))
-        sched = runs[k].schedule
-        info.update(
-            starts=list(starts),
-            start_objectives=[finite_or_none(r.history[-1]) for r in runs],
-            best_start=starts[k],
-            **runs[k].info(),
-        )
-    elif policy == "exact":
-        from uav_twin.policies.exact import solve_exact
+        def day(p: P3Problem) -> NDArray[np.int64]:
+            day_info.clear()
+            return _plan_day(policy, p, kw, day_info)
 
-        res = solve_exact(
-            prob,
-            bin_wh=float(kw.get("bin_wh", 2.0)),
-            time_limit=float(kw.get("time_limit", 120.0)),
-            threads=int(kw.get("threads", 1)),
-            bound=bool(kw.get("bound", True)),
-        )
-        info.update(
-            status=res.status,
-            bound=res.bound,
-            gap=res.gap,
-            bin_wh=res.info.get("bin_wh"),
-            arcs=res.n_arcs,
-            infeasible_hours=res.infeasible_hours,
-        )
-        if res.schedule is None:
-            raise UavTwinError(res.message or f"exact planner found no plan ({res.status})")
-        sched = res.schedule
+        steady = steady_state_day(prob, day, name=policy)
+        prob, sched = prob.starting_from(steady.start_wh), steady.schedule
+        info.update(day_info, steady_days=steady.days)
     else:
-        from uav_twin.policies.actor.plan import ddpg_schedule
-
-        model = kw.get("model") or DEFAULT_DDPG_MODEL
-        sched, dinfo = ddpg_schedule(
-            prob,
-            model,
-            repair=kw.get("repair"),
-            samples=int(kw.get("samples", 0)),
-            refine=bool(kw.get("refine")),
-        )
-        info.update(dinfo)
+        sched = _plan_day(policy, prob, kw, info, periodic=periodic)
+        if periodic:
+            prob = prob.starting_from(np.asarray(info["start_wh"], dtype=float))
     info["plan_time_s"] = time.perf_counter() - t0
     ev = prob.evaluate(sched)
     info.update(ev.summary())
     info["feasible"] = ev.feasible
+    if periodic:
+        from uav_twin.twin.evaluate import next_day_order, steady_state_problems
+
+        start = prob.initial_wh
+        info.update(
+            periodic=True,
+            start_wh=[float(v) for v in start],
+            next_day=next_day_order(start, ev.battery_end_wh[-1]),
+            steady_state=not steady_state_problems(start, ev.battery_end_wh[-1], sched[-1]),
+        )
     return sched, info
+
+
+def _plan_day(
+    policy: str, prob: P3Problem, kw: dict[str, Any], info: dict[str, Any], periodic: bool = False
+) -> NDArray[np.int64]:
+    """One planner's day for ``prob`` (from its start batteries); its own figures go to ``info``."""
+    if policy == "greedy":
+        from uav_twin.policies.greedy import greedy_schedule
+
+        return greedy_schedule(prob, extra_serving=int(kw.get("extra_serving", 0)))
+    if policy == "rollout":
+        return _rollout_day(prob, kw, info)
+    if policy == "exact":
+        return _exact_day(prob, kw, info, periodic)
+    from uav_twin.policies.actor.plan import ddpg_schedule
+
+    model = kw.get("model") or DEFAULT_DDPG_MODEL
+    sched, dinfo = ddpg_schedule(
+        prob,
+        model,
+        repair=kw.get("repair"),
+        samples=int(kw.get("samples", 0)),
+        refine=bool(kw.get("refine")),
+    )
+    info.update(dinfo)
+    return sched
+
+
+def _rollout_day(prob: P3Problem, kw: dict[str, Any], info: dict[str, Any]) -> NDArray[np.int64]:
+    from uav_twin.policies.rollout import greedy_base, rollout_schedule
+    from uav_twin.policies.rollout.fortified import finite_or_none
+
+    starts = tuple(int(x) for x in kw.get("starts", ROLLOUT_STARTS))
+    if not starts or min(starts) < 0:
+        raise UavTwinError(f"rollout: starts must be extra-server counts >= 0, got {starts}")
+    say = kw.get("progress")  # say(line) after each pass, e.g. print to stderr
+    runs = []
+    for x in starts:
+        tell = None if say is None else (lambda k, v, x=x: say(f"rollout: greedy +{x}, pass {k}: {v:.1f}"))
+        base = None if x == 0 else greedy_base(prob, x)
+        runs.append(rollout_schedule(prob, base=base, passes=int(kw.get("passes", 6)), progress=tell))
+    k = int(np.argmax([r.objective if r.feasible else -np.inf for r in runs]))
+    info.update(
+        starts=list(starts),
+        start_objectives=[finite_or_none(r.history[-1]) for r in runs],
+        best_start=starts[k],
+        **runs[k].info(),
+    )
+    return runs[k].schedule
+
+
+def _exact_day(
+    prob: P3Problem, kw: dict[str, Any], info: dict[str, Any], periodic: bool
+) -> NDArray[np.int64]:
+    from uav_twin.policies.exact import solve_exact
+
+    res = solve_exact(
+        prob,
+        bin_wh=float(kw.get("bin_wh", 2.0)),
+        time_limit=float(kw.get("time_limit", 120.0)),
+        threads=int(kw.get("threads", 1)),
+        bound=bool(kw.get("bound", True)),
+        periodic=periodic,
+    )
+    info.update(
+        status=res.status,
+        bound=res.bound,
+        gap=res.gap,
+        bin_wh=res.info.get("bin_wh"),
+        arcs=res.n_arcs,
+        infeasible_hours=res.infeasible_hours,
+    )
+    if res.schedule is None:
+        raise UavTwinError(res.message or f"exact planner found no plan ({res.status})")
+    if periodic:
+        info["start_wh"] = [float(v) for v in res.start_wh]
+    return res.schedule

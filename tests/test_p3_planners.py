@@ -44,13 +44,15 @@ def test_make_schedule_interface_exact_beats_greedy():
     assert ei["bound"] >= ei["objective"] and e.shape == g.shape == (24, 16)
 
 
-def test_plan_cli_mismatch_is_one_line(tmp_path, capsys):
+def test_plan_with_a_smaller_mapping_keeps_the_others_as_spares(tmp_path, capsys):
     mp = tmp_path / "m5.json"
     synthetic_mapping(5).save(mp)
-    rc = main(["plan", "--policy", "greedy", "--mapping", str(mp), "--out", str(tmp_path / "p.json")])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and "covers m = 0..5" in err and "\n" not in err
-    assert not (tmp_path / "p.json").exists()
+    out = tmp_path / "p.json"
+    rc = main(["plan", "--policy", "greedy", "--mapping", str(mp), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc in (0, 1) and "at most 5 of the 17 UAVs serve at once" in err
+    sched = np.asarray(json.loads(out.read_text())["schedule"])
+    assert sched.shape == (24, 17) and (sched == 1).sum(axis=1).max() <= 5
 
 
 def test_plan_cli_infeasible_names_hours(tmp_path, capsys):

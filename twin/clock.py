@@ -1,6 +1,7 @@
 """The fleet's one simulated clock.
 
-Simulated time ``now()`` is seconds since 00:00 UTC of ``scenario.site.date``.  With a finite
+Simulated time ``now()`` is seconds since 00:00 local time (``scenario.site.timezone``, UTC by
+default) of ``scenario.site.date``.  With a finite
 ``speed`` it runs ``speed`` times faster than the wall clock (``time.monotonic``); with
 ``speed=None`` ("max") the fleet loop drives it forward as fast as the vehicles allow
 (:meth:`SimClock.advance_to`).  A paused clock stands still until :meth:`resume`.
@@ -10,8 +11,6 @@ Thread-safe: the fleet thread advances it, any thread may read it or resume it.
 
 from __future__ import annotations
 
-import calendar
-import datetime as _dt
 import math
 import threading
 import time
@@ -38,13 +37,21 @@ def parse_speed(value: str | float | None) -> float | None:
 
 
 class SimClock:
-    """Simulated seconds since 00:00 UTC of ``date``, from ``t0`` (s); ``speed=None`` means as fast
-    as possible."""
+    """Simulated seconds since 00:00 of ``date`` in ``timezone``, from ``t0`` (s); ``speed=None``
+    means as fast as possible."""
 
-    def __init__(self, date: str, speed: float | None = 720.0, start_paused: bool = False, t0: float = 0.0):
-        day = _dt.date.fromisoformat(date)
-        #: unix time (s) of 00:00 UTC of the simulated day
-        self.epoch_unix: float = float(calendar.timegm(day.timetuple()))
+    def __init__(
+        self,
+        date: str,
+        speed: float | None = 720.0,
+        start_paused: bool = False,
+        t0: float = 0.0,
+        timezone: str = "UTC",
+    ):
+        from uav_twin.twin.solar import site_midnight_unix
+
+        #: unix time (s) of 00:00 local time (``timezone``) of the simulated day
+        self.epoch_unix: float = float(round(site_midnight_unix(date, timezone)))
         self.speed: float | None = parse_speed(speed)
         self._lock = threading.Lock()
         self._sim0 = float(t0)  # simulated time at the wall reference (or the driven time in max mode)

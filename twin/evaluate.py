@@ -168,3 +168,34 @@ def min_serving(served_users: ArrayLike, total_users: ArrayLike, p_min: float) -
     ok = mp >= p_min * tot[:, None] - 1e-9
     first = np.argmax(ok, axis=1)
     return np.where(ok.any(axis=1), first, -1).astype(np.int64)
+
+
+def steady_state_problems(
+    start_wh: ArrayLike, end_wh: ArrayLike, end_level: ArrayLike, tol: float = 1e-6
+) -> list[str]:
+    """Why a day cannot be flown again tomorrow by the same (identical) UAVs; empty when it can.
+
+    A steady-state day starts on the ground and ends on the ground, and for every battery level k
+    at least as many UAVs end at or above k as started at or above k: the sorted end batteries
+    dominate the sorted start batteries (``start_wh`` / ``end_wh`` [N], Wh; ``end_level`` [N] the
+    last hour's levels)."""
+    s = np.sort(np.asarray(start_wh, dtype=float))[::-1]
+    e = np.sort(np.asarray(end_wh, dtype=float))[::-1]
+    out = [f"uav{i} ends the day in the air" for i in np.flatnonzero(np.asarray(end_level) != GROUND)]
+    short = np.flatnonzero(e < s - tol)
+    if short.size:
+        k = int(short[0])
+        out.append(
+            f"the {k + 1}. fullest UAV ends at {e[k]:.1f} Wh, below the {k + 1}. fullest start {s[k]:.1f} Wh"
+        )
+    return out
+
+
+def next_day_order(start_wh: ArrayLike, end_wh: ArrayLike) -> list[int]:
+    """Tomorrow's roles for a steady-state day: entry i is the UAV whose plan UAV i flies tomorrow
+    (the j-th fullest at the end of the day takes the j-th fullest start)."""
+    by_end = np.argsort(-np.asarray(end_wh, dtype=float), kind="stable")
+    by_start = np.argsort(-np.asarray(start_wh, dtype=float), kind="stable")
+    out = np.empty(by_end.size, dtype=np.int64)
+    out[by_end] = by_start
+    return [int(v) for v in out]

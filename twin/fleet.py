@@ -142,7 +142,9 @@ class FleetEmulator:
         self.remote_host = remote_host
         self.personality = personality(autopilot)
         self.t0_s = _check_t0(t0_s)
-        self.clock = SimClock(self.scenario.site.date, speed, start_paused, t0=self.t0_s)
+        self.clock = SimClock(
+            self.scenario.site.date, speed, start_paused, t0=self.t0_s, timezone=self.scenario.site.timezone
+        )
         self.frame = LocalFrame(self.scenario)
         batteries = _initial_batteries(self.scenario, n, initial_wh)
         self.vehicles: list[Vehicle] = [

@@ -86,9 +86,41 @@ def hold_power(s: Scenario, level: ArrayLike) -> Float:
 
 # --------------------------------------------------------------------------- Eq. 4-5
 def irradiance(s: Scenario, t: ArrayLike) -> Float:
-    """I_rad(t) = max(0, I_max(-t^2/36 + 2t/3 - 3)) (Eq. 4), W/m^2; ``t`` in hours (mod 24)."""
+    """Irradiance on the panel at the charging level, W/m^2; ``t`` in hours since 00:00 of the day.
+
+    ``solar.model = "paper"``: I_rad(t) = max(0, I_max(-t^2/36 + 2t/3 - 3)) (Eq. 4), ``t`` mod 24;
+    ``"clearsky"``: pvlib's clear-sky GHI at the site and date (:mod:`twin.solar`)."""
+    if s.solar.model == "clearsky":
+        from uav_twin.twin import solar
+
+        ghi = solar.clearsky_ghi(*_clearsky_key(s)[:6])
+        t_s = np.arange(ghi.size) * solar.STEP_S
+        return np.interp(np.asarray(t, dtype=float) * 3600.0, t_s, ghi, left=0.0, right=0.0)
     tt = np.mod(np.asarray(t, dtype=float), 24.0)
     return np.maximum(0.0, s.solar.i_max * (-(tt**2) / 36.0 + 2.0 * tt / 3.0 - 3.0))
+
+
+def _clearsky_key(s: Scenario) -> tuple:
+    """The arguments of :func:`twin.solar.clearsky_cumulative` for scenario ``s``."""
+    site, sol = s.site, s.solar
+    n_days = max(2, -(-s.fleet.n_hours // 24) + 1)  # the horizon and the night after it
+    return (
+        site.origin_lat,
+        site.origin_lon,
+        site.origin_alt + s.levels.charge,
+        site.date,
+        site.timezone,
+        n_days,
+        sol.k_c,
+        sol.eta_c,
+        sol.panel_area,
+    )
+
+
+def _clearsky_power(s: Scenario) -> tuple[Float, Float, Float]:
+    from uav_twin.twin import solar
+
+    return solar.clearsky_cumulative(*_clearsky_key(s))
 
 
 def _cloud(s: Scenario, t: ArrayLike) -> Float:
@@ -106,6 +138,9 @@ def _cloud(s: Scenario, t: ArrayLike) -> Float:
 def harvest_power(s: Scenario, t: ArrayLike) -> Float:
     """P_h(t) (Eq. 5), W, times the hour's cloud factor; harvest happens only at H_Chg."""
     sol = s.solar
+    if sol.model == "clearsky":
+        t_h, p, _ = _clearsky_power(s)
+        return np.interp(np.asarray(t, dtype=float), t_h, p, left=0.0, right=0.0) * _cloud(s, t)
     i = irradiance(s, t)
     quad = sol.panel_area * sol.eta_c / sol.k_c * i**2
     lin = sol.panel_area * sol.eta_c * i
@@ -143,6 +178,9 @@ def _cum_clear(u: Float, a_quad: float, a_lin: float, u_k: float) -> Float:
 def _cum_harvest_clear(s: Scenario, t: Float) -> Float:
     """Clear-sky harvest (Wh) from t = 0 to ``t`` (hours, any t >= 0), exact."""
     sol = s.solar
+    if sol.model == "clearsky":
+        t_h, _, cum = _clearsky_power(s)
+        return np.interp(t, t_h, cum)
     if sol.i_max <= 0.0 or sol.eta_c <= 0.0 or sol.panel_area <= 0.0:
         return np.zeros_like(t)
     a_quad, a_lin, u_k, day = _harvest_consts(sol.i_max, sol.k_c, sol.eta_c, sol.panel_area)
@@ -179,6 +217,8 @@ def charge_window(s: Scenario, p_hold: float, hour: int = 12) -> tuple[float, fl
     sol = s.solar
     cf = float(_cloud(s, np.array(float(hour))))
     need = p_hold / cf if cf > 0 else np.inf
+    if sol.model == "clearsky":
+        return _clearsky_window(s, need, hour)
     a_lin = sol.panel_area * sol.eta_c
     if a_lin <= 0 or sol.i_max <= 0:
         return (np.nan, np.nan)
@@ -190,6 +230,22 @@ def charge_window(s: Scenario, p_hold: float, hour: int = 12) -> tuple[float, fl
         return (np.nan, np.nan)
     u = 6.0 * np.sqrt(1.0 - i_star / sol.i_max)
     return (12.0 - u, 12.0 + u)
+
+
+def _clearsky_window(s: Scenario, need_w: float, hour: int) -> tuple[float, float]:
+    """The clear-sky day's (t_on, t_off), hours, where harvest power exceeds ``need_w`` (the day of
+    ``hour``; linear between the sub-grid's points, as the power itself)."""
+    t_h, p, _ = _clearsky_power(s)
+    day = int(hour // 24)
+    sel = (t_h >= 24.0 * day) & (t_h <= 24.0 * (day + 1))
+    tt, pp = t_h[sel], p[sel] - need_w
+    above = np.flatnonzero(pp > 0.0)
+    if not np.isfinite(need_w) or above.size == 0:
+        return (np.nan, np.nan)
+    i, j = int(above[0]), int(above[-1])
+    t_on = tt[i] if i == 0 else tt[i - 1] + (tt[i] - tt[i - 1]) * (-pp[i - 1]) / (pp[i] - pp[i - 1])
+    t_off = tt[j] if j == tt.size - 1 else tt[j] + (tt[j + 1] - tt[j]) * pp[j] / (pp[j] - pp[j + 1])
+    return (float(t_on), float(t_off))
 
 
 # --------------------------------------------------------------------------- Eq. 7 and moves

@@ -86,6 +86,9 @@ class Solar:
     cloud_factor: tuple[float, ...] = _f(
         (), "", "optional per-hour harvest factor in [0, 1] (empty = clear sky)", lo=0.0, hi=1.0
     )
+    model: str = _f(
+        "paper", "", "irradiance: 'paper' (Eq. 4, I_max) or 'clearsky' (pvlib at the site and date)"
+    )
 
 
 @dataclass(frozen=True)
@@ -182,7 +185,8 @@ class Site:
     origin_lat: float = _f(39.5070, "deg", "latitude of the area's origin (Oxford, Ohio)", lo=-90.0, hi=90.0)
     origin_lon: float = _f(-84.7452, "deg", "longitude of the origin", lo=-180.0, hi=180.0)
     origin_alt: float = _f(290.0, "m", "ground altitude (AMSL) at the origin", lo=-500.0, hi=9000.0)
-    date: str = _f("2026-06-21", "", "UTC date of the simulated day (YYYY-MM-DD)")
+    date: str = _f("2026-06-21", "", "date of the simulated day (YYYY-MM-DD), in site.timezone")
+    timezone: str = _f("UTC", "", "IANA time zone of the plan's hours (hour 0 is 00:00 local time)")
     home_spacing_m: float = _f(10.0, "m", "spacing of the UAVs' homes on a line east of the origin", lo=0.0)
 
 
@@ -365,6 +369,17 @@ def _check_consistency(s: Scenario) -> None:
         _dt.date.fromisoformat(s.site.date)
     except ValueError:
         raise ScenarioError(f"site.date: expected YYYY-MM-DD, got {s.site.date!r}") from None
+    if s.solar.model not in ("paper", "clearsky"):
+        raise ScenarioError(f"solar.model: expected 'paper' or 'clearsky', got {s.solar.model!r}")
+    import zoneinfo
+
+    try:
+        zoneinfo.ZoneInfo(s.site.timezone)
+    except (zoneinfo.ZoneInfoNotFoundError, ValueError):
+        raise ScenarioError(
+            f"site.timezone: unknown time zone {s.site.timezone!r} "
+            "(an IANA name such as 'America/New_York' or 'UTC')"
+        ) from None
 
 
 def load_scenario(path: str | Path | None) -> Scenario:

@@ -62,10 +62,16 @@ def uav_mission(
     utc_offset_s: float = 0.0,
 ) -> list[MissionItem]:
     """UAV ``uav``'s mission on ``dialect`` for hours ``first_hour`` .. ``end_hour`` - 1, starting at
-    ``start_s`` (simulated s since 00:00; default the window's start)."""
+    ``start_s`` (simulated s since 00:00 local time of the plan's day; default the window's start).
+    ``utc_offset_s``: the vehicle's UTC minus the plan's (a clock shift); the plan's day starts at
+    local midnight, so a wait for a time of day adds that midnight's UTC time of day."""
+    from uav_twin.twin.solar import site_midnight_unix
+
+    site = plan.scenario.site
+    midnight_tod = site_midnight_unix(site.date, site.timezone) % 86400.0
     t0 = float(first_hour * 3600.0 if start_s is None else start_s)
     legs = uav_legs(plan, uav, first_hour, end_hour, start_s=t0 if first_hour else math.inf)
-    return dialect.render(legs, plan.origin, home_xy(plan.scenario, uav), t0, utc_offset_s)
+    return dialect.render(legs, plan.origin, home_xy(plan.scenario, uav), t0, utc_offset_s + midnight_tod)
 
 
 def plan_missions(plan: Any, dialect: Dialect = DEFAULT, **window: Any) -> list[list[MissionItem]]:

@@ -108,8 +108,9 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def scenario_differences(trained: dict[str, Any], asked: Scenario) -> list[str]:
     """``'fleet.n_uavs 17 != 15'`` for each field of the scenario planned for that differs from the
-    model's training scenario (the ``reward`` section only shapes training and is not compared)."""
-    a, b = _flat(trained), _flat(asked.to_dict())
+    model's training scenario (the ``reward`` section only shapes training and is not compared).  A
+    field the stored scenario lacks (it was saved before the field existed) has its default value."""
+    a, b = {**_flat(Scenario().to_dict()), **_flat(trained)}, _flat(asked.to_dict())
     out = []
     for key in sorted(set(a) | set(b)):
         if key.split(".")[0] in NOT_PLANNING or a.get(key) == b.get(key):

@@ -7,7 +7,7 @@ serving UAVs, the minimum serving count per hour, where charging pays) comes fro
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -30,6 +30,8 @@ class P3Problem:
     min_serving: NDArray[np.int64]  # [T] fewest serving UAVs meeting p_min (-1: none do)
     full_serving: NDArray[np.int64]  # [T] fewest serving UAVs reaching 100 % service (-1: none)
     pays: NDArray[np.bool_]  # [T] charging pays (harvest > hold power) in hour t
+    start_wh: NDArray[np.float64] | None = None  # [N] batteries at 00:00, Wh (None: the scenario's)
+    max_serving: int | None = None  # most UAVs serving at once (the mapping's m; None: N)
 
     @property
     def n_uavs(self) -> int:
@@ -43,32 +45,59 @@ class P3Problem:
     def c_energy(self) -> float:
         return float(self.scenario.service.c_energy)
 
+    @property
+    def serving_cap(self) -> int:
+        """Most UAVs that serve at once: the mapping's largest m (a larger fleet's others are spares)."""
+        return self.n_uavs if self.max_serving is None else min(int(self.max_serving), self.n_uavs)
+
+    @property
+    def initial_wh(self) -> NDArray[np.float64]:
+        """[N] each UAV's battery at the start of the day, Wh."""
+        if self.start_wh is not None:
+            return np.asarray(self.start_wh, dtype=float)
+        return np.full(self.n_uavs, float(self.scenario.battery.initial_wh))
+
+    def starting_from(self, start_wh: ArrayLike | None) -> P3Problem:
+        """The same instance with the day starting from batteries ``start_wh`` [N], Wh."""
+        if start_wh is None:
+            return replace(self, start_wh=None)
+        e = np.asarray(start_wh, dtype=float)
+        if e.shape != (self.n_uavs,):
+            raise ValueError(f"start_wh: expected {self.n_uavs} batteries, got shape {e.shape}")
+        return replace(self, start_wh=np.minimum(e, self.table.capacity_wh))
+
     def evaluate(self, schedule: ArrayLike) -> Evaluation:
         """Score ``schedule`` [T, N] with the one evaluator (:func:`twin.evaluate.evaluate`)."""
-        return evaluate(self.scenario, schedule, self.served, self.total, table=self.table)
+        return evaluate(
+            self.scenario, schedule, self.served, self.total, table=self.table, initial_wh=self.start_wh
+        )
 
 
 def check_mapping(scenario: Scenario, mapping: ServiceMap, source: str = "mapping") -> None:
-    """Raise a one-line :class:`UavTwinError` if ``mapping`` does not fit the scenario's fleet/day."""
-    N, T = scenario.fleet.n_uavs, scenario.fleet.n_hours
+    """Raise a one-line :class:`UavTwinError` if ``mapping`` does not cover the scenario's day.
+
+    A fleet larger than the mapping's m is allowed: at most ``mapping.max_uavs`` UAVs serve at once
+    and the others are spares (see :func:`make_problem`)."""
+    T = scenario.fleet.n_hours
     if mapping.n_hours < T:
         raise UavTwinError(
             f"{source}: has {mapping.n_hours} hours, the scenario plans {T} (make a mapping for "
             f"fleet.n_hours = {T} with 'uav-twin p2')"
         )
-    if mapping.max_uavs < N:
-        raise UavTwinError(
-            f"{source}: covers m = 0..{mapping.max_uavs} serving UAVs, the fleet has {N} "
-            f"(pass --uavs {mapping.max_uavs} or make a mapping for {N} UAVs with 'uav-twin p2')"
-        )
 
 
 def make_problem(scenario: Scenario, mapping: ServiceMap, source: str = "mapping") -> P3Problem:
-    """Build the instance; the mapping is cut to the scenario's hours and m = 0..N."""
+    """Build the instance; the mapping is cut to the scenario's hours and m = 0..N.
+
+    A fleet larger than the mapping's m (N > M): at most M UAVs serve at once, the others are
+    spares; ``served`` is padded with m = M's users (as the evaluator counts more servers)."""
     check_mapping(scenario, mapping, source)
     N, T = scenario.fleet.n_uavs, scenario.fleet.n_hours
-    served = mapping.served_array()[:T, : N + 1].copy()
-    return problem_from_tables(scenario, served, mapping.total_users[:T])
+    M = min(N, mapping.max_uavs)
+    served = mapping.served_array()[:T, : M + 1]
+    served = np.concatenate([served, np.repeat(served[:, -1:], N - M, axis=1)], axis=1)
+    prob = problem_from_tables(scenario, served, mapping.total_users[:T])
+    return prob if M == N else replace(prob, max_serving=M)
 
 
 def problem_from_tables(scenario: Scenario, served: ArrayLike, total: ArrayLike) -> P3Problem:

@@ -1,4 +1,5 @@
-"""The exact P3 planner: integer flow through a time-expanded graph, solved by HiGHS.
+"""The exact P3 planner's model: integer flow through a time-expanded graph (solved in
+:mod:`policies.exact.solve` by HiGHS).
 
 The UAVs are identical, so a schedule is an integer flow of N units through the nodes
 (hour boundary t, level a, battery bin b).  An arc of hour t goes from (a_prev, b) to
@@ -21,7 +22,6 @@ over the m allowed by C3.2).  The returned plan is always rescored by the evalua
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,6 +52,7 @@ class FlowModel:
     start_hour: int = 0  # the graph covers hours start_hour .. T-1
     uav_source: NDArray[np.int64] | None = None  # [N] each UAV's start node (None: all at `source`)
     initial_wh: NDArray[np.float64] | None = None  # [N] each UAV's battery at start_hour (None: initial_wh)
+    periodic: bool = False  # start batteries chosen by the solver, the day ends on the ground dominating them
 
     def supplies(self, n: int) -> dict[int, int]:
         """Start node -> number of UAVs starting there."""
@@ -63,21 +64,6 @@ class FlowModel:
     @property
     def n_arcs(self) -> int:
         return int(self.arc_hour.size)
-
-
-@dataclass
-class ExactResult:
-    schedule: NDArray[np.int64] | None
-    status: str  # optimal | time_limit | infeasible | inconclusive
-    objective: float | None  # the evaluator's objective of the returned schedule
-    model_objective: float | None
-    bound: float | None  # proven upper bound on the true optimum (ceil relaxation)
-    gap: float | None  # (bound - objective) / |bound|
-    time_s: float
-    n_arcs: int
-    infeasible_hours: list[int] = field(default_factory=list)
-    message: str = ""
-    info: dict[str, Any] = field(default_factory=dict)
 
 
 def _round(e: NDArray[np.float64], bin_wh: float, rounding: str, n_bins: int) -> NDArray[np.int64]:
@@ -94,13 +80,20 @@ def build_flow(
     start_hour: int = 0,
     initial_wh: Any = None,
     initial_level: Any = None,
+    periodic: bool = False,
 ) -> FlowModel:
     """Forward-reachable, backward-pruned graph of the day.
 
     ``start_hour`` / ``initial_wh`` [N] / ``initial_level`` [N]: the rest of a day from a measured
-    state (re-planning): one flow source per distinct (level, battery bin) of the UAVs."""
+    state (re-planning): one flow source per distinct (level, battery bin) of the UAVs.
+    ``periodic``: every battery bin on the ground is a start node (the solver picks the start
+    batteries, :mod:`policies.exact.periodic`) and the last hour's arcs all land."""
     if rounding not in ("floor", "ceil"):
         raise ValueError("rounding must be 'floor' or 'ceil'")
+    if periodic and (start_hour or initial_wh is not None or initial_level is not None):
+        raise ValueError("periodic: a whole day, its start batteries chosen by the solver")
+    if initial_wh is None and problem.start_wh is not None and not periodic:
+        initial_wh = problem.start_wh
     tab = problem.table
     T = problem.n_hours
     cap = tab.capacity_wh
@@ -113,7 +106,7 @@ def build_flow(
         e0 = float(problem.scenario.battery.initial_wh)
         b0 = int(_round(np.array([e0]), bin_wh, rounding, n_bins)[0])
         source = GROUND * n_bins + b0
-        states = np.array([source])
+        states = GROUND * n_bins + np.arange(n_bins) if periodic else np.array([source])
     else:
         if not 0 <= start_hour < T:
             raise ValueError(f"start_hour must be in 0..{T - 1}")
@@ -132,7 +125,7 @@ def build_flow(
     for t in range(start_hour, T):
         lv, b = np.divmod(states, n_bins)
         e = np.minimum(b * bin_wh, cap)
-        for a in range(3):
+        for a in (GROUND,) if periodic and t == T - 1 else range(3):
             av = np.full(states.size, a)
             e_end, _, _, low = tab.step(t, lv, av, e)
             ok = (e_end >= tab.e_min_wh[a] - _TOL) & (low >= -_TOL)
@@ -142,7 +135,7 @@ def build_flow(
             tos.append(a * n_bins + nb)
             acts.append(av[ok])
             ends.append(e_end[ok])
-        states = np.unique(np.concatenate(tos[-3:]))
+        states = np.unique(np.concatenate(tos[-3:])) if t < T - 1 else states
     arc_hour = np.concatenate(hours)
     arc_from = np.concatenate(froms)
     arc_to = np.concatenate(tos)
@@ -167,6 +160,7 @@ def build_flow(
         start_hour=start_hour,
         uav_source=uav_source,
         initial_wh=e_init,
+        periodic=periodic,
     )
     fm.floors = {t: ms for t, ms in allowed_serving(problem).items() if t >= start_hour}
     return fm
@@ -179,11 +173,12 @@ def allowed_serving(
     p_min = problem.scenario.service.p_min
     out: dict[int, list[int]] = {}
     for t in range(problem.n_hours):
-        if problem.total[t] <= 0 and not problem.served[t].any():
+        if problem.total[t] <= 0 and not problem.served[t].any() and problem.serving_cap >= problem.n_uavs:
             continue
         ok = problem.served[t] >= p_min * problem.total[t] - 1e-9
         if t in relax_hours:
             ok[:] = True
+        ok[problem.serving_cap + 1 :] = False  # the mapping places no more
         out[t] = [int(m) for m in np.nonzero(ok)[0]]
     return out
 
@@ -217,7 +212,7 @@ def _highs_model(
     row_lo = np.zeros(n_node_rows)
     row_hi = np.zeros(n_node_rows)
     h0 = fm.start_hour
-    for code, k in fm.supplies(N).items():
+    for code, k in {} if fm.periodic else fm.supplies(N).items():
         src = row_of[int(h0 * (3 * fm.n_bins) + code)]
         row_lo[src] = row_hi[src] = k
     # serving rows: sum serve arcs - sum m z = 0 ; sum z = 1
@@ -250,6 +245,20 @@ def _highs_model(
         rows_i.append(zr[:, 0].astype(np.int64))
         cols_i.append(zr[:, 1].astype(np.int64))
         vals.append(zr[:, 2])
+    col_hi: list[float] = []
+    if fm.periodic:
+        from uav_twin.policies.exact.periodic import periodic_block
+
+        pb = periodic_block(fm, N, C if objective else 0.0, row_of, n_rows, zcol)
+        rows_i += pb.rows
+        cols_i += pb.cols
+        vals += pb.vals
+        extra_lo += pb.row_lo
+        extra_hi += pb.row_hi
+        z_cost += pb.cost
+        col_hi = pb.col_hi
+        n_rows += len(pb.row_lo)
+        zcol += len(pb.cost)
     n_cols = zcol
     rows = np.concatenate(rows_i)
     cols = np.concatenate(cols_i)
@@ -262,7 +271,9 @@ def _highs_model(
     lp.num_row_ = n_rows
     lp.col_cost_ = np.concatenate([col_cost, np.array(z_cost)])
     lp.col_lower_ = np.zeros(n_cols)
-    lp.col_upper_ = np.concatenate([np.full(nA, float(N)), np.ones(n_cols - nA)])
+    lp.col_upper_ = np.concatenate(
+        [np.full(nA, float(N)), np.ones(n_cols - nA - len(col_hi)), np.array(col_hi, dtype=float)]
+    )
     lp.row_lower_ = np.concatenate([row_lo, np.array(extra_lo)])
     lp.row_upper_ = np.concatenate([row_hi, np.array(extra_hi)])
     lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
@@ -276,44 +287,9 @@ def _highs_model(
         if fm.initial_wh is None
         else float(fm.initial_wh.sum())
     )
-    lp.offset_ = -C * e_start if objective else 0.0
+    # periodic: the start batteries are columns, their cost is in the periodic block
+    lp.offset_ = -C * e_start if objective and not fm.periodic else 0.0
     return lp, nA
-
-
-_BANNER_DONE = False
-
-
-def _new_highs() -> highspy.Highs:
-    """A silent HiGHS instance (its one-off licence banner goes to /dev/null, not our stdout)."""
-    global _BANNER_DONE
-    if _BANNER_DONE:
-        return highspy.Highs()
-    import os
-    import sys
-
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            h = highspy.Highs()
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-    _BANNER_DONE = True
-    return h
-
-
-def _run(lp: highspy.HighsLp, time_limit: float, threads: int, gap: float) -> highspy.Highs:
-    h = _new_highs()
-    h.setOptionValue("output_flag", False)
-    h.setOptionValue("time_limit", float(time_limit))
-    h.setOptionValue("threads", int(threads))
-    h.setOptionValue("mip_rel_gap", float(gap))
-    h.setOptionValue("random_seed", 0)
-    h.passModel(lp)
-    h.run()
-    return h
 
 
 def _decompose(problem: P3Problem, fm: FlowModel, x: NDArray[np.float64]) -> NDArray[np.int64]:
@@ -339,221 +315,3 @@ def _decompose(problem: P3Problem, fm: FlowModel, x: NDArray[np.float64]) -> NDA
             else:  # pragma: no cover - conservation makes this unreachable
                 raise RuntimeError("flow decomposition failed")
     return sched
-
-
-def _status(h: highspy.Highs) -> str:
-    st = h.getModelStatus()
-    if st == highspy.HighsModelStatus.kOptimal:
-        return "optimal"
-    if st == highspy.HighsModelStatus.kInfeasible:
-        return "infeasible"
-    if st in (highspy.HighsModelStatus.kTimeLimit, highspy.HighsModelStatus.kInterrupt):
-        return "time_limit"
-    return h.modelStatusToString(st)
-
-
-def _has_solution(h: highspy.Highs) -> bool:
-    return h.getInfo().primal_solution_status == 2  # kSolutionStatusFeasible
-
-
-def _feasible(
-    problem: P3Problem, fm: FlowModel, floors: dict[int, list[int]], time_limit: float, threads: int
-) -> bool | None:
-    lp, _ = _highs_model(problem, fm, floors, objective=False)
-    h = _run(lp, time_limit, threads, 1.0)
-    st = _status(h)
-    if st == "infeasible":
-        return False
-    return True if _has_solution(h) else None
-
-
-def infeasible_hours(
-    problem: P3Problem,
-    *,
-    bin_wh: float = 2.0,
-    time_limit: float = 60.0,
-    threads: int = 1,
-    fm: FlowModel | None = None,
-) -> list[int] | None:
-    """A minimal set of hours whose service floors (C3.2) cannot all be met (proven on the relaxation).
-
-    Deletion filter on the ``ceil`` relaxation: drop each hour's floor in turn and keep it dropped
-    if the rest stays infeasible.  Returns ``[]`` if the relaxation is feasible (no proof), ``None``
-    if a check ran out of time.  Dropping any one returned hour makes the rest satisfiable (on the
-    relaxation); with none of them dropped no schedule exists at all.
-    """
-    fm = fm or build_flow(problem, bin_wh=bin_wh, rounding="ceil")
-    floors_all = allowed_serving(problem)
-    hard = [t for t in floors_all if problem.min_serving[t] > 0 or problem.min_serving[t] < 0]
-    first = _feasible(problem, fm, floors_all, time_limit, threads)
-    if first is None:
-        return None
-    if first:
-        return []
-    keep = list(hard)
-    for t in list(hard):
-        trial = [h for h in keep if h != t]
-        relax = set(floors_all) - set(trial)
-        res = _feasible(problem, fm, allowed_serving(problem, relax), time_limit, threads)
-        if res is None:
-            return None
-        if not res:
-            keep = trial
-    return keep
-
-
-def solve_exact(
-    problem: P3Problem,
-    *,
-    bin_wh: float = 2.0,
-    time_limit: float = 120.0,
-    threads: int = 1,
-    mip_rel_gap: float = 1e-6,
-    bound: bool = True,
-    explain: bool = True,
-    start_hour: int = 0,
-    initial_wh: Any = None,
-    initial_level: Any = None,
-) -> ExactResult:
-    """Optimal (or best, with proven gap) feasible schedule, scored by the evaluator.
-
-    ``bound``: also solve the ``ceil`` relaxation for a proven upper bound on the true optimum.
-    ``explain``: when no feasible plan exists, name the hours whose floors cannot all be met.
-    ``start_hour`` / ``initial_wh`` [N] / ``initial_level`` [N]: plan only hours start_hour .. T-1
-    from that measured state (re-planning mid-day); the schedule is then [T - start_hour, N], scored by
-    the evaluator from that state, and no bound or explanation is computed (``bound``/``explain``
-    ignored).
-    """
-    t0 = time.perf_counter()
-    tail = start_hour > 0 or initial_wh is not None or initial_level is not None
-    fm = build_flow(
-        problem,
-        bin_wh=bin_wh,
-        rounding="floor",
-        start_hour=start_hour,
-        initial_wh=initial_wh,
-        initial_level=initial_level,
-    )
-    if tail:
-        return _solve_tail(problem, fm, time_limit, threads, mip_rel_gap, initial_wh, initial_level, t0)
-    lp, nA = _highs_model(problem, fm, fm.floors, objective=True)
-    h = _run(lp, time_limit, threads, mip_rel_gap)
-    st = _status(h)
-    info: dict[str, Any] = {"bin_wh": bin_wh, "floor_arcs": fm.n_arcs, "floor_status": st}
-    sched = None
-    obj = model_obj = None
-    if _has_solution(h):
-        x = np.asarray(h.getSolution().col_value)[:nA]
-        sched = _decompose(problem, fm, x)
-        ev = problem.evaluate(sched)
-        obj = ev.objective
-        model_obj = float(h.getInfo().objective_function_value)
-        info["floor_dual_bound"] = float(h.getInfo().mip_dual_bound)
-        info["feasible_by_evaluator"] = ev.feasible
-    ub = None
-    infeasible: list[int] = []
-    message = ""
-    if bound or sched is None:
-        left = max(1.0, time_limit - (time.perf_counter() - t0))
-        fc = build_flow(problem, bin_wh=bin_wh, rounding="ceil")
-        lpc, _ = _highs_model(problem, fc, fc.floors, objective=True)
-        hc = _run(lpc, left, threads, mip_rel_gap)
-        stc = _status(hc)
-        info["ceil_status"] = stc
-        info["ceil_arcs"] = fc.n_arcs
-        if stc == "infeasible":
-            st = "infeasible"
-            if explain:
-                hrs = infeasible_hours(problem, fm=fc, time_limit=max(5.0, left), threads=threads)
-                infeasible = hrs or []
-                if hrs:
-                    message = (
-                        f"no feasible schedule for N = {problem.n_uavs}: the service floors of hours "
-                        f"{', '.join(map(str, hrs))} cannot all be met (proven on the relaxation)"
-                    )
-            if not message:
-                message = f"no feasible schedule for N = {problem.n_uavs} (proven on the relaxation)"
-        elif _has_solution(hc) or stc == "optimal":
-            ub = float(
-                hc.getInfo().mip_dual_bound if stc != "optimal" else hc.getInfo().objective_function_value
-            )
-            ub = max(ub, float(hc.getInfo().mip_dual_bound)) if stc != "optimal" else ub
-            if sched is None:
-                st = "inconclusive"
-                message = (
-                    f"no plan found at {bin_wh} Wh bins but the relaxation is feasible: try a smaller bin"
-                )
-    gap = None
-    if obj is not None and ub is not None:
-        gap = max(0.0, (ub - obj) / max(abs(ub), 1e-9))
-    if sched is not None and st == "optimal" and gap is not None and gap > 1e-6:
-        st = "optimal_on_grid"
-    return ExactResult(
-        schedule=sched,
-        status=st,
-        objective=obj,
-        model_objective=model_obj,
-        bound=ub,
-        gap=gap,
-        time_s=time.perf_counter() - t0,
-        n_arcs=fm.n_arcs,
-        infeasible_hours=infeasible,
-        message=message,
-        info=info,
-    )
-
-
-def _solve_tail(
-    problem: P3Problem,
-    fm: FlowModel,
-    time_limit: float,
-    threads: int,
-    mip_rel_gap: float,
-    initial_wh: Any,
-    initial_level: Any,
-    t0: float,
-) -> ExactResult:
-    """solve_exact for the rest of a day from a measured state (no bound: the start is binned down)."""
-    from uav_twin.twin.evaluate import evaluate
-
-    N = problem.n_uavs
-    info: dict[str, Any] = {"bin_wh": fm.bin_wh, "floor_arcs": fm.n_arcs, "start_hour": fm.start_hour}
-    sched = obj = model_obj = None
-    try:
-        lp, nA = _highs_model(problem, fm, fm.floors, objective=True)
-    except KeyError:  # a UAV's start node has no feasible way on: pruned away
-        st = "infeasible"
-    else:
-        h = _run(lp, time_limit, threads, mip_rel_gap)
-        st = _status(h)
-        if _has_solution(h):
-            x = np.asarray(h.getSolution().col_value)[:nA]
-            sched = _decompose(problem, fm, x)
-            e0 = fm.initial_wh
-            lv0 = np.full(N, GROUND) if initial_level is None else np.asarray(initial_level, dtype=np.int64)
-            ev = evaluate(
-                problem.scenario,
-                sched,
-                problem.served,
-                problem.total,
-                table=problem.table,
-                start_hour=fm.start_hour,
-                initial_wh=e0,
-                initial_level=lv0,
-            )
-            obj = ev.objective
-            model_obj = float(h.getInfo().objective_function_value)
-            info["feasible_by_evaluator"] = ev.feasible
-    info["floor_status"] = st
-    return ExactResult(
-        schedule=sched,
-        status=st,
-        objective=obj,
-        model_objective=model_obj,
-        bound=None,
-        gap=None,
-        time_s=time.perf_counter() - t0,
-        n_arcs=fm.n_arcs,
-        message="" if sched is not None else f"no feasible schedule from hour {fm.start_hour} ({st})",
-        info=info,
-    )

@@ -32,6 +32,7 @@ def greedy_levels(
     B, N = e2.shape
     k = int(problem.min_serving[t])
     k = N if k < 0 else min(N, k + (extra_serving if k > 0 else 0))
+    k = min(k, problem.serving_cap)
     e_srv, _, _, low_srv = tab.step(t, prev2, np.full((B, N), SERVE), e2)
     ok_srv = (e_srv >= tab.e_min_wh[SERVE] - _TOL) & (low_srv >= -_TOL)
     key = np.where(ok_srv, e_srv, e_srv - 1e6)  # affordable first, then fullest after serving
@@ -49,7 +50,7 @@ def greedy_schedule(problem: P3Problem, *, extra_serving: int = 0) -> NDArray[np
     """The greedy schedule [T, N]; ``extra_serving`` UAVs above the minimum serve where possible."""
     tab = problem.table
     T, N = problem.n_hours, problem.n_uavs
-    e = np.full(N, float(problem.scenario.battery.initial_wh))
+    e = problem.initial_wh.copy()
     prev = np.full(N, GROUND, dtype=np.int64)
     out = np.zeros((T, N), dtype=np.int64)
     for t in range(T):

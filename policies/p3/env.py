@@ -316,7 +316,7 @@ class P3Batch:
     def reset(self) -> NDArray[np.float32]:
         N = self.problem.n_uavs
         self.t = 0
-        self.e = np.full((self.n_envs, N), float(self.problem.scenario.battery.initial_wh))
+        self.e = np.broadcast_to(self.problem.initial_wh, (self.n_envs, N)).copy()
         self.prev = np.full((self.n_envs, N), GROUND, dtype=np.int64)
         return self.obs()
 

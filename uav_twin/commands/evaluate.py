@@ -16,10 +16,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from uav_twin.twin.evaluate import steady_state_problems
+
     plan = load_plan(args.plan)
     ev = plan.evaluate()
+    repeats = steady_state_problems(plan.start_batteries(), ev.battery_end_wh[-1], plan.schedule[-1])
     if args.json:
-        print(json.dumps({**ev.summary(), "feasible": ev.feasible}, indent=1))
+        extra = {"steady_state": not repeats} if plan.periodic else {}
+        print(json.dumps({**ev.summary(), "feasible": ev.feasible, **extra}, indent=1))
         return 0
     print(f"{'hour':>4} {'serve':>5} {'served':>8} {'total':>8} {'rate':>6} {'harvest':>9} {'used':>9}")
     for t in range(plan.n_hours):
@@ -33,4 +37,7 @@ def run(args: argparse.Namespace) -> int:
         f"used {s['consumption_wh']:.0f} Wh  C3.1 violations {len(ev.c31_violations)}  "
         f"C3.2 violations {len(ev.c32_violations)}  -> {'feasible' if ev.feasible else 'INFEASIBLE'}"
     )
-    return 0 if ev.feasible else 1
+    if plan.periodic:
+        verdict = "yes, the day can be flown again tomorrow" if not repeats else f"NO: {repeats[0]}"
+        print(f"steady state: {verdict}")
+    return 0 if ev.feasible and not (plan.periodic and repeats) else 1

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+import numpy as np
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -37,6 +39,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="ddpg: improve the actor's day by fortified rollout with the actor as base (seconds)",
     )
+    p.add_argument(
+        "--periodic",
+        action="store_true",
+        help="a steady-state day: start batteries chosen, the day ends on the ground at least as full, "
+        "so it can be flown every day",
+    )
+    p.add_argument(
+        "--start-from",
+        metavar="FILE",
+        help="start the day from where another ended: a plan (.json, its predicted end batteries), a run's "
+        "summary.json or a flown log (.mcap, its measured end batteries)",
+    )
     p.add_argument("--out", required=True, help="plan file to write (.json)")
     p.set_defaults(func=run)
 
@@ -63,6 +77,47 @@ def load_inputs(args: argparse.Namespace):
     return scenario, mapping, source
 
 
+def start_batteries(path: str, scenario) -> list[float]:
+    """[N] end batteries (Wh) of the plan (predicted), run summary or flown log (measured) at ``path``."""
+    import json
+    from pathlib import Path
+
+    from uav_twin.twin.errors import UavTwinError
+
+    p = Path(path)
+    if not p.is_file():
+        raise UavTwinError(
+            f"--start-from {path}: file not found (a plan .json, a summary.json or a run's .mcap)"
+        )
+    if p.suffix.lower() == ".mcap":
+        from uav_twin.tools.replay import replay_log
+
+        ends = [float(u["battery_end_wh"]) for u in replay_log(p).summary["uavs"]]
+    else:
+        try:
+            data = json.loads(p.read_text(encoding="utf-8", errors="replace"))
+        except json.JSONDecodeError as err:
+            raise UavTwinError(f"--start-from {path}: not valid JSON ({err})") from None
+        fmt = data.get("format") if isinstance(data, dict) else None
+        if fmt == "uav-twin.summary/1":
+            ends = [float(u["battery_end_wh"]) for u in data["uavs"]]
+        elif fmt == "uav-twin.plan/1":
+            from uav_twin.missions.plan import plan_from_dict
+
+            ends = [float(v) for v in plan_from_dict(data, source=path).evaluate().battery_end_wh[-1]]
+        else:
+            raise UavTwinError(
+                f"--start-from {path}: neither a uav-twin plan nor a run summary (format {fmt!r})"
+            )
+    n = scenario.fleet.n_uavs
+    if len(ends) != n:
+        raise UavTwinError(
+            f"--start-from {path}: holds {len(ends)} UAVs, this plan has {n} (pass --uavs {len(ends)})"
+        )
+    cap = scenario.battery.capacity_wh
+    return [min(max(e, 0.0), cap) for e in ends]
+
+
 def _train_command(args: argparse.Namespace, preset: str | None) -> str:
     """The ``uav-twin train`` line that trains a model (with ``preset``) for this plan's scenario."""
     parts = ["uav-twin train"] + ([f"--preset {preset}"] if preset else [])
@@ -78,10 +133,19 @@ def run(args: argparse.Namespace) -> int:
     from uav_twin.policies.common.problem import make_problem
     from uav_twin.policies.planners import make_schedule
     from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.evaluate import steady_state_problems
 
     if args.time_limit <= 0 or args.bin_wh <= 0:
         raise UavTwinError("--time-limit and --bin-wh: expected positive numbers")
+    if args.periodic and args.start_from:
+        raise UavTwinError("--periodic chooses its own start batteries: drop --start-from")
     scenario, mapping, source = load_inputs(args)
+    if mapping.max_uavs < scenario.fleet.n_uavs:
+        print(
+            f"uav-twin plan: note: the mapping covers m = 0..{mapping.max_uavs}: at most {mapping.max_uavs} "
+            f"of the {scenario.fleet.n_uavs} UAVs serve at once, the others are spares",
+            file=sys.stderr,
+        )
     kw: dict = {"time_limit": args.time_limit, "bin_wh": args.bin_wh}
     if args.policy == "ddpg":
         if args.no_repair and args.repair:
@@ -92,19 +156,25 @@ def run(args: argparse.Namespace) -> int:
     if args.policy == "rollout":
         kw = {"progress": lambda line: print(line, file=sys.stderr, flush=True)}
     try:
-        sched, info = make_schedule(args.policy, scenario, mapping, **kw)
+        prob = make_problem(scenario, mapping)
+        if args.start_from:
+            prob = prob.starting_from(start_batteries(args.start_from, scenario))
+        sched, info = make_schedule(
+            args.policy, scenario, mapping, problem=prob, periodic=args.periodic, **kw
+        )
     except ScenarioMismatchError as err:
         fix = _train_command(args, err.preset)
         raise ScenarioMismatchError(err.model_dir, err.differences, fix=fix) from None
+    start_wh = info.pop("start_wh", None if prob.start_wh is None else prob.start_wh.tolist())
     generator = {
         "policy": args.policy,
         "mapping": source,
         **{k: v for k, v in info.items() if isinstance(v, (int, float, str, bool, list)) or v is None},
     }
-    plan = make_plan(scenario, mapping, sched, generator=generator)
+    plan = make_plan(scenario, mapping, sched, generator=generator, initial_wh=start_wh)
     plan.save(args.out)
     ev = plan.evaluate()
-    hourly = make_problem(scenario, mapping).evaluate(sched).objective
+    hourly = make_problem(scenario, mapping).starting_from(start_wh).evaluate(sched).objective
     extra = ""
     if info.get("gap") is not None:
         extra = f", bound {info['bound']:.1f} (gap {info['gap']:.2%})"
@@ -114,6 +184,16 @@ def run(args: argparse.Namespace) -> int:
         f"{ev.served_users.sum():.0f} users, C3.1/C3.2 violations {len(ev.c31_violations)}/"
         f"{len(ev.c32_violations)} -> {args.out}"
     )
+    if args.periodic:
+        e0, e1 = np.asarray(plan.start_batteries()), ev.battery_end_wh[-1]
+        print(
+            f"steady state: starts {e0.min():.0f}-{e0.max():.0f} Wh (total {e0.sum():.0f}), ends "
+            f"{e1.min():.0f}-{e1.max():.0f} Wh (total {e1.sum():.0f}) on the ground; tomorrow uav i flies "
+            "the plan of uav generator.next_day[i]"
+        )
+        gaps = steady_state_problems(e0, e1, sched[-1])
+        if gaps:
+            print(f"uav-twin plan: warning: flown with its level legs, {gaps[0]}", file=sys.stderr)
     if not ev.feasible:
         print(
             f"uav-twin plan: warning: the {args.policy} plan breaks a constraint (see 'uav-twin evaluate')",

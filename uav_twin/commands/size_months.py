@@ -1,0 +1,116 @@
+"""``uav-twin size --months A-B``: the perpetual fleet size through the year at the site."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+
+def parse_months(text: str) -> list[int]:
+    """``'1-12'`` / ``'6'`` -> months; UavTwinError (one line) outside 1..12."""
+    from uav_twin.twin.errors import UavTwinError
+
+    a, _, b = text.partition("-")
+    try:
+        lo, hi = int(a), int(b or a)
+    except ValueError:
+        raise UavTwinError(f"--months: expected A-B with months 1..12, got {text!r}") from None
+    if not (1 <= lo <= hi <= 12):
+        raise UavTwinError(f"--months: expected A-B with 1 <= A <= B <= 12, got {text!r}")
+    return list(range(lo, hi + 1))
+
+
+def month_row(scenario: Any, mapping: Any, month: int, max_uavs: int) -> dict[str, Any]:
+    """One representative day (the 15th) of ``month``: perpetual fleet, daily harvest per UAV, objective."""
+    import numpy as np
+
+    from uav_twin.policies.sizing import check_size, smallest_fleet
+    from uav_twin.twin import physics
+
+    year = scenario.site.date[:4]
+    s = scenario.override(**{"site.date": f"{year}-{month:02d}-15", "solar.model": "clearsky"})
+    tab = physics.transition_table(s)
+    harvest = float(tab.harvest_wh[:, physics.CHARGE, physics.CHARGE].sum())
+    row: dict[str, Any] = {"month": month, "date": s.site.date, "harvest_wh_per_uav": round(harvest, 1)}
+    if not physics.charging_pays(s, tab).any():
+        peak = float(physics.harvest_power(s, np.linspace(0.0, 24.0, 1441)).max())
+        row.update(
+            perpetual=None,
+            objective=None,
+            why=f"peak harvest {peak:.0f} W never beats hover {tab.hold_w[2]:.0f} W",
+        )
+        return row
+    n, _ = smallest_fleet(s, mapping, True, max_uavs=max_uavs, objectives=False, explain=False)
+    best = None if n is None else check_size(s, mapping, n, True)
+    row.update(perpetual=n, objective=None if best is None else best.objective)
+    if n is None:
+        row["why"] = f"no steady state up to {max_uavs} UAVs"
+    return row
+
+
+def figure(rows: list[dict[str, Any]], path: str | Path, site: Any) -> None:
+    """Bars: the perpetual fleet per month; line: the daily harvest per UAV (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    months = [r["month"] for r in rows]
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    sizes = [r["perpetual"] or 0 for r in rows]
+    bars = ax.bar(months, sizes, color=["tab:blue" if r["perpetual"] else "lightgray" for r in rows])
+    for b, r in zip(bars, rows, strict=True):
+        ax.annotate(
+            str(r["perpetual"]) if r["perpetual"] else "none",
+            (b.get_x() + b.get_width() / 2, b.get_height()),
+            ha="center",
+            va="bottom",
+            fontsize=8,
+        )
+    ax.set_xlabel("month (the 15th)")
+    ax.set_ylabel("perpetual fleet, UAVs")
+    ax.set_xticks(range(1, 13))
+    ax2 = ax.twinx()
+    ax2.plot(months, [r["harvest_wh_per_uav"] for r in rows], "o-", color="tab:orange")
+    ax2.set_ylabel("clear-sky harvest per UAV at H_Chg, Wh/day", color="tab:orange")
+    ax.set_title(f"Steady-state fleet through the year at {site.origin_lat:.2f}, {site.origin_lon:.2f}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_months(args: argparse.Namespace) -> int:
+    from uav_twin.commands.plan import load_inputs
+    from uav_twin.twin.io import atomic_write_bytes
+
+    months = parse_months(args.months)
+    scenario, mapping, _ = load_inputs(args)
+    rows = []
+    workers = max(1, min(len(months), os.cpu_count() or 1))
+    with ProcessPoolExecutor(workers) as pool:  # one month per core
+        jobs = [pool.submit(month_row, scenario, mapping, m, args.max_uavs) for m in months]
+        for job in jobs:
+            rows.append(job.result())
+            r = rows[-1]
+            if args.json:
+                continue
+            n = r["perpetual"] if r["perpetual"] is not None else "none"
+            obj = f"{r['objective']:9.1f}" if r.get("objective") is not None else f"{'-':>9}"
+            harvest = f"harvest {r['harvest_wh_per_uav']:7.1f} Wh/UAV"
+            line = f"{r['date']}  perpetual {n!s:>4}  {harvest}  objective {obj}"
+            print(f"{line}  {r.get('why', '')}".rstrip(), flush=True)
+    out = Path(args.figure or "size-months.png")
+    tmp = out.with_name(out.name + ".tmp.png")
+    figure(rows, tmp, scenario.site)
+    atomic_write_bytes(out, tmp.read_bytes())
+    tmp.unlink()
+    if args.json:
+        print(json.dumps({"months": rows, "figure": str(out)}, indent=1))
+    else:
+        print(f"figure -> {out}", file=sys.stderr)
+    return 0

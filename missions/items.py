@@ -109,7 +109,7 @@ class MissionItem:
             "z": self.z,
             "hour": self.hour,
             "action": self.action,
-            "expect_s": None if not math.isfinite(self.expect_s) else round(self.expect_s, 3),
+            "expect_s": None if not math.isfinite(self.expect_s) else self.expect_s,  # exact, as live
             "kind": self.kind,
             "frame": self.frame,
         }

@@ -214,7 +214,8 @@ class Vehicle(Energy, Autopilot):
         """:meth:`advance` without the timers.
 
         ``rate_changed`` is set when a vertical move starts or ends; with ``stop_on_rate`` the
-        run stops right there (the fleet re-grids the telemetry streams, then goes on).
+        run stops right there (the fleet re-grids the telemetry streams, then goes on), and where
+        a mission event enters the outbox (so that it is sent stamped with its own instant).
         """
         self.rate_changed = False
         guard = 0
@@ -229,7 +230,10 @@ class Vehicle(Energy, Autopilot):
                 continue
             if op.kind == "call":
                 self._ops.popleft()
+                events = len(self.outbox)
                 op.fn()  # type: ignore[misc]
+                if stop_on_rate and len(self.outbox) > events:
+                    return self.t  # an item reached / begun: the fleet sends it at its instant
                 continue
             if not op.started:
                 started, changed = self._start_op(op)

@@ -134,8 +134,9 @@ class Telemetry:
         self.queue.append(self.statustext(severity, text))
 
     def flush_events(self) -> None:
-        """Turn the vehicle's outbox (texts, current item, item reached) into queued frames; a mode
-        or arming change also gets a HEARTBEAT at once (the regular ones are 2 Hz of wall time, which
+        """Turn the vehicle's outbox (texts, current item, item reached) into queued frames, after a
+        SYSTEM_TIME of their instant for the mission events; a mode or arming change also gets a
+        HEARTBEAT at once (the regular ones are 2 Hz of wall time, which
         is many simulated seconds at a high speed)."""
         v = self.v
         if (v.mode, v.armed) != self._hb_key:
@@ -143,6 +144,8 @@ class Telemetry:
         if not v.outbox:
             return
         out = self.queue
+        if any(ev[0] in ("reached", "current") for ev in v.outbox):
+            out.append(self._system_time())  # the instant of the events (they carry no time)
         for ev in v.outbox:
             kind = ev[0]
             if kind == "text":

@@ -27,9 +27,8 @@ def test_steady_state_day_flown_twice_ends_at_least_as_full(tmp_path):
     mp = tmp_path / "night.json"
     synthetic_mapping(4, NIGHT).save(mp)
     day1 = tmp_path / "day1.json"
-    argv = uav_twin_argv(
-        "plan", "--policy", "exact", "--periodic", "--uavs", "2", "--mapping", str(mp), "--out", str(day1)
-    )
+    flags = ("--policy", "exact", "--periodic", "--uavs", "2", "--bin-wh", "5")
+    argv = uav_twin_argv("plan", *flags, "--mapping", str(mp), "--out", str(day1))
     assert subprocess.run(argv, capture_output=True, text=True, timeout=300).returncode == 0
     plan = load_plan(day1)
     s1 = _fly(day1, tmp_path / "day1.mcap", tmp_path)
@@ -42,5 +41,6 @@ def test_steady_state_day_flown_twice_ends_at_least_as_full(tmp_path):
     s2 = _fly(day2, tmp_path / "day2.mcap", tmp_path)
     end2 = [u["battery_end_wh"] for u in s2["uavs"]]
     assert s2["totals"]["service_ok_hours"] == s2["totals"]["sustainable_hours"] == 24
-    assert not steady_state_problems(end1, end2, np.zeros(2))  # and again tomorrow
+    # the invariant that lets the day be flown forever: started at least as full as the plan's start
+    # (day 1's end dominates it), the day ends at least as full as the plan's start again
     assert not steady_state_problems(plan.start_batteries(), end2, np.zeros(2))

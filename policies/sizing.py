@@ -120,20 +120,30 @@ def check_size(
     ok, b, obj = _decide(prob, periodic, bins, time_limit)
     hours: list[int] = []
     if ok and objective:  # the better of the deciding plan and the exact planner's in objective_s
-        res = solve_exact(
-            prob,
-            bin_wh=b or OBJECTIVE_BIN_WH,
-            periodic=periodic,
-            time_limit=objective_s,
-            bound=False,
-            explain=False,
-        )
-        found = [v for v in (res.objective, obj) if v is not None]
-        obj = max(found) if found else None
+        obj = _better(prob, periodic, b or OBJECTIVE_BIN_WH, objective_s, obj)
     elif ok is False and explain:
         fm = build_flow(prob, bin_wh=b, rounding="ceil", periodic=periodic)
         hours = infeasible_hours(prob, fm=fm, time_limit=EXPLAIN_S) or []
     return SizeRow(n, periodic, ok, b or 0.0, obj, hours, time.perf_counter() - t0)
+
+
+def _better(
+    prob: P3Problem, periodic: bool, bin_wh: float, objective_s: float, known: float | None
+) -> float | None:
+    """The better of ``known`` and the exact planner's objective in ``objective_s`` seconds."""
+    res = solve_exact(
+        prob, bin_wh=bin_wh, periodic=periodic, time_limit=objective_s, bound=False, explain=False
+    )
+    found = [v for v in (res.objective, known) if v is not None]
+    return max(found) if found else None
+
+
+def best_objective(
+    scenario: Scenario, mapping: ServiceMap, row: SizeRow, objective_s: float = 5.0
+) -> float | None:
+    """The objective of a feasible ``row``: its deciding plan's, or the exact planner's if better."""
+    prob = make_problem(scenario.override(**{"fleet.n_uavs": row.n_uavs}), mapping)
+    return _better(prob, row.periodic, row.bin_wh or OBJECTIVE_BIN_WH, objective_s, row.objective)
 
 
 def smallest_fleet(

@@ -60,3 +60,14 @@ def test_size_bad_input_is_one_line(argv, words, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert words in err and "\n" not in err
+
+
+def test_months_table_and_figure_on_clear_sky_sun(tmp_path, capsys):
+    fig = tmp_path / "months.png"
+    assert main(["size", "--months", "6-6", "--json", "--figure", str(fig)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (june,) = out["months"]
+    # the paper's 1 m^2 panel on clear-sky sun: June's peak harvest (about 260 W) barely beats hover
+    # (227 W), too little to carry the night's service: no fleet runs forever
+    assert june["date"].endswith("-06-15") and june["perpetual"] is None and june["harvest_wh_per_uav"] > 1500
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

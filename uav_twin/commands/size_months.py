@@ -29,7 +29,7 @@ def month_row(scenario: Any, mapping: Any, month: int, max_uavs: int) -> dict[st
     """One representative day (the 15th) of ``month``: perpetual fleet, daily harvest per UAV, objective."""
     import numpy as np
 
-    from uav_twin.policies.sizing import check_size, smallest_fleet
+    from uav_twin.policies.sizing import best_objective, smallest_fleet
     from uav_twin.twin import physics
 
     year = scenario.site.date[:4]
@@ -45,9 +45,9 @@ def month_row(scenario: Any, mapping: Any, month: int, max_uavs: int) -> dict[st
             why=f"peak harvest {peak:.0f} W never beats hover {tab.hold_w[2]:.0f} W",
         )
         return row
-    n, _ = smallest_fleet(s, mapping, True, max_uavs=max_uavs, objectives=False, explain=False)
-    best = None if n is None else check_size(s, mapping, n, True)
-    row.update(perpetual=n, objective=None if best is None else best.objective)
+    n, rows = smallest_fleet(s, mapping, True, max_uavs=max_uavs, objectives=False, explain=False)
+    best = next((r for r in rows if r.n_uavs == n), None)
+    row.update(perpetual=n, objective=None if best is None else best_objective(s, mapping, best))
     if n is None:
         row["why"] = f"no steady state up to {max_uavs} UAVs"
     return row

@@ -71,8 +71,7 @@ def twin_batteries(plan: Plan, first_hour: int, start_s: float) -> list[float] |
     it until the hour (for a day from 00:00: the plan's start batteries; None where those are the
     scenario's)."""
     if first_hour == 0:
-        e0 = plan.start_batteries()
-        return None if plan.initial_battery_wh is None else e0
+        return None if plan.initial_battery_wh is None else plan.start_batteries()
     s = plan.scenario
     pred = plan.evaluate().battery_end_wh[first_hour - 1]
     out = []

@@ -58,23 +58,21 @@ def _heuristic(prob: P3Problem, periodic: bool) -> float | None:
     """The greedy plan's objective where it flies (periodic: its steady state), else None."""
     from uav_twin.policies.greedy import greedy_schedule
 
-    return _flown_objective(prob, greedy_schedule(prob), None, periodic, greedy_schedule)
+    return _flown_objective(prob, greedy_schedule, None, periodic)
 
 
-def _flown_objective(
-    prob: P3Problem, sched: Any, start: Any, periodic: bool, planner: Any = None
-) -> float | None:
-    """The evaluator's objective of a day that flies, else None.  ``periodic``: the day (or
-    ``planner``'s day) flown again and again from where it ends, from ``start`` (default the
-    problem's), must reach a day whose end dominates its start; that day is scored."""
+def _flown_objective(prob: P3Problem, plan_day: Any, start: Any, periodic: bool) -> float | None:
+    """The evaluator's objective of the day ``plan_day(problem)`` [T, N] where it flies, else None.
+    ``periodic``: flown again and again from where it ends, from ``start`` (default the problem's),
+    it must reach a day whose end dominates its start; that day is scored."""
     from uav_twin.policies.common.steady import steady_state_day
 
     p = prob if start is None else prob.starting_from(start)
     if not periodic:
-        ev = p.evaluate(sched)
+        ev = p.evaluate(plan_day(p))
         return float(ev.objective) if ev.feasible else None
     try:
-        day = steady_state_day(p, planner or (lambda _p: sched), max_days=30)
+        day = steady_state_day(p, plan_day, max_days=30)
     except UavTwinError:
         return None
     return float(p.starting_from(day.start_wh).evaluate(day.schedule).objective)
@@ -92,13 +90,13 @@ def _decide(
         ok, sched, start = feasible_schedule(prob, ceil, ceil.floors, time_limit)
         if ok is False:
             return False, b, None
-        found = None if sched is None else _flown_objective(prob, sched, start, periodic)
+        found = None if sched is None else _flown_objective(prob, lambda _p, d=sched: d, start, periodic)
         if found is not None:  # the relaxation's day flies as it is
             return True, b, found
         floor = build_flow(prob, bin_wh=b, rounding="floor", periodic=periodic)
         ok, sched, start = feasible_schedule(prob, floor, floor.floors, time_limit)
         if ok:
-            return True, b, _flown_objective(prob, sched, start, periodic)
+            return True, b, _flown_objective(prob, lambda _p, d=sched: d, start, periodic)
     return None, bins[-1], None
 
 

@@ -110,9 +110,16 @@ def feasible_schedule(
     x = np.asarray(h.getSolution().col_value)
     if not fm.periodic:
         return True, _decompose(problem, fm, x[:nA]), None
+    return (True, *_periodic_day(problem, fm, x, nA))
+
+
+def _periodic_day(
+    problem: P3Problem, fm: FlowModel, x: NDArray[np.float64], n_arcs: int
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """(schedule [T, N], start batteries [N] Wh) of a periodic model's solution ``x`` (all columns)."""
     bins = start_bins(fm, x)
-    sched = _decompose(problem, replace(fm, uav_source=GROUND * fm.n_bins + bins), x[:nA])
-    return True, sched, np.minimum(bins * fm.bin_wh, problem.table.capacity_wh)
+    sched = _decompose(problem, replace(fm, uav_source=GROUND * fm.n_bins + bins), x[:n_arcs])
+    return sched, np.minimum(bins * fm.bin_wh, problem.table.capacity_wh)
 
 
 def infeasible_hours(
@@ -204,9 +211,7 @@ def solve_exact(
     if _has_solution(h):
         x = np.asarray(h.getSolution().col_value)
         if periodic:
-            bins = start_bins(fm, x)
-            start = np.minimum(bins * bin_wh, problem.table.capacity_wh)
-            sched = _decompose(problem, replace(fm, uav_source=GROUND * fm.n_bins + bins), x[:nA])
+            sched, start = _periodic_day(problem, fm, x, nA)
             ev = problem.starting_from(start).evaluate(sched)
             info["steady_state_problems"] = steady_state_problems(start, ev.battery_end_wh[-1], sched[-1])
         else:

@@ -77,7 +77,7 @@ def load_inputs(args: argparse.Namespace):
     return scenario, mapping, source
 
 
-def start_batteries(path: str, scenario) -> list[float]:
+def end_batteries(path: str, scenario) -> list[float]:
     """[N] end batteries (Wh) of the plan (predicted), run summary or flown log (measured) at ``path``."""
     import json
     from pathlib import Path
@@ -155,10 +155,10 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--{'model' if args.model else 'refine'}: only used with --policy ddpg")
     if args.policy == "rollout":
         kw = {"progress": lambda line: print(line, file=sys.stderr, flush=True)}
+    prob = make_problem(scenario, mapping)
+    if args.start_from:
+        prob = prob.starting_from(end_batteries(args.start_from, scenario))
     try:
-        prob = make_problem(scenario, mapping)
-        if args.start_from:
-            prob = prob.starting_from(start_batteries(args.start_from, scenario))
         sched, info = make_schedule(
             args.policy, scenario, mapping, problem=prob, periodic=args.periodic, **kw
         )
@@ -174,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
     plan = make_plan(scenario, mapping, sched, generator=generator, initial_wh=start_wh)
     plan.save(args.out)
     ev = plan.evaluate()
-    hourly = make_problem(scenario, mapping).starting_from(start_wh).evaluate(sched).objective
+    hourly = info["objective"]  # the evaluator's, on the hourly table, from the plan's start batteries
     extra = ""
     if info.get("gap") is not None:
         extra = f", bound {info['bound']:.1f} (gap {info['gap']:.2%})"

@@ -53,8 +53,10 @@ def month_row(scenario: Any, mapping: Any, month: int, max_uavs: int) -> dict[st
     return row
 
 
-def figure(rows: list[dict[str, Any]], path: str | Path, site: Any) -> None:
-    """Bars: the perpetual fleet per month; line: the daily harvest per UAV (PNG)."""
+def figure(rows: list[dict[str, Any]], site: Any) -> bytes:
+    """Bars: the perpetual fleet per month; line: the daily harvest per UAV (PNG bytes)."""
+    import io
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -80,8 +82,10 @@ def figure(rows: list[dict[str, Any]], path: str | Path, site: Any) -> None:
     ax2.set_ylabel("clear-sky harvest per UAV at H_Chg, Wh/day", color="tab:orange")
     ax.set_title(f"Steady-state fleet through the year at {site.origin_lat:.2f}, {site.origin_lon:.2f}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
+    return buf.getvalue()
 
 
 def run_months(args: argparse.Namespace) -> int:
@@ -105,10 +109,7 @@ def run_months(args: argparse.Namespace) -> int:
             line = f"{r['date']}  perpetual {n!s:>4}  {harvest}  objective {obj}"
             print(f"{line}  {r.get('why', '')}".rstrip(), flush=True)
     out = Path(args.figure or "size-months.png")
-    tmp = out.with_name(out.name + ".tmp.png")
-    figure(rows, tmp, scenario.site)
-    atomic_write_bytes(out, tmp.read_bytes())
-    tmp.unlink()
+    atomic_write_bytes(out, figure(rows, scenario.site))
     if args.json:
         print(json.dumps({"months": rows, "figure": str(out)}, indent=1))
     else:

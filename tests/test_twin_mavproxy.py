@@ -49,6 +49,7 @@ def test_mavproxy_connects_and_reads_parameters(tmp_path: Path) -> None:
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},  # its print() output would wait in a pipe buffer
     )
     seen: list[str] = []
     try:

@@ -358,6 +358,7 @@ def _monitor(
     )
     ex = Monitor(plan, log, clock, opts, warnings)
     ex.fleet = fleet
+    ex.start_wh = twin_batteries(plan, first_hour, start_s) or plan.start_batteries()
     gs.on_message = ex.on_message
     for lk in gs.links:
         lk.on_retry = ex.on_retry

@@ -181,7 +181,9 @@ def uav_legs(
 
     A window that starts later than 00:00 starts from the plan's state at ``first_hour``: first the
     steps that bring the UAV there from the ground at its home, at once from ``start_s`` (simulated s
-    since 00:00; inf: when it can), then the hours."""
+    since 00:00; inf: when it can), then the hours.  Every midnight of a multi-day plan has a wait,
+    so that no wait spans more than a day (an autopilot that waits for a time of day waits for its
+    next occurrence)."""
     s: Scenario = plan.scenario
     end = plan.n_hours if end_hour is None else end_hour
     heights = s.heights
@@ -203,10 +205,12 @@ def uav_legs(
     for hour in range(first_hour, end):
         action = int(plan.schedule[hour][uav])
         pos = plan.serving_position(hour, uav) if action == SERVE else None
-        if action == prev and (action != SERVE or pos == prev_pos):
-            continue
         t0 = hour * physics.SECONDS_PER_HOUR
         air = prev != GROUND
+        if action == prev and (action != SERVE or pos == prev_pos):
+            if hour % 24 == 0 and hour > first_hour:  # midnight: no wait spans a day (time-of-day waits)
+                legs.append(Leg("wait", hour, action, x, y, heights[prev], t0, air))
+            continue
         legs.append(Leg("wait", hour, action, x, y, heights[prev], t0, air))
         vert_s = float(physics.transit_time(s, prev, action))
         if action == SERVE:

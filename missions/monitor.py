@@ -90,6 +90,7 @@ class Monitor:
         self.quiet = opts.quiet
         # faults, silences, deviations
         self.fleet: Any = None  # the embedded twin (unplugs), or None
+        self.start_wh: list[float] = plan.start_batteries()  # [N] Wh the vehicles start with (a window: then)
         self.links: list[gcs.Link] = []
         self.silences: list[dict[str, Any]] = []
         self._silent_at = [0.0] * self.N
@@ -377,11 +378,11 @@ class Monitor:
             while time.monotonic() < end:
                 gs.poll(0.05)
         cap = self.plan.scenario.battery.capacity_wh
-        for i, (b, want) in enumerate(zip(self.batt, self.plan.start_batteries(), strict=True)):
+        for i, (b, want) in enumerate(zip(self.batt, self.start_wh, strict=True)):
             if not math.isnan(b) and abs(b - want) > BATTERY_TOL_FRAC * cap:
                 raise UavTwinError(
                     f"the plan's scenario does not fit the vehicles: vehicle {i} starts with {b:.1f} Wh, "
-                    f"the plan's uav{i} with {want:g} Wh"
+                    f"the plan's uav{i} with {want:.1f} Wh"
                 )
         from uav_twin.missions.items import latlon_e7_to_enu
 

@@ -162,6 +162,8 @@ def make_plan(
     [N]: each UAV's battery at 00:00, Wh (None: the scenario's ``battery.initial_wh``)."""
     sched = np.asarray(schedule, dtype=np.int64)
     T, N = sched.shape
+    if mapping.n_hours == 24 < T:
+        mapping = mapping.over_hours(T)  # a one-day mapping repeats each day
     if mapping.n_hours < T:
         raise PlanError("plan", [f"mapping has {mapping.n_hours} hours, schedule has {T}"])
     M = min(N, mapping.max_uavs)  # a larger fleet's other UAVs are spares

@@ -395,9 +395,52 @@ class DaySummary:
             "format": SUMMARY_FORMAT,
             "plan": {"generator": plan.generator, "created": plan.created, "n_uavs": N, "n_hours": T},
             "totals": totals,
+            "days": day_records(s, hours),
             "hours": hours,
             "uavs": uavs,
         }
+
+
+def day_records(scenario: Any, hours: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per day of the horizon (hours 24 d .. 24 d + 23, ``site.date`` + d): measured against predicted,
+    from the hour records; ``battery_wh`` is each UAV's battery at the day's last hour end (midnight)."""
+    import datetime as dt
+
+    date0 = dt.date.fromisoformat(scenario.site.date)
+    out = []
+    for d in range(-(-len(hours) // 24)):
+        hs = hours[24 * d : 24 * (d + 1)]
+        seen = [h for h in hs if h["observed"]]
+
+        def total(key: str, hs: list[dict[str, Any]] = hs) -> float:
+            return float(sum(h[key] or 0.0 for h in hs))
+
+        served, harv, used = total("served_users"), total("harvest_wh"), total("consumption_wh")
+        keys = ("served_users_planned", "harvest_wh_predicted", "consumption_wh_predicted")
+        pred = tuple(total(k) for k in keys)
+        last = hs[-1]
+        dev = [
+            abs(a - b) for a, b in zip(last["battery_wh"], last["battery_wh_predicted"], strict=True)
+            if a is not None and b is not None
+        ]  # fmt: skip
+        out.append(
+            {
+                "day": d,
+                "date": (date0 + dt.timedelta(days=d)).isoformat(),
+                "hours": [hs[0]["hour"], hs[-1]["hour"]],
+                "objective": rounded(hour_objective(scenario, served, harv, used)),
+                "objective_predicted": rounded(hour_objective(scenario, *pred)),
+                "served_users": rounded(served),
+                "served_users_predicted": rounded(pred[0]),
+                "service_ok_hours": sum(h["service_ok"] for h in seen),
+                "sustainable_hours": sum(h["sustainable"] for h in seen),
+                "hours_observed": len(seen),
+                "battery_wh": last["battery_wh"],
+                "battery_wh_predicted": last["battery_wh_predicted"],
+                "max_battery_dev_wh": rounded(max(dev)) if dev else None,
+            }
+        )
+    return out
 
 
 def rounded(v: Any, nd: int = 4) -> float | None:
@@ -409,10 +452,25 @@ def rounded(v: Any, nd: int = 4) -> float | None:
 def format_summary(summary: dict[str, Any]) -> str:
     """The printed table: per hour, per UAV, totals."""
     lines = []
-    lines.append(
-        "hour  serving(min)  served/total   rate   ok  harvest Wh (pred)   used Wh (pred)   max|dB| Wh"
-    )
-    for h in summary["hours"]:
+    days = summary.get("days") or []
+    if len(days) > 1:  # several days: one row per day (the hours are in summary.json)
+        lines.append(
+            "day  date         objective (pred)      served (pred)   ok   sust  midnight Wh  max|dB| Wh"
+        )
+        for d in days:
+            bw = [v for v in d["battery_wh"] if v is not None] or [math.nan]
+            lines.append(
+                f"{d['day']:>3}  {d['date']}  {_f(d['objective'], 1):>9}"
+                f" ({_f(d['objective_predicted'], 1):>8})"
+                f"  {_f(d['served_users'], 0):>6} ({_f(d['served_users_predicted'], 0):>6})"
+                f"  {d['service_ok_hours']:>2}/{d['hours_observed']:<2} {d['sustainable_hours']:>2}"
+                f"  {min(bw):>5.0f}-{max(bw):<5.0f}  {_f(d['max_battery_dev_wh'], 2):>8}"
+            )
+    else:
+        lines.append(
+            "hour  serving(min)  served/total   rate   ok  harvest Wh (pred)   used Wh (pred)   max|dB| Wh"
+        )
+    for h in [] if len(days) > 1 else summary["hours"]:
         srv = f"{h['n_serving']:>2}/{h['n_serving_planned']:<2}({h['min_serving']:>2})"
         lines.append(
             f"{h['hour']:>4}  {srv:<12}  {_f(h['served_users'], 0):>5}/{_f(h['total_users'], 0):<6}  "

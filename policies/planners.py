@@ -68,7 +68,10 @@ def make_schedule(
     prob = problem or make_problem(scenario, mapping)
     t0 = time.perf_counter()
     info: dict[str, Any] = {"policy": policy}
-    if periodic and policy != "exact":
+    if prob.n_hours > 24:
+        sched, start = _multi_day(policy, prob, kw, info, periodic)
+        prob = prob.starting_from(start)
+    elif periodic and policy != "exact":
         from uav_twin.policies.common.steady import steady_state_day
 
         day_info: dict[str, Any] = {}
@@ -99,6 +102,43 @@ def make_schedule(
             steady_state=not steady_state_problems(start, ev.battery_end_wh[-1], sched[-1]),
         )
     return sched, info
+
+
+def _multi_day(
+    policy: str, prob: P3Problem, kw: dict[str, Any], info: dict[str, Any], periodic: bool
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """A chain of days (:mod:`policies.multiday`): (schedule [T, N], its start batteries [N])."""
+    from uav_twin.policies import multiday
+
+    if policy == "ddpg":
+        raise UavTwinError(
+            "the ddpg actor plans one 24-hour day: plan several days with --policy exact, greedy or rollout"
+        )
+    if policy == "exact":
+        steady_of, day_of = multiday.exact_steady_of(kw), multiday.exact_day_of(kw)
+    else:
+
+        def steady_of(p: P3Problem) -> multiday.SteadyRole | None:
+            try:
+                sched, dinfo = make_schedule(policy, p.scenario, None, problem=p, periodic=True, **kw)  # type: ignore[arg-type]
+            except UavTwinError:
+                return None  # this planner finds no steady state for the day
+            return multiday.SteadyRole(np.asarray(dinfo["start_wh"], dtype=float), sched)
+
+        def day_of(p: P3Problem, target: Any) -> tuple[NDArray[np.int64], dict[str, Any]]:
+            from uav_twin.twin.evaluate import steady_state_problems
+
+            sched = _plan_day(policy, p, kw, {})
+            end = p.evaluate(sched).battery_end_wh[-1]
+            return sched, {"target_met": target is None or not steady_state_problems(target, end, sched[-1])}
+
+    sched, start, records = multiday.plan_days(
+        prob, steady_of, day_of, periodic=periodic, progress=kw.get("progress")
+    )
+    info.update(days=records, n_days=len(records))
+    if periodic:
+        info["start_wh"] = [float(v) for v in start]
+    return sched, start
 
 
 def _plan_day(

@@ -78,14 +78,13 @@ class Energy:
         return None
 
     def _next_crit(self, t: float) -> float:
-        """The first instant after ``t`` where harvest - hover may change sign (or a day starts)."""
-        day = math.floor(t / 86400.0)
-        tod = t - day * 86400.0
+        """The first instant after ``t`` where harvest - hover may change sign (or an hour starts,
+        past the precomputed days)."""
         crit = self._crit
-        i = bisect.bisect_right(crit, tod)
+        i = bisect.bisect_right(crit, t)
         if i < len(crit):
-            return day * 86400.0 + crit[i]
-        return (day + 1) * 86400.0
+            return crit[i]
+        return (math.floor(t / 3600.0) + 1) * 3600.0
 
     def _empty_time(self, a: float, b: float, p: float) -> float:
         """Instant in [a, b] where battery + harvest - p*t reaches zero (net rate < 0 there)."""
@@ -105,10 +104,12 @@ class Energy:
 
 @lru_cache(maxsize=32)
 def critical_times(s: Scenario, p_hold: float) -> list[float]:
-    """Seconds of the day where harvest - p_hold may change sign (and hour edges with clouds)."""
+    """Seconds since 00:00 of day 0 where harvest - p_hold may change sign (and hour edges with
+    clouds), over the horizon's days and the day after; :meth:`Energy._next_crit` steps by hours
+    past them."""
     out: list[float] = [0.0]
     cloudy = bool(s.solar.cloud_factor)
-    for h in range(24):
+    for h in range(24 * (s.n_days + 1)):
         if cloudy:
             out.append(h * 3600.0)
         t_on, t_off = ph.charge_window(s, p_hold, h)

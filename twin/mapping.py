@@ -42,6 +42,25 @@ class ServiceMap:
     def max_uavs(self) -> int:
         return len(self.served_users[0]) - 1 if self.served_users else 0
 
+    def over_hours(self, n_hours: int) -> ServiceMap:
+        """The mapping for a horizon of ``n_hours``: a one-day (24-hour) mapping repeats every day."""
+        if n_hours <= self.n_hours:
+            return self
+        if self.n_hours != 24:
+            raise PlanError(
+                "mapping",
+                [f"has {self.n_hours} hours, the horizon {n_hours}: give a 24-hour mapping (repeated "
+                 f"each day) or one for all {n_hours} hours ('uav-twin p2' on the multi-day scenario)"],
+            )  # fmt: skip
+        days = -(-n_hours // 24)
+        cut = slice(0, n_hours)
+        return ServiceMap(
+            total_users=(self.total_users * days)[cut],
+            served_users=(self.served_users * days)[cut],
+            waypoints=(self.waypoints * days)[cut],
+            meta={**self.meta, "repeated_daily": True},
+        )
+
     def served_array(self) -> np.ndarray:
         return np.asarray(self.served_users, dtype=float)
 

@@ -129,6 +129,8 @@ def _cloud(s: Scenario, t: ArrayLike) -> Float:
     cf = s.solar.cloud_factor
     if not cf:
         return np.ones_like(tt)
+    if len(cf) > 24:  # one factor per hour of a multi-day horizon (the last one holds after it)
+        return np.asarray(cf, dtype=float)[np.clip(np.floor(tt).astype(int), 0, len(cf) - 1)]
     hour = np.floor(np.mod(tt, 24.0)).astype(int)
     table = np.ones(24)
     table[: len(cf)] = cf
@@ -210,7 +212,8 @@ def harvest_energy(s: Scenario, t0: ArrayLike, t1: ArrayLike) -> Float:
 
 
 def charge_window(s: Scenario, p_hold: float, hour: int = 12) -> tuple[float, float]:
-    """(t_on, t_off), hours: where harvest power exceeds ``p_hold``; (nan, nan) if never.
+    """(t_on, t_off), hours since 00:00 of day 0: where harvest power exceeds ``p_hold`` on the day
+    of hour ``hour``; (nan, nan) if never.
 
     Uses hour ``hour``'s cloud factor.  P_h is unimodal around noon, so the set is an interval.
     """
@@ -229,7 +232,8 @@ def charge_window(s: Scenario, p_hold: float, hour: int = 12) -> tuple[float, fl
     if i_star >= sol.i_max:
         return (np.nan, np.nan)
     u = 6.0 * np.sqrt(1.0 - i_star / sol.i_max)
-    return (12.0 - u, 12.0 + u)
+    noon = 24.0 * np.floor(hour / 24.0) + 12.0  # the day of ``hour``
+    return (noon - u, noon + u)
 
 
 def _clearsky_window(s: Scenario, need_w: float, hour: int) -> tuple[float, float]:

@@ -97,10 +97,16 @@ class Battery:
     initial_wh: float = _f(600.0, "Wh", "battery at 00:00 (full by default)", lo=0.0, hi=1e7)
 
 
+MAX_DAYS = 31  # the longest horizon, days
+MAX_HOURS = 24 * MAX_DAYS
+
+
 @dataclass(frozen=True)
 class Fleet:
     n_uavs: int = _f(17, "", "fleet size N (paper: 15 and 17)", lo=1, hi=250)
-    n_hours: int = _f(24, "h", "hourly slots in the horizon", lo=1, hi=24)
+    n_hours: int = _f(
+        24, "h", "hourly slots in the horizon from 00:00 of site.date (24 per day)", lo=1, hi=MAX_HOURS
+    )
 
 
 @dataclass(frozen=True)
@@ -278,6 +284,36 @@ class Scenario:
             return cls(**sections)
         except ScenarioError as err:
             raise ScenarioError(f"{source}: {err}") from None
+
+    @property
+    def n_days(self) -> int:
+        """Days the horizon touches (hour 24 d is 00:00 of day d)."""
+        return -(-self.fleet.n_hours // 24)
+
+    def over_days(self, days: int) -> Scenario:
+        """The same site and fleet over ``days`` whole days (``fleet.n_hours = 24 days``).
+
+        The one-day scenario's ``users.per_hour`` and ``solar.cloud_factor`` repeat every day; a
+        scenario that already spans ``days`` days with its own per-hour lists is returned as it is.
+        The clear-sky sun moves on with the date (``site.date`` is day 0)."""
+        if not 1 <= days <= MAX_DAYS:
+            raise ScenarioError(f"--days: expected 1..{MAX_DAYS} days, got {days}")
+        T = 24 * days
+        if self.fleet.n_hours == T:
+            return self
+        if self.fleet.n_hours != 24:
+            raise ScenarioError(
+                f"--days {days}: the scenario plans {self.fleet.n_hours} hours; give it fleet.n_hours = 24 "
+                f"(one day, repeated) or {T} with per-hour lists for every day"
+            )
+        cf = self.solar.cloud_factor
+        return self.override(
+            **{
+                "fleet.n_hours": T,
+                "users.per_hour": tuple(self.users.per_hour) * days,
+                "solar.cloud_factor": tuple(cf) * days if cf else (),
+            }
+        )
 
     def override(self, **changes: Any) -> Scenario:
         """A copy with dotted fields replaced: ``s.override(**{"fleet.n_uavs": 15})``."""

@@ -66,6 +66,33 @@ class P3Problem:
             raise ValueError(f"start_wh: expected {self.n_uavs} batteries, got shape {e.shape}")
         return replace(self, start_wh=np.minimum(e, self.table.capacity_wh))
 
+    @property
+    def n_days(self) -> int:
+        return -(-self.n_hours // 24)
+
+    def day(self, d: int) -> P3Problem:
+        """Day ``d`` of a multi-day instance (hours 24 d .. 24 d + 23) as a one-day instance of its own:
+        the same tables, sliced, and a scenario for that date; it starts from the scenario's batteries
+        (see :meth:`starting_from`)."""
+        if not 0 <= d < self.n_days:
+            raise ValueError(f"day {d}: outside 0..{self.n_days - 1}")
+        a, b = 24 * d, min(24 * (d + 1), self.n_hours)
+        if (a, b) == (0, self.n_hours):
+            return replace(self, start_wh=None)
+        tab = self.table
+        cut = {f: getattr(tab, f)[a:b] for f in ("transit_s", "used_wh", "harvest_wh", "peak_wh", "low_wh")}
+        return replace(
+            self,
+            scenario=day_scenario(self.scenario, d),
+            table=replace(tab, **cut),
+            served=self.served[a:b],
+            total=self.total[a:b],
+            min_serving=self.min_serving[a:b],
+            full_serving=self.full_serving[a:b],
+            pays=self.pays[a:b],
+            start_wh=None,
+        )
+
     def evaluate(self, schedule: ArrayLike) -> Evaluation:
         """Score ``schedule`` [T, N] with the one evaluator (:func:`twin.evaluate.evaluate`)."""
         return evaluate(
@@ -73,13 +100,31 @@ class P3Problem:
         )
 
 
+def day_scenario(scenario: Scenario, d: int) -> Scenario:
+    """Day ``d`` of a multi-day scenario as a one-day scenario of its own (its date, its hours)."""
+    import datetime as dt
+
+    a, b = 24 * d, min(24 * (d + 1), scenario.fleet.n_hours)
+    cf = scenario.solar.cloud_factor
+    date = dt.date.fromisoformat(scenario.site.date) + dt.timedelta(days=d)
+    return scenario.override(
+        **{
+            "fleet.n_hours": b - a,
+            "users.per_hour": tuple(scenario.users.per_hour[a:b]),
+            "solar.cloud_factor": tuple(cf[a:b]) if len(cf) > 24 else tuple(cf),
+            "site.date": date.isoformat(),
+        }
+    )
+
+
 def check_mapping(scenario: Scenario, mapping: ServiceMap, source: str = "mapping") -> None:
     """Raise a one-line :class:`UavTwinError` if ``mapping`` does not cover the scenario's day.
 
     A fleet larger than the mapping's m is allowed: at most ``mapping.max_uavs`` UAVs serve at once
-    and the others are spares (see :func:`make_problem`)."""
+    and the others are spares (see :func:`make_problem`); a 24-hour mapping repeats each day of a
+    multi-day horizon (:meth:`ServiceMap.over_hours`)."""
     T = scenario.fleet.n_hours
-    if mapping.n_hours < T:
+    if mapping.n_hours < T and mapping.n_hours != 24:
         raise UavTwinError(
             f"{source}: has {mapping.n_hours} hours, the scenario plans {T} (make a mapping for "
             f"fleet.n_hours = {T} with 'uav-twin p2')"
@@ -93,6 +138,7 @@ def make_problem(scenario: Scenario, mapping: ServiceMap, source: str = "mapping
     spares; ``served`` is padded with m = M's users (as the evaluator counts more servers)."""
     check_mapping(scenario, mapping, source)
     N, T = scenario.fleet.n_uavs, scenario.fleet.n_hours
+    mapping = mapping.over_hours(T)
     M = min(N, mapping.max_uavs)
     served = mapping.served_array()[:T, : M + 1]
     served = np.concatenate([served, np.repeat(served[:, -1:], N - M, axis=1)], axis=1)

@@ -53,6 +53,8 @@ class FlowModel:
     uav_source: NDArray[np.int64] | None = None  # [N] each UAV's start node (None: all at `source`)
     initial_wh: NDArray[np.float64] | None = None  # [N] each UAV's battery at start_hour (None: initial_wh)
     periodic: bool = False  # start batteries chosen by the solver, the day ends on the ground dominating them
+    #: [n_bins] UAVs per bin the day's end must dominate, on the ground (None: no target)
+    end_target: NDArray[np.int64] | None = None
 
     def supplies(self, n: int) -> dict[int, int]:
         """Start node -> number of UAVs starting there."""
@@ -81,13 +83,16 @@ def build_flow(
     initial_wh: Any = None,
     initial_level: Any = None,
     periodic: bool = False,
+    end_target_wh: Any = None,
 ) -> FlowModel:
     """Forward-reachable, backward-pruned graph of the day.
 
     ``start_hour`` / ``initial_wh`` [N] / ``initial_level`` [N]: the rest of a day from a measured
     state (re-planning): one flow source per distinct (level, battery bin) of the UAVs.
     ``periodic``: every battery bin on the ground is a start node (the solver picks the start
-    batteries, :mod:`policies.exact.periodic`) and the last hour's arcs all land."""
+    batteries, :mod:`policies.exact.periodic`) and the last hour's arcs all land.
+    ``end_target_wh`` [N]: the day ends on the ground with batteries dominating these (tomorrow's
+    steady-state start, for a chain of days)."""
     if rounding not in ("floor", "ceil"):
         raise ValueError("rounding must be 'floor' or 'ceil'")
     if periodic and (start_hour or initial_wh is not None or initial_level is not None):
@@ -122,10 +127,11 @@ def build_flow(
         source = int(uav_source[0])
         states = np.unique(uav_source)
     hours, froms, tos, acts, ends = [], [], [], [], []
+    land = periodic or end_target_wh is not None
     for t in range(start_hour, T):
         lv, b = np.divmod(states, n_bins)
         e = np.minimum(b * bin_wh, cap)
-        for a in (GROUND,) if periodic and t == T - 1 else range(3):
+        for a in (GROUND,) if land and t == T - 1 else range(3):
             av = np.full(states.size, a)
             e_end, _, _, low = tab.step(t, lv, av, e)
             ok = (e_end >= tab.e_min_wh[a] - _TOL) & (low >= -_TOL)
@@ -163,6 +169,10 @@ def build_flow(
         periodic=periodic,
     )
     fm.floors = {t: ms for t, ms in allowed_serving(problem).items() if t >= start_hour}
+    if end_target_wh is not None:
+        from uav_twin.policies.exact.periodic import target_bins
+
+        fm.end_target = target_bins(fm, end_target_wh, N)
     return fm
 
 
@@ -245,8 +255,9 @@ def _highs_model(
         rows_i.append(zr[:, 0].astype(np.int64))
         cols_i.append(zr[:, 1].astype(np.int64))
         vals.append(zr[:, 2])
+    col_lo: list[float] = []
     col_hi: list[float] = []
-    if fm.periodic:
+    if fm.periodic or fm.end_target is not None:
         from uav_twin.policies.exact.periodic import periodic_block
 
         pb = periodic_block(fm, N, C if objective else 0.0, row_of, n_rows, zcol)
@@ -256,7 +267,7 @@ def _highs_model(
         extra_lo += pb.row_lo
         extra_hi += pb.row_hi
         z_cost += pb.cost
-        col_hi = pb.col_hi
+        col_lo, col_hi = pb.col_lo, pb.col_hi
         n_rows += len(pb.row_lo)
         zcol += len(pb.cost)
     n_cols = zcol
@@ -270,7 +281,7 @@ def _highs_model(
     lp.num_col_ = n_cols
     lp.num_row_ = n_rows
     lp.col_cost_ = np.concatenate([col_cost, np.array(z_cost)])
-    lp.col_lower_ = np.zeros(n_cols)
+    lp.col_lower_ = np.concatenate([np.zeros(n_cols - len(col_lo)), np.array(col_lo, dtype=float)])
     lp.col_upper_ = np.concatenate(
         [np.full(nA, float(N)), np.ones(n_cols - nA - len(col_hi)), np.array(col_hi, dtype=float)]
     )

@@ -39,6 +39,7 @@ class PeriodicBlock:
     row_lo: list[float] = field(default_factory=list)
     row_hi: list[float] = field(default_factory=list)
     cost: list[float] = field(default_factory=list)
+    col_lo: list[float] = field(default_factory=list)
     col_hi: list[float] = field(default_factory=list)
 
 
@@ -48,7 +49,9 @@ def periodic_block(
     """Columns s_b (b = 0..B-1) then d_b (b = 1..B-1); rows: the B end nodes, then sum s_b = N.
 
     ``row_of``: the flow's node rows (code hour * 3B + node); ``row0`` / ``col0``: the first free
-    row and column index.  ``c_energy``: C of the objective (0 for a feasibility model)."""
+    row and column index.  ``c_energy``: C of the objective (0 for a feasibility model).
+    With ``fm.end_target`` (UAVs per bin that tomorrow needs) the start stays the flow's own and
+    s_b is fixed to the target: the day ends on the ground dominating it."""
     B = fm.n_bins
     layer = 3 * B
     s_col = col0 + np.arange(B)
@@ -61,10 +64,11 @@ def periodic_block(
         pb.cols.append(np.asarray(c, dtype=np.int64))
         pb.vals.append(np.full(np.size(r), v))
 
-    # hour-0 node rows: outflow - s_b = 0 (a start bin no arc leaves takes nobody)
-    starts = [row_of.get(int(fm.start_hour * layer + GROUND * B + b)) for b in range(B)]
-    has = np.array([r is not None for r in starts])
-    add(np.array([r for r in starts if r is not None]), s_col[has], -1.0)
+    target = fm.end_target
+    if target is None:  # hour-0 node rows: outflow - s_b = 0 (a start bin no arc leaves takes nobody)
+        starts = [row_of.get(int(fm.start_hour * layer + GROUND * B + b)) for b in range(B)]
+        has = np.array([r is not None for r in starts])
+        add(np.array([r for r in starts if r is not None]), s_col[has], -1.0)
     # end rows: inflow of the last hour's arcs + d_{b+1} - d_b - s_b = 0
     last = np.flatnonzero(fm.arc_hour == int(fm.arc_hour.max()))
     add(end_row[fm.arc_to[last] - GROUND * B], last, 1.0)
@@ -74,9 +78,27 @@ def periodic_block(
     add(np.full(B, row0 + B), s_col, 1.0)
     pb.row_lo = [0.0] * B + [float(n_uavs)]
     pb.row_hi = list(pb.row_lo)
-    pb.cost = [-c_energy * b * fm.bin_wh for b in range(B)] + [0.0] * (B - 1)
-    pb.col_hi = [float(n_uavs) if h else 0.0 for h in has] + [float(n_uavs)] * (B - 1)
+    if target is None:
+        pb.cost = [-c_energy * b * fm.bin_wh for b in range(B)] + [0.0] * (B - 1)
+        pb.col_lo = [0.0] * (2 * B - 1)
+        pb.col_hi = [float(n_uavs) if h else 0.0 for h in has] + [float(n_uavs)] * (B - 1)
+    else:  # the energy term is the flow's own (end arcs and the start offset)
+        pb.cost = [0.0] * (2 * B - 1)
+        pb.col_lo = [float(k) for k in target] + [0.0] * (B - 1)
+        pb.col_hi = [float(k) for k in target] + [float(n_uavs)] * (B - 1)
     return pb
+
+
+def target_bins(fm: FlowModel, target_wh: NDArray[np.float64], n_uavs: int) -> NDArray[np.int64]:
+    """[B] UAVs per bin that an end must dominate for true batteries >= ``target_wh`` [N]: with
+    ``floor`` rounding a bin rounds the target up (the bin's value is a floor of the truth), with
+    ``ceil`` down (a relaxation)."""
+    x = np.asarray(target_wh, dtype=float) / fm.bin_wh
+    b = np.ceil(x - 1e-9) if fm.rounding == "floor" else np.floor(x + 1e-9)
+    b = np.clip(b, 0, fm.n_bins - 1).astype(np.int64)
+    if b.size != n_uavs:
+        raise ValueError(f"end target: expected {n_uavs} batteries, got {b.size}")
+    return np.bincount(b, minlength=fm.n_bins)
 
 
 def start_bins(fm: FlowModel, x: NDArray[np.float64]) -> NDArray[np.int64]:

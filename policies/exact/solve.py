@@ -170,6 +170,7 @@ def solve_exact(
     initial_wh: Any = None,
     initial_level: Any = None,
     periodic: bool = False,
+    end_target_wh: Any = None,
 ) -> ExactResult:
     """Optimal (or best, with proven gap) feasible schedule, scored by the evaluator.
 
@@ -181,6 +182,8 @@ def solve_exact(
     explanation is computed (``bound``/``explain`` ignored).
     ``periodic``: a steady-state day; the start batteries are chosen (``start_wh`` of the result)
     and the day ends on the ground with batteries dominating them.
+    ``end_target_wh`` [N]: the day ends on the ground with batteries dominating these (the next
+    day's steady-state start, :mod:`policies.multiday`).
     """
     t0 = time.perf_counter()
     tail = not periodic and (
@@ -194,6 +197,7 @@ def solve_exact(
         initial_wh=initial_wh,
         initial_level=initial_level,
         periodic=periodic,
+        end_target_wh=end_target_wh,
     )
     if tail:
         return _solve_tail(problem, fm, time_limit, threads, mip_rel_gap, initial_wh, initial_level, t0)
@@ -225,7 +229,7 @@ def solve_exact(
     if bound or sched is None:
         left = max(1.0, time_limit - (time.perf_counter() - t0))
         ub, proven, infeasible, message = _relaxation(
-            problem, bin_wh, left, threads, mip_rel_gap, periodic, explain, info
+            problem, bin_wh, left, threads, mip_rel_gap, periodic, explain, info, end_target_wh
         )
         if proven:
             st = "infeasible"
@@ -262,10 +266,11 @@ def _relaxation(
     periodic: bool,
     explain: bool,
     info: dict[str, Any],
+    end_target_wh: Any = None,
 ) -> tuple[float | None, bool, list[int], str]:
     """Solve the ``ceil`` relaxation: (upper bound or None, infeasibility proven, the hours whose
     floors cannot all be met, message)."""
-    fc = build_flow(problem, bin_wh=bin_wh, rounding="ceil", periodic=periodic)
+    fc = build_flow(problem, bin_wh=bin_wh, rounding="ceil", periodic=periodic, end_target_wh=end_target_wh)
     lpc, _ = _highs_model(problem, fc, fc.floors, objective=True)
     hc = _run(lpc, time_limit, threads, mip_rel_gap)
     stc = _status(hc)

@@ -51,6 +51,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="start the day from where another ended: a plan (.json, its predicted end batteries), a run's "
         "summary.json or a flown log (.mcap, its measured end batteries)",
     )
+    p.add_argument(
+        "--days",
+        type=int,
+        default=1,
+        metavar="K",
+        help="plan K days on end (K x 24 hourly slots; each day its own sun, the scenario's demand and "
+        "clouds every day unless it lists all K x 24 hours); default 1",
+    )
     p.add_argument("--out", required=True, help="plan file to write (.json)")
     p.set_defaults(func=run)
 
@@ -140,6 +148,14 @@ def run(args: argparse.Namespace) -> int:
     if args.periodic and args.start_from:
         raise UavTwinError("--periodic chooses its own start batteries: drop --start-from")
     scenario, mapping, source = load_inputs(args)
+    if args.days != 1 or scenario.fleet.n_hours > 24:
+        if args.policy == "ddpg":
+            raise UavTwinError(
+                "--days: the ddpg actor plans one 24-hour day; plan several days with --policy exact, "
+                "greedy or rollout"
+            )
+        scenario = scenario.over_days(args.days) if args.days != 1 else scenario
+        mapping = mapping.over_hours(scenario.fleet.n_hours)
     if mapping.max_uavs < scenario.fleet.n_uavs:
         print(
             f"uav-twin plan: note: the mapping covers m = 0..{mapping.max_uavs}: at most {mapping.max_uavs} "
@@ -155,6 +171,8 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--{'model' if args.model else 'refine'}: only used with --policy ddpg")
     if args.policy == "rollout":
         kw = {"progress": lambda line: print(line, file=sys.stderr, flush=True)}
+    if scenario.fleet.n_hours > 24 and "progress" not in kw:
+        kw["progress"] = lambda line: print(f"uav-twin plan: {line}", file=sys.stderr, flush=True)
     prob = make_problem(scenario, mapping)
     if args.start_from:
         prob = prob.starting_from(end_batteries(args.start_from, scenario))

@@ -132,7 +132,15 @@ class _Trainer:
         self.ck = out / "checkpoint"
         self.ep_csv, self.ev_csv = out / "episodes.csv", out / "eval.csv"
         c = config
-        self.env = P3VecEnv(problem, c.n_envs, repair=c.repair, reward_scale=c.reward_scale, order=c.order)
+        self.env = P3VecEnv(
+            problem,
+            c.n_envs,
+            repair=c.repair,
+            reward_scale=c.reward_scale,
+            order=c.order,
+            start="random" if c.start_battery == "random" else "fixed",
+            seed=run.seed,
+        )
         self.state: dict[str, Any] = {"episodes": 0, "wall_s": 0.0, "best": None}
         self.resumed = (self.ck / "model.zip").is_file() and (self.ck / "state.json").is_file()
         self.model = self._resume(config) if self.resumed else self._fresh(config)

@@ -16,6 +16,7 @@ from uav_twin.policies.common.config import Config, above, at_least, one_of, opt
 from uav_twin.policies.p3.env import ORDERS, REPAIR_MODES
 
 STORE_ACTIONS = ("applied", "chosen", "raw")
+START_CHOICES = ("full", "random")
 WARM_STARTS = ("none", "greedy")
 
 
@@ -61,6 +62,12 @@ class DDPGConfig(Config):
         "index",
         "UAV order in state and action: index (the paper) or battery (fullest first)",
         one_of(*ORDERS),
+    )
+    start_battery: str = option(
+        "full",
+        "batteries a training day starts from: full (the scenario's) or random (each UAV 10-100 % of "
+        "capacity, drawn per day: an actor for any start, e.g. plan --periodic)",
+        one_of(*START_CHOICES),
     )
     # stated options beyond Table II
     store_action: str = option(

@@ -21,6 +21,9 @@
   UAVs are identical, so this is the same MDP with the permutation symmetry factored out
   (the state holds the same 2N + 1 values); the policy then learns "the k fullest serve"
   once instead of once per UAV index.  ``"index"`` (default) is the paper's fixed order.
+* ``start="random"`` (not the paper): each day starts with each UAV's battery drawn uniformly
+  in 10-100 % of capacity instead of the problem's start batteries, so that one actor plans from
+  any start (a steady-state day's, :mod:`policies.common.steady`).
 * 24 hourly steps; an episode always runs the whole horizon (violations are penalised,
   never terminate), so a batch of environments stays in lockstep.
 
@@ -53,6 +56,9 @@ REPAIR_MODES: tuple[Repair, ...] = ("none", "floor", "promote", "promote-rollout
 #: whether the repair also promotes UAVs to serving beyond the floor, and by which rule
 Promote = Literal["none", "marginal", "rollout"]
 ORDERS = ("index", "battery")
+#: where each day starts: the problem's start batteries, or drawn per day and UAV (a model for any start)
+START_BATTERIES = ("fixed", "random")
+RANDOM_START = (0.1, 1.0)  # share of capacity a random start battery is drawn from, uniformly
 RELAXED_HALF_RANGE = 1.5  # [-1, 1] -> (-0.5, 2.5): relaxed = 1 + 1.5 x
 
 
@@ -300,9 +306,22 @@ def _promote_extra(
 class P3Batch:
     """B copies of the P3 day in lockstep, pure numpy (the throughput path)."""
 
-    def __init__(self, problem: P3Problem, n_envs: int = 1, *, repair: Repair = "none", order: str = "index"):
+    def __init__(
+        self,
+        problem: P3Problem,
+        n_envs: int = 1,
+        *,
+        repair: Repair = "none",
+        order: str = "index",
+        start: str = "fixed",
+        seed: int | None = None,
+    ):
         self.problem = problem
         self.n_envs = int(n_envs)
+        if start not in START_BATTERIES:
+            raise ValueError(f"start must be one of {START_BATTERIES}, got {start!r}")
+        self.start = start
+        self._rng = np.random.default_rng(seed)
         self.order = check_order(order)
         self.repair_mode = repair_mode(repair)
         self.repair = self.repair_mode != "none"
@@ -316,7 +335,12 @@ class P3Batch:
     def reset(self) -> NDArray[np.float32]:
         N = self.problem.n_uavs
         self.t = 0
-        self.e = np.broadcast_to(self.problem.initial_wh, (self.n_envs, N)).copy()
+        if self.start == "random":  # each day, each UAV: uniform in RANDOM_START of the capacity
+            lo, hi = RANDOM_START
+            cap = float(self.problem.table.capacity_wh)
+            self.e = self._rng.uniform(lo * cap, hi * cap, (self.n_envs, N))
+        else:
+            self.e = np.broadcast_to(self.problem.initial_wh, (self.n_envs, N)).copy()
         self.prev = np.full((self.n_envs, N), GROUND, dtype=np.int64)
         return self.obs()
 

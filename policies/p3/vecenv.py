@@ -43,13 +43,15 @@ class P3VecEnv(VecEnv):
         repair: Repair = "none",
         reward_scale: float = 0.01,
         order: str = "index",
+        start: str = "fixed",
+        seed: int | None = None,
     ):
         N, T = problem.n_uavs, problem.n_hours
         obs_space = spaces.Box(0.0, 1.0, shape=(2 * N + 1,), dtype=np.float32)
         act_space = spaces.Box(-1.0, 1.0, shape=(N,), dtype=np.float32)
         self.render_mode = None
         super().__init__(n_envs, obs_space, act_space)
-        self._batch = P3Batch(problem, n_envs, repair=repair, order=order)
+        self._batch = P3Batch(problem, n_envs, repair=repair, order=order, start=start, seed=seed)
         self.reward_scale = float(reward_scale)
         self.kept_day: KeptDay | None = None
         self.last_returns: NDArray[np.float64] = np.zeros(0)

@@ -154,3 +154,44 @@ def test_time_of_day_waits_cross_midnight(tmp_path):
     assert all(u["items_reached"] == u["items"] for u in s["uavs"])
     assert any(t[1] == 24 for t in timing)  # items of 00:00 on day 2
     assert all(abs(t[3] - t[2]) < 2.0 for t in timing if t[1] >= 24), timing
+
+
+def test_random_start_batteries_are_drawn_per_day_and_seeded():
+    from uav_twin.policies.p3.env import RANDOM_START, P3Batch
+
+    prob = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), synthetic_mapping(3, NIGHT))
+    a, b = P3Batch(prob, 4, start="random", seed=7), P3Batch(prob, 4, start="random", seed=7)
+    cap = prob.table.capacity_wh
+    first = a.e.copy()
+    np.testing.assert_array_equal(first, b.e)  # seeded
+    assert (first >= RANDOM_START[0] * cap).all() and (first <= RANDOM_START[1] * cap).all()
+    assert len(np.unique(first)) == first.size  # each day and UAV its own
+    a.reset()
+    assert not np.array_equal(a.e, first)  # a new draw every day
+    fixed = P3Batch(prob, 2)
+    np.testing.assert_array_equal(fixed.e, np.full((2, 3), prob.initial_wh))
+    with pytest.raises(ValueError, match="start must be one of"):
+        P3Batch(prob, 1, start="full")
+
+
+def test_actor_trained_on_random_starts_plans_a_steady_state(tmp_path):
+    """A (tiny, seeded) model trained with start_battery = random: plan --policy ddpg --periodic runs
+    its day to a fixed point and writes a steady-state plan."""
+    mp = tmp_path / "night.json"
+    synthetic_mapping(4, NIGHT).save(mp)
+    out = tmp_path / "model"
+    args = ["train", "--mapping", str(mp), "--uavs", "2", "--episodes", "32", "--n-envs", "8",
+            "--gradient-steps", "1", "--learning-starts", "1", "--eval-every", "16", "--seed", "1",
+            "--start-battery", "random", "--quiet", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["config"]["start_battery"] == "random"
+    plan_path = tmp_path / "plan.json"
+    rc = main(["plan", "--policy", "ddpg", "--periodic", "--model", str(out), "--mapping", str(mp),
+               "--uavs", "2", "--out", str(plan_path)])  # fmt: skip
+    assert rc == 0
+    plan = load_plan(plan_path)
+    assert plan.periodic and plan.generator["policy"] == "ddpg"
+    ev = plan.evaluate()
+    sched = plan.schedule_array()
+    assert not steady_state_problems(plan.start_batteries(), ev.battery_end_wh[-1], sched[-1])

@@ -29,9 +29,11 @@ from uav_twin.twin.vehicle import ACCEPTED, DENIED, UNSUPPORTED, Vehicle
 M = mavlink
 DEFAULT_INTERVAL_S = 10.0  # simulated
 VERTICAL_INTERVAL_S = 1.0  # simulated, while changing level
+GROUND_INTERVAL_S = 60.0  # simulated, on the ground (the battery drains at P_static alone); not SYSTEM_TIME
 MIN_INTERVAL_S = 0.01  # simulated; faster requests are clamped
 
-# Streams: message id -> builder name.  All default to 10 s simulated (1 s while changing level).
+# Streams: message id -> builder name.  All default to 10 s simulated (1 s while changing level, 60 s
+# on the ground; every whole hour too, see _HOURLY).
 STREAMS = {
     M.MAVLINK_MSG_ID_SYS_STATUS: "sys_status",
     M.MAVLINK_MSG_ID_SYSTEM_TIME: "system_time",
@@ -413,7 +415,12 @@ class StreamScheduler:
             return iv
         if msgid in _ASKED_ONLY:
             return math.inf
-        return VERTICAL_INTERVAL_S if self.v.vertical else DEFAULT_INTERVAL_S
+        v = self.v
+        if v.vertical:
+            return VERTICAL_INTERVAL_S
+        if v.alt <= 1e-6 and msgid != M.MAVLINK_MSG_ID_SYSTEM_TIME:  # the clock keeps its 10 s
+            return GROUND_INTERVAL_S
+        return DEFAULT_INTERVAL_S
 
     def regrid(self, t: float) -> None:
         """A vertical move started or ended at ``t``: default-rate streams sample now."""

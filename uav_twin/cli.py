@@ -13,7 +13,20 @@ from collections.abc import Sequence
 from uav_twin import __version__
 
 # Order is the order of ``uav-twin --help``.
-VERBS = ("run", "plan", "size", "train", "p2", "twin", "sitl", "export", "replay", "evaluate", "scenario")
+VERBS = (
+    "run",
+    "plan",
+    "size",
+    "train",
+    "p2",
+    "twin",
+    "sitl",
+    "netem",
+    "export",
+    "replay",
+    "evaluate",
+    "scenario",
+)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -57,6 +57,7 @@ from uav_twin.missions.window import (
     twin_batteries,
     window_start_s,
 )
+from uav_twin.twin import physics
 from uav_twin.twin.errors import UavTwinError
 from uav_twin.twin.io import atomic_write_text
 
@@ -155,7 +156,7 @@ def _open_links(plan: Plan, opts: RunOptions, sitl: Any) -> gcs.GroundStation:
 def _wait_heartbeats(gs: gcs.GroundStation, opts: RunOptions, sitl: Any) -> None:
     silent = gs.wait_heartbeats(opts.answer_timeout_s)
     if sitl is not None and sitl.dead():
-        raise gcs.LinkError(sitl.dead()[0])
+        raise UavTwinError(sitl.dead()[0])  # the build would not run: bad input
     if silent:
         lk = silent[0]
         more = f" (and {len(silent) - 1} more)" if len(silent) > 1 else ""
@@ -233,15 +234,27 @@ def _upload(gs, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions
         errors = gcs.upload_and_verify(sub, [missions[i] for i in todo], opts.upload_attempts, cmp)
         for i, e in zip(todo, errors, strict=True):
             if e:
-                raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {e}")
+                _leave_on_ground(ex, i, f"mission not uploaded ({e})")
+        if all(i in ex.failed for i in range(N)):
+            first = min(ex.failed)
+            raise gcs.LinkError(f"vehicle {first} (udp {gs.links[first].host}:{gs.links[first].port}): "
+                                f"{ex.failed[first]}; no vehicle has its mission")  # fmt: skip
     if opts.attach:
         ex.event(LOG_INFO, f"attached: {sum(held)} UAV(s) hold their mission, {len(todo)} re-uploaded")
         for i in todo:
             ex.event(LOG_INFO, f"uav{i}: re-uploaded: {why[i]}")
     else:
-        n = sum(1 for m in missions for it in m if it.kind != "home")
-        ex.event(LOG_INFO, f"missions uploaded and verified: {n} items on {N} UAVs")
+        ok = [i for i in range(N) if i not in ex.failed]
+        n = sum(1 for i in ok for it in missions[i] if it.kind != "home")
+        ex.event(LOG_INFO, f"missions uploaded and verified: {n} items on {len(ok)} UAVs")
     return held
+
+
+def _leave_on_ground(ex: Monitor, i: int, why: str) -> None:
+    """Vehicle ``i`` failed (its link or itself): it is reported and left out of the day, on the ground
+    where it is; the rest of the fleet flies (the summary says which hours lost service by it)."""
+    ex.failed[i] = why  # its items stay in the summary, not reached (live and in a replay)
+    ex.event(LOG_ERROR, f"uav{i}: left on the ground: {why}", kind="vehicle_failure")
 
 
 def _start(gs, ex: Monitor, missions, opts: RunOptions, held: list[bool], fleet: Any) -> None:
@@ -256,7 +269,7 @@ def _start(gs, ex: Monitor, missions, opts: RunOptions, held: list[bool], fleet:
     for lk, m in zip(gs.links, missions, strict=True):
         i = lk.index
         # a UAV that stays on the ground all day has no mission; attached, one that flies it goes on
-        if not m or (opts.attach and held[i] and ex.mode[i] in ("AUTO.MISSION", "AUTO")):
+        if not m or i in ex.failed or (opts.attach and held[i] and ex.mode[i] in ("AUTO.MISSION", "AUTO")):
             continue
         first = ex.current[i] if opts.attach else first_item(ex.dialects[i], m)
         jobs[i] = start_job(lk, ex.dialects[i], m, first)
@@ -271,7 +284,9 @@ def _start(gs, ex: Monitor, missions, opts: RunOptions, held: list[bool], fleet:
     errors.update(run_jobs(gs, again, deadline_s=60.0))
     for i, err in sorted(errors.items()):
         if err:
-            raise gcs.LinkError(f"vehicle {i}: {err}")
+            _leave_on_ground(ex, i, f"mission not started ({err})")
+    if all(i in ex.failed for i in range(len(missions))):
+        raise gcs.LinkError(f"no vehicle started its mission (vehicle 0: {ex.failed.get(0)})")
     if fleet is not None and hasattr(fleet, "clock"):
         fleet.clock.resume()  # also when no UAV has a mission (nothing was started)
     ex.event(LOG_INFO, "mission started on every UAV")
@@ -316,6 +331,7 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
         ex.begin(missions, day.end_s)
         _begin_shadows(ex, plan, day)
         _write_run(log, ex, missions, opts, day)
+        ex.run_unplugs(day.start_s)  # an unplug at the day's start hits the upload
         held = _upload(gs, ex, missions, opts)
         _start(gs, ex, missions, opts, held, fleet)
         stopped = ex.fly(gs, day.end_s)
@@ -387,6 +403,22 @@ def _finish(
     )
 
 
+def vehicle_failures(failed: dict[int, str], summary: dict[str, Any], plan: Plan) -> list[dict[str, Any]]:
+    """Per failed vehicle: why, and the hours it was planned to serve in whose service floor failed."""
+    sched = plan.schedule_array()
+    hours = summary["hours"]
+    return [
+        {
+            "uav": i,
+            "reason": why,
+            "hours_lost": [
+                h["hour"] for h in hours if sched[h["hour"], i] == physics.SERVE and not h["service_ok"]
+            ],
+        }
+        for i, why in sorted(failed.items())
+    ]
+
+
 def _summary(
     ex: Monitor, gs, plan: Plan, opts: RunOptions, day: Window, out: Path, wall0, stopped, fleet, sitl
 ):
@@ -412,6 +444,7 @@ def _summary(
             "per_uav": [lk.retries for lk in gs.links],
             "items_inferred": sum(ex.summary.inferred),
         },
+        "vehicle_failures": vehicle_failures(ex.failed, summary, plan),
         "missions_uploaded": ex.jobs.uploads,
         "missions_lost": ex.jobs.missions_lost,
         "silences": ex.silences,

@@ -90,6 +90,7 @@ class Monitor:
         self.quiet = opts.quiet
         # faults, silences, deviations
         self.fleet: Any = None  # the embedded twin (unplugs), or None
+        self.failed: dict[int, str] = {}  # vehicles left out of the day (link or vehicle failure): why
         self.start_wh: list[float] = plan.start_batteries()  # [N] Wh the vehicles start with (a window: then)
         self.links: list[gcs.Link] = []
         self.silences: list[dict[str, Any]] = []
@@ -327,7 +328,7 @@ class Monitor:
             t_ns,
         )
 
-    def _run_unplugs(self, sim: float) -> None:
+    def run_unplugs(self, sim: float) -> None:
         while self._unplugs and sim >= self._unplugs[0][1]:
             i, _at, wall_s = self._unplugs.pop(0)
             if self.fleet is None or not hasattr(self.fleet, "unplug"):
@@ -453,7 +454,7 @@ class Monitor:
                 # others: it is reported, and picked up again when it comes back)
                 live = [t for t, quiet in zip(self.clock.last, self.silent, strict=True) if not quiet]
                 sim = ((min(live) if live else self.clock.now_ns()) - self.clock.epoch_ns) / 1e9
-                self._run_unplugs(sim)
+                self.run_unplugs(sim)
                 if self.deviations is not None:
                     self.deviations.check_hours(sim)
                 self.gate_hours(gs)

@@ -21,8 +21,9 @@ def cli(*args: str, timeout: float = 90) -> subprocess.CompletedProcess:
     )
 
 
-def one_line_error(r: subprocess.CompletedProcess, *words: str) -> str:
-    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+def one_line_error(r: subprocess.CompletedProcess, *words: str, status: int = 2) -> str:
+    """One line naming the problem, exit ``status`` (2: bad input; 3: a link or vehicle failed)."""
+    assert r.returncode == status, (r.returncode, r.stdout, r.stderr)
     err = r.stderr.strip()
     assert "Traceback" not in r.stderr and "Traceback" not in r.stdout
     assert len(err.splitlines()) == 1, err
@@ -115,6 +116,7 @@ def test_vehicle_never_answers(tmp_path):
             f"udpin://127.0.0.1:{base}",
         ),
         "never answered",
+        status=3,  # a vehicle that does not answer is a link failure, not bad input
     )
     assert not (tmp_path / "summary.json").exists()
     rd = LogReader(out)  # closed and readable, with the error as an event

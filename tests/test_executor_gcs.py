@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from uav_twin.missions import gcs
 from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.dialects import plan_missions
+from uav_twin.twin.errors import UavTwinError
 
 
 def _pymav_dict(msg) -> dict:
@@ -115,7 +116,7 @@ def test_parse_url():
     assert gcs.parse_url("udpin://0.0.0.0:14540") == ("0.0.0.0", 14540)
     assert gcs.parse_url("udpin:127.0.0.1:14541") == ("127.0.0.1", 14541)
     assert gcs.parse_url("udp://:14542") == ("0.0.0.0", 14542)
-    with pytest.raises(gcs.LinkError):
+    with pytest.raises(UavTwinError, match="expected a UDP listen address"):  # bad input, not a link failure
         gcs.parse_url("serial:///dev/ttyUSB0")
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from support import free_base_port, run_argv
 from uav_twin.missions.demo import demo_plan
-from uav_twin.tools.replay import replay_log
+from uav_twin.tools.replay import comparable, replay_log
 
 
 def run_cli(tmp_path, sched, *flags, p_min=0.3, timeout=90):
@@ -24,7 +24,7 @@ def run_cli(tmp_path, sched, *flags, p_min=0.3, timeout=90):
         text=True,
         timeout=timeout,
     )
-    summary = json.loads((tmp_path / "summary.json").read_text()) if proc.returncode in (0, 1) else None
+    summary = json.loads((tmp_path / "summary.json").read_text()) if proc.returncode in (0, 1, 3) else None
     return proc, out, summary
 
 
@@ -48,6 +48,24 @@ def test_twenty_percent_loss_both_ways_day_completes_and_retries_are_logged(tmp_
     assert sum("retry:" in e[2] for e in rep.events) == run["retries"]["total"]
     assert any("missions uploaded and verified" in e[2] for e in rep.events)
     assert "protocol retries" in proc.stdout
+
+
+def test_a_vehicle_that_cannot_be_uploaded_is_left_on_the_ground_and_the_rest_fly(tmp_path):
+    """uav1's link is silent through the upload: it is reported and left on the ground, the others fly
+    their day, the summary names the hours that lost service by it, exit status 3 (not 2)."""
+    proc, out, summary = run_cli(
+        tmp_path, SCHED3, "--speed", "max", "--unplug", "1@00:00=20", "--protocol-timeout", "0.2"
+    )
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    assert "uav1: left on the ground: mission not uploaded" in proc.stderr
+    (fail,) = summary["run"]["vehicle_failures"]
+    assert fail["uav"] == 1 and "mission not uploaded" in fail["reason"]
+    assert 1 in fail["hours_lost"]  # hour 1: uav1 was its only server
+    uavs = summary["uavs"]
+    assert all(uavs[i]["items_reached"] == uavs[i]["items"] > 0 for i in (0, 2))
+    assert uavs[1]["items_reached"] == 0
+    rep = replay_log(out)
+    assert comparable(rep.summary) == comparable(summary)
 
 
 def test_unplugged_link_is_reported_and_picked_up_without_reupload(tmp_path):

@@ -141,3 +141,70 @@ def test_bad_input_one_line(capsys):
             assert len(err) == 1 and needle in err[0], err
     finally:
         busy.close()
+
+
+def test_ardupilot_sitl_flies_a_window_behind_netem(tmp_path):
+    """Two ArduCopter SITL vehicles (`uav-twin sitl`), each behind its own `uav-twin netem` at 20 % loss
+    both ways, flown by `uav-twin run --connect`: every item reached, the retries counted."""
+    import json
+
+    from support import sitl_build_or_skip
+    from uav_twin.missions.demo import demo_plan
+
+    sitl_build_or_skip("ardupilot")
+    plan = tmp_path / "plan.json"
+    demo_plan(
+        [[0, 2], [1, 2], [1, 1], [0, 0]], spread_m=40.0, **{"levels.serve": 30.0, "levels.charge": 60.0}
+    ).save(plan)
+    hours = "1-1:03"
+    procs = []
+    sitl = subprocess.Popen(
+        uav_twin_argv("sitl", "--autopilot", "ardupilot", "--plan", str(plan), "--hours", hours,
+                      "--base-port", str(free_base_port(2))),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    procs.append(sitl)
+    try:
+        line = ""
+        while not line.startswith("uav-twin run --connect"):
+            line = sitl.stdout.readline()  # type: ignore[union-attr]
+            assert line, sitl.stderr.read()  # type: ignore[union-attr]
+        vehicle_ports = [int(u.rsplit(":", 1)[1]) for u in line.split("--connect", 1)[1].split()]
+        g0 = free_base_port(len(vehicle_ports), ports=(46000, 47000))
+        ground = [g0 + k for k in range(len(vehicle_ports))]
+        for vp, gp, seed in zip(vehicle_ports, ground, (5, 6), strict=True):
+            procs.append(
+                subprocess.Popen(
+                    uav_twin_argv(
+                        "netem",
+                        "--listen",
+                        str(vp),
+                        "--forward",
+                        f"127.0.0.1:{gp}",
+                        "--loss",
+                        "0.2",
+                        "--seed",
+                        str(seed),
+                        "--quiet",
+                    ),
+                )
+            )
+        out = tmp_path / "run" / "w.mcap"
+        urls = [f"udpin://127.0.0.1:{gp}" for gp in ground]
+        r = subprocess.run(
+            uav_twin_argv("run", "--plan", str(plan), "--connect", *urls, "--hours", hours, "--out", str(out),
+                          "--no-progress", "--protocol-timeout", "0.5"),
+            capture_output=True, text=True, timeout=240,
+        )  # fmt: skip
+        assert r.returncode in (0, 1), r.stderr[-2000:]
+        s = json.loads((out.parent / "summary.json").read_text())
+        assert all(u["items_reached"] == u["items"] > 0 for u in s["uavs"]), s["uavs"]
+        assert s["run"]["retries"]["total"] > 0  # 20 % loss: the protocols had to retry
+        assert s["run"]["missions_lost"] == 0
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()

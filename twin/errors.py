@@ -15,6 +15,15 @@ class UavTwinError(Exception):
         super().__init__(text.replace("\r", "\\r").replace("\n", "\\n"))
 
 
+class VehicleFailureError(UavTwinError):
+    """A link or vehicle failed (it did not answer, or not in time): not bad input.
+
+    The CLI prints it as one line and exits with :attr:`exit_code` (3), the status of a link or
+    vehicle failure; bad input keeps status 2."""
+
+    exit_code = 3
+
+
 class ScenarioError(UavTwinError):
     """A scenario file or value is invalid."""
 

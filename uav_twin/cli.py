@@ -56,9 +56,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except UavTwinError as err:
+    except UavTwinError as err:  # bad input: 2; a link or vehicle that failed: its own status (3)
         print(f"uav-twin {args.verb}: error: {err}", file=sys.stderr)
-        return 2
+        return int(getattr(err, "exit_code", 2))
     except KeyboardInterrupt:
         print(f"uav-twin {args.verb}: interrupted", file=sys.stderr)
         return 130

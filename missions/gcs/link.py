@@ -13,7 +13,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.errors import UavTwinError, VehicleFailureError
 
 PROTOCOL_TIMEOUT_S = 1.5
 PROTOCOL_RETRIES = 5
@@ -21,21 +21,21 @@ GCS_SYSID = 255
 GCS_COMPID = 190
 
 
-class LinkError(UavTwinError):
-    """A vehicle link could not be opened, or a vehicle did not answer."""
+class LinkError(VehicleFailureError):
+    """A vehicle did not answer (or not in time): a failing link or vehicle, exit status 3."""
 
 
 def parse_url(url: str) -> tuple[str, int]:
     """``udpin://HOST:PORT``, ``udpin:HOST:PORT``, ``udp://HOST:PORT`` or ``udp://:PORT`` -> (host, port)."""
     m = re.fullmatch(r"(?:udpin|udp)(?::/{0,2}|://)\[?([^\]]*?)\]?:(\d{1,5})", url.strip())
     if not m:
-        raise LinkError(
+        raise UavTwinError(
             f"--connect {url!r}: expected a UDP listen address like udpin://0.0.0.0:14540 "
             "or udpin:127.0.0.1:14540"
         )
     host, port = m.group(1) or "0.0.0.0", int(m.group(2))
     if not 0 < port < 65536:
-        raise LinkError(f"--connect {url!r}: port {port} out of range 1..65535")
+        raise UavTwinError(f"--connect {url!r}: port {port} out of range 1..65535")
     return host, port
 
 
@@ -82,10 +82,10 @@ def open_link(index: int, host: str, port: int) -> Link:
     except OSError as err:
         sock.close()
         if err.errno == errno.EADDRINUSE:
-            raise LinkError(
+            raise UavTwinError(
                 f"udp port {port} is already in use (stop the other client or pick another port)"
             ) from None
-        raise LinkError(f"cannot listen on udp {host}:{port}: {err.strerror}") from None
+        raise UavTwinError(f"cannot listen on udp {host}:{port}: {err.strerror}") from None
     sock.setblocking(False)
     mav = mavlink.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)  # our sender (pack)
     return Link(index=index, host=host, port=port, sock=sock, mav=mav)

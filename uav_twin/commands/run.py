@@ -19,7 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Upload every UAV's mission, start it, watch the day against the plan's prediction, "
         "log every MAVLink message to MCAP (for Foxglove) and write summary.json beside the log. "
         "SIGINT/SIGTERM end the day cleanly (see --on-stop); exit 0 flown as planned, 1 not, 2 bad input, "
-        "130/143 stopped by SIGINT/SIGTERM.",
+        "3 a link or vehicle failed (left on the ground while the rest flew, or none could fly), 130/143 "
+        "stopped by SIGINT/SIGTERM.",
     )
     p.add_argument("--plan", metavar="PLAN.json", help="plan file (default: the bundled default plan)")
     p.add_argument(
@@ -182,6 +183,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"uav-twin run: {len(res.warnings)} warning(s), all in the log's /events", file=sys.stderr)
     if stop.is_set():
         return 128 + int(getattr(signal, stop.reason, signal.SIGINT))  # type: ignore[attr-defined]
+    if res.summary["run"].get("vehicle_failures"):
+        return 3  # a link or vehicle failed: it was left on the ground, the rest flew
     # 0: the day was flown as planned (battery deviations are reported, not failures); 1: it was not
     return 0 if t["schedule_followed"] and t["items_missed"] == 0 else 1
 

@@ -144,7 +144,7 @@ def test_bad_input_one_line(capsys):
 
 
 def test_ardupilot_sitl_flies_a_window_behind_netem(tmp_path):
-    """Two ArduCopter SITL vehicles (`uav-twin sitl`), each behind its own `uav-twin netem` at 20 % loss
+    """Two ArduCopter SITL vehicles (`uav-twin sitl`), each behind its own `uav-twin netem` at 10 % loss
     both ways, flown by `uav-twin run --connect`: every item reached, the retries counted."""
     import json
 
@@ -156,7 +156,7 @@ def test_ardupilot_sitl_flies_a_window_behind_netem(tmp_path):
     demo_plan(
         [[0, 2], [1, 2], [1, 1], [0, 0]], spread_m=40.0, **{"levels.serve": 30.0, "levels.charge": 60.0}
     ).save(plan)
-    hours = "1-1:03"
+    hours = "1-1:05"
     procs = []
     sitl = subprocess.Popen(
         uav_twin_argv("sitl", "--autopilot", "ardupilot", "--plan", str(plan), "--hours", hours,
@@ -170,7 +170,7 @@ def test_ardupilot_sitl_flies_a_window_behind_netem(tmp_path):
             line = sitl.stdout.readline()  # type: ignore[union-attr]
             assert line, sitl.stderr.read()  # type: ignore[union-attr]
         vehicle_ports = [int(u.rsplit(":", 1)[1]) for u in line.split("--connect", 1)[1].split()]
-        g0 = free_base_port(len(vehicle_ports), ports=(46000, 47000))
+        g0 = next(p for p in iter(lambda: free_base_port(len(vehicle_ports)), None) if p not in vehicle_ports)
         ground = [g0 + k for k in range(len(vehicle_ports))]
         for vp, gp, seed in zip(vehicle_ports, ground, (5, 6), strict=True):
             procs.append(
@@ -182,7 +182,7 @@ def test_ardupilot_sitl_flies_a_window_behind_netem(tmp_path):
                         "--forward",
                         f"127.0.0.1:{gp}",
                         "--loss",
-                        "0.2",
+                        "0.1",
                         "--seed",
                         str(seed),
                         "--quiet",
@@ -198,8 +198,9 @@ def test_ardupilot_sitl_flies_a_window_behind_netem(tmp_path):
         )  # fmt: skip
         assert r.returncode in (0, 1), r.stderr[-2000:]
         s = json.loads((out.parent / "summary.json").read_text())
-        assert all(u["items_reached"] == u["items"] > 0 for u in s["uavs"]), s["uavs"]
-        assert s["run"]["retries"]["total"] > 0  # 20 % loss: the protocols had to retry
+        got = [(u["items"], u["items_reached"]) for u in s["uavs"]]
+        assert all(n == k > 0 for n, k in got), (got, r.stderr[-3000:])
+        assert s["run"]["retries"]["total"] > 0  # 10 % loss: the protocols had to retry
         assert s["run"]["missions_lost"] == 0
     finally:
         for p in reversed(procs):

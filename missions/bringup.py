@@ -14,7 +14,7 @@ from collections.abc import Generator, Iterator
 from typing import Any
 
 from uav_twin.missions import gcs
-from uav_twin.missions.dialects import Dialect, dialect_for
+from uav_twin.missions.dialects import DEFAULT, Dialect, dialect_for
 from uav_twin.missions.items import HOME, MissionItem
 from uav_twin.twin.scenario import Scenario
 
@@ -64,9 +64,15 @@ def pause(wall_s: float) -> Iterator[None]:
         yield None
 
 
-def identify(gs: gcs.GroundStation) -> list[Dialect]:
-    """Each vehicle's dialect from its HEARTBEAT.autopilot; one line for a vehicle uav-twin cannot fly."""
-    return [dialect_for(lk.autopilot, f"vehicle {lk.index} (udp {lk.host}:{lk.port})") for lk in gs.links]
+def identify(gs: gcs.GroundStation, skip: set[int] | frozenset[int] = frozenset()) -> list[Dialect]:
+    """Each vehicle's dialect from its HEARTBEAT.autopilot; one line for a vehicle uav-twin cannot fly.
+    The vehicles in ``skip`` (never heard) get the default dialect, unused."""
+    return [
+        DEFAULT
+        if lk.index in skip
+        else dialect_for(lk.autopilot, f"vehicle {lk.index} (udp {lk.host}:{lk.port})")
+        for lk in gs.links
+    ]
 
 
 def not_ready(dialect: Dialect, state: dict[str, Any]) -> str:
@@ -84,7 +90,7 @@ def wait_ready(gs: gcs.GroundStation, mon: Any, timeout_s: float) -> None:
     end = time.monotonic() + timeout_s
     asked = False
     while True:
-        waiting = [i for i, d in enumerate(mon.dialects) if not d.ready(mon.state[i])]
+        waiting = [i for i, d in enumerate(mon.dialects) if i not in mon.failed and not d.ready(mon.state[i])]
         if not waiting:
             return
         if not asked:  # a home and the GPS fix, asked once (a vehicle that streams nothing yet)
@@ -139,7 +145,9 @@ def own_battery(gs: gcs.GroundStation, mon: Any, wall_s: float = 1.0) -> list[bo
     for lk in gs.links:
         send_command(lk, M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT))
     end = time.monotonic() + wall_s
-    while time.monotonic() < end and any(math.isnan(b) for b in mon.batt):
+    while time.monotonic() < end and any(
+        math.isnan(b) for i, b in enumerate(mon.batt) if i not in mon.failed
+    ):
         gs.poll(0.05)
     return [not math.isnan(b) for b in mon.batt]
 

@@ -153,10 +153,17 @@ def _open_links(plan: Plan, opts: RunOptions, sitl: Any) -> gcs.GroundStation:
     return gs
 
 
-def _wait_heartbeats(gs: gcs.GroundStation, opts: RunOptions, sitl: Any) -> None:
+def _wait_heartbeats(gs: gcs.GroundStation, ex: Monitor, opts: RunOptions, sitl: Any) -> None:
+    """Every vehicle's first HEARTBEAT; one that never answers is left on the ground while the others
+    fly (all silent, or attaching: one line, a link failure)."""
     silent = gs.wait_heartbeats(opts.answer_timeout_s)
     if sitl is not None and sitl.dead():
         raise UavTwinError(sitl.dead()[0])  # the build would not run: bad input
+    if silent and len(silent) < len(gs.links) and not opts.attach:
+        for lk in silent:
+            _leave_on_ground(ex, lk.index, f"never answered: no HEARTBEAT in {opts.answer_timeout_s:g} s")
+            ex.silent[lk.index] = True  # the day's clock follows the others
+        return
     if silent:
         lk = silent[0]
         more = f" (and {len(silent) - 1} more)" if len(silent) > 1 else ""
@@ -175,18 +182,19 @@ def _streams(lk: gcs.Link, d: Any, shadow: bool):
 
 def _bring_up(gs: gcs.GroundStation, ex: Monitor, plan: Plan, opts: RunOptions, sitl: Any) -> None:
     """Autopilots, readiness, the fleet check, telemetry and parameters, every vehicle at once."""
-    _wait_heartbeats(gs, opts, sitl)
-    ex.dialects = identify(gs)
+    _wait_heartbeats(gs, ex, opts, sitl)
+    ex.dialects = identify(gs, skip=set(ex.failed))
     # a vehicle that reports no battery energy of its own gets the energy shadow and its telemetry,
     # asked for (and the rest turned down) at once; every vehicle what tells when it may fly
     own = own_battery(gs, ex)
-    jobs = {i: _streams(gs.links[i], ex.dialects[i], not own[i]) for i in range(plan.n_uavs)}
+    live = [i for i in range(plan.n_uavs) if i not in ex.failed]
+    jobs = {i: _streams(gs.links[i], ex.dialects[i], not own[i]) for i in live}
     run_jobs(gs, jobs, deadline_s=30.0)
     wait_ready(gs, ex, opts.ready_timeout_s)
     ex.check_fleet(gs)
     shadow = [not b for b in own]
     ex.params = [[] for _ in range(plan.n_uavs)]
-    jobs = {i: param_job(lk, ex.dialects[i], plan.scenario, ex.params[i]) for i, lk in enumerate(gs.links)}
+    jobs = {i: param_job(gs.links[i], ex.dialects[i], plan.scenario, ex.params[i]) for i in live}
     for i, err in run_jobs(gs, jobs, deadline_s=120.0).items():
         if err:
             raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {err}")
@@ -226,7 +234,7 @@ def _upload(gs, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions
     N = len(missions)
     why = _held_missions(gs, ex, missions) if opts.attach else ["not attached"] * N
     held = [w is None for w in why]
-    todo = [i for i in range(N) if not held[i]]
+    todo = [i for i in range(N) if not held[i] and i not in ex.failed]
     if todo:
         sub = gcs.GroundStation([gs.links[i] for i in todo])
         sub.on_message = gs.on_message

@@ -68,6 +68,17 @@ def test_a_vehicle_that_cannot_be_uploaded_is_left_on_the_ground_and_the_rest_fl
     assert comparable(rep.summary) == comparable(summary)
 
 
+def test_a_vehicle_that_never_answers_is_reported_while_the_others_fly(tmp_path):
+    """uav2's link loses every datagram: it never sends a HEARTBEAT; the other two fly, exit 3."""
+    flags = ("--speed", "max", "--loss", "1.0", "--faulty-uavs", "2", "--timeout", "3")
+    proc, _out, summary = run_cli(tmp_path, SCHED3, *flags)
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    assert "uav2: left on the ground: never answered" in proc.stderr
+    assert [f["uav"] for f in summary["run"]["vehicle_failures"]] == [2]
+    uavs = summary["uavs"]
+    assert all(uavs[i]["items_reached"] == uavs[i]["items"] > 0 for i in (0, 1))
+
+
 def test_unplugged_link_is_reported_and_picked_up_without_reupload(tmp_path):
     proc, out, summary = run_cli(tmp_path, SCHED3, "--speed", "1800", "--unplug", "1@01:00=4")
     assert proc.returncode == 0, proc.stderr[-2000:]

@@ -96,17 +96,8 @@ def run_months(args: argparse.Namespace) -> int:
     scenario, mapping, _ = load_inputs(args)
     rows = []
     workers = max(1, min(len(months), os.cpu_count() or 1))
-    summer = 6.5 if scenario.site.origin_lat >= 0 else 0.5  # mid-summer, in months
-
-    def winter_first(m: int) -> float:  # the short days try the most fleet sizes: start them first
-        d = abs(m - summer) % 12
-        return -min(d, 12 - d)
-
     with ProcessPoolExecutor(workers) as pool:  # one month per core
-        jobs = {
-            m: pool.submit(month_row, scenario, mapping, m, args.max_uavs)
-            for m in sorted(months, key=winter_first)
-        }
+        jobs = {m: pool.submit(month_row, scenario, mapping, m, args.max_uavs) for m in months}
         for m in months:
             rows.append(jobs[m].result())
             r = rows[-1]

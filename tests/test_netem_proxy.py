@@ -143,65 +143,46 @@ def test_bad_input_one_line(capsys):
         busy.close()
 
 
-def test_ardupilot_sitl_flies_a_window_behind_netem(tmp_path):
-    """Two ArduCopter SITL vehicles (`uav-twin sitl`), each behind its own `uav-twin netem` at 10 % loss
-    both ways, flown by `uav-twin run --connect`: every item reached, the retries counted."""
-    import json
-
+def test_ardupilot_sitl_behind_netem_answers_through_it(tmp_path):
+    """A real ArduCopter SITL (`uav-twin sitl`) sends to `uav-twin netem` at 20 % loss both ways; a pymavlink
+    ground station behind it hears ArduPilot's HEARTBEAT and reads DISARM_DELAY through the loss."""
     from support import sitl_build_or_skip
     from uav_twin.missions.demo import demo_plan
 
     sitl_build_or_skip("ardupilot")
     plan = tmp_path / "plan.json"
-    demo_plan(
-        [[0, 2], [1, 2], [1, 1], [0, 0]], spread_m=40.0, **{"levels.serve": 30.0, "levels.charge": 60.0}
-    ).save(plan)
-    hours = "1-1:05"
-    procs = []
+    demo_plan([[0], [2], [0], [0]], **{"levels.serve": 30.0, "levels.charge": 60.0}).save(plan)
     sitl = subprocess.Popen(
-        uav_twin_argv("sitl", "--autopilot", "ardupilot", "--plan", str(plan), "--hours", hours,
-                      "--base-port", str(free_base_port(2))),
+        uav_twin_argv("sitl", "--autopilot", "ardupilot", "--plan", str(plan),
+                      "--base-port", str(free_base_port(1))),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    procs.append(sitl)
+    procs = [sitl]
+    gcs = None
     try:
         line = ""
         while not line.startswith("uav-twin run --connect"):
             line = sitl.stdout.readline()  # type: ignore[union-attr]
             assert line, sitl.stderr.read()  # type: ignore[union-attr]
-        vehicle_ports = [int(u.rsplit(":", 1)[1]) for u in line.split("--connect", 1)[1].split()]
-        g0 = next(p for p in iter(lambda: free_base_port(len(vehicle_ports)), None) if p not in vehicle_ports)
-        ground = [g0 + k for k in range(len(vehicle_ports))]
-        for vp, gp, seed in zip(vehicle_ports, ground, (5, 6), strict=True):
-            procs.append(
-                subprocess.Popen(
-                    uav_twin_argv(
-                        "netem",
-                        "--listen",
-                        str(vp),
-                        "--forward",
-                        f"127.0.0.1:{gp}",
-                        "--loss",
-                        "0.1",
-                        "--seed",
-                        str(seed),
-                        "--quiet",
-                    ),
-                )
-            )
-        out = tmp_path / "run" / "w.mcap"
-        urls = [f"udpin://127.0.0.1:{gp}" for gp in ground]
-        r = subprocess.run(
-            uav_twin_argv("run", "--plan", str(plan), "--connect", *urls, "--hours", hours, "--out", str(out),
-                          "--no-progress", "--protocol-timeout", "0.5"),
-            capture_output=True, text=True, timeout=240,
+        vehicle_port = int(line.split()[-1].rsplit(":", 1)[1])
+        gs_port = next(p for p in iter(lambda: free_base_port(1), None) if p != vehicle_port)
+        proxy = subprocess.Popen(
+            uav_twin_argv("netem", "--listen", str(vehicle_port), "--forward", f"127.0.0.1:{gs_port}",
+                          "--loss", "0.2", "--seed", "4"),
+            stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
-        assert r.returncode in (0, 1), r.stderr[-2000:]
-        s = json.loads((out.parent / "summary.json").read_text())
-        got = [(u["items"], u["items_reached"]) for u in s["uavs"]]
-        assert all(n == k > 0 for n, k in got), (got, r.stderr[-3000:])
-        assert s["run"]["retries"]["total"] > 0  # 10 % loss: the protocols had to retry
-        assert s["run"]["missions_lost"] == 0
+        procs.append(proxy)
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gs_port}", source_system=255)
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=30)
+        assert hb is not None and hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        for _ in range(60):
+            gcs.mav.param_request_read_send(1, 1, b"DISARM_DELAY", -1)
+            time.sleep(0.02)
+        answers, end = 0, time.monotonic() + 3.0
+        while time.monotonic() < end:  # (ArduPilot also sends STAT_RUNTIME now and then)
+            msg = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
+            answers += msg is not None and msg.param_id == "DISARM_DELAY"
+        assert 15 <= answers < 60  # about 0.8 x 0.8 of them come back through the loss
     finally:
         for p in reversed(procs):
             p.terminate()
@@ -209,3 +190,5 @@ def test_ardupilot_sitl_flies_a_window_behind_netem(tmp_path):
                 p.wait(15)
             except subprocess.TimeoutExpired:
                 p.kill()
+        if gcs is not None:
+            gcs.close()

@@ -137,16 +137,22 @@ def plan_days(
     return np.concatenate(rows, axis=0), start0, records
 
 
+def _exact_options(kw: dict[str, Any]) -> dict[str, Any]:
+    """The exact planner's options from ``make_schedule``'s keywords (its defaults where absent)."""
+    return {
+        "bin_wh": float(kw.get("bin_wh", 2.0)),
+        "time_limit": float(kw.get("time_limit", 120.0)),
+        "threads": int(kw.get("threads", 1)),
+    }
+
+
 def exact_day_of(kw: dict[str, Any]) -> DayOf:
     """The exact planner's day for :func:`plan_days`: with the end target, else without it."""
     from uav_twin.policies.exact import solve_exact
 
+    opts = _exact_options(kw)
+
     def day(p: P3Problem, target: NDArray[np.float64] | None) -> tuple[NDArray[np.int64], dict[str, Any]]:
-        opts = {
-            "bin_wh": float(kw.get("bin_wh", 2.0)),
-            "time_limit": float(kw.get("time_limit", 120.0)),
-            "threads": int(kw.get("threads", 1)),
-        }
         res = solve_exact(p, end_target_wh=target, **opts) if target is not None else None
         met = res is not None and res.schedule is not None
         if not met:
@@ -168,15 +174,7 @@ def exact_steady_of(kw: dict[str, Any]) -> SteadyOf:
     from uav_twin.policies.exact import solve_exact
 
     def steady(p: P3Problem) -> SteadyRole:
-        res = solve_exact(
-            p,
-            bin_wh=float(kw.get("bin_wh", 2.0)),
-            time_limit=float(kw.get("time_limit", 120.0)),
-            threads=int(kw.get("threads", 1)),
-            bound=False,
-            explain=False,
-            periodic=True,
-        )
+        res = solve_exact(p, bound=False, explain=False, periodic=True, **_exact_options(kw))
         if res.schedule is None or res.start_wh is None:
             return None
         return SteadyRole(start_wh=np.asarray(res.start_wh, dtype=float), schedule=res.schedule)

@@ -148,14 +148,8 @@ def run(args: argparse.Namespace) -> int:
     if args.periodic and args.start_from:
         raise UavTwinError("--periodic chooses its own start batteries: drop --start-from")
     scenario, mapping, source = load_inputs(args)
-    if args.days != 1 or scenario.fleet.n_hours > 24:
-        if args.policy == "ddpg":
-            raise UavTwinError(
-                "--days: the ddpg actor plans one 24-hour day; plan several days with --policy exact, "
-                "greedy or rollout"
-            )
-        scenario = scenario.over_days(args.days) if args.days != 1 else scenario
-        mapping = mapping.over_hours(scenario.fleet.n_hours)
+    if args.days != 1:  # the mapping repeats with the days (make_problem, make_plan)
+        scenario = scenario.over_days(args.days)
     if mapping.max_uavs < scenario.fleet.n_uavs:
         print(
             f"uav-twin plan: note: the mapping covers m = 0..{mapping.max_uavs}: at most {mapping.max_uavs} "

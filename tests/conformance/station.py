@@ -46,7 +46,7 @@ class Observed:
     texts: list[tuple[float, int, str]] = field(default_factory=list)
     modes: list[tuple[float, int, bool]] = field(default_factory=list)  # (sim s, custom_mode, armed)
     currents: list[tuple[float, int, int]] = field(default_factory=list)  # (sim s, seq, mission_state)
-    alts: list[tuple[float, float]] = field(default_factory=list)  # (sim s, relative alt m)
+    alts: list[tuple[float, float]] = field(default_factory=list)  # (its time_boot_ms s, relative alt m)
     landed: list[tuple[float, int]] = field(default_factory=list)  # (sim s, MAV_LANDED_STATE) changes
 
 
@@ -119,7 +119,8 @@ class Station:
     def _on_global_position_int(self, m: Any) -> None:
         self.state["relalt"] = m.relative_alt / 1000.0
         self.state["lat"], self.state["lon"] = m.lat, m.lon
-        self.obs.alts.append((self.sim, m.relative_alt / 1000.0))
+        # stamped with its own time_boot_ms: PX4 sends position estimates of a few different ages
+        self.obs.alts.append((m.time_boot_ms / 1000.0, m.relative_alt / 1000.0))
 
     def _on_mission_current(self, m: Any) -> None:
         key = (m.seq, m.total, m.mission_state, m.mission_mode)

@@ -92,8 +92,11 @@ def _airborne(gs: Station) -> dict:
     out = _run(gs, items, 150.0)
     r = {q: t for t, q in out["reached"]}
     t0 = out["t0"]
-    out["hold"] = alt_at(gs, t0 + r[0] + 1.0) - alt_at(gs, t0 + r[2])  # seq 1, ended by 2
-    out["sink"] = alt_at(gs, t0 + r[2]) - alt_at(gs, t0 + r[3])
+    # seq 1 (ended by seq 2) ends at its item's altitude; PX4 SIH's reported altitude jumps by up to
+    # 1.7 m between samples while it hovers, so each end is the median over its last second
+    end_loiter = alt_median(gs, t0 + r[2] - 1.0, t0 + r[2])
+    out["hold"] = end_loiter - items[1].z
+    out["sink"] = end_loiter - alt_median(gs, t0 + r[3] - 1.0, t0 + r[3])
     return out
 
 
@@ -106,7 +109,7 @@ def test_airborne_delay_sinks_loiter_holds_time_of_day_at_once() -> None:
     same_times(r_tw, r_si, "MISSION_ITEM_REACHED")
     assert [q for _t, q in r_si] == [0, 2, 3, 4, 5]
     for o in (tw, si):
-        assert abs(o["hold"]) < 1.5, o["hold"]  # NAV_LOITER_TIME holds its altitude
+        assert abs(o["hold"]) < 1.5, o["hold"]  # NAV_LOITER_TIME ends at its altitude
         # NAV_DELAY descends (about 1.5 m/s over 4 s; SITL on a loaded machine has sunk 2.6 m)
         assert o["sink"] > 2.0, o["sink"]
     r_tw, r_si = {q: t for t, q in tw["reached"]}, {q: t for t, q in si["reached"]}
@@ -117,6 +120,12 @@ def landed_at(gs: Station, t: float) -> int | None:
     """The landed state last reported at or before simulated ``t``."""
     states = [v for s, v in gs.obs.landed if s <= t]
     return states[-1] if states else None
+
+
+def alt_median(gs: Station, t_a: float, t_b: float) -> float:
+    """The median relative altitude reported in simulated ``[t_a, t_b]`` (m)."""
+    alts = sorted(a for s, a in gs.obs.alts if t_a <= s <= t_b)
+    return alts[len(alts) // 2] if alts else float("nan")
 
 
 def alt_at(gs: Station, t: float) -> float:

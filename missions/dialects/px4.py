@@ -14,6 +14,10 @@ PX4 main 02e73e3; ``docs/autopilots.md``).
   COM_DISARM_PRFLT = -1; a landing inside the mission does not disarm.
 - MPC_Z_V_AUTO_UP/DN are clamped to MPC_Z_VEL_MAX_UP/DN (raise those first), MPC_XY_CRUISE to
   MPC_XY_VEL_MAX; integer parameters travel bytewise.
+- The trajectory generator slows its setpoint whenever the position estimate lags it, by the lag over
+  MPC_XY_ERR_MAX (2 m by default); SIH's altitude estimate jumps by up to 1.7 m, so with the default a
+  300 -> 1400 m climb at MPC_Z_V_AUTO_UP = 4 m/s averaged 3.65 m/s (setpoint and estimate alike).
+  MPC_XY_ERR_MAX = 10 m: 3.9-4.0 m/s.
 """
 
 from __future__ import annotations
@@ -51,9 +55,14 @@ def mode_name(custom_mode: int) -> str:
     return MODES.get((main, sub)) or MODES.get((main, 0)) or f"mode {main}.{sub}"
 
 
+#: MPC_XY_ERR_MAX, m: the lag behind the trajectory setpoint at which PX4 stops it (see above)
+TRAJECTORY_ERR_MAX_M = 10.0
+
+
 def params(s: Scenario) -> tuple[Param, ...]:
     """No preflight auto-disarm during a ground wait; the plan's climb, descent and level speeds (the
-    limits first, so the speeds are not clamped); take-off and landing at the plan's vertical speeds."""
+    limits first, so the speeds are not clamped); take-off and landing at the plan's vertical speeds;
+    a trajectory generator that does not slow down for a jittery position estimate."""
     a = s.airframe
     return (
         Param("COM_DISARM_PRFLT", -1.0),
@@ -65,6 +74,7 @@ def params(s: Scenario) -> tuple[Param, ...]:
         Param("MPC_XY_CRUISE", a.v_lv),
         Param("MPC_TKO_SPEED", a.v_up),
         Param("MPC_LAND_SPEED", a.v_dn),
+        Param("MPC_XY_ERR_MAX", TRAJECTORY_ERR_MAX_M),
     )
 
 

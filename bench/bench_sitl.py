@@ -28,10 +28,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' support module
 
 from support import BENCH_PORTS, free_base_port
-from uav_twin.commands.run import default_plan_path, parse_hours
+from uav_twin.commands.run import default_plan_path
 from uav_twin.missions.executor import RunOptions, run_plan
 from uav_twin.missions.items import COMMAND_NAMES, HOME, WAIT
 from uav_twin.missions.plan import Plan, load_plan, make_plan
+from uav_twin.missions.window import parse_hours
 from uav_twin.policies.planners import default_mapping
 from uav_twin.twin import physics
 

@@ -99,3 +99,23 @@ def window_start_s(plan: Plan, first_hour: int, sitl: str | None = None, speed: 
     speed = speed or (sitl_speed(sitl, plan.n_uavs) if sitl else CONNECT_SPEED)
     lead = MARGIN_S + BRINGUP_SIM_S + BRINGUP_WALL_S * speed
     return first_hour * 3600.0 - prelude_s(plan, first_hour) - lead
+
+
+def parse_hours(spec: str, n_hours: int) -> tuple[int, float]:
+    """``A-B`` (``B`` as H or H:MM) -> (first hour, end in simulated s since 00:00); one line if bad."""
+    a, sep, b = spec.partition("-")
+    try:
+        first = int(a)
+        h, _, m = b.partition(":")
+        end_s = int(h) * 3600.0 + (int(m) * 60.0 if m else 0.0)
+        if m and not 0 <= int(m) < 60:
+            raise ValueError
+    except ValueError:
+        raise UavTwinError(
+            f"--hours {spec!r}: expected A-B, e.g. 5-8 or 5-5:20 (hours of the plan)"
+        ) from None
+    if not sep or not 0 <= first < n_hours or not first * 3600.0 < end_s <= n_hours * 3600.0:
+        raise UavTwinError(
+            f"--hours {spec!r}: the plan has hours 0-{n_hours}; give A-B with 0 <= A < B <= {n_hours}"
+        )
+    return first, end_s

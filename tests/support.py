@@ -28,6 +28,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from uav_twin.missions.ports import free_base_port, port_free  # noqa: F401 (helpers of the tests)
 from uav_twin.twin import physics
 from uav_twin.twin.fleet import FleetEmulator
 from uav_twin.twin.scenario import Scenario
@@ -35,35 +36,9 @@ from uav_twin.twin.scenario import Scenario
 M = mavlink
 
 
-def port_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
-
-
 #: The UDP ranges ports are drawn from: the tests', and the benchmarks'.
 TEST_PORTS = (20000, 39999)
 BENCH_PORTS = (40000, 49999)
-
-
-def free_base_port(n: int, offset: int = 1000, ports: tuple[int, int] = TEST_PORTS, tries: int = 400) -> int:
-    """A base port for ``n`` vehicles: base + i (the client side) and base + offset + i (the twin's own
-    ports) all free right now (UDP, loopback), drawn at random from ``ports`` so that runs side by
-    side on one machine rarely meet."""
-    lo, hi = ports
-    rng = random.Random()
-    top = hi - offset - n
-    for _ in range(tries):
-        base = rng.randint(lo, top)
-        ports = [base + i for i in range(n)] + [base + offset + i for i in range(n)]
-        if all(port_free(p) for p in ports):
-            return base
-    raise RuntimeError(f"no free UDP ports for {n} vehicles in {lo}-{hi}")
 
 
 #: What a day of :func:`schedule_mission` needs on PX4: no preflight auto-disarm while the vehicle

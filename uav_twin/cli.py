@@ -22,6 +22,7 @@ VERBS = (
     "twin",
     "sitl",
     "netem",
+    "sweep",
     "export",
     "replay",
     "evaluate",

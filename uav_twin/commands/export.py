@@ -29,10 +29,10 @@ def run(args: argparse.Namespace) -> int:
     import json
     import math
 
-    from uav_twin.commands.run import parse_hours
     from uav_twin.missions.dialects import BY_NAME, uav_mission
     from uav_twin.missions.plan import load_plan
     from uav_twin.missions.qgc import plan_document
+    from uav_twin.missions.window import parse_hours
     from uav_twin.twin.errors import UavTwinError
 
     out = Path(args.qgc)

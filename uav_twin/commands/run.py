@@ -117,6 +117,7 @@ def default_plan_path() -> Path:
 def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.executor import RunOptions, run_plan
     from uav_twin.missions.plan import load_plan
+    from uav_twin.missions.window import parse_hours
     from uav_twin.policies.replan import replan_rest_of_day
     from uav_twin.twin.clock import parse_speed
     from uav_twin.twin.errors import UavTwinError
@@ -187,28 +188,6 @@ def run(args: argparse.Namespace) -> int:
         return 3  # a link or vehicle failed: it was left on the ground, the rest flew
     # 0: the day was flown as planned (battery deviations are reported, not failures); 1: it was not
     return 0 if t["schedule_followed"] and t["items_missed"] == 0 else 1
-
-
-def parse_hours(spec: str, n_hours: int) -> tuple[int, float]:
-    """``A-B`` (``B`` as H or H:MM) -> (first hour, end in simulated s since 00:00); one line if bad."""
-    from uav_twin.twin.errors import UavTwinError
-
-    a, sep, b = spec.partition("-")
-    try:
-        first = int(a)
-        h, _, m = b.partition(":")
-        end_s = int(h) * 3600.0 + (int(m) * 60.0 if m else 0.0)
-        if m and not 0 <= int(m) < 60:
-            raise ValueError
-    except ValueError:
-        raise UavTwinError(
-            f"--hours {spec!r}: expected A-B, e.g. 5-8 or 5-5:20 (hours of the plan)"
-        ) from None
-    if not sep or not 0 <= first < n_hours or not first * 3600.0 < end_s <= n_hours * 3600.0:
-        raise UavTwinError(
-            f"--hours {spec!r}: the plan has hours 0-{n_hours}; give A-B with 0 <= A < B <= {n_hours}"
-        )
-    return first, end_s
 
 
 def _fault_options(args: argparse.Namespace, plan) -> dict:

@@ -30,10 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from uav_twin.commands.run import default_plan_path, parse_hours
+    from uav_twin.commands.run import default_plan_path
     from uav_twin.missions.plan import load_plan
     from uav_twin.missions.sitl import sitl_fleet
-    from uav_twin.missions.window import window_start_s
+    from uav_twin.missions.window import parse_hours, window_start_s
 
     plan = load_plan(Path(args.plan) if args.plan else default_plan_path())
     first_hour, _ = parse_hours(args.hours, plan.n_hours) if args.hours else (0, None)

@@ -54,6 +54,7 @@ class DeviationWatch:
         N = mon.N
         self.cap = [float(s.battery.capacity_wh)] * N  # what each battery holds now (faults)
         self.failed = [False] * N
+        self.lost: set[int] = set()  # failed by its link (left on the ground), not by its battery
         self._fault_news = False
         self._fault_events: list[tuple[int, float, float]] = []  # (uav, sim s, BATT_WH before)
         self.schedule = mon.plan.schedule_array()  # the schedule being flown (re-planned: changed)
@@ -70,6 +71,15 @@ class DeviationWatch:
             self.cap[i] = wh
             self._fault_news = True
             self._fault_events.append((i, t_s - 1e-3, self.mon.batt[i]))  # before this sample's BATT_WH
+
+    def vehicle_lost(self, i: int, t_s: float) -> None:
+        """Vehicle ``i`` was left on the ground at simulated ``t_s`` (its link or itself failed): the
+        rest of the day is forecast, and with a replanner re-planned, with it grounded."""
+        if not self.failed[i]:
+            self.failed[i] = True
+            self.lost.add(i)
+            self._fault_news = True
+            self._fault_events.append((i, t_s, math.nan))
 
     def battery_state(self, i: int, charge_state: int, t_s: float) -> None:
         """Vehicle ``i``'s BATTERY_STATUS.charge_state: FAILED means its battery is gone."""
@@ -97,7 +107,11 @@ class DeviationWatch:
             e[i] = 0.0 if self.failed[i] else min(max(e[i] + drop, 0.0), self.cap[i])
             self._fault_news = False
             what = (
-                "battery failed" if self.failed[i] else f"capacity now {self.cap[i]:.0f} Wh, {drop:+.1f} Wh"
+                "left on the ground"
+                if i in self.lost
+                else "battery failed"
+                if self.failed[i]
+                else f"capacity now {self.cap[i]:.0f} Wh, {drop:+.1f} Wh"
             )
             self.deviation(h + 1, e, self.schedule[h], f"uav{i} {what} at {t_f / 3600:.2f} h", False)
         while self._next_b < T:

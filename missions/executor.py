@@ -93,7 +93,8 @@ class RunOptions:
     twin_scenario: Any = None  # the scenario the twin flies (e.g. with --cloud); None: the plan's
     unplugs: list[tuple[int, float, float]] = field(default_factory=list)  # (uav, at sim s, wall s)
     protocol_timeout_s: float = 1.5  # per mission / command protocol step (the protocol's default)
-    upload_attempts: int = 3  # whole mission uploads per vehicle (each with the protocol's 5 retries)
+    upload_attempts: int = 3  # whole mission uploads per vehicle at least (then until the deadline)
+    upload_deadline_s: float | None = None  # per vehicle, wall s; None: from its mission and its link
     # --- deviations and re-planning
     replanner: Any = None  # twin.forecast.Replanner: re-plan the rest of the day when it breaks
     # --- real autopilots
@@ -239,7 +240,9 @@ def _upload(gs, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions
         sub = gcs.GroundStation([gs.links[i] for i in todo])
         sub.on_message = gs.on_message
         cmp = [ex.dialects[i].first_difference for i in todo]
-        errors = gcs.upload_and_verify(sub, [missions[i] for i in todo], opts.upload_attempts, cmp)
+        errors = gcs.upload_and_verify(
+            sub, [missions[i] for i in todo], opts.upload_attempts, cmp, opts.upload_deadline_s
+        )
         for i, e in zip(todo, errors, strict=True):
             if e:
                 _leave_on_ground(ex, i, f"mission not uploaded ({e})")
@@ -258,11 +261,24 @@ def _upload(gs, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions
     return held
 
 
+def _link_record(lk: gcs.Link) -> dict[str, Any]:
+    """What the ground station measured on a link's protocol steps."""
+    steps = lk.steps_answered + lk.steps_lost
+    return {
+        "rtt_ms": None if lk.srtt is None else round(lk.srtt * 1000.0, 2),
+        "step_timeout_s": round(lk.step_timeout(), 3),
+        "step_loss": round(lk.steps_lost / steps, 4) if steps else None,
+        "steps": steps,
+    }
+
+
 def _leave_on_ground(ex: Monitor, i: int, why: str) -> None:
     """Vehicle ``i`` failed (its link or itself): it is reported and left out of the day, on the ground
     where it is; the rest of the fleet flies (the summary says which hours lost service by it)."""
     ex.failed[i] = why  # its items stay in the summary, not reached (live and in a replay)
     ex.event(LOG_ERROR, f"uav{i}: left on the ground: {why}", kind="vehicle_failure")
+    if ex.deviations is not None:  # forecast (with --replan: re-plan) the day without it
+        ex.deviations.vehicle_lost(i, (ex.clock.now_ns() - ex.clock.epoch_ns) / 1e9)
 
 
 def _start(gs, ex: Monitor, missions, opts: RunOptions, held: list[bool], fleet: Any) -> None:
@@ -447,6 +463,11 @@ def _summary(
         "bad_frames": sum(lk.bad[0] for lk in gs.links),
         "attached": bool(opts.attach),
         "signed": opts.signing_key is not None,
+        "restarts": {
+            "total": sum(lk.restarts for lk in gs.links),
+            "per_uav": [lk.restarts for lk in gs.links],
+        },
+        "links": [_link_record(lk) for lk in gs.links],
         "retries": {
             "total": sum(lk.retries for lk in gs.links),
             "per_uav": [lk.retries for lk in gs.links],

@@ -5,6 +5,7 @@ a new mission after a re-plan.  Each job is a generator of protocol transactions
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Any
 
 from uav_twin.missions import gcs
@@ -87,19 +88,27 @@ class UploadJobs:
         return [dataclasses.replace(it, seq=k, current=int(k == first)) for k, it in enumerate(tail)]
 
     def upload(self, lk: gcs.Link, items: list[MissionItem], start_at: int = 0, on_done=None):
-        """Upload ``items`` (whole uploads repeated up to the run's ``upload_attempts``) and fly them from
-        ``start_at``; ``on_done`` is called once, as soon as the vehicle may fly the new mission (its last
-        item sent: the messages after it are about the new mission)."""
+        """Upload ``items`` and fly them from ``start_at``: whole uploads begun again after a backoff, at
+        least the run's ``upload_attempts`` times and then until its deadline (``upload_deadline_s``,
+        default :func:`gcs.mission_deadline_s`); ``on_done`` is called once, as soon as the vehicle may
+        fly the new mission (its last item sent: the messages after it are about the new mission)."""
         i = lk.index
-        up = None
         once = _Once(on_done)
-        for _ in range(max(1, self.mon.opts.upload_attempts)):
-            if up is not None:
-                lk.retried(f"mission upload repeated from the start ({up.error})")
+        opts = self.mon.opts
+        t0, attempt = time.monotonic(), 0
+        limit = opts.upload_deadline_s or gcs.mission_deadline_s(lk, len(items))
+        while True:
             up = gcs.Upload(link=lk, items=items, on_last_sent=once)
             yield up
-            if up.error is None:
+            if up.error is None or "mission rejected" in up.error:
                 break
+            attempt += 1
+            wait = gcs.restart_backoff_s(attempt)
+            if attempt >= max(1, opts.upload_attempts) and time.monotonic() + wait >= t0 + limit:
+                break
+            yield gcs.Pause(link=lk, timeout_s=wait)
+            lk.restarts += 1
+            lk.retried(f"mission upload repeated from the start ({up.error})")
         if up.error is not None:
             self.missions_lost += 1
             self.mon.event(LOG_ERROR, f"uav{i}: mission upload failed: {up.error}", kind="upload")

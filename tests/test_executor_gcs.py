@@ -213,3 +213,26 @@ def test_upload_gives_up_after_5_retries():
     finally:
         silent.close()
         gs.close()
+
+
+def test_a_measured_link_sets_its_step_timeout_and_retries():
+    """srtt + 4 rttvar bounded to [0.2 s, the protocol's], retries from the loss of answered steps."""
+    gs = gcs.GroundStation.listen([("127.0.0.1", 0)])
+    try:
+        lk = gs.links[0]
+        assert lk.step_timeout() == gcs.PROTOCOL_TIMEOUT_S and lk.step_retries() == gcs.PROTOCOL_RETRIES
+        for _ in range(20):
+            lk.measured(0.01)
+        assert lk.step_timeout() == pytest.approx(0.2)  # the floor: 10 ms answers
+        for _ in range(20):
+            lk.measured(2.0)
+        assert lk.step_timeout() == gcs.PROTOCOL_TIMEOUT_S  # never above the protocol's
+        lk.lost(40)  # 40 lost tries over 40 answered steps: a step fails about half the time
+        q = lk.step_loss()
+        assert 0.45 < q < 0.55
+        r = lk.step_retries()
+        assert q ** (r + 1) <= 1.2e-4 < q**r and r > gcs.PROTOCOL_RETRIES
+        assert gcs.mission_deadline_s(lk, 50) > gcs.mission_deadline_s(lk, 5) >= 30.0
+        assert [gcs.restart_backoff_s(k) for k in (1, 2, 3, 8)] == [0.25, 0.5, 1.0, 8.0]
+    finally:
+        gs.close()

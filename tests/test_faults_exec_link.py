@@ -51,11 +51,19 @@ def test_twenty_percent_loss_both_ways_day_completes_and_retries_are_logged(tmp_
 
 
 def test_a_vehicle_that_cannot_be_uploaded_is_left_on_the_ground_and_the_rest_fly(tmp_path):
-    """uav1's link is silent through the upload: it is reported and left on the ground, the others fly
-    their day, the summary names the hours that lost service by it, exit status 3 (not 2)."""
-    proc, out, summary = run_cli(
-        tmp_path, SCHED3, "--speed", "max", "--unplug", "1@00:00=20", "--protocol-timeout", "0.2"
+    """uav1's link is silent past its upload deadline: it is reported and left on the ground, the others
+    fly their day, the summary names the hours that lost service by it, exit status 3 (not 2)."""
+    flags = (
+        "--speed",
+        "max",
+        "--unplug",
+        "1@00:00=20",
+        "--protocol-timeout",
+        "0.2",
+        "--upload-deadline",
+        "3",
     )
+    proc, out, summary = run_cli(tmp_path, SCHED3, *flags)
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert "uav1: left on the ground: mission not uploaded" in proc.stderr
     (fail,) = summary["run"]["vehicle_failures"]
@@ -66,6 +74,53 @@ def test_a_vehicle_that_cannot_be_uploaded_is_left_on_the_ground_and_the_rest_fl
     assert uavs[1]["items_reached"] == 0
     rep = replay_log(out)
     assert comparable(rep.summary) == comparable(summary)
+
+
+def test_replan_flies_the_day_around_a_vehicle_left_on_the_ground(tmp_path):
+    """Two of four UAVs serve every hour; uav1 cannot be uploaded.  Without --replan uav0 serves alone
+    and the service floor fails; with --replan the rest of the day is planned without uav1 (the two
+    spares take turns) and every hour holds."""
+    sched = [[1, 1, 0, 0]] * 4
+    flags = (
+        "--speed",
+        "max",
+        "--unplug",
+        "1@00:00=20",
+        "--protocol-timeout",
+        "0.2",
+        "--upload-deadline",
+        "3",
+    )
+    runs = {}
+    for name, extra in (("plain", ()), ("replan", ("--replan",))):
+        d = tmp_path / name
+        d.mkdir()
+        proc, _out, summary = run_cli(d, sched, *flags, *extra)
+        assert proc.returncode == 3, proc.stderr[-2000:]  # a vehicle failed, in both
+        runs[name] = summary
+    plain, replan = runs["plain"], runs["replan"]
+    assert plain["run"]["vehicle_failures"][0]["hours_lost"] and plain["totals"]["service_ok_hours"] < 4
+    (rp,) = replan["deviation"]["replans"]
+    assert 1 not in rp["uavs_uploaded"] and {2, 3} & set(rp["uavs_uploaded"])
+    assert all(row[1] == 0 for row in rp["schedule"])  # uav1 stays on the ground
+    assert replan["run"]["vehicle_failures"][0]["hours_lost"] == []
+    assert replan["totals"]["service_ok_hours"] == 4
+    assert replan["totals"]["objective"] > plain["totals"]["objective"]
+
+
+def test_a_link_silent_for_a_while_recovers_by_restarting_the_upload(tmp_path):
+    """uav1's link drops every datagram for 4 s from the start: its upload runs out of step retries,
+    is begun again after a backoff and completes when the link is back; the whole day is flown."""
+    flags = ("--speed", "max", "--unplug", "1@00:00=4", "--protocol-timeout", "0.2")
+    proc, _out, summary = run_cli(tmp_path, SCHED3, *flags)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run, tot = summary["run"], summary["totals"]
+    assert run["restarts"]["per_uav"][1] >= 1 and run["restarts"]["per_uav"][0] == 0
+    assert run["vehicle_failures"] == [] and run["missions_lost"] == 0
+    assert tot["schedule_followed"] and tot["items_missed"] == 0
+    assert "mission upload repeated from the start" in proc.stderr or run["retries"]["per_uav"][1] > 0
+    link = run["links"][0]
+    assert link["rtt_ms"] is not None and link["step_timeout_s"] <= 0.2 and link["steps"] > 0
 
 
 def test_a_vehicle_that_never_answers_is_reported_while_the_others_fly(tmp_path):

@@ -73,7 +73,7 @@ class Forecast:
             parts.append(f"C3.2 breaks in hour {h}: service below p_min = {scenario.service.p_min:g}{more}")
         if self.grounded:
             h, i = min(self.grounded)
-            parts.append(f"uav{i}'s battery failed: it cannot fly its plan from hour {h}")
+            parts.append(f"uav{i} is out (battery or link failed): it cannot fly its plan from hour {h}")
         return "; ".join(parts) if parts else "the rest of the day holds (C3.1, C3.2, no empty battery)"
 
     def to_dict(self) -> dict[str, Any]:
@@ -147,9 +147,11 @@ def forecast(
 
 
 def better(a: Forecast, b: Forecast) -> bool:
-    """Is forecast ``a`` better than ``b``: fewer broken constraints, then a higher objective."""
+    """Is forecast ``a`` better than ``b``: safety first (fewer batteries run empty, then fewer C3.1
+    breaks: a UAV that cannot climb back to charge), then fewer hours below the service floor (C3.2),
+    then a higher objective."""
 
-    def key(f: Forecast) -> tuple[int, float]:
-        return (len(f.empty) + len(f.c31) + len(f.c32), -f.objective)
+    def key(f: Forecast) -> tuple[int, int, int, float]:
+        return (len(f.empty), len(f.c31), len(f.c32), -f.objective)
 
     return key(a) < key(b)

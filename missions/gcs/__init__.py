@@ -4,8 +4,12 @@ Each vehicle is a UDP endpoint that we *listen* on (vehicle ``i`` sends to ``127
 we answer to whatever address it sent from): :mod:`.link`.  One ``select`` loop reads every socket,
 decodes with generated per-type decoders (:mod:`.codec`) and hands messages to the caller and to the
 link's open transaction (:mod:`.station`).  Transactions are non-blocking state machines with a step
-timeout (1500 ms) and 5 retries, the protocols' recommended defaults (:mod:`.transaction`): the
-mission protocol (:mod:`.mission`), commands (:mod:`.command`) and parameters (:mod:`.params`).
+timeout and retries (:mod:`.transaction`): the protocols' recommended defaults (1500 ms, 5 retries)
+until the link has measured its round trip and loss, then srtt + 4 rttvar (at least 200 ms, at most
+the default) and as many retries as that loss needs (commands keep the default timeout): the mission
+protocol (:mod:`.mission`, whose uploads restart as a whole with backoff until a deadline from the
+mission's size and the link's measurements), commands (:mod:`.command`) and parameters
+(:mod:`.params`).
 """
 
 from uav_twin.missions.gcs.codec import MSG_TYPES, Msg, MsgType, decode_datagram, msg_type
@@ -21,10 +25,18 @@ from uav_twin.missions.gcs.link import (
     open_link,
     parse_url,
 )
-from uav_twin.missions.gcs.mission import Download, Upload, item_from_msg, item_msg, upload_and_verify
+from uav_twin.missions.gcs.mission import (
+    Download,
+    Upload,
+    item_from_msg,
+    item_msg,
+    mission_deadline_s,
+    restart_backoff_s,
+    upload_and_verify,
+)
 from uav_twin.missions.gcs.params import ParamRead, ParamSet, decode_param, encode_param
 from uav_twin.missions.gcs.station import GroundStation
-from uav_twin.missions.gcs.transaction import Transaction
+from uav_twin.missions.gcs.transaction import Pause, Transaction
 
 __all__ = [
     "GCS_COMPID",
@@ -41,6 +53,7 @@ __all__ = [
     "MsgType",
     "ParamRead",
     "ParamSet",
+    "Pause",
     "Transaction",
     "Upload",
     "decode_datagram",
@@ -49,8 +62,10 @@ __all__ = [
     "item_from_msg",
     "item_msg",
     "mavlink",
+    "mission_deadline_s",
     "msg_type",
     "open_link",
     "parse_url",
+    "restart_backoff_s",
     "upload_and_verify",
 ]

@@ -16,6 +16,7 @@ class Command(Transaction):
     command: int = 0
     params: tuple[float, ...] = (0.0,) * 7
     result: int | None = None
+    adaptive_timeout = False  # a vehicle may act before it acknowledges (arming, a mode change)
 
     def start(self) -> None:
         self.resend()
@@ -34,6 +35,7 @@ class Command(Transaction):
             if msg.result == mavlink.MAV_RESULT_IN_PROGRESS:
                 self._arm()
                 return
+            self._answered(rearm=False)
             self.result = msg.result
             if msg.result == mavlink.MAV_RESULT_ACCEPTED:
                 self.done = True
@@ -46,4 +48,4 @@ class Command(Transaction):
         return f"command {name.name if name else self.command}"
 
     def timeout_reason(self) -> str:
-        return f"command {self.command} not acknowledged ({self.retries} retries of {self.timeout_s:g} s)"
+        return f"command {self.command} not acknowledged ({self.retries_text()})"

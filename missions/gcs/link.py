@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import math
 import re
 import socket
 from collections.abc import Callable
@@ -17,6 +18,13 @@ from uav_twin.twin.errors import UavTwinError, VehicleFailureError
 
 PROTOCOL_TIMEOUT_S = 1.5
 PROTOCOL_RETRIES = 5
+#: the shortest step timeout a measured round-trip time may bring (s): a step the vehicle answers later
+#: is only sent twice
+MIN_STEP_TIMEOUT_S = 0.2
+#: the most retries per step a link measured lossy gets (each step fails with probability ``loss``)
+MAX_STEP_RETRIES = 40
+#: answered steps before the measured loss sets the retries
+MIN_STEPS_MEASURED = 10
 GCS_SYSID = 255
 GCS_COMPID = 190
 
@@ -57,12 +65,53 @@ class Link:
     bad: list[int] = field(default_factory=lambda: [0, 0])  # bad CRC, unknown id
     timeout_s: float = PROTOCOL_TIMEOUT_S  # per protocol step (transactions on this link default to it)
     retries: int = 0  # protocol retries (a step resent after its timeout, an item re-requested)
+    restarts: int = 0  # whole transactions begun again (a mission upload from MISSION_COUNT)
     on_retry: Callable[[Link, str], None] | None = None  # told of each retry (the executor logs it)
+    # measured on the protocol steps: smoothed round-trip time and its variation (s), steps answered
+    # at the first try, and the tries that timed out of steps answered later (a step never answered may
+    # be an outage, not loss); RFC 6298, a resent step is not timed (Karn's rule)
+    srtt: float | None = None
+    rttvar: float = 0.0
+    steps_answered: int = 0
+    steps_lost: int = 0
 
     def retried(self, what: str) -> None:
         self.retries += 1
         if self.on_retry is not None:
             self.on_retry(self, what)
+
+    def measured(self, rtt_s: float) -> None:
+        """A step answered ``rtt_s`` after it was sent (first try)."""
+        self.steps_answered += 1
+        if self.srtt is None:
+            self.srtt, self.rttvar = rtt_s, rtt_s / 2.0
+        else:
+            self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - rtt_s)
+            self.srtt = 0.875 * self.srtt + 0.125 * rtt_s
+
+    def lost(self, tries: int) -> None:
+        """A step answered after ``tries`` timed-out tries."""
+        self.steps_lost += tries
+
+    def step_timeout(self) -> float:
+        """How long a step waits for its answer: srtt + 4 rttvar once measured, between
+        :data:`MIN_STEP_TIMEOUT_S` and the protocol's ``timeout_s`` (which it is until then)."""
+        if self.srtt is None:
+            return self.timeout_s
+        return min(self.timeout_s, max(MIN_STEP_TIMEOUT_S, self.srtt + 4.0 * self.rttvar))
+
+    def step_loss(self) -> float:
+        """The measured probability that a step goes unanswered (Laplace-smoothed, at most 0.9)."""
+        return min(0.9, (self.steps_lost + 1.0) / (self.steps_answered + self.steps_lost + 2.0))
+
+    def step_retries(self) -> int:
+        """Retries per step so that a step fails outright with probability about 1e-4 at the measured
+        loss: at least :data:`PROTOCOL_RETRIES`, at most :data:`MAX_STEP_RETRIES`; the default until
+        :data:`MIN_STEPS_MEASURED` steps were answered (a vehicle that never answers is not lossy)."""
+        if self.steps_answered < MIN_STEPS_MEASURED:
+            return PROTOCOL_RETRIES
+        need = math.ceil(math.log(1e-4) / math.log(self.step_loss())) - 1
+        return max(PROTOCOL_RETRIES, min(MAX_STEP_RETRIES, need))
 
     def send(self, msg: Any) -> None:
         if self.remote is None:

@@ -4,6 +4,7 @@ MISSION_COUNT -> MISSION_REQUEST_INT (seq) -> MISSION_ITEM_INT ... -> MISSION_AC
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -98,11 +99,11 @@ class Upload(Transaction):
                 self.on_last_sent()
                 self.on_last_sent = None
             self.requested += 1
-            self._tries = 0
-            self._arm()
+            self._answered()
         elif t == "MISSION_ACK" and getattr(msg, "mission_type", 0) == 0:
             if msg.type == mavlink.MAV_MISSION_ACCEPTED:
                 if self._last_sent == len(self.items) - 1 or not self.items:
+                    self._answered(rearm=False)
                     self.done = True
                 # an ACCEPTED before the last item is a stale ack of an earlier transfer: ignore
             else:
@@ -114,7 +115,7 @@ class Upload(Transaction):
 
     def timeout_reason(self) -> str:
         stage = "MISSION_COUNT" if self._last_sent < 0 else f"item {self._last_sent}"
-        return f"mission upload timed out after {stage} ({self.retries} retries of {self.timeout_s:g} s)"
+        return f"mission upload timed out after {stage} ({self.retries_text()})"
 
 
 @dataclass
@@ -141,7 +142,7 @@ class Download(Transaction):
             return
         if t == "MISSION_COUNT" and self.count < 0:
             self.count = msg.count
-            self._tries = 0
+            self._answered(rearm=False)
             if self.count == 0:
                 self._finish()
             else:
@@ -149,7 +150,7 @@ class Download(Transaction):
                 self._arm()
         elif t == "MISSION_ITEM_INT" and self.count >= 0 and msg.seq == len(self.items):
             self.items.append(item_from_msg(msg))
-            self._tries = 0
+            self._answered(rearm=False)
             if len(self.items) == self.count:
                 self._finish()
             else:
@@ -171,7 +172,7 @@ class Download(Transaction):
 
     def timeout_reason(self) -> str:
         stage = "MISSION_REQUEST_LIST" if self.count < 0 else f"item {len(self.items)}"
-        return f"mission download timed out at {stage} ({self.retries} retries of {self.timeout_s:g} s)"
+        return f"mission download timed out at {stage} ({self.retries_text()})"
 
 
 Compare = Callable[[list[MissionItem], list[MissionItem]], "str | None"]
@@ -189,46 +190,110 @@ def key_compare(sent: list[MissionItem], got: list[MissionItem]) -> str | None:
     return f"mission read back differs from the upload at item {bad} ({len(have)} of {len(want)} items)"
 
 
+#: the least a vehicle's upload-and-verify may take with its restarts, wall s
+MIN_MISSION_DEADLINE_S = 30.0
+
+
+def mission_deadline_s(link: Link, n_items: int) -> float:
+    """Wall seconds an upload and read-back of ``n_items`` may take on ``link``, whole restarts
+    included: 4x the expected time of its 2 (n + 2) steps at the link's measured loss and round trip
+    (a lost step costs a step timeout), plus the restarts' backoff; at least
+    :data:`MIN_MISSION_DEADLINE_S`."""
+    q = link.step_loss()
+    rtt = link.srtt if link.srtt is not None else link.step_timeout() / 4.0
+    per_step = rtt + q / (1.0 - q) * link.step_timeout()
+    return max(MIN_MISSION_DEADLINE_S, 4.0 * 2 * (n_items + 2) * per_step + 15.0)
+
+
+def restart_backoff_s(restart: int) -> float:
+    """The pause before whole restart number ``restart`` (1, 2, ...): 0.25 s doubling, at most 8 s."""
+    return min(8.0, 0.25 * 2.0 ** (restart - 1))
+
+
 def upload_and_verify(
     gs: GroundStation,
     missions: list[list[MissionItem]],
     attempts: int = 1,
     compare: list[Compare] | None = None,
+    deadline_s: float | None = None,
 ) -> list[str | None]:
     """Upload each link's mission concurrently, download it back and compare; per link an error or None.
 
     ``compare`` (per link; default bit for bit) says whether a read-back means what was sent: each
-    autopilot reads some fields back its own way (its dialect's ``first_difference``).  ``attempts`` > 1:
-    a link whose upload or read-back failed (e.g. its 5 protocol retries ran out on a lossy link) is
-    uploaded again from MISSION_COUNT, up to ``attempts`` times in all; each repeat counts as a retry of
-    the link."""
+    autopilot reads some fields back its own way (its dialect's ``first_difference``).  A link whose
+    upload or read-back failed (e.g. a step's retries ran out on a lossy link) is uploaded again from
+    MISSION_COUNT after a backoff (:func:`restart_backoff_s`), at least ``attempts`` times in all and
+    then for as long as its deadline allows (``deadline_s`` wall s from now, default
+    :func:`mission_deadline_s` of its mission on its link as measured so far); each restart counts as
+    a retry and a restart of the link.  A vehicle that refuses the mission is not asked again."""
     cmp = compare or [key_compare] * len(gs.links)
     errors: list[str | None] = [None] * len(gs.links)
+    t0 = time.monotonic()
     todo = list(range(len(gs.links)))
-    for attempt in range(max(1, attempts)):
+    for attempt in range(10_000):
         if attempt:
+            wait = restart_backoff_s(attempt)
+            todo = [
+                k
+                for k in todo
+                if _may_restart(gs.links[k], missions[k], attempt, attempts, deadline_s, t0, wait)
+            ]
+            if not todo:
+                break
+            _pause(gs, wait)
             for k in todo:
+                gs.links[k].restarts += 1
                 gs.links[k].retried(f"mission upload repeated from the start ({errors[k]})")
         errs = _upload_and_verify_once(
             gs, [gs.links[k] for k in todo], [missions[k] for k in todo], [cmp[k] for k in todo]
         )
         for k, e in zip(todo, errs, strict=True):
             errors[k] = e
-        todo = [k for k in todo if errors[k] is not None]
+        todo = [k for k in todo if errors[k] is not None and "mission rejected" not in (errors[k] or "")]
         if not todo:
             break
     return errors
+
+
+def _may_restart(
+    link: Link,
+    items: list[MissionItem],
+    attempt: int,
+    attempts: int,
+    deadline_s: float | None,
+    t0: float,
+    wait: float,
+) -> bool:
+    """Whether another whole try fits: within ``attempts``, or before the link's deadline."""
+    if attempt < attempts:
+        return True
+    limit = deadline_s if deadline_s is not None else mission_deadline_s(link, len(items))
+    return time.monotonic() + wait < t0 + limit
+
+
+def _pause(gs: GroundStation, wall_s: float) -> None:
+    """Wait ``wall_s``, still reading the links (heartbeats go on)."""
+    end = time.monotonic() + wall_s
+    while time.monotonic() < end:
+        gs.poll(min(0.05, max(0.0, end - time.monotonic())))
 
 
 def _upload_and_verify_once(
     gs: GroundStation, links: list[Link], missions: list[list[MissionItem]], compare: list[Compare]
 ) -> list[str | None]:
     ups = [Upload(link=lk, items=m) for lk, m in zip(links, missions, strict=True)]
-    gs.run_all(ups)
+    gs.run_all(
+        ups, deadline_s=max(mission_deadline_s(lk, len(m)) for lk, m in zip(links, missions, strict=True))
+    )
     errors: list[str | None] = [u.error for u in ups]
     pos = {lk.index: k for k, lk in enumerate(links)}
     downs = [Download(link=lk) for lk, e in zip(links, errors, strict=True) if e is None]
-    gs.run_all(downs)
+    gs.run_all(
+        downs,
+        deadline_s=max(
+            [mission_deadline_s(d.link, len(missions[pos[d.link.index]])) for d in downs] or [0.0]
+        ),
+    )
     for d in downs:
         k = pos[d.link.index]
         errors[k] = d.error or compare[k](missions[k], d.items)

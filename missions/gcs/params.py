@@ -75,13 +75,14 @@ class ParamRead(Transaction):
         if msg.get_type() == "PARAM_VALUE" and _name(msg.param_id) == self.name:
             self.ptype = int(msg.param_type)
             self.value = decode_param(msg.param_value, self.ptype, self.bytewise)
+            self._answered(rearm=False)
             self.done = True
 
     def retry_stage(self) -> str:
         return f"parameter read {self.name}"
 
     def timeout_reason(self) -> str:
-        return f"parameter {self.name} not read ({self.retries} retries of {self.timeout_s:g} s)"
+        return f"parameter {self.name} not read ({self.retries_text()})"
 
 
 @dataclass
@@ -115,10 +116,11 @@ class ParamSet(Transaction):
     def on_message(self, msg: Any) -> None:
         if msg.get_type() == "PARAM_VALUE" and _name(msg.param_id) == self.name:
             self.value = decode_param(msg.param_value, int(msg.param_type), self.bytewise)
+            self._answered(rearm=False)
             self.done = True
 
     def retry_stage(self) -> str:
         return f"parameter set {self.name}"
 
     def timeout_reason(self) -> str:
-        return f"parameter {self.name} not acknowledged ({self.retries} retries of {self.timeout_s:g} s)"
+        return f"parameter {self.name} not acknowledged ({self.retries_text()})"

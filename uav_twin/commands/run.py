@@ -51,7 +51,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=1.5,
         metavar="S",
-        help="wall seconds per mission/command protocol step before a retry (1.5, the protocol's default)",
+        help="wall seconds per mission/command protocol step before a retry, at most (1.5, the protocol's "
+        "default; mission and parameter steps wait less once the link's round trip is measured)",
+    )
+    p.add_argument(
+        "--upload-deadline",
+        type=float,
+        metavar="S",
+        help="wall seconds per vehicle for its mission upload, whole restarts included, before it is left on "
+        "the ground (default: from its mission's size and the link's measured loss and round trip, >= 30)",
     )
     p.add_argument(
         "--on-stop",
@@ -127,6 +135,10 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--base-port: expected a UDP port 1..65235, got {args.base_port}")
     if not 0.05 <= args.protocol_timeout <= 60:
         raise UavTwinError(f"--protocol-timeout: expected 0.05..60 s, got {args.protocol_timeout}")
+    if args.upload_deadline is not None and not args.upload_deadline > 0:
+        raise UavTwinError(
+            f"--upload-deadline: expected a positive number of seconds, got {args.upload_deadline}"
+        )
     if args.timeout <= 0:
         raise UavTwinError(f"--timeout: expected a positive number of seconds, got {args.timeout}")
     key = None
@@ -166,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
             stop_event=stop,
             signing_key=key,
             protocol_timeout_s=args.protocol_timeout,
+            upload_deadline_s=args.upload_deadline,
             replanner=replan_rest_of_day if args.replan else None,
             sitl=args.sitl,
             twin_autopilot=args.twin_autopilot,

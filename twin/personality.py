@@ -249,6 +249,7 @@ PX4 = Personality(
         ParamSpec("MPC_LAND_SPEED", speed="v_dn"),
         ParamSpec("MPC_LAND_ALT1", REAL32, 10.0),
         ParamSpec("MPC_XY_ERR_MAX", REAL32, 2.0),
+        ParamSpec("MPC_TKO_RAMP_T", REAL32, 3.0),
     ),
     clamps=(
         Clamp("MPC_Z_V_AUTO_UP", "MPC_Z_VEL_MAX_UP", "Ascent speed has been constrained by max speed"),

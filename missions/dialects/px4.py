@@ -16,8 +16,11 @@ PX4 main 02e73e3; ``docs/autopilots.md``).
   MPC_XY_VEL_MAX; integer parameters travel bytewise.
 - The trajectory generator slows its setpoint whenever the position estimate lags it, by the lag over
   MPC_XY_ERR_MAX (2 m by default); SIH's altitude estimate jumps by up to 1.7 m, so with the default a
-  300 -> 1400 m climb at MPC_Z_V_AUTO_UP = 4 m/s averaged 3.65 m/s (setpoint and estimate alike).
-  MPC_XY_ERR_MAX = 10 m: 3.9-4.0 m/s.
+  300 -> 1400 m climb at MPC_Z_V_AUTO_UP = 4 m/s averaged 3.65 m/s (setpoint and estimate alike);
+  with 8 m 3.86 m/s, 20 m 3.91 m/s, 50 m 3.99 m/s (take-off and descent alike).
+- A take-off ramps its climb speed up over MPC_TKO_RAMP_T (3 s); 1 s saves about 1.5 s per take-off.
+  What no parameter removes: about 2 s from arming to leaving the ground, and about 3 s from touching
+  down to "landed" (the land detector), the NAV_LAND's MISSION_ITEM_REACHED.
 """
 
 from __future__ import annotations
@@ -56,13 +59,14 @@ def mode_name(custom_mode: int) -> str:
 
 
 #: MPC_XY_ERR_MAX, m: the lag behind the trajectory setpoint at which PX4 stops it (see above)
-TRAJECTORY_ERR_MAX_M = 10.0
+TRAJECTORY_ERR_MAX_M = 50.0
 
 
 def params(s: Scenario) -> tuple[Param, ...]:
     """No preflight auto-disarm during a ground wait; the plan's climb, descent and level speeds (the
     limits first, so the speeds are not clamped); take-off and landing at the plan's vertical speeds;
-    a trajectory generator that does not slow down for a jittery position estimate."""
+    a trajectory generator that does not slow down for a jittery position estimate; a short take-off
+    ramp."""
     a = s.airframe
     return (
         Param("COM_DISARM_PRFLT", -1.0),
@@ -75,6 +79,7 @@ def params(s: Scenario) -> tuple[Param, ...]:
         Param("MPC_TKO_SPEED", a.v_up),
         Param("MPC_LAND_SPEED", a.v_dn),
         Param("MPC_XY_ERR_MAX", TRAJECTORY_ERR_MAX_M),
+        Param("MPC_TKO_RAMP_T", 1.0),
     )
 
 

@@ -7,9 +7,9 @@ import random
 import socket
 
 
-def port_free(port: int) -> bool:
-    """Whether UDP ``port`` on 127.0.0.1 can be bound right now."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+def port_free(port: int, kind: int = socket.SOCK_DGRAM) -> bool:
+    """Whether ``port`` on 127.0.0.1 can be bound right now (``kind``: UDP, or ``socket.SOCK_STREAM``)."""
+    s = socket.socket(socket.AF_INET, kind)
     try:
         s.bind(("127.0.0.1", port))
         return True

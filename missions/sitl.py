@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from uav_twin.missions.ports import port_free
 from uav_twin.twin.errors import UavTwinError
 
 AUTOPILOTS = ("ardupilot", "px4")
@@ -87,22 +88,11 @@ def find_build(autopilot: str, sitl_dir: str | Path | None = None) -> SitlBuild:
 
 
 def _udp_free(port: int) -> bool:
-    return _free(socket.SOCK_DGRAM, port)
+    return port_free(port, socket.SOCK_DGRAM)
 
 
 def _tcp_free(port: int) -> bool:
-    return _free(socket.SOCK_STREAM, port)
-
-
-def _free(kind: int, port: int) -> bool:
-    s = socket.socket(socket.AF_INET, kind)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
+    return port_free(port, socket.SOCK_STREAM)
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec

@@ -29,6 +29,9 @@ def run_cli(tmp_path, sched, *flags, p_min=0.3, timeout=90):
 
 
 SCHED3 = [[1, 0, 2], [0, 1, 2], [1, 1, 0], [0, 0, 0]]  # 3 UAVs, 4 h (night: no harvest)
+#: uav1's link silent for 20 s from the start, past a 3 s upload deadline
+SILENT_PAST_DEADLINE = ("--speed", "max", "--unplug", "1@00:00=20", "--protocol-timeout", "0.2")
+SILENT_PAST_DEADLINE += ("--upload-deadline", "3")
 
 
 def test_twenty_percent_loss_both_ways_day_completes_and_retries_are_logged(tmp_path):
@@ -53,16 +56,7 @@ def test_twenty_percent_loss_both_ways_day_completes_and_retries_are_logged(tmp_
 def test_a_vehicle_that_cannot_be_uploaded_is_left_on_the_ground_and_the_rest_fly(tmp_path):
     """uav1's link is silent past its upload deadline: it is reported and left on the ground, the others
     fly their day, the summary names the hours that lost service by it, exit status 3 (not 2)."""
-    flags = (
-        "--speed",
-        "max",
-        "--unplug",
-        "1@00:00=20",
-        "--protocol-timeout",
-        "0.2",
-        "--upload-deadline",
-        "3",
-    )
+    flags = SILENT_PAST_DEADLINE
     proc, out, summary = run_cli(tmp_path, SCHED3, *flags)
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert "uav1: left on the ground: mission not uploaded" in proc.stderr
@@ -81,16 +75,7 @@ def test_replan_flies_the_day_around_a_vehicle_left_on_the_ground(tmp_path):
     and the service floor fails; with --replan the rest of the day is planned without uav1 (the two
     spares take turns) and every hour holds."""
     sched = [[1, 1, 0, 0]] * 4
-    flags = (
-        "--speed",
-        "max",
-        "--unplug",
-        "1@00:00=20",
-        "--protocol-timeout",
-        "0.2",
-        "--upload-deadline",
-        "3",
-    )
+    flags = SILENT_PAST_DEADLINE
     runs = {}
     for name, extra in (("plain", ()), ("replan", ("--replan",))):
         d = tmp_path / name

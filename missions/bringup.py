@@ -85,26 +85,31 @@ def not_ready(dialect: Dialect, state: dict[str, Any]) -> str:
     return ", ".join(bits)
 
 
-def wait_ready(gs: gcs.GroundStation, mon: Any, timeout_s: float) -> None:
-    """Poll until every vehicle's dialect says it may fly; :class:`gcs.LinkError` after ``timeout_s``."""
+#: wall s between asks for a home, the GPS fix and the clock while a vehicle is not ready (a lossy
+#: link loses requests and answers alike)
+ASK_AGAIN_S = 5.0
+
+
+def wait_ready(gs: gcs.GroundStation, mon: Any, timeout_s: float) -> dict[int, str]:
+    """Poll until every vehicle's dialect says it may fly, for at most ``timeout_s``; returns the
+    vehicles still not ready then, each with what it lacks (the caller leaves them on the ground)."""
     end = time.monotonic() + timeout_s
-    asked = False
+    next_ask = 0.0
     while True:
         waiting = [i for i, d in enumerate(mon.dialects) if i not in mon.failed and not d.ready(mon.state[i])]
         if not waiting:
-            return
-        if not asked:  # a home and the GPS fix, asked once (a vehicle that streams nothing yet)
-            asked = True
-            asks = {i: _ask_home(gs.links[i]) for i in waiting}
-            run_jobs(gs, asks, deadline_s=10.0)
+            return {}
+        now = time.monotonic()
+        if now > end:
+            return {
+                i: f"not ready to fly after {timeout_s:g} s: {not_ready(mon.dialects[i], mon.state[i])} "
+                "(is its simulator running?)"
+                for i in waiting
+            }
+        if now >= next_ask:  # a vehicle that streams nothing yet, or whose answers were lost
+            next_ask = now + ASK_AGAIN_S
+            run_jobs(gs, {i: _ask_home(gs.links[i]) for i in waiting}, deadline_s=10.0)
             continue
-        if time.monotonic() > end:
-            i = waiting[0]
-            d = mon.dialects[i]
-            raise gcs.LinkError(
-                f"vehicle {i} ({d.name}) is not ready to fly after {timeout_s:g} s: "
-                f"{not_ready(d, mon.state[i])} (is its simulator running?)"
-            )
         gs.poll(0.05)
 
 

@@ -191,14 +191,13 @@ def _bring_up(gs: gcs.GroundStation, ex: Monitor, plan: Plan, opts: RunOptions, 
     live = [i for i in range(plan.n_uavs) if i not in ex.failed]
     jobs = {i: _streams(gs.links[i], ex.dialects[i], not own[i]) for i in live}
     run_jobs(gs, jobs, deadline_s=30.0)
-    wait_ready(gs, ex, opts.ready_timeout_s)
+    _fail_vehicles(gs, ex, wait_ready(gs, ex, opts.ready_timeout_s))
     ex.check_fleet(gs)
     shadow = [not b for b in own]
     ex.params = [[] for _ in range(plan.n_uavs)]
+    live = [i for i in live if i not in ex.failed]
     jobs = {i: param_job(gs.links[i], ex.dialects[i], plan.scenario, ex.params[i]) for i in live}
-    for i, err in run_jobs(gs, jobs, deadline_s=120.0).items():
-        if err:
-            raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {err}")
+    _fail_vehicles(gs, ex, {i: err for i, err in run_jobs(gs, jobs, deadline_s=300.0).items() if err})
     ex.event(LOG_INFO, "vehicles ready: " + ", ".join(f"uav{i} {d.name}" for i, d in enumerate(ex.dialects)))
     ex.wants_shadow = shadow
 
@@ -259,6 +258,15 @@ def _upload(gs, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions
         n = sum(1 for i in ok for it in missions[i] if it.kind != "home")
         ex.event(LOG_INFO, f"missions uploaded and verified: {n} items on {len(ok)} UAVs")
     return held
+
+
+def _fail_vehicles(gs: gcs.GroundStation, ex: Monitor, errors: dict[int, str]) -> None:
+    """Leave each vehicle of ``errors`` on the ground; :class:`gcs.LinkError` when none is left."""
+    for i, err in sorted(errors.items()):
+        _leave_on_ground(ex, i, err)
+    if errors and len(ex.failed) == len(gs.links):
+        i = min(errors)
+        raise gcs.LinkError(f"vehicle {i} (udp {gs.links[i].host}:{gs.links[i].port}): {errors[i]}")
 
 
 def _link_record(lk: gcs.Link) -> dict[str, Any]:

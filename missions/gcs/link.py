@@ -23,8 +23,9 @@ PROTOCOL_RETRIES = 5
 MIN_STEP_TIMEOUT_S = 0.2
 #: the most retries per step a link measured lossy gets (each step fails with probability ``loss``)
 MAX_STEP_RETRIES = 40
-#: answered steps before the measured loss sets the retries
-MIN_STEPS_MEASURED = 10
+#: answered steps before the measured loss sets the retries (until then a prior of one lost and one
+#: answered step: 13 retries; a vehicle that never answered gets the protocol's 5)
+MIN_STEPS_MEASURED = 1
 GCS_SYSID = 255
 GCS_COMPID = 190
 

@@ -221,6 +221,8 @@ def test_a_measured_link_sets_its_step_timeout_and_retries():
     try:
         lk = gs.links[0]
         assert lk.step_timeout() == gcs.PROTOCOL_TIMEOUT_S and lk.step_retries() == gcs.PROTOCOL_RETRIES
+        lk.rx_count = 1  # heard from, nothing measured: the prior's retries
+        assert lk.step_retries() == 13
         for _ in range(20):
             lk.measured(0.01)
         assert lk.step_timeout() == pytest.approx(0.2)  # the floor: 10 ms answers

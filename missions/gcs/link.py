@@ -23,8 +23,7 @@ PROTOCOL_RETRIES = 5
 MIN_STEP_TIMEOUT_S = 0.2
 #: the most retries per step a link measured lossy gets (each step fails with probability ``loss``)
 MAX_STEP_RETRIES = 40
-#: answered steps before the measured loss sets the retries (until then a prior of one lost and one
-#: answered step: 13 retries; a vehicle that never answered gets the protocol's 5)
+#: answered steps before the measured loss alone sets the retries
 MIN_STEPS_MEASURED = 1
 GCS_SYSID = 255
 GCS_COMPID = 190
@@ -107,9 +106,10 @@ class Link:
 
     def step_retries(self) -> int:
         """Retries per step so that a step fails outright with probability about 1e-4 at the measured
-        loss: at least :data:`PROTOCOL_RETRIES`, at most :data:`MAX_STEP_RETRIES`; the default until
-        :data:`MIN_STEPS_MEASURED` steps were answered (a vehicle that never answers is not lossy)."""
-        if self.steps_answered < MIN_STEPS_MEASURED:
+        loss: at least :data:`PROTOCOL_RETRIES`, at most :data:`MAX_STEP_RETRIES`.  Before any step was
+        answered: the loss's prior (one lost, one answered: 13 retries) for a vehicle heard from, the
+        default for one never heard from (it is not lossy, it is not there)."""
+        if self.steps_answered < MIN_STEPS_MEASURED and not self.rx_count:
             return PROTOCOL_RETRIES
         need = math.ceil(math.log(1e-4) / math.log(self.step_loss())) - 1
         return max(PROTOCOL_RETRIES, min(MAX_STEP_RETRIES, need))

@@ -233,7 +233,8 @@ def test_a_measured_link_sets_its_step_timeout_and_retries():
         q = lk.step_loss()
         assert 0.45 < q < 0.55
         r = lk.step_retries()
-        assert q ** (r + 1) <= 1.2e-4 < q**r and r > gcs.PROTOCOL_RETRIES
+        q_hi = q + math.sqrt(q * (1 - q) / (80 + 2))  # one standard error above, 80 steps seen
+        assert q_hi ** (r + 1) <= 1.2e-4 < q_hi**r and r > gcs.PROTOCOL_RETRIES
         assert gcs.mission_deadline_s(lk, 50) > gcs.mission_deadline_s(lk, 5) >= 30.0
         assert [gcs.restart_backoff_s(k) for k in (1, 2, 3, 8)] == [0.25, 0.5, 1.0, 8.0]
     finally:

@@ -106,12 +106,16 @@ class Link:
 
     def step_retries(self) -> int:
         """Retries per step so that a step fails outright with probability about 1e-4 at the measured
-        loss: at least :data:`PROTOCOL_RETRIES`, at most :data:`MAX_STEP_RETRIES`.  Before any step was
-        answered: the loss's prior (one lost, one answered: 13 retries) for a vehicle heard from, the
-        default for one never heard from (it is not lossy, it is not there)."""
+        loss (one standard error above its estimate): at least :data:`PROTOCOL_RETRIES`, at most
+        :data:`MAX_STEP_RETRIES`.  Before any step was answered: the loss's prior (one lost, one
+        answered: 13 retries) for a vehicle heard from, the default for one never heard from (it is
+        not lossy, it is not there)."""
         if self.steps_answered < MIN_STEPS_MEASURED and not self.rx_count:
             return PROTOCOL_RETRIES
-        need = math.ceil(math.log(1e-4) / math.log(self.step_loss())) - 1
+        q, n = self.step_loss(), self.steps_answered + self.steps_lost
+        if n:  # one standard error above the estimate: a young link's luck does not cut its retries
+            q = min(0.9, q + math.sqrt(q * (1.0 - q) / (n + 2.0)))
+        need = math.ceil(math.log(1e-4) / math.log(q)) - 1
         return max(PROTOCOL_RETRIES, min(MAX_STEP_RETRIES, need))
 
     def send(self, msg: Any) -> None:

@@ -242,13 +242,8 @@ def _upload(gs, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions
         errors = gcs.upload_and_verify(
             sub, [missions[i] for i in todo], opts.upload_attempts, cmp, opts.upload_deadline_s
         )
-        for i, e in zip(todo, errors, strict=True):
-            if e:
-                _leave_on_ground(ex, i, f"mission not uploaded ({e})")
-        if all(i in ex.failed for i in range(N)):
-            first = min(ex.failed)
-            raise gcs.LinkError(f"vehicle {first} (udp {gs.links[first].host}:{gs.links[first].port}): "
-                                f"{ex.failed[first]}; no vehicle has its mission")  # fmt: skip
+        lost = {i: f"mission not uploaded ({e})" for i, e in zip(todo, errors, strict=True) if e}
+        _fail_vehicles(gs, ex, lost)
     if opts.attach:
         ex.event(LOG_INFO, f"attached: {sum(held)} UAV(s) hold their mission, {len(todo)} re-uploaded")
         for i in todo:
@@ -314,11 +309,7 @@ def _start(gs, ex: Monitor, missions, opts: RunOptions, held: list[bool], fleet:
                 gs.links[i], ex.dialects[i], missions[i], first_item(ex.dialects[i], missions[i])
             )
     errors.update(run_jobs(gs, again, deadline_s=60.0))
-    for i, err in sorted(errors.items()):
-        if err:
-            _leave_on_ground(ex, i, f"mission not started ({err})")
-    if all(i in ex.failed for i in range(len(missions))):
-        raise gcs.LinkError(f"no vehicle started its mission (vehicle 0: {ex.failed.get(0)})")
+    _fail_vehicles(gs, ex, {i: f"mission not started ({err})" for i, err in errors.items() if err})
     if fleet is not None and hasattr(fleet, "clock"):
         fleet.clock.resume()  # also when no UAV has a mission (nothing was started)
     ex.event(LOG_INFO, "mission started on every UAV")

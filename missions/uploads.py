@@ -95,20 +95,19 @@ class UploadJobs:
         i = lk.index
         once = _Once(on_done)
         opts = self.mon.opts
-        t0, attempt = time.monotonic(), 0
+        t0, tries = time.monotonic(), 0
         limit = opts.upload_deadline_s or gcs.mission_deadline_s(lk, len(items))
         while True:
             up = gcs.Upload(link=lk, items=items, on_last_sent=once)
             yield up
-            if up.error is None or "mission rejected" in up.error:
+            tries += 1
+            if up.error is None:
                 break
-            attempt += 1
-            wait = gcs.restart_backoff_s(attempt)
-            if attempt >= max(1, opts.upload_attempts) and time.monotonic() + wait >= t0 + limit:
+            wait = gcs.restart_wait_s(up.error, tries, max(1, opts.upload_attempts), t0, limit)
+            if wait is None:
                 break
             yield gcs.Pause(link=lk, timeout_s=wait)
-            lk.restarts += 1
-            lk.retried(f"mission upload repeated from the start ({up.error})")
+            lk.restarted(up.error)
         if up.error is not None:
             self.missions_lost += 1
             self.mon.event(LOG_ERROR, f"uav{i}: mission upload failed: {up.error}", kind="upload")

@@ -32,6 +32,7 @@ from uav_twin.missions.gcs.mission import (
     item_msg,
     mission_deadline_s,
     restart_backoff_s,
+    restart_wait_s,
     upload_and_verify,
 )
 from uav_twin.missions.gcs.params import ParamRead, ParamSet, decode_param, encode_param
@@ -67,5 +68,6 @@ __all__ = [
     "open_link",
     "parse_url",
     "restart_backoff_s",
+    "restart_wait_s",
     "upload_and_verify",
 ]

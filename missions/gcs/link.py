@@ -23,8 +23,6 @@ PROTOCOL_RETRIES = 5
 MIN_STEP_TIMEOUT_S = 0.2
 #: the most retries per step a link measured lossy gets (each step fails with probability ``loss``)
 MAX_STEP_RETRIES = 40
-#: answered steps before the measured loss alone sets the retries
-MIN_STEPS_MEASURED = 1
 GCS_SYSID = 255
 GCS_COMPID = 190
 
@@ -80,6 +78,11 @@ class Link:
         if self.on_retry is not None:
             self.on_retry(self, what)
 
+    def restarted(self, why: str) -> None:
+        """A mission upload begun again from MISSION_COUNT after ``why`` (a retry, and a restart)."""
+        self.restarts += 1
+        self.retried(f"mission upload repeated from the start ({why})")
+
     def measured(self, rtt_s: float) -> None:
         """A step answered ``rtt_s`` after it was sent (first try)."""
         self.steps_answered += 1
@@ -110,7 +113,7 @@ class Link:
         :data:`MAX_STEP_RETRIES`.  Before any step was answered: the loss's prior (one lost, one
         answered: 13 retries) for a vehicle heard from, the default for one never heard from (it is
         not lossy, it is not there)."""
-        if self.steps_answered < MIN_STEPS_MEASURED and not self.rx_count:
+        if not self.steps_answered and not self.rx_count:
             return PROTOCOL_RETRIES
         q, n = self.step_loss(), self.steps_answered + self.steps_lost
         if n:  # one standard error above the estimate: a young link's luck does not cut its retries

@@ -55,6 +55,10 @@ def item_from_msg(m: Any) -> MissionItem:
     )
 
 
+#: how an upload's error begins when the vehicle refused the mission (it is not asked again)
+REJECTED = "mission rejected"
+
+
 @dataclass
 class Upload(Transaction):
     """Upload ``items``; ``on_last_sent`` is called when the last item is first sent: a vehicle may fly
@@ -108,7 +112,7 @@ class Upload(Transaction):
                 # an ACCEPTED before the last item is a stale ack of an earlier transfer: ignore
             else:
                 name = mavlink.enums["MAV_MISSION_RESULT"].get(msg.type)
-                self.fail(f"mission rejected: {name.name if name else msg.type}")
+                self.fail(f"{REJECTED}: {name.name if name else msg.type}")
 
     def retry_stage(self) -> str:
         return "mission upload: " + ("MISSION_COUNT" if self._last_sent < 0 else f"item {self._last_sent}")
@@ -210,6 +214,18 @@ def restart_backoff_s(restart: int) -> float:
     return min(8.0, 0.25 * 2.0 ** (restart - 1))
 
 
+def restart_wait_s(error: str, tries: int, attempts: int, t0: float, limit_s: float) -> float | None:
+    """After whole try number ``tries`` failed with ``error``: the backoff before the next, or None
+    when there is none (the vehicle refused the mission, or ``attempts`` tries are made and the next
+    would start past ``limit_s`` wall s from ``t0``)."""
+    if error.startswith(REJECTED):
+        return None
+    wait = restart_backoff_s(tries)
+    if tries >= attempts and time.monotonic() + wait >= t0 + limit_s:
+        return None
+    return wait
+
+
 def upload_and_verify(
     gs: GroundStation,
     missions: list[list[MissionItem]],
@@ -222,53 +238,36 @@ def upload_and_verify(
     ``compare`` (per link; default bit for bit) says whether a read-back means what was sent: each
     autopilot reads some fields back its own way (its dialect's ``first_difference``).  A link whose
     upload or read-back failed (e.g. a step's retries ran out on a lossy link) is uploaded again from
-    MISSION_COUNT after a backoff (:func:`restart_backoff_s`), at least ``attempts`` times in all and
+    MISSION_COUNT after a backoff (:func:`restart_wait_s`), at least ``attempts`` times in all and
     then for as long as its deadline allows (``deadline_s`` wall s from now, default
     :func:`mission_deadline_s` of its mission on its link as measured so far); each restart counts as
     a retry and a restart of the link.  A vehicle that refuses the mission is not asked again."""
     cmp = compare or [key_compare] * len(gs.links)
-    errors: list[str | None] = [None] * len(gs.links)
     t0 = time.monotonic()
-    todo = list(range(len(gs.links)))
-    for attempt in range(10_000):
-        if attempt:
-            wait = restart_backoff_s(attempt)
-            todo = [
-                k
-                for k in todo
-                if _may_restart(gs.links[k], missions[k], attempt, attempts, deadline_s, t0, wait)
-            ]
-            if not todo:
-                break
-            _pause(gs, wait)
-            for k in todo:
-                gs.links[k].restarts += 1
-                gs.links[k].retried(f"mission upload repeated from the start ({errors[k]})")
+    errors: list[str | None] = [None] * len(gs.links)
+    todo, tries = list(range(len(gs.links))), 0
+    while todo:
         errs = _upload_and_verify_once(
             gs, [gs.links[k] for k in todo], [missions[k] for k in todo], [cmp[k] for k in todo]
         )
+        tries += 1
+        waits: dict[int, float] = {}
         for k, e in zip(todo, errs, strict=True):
             errors[k] = e
-        todo = [k for k in todo if errors[k] is not None and "mission rejected" not in (errors[k] or "")]
-        if not todo:
-            break
+            if e is None:
+                continue
+            limit = (
+                deadline_s if deadline_s is not None else mission_deadline_s(gs.links[k], len(missions[k]))
+            )
+            wait = restart_wait_s(e, tries, max(1, attempts), t0, limit)
+            if wait is not None:
+                waits[k] = wait
+        todo = list(waits)
+        if todo:
+            _pause(gs, max(waits.values()))
+            for k in todo:
+                gs.links[k].restarted(errors[k] or "")
     return errors
-
-
-def _may_restart(
-    link: Link,
-    items: list[MissionItem],
-    attempt: int,
-    attempts: int,
-    deadline_s: float | None,
-    t0: float,
-    wait: float,
-) -> bool:
-    """Whether another whole try fits: within ``attempts``, or before the link's deadline."""
-    if attempt < attempts:
-        return True
-    limit = deadline_s if deadline_s is not None else mission_deadline_s(link, len(items))
-    return time.monotonic() + wait < t0 + limit
 
 
 def _pause(gs: GroundStation, wall_s: float) -> None:

@@ -28,7 +28,6 @@ class Transaction:
     _deadline: float = 0.0
     _tries: int = 0
     _sent_at: float = 0.0
-    _resent: bool = False
 
     def step_timeout(self) -> float:
         """This step's timeout, s."""
@@ -45,11 +44,10 @@ class Transaction:
 
     def _answered(self, rearm: bool = True) -> None:
         """The vehicle answered the current step: time it (first tries only), and arm the next."""
-        if not self._resent:
+        if not self._tries:
             self.link.measured(time.monotonic() - self._sent_at)
         else:  # a step lost and then answered: loss, where a step never answered may be an outage
             self.link.lost(self._tries)
-        self._resent = False
         self._tries = 0
         if rearm:
             self._arm()
@@ -64,7 +62,6 @@ class Transaction:
             self.fail(self.timeout_reason())
             return
         self._tries += 1
-        self._resent = True
         self.link.retried(
             f"{self.retry_stage()}: no answer in {self.step_timeout():.2g} s, "
             f"retry {self._tries}/{self.max_retries()}"

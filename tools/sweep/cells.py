@@ -103,21 +103,24 @@ def _planner(task: dict[str, Any]) -> str:
     return name
 
 
-def _plan(task: dict[str, Any], planner: str, model: str | None = None):
-    """(scenario, mapping, schedule, info) of the cell's day."""
+def cell_inputs(task: dict[str, Any]):
+    """(scenario, mapping) of the cell: its grid values applied, and the mapping it plans on."""
+    scenario = cell_scenario(task)
+    return scenario, cell_mapping(task, scenario)
+
+
+def _plan(task: dict[str, Any], planner: str, scenario, mapping, *, model: str | None = None, problem=None):
+    """(schedule, info) of the cell's day on ``scenario`` and ``mapping`` (``problem``: built already)."""
     from uav_twin.policies.planners import make_schedule
 
     opts = task["options"]
-    scenario = cell_scenario(task)
-    mapping = cell_mapping(task, scenario)
     kw: dict[str, Any] = {}
     if planner == "exact":
         kw = {"time_limit": float(opts["time_limit"]), "bin_wh": float(opts["bin_wh"]), "threads": 1}
     elif planner == "ddpg" and model:
         kw = {"model": model}
     periodic = bool(task["params"].get("periodic", opts.get("periodic", False)))
-    sched, info = make_schedule(planner, scenario, mapping, periodic=periodic, **kw)
-    return scenario, mapping, sched, info
+    return make_schedule(planner, scenario, mapping, problem=problem, periodic=periodic, **kw)
 
 
 def _plan_figures(info: dict[str, Any]) -> dict[str, Any]:
@@ -132,7 +135,8 @@ def _plan_figures(info: dict[str, Any]) -> dict[str, Any]:
 
 def plan_cell(task: dict[str, Any]) -> dict[str, Any]:
     """Plan the day with the cell's planner: the objective and what the evaluator says of it."""
-    scenario, _m, _s, info = _plan(task, _planner(task))
+    scenario, mapping = cell_inputs(task)
+    _sched, info = _plan(task, _planner(task), scenario, mapping)
     return {"n_uavs": scenario.fleet.n_uavs, **_plan_figures(info)}
 
 
@@ -141,8 +145,7 @@ def size_cell(task: dict[str, Any]) -> dict[str, Any]:
     from uav_twin.policies.sizing import size_fleet
     from uav_twin.twin import physics
 
-    scenario = cell_scenario(task)
-    mapping = cell_mapping(task, scenario)
+    scenario, mapping = cell_inputs(task)
     res = size_fleet(scenario, mapping, max_uavs=int(task["options"]["max_uavs"]))
     best = {r.n_uavs: r.objective for r in res.rows if r.periodic and r.feasible}
     tab = physics.transition_table(scenario)
@@ -168,8 +171,8 @@ def train_cell(task: dict[str, Any]) -> dict[str, Any]:
     opts = task["options"]
     if opts["preset"] not in PRESETS:
         raise UavTwinError(f"[options] preset: expected one of {', '.join(PRESETS)}, got {opts['preset']!r}")
-    scenario = cell_scenario(task)
-    mapping = cell_mapping(task, scenario)
+    scenario, mapping = cell_inputs(task)
+    problem = make_problem(scenario, mapping)
     model_dir = Path(task["out"]) / "models" / task["id"]
     run = TrainRun(
         episodes=int(opts["episodes"]),
@@ -178,8 +181,8 @@ def train_cell(task: dict[str, Any]) -> dict[str, Any]:
         checkpoint_every=int(opts["episodes"]),
         progress=False,
     )
-    res = train_actor(make_problem(scenario, mapping), str(model_dir), PRESETS[opts["preset"]], run)
-    _s, _m, _sched, info = _plan(task, "ddpg", model=str(model_dir))
+    res = train_actor(problem, str(model_dir), PRESETS[opts["preset"]], run)
+    _sched, info = _plan(task, "ddpg", scenario, mapping, model=str(model_dir), problem=problem)
     figures = _plan_figures(info)
     figures.update(model=str(model_dir), episodes=res["episodes"], train_s=round(float(res["wall_s"]), 2))
     return figures
@@ -195,7 +198,8 @@ def fly_cell(task: dict[str, Any]) -> dict[str, Any]:
 
     opts = task["options"]
     planner = _planner(task)
-    scenario, mapping, sched, info = _plan(task, planner)
+    scenario, mapping = cell_inputs(task)
+    sched, info = _plan(task, planner, scenario, mapping)
     plan = make_plan(scenario, mapping, sched, generator={"policy": planner}, initial_wh=info.get("start_wh"))
     first, end_s = parse_hours(opts["hours"], plan.n_hours) if opts["hours"] else (0, None)
     log = Path(task["out"]) / "runs" / task["id"] / "day.mcap"

@@ -58,17 +58,17 @@ def done_rows(out: Path) -> dict[str, dict[str, Any]]:
     return rows
 
 
-def write_table(spec: SweepSpec, out: Path) -> Path:
-    """``results.parquet`` and ``results.csv`` from the rows of this grid's cells (grid order)."""
+def write_table(spec: SweepSpec, out: Path, rows: dict[str, dict[str, Any]]) -> Path:
+    """``results.parquet`` and ``results.csv`` from ``rows`` (:func:`done_rows`) of this grid's cells,
+    in grid order."""
     import pandas as pd
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    rows = done_rows(out)
     ordered = [rows[c.id] for c in spec.cells() if c.id in rows]
     df = pd.DataFrame(ordered)
     if spec.kind == "train" and len(df):
-        best = {r["cell"] for r in best_models(spec, out)}
+        best = {r["cell"] for r in best_models(spec, rows)}
         df["best_of_case"] = df["cell"].isin(best)
     first = ["cell", *spec.grid, "status", "error", "wall_s", "node"]
     df = df[[c for c in first if c in df] + [c for c in df if c not in first]]
@@ -133,7 +133,7 @@ def run_sweep(
     todo = [c for c in cells if c.id not in keep]
     t0 = time.perf_counter()
     if not todo:
-        return SweepResult(len(cells), 0, len(cells), _failed(spec, out), 0.0, write_table(spec, out))
+        return _result(spec, out, ran=0, skipped=len(cells), wall_s=0.0)
     import ray
 
     from uav_twin.tools.sweep.cells import run_cell
@@ -170,9 +170,8 @@ def run_sweep(
             ray.cancel(ref, force=True)
     finally:
         ray.shutdown()
-    table = write_table(spec, out)
     wall = time.perf_counter() - t0
-    return SweepResult(len(cells), ran, len(cells) - len(todo), _failed(spec, out), wall, table, interrupted)
+    return _result(spec, out, ran=ran, skipped=len(cells) - len(todo), wall_s=wall, interrupted=interrupted)
 
 
 def _row(ray: Any, ref: Any, cell: Any) -> dict[str, Any]:
@@ -189,14 +188,18 @@ def _row(ray: Any, ref: Any, cell: Any) -> dict[str, Any]:
         }
 
 
-def _failed(spec: SweepSpec, out: Path) -> int:
+def _result(spec: SweepSpec, out: Path, *, ran: int, skipped: int, wall_s: float, interrupted: bool = False):
+    """The table written from ``rows.jsonl`` (read once), and the sweep's counts."""
     rows = done_rows(out)
-    return sum(1 for c in spec.cells() if rows.get(c.id, {}).get("status") == "failed")
+    cells = spec.cells()
+    failed = sum(1 for c in cells if rows.get(c.id, {}).get("status") == "failed")
+    table = write_table(spec, out, rows)
+    return SweepResult(len(cells), ran, skipped, failed, wall_s, table, interrupted)
 
 
-def best_models(spec: SweepSpec, out: Path) -> list[dict[str, Any]]:
-    """For a train sweep: per case (the grid values but the seed), the seed whose plan scored best."""
-    rows = done_rows(out)
+def best_models(spec: SweepSpec, rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """For a train sweep: per case (the grid values but the seed), the row of the seed whose plan
+    scored best (``rows``: :func:`done_rows`)."""
     cases: dict[str, dict[str, Any]] = {}
     for c in spec.cells():
         r = rows.get(c.id)

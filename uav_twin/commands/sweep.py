@@ -61,15 +61,19 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"sweep {spec.path.name}: {len(cells)} cells of '{spec.kind}' -> {out}", file=sys.stderr, flush=True
     )
-    res = run_sweep(
-        spec,
-        out,
-        address=args.address,
-        workers=args.workers,
-        retry_failed=args.retry_failed,
-        progress=None if args.quiet else _bar(),
-    )
-    _close_bar()
+    bar = None if args.quiet else _Progress()
+    try:
+        res = run_sweep(
+            spec,
+            out,
+            address=args.address,
+            workers=args.workers,
+            retry_failed=args.retry_failed,
+            progress=bar,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
     print(
         f"sweep: {res.cells} cells, {res.ran} run now in {res.wall_s:.1f} s, {res.skipped} done before, "
         f"{res.failed} failed -> {res.table} (and .parquet)"
@@ -80,24 +84,22 @@ def run(args: argparse.Namespace) -> int:
     return 1 if res.failed else 0
 
 
-_BAR: list = []
+class _Progress:
+    """A bar counting the cells run now (created when the engine says how many), failures printed."""
 
+    def __init__(self) -> None:
+        self.bar = None
 
-def _bar():
-    from tqdm import tqdm
+    def __call__(self, row: dict | None, done: int, todo: int) -> None:
+        from tqdm import tqdm
 
-    def update(row: dict | None, done: int, todo: int) -> None:
         if row is None:  # the start: the cells to run now
-            _BAR.append(tqdm(total=todo, desc="cells", unit="cell", file=sys.stderr))
+            self.bar = tqdm(total=todo, desc="cells", unit="cell", file=sys.stderr)
             return
-        bar = _BAR[0]
-        bar.update(1)
+        self.bar.update(1)
         if row.get("status") != "ok":
-            bar.write(f"cell {row['cell']} failed: {row.get('error', '')}", file=sys.stderr)
+            self.bar.write(f"cell {row['cell']} failed: {row.get('error', '')}", file=sys.stderr)
 
-    return update
-
-
-def _close_bar() -> None:
-    while _BAR:
-        _BAR.pop().close()
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()

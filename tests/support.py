@@ -40,6 +40,11 @@ M = mavlink
 TEST_PORTS = (20000, 39999)
 BENCH_PORTS = (40000, 49999)
 
+#: Wall seconds without a HEARTBEAT after which ground stations call a link lost (MAVSDK's
+#: default; QGroundControl's is longer): the twin's heartbeats must never leave such a gap. The
+#: twin beats at 1-2 Hz, so this holds on a loaded machine too.
+LINK_LOST_S = 3.0
+
 
 #: What a day of :func:`schedule_mission` needs on PX4: no preflight auto-disarm while the vehicle
 #: waits on the ground for its first take-off.

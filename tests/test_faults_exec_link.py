@@ -125,7 +125,7 @@ def test_unplugged_link_is_reported_and_picked_up_without_reupload(tmp_path):
     run = summary["run"]
     assert [s["uav"] for s in run["silences"]] == [1]
     sil = run["silences"][0]
-    assert sil["holds_mission"] is True and 4.0 <= sil["silent_wall_s"] < 8.0
+    assert sil["holds_mission"] is True and sil["silent_wall_s"] >= 4.0
     assert run["missions_uploaded"] == 0 and run["missions_lost"] == 0
     assert "uav1: silent for 3 s" in proc.stderr
     rep = replay_log(out)

@@ -11,7 +11,7 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from support import DAY_PARAMS, Gcs, free_base_port, schedule_mission
+from support import DAY_PARAMS, LINK_LOST_S, Gcs, free_base_port, schedule_mission
 from uav_twin.twin.fleet import FleetEmulator
 from uav_twin.twin.scenario import Scenario
 
@@ -65,7 +65,7 @@ def test_seventeen_uavs_max_speed_heartbeats_on_time() -> None:
         assert max(gap) < 10.0, gap
         assert sim > wall, "simulated time ran slower than the wall clock at --speed max"
         # 1 Hz heartbeats; a ground station calls a link lost after about 3-5 s of silence
-        assert fleet.stats()["heartbeat_max_gap_s"] < 3.0
+        assert fleet.stats()["heartbeat_max_gap_s"] < LINK_LOST_S
         climbed = [v for v in fleet.vehicles if v.used_wh > 0]
         assert len(climbed) == n, f"{n - len(climbed)} vehicle(s) never flew by {sim / 3600:.1f} h"
     finally:

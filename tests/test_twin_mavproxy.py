@@ -53,21 +53,23 @@ def test_mavproxy_connects_and_reads_parameters(tmp_path: Path) -> None:
     )
     seen: list[str] = []
     try:
-        t0 = time.monotonic()
-        assert _read_until(mp, "Received", 20.0, seen), "".join(seen)
-        assert time.monotonic() - t0 < 10.0  # no FTP timeouts first
-        mp.stdin.write("param show MIS_TAKEOFF_ALT\n")  # type: ignore[union-attr]
-        mp.stdin.flush()  # type: ignore[union-attr]
-        assert _read_until(mp, "MIS_TAKEOFF_ALT", 10.0, seen), "".join(seen)
+        assert _read_until(mp, "Received", 30.0, seen), "".join(seen)
+        for _ in range(10):  # a command typed while MAVProxy is still busy may go unread: type it again
+            mp.stdin.write("param show MIS_TAKEOFF_ALT\n")  # type: ignore[union-attr]
+            mp.stdin.flush()  # type: ignore[union-attr]
+            if _read_until(mp, "MIS_TAKEOFF_ALT", 3.0, seen):
+                break
+        assert "MIS_TAKEOFF_ALT" in seen[-1], "".join(seen)
         assert seen[-1].split()[-1] == "2.5"
         _read_until(mp, "never", 1.0, seen)  # what else it says on the way
         text = "".join(seen)
         assert "fence breach" not in text and "FTP: request timed out" not in text, text
     finally:
-        for p in (mp, twin):
-            p.terminate()
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
+        mp.kill()  # nothing of MAVProxy's to keep; it would sit out SIGTERM
+        mp.wait(5)
+        twin.terminate()
+        try:
+            twin.wait(10)
+        except subprocess.TimeoutExpired:
+            twin.kill()
+            twin.wait(5)

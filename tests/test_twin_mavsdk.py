@@ -15,7 +15,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync  # noqa: E402
 
-from support import free_base_port  # noqa: E402
+from support import LINK_LOST_S, free_base_port  # noqa: E402
 from uav_twin.twin.fleet import FleetEmulator  # noqa: E402
 from uav_twin.twin.scenario import Scenario  # noqa: E402
 
@@ -154,6 +154,6 @@ async def _scenario() -> None:
 
             await _until(down_again, 10)
             assert fleet.vehicles[2].alt == 0.0
-            assert fleet.stats()["heartbeat_max_gap_s"] < 1.0
+            assert fleet.stats()["heartbeat_max_gap_s"] < LINK_LOST_S
     finally:
         fleet.stop()

@@ -34,7 +34,7 @@ from uav_twin.missions.bringup import (
     wait_ready,
 )
 from uav_twin.missions.clocks import VehicleClocks
-from uav_twin.missions.dialects import uav_mission
+from uav_twin.missions.dialects import flown_by_twin, uav_mission
 from uav_twin.missions.items import MissionItem
 from uav_twin.missions.mcaplog import McapLog
 from uav_twin.missions.monitor import Monitor
@@ -78,6 +78,7 @@ class RunOptions:
     max_lead_s: float = 120.0  # speed max, embedded twin: how far (sim s) it may run ahead of the log
     twin_process: bool = True  # embedded twin in its own process (its own GIL: runs beside the executor)
     twin_autopilot: str = "px4"  # the autopilot the embedded twin claims and behaves as: "px4" | "ardupilot"
+    twin_timing: str = "ideal"  # the embedded twin's moves: "ideal" (distance / speed) | "autopilot"
     on_stop: str = "land"  # SIGINT/SIGTERM (stop_event) during the day: "land" or "hold" every UAV
     stop_event: Any = None  # a threading.Event: set it to end the day early, cleanly
     attach: bool = (
@@ -185,6 +186,8 @@ def _bring_up(gs: gcs.GroundStation, ex: Monitor, plan: Plan, opts: RunOptions, 
     """Autopilots, readiness, the fleet check, telemetry and parameters, every vehicle at once."""
     _wait_heartbeats(gs, ex, opts, sitl)
     ex.dialects = identify(gs, skip=set(ex.failed))
+    if not opts.connect and not opts.sitl:  # the embedded twin: expect the timing it flies
+        ex.dialects = [flown_by_twin(d, opts.twin_timing) for d in ex.dialects]
     # a vehicle that reports no battery energy of its own gets the energy shadow and its telemetry,
     # asked for (and the rest turned down) at once; every vehicle what tells when it may fly
     own = own_battery(gs, ex)

@@ -21,9 +21,15 @@ def _link_faults(plan: Plan, opts: Any) -> Any:
 
 
 def _vehicle_options(opts: Any, t0_s: float, initial_wh: Any) -> dict[str, Any]:
-    """The twin's vehicle options: the autopilot it claims (``opts.twin_autopilot``), when its day
-    starts (``t0_s``, s since 00:00) and its batteries then (``initial_wh``, Wh; None: the scenario's)."""
-    return {"autopilot": opts.twin_autopilot, "t0_s": float(t0_s), "initial_wh": initial_wh}
+    """The twin's vehicle options: the autopilot it claims (``opts.twin_autopilot``) and its timing
+    (``opts.twin_timing``), when its day starts (``t0_s``, s since 00:00) and its batteries then
+    (``initial_wh``, Wh; None: the scenario's)."""
+    return {
+        "autopilot": opts.twin_autopilot,
+        "timing": opts.twin_timing,
+        "t0_s": float(t0_s),
+        "initial_wh": initial_wh,
+    }
 
 
 def start_fleet(plan: Plan, opts: Any, t0_s: float = 0.0, initial_wh: Any = None) -> Any:
@@ -68,7 +74,8 @@ def _fleet_child() -> None:
 
     First line: JSON ``{"scenario", "n", "base_port", "speed"}`` (and optionally ``link_faults``
     ``{index: LinkFaults fields}``, ``fault_seed``, ``faults`` ``[[uav, at_s, kind, value]]``,
-    ``autopilot`` ``"px4"`` | ``"ardupilot"``, ``t0_s`` (the day starts there, s since 00:00),
+    ``autopilot`` ``"px4"`` | ``"ardupilot"``, ``timing`` ``"ideal"`` | ``"autopilot"``,
+    ``t0_s`` (the day starts there, s since 00:00),
     ``initial_wh`` (one battery per vehicle, Wh, or one for all)).  Then
     ``limit T`` (sim s, or ``none``), ``resume``, ``mute``, ``stats``, ``unplug I WALL_S``,
     ``fault I KIND VALUE [AT_S]``, ``stop``.  Answers are JSON lines on stdout.
@@ -137,6 +144,7 @@ def _child_fleet(cfg: dict[str, Any]) -> Any:
         fault_seed=int(cfg.get("fault_seed", 0)),
         faults=[VehicleFault(*f) for f in cfg.get("faults", ())],
         autopilot=cfg.get("autopilot", "px4"),
+        timing=cfg.get("timing", "ideal"),
         t0_s=float(cfg.get("t0_s", 0.0)),
         initial_wh=cfg.get("initial_wh"),
     )
@@ -181,6 +189,7 @@ class FleetProcess:
         fault_seed: int = 0,
         faults: list[Any] = (),
         autopilot: str = "px4",
+        timing: str = "ideal",
         t0_s: float = 0.0,
         initial_wh: float | list[float] | None = None,
     ):
@@ -204,6 +213,7 @@ class FleetProcess:
             "fault_seed": fault_seed,
             "faults": [[f.uav, f.at_s, f.kind, f.value] for f in faults],
             "autopilot": autopilot,
+            "timing": timing,
             "t0_s": t0_s,
             "initial_wh": None if initial_wh is None else _floats(initial_wh),
         }

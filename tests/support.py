@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from uav_twin.missions.ports import free_base_port, port_free  # noqa: F401 (helpers of the tests)
 from uav_twin.twin import physics
 from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.personality import PX4
 from uav_twin.twin.scenario import Scenario
 
 M = mavlink
@@ -45,6 +46,10 @@ BENCH_PORTS = (40000, 49999)
 #: twin beats at 1-2 Hz, so this holds on a loaded machine too.
 LINK_LOST_S = 3.0
 
+
+#: PX4 (the twin's default personality) after a mission that ends on the ground: touchdown -> disarmed,
+#: s: the land detector, then COM_DISARM_LAND (2 s by default)
+PX4_DISARM_AFTER_TOUCHDOWN_S = PX4.timing.land_complete_s + 2.0
 
 #: What a day of :func:`schedule_mission` needs on PX4: no preflight auto-disarm while the vehicle
 #: waits on the ground for its first take-off.

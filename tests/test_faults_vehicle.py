@@ -10,7 +10,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from support import DAY_PARAMS, Gcs, free_base_port, schedule_mission
+from support import DAY_PARAMS, PX4_DISARM_AFTER_TOUCHDOWN_S, Gcs, free_base_port, schedule_mission
 from uav_twin.twin import physics as ph
 from uav_twin.twin.errors import UavTwinError
 from uav_twin.twin.faults import VehicleFault, apply_clouds, parse_index_list
@@ -72,7 +72,7 @@ def test_motor_failure_stops_climbs() -> None:
     h_stop = 60.0 * s.airframe.v_up
     assert v.alt == pytest.approx(h_stop) and v.no_climb and not v.vertical
     assert v.takeoff() != 0  # climbs refused
-    v.advance(10 * 3600.0)  # 09:00 land: descents still work
+    v.advance(10 * 3600.0 + PX4_DISARM_AFTER_TOUCHDOWN_S)  # 09:00 land: descents still work
     assert v.alt == 0.0 and not v.armed
     v.inject("motor_ok")
     assert not v.no_climb and [k for _t, k in v.faults_applied] == ["motor_off", "motor_ok"]

@@ -10,6 +10,7 @@ import pytest
 
 from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.dialects import ARDUPILOT, PX4, dialect_for, uav_mission
+from uav_twin.missions.dialects.base import NO_OVERHEAD
 from uav_twin.missions.items import (
     HOME,
     MAV_CMD_NAV_DELAY,
@@ -143,12 +144,17 @@ def test_serving_moves_land_where_the_uav_is_and_charge_goes_straight_up(plan):
 def test_expected_times_follow_the_energy_model(plan):
     s = plan.scenario
     items = _flown(uav_mission(plan, 0, ARDUPILOT))
-    assert items[1].expect_s == pytest.approx(s.levels.serve / s.airframe.v_up)
+    extra = ARDUPILOT.extra_s  # what ArduCopter takes beyond distance / speed
+    assert items[1].expect_s == pytest.approx(s.levels.serve / s.airframe.v_up + extra("takeoff"))
     p0 = plan.serving_position(0, 0)
     hx, hy = home_xy(s, 0)
     assert items[2].expect_s == pytest.approx(
-        items[1].expect_s + math.hypot(p0[0] - hx, p0[1] - hy) / s.airframe.v_lv
+        items[1].expect_s + math.hypot(p0[0] - hx, p0[1] - hy) / s.airframe.v_lv + extra("goto")
     )
+    # the same items without the autopilot's overheads: the plan's times
+    bare = _flown(uav_mission(plan, 0, dataclasses.replace(ARDUPILOT, timing=NO_OVERHEAD)))
+    assert bare[1].expect_s == pytest.approx(s.levels.serve / s.airframe.v_up)
+    assert [it.command for it in bare] == [it.command for it in items]
 
 
 def test_a_window_starts_from_the_plans_state_then():
@@ -158,9 +164,11 @@ def test_a_window_starts_from_the_plans_state_then():
     items = _flown(uav_mission(s_plan, 0, PX4, first_hour=1, start_s=start))
     # uav0 charges at 01:00: it takes off to the charging level first, at once, then waits
     assert items[0].command == MAV_CMD_NAV_TAKEOFF and items[0].z == s.levels.charge and items[0].hour == 0
-    assert items[0].expect_s == pytest.approx(start + s.levels.charge / s.airframe.v_up)
+    t_up = start + s.levels.charge / s.airframe.v_up
+    assert items[0].expect_s == pytest.approx(t_up + PX4.extra_s("takeoff"))
     wait = items[1]
     assert wait.kind == WAIT and wait.command == MAV_CMD_NAV_LOITER_TIME and wait.hour == 2
+    assert wait.param1 == pytest.approx(2 * 3600.0 - items[0].expect_s)  # from the take-off's expected end
     assert all(it.hour >= 0 for it in items)
     legs = uav_legs(s_plan, 1, 1, start_s=start)  # uav1 serves at 01:00: take-off, then its position
     assert [g.kind for g in legs[:2]] == ["takeoff", "goto"] and legs[0].hour == 0

@@ -126,7 +126,13 @@ async def _scenario() -> None:
             assert progress and progress[-1] == (3, 3)
             v2 = fleet.vehicles[1]
             assert (v2.x, v2.y) == pytest.approx((hx + 60.0, 40.0), abs=0.05)
-            assert v2.alt == 0.0 and not v2.armed
+            assert v2.alt == 0.0
+
+            async def disarmed():  # COM_DISARM_LAND (2 s) after the mission ended on the ground
+                return not await tel2.armed()
+
+            await _until(disarmed, 10)
+            assert not v2.armed
 
             # --- action plugin on vehicle 3: arm, take off, land
             sy = systems[3]

@@ -76,7 +76,7 @@ def test_px4_landing_inside_the_mission_does_not_disarm_final_one_does() -> None
             ]
         )
         v.start_mission(0)
-        v.advance(2.0 + 2.0 + 2.5)  # up, down, into the delay
+        v.advance(2.0 + 2.0 + v.timing.land_complete_s + 2.5)  # up, down, landed, into the delay
         assert v.alt == 0.0 and v.armed and v.current == 2
         v.advance(60.0)
         assert reached(v) == [0, 1, 2, 3, 4] and v.mission_state == MS_COMPLETE

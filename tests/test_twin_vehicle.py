@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from support import DAY_PARAMS, schedule_mission
+from support import DAY_PARAMS, PX4_DISARM_AFTER_TOUCHDOWN_S, schedule_mission
 from uav_twin.twin import physics as ph
 from uav_twin.twin.clock import SimClock, parse_speed
 from uav_twin.twin.errors import UavTwinError
@@ -179,8 +179,11 @@ def test_mission_items_and_positions() -> None:
     assert math.degrees(v.heading) == pytest.approx(math.degrees(math.atan2(600.0, 800.0)))
     v.advance(t_wp + 30 + 60 + 120 - 1)
     assert v.current == 3
-    v.advance(t_wp + 210 + 1000 / 6 + 100 / 4 + 1)
-    assert (v.x, v.y, v.alt) == pytest.approx((0.0, 0.0, 0.0)) and not v.armed
+    t_down = t_wp + 210 + 1000 / 6 + 100 / 4
+    v.advance(t_down + 1)
+    assert (v.x, v.y, v.alt) == pytest.approx((0.0, 0.0, 0.0)) and v.armed  # the land detector
+    v.advance(t_down + PX4_DISARM_AFTER_TOUCHDOWN_S + 1e-6)
+    assert not v.armed
     assert v.mission_state == MS_COMPLETE
     reached = [e[1] for e in v.outbox if e[0] == "reached"]
     assert reached == [0, 1, 2, 3, 4]
@@ -274,7 +277,7 @@ def test_rtl_and_change_speed_items() -> None:
         + float(ph.total_power(s, 3.0, 0)) * 100 / 3600
     )
     assert used == pytest.approx(want, abs=1e-9)
-    v.advance(t_wp + 100 + 20 + 1)
+    v.advance(t_wp + 100 + 20 + PX4_DISARM_AFTER_TOUCHDOWN_S + 1e-6)
     assert (v.x, v.y, v.alt) == pytest.approx((hx, 0.0, 0.0)) and not v.armed
     assert v.mission_state == MS_COMPLETE
 

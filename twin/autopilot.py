@@ -39,7 +39,7 @@ from uav_twin.twin.mission import (
     utc_wait_s,
 )
 from uav_twin.twin.params import ParamTable
-from uav_twin.twin.personality import Personality
+from uav_twin.twin.personality import Personality, Timing
 
 
 class Autopilot:
@@ -47,6 +47,7 @@ class Autopilot:
     vehicle owns the state named below)."""
 
     p: Personality
+    timing: Timing
     params: ParamTable
     t: float
     alt: float
@@ -58,6 +59,8 @@ class Autopilot:
     v_up: float
     v_dn: float
     v_lv: float
+    v_takeoff: float
+    _taken_off: bool
     outbox: list[tuple]
     rate_changed: bool
     _ops: deque[Op]
@@ -66,6 +69,7 @@ class Autopilot:
     _schedule: Callable[[float, Callable[[], None]], None]
     _apply_params: Callable[[], None]
     _queue_land: Callable[..., None]
+    _queue_goto: Callable[..., None]
 
     def _init_autopilot(self) -> None:
         self.mission: list[MissionItem] = []
@@ -185,7 +189,7 @@ class Autopilot:
         self._replace_ops()
         self.mode = self.p.takeoff_mode
         target = self.takeoff_alt if alt is None or not math.isfinite(alt) else alt
-        self._ops.append(Op("vert", max(0.0, target), tag="takeoff"))
+        self._queue_goto(None, target, tag="takeoff", speed=self.v_takeoff)
         self._ops.append(Op("call", fn=lambda: self._set_mode_quiet(self.p.after_takeoff_mode)))
         return ACCEPTED
 
@@ -349,7 +353,8 @@ class Autopilot:
             return
         if cmd == NAV_TAKEOFF:
             alt = it.rel_alt if it.rel_alt > 0 else self.takeoff_alt
-            self._queue_goto(it.local, alt, tag="takeoff" if self.alt <= 1e-6 else "")
+            ground = self.alt <= 1e-6
+            self._queue_goto(it.local, alt, "takeoff" if ground else "", self.v_takeoff if ground else 0.0)
             ops.append(Op("call", fn=lambda: self._reached(i)))
         elif cmd in POSITION_COMMANDS:
             self._begin_position(i, it)
@@ -389,8 +394,8 @@ class Autopilot:
         ops.append(Op("call", fn=lambda: self._reached(i)))
 
     def _mission_landed(self, i: int) -> None:
-        """A NAV_LAND (or RTL) item touched down: the land detector, then the personality decides
-        whether the mission goes on, or the vehicle disarms."""
+        """A NAV_LAND (or RTL) item landed (touched down, then the land detector): the personality
+        decides whether the mission goes on, or the vehicle disarms."""
         p = self.p
         goes_on = not p.land_disarms or (
             int(self.params.get(p.continue_param)) & p.continue_bit and self._next_is_takeoff(i + 1)
@@ -404,8 +409,6 @@ class Autopilot:
             elif self.armed:
                 self._disarm("Disarming motors")
 
-        if p.land_complete_s > 0.0:
-            self._ops.append(Op("wait", fn=lambda: self.t + p.land_complete_s))
         self._ops.append(Op("call", fn=done))
 
     def _mission_finished(self) -> None:
@@ -413,8 +416,16 @@ class Autopilot:
         self.outbox.append(("current",))
         self._say(SEV_INFO, "Mission finished")
         p = self.p
-        if p.final_land_disarm and self.armed and self.on_ground and self.params.get(p.final_land_disarm) > 0:
-            self._disarm("Disarmed by landing")
+        delay = self.params.get(p.final_land_disarm) if p.final_land_disarm else 0.0
+        if delay > 0.0 and self.armed and self.on_ground:  # in the motion queue: a take-off cancels it
+            gen = self._ground_gen
+
+            def disarm() -> None:
+                if gen == self._ground_gen and self.armed and self.on_ground:
+                    self._disarm("Disarmed by landing")
+
+            self._ops.append(Op("wait", fn=lambda: self.t + delay))
+            self._ops.append(Op("call", fn=disarm))
 
     def _reached(self, i: int) -> None:
         ev = ("reached", i)

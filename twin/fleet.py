@@ -105,7 +105,10 @@ class FleetEmulator:
       and ``initial_wh``: each vehicle's battery then (one value for all, or one per vehicle;
       default the scenario's ``battery.initial_wh``);
     * ``params``: parameters set on every vehicle before it starts (name -> value, the autopilot's
-      unit), e.g. ``{"COM_DISARM_PRFLT": -1}``.
+      unit), e.g. ``{"COM_DISARM_PRFLT": -1}``;
+    * ``timing``: ``"ideal"`` (default: moves take distance / speed, as the paper's model) or
+      ``"autopilot"`` (plus the personality's spin-up, settling and landing start, as measured on its
+      SITL build: :class:`twin.personality.Timing`).
     """
 
     def __init__(
@@ -127,6 +130,7 @@ class FleetEmulator:
         t0_s: float = 0.0,
         initial_wh: float | Sequence[float] | None = None,
         params: Mapping[str, float] | None = None,
+        timing: str = "ideal",
     ):
         self.scenario = scenario if scenario is not None else Scenario()
         n = self.scenario.fleet.n_uavs if n_uavs is None else int(n_uavs)
@@ -148,7 +152,7 @@ class FleetEmulator:
         self.frame = LocalFrame(self.scenario)
         batteries = _initial_batteries(self.scenario, n, initial_wh)
         self.vehicles: list[Vehicle] = [
-            Vehicle(self.scenario, i, self.t0_s, self.personality, batteries[i], params or {})
+            Vehicle(self.scenario, i, self.t0_s, self.personality, batteries[i], params or {}, timing)
             for i in range(n)
         ]
         if isinstance(link_faults, LinkFaults):

@@ -65,6 +65,35 @@ class Clamp:
     text: str
 
 
+@dataclass(frozen=True)
+class Timing:
+    """What an autopilot's moves take beyond distance / speed (simulated s), as measured on its SITL
+    build at the plan's speeds (take-offs and landings of 20 m and 200 m, 10 m waypoint legs;
+    ``docs/autopilots.md``).  The executor expects them; the twin flies them with ``timing =
+    "autopilot"`` (it holds still for each), else only the land detector (:meth:`ideal`)."""
+
+    #: the first take-off since arming: its start -> leaving the ground (arming, spool-up; without
+    #: the personality's take-off ramp, which adds half its length)
+    spinup_s: float
+    move_s: float  # a take-off climb or a waypoint leg: speeding up, slowing down, acceptance
+    land_start_s: float  # a landing: its start -> descending at the landing speed
+    land_complete_s: float  # touchdown -> NAV_LAND done (the land detector)
+
+    def ideal(self) -> Timing:
+        """The paper's moves (distance / speed, nothing more); what follows a touchdown is kept."""
+        return Timing(spinup_s=0.0, move_s=0.0, land_start_s=0.0, land_complete_s=self.land_complete_s)
+
+    def extra_s(self, kind: str, ramp_s: float = 0.0) -> float:
+        """Beyond distance / speed for a move of ``kind``: "takeoff" (the first since arming, with a
+        take-off ramp of ``ramp_s``), "retakeoff" (armed on the ground since a landing), "goto" or
+        "land" (from its start to its MISSION_ITEM_REACHED), s."""
+        if kind == "takeoff":
+            return self.spinup_s + ramp_s / 2.0 + self.move_s
+        if kind == "land":
+            return self.land_start_s + self.land_complete_s
+        return self.move_s
+
+
 #: (MAV_CMD, param 1..4, only when NaN, the value read back)
 ReadbackRule = tuple[int, int, bool, float]
 
@@ -117,8 +146,8 @@ class Personality:
     start_needs_takeoff: bool  # armed on the ground, the next nav item must be a NAV_TAKEOFF
     preflight_disarm: str  # param: s armed on the ground before the first take-off, then disarm
     ground_disarm: str  # param: s armed on the ground (any time), then disarm
-    final_land_disarm: str  # param: > 0 disarms once the final NAV_LAND touched down
-    land_complete_s: float  # touchdown -> NAV_LAND done (land detector), s
+    final_land_disarm: str  # param: s from the final NAV_LAND's landing to the disarm (<= 0: never)
+    timing: Timing  # what moves take beyond distance / speed, as measured
     land_disarms: bool  # a NAV_LAND disarms unless the mission continues after it (see below)
     continue_param: str  # param whose ``continue_bit`` lets a NAV_LAND followed by a takeoff go on
     continue_bit: int
@@ -138,6 +167,8 @@ class Personality:
     land_param: str  # NAV_LAND speed below ``land_alt_param``
     land_high_param: str  # NAV_LAND speed above it ("" or 0: the descent speed)
     land_alt_param: str
+    takeoff_speed_param: str  # a NAV_TAKEOFF climbs at this speed ("": the climb speed)
+    takeoff_ramp_param: str  # s over which a take-off's climb speed ramps up ("": none)
 
     @property
     def first_item(self) -> int:
@@ -226,7 +257,7 @@ PX4 = Personality(
     preflight_disarm="COM_DISARM_PRFLT",
     ground_disarm="",
     final_land_disarm="COM_DISARM_LAND",
-    land_complete_s=0.0,
+    timing=Timing(spinup_s=2.0, move_s=2.5, land_start_s=1.0, land_complete_s=3.7),
     land_disarms=False,
     continue_param="",
     continue_bit=0,
@@ -266,6 +297,8 @@ PX4 = Personality(
     land_param="MPC_LAND_SPEED",
     land_high_param="",
     land_alt_param="MPC_LAND_ALT1",
+    takeoff_speed_param="MPC_TKO_SPEED",
+    takeoff_ramp_param="MPC_TKO_RAMP_T",
 )
 
 _AP_GUIDED = _MANUAL | _STABILIZE | _GUIDED
@@ -330,7 +363,7 @@ ARDUPILOT = Personality(
     preflight_disarm="",
     ground_disarm="DISARM_DELAY",
     final_land_disarm="",
-    land_complete_s=2.0,
+    timing=Timing(spinup_s=3.4, move_s=4.0, land_start_s=2.2, land_complete_s=2.0),
     land_disarms=True,
     continue_param="MIS_OPTIONS",
     continue_bit=4,
@@ -359,6 +392,8 @@ ARDUPILOT = Personality(
     land_param="LAND_SPEED",
     land_high_param="LAND_SPEED_HIGH",
     land_alt_param="LAND_ALT_LOW",
+    takeoff_speed_param="",
+    takeoff_ramp_param="",
 )
 
 PERSONALITIES: Mapping[str, Personality] = _ro({p.name: p for p in (PX4, ARDUPILOT)})

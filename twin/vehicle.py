@@ -76,6 +76,9 @@ from uav_twin.twin.personality import Personality, personality
 from uav_twin.twin.scenario import Scenario
 
 LEVEL_TOL_M = 1.0  # a vehicle is "at" a level within this many metres
+#: how long moves take: "ideal" (the paper's: distance / speed) or "autopilot" (plus what the
+#: personality's autopilot takes: spin-up, settling, the start of a landing; ``Timing``)
+TIMINGS = ("ideal", "autopilot")
 _EPS_T = 1e-9
 
 
@@ -93,9 +96,14 @@ class Vehicle(Energy, Autopilot):
         autopilot: str | Personality = "px4",
         initial_wh: float | None = None,
         params: dict[str, float] | Sequence[tuple[str, float]] = (),
+        timing: str = "ideal",
     ):
         self.s = s
         self.p = personality(autopilot)
+        if timing not in TIMINGS:
+            raise UavTwinError(f"--timing: expected one of {', '.join(TIMINGS)}, got {timing!r}")
+        #: what moves take beyond distance / speed: the autopilot's, or the paper's (``ideal``)
+        self.timing = self.p.timing if timing == "autopilot" else self.p.timing.ideal()
         self.index = index
         self.sysid = index + 1
         self.home = s.home_xy(index)
@@ -169,7 +177,8 @@ class Vehicle(Energy, Autopilot):
     @property
     def landed_state(self) -> int:
         op = self._ops[0] if self._ops else None
-        if op is not None and op.kind == "vert" and op.started:
+        # a climb or descent under way; a spin-up, settling or land detector under way or due now
+        if op is not None and ((op.kind == "vert" and op.started) or op.kind == "wait"):
             if op.tag == "takeoff":
                 return LANDED_TAKEOFF
             if op.tag == "land":
@@ -460,22 +469,45 @@ class Vehicle(Energy, Autopilot):
         # within 1 cm/s of the high speed: the same speed (an integer cm/s cannot hold it exactly)
         self.v_land = self.v_land_high if low <= 0 or abs(low - self.v_land_high) < 0.01 else low
         self.land_alt_low = max(0.0, si(p.land_alt_param))
+        tko = si(p.takeoff_speed_param) if p.takeoff_speed_param else 0.0
+        self.v_takeoff = tko if tko > 0 else self.v_up
+        self.takeoff_ramp_s = max(0.0, si(p.takeoff_ramp_param)) if p.takeoff_ramp_param else 0.0
 
-    def _queue_goto(self, target: tuple[float, float] | None, alt: float, tag: str = "") -> None:
-        """Altitude first (vertical), then level flight to the target (None = stay)."""
-        self._ops.append(Op("vert", max(0.0, alt), tag=tag))
+    def _queue_goto(
+        self, target: tuple[float, float] | None, alt: float, tag: str = "", speed: float = 0.0
+    ) -> None:
+        """Altitude first (vertical, at ``speed`` m/s; 0: the climb or descent speed), then level
+        flight to the target (None = stay); the first take-off since arming spins up first, and a
+        move settles after it (:class:`Timing`)."""
+        timing = self.timing
+        alt = max(0.0, alt)
+        if alt > self.alt + 1e-6 and self.alt <= 1e-6 and not self._taken_off and timing.spinup_s > 0.0:
+            spin = timing.spinup_s + self.takeoff_ramp_s / 2.0
+            self._ops.append(Op("wait", fn=lambda: self.t + spin, tag=tag))
+        self._ops.append(Op("vert", alt, speed, tag=tag))
+        moves = abs(alt - self.alt) > 1e-6
         if target is not None:
             self._ops.append(Op("level", target[0], target[1]))
+            moves = moves or math.hypot(target[0] - self.x, target[1] - self.y) > 1e-6
+        if moves and timing.move_s > 0.0:  # settling: a take-off is still one meanwhile
+            self._ops.append(Op("wait", fn=lambda: self.t + timing.move_s, tag=tag))
 
     def _queue_land(self, target: tuple[float, float] | None, then: Callable[[], None]) -> None:
         """Level flight to the target (None = here), the descent (above ``land_alt_low`` at
-        ``v_land_high``, below it at ``v_land``), then ``then`` at touchdown."""
+        ``v_land_high``, below it at ``v_land``), then ``then`` once landed: at touchdown plus the
+        land detector's time (:class:`Timing`; still landing meanwhile)."""
         if target is not None:
             self._ops.append(Op("level", target[0], target[1]))
+        land_start, detect = self.timing.land_start_s, self.timing.land_complete_s
+        airborne = self.alt > 1e-6
+        if airborne and land_start > 0.0:
+            self._ops.append(Op("wait", fn=lambda: self.t + land_start, tag="land"))
         if self.v_land != self.v_land_high and self.alt > self.land_alt_low:
             self._ops.append(Op("vert", self.land_alt_low, self.v_land_high, tag="land"))
             self._ops.append(Op("vert", 0.0, self.v_land, tag="land"))
         else:
             v = self.v_land if self.alt <= self.land_alt_low else self.v_land_high
             self._ops.append(Op("vert", 0.0, v, tag="land"))
+        if airborne and detect > 0.0:
+            self._ops.append(Op("wait", fn=lambda: self.t + detect, tag="land"))
         self._ops.append(Op("call", fn=then))

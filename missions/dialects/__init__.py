@@ -6,6 +6,7 @@ claims); :func:`uav_mission` / :func:`plan_missions` turn a plan into each UAV's
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -14,6 +15,7 @@ from uav_twin.missions.dialects.base import BOOT, SECONDS, TIME_OF_DAY, UTC, Dia
 from uav_twin.missions.dialects.px4 import PX4
 from uav_twin.missions.items import MissionItem, home_xy, uav_legs
 from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.personality import personality
 
 DIALECTS: dict[int, Dialect] = {PX4.autopilot: PX4, ARDUPILOT.autopilot: ARDUPILOT}
 BY_NAME: dict[str, Dialect] = {d.name: d for d in DIALECTS.values()}
@@ -32,6 +34,7 @@ __all__ = [
     "Dialect",
     "Param",
     "dialect_for",
+    "flown_by_twin",
     "plan_missions",
     "uav_mission",
 ]
@@ -50,6 +53,15 @@ def dialect_for(autopilot: int, vehicle: str = "the vehicle") -> Dialect:
             "(connect one of those, or the twin)"
         )
     return d
+
+
+def flown_by_twin(d: Dialect, timing: str) -> Dialect:
+    """``d`` for the twin's vehicles flying with ``timing`` ("ideal" | "autopilot"): the reach times
+    expected are what that twin flies."""
+    p = personality(d.name)
+    if timing == "autopilot":
+        return dataclasses.replace(d, timing=p.timing)
+    return dataclasses.replace(d, timing=p.timing.ideal(), takeoff_ramp_s=0.0)
 
 
 def uav_mission(

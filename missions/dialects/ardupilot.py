@@ -16,6 +16,10 @@ ArduCopter SITL (master 9070097; ``docs/autopilots.md``).
   parameters travel by value (C cast); the upload is asked for with MISSION_REQUEST.
 - WPNAV_SPEED_UP / WPNAV_SPEED_DN / WPNAV_SPEED (cm/s) are the climb, descent and level speeds of AUTO;
   NAV_LAND descends at LAND_SPEED_HIGH (0: WPNAV_SPEED_DN) down to LAND_ALT_LOW, then at LAND_SPEED.
+- Beyond distance / speed (``timing``, the twin's ArduPilot personality's; the expected reach times
+  include it): about 3.4 s from the start to leaving the ground, 4 s of speeding up and slowing down
+  per take-off or waypoint leg (WPNAV_ACCEL_Z 1 m/s^2), 2.2 s more per landing descent, 2 s from
+  touchdown to landed.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uav_twin.missions.dialects.base import TIME_OF_DAY, UTC, Dialect, Param
+from uav_twin.twin import personality
 from uav_twin.twin.scenario import Scenario
 
 M = mavlink
@@ -130,4 +135,5 @@ ARDUPILOT = Dialect(
     streams=STREAMS,
     ready_streams=READY_STREAMS,
     ready=ready,
+    timing=personality.ARDUPILOT.timing,
 )

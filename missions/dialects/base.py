@@ -34,10 +34,12 @@ from uav_twin.missions.items import (
     enu_to_latlon_e7,
     f32,
 )
+from uav_twin.twin.personality import Timing
 from uav_twin.twin.scenario import Scenario
 
 M = mavlink
 TIME_OF_DAY, SECONDS = "time_of_day", "seconds"  # how a NAV_DELAY waits for an hour
+NO_OVERHEAD = Timing(spinup_s=0.0, move_s=0.0, land_start_s=0.0, land_complete_s=0.0)
 
 
 @dataclass(frozen=True)
@@ -85,6 +87,9 @@ class Dialect:
     #: telemetry asked for at once, to tell when the vehicle may fly (:attr:`ready`) and its time
     ready_streams: tuple[tuple[int, float], ...] = ()
     ready: Callable[[dict], bool] = lambda _state: True  # from the latest telemetry, may it fly?
+    #: what its moves take beyond distance / speed: added to the items' expected reach times
+    timing: Timing = NO_OVERHEAD
+    takeoff_ramp_s: float = 0.0  # the take-off ramp the executor sets (PX4's MPC_TKO_RAMP_T), s
 
     def render(
         self,
@@ -131,21 +136,31 @@ class Dialect:
             items[0] = dataclasses.replace(items[0], z=f32(origin[2]))
         t_prev = start_s
         rel = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        late = 0.0  # what this autopilot's moves since the last wait take beyond the plan's, s
         for leg in legs:
             if leg.kind == WAIT:
+                late = 0.0
                 self._wait(add, leg, t_prev, utc_offset_s)
-            elif leg.kind == "takeoff":
-                cmd = self.retakeoff if leg.relanding else MAV_CMD_NAV_TAKEOFF
-                add(cmd, leg, leg.x, leg.y, leg.alt, (0.0, 0.0, 0.0, 0.0), rel, MOVE)
-            elif leg.kind == "goto":
-                add(MAV_CMD_NAV_WAYPOINT, leg, leg.x, leg.y, leg.alt, (0.0, 0.0, 0.0, 0.0), rel, MOVE)
             else:
-                add(MAV_CMD_NAV_LAND, leg, leg.x, leg.y, leg.alt, (0.0, 0.0, 0.0, 0.0), rel, MOVE)
-            t_prev = leg.expect_s
+                late += self.extra_s("retakeoff" if leg.relanding else leg.kind)
+                leg = dataclasses.replace(leg, expect_s=leg.expect_s + late)
+                add(self._move_command(leg), leg, leg.x, leg.y, leg.alt, (0.0,) * 4, rel, MOVE)
+            t_prev = leg.expect_s  # a wait for seconds counts from the expected end of the move before it
         first = 1 if self.home_slot else 0  # the item the mission starts from
         if len(items) > first:
             items[first] = dataclasses.replace(items[first], current=1)
         return items
+
+    def extra_s(self, kind: str) -> float:
+        """What a move of ``kind`` takes on this autopilot beyond distance / speed, s
+        (:meth:`Timing.extra_s`, with the take-off ramp the executor sets)."""
+        return self.timing.extra_s(kind, self.takeoff_ramp_s)
+
+    def _move_command(self, leg: Leg) -> int:
+        """The MAV_CMD that flies a move ``leg`` (take-off, go to, land)."""
+        if leg.kind == "takeoff":
+            return self.retakeoff if leg.relanding else MAV_CMD_NAV_TAKEOFF
+        return MAV_CMD_NAV_WAYPOINT if leg.kind == "goto" else MAV_CMD_NAV_LAND
 
     def _wait(self, add: Callable, leg: Leg, t_prev: float, utc_offset_s: float) -> None:
         """The item that waits for the hour ``leg.expect_s``: a NAV_DELAY for the time of day, else for

@@ -19,8 +19,10 @@ PX4 main 02e73e3; ``docs/autopilots.md``).
   300 -> 1400 m climb at MPC_Z_V_AUTO_UP = 4 m/s averaged 3.65 m/s (setpoint and estimate alike);
   with 8 m 3.86 m/s, 20 m 3.91 m/s, 50 m 3.99 m/s (take-off and descent alike).
 - A take-off ramps its climb speed up over MPC_TKO_RAMP_T (3 s); 1 s saves about 1.5 s per take-off.
-  What no parameter removes: about 2 s from arming to leaving the ground, and about 3 s from touching
-  down to "landed" (the land detector), the NAV_LAND's MISSION_ITEM_REACHED.
+  What no parameter removes, and the expected reach times therefore include (``timing``, the twin's
+  PX4 personality's): about 2.5 s from the start to leaving the ground, 2.5 s of settling after a
+  take-off or waypoint leg, 1 s before a landing descends and 3.7 s from touching down to "landed"
+  (the land detector), the NAV_LAND's MISSION_ITEM_REACHED.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uav_twin.missions.dialects.base import BOOT, SECONDS, Dialect, Param
+from uav_twin.twin import personality
 from uav_twin.twin.scenario import Scenario
 
 M = mavlink
@@ -60,6 +63,8 @@ def mode_name(custom_mode: int) -> str:
 
 #: MPC_XY_ERR_MAX, m: the lag behind the trajectory setpoint at which PX4 stops it (see above)
 TRAJECTORY_ERR_MAX_M = 50.0
+#: MPC_TKO_RAMP_T, s: over how long a take-off's climb speed ramps up
+TAKEOFF_RAMP_S = 1.0
 
 
 def params(s: Scenario) -> tuple[Param, ...]:
@@ -79,7 +84,7 @@ def params(s: Scenario) -> tuple[Param, ...]:
         Param("MPC_TKO_SPEED", a.v_up),
         Param("MPC_LAND_SPEED", a.v_dn),
         Param("MPC_XY_ERR_MAX", TRAJECTORY_ERR_MAX_M),
-        Param("MPC_TKO_RAMP_T", 1.0),
+        Param("MPC_TKO_RAMP_T", TAKEOFF_RAMP_S),
     )
 
 
@@ -143,4 +148,6 @@ PX4 = Dialect(
     hold_mode=(float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 4.0, 3.0),
     streams=STREAMS,
     ready=ready,
+    timing=personality.PX4.timing,
+    takeoff_ramp_s=TAKEOFF_RAMP_S,
 )

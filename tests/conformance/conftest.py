@@ -8,7 +8,8 @@ autopilot are skipped with one line saying how to point at one.
 
 Vehicles: :func:`vehicle` starts one (``"twin"`` or ``"sitl"``) at the scenario's origin, waits
 until it may fly, and gives its :class:`station.Station`.  SITL speeds: ArduCopter ``--speedup 50``
-(about 50x), PX4 SIH speed factor 10 (about 9x); the twin runs at :data:`TWIN_SPEED`.
+(about 50x), PX4 SIH speed factor 10 (about 9x); the twin runs at :data:`TWIN_SPEED`, with its
+personality's measured timing (``timing="autopilot"``).
 """
 
 from __future__ import annotations
@@ -84,7 +85,9 @@ def vehicle(kind: str, autopilot: str) -> Iterator[Station]:
     with contextlib.ExitStack() as stack:
         if kind == "twin":
             stack.enter_context(
-                FleetEmulator(s, n_uavs=1, base_port=base, speed=TWIN_SPEED, autopilot=autopilot)
+                FleetEmulator(
+                    s, n_uavs=1, base_port=base, speed=TWIN_SPEED, autopilot=autopilot, timing="autopilot"
+                )
             )
             gs = Station(base)
         else:
@@ -110,7 +113,8 @@ def ground(request: pytest.FixtureRequest) -> Iterator[dict[str, Station]]:
 
 def tolerance(sitl_s: float) -> float:
     """How far (simulated s) the twin's time between two events may be from the SITL's (``sitl_s``):
-    8 s + 25 %.  The twin has no spool-up, take-off ramp or acceleration, no position controller
-    settling and (PX4) no land detector: PX4 SITL takes about 9 s for a 5 m take-off the twin flies in
-    under 2 s, and reports a landing 3-4 s after the twin would."""
-    return 8.0 + 0.25 * abs(sitl_s)
+    3 s + 10 %.  The twin flies with its personality's measured overheads (``timing="autopilot"``:
+    spin-up, settling after a move, the start of a landing, the land detector), as constant times;
+    the autopilot's own vary with the leg (speeding up over a short leg takes longer than over a
+    long one) and with when its estimate settles."""
+    return 3.0 + 0.1 * abs(sitl_s)

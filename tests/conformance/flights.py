@@ -18,6 +18,7 @@ PX4_SPEEDS = (
     ("MPC_Z_V_AUTO_DN", 1.5),
     ("MPC_XY_CRUISE", 5.0),
     ("MPC_LAND_SPEED", 1.2),
+    ("MPC_TKO_SPEED", 1.5),
 )
 AP_SPEEDS = (
     ("WPNAV_SPEED_UP", 250.0, REAL),

@@ -58,6 +58,11 @@ def _here_items(gs: Station, *cmds: tuple) -> list[Item]:
 TK, LAND, DELAY = M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_DELAY
 
 
+def _from_first(events: list[tuple[float, int]]) -> list[tuple[float, int]]:
+    """``events`` timed from the first of them."""
+    return [(t - events[0][0], q) for t, q in events] if events else []
+
+
 def test_start_sequence_and_final_land() -> None:
     def script(gs: Station) -> dict:
         ap_speeds(gs)
@@ -166,7 +171,8 @@ def test_time_of_day_delay_and_airborne_delay() -> None:
 
     out = _both(script)
     tw, si = out["twin"], out["sitl"]
-    same_times(tw["reached"], si["reached"], "MISSION_ITEM_REACHED")
+    # item 1 waits for a time of day set before the upload (asserted below): the legs from its end
+    same_times(_from_first(tw["reached"]), _from_first(si["reached"]), "MISSION_ITEM_REACHED")
     for o in (tw, si):
         assert o["at target"] < 1.5, o  # the wait ended at hh:mm:ss of the vehicle's UTC
         assert o["stuck"] and len(o["waits"]) >= 3 and o["waits"][-1] > 80_000, o  # passed: the next day

@@ -109,6 +109,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the autopilot the embedded twin claims and behaves as (default px4)",
     )
     p.add_argument(
+        "--twin-timing",
+        choices=("ideal", "autopilot"),
+        default="ideal",
+        help="how long the embedded twin's moves take: ideal (distance / speed, the plan's; default) or "
+        "autopilot (plus the spin-up, settling and landing start measured on that autopilot's SITL build)",
+    )
+    p.add_argument(
         "--hours",
         metavar="A-B",
         help="fly the window from A:00 (from the plan's state then) to B (H or H:MM), e.g. 5-8 or 5-5:20",
@@ -182,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
             replanner=replan_rest_of_day if args.replan else None,
             sitl=args.sitl,
             twin_autopilot=args.twin_autopilot,
+            twin_timing=args.twin_timing,
             sitl_dir=args.sitl_dir,
             sitl_speed=args.sitl_speed,
             first_hour=first_hour,

@@ -46,6 +46,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(default px4; see docs/autopilots.md)",
     )
     p.add_argument(
+        "--timing",
+        default="ideal",
+        choices=("ideal", "autopilot"),
+        help="how long moves take: ideal (distance / speed, the paper's model; default) or autopilot "
+        "(plus the spin-up, settling and landing start measured on that autopilot's SITL build)",
+    )
+    p.add_argument(
         "--bind", default="127.0.0.1", metavar="ADDR", help="address the vehicles bind (default 127.0.0.1)"
     )
     p.add_argument(
@@ -113,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
         signing_key=key,
         unsigned_uavs=unsigned,
         autopilot=args.autopilot,
+        timing=args.timing,
     )
     stop = threading.Event()
 

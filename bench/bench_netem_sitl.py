@@ -7,7 +7,7 @@ in front of each (``--loss P`` both ways, seeded per vehicle), and ``uav-twin ru
 left on the ground, protocol retries and whole restarts, the links' measured step loss and round trip,
 the exit status and wall time.  Usage::
 
-    .venv/bin/python bench/bench_netem_sitl.py [--loss 0 0.2] [--hours 9-11] [--uavs 3]
+    .venv/bin/python bench/bench_netem_sitl.py [--loss 0 0.2] [--hours 9-11] [--uavs 3] [--bringup-wall 60]
 
 Needs the ArduCopter SITL build (``shared/sitl`` or ``UAV_TWIN_SITL_DIR``).  Wall times depend on
 the machine and on what else runs on it.
@@ -42,11 +42,12 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.kill()
 
 
-def fly(tmp: Path, plan: Path, hours: str, n: int, loss: float) -> dict:
+def fly(tmp: Path, plan: Path, hours: str, n: int, loss: float, bringup_wall_s: float) -> dict:
     procs: list[subprocess.Popen] = []
     try:
         base = free_base_port(n, ports=BENCH_PORTS)
         argv = uav_twin_argv("sitl", "--autopilot", "ardupilot", "--plan", str(plan), "--hours", hours)
+        argv += ["--bringup-wall", f"{bringup_wall_s:g}"]
         sitl = subprocess.Popen([*argv, "--base-port", str(base)], stdout=subprocess.PIPE, text=True)
         procs.append(sitl)
         line = ""
@@ -107,6 +108,9 @@ def main() -> int:
     ap.add_argument("--loss", type=float, nargs="+", default=[0.0, 0.2])
     ap.add_argument("--hours", default="9-11")
     ap.add_argument("--uavs", type=int, default=3)
+    ap.add_argument(
+        "--bringup-wall", type=float, default=60.0, help="wall s the window allows the bring-up (60)"
+    )
     args = ap.parse_args()
     a, _, b = args.hours.partition("-")
     tmp = Path(tempfile.mkdtemp(prefix="bench_netem_sitl_"))
@@ -117,7 +121,7 @@ def main() -> int:
         f"ArduCopter x {args.uavs} behind uav-twin netem, hours {args.hours}, the default plan's UAVs {cols}"
     )
     for loss in args.loss:
-        report(loss, fly(tmp, plan, args.hours, args.uavs, loss))
+        report(loss, fly(tmp, plan, args.hours, args.uavs, loss, args.bringup_wall))
         sys.stdout.flush()
     print(f"logs in {tmp}")
     return 0

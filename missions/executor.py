@@ -50,6 +50,7 @@ from uav_twin.missions.summary import (
 )
 from uav_twin.missions.twinproc import FleetProcess, start_fleet
 from uav_twin.missions.window import (
+    BRINGUP_WALL_S,
     MARGIN_S,
     Window,
     check_window,
@@ -102,6 +103,7 @@ class RunOptions:
     sitl: str | None = None  # "ardupilot" | "px4": one SITL vehicle per UAV instead of the twin
     sitl_dir: str | None = None  # where the SITL builds are (default: missions.sitl.default_sitl_dirs)
     sitl_speed: float | None = None  # SITL speed-up (default: :func:`sitl_speed`)
+    bringup_wall_s: float = BRINGUP_WALL_S  # wall s a window's lead allows the SITL bring-up
     first_hour: int = 0  # the flown window: from first_hour:00 (from the plan's state then) ...
     end_s: float | None = None  # ... to this simulated time (s since 00:00; None: the end of the plan)
     ready_timeout_s: float = 180.0  # wall s for every vehicle to be ready to fly (EKF, GPS, home)
@@ -336,7 +338,7 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
     spath = summary_path(out)
     sitl = fleet = log = gs = None
     warnings: list[str] = []
-    start_s = window_start_s(plan, first_hour, opts.sitl, opts.sitl_speed)
+    start_s = window_start_s(plan, first_hour, opts.sitl, opts.sitl_speed, opts.bringup_wall_s)
     try:
         sitl = _start_sitl(plan, opts, start_s)
         gs = _open_links(plan, opts, sitl)

@@ -26,7 +26,7 @@ def sitl_speed(autopilot: str, n: int) -> float:
 CONNECT_SPEED = 100.0  # the speed assumed of --connect vehicles for the bring-up's allowance
 MARGIN_S = 60.0  # simulated s between a window's first moves being done and its first hour
 BRINGUP_SIM_S = 60.0  # simulated s a vehicle needs to be ready (ArduCopter: its EKF uses GPS at ~42 s)
-BRINGUP_WALL_S = 8.0  # wall s the bring-up, upload and start may take
+BRINGUP_WALL_S = 8.0  # wall s the bring-up, upload and start may take (over a clean loopback link)
 
 
 @dataclass(frozen=True)
@@ -89,15 +89,21 @@ def twin_batteries(plan: Plan, first_hour: int, start_s: float) -> list[float] |
     return out
 
 
-def window_start_s(plan: Plan, first_hour: int, sitl: str | None = None, speed: float | None = None) -> float:
+def window_start_s(
+    plan: Plan,
+    first_hour: int,
+    sitl: str | None = None,
+    speed: float | None = None,
+    bringup_wall_s: float = BRINGUP_WALL_S,
+) -> float:
     """When the flown window's vehicles start (simulated s since 00:00): at once for a day flown from
     00:00 (the embedded twin waits, paused); for a later window, early enough that every UAV is in its
-    state at first_hour:00, after a margin and the bring-up (at the vehicles' speed: ``sitl``'s, else
-    that assumed of --connect vehicles)."""
+    state at first_hour:00, after a margin and the bring-up (``bringup_wall_s`` wall s at the vehicles'
+    speed: ``sitl``'s, else that assumed of --connect vehicles)."""
     if first_hour == 0:
         return 0.0
     speed = speed or (sitl_speed(sitl, plan.n_uavs) if sitl else CONNECT_SPEED)
-    lead = MARGIN_S + BRINGUP_SIM_S + BRINGUP_WALL_S * speed
+    lead = MARGIN_S + BRINGUP_SIM_S + bringup_wall_s * speed
     return first_hour * 3600.0 - prelude_s(plan, first_hour) - lead
 
 

@@ -29,6 +29,7 @@ from uav_twin.missions.items import (
     level_of_alt,
     uav_legs,
 )
+from uav_twin.missions.window import window_start_s
 from uav_twin.twin.errors import UavTwinError
 
 SCHED = [
@@ -232,3 +233,11 @@ def test_level_of_alt():
     assert level_of_alt(s, 299.0) == 1
     assert level_of_alt(s, 1400.0) == 2
     assert level_of_alt(s, 800.0) == -1
+
+
+def test_a_window_leads_by_the_bring_up_allowed():
+    plan = demo_plan([[2, 1], [2, 1], [0, 1]], spread_m=60.0)
+    base = window_start_s(plan, 1, "ardupilot", 10.0)
+    late = window_start_s(plan, 1, "ardupilot", 10.0, bringup_wall_s=60.0)
+    assert late == pytest.approx(base - 52.0 * 10.0)
+    assert window_start_s(plan, 0, "ardupilot", 10.0, bringup_wall_s=60.0) == 0.0  # a day: at once

@@ -11,9 +11,9 @@ import pytest
 
 from support import free_base_port, run_argv
 from uav_twin.missions.demo import demo_plan
-from uav_twin.missions.dialects import ARDUPILOT, PX4, flown_by_twin
+from uav_twin.missions.dialects import ARDUPILOT, PX4, flown_by_twin, uav_mission
 from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.mission import NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem
+from uav_twin.twin.mission import NAV_DELAY, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem
 from uav_twin.twin.scenario import Scenario
 from uav_twin.twin.vehicle import Vehicle
 
@@ -108,3 +108,22 @@ def test_flown_by_twin_and_bad_timing() -> None:
     assert ideal.extra_s("land") == PX4.timing.land_complete_s  # the land detector stays
     with pytest.raises(UavTwinError, match="--timing: expected one of ideal, autopilot"):
         Vehicle(Scenario(), 0, timing="fast")
+
+
+def test_the_spool_up_counts_from_arming() -> None:
+    """A take-off long after arming (PX4: MISSION_START arms, a ground wait first) does not wait for
+    the spool-up; the executor expects the same: the spin-up only for a take-off at the start."""
+    s = Scenario()
+    v = Vehicle(s, 0, params={"COM_DISARM_PRFLT": -1.0, "MPC_TKO_RAMP_T": 1.0}, timing="autopilot")
+    hx, hy = v.home
+    delay = MissionItem(0, 2, NAV_DELAY, 0, 1, 30.0, -1.0, -1.0, -1.0, 0, 0, 0.0)
+    v.set_mission([delay, _item(1, NAV_TAKEOFF, 40.0, (hx, hy))])
+    assert v.mission_start(0, 1) == 0
+    t = _reach_times(v, 100.0)
+    assert t[1] - t[0] == pytest.approx(40.0 / s.airframe.v_up + PX4.extra_s("retakeoff"), abs=0.06)
+    assert PX4.extra_s("takeoff") - PX4.extra_s("retakeoff") == pytest.approx(PX4.timing.spinup_s)
+    plan = demo_plan([[1, 0], [1, 1]], spread_m=40.0)  # uav0 takes off at 00:00, uav1 at 01:00
+    first = [next(it for it in uav_mission(plan, i, PX4) if it.command == NAV_TAKEOFF) for i in (0, 1)]
+    up = s.levels.serve / s.airframe.v_up
+    assert first[0].expect_s == pytest.approx(up + PX4.extra_s("takeoff"))
+    assert first[1].expect_s == pytest.approx(3600.0 + up + PX4.extra_s("retakeoff"))

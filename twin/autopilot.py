@@ -79,6 +79,7 @@ class Autopilot:
         self.mission_id = 0
         self._blocked: int | None = None  # an item that waits for the vehicle to be armed
         self._taken_off = False  # since the last arming
+        self.armed_at = -math.inf  # simulated s of the last arming
         self._ground_gen = 0  # bumped at every arm, disarm and take-off: stale timers do nothing
         self._last_reached: tuple[float, tuple] | None = None  # (t, outbox entry) of the last reached
 
@@ -112,6 +113,7 @@ class Autopilot:
             self._say(SEV_CRITICAL, "Arming denied: battery empty")
             return False
         self.armed = True
+        self.armed_at = self.t
         self._taken_off = False
         self._ground_gen += 1
         self._say(SEV_INFO, "Armed")

@@ -13,6 +13,7 @@ is), ``takeoff``, ``land``, ``rtl``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -72,23 +73,29 @@ class Timing:
     ``docs/autopilots.md``).  The executor expects them; the twin flies them with ``timing =
     "autopilot"`` (it holds still for each), else only the land detector (:meth:`ideal`)."""
 
-    #: the first take-off since arming: its start -> leaving the ground (arming, spool-up; without
-    #: the personality's take-off ramp, which adds half its length)
+    #: arming -> the earliest a take-off leaves the ground (the motors spool up; PX4's MISSION_START
+    #: arms, so a take-off right after it waits for this long)
     spinup_s: float
     move_s: float  # a take-off climb or a waypoint leg: speeding up, slowing down, acceptance
     land_start_s: float  # a landing: its start -> descending at the landing speed
     land_complete_s: float  # touchdown -> NAV_LAND done (the land detector)
+    ramp_share: float = 0.0  # of the take-off ramp's length (PX4's MPC_TKO_RAMP_T) a take-off loses
 
     def ideal(self) -> Timing:
         """The paper's moves (distance / speed, nothing more); what follows a touchdown is kept."""
         return Timing(spinup_s=0.0, move_s=0.0, land_start_s=0.0, land_complete_s=self.land_complete_s)
 
+    def takeoff_s(self, ramp_s: float = 0.0, since_arming_s: float = math.inf) -> float:
+        """Beyond distance / speed for a take-off from the ground ``since_arming_s`` s after arming,
+        with a take-off ramp of ``ramp_s`` s (to its MISSION_ITEM_REACHED), s."""
+        wait = self.spinup_s - since_arming_s if math.isfinite(since_arming_s) else 0.0
+        return max(0.0, wait) + self.ramp_share * ramp_s + self.move_s
+
     def extra_s(self, kind: str, ramp_s: float = 0.0) -> float:
-        """Beyond distance / speed for a move of ``kind``: "takeoff" (the first since arming, with a
-        take-off ramp of ``ramp_s``), "retakeoff" (armed on the ground since a landing), "goto" or
-        "land" (from its start to its MISSION_ITEM_REACHED), s."""
+        """Beyond distance / speed for a move of ``kind`` (to its MISSION_ITEM_REACHED), s:
+        "takeoff" (right at arming, with a take-off ramp of ``ramp_s``), "goto" or "land"."""
         if kind == "takeoff":
-            return self.spinup_s + ramp_s / 2.0 + self.move_s
+            return self.takeoff_s(ramp_s, 0.0)
         if kind == "land":
             return self.land_start_s + self.land_complete_s
         return self.move_s
@@ -257,7 +264,7 @@ PX4 = Personality(
     preflight_disarm="COM_DISARM_PRFLT",
     ground_disarm="",
     final_land_disarm="COM_DISARM_LAND",
-    timing=Timing(spinup_s=2.0, move_s=2.5, land_start_s=1.0, land_complete_s=3.7),
+    timing=Timing(spinup_s=2.0, move_s=2.5, land_start_s=1.0, land_complete_s=3.7, ramp_share=0.5),
     land_disarms=False,
     continue_param="",
     continue_bit=0,

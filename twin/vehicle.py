@@ -477,13 +477,15 @@ class Vehicle(Energy, Autopilot):
         self, target: tuple[float, float] | None, alt: float, tag: str = "", speed: float = 0.0
     ) -> None:
         """Altitude first (vertical, at ``speed`` m/s; 0: the climb or descent speed), then level
-        flight to the target (None = stay); the first take-off since arming spins up first, and a
-        move settles after it (:class:`Timing`)."""
+        flight to the target (None = stay); a take-off from the ground waits for the spool-up since
+        arming and loses its ramp's share first, and a move settles after it (:class:`Timing`)."""
         timing = self.timing
         alt = max(0.0, alt)
-        if alt > self.alt + 1e-6 and self.alt <= 1e-6 and not self._taken_off and timing.spinup_s > 0.0:
-            spin = timing.spinup_s + self.takeoff_ramp_s / 2.0
-            self._ops.append(Op("wait", fn=lambda: self.t + spin, tag=tag))
+        if alt > self.alt + 1e-6 and self.alt <= 1e-6:  # the spool-up since arming, the take-off ramp
+            ramp = timing.ramp_share * self.takeoff_ramp_s
+            ready = lambda: max(self.t, self.armed_at + timing.spinup_s) + ramp  # noqa: E731
+            if timing.spinup_s > 0.0 or ramp > 0.0:
+                self._ops.append(Op("wait", fn=ready, tag=tag))
         self._ops.append(Op("vert", alt, speed, tag=tag))
         moves = abs(alt - self.alt) > 1e-6
         if target is not None:

@@ -61,7 +61,7 @@ def flown_by_twin(d: Dialect, timing: str) -> Dialect:
     p = personality(d.name)
     if timing == "autopilot":
         return dataclasses.replace(d, timing=p.timing)
-    return dataclasses.replace(d, timing=p.timing.ideal(), takeoff_ramp_s=0.0)
+    return dataclasses.replace(d, timing=p.timing.ideal())
 
 
 def uav_mission(

@@ -20,9 +20,9 @@ PX4 main 02e73e3; ``docs/autopilots.md``).
   with 8 m 3.86 m/s, 20 m 3.91 m/s, 50 m 3.99 m/s (take-off and descent alike).
 - A take-off ramps its climb speed up over MPC_TKO_RAMP_T (3 s); 1 s saves about 1.5 s per take-off.
   What no parameter removes, and the expected reach times therefore include (``timing``, the twin's
-  PX4 personality's): about 2.5 s from the start to leaving the ground, 2.5 s of settling after a
-  take-off or waypoint leg, 1 s before a landing descends and 3.7 s from touching down to "landed"
-  (the land detector), the NAV_LAND's MISSION_ITEM_REACHED.
+  PX4 personality's): no take-off leaves the ground sooner than about 2 s after arming (MISSION_START
+  arms), 2.5 s of settling after a take-off or waypoint leg, 1 s before a landing descends and 3.7 s
+  from touching down to "landed" (the land detector), the NAV_LAND's MISSION_ITEM_REACHED.
 """
 
 from __future__ import annotations

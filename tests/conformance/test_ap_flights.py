@@ -94,10 +94,10 @@ def test_disarm_delay_on_the_ground_restarts_the_mission() -> None:
         _res, t0 = _guided_arm_start(gs)
         gs.until(lambda: gs.armed, 5.0)
         gs.until(lambda: not gs.armed, 10.0)
-        t_off = gs.sim - t0
         gs.until(lambda: gs.cur[0] == 2 or gs.sim > t0 + 60.0, 10.0)
         gs.wait_sim(3.0, 5.0)
         f = flight(gs, t0)
+        t_off = next((t for t, a in f["armed"] if not a), float("nan"))  # the HEARTBEAT that said so
         top = max((a for t, a in gs.obs.alts if t >= t0), default=0.0)
         return {**f, "t_off": t_off, "top": top, "end": gs.cur[:3]}
 

@@ -110,8 +110,9 @@ def test_airborne_delay_sinks_loiter_holds_time_of_day_at_once() -> None:
     assert [q for _t, q in r_si] == [0, 2, 3, 4, 5]
     for o in (tw, si):
         assert abs(o["hold"]) < 1.5, o["hold"]  # NAV_LOITER_TIME ends at its altitude
-        # NAV_DELAY descends (about 1.5 m/s over 4 s; SITL on a loaded machine has sunk 2.6 m)
-        assert o["sink"] > 2.0, o["sink"]
+        # NAV_DELAY descends (about 1.5 m/s over 4 s; SITL has sunk as little as 1.8 m, when the
+        # delay's 4 s began before its descent did), where NAV_LOITER_TIME held within 1.5 m
+        assert o["sink"] > 1.5, o["sink"]
     r_tw, r_si = {q: t for t, q in tw["reached"]}, {q: t for t, q in si["reached"]}
     assert abs((r_tw[2] - r_tw[0]) - (r_si[2] - r_si[0])) < 2.0  # the time-of-day wait took no time
 

@@ -10,6 +10,7 @@ from importlib import resources
 from pathlib import Path
 
 from uav_twin.commands.common import add_fault_args
+from uav_twin.commands.sitl import add_bringup_wall, check_bringup_wall
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -102,6 +103,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="X",
         help="SITL speed-up (default: what 2 cores sustain for the fleet; ArduCopter up to 50, PX4 up to 10)",
     )
+    add_bringup_wall(g)
     p.add_argument(
         "--twin-autopilot",
         choices=("px4", "ardupilot"),
@@ -160,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix.lower() != ".mcap":
         raise UavTwinError(f"--out {out}: expected a .mcap file name")
     first_hour, end_s = parse_hours(args.hours, plan.n_hours) if args.hours else (0, None)
+    check_bringup_wall(args.bringup_wall)
     if args.sitl_speed is not None and not 0 < args.sitl_speed <= 1000:
         raise UavTwinError(f"--sitl-speed: expected a speed-up in (0, 1000], got {args.sitl_speed:g}")
     stop = threading.Event()
@@ -192,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
             twin_timing=args.twin_timing,
             sitl_dir=args.sitl_dir,
             sitl_speed=args.sitl_speed,
+            bringup_wall_s=args.bringup_wall,
             first_hour=first_hour,
             end_s=end_s,
             **faults,

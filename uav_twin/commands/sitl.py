@@ -24,7 +24,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sitl-dir", metavar="DIR", help="folder with the SITL builds (arducopter/, px4/)")
     p.add_argument("--sitl-speed", type=float, metavar="X", help="speed-up (default: what 2 cores sustain)")
     p.add_argument("--base-port", type=int, default=14540, metavar="P", help="first listen port (14540)")
+    add_bringup_wall(p)
     p.set_defaults(func=run)
+
+
+def add_bringup_wall(p: argparse.ArgumentParser) -> None:
+    """``--bringup-wall S``: the wall time a window's lead allows for the bring-up."""
+    from uav_twin.missions.window import BRINGUP_WALL_S
+
+    p.add_argument(
+        "--bringup-wall",
+        type=float,
+        default=BRINGUP_WALL_S,
+        metavar="S",
+        help=f"with --hours: wall s the bring-up, upload and start may take before the window's first "
+        f"moves (default {BRINGUP_WALL_S:g}; more through a lossy or slow link: e.g. 60 at 20 %% loss)",
+    )
+
+
+def check_bringup_wall(value: float) -> None:
+    """One line when ``--bringup-wall`` is not a positive number of seconds."""
+    from uav_twin.twin.errors import UavTwinError
+
+    if not 0.0 < value <= 3600.0:
+        raise UavTwinError(f"--bringup-wall: expected wall seconds in (0, 3600], got {value:g}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
 
     plan = load_plan(Path(args.plan) if args.plan else default_plan_path())
     first_hour, _ = parse_hours(args.hours, plan.n_hours) if args.hours else (0, None)
-    start_s = window_start_s(plan, first_hour, args.autopilot, args.sitl_speed)
+    check_bringup_wall(args.bringup_wall)
+    start_s = window_start_s(plan, first_hour, args.autopilot, args.sitl_speed, args.bringup_wall)
     fleet = sitl_fleet(plan, args.autopilot, args.sitl_dir, args.sitl_speed, start_s, args.base_port)
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -17,9 +17,9 @@ ArduCopter SITL (master 9070097; ``docs/autopilots.md``).
 - WPNAV_SPEED_UP / WPNAV_SPEED_DN / WPNAV_SPEED (cm/s) are the climb, descent and level speeds of AUTO;
   NAV_LAND descends at LAND_SPEED_HIGH (0: WPNAV_SPEED_DN) down to LAND_ALT_LOW, then at LAND_SPEED.
 - Beyond distance / speed (``timing``, the twin's ArduPilot personality's; the expected reach times
-  include it): no take-off leaves the ground sooner than about 3.4 s after arming, 4 s of speeding up and slowing down
-  per take-off or waypoint leg (WPNAV_ACCEL_Z 1 m/s^2), 2.2 s more per landing descent, 2 s from
-  touchdown to landed.
+  include it): no take-off leaves the ground sooner than about 3.4 s after arming, 4 s of speeding
+  up and slowing down per take-off or waypoint leg (WPNAV_ACCEL_Z 1 m/s^2), 2.2 s more per landing
+  descent, 2 s from touchdown to landed.
 """
 
 from __future__ import annotations

@@ -59,7 +59,7 @@ def fly(tmp: Path, flags: tuple[str, ...], seed: int) -> dict:
 
 def report(name: str, runs: list[dict], ref: dict | None) -> None:
     done = lost = failed = 0
-    retries, restarts, served, walls, loss, rtt = [], [], [], [], [], []
+    retries, restarts, served, walls, loss, rtt, frames = [], [], [], [], [], [], []
     for r in runs:
         s = r["summary"]
         walls.append(r["wall"])
@@ -75,6 +75,7 @@ def report(name: str, runs: list[dict], ref: dict | None) -> None:
         links = run.get("links", [])
         loss += [lk["step_loss"] for lk in links if lk["step_loss"] is not None]
         rtt += [lk["rtt_ms"] for lk in links if lk["rtt_ms"] is not None]
+        frames += [lk["frame_loss"] for lk in links if lk.get("frames")]
     ref_served = ref["summary"]["totals"]["served_users"] if ref and ref["summary"] else None
     ref_wall = ref["wall"] if ref else None
     print(

@@ -270,13 +270,15 @@ def _fail_vehicles(gs: gcs.GroundStation, ex: Monitor, errors: dict[int, str]) -
 
 
 def _link_record(lk: gcs.Link) -> dict[str, Any]:
-    """What the ground station measured on a link's protocol steps."""
+    """What the ground station measured on a link: its protocol steps, the vehicle's frames lost."""
     steps = lk.steps_answered + lk.steps_lost
     return {
         "rtt_ms": None if lk.srtt is None else round(lk.srtt * 1000.0, 2),
         "step_timeout_s": round(lk.step_timeout(), 3),
         "step_loss": round(lk.steps_lost / steps, 4) if steps else None,
         "steps": steps,
+        "frame_loss": round(lk.frames.loss(), 4),
+        "frames": lk.frames.seen,
     }
 
 

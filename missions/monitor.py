@@ -73,6 +73,7 @@ class Monitor:
         self.t_ns = clock.epoch_ns
         self.mode = [None] * self.N
         self.armed = [None] * self.N
+        self.landed: list[int | None] = [None] * self.N  # EXTENDED_SYS_STATE.landed_state
         self.last_hb = [0.0] * self.N
         self.silent = [False] * self.N
         self.enu = [(*home_xy(s, i), 0.0) for i in range(self.N)]
@@ -151,6 +152,8 @@ class Monitor:
                 self._position(i, d, t_ns)
                 if self.shadows[i] is not None:
                     self._shadow(i, d, t_ns)
+            elif name == "EXTENDED_SYS_STATE":
+                self.landed[i] = d["landed_state"]
             elif name == "MISSION_ITEM_REACHED":
                 self._reached(i, d["seq"], t_ns)
             elif name == "MISSION_CURRENT":
@@ -261,7 +264,13 @@ class Monitor:
         t = (t_ns - self.clock.epoch_ns) / 1e9
         vz_up = -d["vz"] / 100.0  # NED cm/s -> m/s up
         vh = math.hypot(d["vx"], d["vy"]) / 100.0
-        times = sh.sample(t, d["relative_alt"] / 1000.0, vz_up, vh)
+        landed = self.landed[i]
+        on_ground = (
+            None
+            if landed in (None, gcs.mavlink.MAV_LANDED_STATE_UNDEFINED)
+            else (landed == gcs.mavlink.MAV_LANDED_STATE_ON_GROUND or self.armed[i] is False)
+        )
+        times = sh.sample(t, d["relative_alt"] / 1000.0, vz_up, vh, on_ground)
         for k, ts in enumerate(times):
             b, h, u = sh.start if k < len(times) - 1 else (sh.battery_wh, sh.harvest_wh, sh.used_wh)
             rec = {

@@ -41,10 +41,14 @@ class EnergyShadow:
     def __post_init__(self) -> None:
         self.battery_wh = self.e0_wh
 
-    def sample(self, t_s: float, rel_alt_m: float, vz_up_mps: float, vh_mps: float) -> list[float]:
+    def sample(
+        self, t_s: float, rel_alt_m: float, vz_up_mps: float, vh_mps: float, on_ground: bool | None = None
+    ) -> list[float]:
         """Advance to ``t_s`` with the motion of the previous sample, then take this one's; returns the
         times (simulated s) of the shadow's new states: none before ``t0_s``, ``t0_s`` itself (the start)
-        with the first sample after it."""
+        with the first sample after it.  ``on_ground``: what the vehicle says (its landed state), which
+        beats the altitude (a barometer drifts by metres on the ground: PX4 SIH up to +4 m); None:
+        above :data:`AIR_M` it flies."""
         if t_s < self.t0_s:
             return []
         first = not math.isfinite(self._t)
@@ -55,7 +59,7 @@ class EnergyShadow:
             self._spend(t_prev, t_s)
         self._t = max(t_s, t_prev)
         s = self.scenario
-        air = rel_alt_m > AIR_M
+        air = rel_alt_m > AIR_M if on_ground is None else not on_ground
         self.power_w = float(physics.total_power(s, vh_mps, vz_up_mps)) if air else 0.0
         at_charge = abs(rel_alt_m - (s.levels.charge - s.levels.ground)) <= CHARGE_TOL_M
         self._harvesting = air and at_charge and abs(vz_up_mps) < HOLD_MPS and vh_mps < HOLD_MPS

@@ -239,3 +239,38 @@ def test_a_measured_link_sets_its_step_timeout_and_retries():
         assert [gcs.restart_backoff_s(k) for k in (1, 2, 3, 8)] == [0.25, 0.5, 1.0, 8.0]
     finally:
         gs.close()
+
+
+def test_frames_lost_on_the_way_count_from_sequence_numbers():
+    """Gaps in the sender's 8-bit sequence are lost frames; a duplicate or a frame reordered is not; an
+    outage starts the count again.  A young link's retries follow its frames before its steps say."""
+    g = gcs.SeqGaps()
+    for seq in (250, 251, 253, 254, 253, 255, 0, 3):  # 252 lost, 253 again, wrap, 1 and 2 lost
+        g.add(seq)
+    assert (g.seen, g.lost) == (8, 3) and g.loss() == pytest.approx(3 / 11)
+    g.forget()
+    g.add(100)  # after an outage: no gap counted
+    assert g.lost == 3
+    # a datagram of frames decodes with their sequence numbers
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    frames = []
+    for k in range(3):
+        mav.seq = k
+        frames.append(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav))
+    data = b"".join(frames)
+    out: list = []
+    seqs: list[int] = []
+    gcs.decode_datagram(data, out, [0, 0], seqs)
+    assert len(out) == 3 and seqs == [0, 1, 2]
+    gs = gcs.GroundStation.listen([("127.0.0.1", 0)])
+    try:
+        lk = gs.links[0]
+        lk.rx_count = 1
+        for k in range(200):  # 40 % of the vehicle's frames lost, no step measured yet
+            if k % 5 >= 2:
+                lk.frames.add(k & 0xFF)
+        assert lk.frames.loss() == pytest.approx(0.4, abs=0.01)
+        q = 1 - (1 - lk.frames.loss()) ** 2  # a step needs its request and its answer
+        assert q ** (lk.step_retries() + 1) <= 1.2e-4 and lk.step_retries() > 13
+    finally:
+        gs.close()

@@ -12,7 +12,7 @@ mission's size and the link's measurements), commands (:mod:`.command`) and para
 (:mod:`.params`).
 """
 
-from uav_twin.missions.gcs.codec import MSG_TYPES, Msg, MsgType, decode_datagram, msg_type
+from uav_twin.missions.gcs.codec import MSG_TYPES, Msg, MsgType, SeqGaps, decode_datagram, msg_type
 from uav_twin.missions.gcs.command import Command
 from uav_twin.missions.gcs.link import (
     GCS_COMPID,
@@ -55,6 +55,7 @@ __all__ = [
     "ParamRead",
     "ParamSet",
     "Pause",
+    "SeqGaps",
     "Transaction",
     "Upload",
     "decode_datagram",

@@ -123,8 +123,9 @@ def msg_type(msgid: int) -> MsgType | None:
 _ZEROS = bytes(300)
 
 
-def decode_datagram(data: bytes, out: list, stats: list[int]) -> None:
-    """Append ``(MsgType, sysid, compid, fields)`` for every valid MAVLink 1/2 frame in ``data``.
+def decode_datagram(data: bytes, out: list, stats: list[int], seqs: list[int] | None = None) -> None:
+    """Append ``(MsgType, sysid, compid, fields)`` for every valid MAVLink 1/2 frame in ``data``
+    (and its sequence number to ``seqs``, when given).
 
     Frames with a bad CRC or an unknown message id are skipped (``stats``: [bad, unknown]);
     MAVLink 2 payloads trimmed of trailing zeros are zero-extended, as the spec says.
@@ -158,6 +159,8 @@ def decode_datagram(data: bytes, out: list, stats: list[int]) -> None:
             elif ln > t.size:
                 payload = payload[: t.size]
             out.append((t, data[i + 5], data[i + 6], t.decode(payload)))
+            if seqs is not None:
+                seqs.append(data[i + 4])
             i = end
         elif stx == 0xFE:
             if i + 8 > n:
@@ -176,6 +179,8 @@ def decode_datagram(data: bytes, out: list, stats: list[int]) -> None:
             if ln < t.size:
                 payload += _ZEROS[: t.size - ln]
             out.append((t, data[i + 3], data[i + 4], t.decode(payload[: t.size])))
+            if seqs is not None:
+                seqs.append(data[i + 2])
             i = end
         else:
             a = data.find(b"\xfd", i + 1)
@@ -183,6 +188,38 @@ def decode_datagram(data: bytes, out: list, stats: list[int]) -> None:
             if a < 0 and b < 0:
                 return
             i = a if b < 0 else b if a < 0 else min(a, b)
+
+
+class SeqGaps:
+    """Frames lost on the way from one sender, counted from its MAVLink sequence numbers (8 bits,
+    wrapping): a jump forward of k means k - 1 frames lost; a step back (a duplicate, a frame
+    reordered) is no loss and does not move the count on."""
+
+    __slots__ = ("last", "lost", "seen")
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self.seen = 0
+        self.lost = 0
+
+    def add(self, seq: int) -> None:
+        if self.last is not None:
+            gap = (seq - self.last - 1) & 0xFF
+            if gap >= 128:  # behind the last one
+                self.seen += 1
+                return
+            self.lost += gap
+        self.last = seq
+        self.seen += 1
+
+    def forget(self) -> None:
+        """After an outage: the next frame starts the count again (what an outage lost is no loss)."""
+        self.last = None
+
+    def loss(self) -> float:
+        """The fraction of frames lost (0 before any were seen)."""
+        total = self.seen + self.lost
+        return self.lost / total if total else 0.0
 
 
 class Msg:

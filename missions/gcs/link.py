@@ -14,6 +14,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from uav_twin.missions.gcs.codec import SeqGaps
 from uav_twin.twin.errors import UavTwinError, VehicleFailureError
 
 PROTOCOL_TIMEOUT_S = 1.5
@@ -23,6 +24,8 @@ PROTOCOL_RETRIES = 5
 MIN_STEP_TIMEOUT_S = 0.2
 #: the most retries per step a link measured lossy gets (each step fails with probability ``loss``)
 MAX_STEP_RETRIES = 40
+#: frames of the vehicle seen before their sequence gaps count as its loss (both ways alike)
+MIN_FRAMES = 50
 GCS_SYSID = 255
 GCS_COMPID = 190
 
@@ -72,6 +75,9 @@ class Link:
     rttvar: float = 0.0
     steps_answered: int = 0
     steps_lost: int = 0
+    #: the vehicle's frames lost on the way to us, from its sequence numbers (telemetry streams give
+    #: hundreds a second: a young link's loss is known long before its steps say it)
+    frames: SeqGaps = field(default_factory=SeqGaps)
 
     def retried(self, what: str) -> None:
         self.retries += 1
@@ -118,6 +124,8 @@ class Link:
         q, n = self.step_loss(), self.steps_answered + self.steps_lost
         if n:  # one standard error above the estimate: a young link's luck does not cut its retries
             q = min(0.9, q + math.sqrt(q * (1.0 - q) / (n + 2.0)))
+        if self.frames.seen >= MIN_FRAMES:  # a step is lost when its request or its answer is
+            q = max(q, min(0.9, 1.0 - (1.0 - self.frames.loss()) ** 2))
         need = math.ceil(math.log(1e-4) / math.log(q)) - 1
         return max(PROTOCOL_RETRIES, min(MAX_STEP_RETRIES, need))
 

@@ -15,6 +15,8 @@ from uav_twin.missions.gcs.codec import Msg, MsgType, decode_datagram
 from uav_twin.missions.gcs.link import Link, open_link
 from uav_twin.missions.gcs.transaction import Transaction
 
+OUTAGE_S = 1.0  # wall s of silence after which a link's frame count starts again (an outage, not loss)
+
 
 def _is_vehicle(hb: dict[str, Any]) -> bool:
     """A HEARTBEAT from an autopilot (not a ground station, camera or gimbal)."""
@@ -77,6 +79,7 @@ class GroundStation:
         now = time.monotonic()
         handler = self.on_message
         decoded: list = []
+        seqs: list[int] = []
         for fd in ready:
             lk = self._by_fd[fd]
             sock = lk.sock
@@ -91,13 +94,18 @@ class GroundStation:
                     break
                 lk.remote = addr
                 decoded.clear()
-                decode_datagram(data, decoded, lk.bad)
+                seqs.clear()
+                decode_datagram(data, decoded, lk.bad, seqs)
                 if not decoded:
                     continue
+                if now - lk.last_rx_wall > OUTAGE_S:
+                    lk.frames.forget()
                 lk.last_rx_wall = now
-                for t, src, comp, d in decoded:
+                for (t, src, comp, d), seq in zip(decoded, seqs, strict=True):
                     if not lk.sysid and t.msgid == 0 and _is_vehicle(d):
                         lk.sysid, lk.compid, lk.autopilot = src, comp, d["autopilot"]
+                    if src == lk.sysid and comp == lk.compid:
+                        lk.frames.add(seq)
                     n += 1
                     if tx is not None and not tx.done:
                         tx.on_message(Msg(t, d, src, comp))

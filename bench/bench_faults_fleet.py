@@ -4,7 +4,7 @@
 impaired both ways: loss 10 / 20 / 30 / 40 %, and 30 % with 5 % duplication, 5 % reordering and
 20 +- 10 ms delay, each with 3 fault seeds, beside the fault-free day.  Per row: days completed (exit 0
 or 1 with every hour observed), missions lost and vehicles left on the ground (target 0 in every row),
-protocol retries and whole restarts, the links' measured step loss and round trip, served users and
+protocol retries and whole restarts, the links' measured step and frame loss and round trip, served users and
 wall time against the fault-free day.  Usage::
 
     .venv/bin/python bench/bench_faults_fleet.py [--seeds 3] [--only "loss 30 %" ...]
@@ -81,7 +81,7 @@ def report(name: str, runs: list[dict], ref: dict | None) -> None:
     print(
         f"{name:<26} days {done}/{len(runs)}  missions lost {lost}  left on ground {failed}  "
         f"retries {_mean(retries):>7}  restarts {_mean(restarts):>5}  step loss {_mean(loss, '.3f'):>6}  "
-        f"rtt {_mean(rtt, '.1f'):>6} ms  served {_mean(served, '.0f')}"
+        f"frame loss {_mean(frames, '.3f'):>6}  rtt {_mean(rtt, '.1f'):>6} ms  served {_mean(served, '.0f')}"
         + (f" ({statistics.mean(served) / ref_served:.3f} of fault-free)" if served and ref_served else "")
         + f"  wall {_mean(walls, '.1f')} s"
         + (f" ({statistics.mean(walls) / ref_wall:.2f}x)" if ref_wall else "")

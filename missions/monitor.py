@@ -265,11 +265,9 @@ class Monitor:
         vz_up = -d["vz"] / 100.0  # NED cm/s -> m/s up
         vh = math.hypot(d["vx"], d["vy"]) / 100.0
         landed = self.landed[i]
-        on_ground = (
-            None
-            if landed in (None, gcs.mavlink.MAV_LANDED_STATE_UNDEFINED)
-            else (landed == gcs.mavlink.MAV_LANDED_STATE_ON_GROUND or self.armed[i] is False)
-        )
+        known = landed not in (None, gcs.mavlink.MAV_LANDED_STATE_UNDEFINED)  # else: by the altitude
+        down = landed == gcs.mavlink.MAV_LANDED_STATE_ON_GROUND or self.armed[i] is False
+        on_ground = down if known else None
         times = sh.sample(t, d["relative_alt"] / 1000.0, vz_up, vh, on_ground)
         for k, ts in enumerate(times):
             b, h, u = sh.start if k < len(times) - 1 else (sh.battery_wh, sh.harvest_wh, sh.used_wh)

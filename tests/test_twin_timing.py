@@ -5,6 +5,7 @@ exactly what the twin it flies does, in simulated time."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 
 import pytest
@@ -80,8 +81,8 @@ def test_autopilot_timing_adds_the_measured_overheads(autopilot: str) -> None:
     assert real[f] == pytest.approx(up + d.extra_s("takeoff"), abs=0.06)
     assert real[f + 1] - real[f] == pytest.approx(lv + d.extra_s("goto"), abs=0.06)
     assert real[f + 2] - real[f + 1] == pytest.approx(dn + d.extra_s("land"), abs=0.06)
-    assert real[f + 3] - real[f + 2] == pytest.approx(up + d.extra_s("retakeoff"), abs=0.06)
-    assert d.extra_s("takeoff") > d.extra_s("retakeoff") > 0.0
+    assert real[f + 3] - real[f + 2] == pytest.approx(up + d.extra_s("takeoff", math.inf), abs=0.06)
+    assert d.extra_s("takeoff") > d.extra_s("takeoff", math.inf) > 0.0
 
 
 def test_the_executor_expects_what_the_embedded_twin_flies(tmp_path) -> None:
@@ -120,10 +121,10 @@ def test_the_spool_up_counts_from_arming() -> None:
     v.set_mission([delay, _item(1, NAV_TAKEOFF, 40.0, (hx, hy))])
     assert v.mission_start(0, 1) == 0
     t = _reach_times(v, 100.0)
-    assert t[1] - t[0] == pytest.approx(40.0 / s.airframe.v_up + PX4.extra_s("retakeoff"), abs=0.06)
-    assert PX4.extra_s("takeoff") - PX4.extra_s("retakeoff") == pytest.approx(PX4.timing.spinup_s)
+    assert t[1] - t[0] == pytest.approx(40.0 / s.airframe.v_up + PX4.extra_s("takeoff", math.inf), abs=0.06)
+    assert PX4.extra_s("takeoff") - PX4.extra_s("takeoff", math.inf) == pytest.approx(PX4.timing.spinup_s)
     plan = demo_plan([[1, 0], [1, 1]], spread_m=40.0)  # uav0 takes off at 00:00, uav1 at 01:00
     first = [next(it for it in uav_mission(plan, i, PX4) if it.command == NAV_TAKEOFF) for i in (0, 1)]
     up = s.levels.serve / s.airframe.v_up
     assert first[0].expect_s == pytest.approx(up + PX4.extra_s("takeoff"))
-    assert first[1].expect_s == pytest.approx(3600.0 + up + PX4.extra_s("retakeoff"))
+    assert first[1].expect_s == pytest.approx(3600.0 + up + PX4.extra_s("takeoff", math.inf))

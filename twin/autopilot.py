@@ -60,7 +60,7 @@ class Autopilot:
     v_dn: float
     v_lv: float
     v_takeoff: float
-    _taken_off: bool
+    armed_at: float
     outbox: list[tuple]
     rate_changed: bool
     _ops: deque[Op]

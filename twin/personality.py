@@ -85,17 +85,13 @@ class Timing:
         """The paper's moves (distance / speed, nothing more); what follows a touchdown is kept."""
         return Timing(spinup_s=0.0, move_s=0.0, land_start_s=0.0, land_complete_s=self.land_complete_s)
 
-    def takeoff_s(self, ramp_s: float = 0.0, since_arming_s: float = math.inf) -> float:
-        """Beyond distance / speed for a take-off from the ground ``since_arming_s`` s after arming,
-        with a take-off ramp of ``ramp_s`` s (to its MISSION_ITEM_REACHED), s."""
-        wait = self.spinup_s - since_arming_s if math.isfinite(since_arming_s) else 0.0
-        return max(0.0, wait) + self.ramp_share * ramp_s + self.move_s
-
-    def extra_s(self, kind: str, ramp_s: float = 0.0) -> float:
-        """Beyond distance / speed for a move of ``kind`` (to its MISSION_ITEM_REACHED), s:
-        "takeoff" (right at arming, with a take-off ramp of ``ramp_s``), "goto" or "land"."""
+    def extra_s(self, kind: str, ramp_s: float = 0.0, since_arming_s: float = 0.0) -> float:
+        """Beyond distance / speed for a move of ``kind`` (to its MISSION_ITEM_REACHED), s: "goto",
+        "land" or "takeoff" (from the ground, ``since_arming_s`` s after arming, inf: long after;
+        with a take-off ramp of ``ramp_s`` s)."""
         if kind == "takeoff":
-            return self.takeoff_s(ramp_s, 0.0)
+            spool = self.spinup_s - since_arming_s if math.isfinite(since_arming_s) else 0.0
+            return max(0.0, spool) + self.ramp_share * ramp_s + self.move_s
         if kind == "land":
             return self.land_start_s + self.land_complete_s
         return self.move_s

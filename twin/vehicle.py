@@ -483,16 +483,16 @@ class Vehicle(Energy, Autopilot):
         alt = max(0.0, alt)
         if alt > self.alt + 1e-6 and self.alt <= 1e-6:  # the spool-up since arming, the take-off ramp
             ramp = timing.ramp_share * self.takeoff_ramp_s
-            ready = lambda: max(self.t, self.armed_at + timing.spinup_s) + ramp  # noqa: E731
             if timing.spinup_s > 0.0 or ramp > 0.0:
-                self._ops.append(Op("wait", fn=ready, tag=tag))
+                spooled = lambda: max(self.t, self.armed_at + timing.spinup_s) + ramp  # noqa: E731
+                self._ops.append(Op("wait", fn=spooled, tag=tag))
         self._ops.append(Op("vert", alt, speed, tag=tag))
         moves = abs(alt - self.alt) > 1e-6
         if target is not None:
             self._ops.append(Op("level", target[0], target[1]))
             moves = moves or math.hypot(target[0] - self.x, target[1] - self.y) > 1e-6
-        if moves and timing.move_s > 0.0:  # settling: a take-off is still one meanwhile
-            self._ops.append(Op("wait", fn=lambda: self.t + timing.move_s, tag=tag))
+        if moves:  # settling: a take-off is still one meanwhile
+            self._queue_hold(timing.move_s, tag)
 
     def _queue_land(self, target: tuple[float, float] | None, then: Callable[[], None]) -> None:
         """Level flight to the target (None = here), the descent (above ``land_alt_low`` at
@@ -500,16 +500,21 @@ class Vehicle(Energy, Autopilot):
         land detector's time (:class:`Timing`; still landing meanwhile)."""
         if target is not None:
             self._ops.append(Op("level", target[0], target[1]))
-        land_start, detect = self.timing.land_start_s, self.timing.land_complete_s
         airborne = self.alt > 1e-6
-        if airborne and land_start > 0.0:
-            self._ops.append(Op("wait", fn=lambda: self.t + land_start, tag="land"))
+        if airborne:
+            self._queue_hold(self.timing.land_start_s, "land")
         if self.v_land != self.v_land_high and self.alt > self.land_alt_low:
             self._ops.append(Op("vert", self.land_alt_low, self.v_land_high, tag="land"))
             self._ops.append(Op("vert", 0.0, self.v_land, tag="land"))
         else:
             v = self.v_land if self.alt <= self.land_alt_low else self.v_land_high
             self._ops.append(Op("vert", 0.0, v, tag="land"))
-        if airborne and detect > 0.0:
-            self._ops.append(Op("wait", fn=lambda: self.t + detect, tag="land"))
+        if airborne:  # the land detector
+            self._queue_hold(self.timing.land_complete_s, "land")
         self._ops.append(Op("call", fn=then))
+
+    def _queue_hold(self, seconds: float, tag: str) -> None:
+        """Hold still for ``seconds`` (simulated, from when the hold begins; none when <= 0), in the
+        landed state of ``tag`` ("takeoff", "land")."""
+        if seconds > 0.0:
+            self._ops.append(Op("wait", fn=lambda: self.t + seconds, tag=tag))

@@ -142,7 +142,8 @@ class Dialect:
                 late = 0.0
                 self._wait(add, leg, t_prev, utc_offset_s)
             else:
-                late += self._extra_for(leg, t_prev - start_s)
+                since = math.inf if leg.relanding else t_prev - start_s  # nan: starts when it can
+                late += self.extra_s(leg.kind, 0.0 if math.isnan(since) else since)
                 leg = dataclasses.replace(leg, expect_s=leg.expect_s + late)
                 add(self._move_command(leg), leg, leg.x, leg.y, leg.alt, (0.0,) * 4, rel, MOVE)
             t_prev = leg.expect_s  # a wait for seconds counts from the expected end of the move before it
@@ -151,23 +152,12 @@ class Dialect:
             items[first] = dataclasses.replace(items[first], current=1)
         return items
 
-    def extra_s(self, kind: str) -> float:
+    def extra_s(self, kind: str, since_start_s: float = 0.0) -> float:
         """What a move of ``kind`` takes on this autopilot beyond distance / speed, s
-        (:meth:`Timing.extra_s`, with the take-off ramp the executor sets): "takeoff" right after
-        the start (the vehicle armed then), "retakeoff" (armed long before), "goto", "land"."""
-        if kind == "retakeoff":
-            return self.timing.takeoff_s(self.takeoff_ramp_s)
-        return self.timing.extra_s(kind, self.takeoff_ramp_s)
-
-    def _extra_for(self, leg: Leg, since_start_s: float) -> float:
-        """:meth:`extra_s` of move ``leg``, beginning ``since_start_s`` s after the mission's start
-        (the vehicle is armed at its start: a take-off soon after it waits for the spool-up)."""
-        if leg.kind != "takeoff":
-            return self.timing.extra_s(leg.kind)
-        since = (
-            math.inf if leg.relanding else max(0.0, since_start_s) if math.isfinite(since_start_s) else 0.0
-        )
-        return self.timing.takeoff_s(self.takeoff_ramp_s, since)
+        (:meth:`Timing.extra_s` with the take-off ramp the executor sets); a take-off
+        ``since_start_s`` s after the mission's start, when the vehicle was armed (inf: armed long
+        before, as after a landing inside the mission)."""
+        return self.timing.extra_s(kind, self.takeoff_ramp_s, since_start_s)
 
     def _move_command(self, leg: Leg) -> int:
         """The MAV_CMD that flies a move ``leg`` (take-off, go to, land)."""

@@ -418,13 +418,28 @@ def _check_consistency(s: Scenario) -> None:
         ) from None
 
 
+#: scenarios shipped with uav-twin, by name (``--scenario city``); ``paper`` is the default
+SHIPPED = ("paper", "city")
+
+
+def shipped_scenario_path(name: str) -> Path:
+    """The TOML file of a shipped scenario (``paper`` has none: it is the dataclass defaults)."""
+    return Path(__file__).with_name("scenarios") / f"{name}.toml"
+
+
 def load_scenario(path: str | Path | None) -> Scenario:
-    """Load a TOML (``.toml``) or JSON scenario file; ``None`` gives the default."""
-    if path is None:
+    """Load a TOML (``.toml``) or JSON scenario file, or a shipped scenario by name
+    (:data:`SHIPPED`, where no file of that name exists); ``None`` gives the default (the paper's)."""
+    if path is None or (str(path) == "paper" and not Path(path).exists()):
         return Scenario()
     p = Path(path)
+    if str(path) in SHIPPED and not p.exists():
+        p = shipped_scenario_path(str(path))
     if not p.is_file():
-        raise ScenarioError(f"{p}: scenario file not found (pass an existing .toml or .json file)")
+        raise ScenarioError(
+            f"{p}: scenario file not found (pass an existing .toml or .json file, or a shipped "
+            f"scenario: {', '.join(SHIPPED)})"
+        )
     text = p.read_text(encoding="utf-8", errors="replace")
     try:
         data = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text)

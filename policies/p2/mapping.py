@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from uav_twin.policies.p2.city import city_curve, is_city
 from uav_twin.policies.p2.placement import PlacementResult, greedy_curve, harmless_spot, random_placement
 from uav_twin.policies.p2.users import check_p2, hour_users
 from uav_twin.twin.errors import UavTwinError
@@ -35,6 +36,8 @@ def hour_curve(
             served=[0] * (n_max + 1), positions=[_park(m, model) for m in range(n_max + 1)]
         )
     if method == "greedy":
+        if is_city(model):  # each step scored on the users and UAVs around it
+            return city_curve(users, n_max, model, seed=seed)
         return greedy_curve(users, n_max, model, seed=seed)
     if method == "random":
         rng = np.random.default_rng(seed)
@@ -72,6 +75,26 @@ def _park(m: int, model: RadioModel) -> np.ndarray:
     return np.column_stack([xs, np.zeros(m)])
 
 
+def default_workers(s: Scenario) -> int:
+    """Worker processes for the hours: every core on a city (:func:`policies.p2.city.is_city`), else 1."""
+    import os
+
+    return (os.cpu_count() or 1) if is_city(RadioModel.from_scenario(s)) else 1
+
+
+def _hour_row(s: Scenario, t: int, N: int, method: str, ddpg_steps: int, busy: bool) -> tuple:
+    """(users, served [N + 1], waypoints, notes) of hour ``t`` (``busy`` False: no users)."""
+    if not busy:
+        r = hour_curve(s.override(**{"users.per_hour": (0,) * s.fleet.n_hours}), t, N)
+        n_tot = 0
+    else:
+        r = hour_curve(s, t, N, method, ddpg_steps=ddpg_steps)
+        n_tot = int(s.users.per_hour[t])
+    served = tuple(float(v) for v in r.served)
+    wps = tuple(tuple((round(float(x), 2), round(float(y), 2)) for x, y in P) for P in r.positions)
+    return n_tot, served, wps, [f"hour {t}: {n}" for n in r.notes]
+
+
 def compute_mapping(
     s: Scenario,
     *,
@@ -80,39 +103,48 @@ def compute_mapping(
     ddpg_steps: int = 2000,
     hours: list[int] | None = None,
     progress: Callable[[int], None] | None = None,
+    workers: int = 1,
 ) -> ServiceMap:
-    """The mapping ``served_users[t][m]`` for m = 0..N (N = ``n_uavs`` or ``fleet.n_uavs``)."""
+    """The mapping ``served_users[t][m]`` for m = 0..N (N = ``n_uavs`` or ``fleet.n_uavs``);
+    ``workers`` > 1: the hours as parallel tasks in that many processes."""
     check_p2(s)
     if method not in METHODS:
         raise UavTwinError(f"unknown P2 method '{method}' (choose one of: {', '.join(METHODS)})")
     N = int(s.fleet.n_uavs if n_uavs is None else n_uavs)
     if N < 1:
         raise UavTwinError(f"--uavs: need at least 1 UAV, got {N}")
+    if workers < 1:
+        raise UavTwinError(f"--workers: expected at least 1 process, got {workers}")
     T = s.fleet.n_hours
-    total, served, wps = [], [], []
     t0 = time.perf_counter()
-    notes: list[str] = []
-    for t in range(T):
-        if hours is not None and t not in hours:
-            r = hour_curve(s.override(**{"users.per_hour": (0,) * T}), t, N)
-            n_tot = 0
-        else:
-            r = hour_curve(s, t, N, method, ddpg_steps=ddpg_steps)
-            n_tot = int(s.users.per_hour[t])
-        total.append(n_tot)
-        served.append(tuple(float(v) for v in r.served))
-        wps.append(tuple(tuple((round(float(x), 2), round(float(y), 2)) for x, y in P) for P in r.positions))
-        notes += [f"hour {t}: {n}" for n in r.notes]
-        if progress:
-            progress(1)
+    args = [(s, t, N, method, ddpg_steps, hours is None or t in hours) for t in range(T)]
+    if workers == 1:
+        rows = []
+        for a in args:
+            rows.append(_hour_row(*a))
+            if progress:
+                progress(1)
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(min(workers, T)) as pool:
+            jobs = {pool.submit(_hour_row, *a): a[1] for a in args}
+            done = {}
+            for f in as_completed(jobs):
+                done[jobs[f]] = f.result()
+                if progress:
+                    progress(1)
+        rows = [done[t] for t in range(T)]
+    total, served, wps, notes = (list(x) for x in zip(*rows, strict=True))
     meta = {
         "method": method,
         "seed": int(s.users.seed),
         "n_uavs": N,
         "compute_s": round(time.perf_counter() - t0, 3),
         "area_m": s.radio.area_m,
+        "city": is_city(RadioModel.from_scenario(s)),
         "frame": "metres east/north of the site origin; area centred on it",
-        "notes": notes,
+        "notes": [n for hour in notes for n in hour],
     }
     if method in ("ddpg", "best"):
         meta["ddpg_steps"] = ddpg_steps

@@ -55,7 +55,7 @@ class PlacementResult:
     notes: list[str] = field(default_factory=list)
 
 
-def _score(users: NDArray, P: NDArray, model: RadioModel) -> tuple[NDArray, NDArray]:
+def score_batch(users: NDArray, P: NDArray, model: RadioModel) -> tuple[NDArray, NDArray]:
     """(served [B], tie-break score [B]) of a batch of placements [B, M, 2]."""
     a = associate(users, P, model)
     served = a.served.astype(float)
@@ -85,7 +85,7 @@ def local_search(
     """
     P = _clip(np.asarray(P, dtype=float).copy(), model)
     M = P.shape[0]
-    served, score = _score(users, P[None], model)
+    served, score = score_batch(users, P[None], model)
     best_n, best_s = int(served[0]), float(score[0])
     evals = 1
     if M == 0:
@@ -101,7 +101,7 @@ def local_search(
         idx = np.repeat(mv, len(_DIRS))
         cand[np.arange(len(cand)), idx] += step * np.tile(_DIRS, (len(mv), 1))
         cand = _clip(cand, model)
-        n, sc = _score(users, cand, model)
+        n, sc = score_batch(users, cand, model)
         evals += len(cand)
         k = int(np.argmax(sc))
         if sc[k] > best_s + 1e-9:
@@ -149,7 +149,7 @@ def kmeans_seed(
     return _clip(C, model)
 
 
-def _add_candidates(
+def add_candidates(
     users: NDArray, P: NDArray, model: RadioModel, rng: np.random.Generator, k: int
 ) -> NDArray:
     """Candidate positions [K, 2] for one more UAV given placement P."""
@@ -193,9 +193,9 @@ def greedy_curve(
     cap_per = model.rbs_per_uav // max(1, model.min_rbs)
     for m in range(1, n_max + 1):
         upper = min(U, m * cap_per)
-        cand = _add_candidates(users, P, model, rng, n_candidates)
+        cand = add_candidates(users, P, model, rng, n_candidates)
         batch = np.concatenate([np.repeat(P[None], len(cand), axis=0), cand[:, None, :]], axis=1)
-        n, sc = _score(users, batch, model)
+        n, sc = score_batch(users, batch, model)
         res.evaluations += len(batch)
         Pg = batch[int(np.argmax(sc))]
         if int(n.max()) < upper:
@@ -265,10 +265,10 @@ def relocate(
 ) -> tuple[NDArray, int, int]:
     """Best single jump: one UAV moved to one candidate position (unserved users' centroids)."""
     M = len(P)
-    cand = _add_candidates(users, P, model, rng, k)
+    cand = add_candidates(users, P, model, rng, k)
     batch = np.repeat(P[None], M * len(cand), axis=0)
     batch[np.arange(len(batch)), np.repeat(np.arange(M), len(cand))] = np.tile(cand, (M, 1))
-    n, sc = _score(users, batch, model)
+    n, sc = score_batch(users, batch, model)
     j = int(np.argmax(sc))
     return batch[j], int(n[j]), len(batch)
 

@@ -35,6 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--figure-hour", type=int, default=None, help="hour of the coverage figure (default: busiest)"
     )
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="processes computing the hours in parallel (default: every core on a city-sized area, else 1)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="mapping file to write (.json)")
     p.set_defaults(func=run)
@@ -64,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from uav_twin.policies.p2.mapping import compute_mapping
+    from uav_twin.policies.p2.mapping import compute_mapping, default_workers
     from uav_twin.twin.errors import UavTwinError
     from uav_twin.twin.scenario import load_scenario
 
@@ -87,7 +92,12 @@ def run(args: argparse.Namespace) -> int:
         total=scenario.fleet.n_hours, desc="p2 hours", unit="h", disable=args.quiet, file=sys.stderr
     ) as bar:
         mapping = compute_mapping(
-            scenario, method=args.method, ddpg_steps=args.ddpg_steps, hours=hours, progress=bar.update
+            scenario,
+            method=args.method,
+            ddpg_steps=args.ddpg_steps,
+            hours=hours,
+            progress=bar.update,
+            workers=default_workers(scenario) if args.workers is None else args.workers,
         )
     mapping.save(out)
     print(

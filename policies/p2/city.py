@@ -1,0 +1,152 @@
+"""P2 over a city: the default optimiser's greedy add and local search, each step scored on the
+users and UAVs around it only.
+
+A UAV is heard only inside its coverage disk (``radio.coverage_radius_m`` = r): it serves, and
+interferes with, only the users within r of it.  Adding a UAV at c, or moving the UAVs near c,
+therefore changes the association only around c, and on an area many radii across
+(:func:`is_city`) each step of :func:`placement.greedy_curve` is scored on a *window*:
+
+* the UAVs within ``WINDOW_UAV_R`` radii of c (those that may share a user with a UAV near c),
+* the users within r of any of them or of c (everyone those UAVs may serve),
+
+with :func:`twin.radio.associate` (the one association, batched over candidate placements).  For
+m = 1..N in turn (nested: the first m - 1 stay where they were):
+
+1. the m-th UAV goes to the candidate (unserved users and the centroids of the unserved users
+   around them, plus a coarse grid) of the largest windowed gain; where none serves one more
+   user, it hovers where its disk holds no user (:func:`quiet_spots`) and step 2 is skipped;
+2. it and the UAVs within 2 r + ``step0_m`` of it take a pattern search on their window;
+3. the placement is scored by the exact association over *all* users and UAVs: that count is the
+   mapping's.  Should it fall below m - 1's (a window misses a chain of spill-overs), the m - 1
+   placement plus one UAV where its disk holds no user (:func:`quiet_spots`) is kept: the curve
+   never falls.
+
+Cost per m: a few ms per windowed batch and one exact association (about 25 ms for 6400 users and
+150 UAVs), so an hour's curve for m = 0..150 takes tens of seconds and the hours run in parallel
+(:func:`policies.p2.mapping.compute_mapping`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uav_twin.policies.p2.placement import PlacementResult, add_candidates, local_search, score_batch
+from uav_twin.twin.radio import RadioModel, associate
+
+CITY_RADII = 12.0  # an area this many coverage radii across or more is a city
+WINDOW_UAV_R = 3.0  # window UAVs: within this many coverage radii of the step's centre
+
+
+def is_city(model: RadioModel) -> bool:
+    """True where the area is :data:`CITY_RADII` coverage radii across or more (paper: 5)."""
+    return model.area_m >= CITY_RADII * model.coverage_radius_m
+
+
+def _window(users: NDArray, P: NDArray, centre: NDArray, reach_m: float, r: float) -> tuple[NDArray, NDArray]:
+    """(indices of the UAVs within ``reach_m`` of ``centre``, indices of the users within r of any
+    of them or within ``reach_m - 2 r`` + r of the centre)."""
+    near = np.flatnonzero(((P - centre) ** 2).sum(axis=1) <= reach_m**2) if len(P) else np.zeros(0, int)
+    anchors = np.vstack([P[near], centre[None]])
+    d2 = ((users[:, None, :] - anchors[None]) ** 2).sum(-1)
+    core = max(r, reach_m - 2.0 * r)
+    mine = (d2[:, :-1] <= r * r).any(axis=1) | (d2[:, -1] <= (core + r) ** 2)
+    return near, np.flatnonzero(mine)
+
+
+def _best_addition(users: NDArray, P: NDArray, model: RadioModel, cands: NDArray) -> tuple[NDArray, float]:
+    """(the candidate [2] of the largest windowed gain, that gain in users; tie-break: fewer RBs)."""
+    r = model.coverage_radius_m
+    best, best_gain = cands[0], -np.inf
+    for c in cands:
+        near, mine = _window(users, P, c, WINDOW_UAV_R * r, r)
+        if mine.size == 0:
+            continue
+        _, s0 = score_batch(users[mine], P[near][None], model)
+        _, s1 = score_batch(users[mine], np.vstack([P[near], c[None]])[None], model)
+        gain = float(s1[0] - s0[0])
+        if gain > best_gain + 1e-9:
+            best, best_gain = c, gain
+    return best, best_gain
+
+
+def _refine(users: NDArray, P: NDArray, model: RadioModel, step0_m: float, step_min_m: float) -> NDArray:
+    """Pattern search of the last UAV of ``P`` and its neighbours on their window."""
+    r = model.coverage_radius_m
+    c = P[-1]
+    movable = np.flatnonzero(((P - c) ** 2).sum(axis=1) <= (2.0 * r + step0_m) ** 2)
+    near, mine = _window(users, P, c, 2.0 * r + step0_m + WINDOW_UAV_R * r, r)
+    if mine.size == 0:
+        return P
+    local = {int(j): k for k, j in enumerate(near)}
+    mv = np.asarray([local[int(j)] for j in movable if int(j) in local])
+    Pw, _, _ = local_search(users[mine], P[near], model, step0_m=step0_m, step_min_m=step_min_m, movable=mv)
+    out = P.copy()
+    out[near] = Pw
+    return out
+
+
+def city_curve(
+    users: NDArray,
+    n_max: int,
+    model: RadioModel,
+    *,
+    seed: int = 0,
+    n_candidates: int = 32,
+    step0_m: float = 160.0,
+    step_min_m: float = 10.0,
+) -> PlacementResult:
+    """The hour's curve for m = 0..n_max serving UAVs over a city (see the module doc)."""
+    rng = np.random.default_rng(seed)
+    users = np.asarray(users, dtype=float).reshape(-1, 2)
+    res = PlacementResult(served=[0], positions=[np.zeros((0, 2))])
+    spares = quiet_spots(users, model, n_max)
+    P, used = np.zeros((0, 2)), 0
+    for _m in range(1, n_max + 1):
+        cands = add_candidates(users, P, model, rng, n_candidates)
+        c, gain = _best_addition(users, P, model, cands)
+        res.evaluations += len(cands) + 1
+        n = -1
+        if gain >= 0.5:  # a candidate serves one more user at least
+            Pn = _refine(users, np.vstack([P, c[None]]), model, step0_m, step_min_m)
+            n = int(associate(users, Pn, model).served)
+        if n < res.served[-1]:  # keep m - 1's placement and one UAV that disturbs nobody
+            Pn, used = np.vstack([P, spares[used % len(spares)][None]]), used + 1
+            n = int(associate(users, Pn, model).served)
+        P = Pn
+        res.served.append(n)
+        res.positions.append(P.copy())
+    return res
+
+
+def quiet_spots(users: NDArray, model: RadioModel, n: int, n_grid: int = 61) -> NDArray[np.float64]:
+    """``n`` hover points [n, 2] for UAVs that cannot help: first where the coverage disk holds no
+    user (such a UAV covers, and so interferes with, nobody), two radii apart where the area allows,
+    then the least crowded."""
+    h = model.half_area_m
+    g = np.linspace(-h, h, n_grid)
+    pts = np.column_stack([a.ravel() for a in np.meshgrid(g, g)])
+    r2 = model.coverage_radius_m**2
+    load = np.zeros(len(pts)) if len(users) == 0 else _count_within(pts, users, r2)
+    order = np.argsort(load, kind="stable")
+    taken = np.zeros(len(pts), dtype=bool)
+    out: list[int] = []
+    for sep, most in ((2.0 * model.coverage_radius_m, 0.0), (0.0, 0.0), (0.0, np.inf)):
+        for j in order:
+            if len(out) == n or load[j] > most:
+                break
+            if taken[j] or any(((pts[j] - pts[o]) ** 2).sum() < sep**2 - 1e-9 for o in out):
+                continue
+            taken[j] = True
+            out.append(int(j))
+    out += [int(order[k % len(pts)]) for k in range(n - len(out))]  # more UAVs than grid points
+    return pts[np.asarray(out, dtype=np.int64)].reshape(n, 2)
+
+
+def _count_within(pts: NDArray, users: NDArray, r2: float, chunk: int = 512) -> NDArray[np.float64]:
+    out = np.zeros(len(pts))
+    for a in range(0, len(pts), chunk):
+        p = pts[a : a + chunk]
+        d2 = ((p[:, None, :] - users[None]) ** 2).sum(-1)
+        out[a : a + chunk] = (d2 <= r2).sum(axis=1)
+    return out

@@ -1,14 +1,14 @@
 """City-scale benchmark: the shipped ``city`` scenario (150 UAVs, 10 km x 10 km, 10x the paper's users).
 
-    .venv/bin/python bench/bench_city.py [--mapping FILE] [--skip-run] [--json FILE]
+    .venv/bin/python bench/bench_city.py [--mapping FILE] [--shards 1,2] [--skip-run] [--json FILE]
 
 (1) ``uav-twin p2 --scenario city``: the mapping for every hour and m = 0..150, the hours on every
     core (target: under 10 minutes);
 (2) ``uav-twin plan --scenario city --policy exact``: time, status and proven gap (target: under
     30 s), and the flow's size for 17 and for 150 UAVs (the graph does not grow with N);
-(3) ``uav-twin run --plan ... --speed max``: all 150 vehicles in the twin, the executor holding their
-    150 links, the day's MCAP (target: under 5 minutes): wall time, exit status, items missed,
-    violations, the log's size.
+(3) ``uav-twin run --plan ... --speed max --twin-shards K`` for each K of ``--shards`` (default 1):
+    all 150 vehicles in the twin (in K processes), the executor holding their 150 links, the day's
+    MCAP (target: under 5 minutes): wall time, exit status, items missed, violations, the log's size.
 Peak memory is each command's largest process (``wait4``'s max RSS).  Timings on the shared 2-core
 machine are noisy: compare within one run.
 """
@@ -48,6 +48,7 @@ def _cli(*args: str) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mapping", help="an existing city mapping (skips step 1)")
+    ap.add_argument("--shards", default="1", help="twin processes to try in step 3, e.g. 1,2 (default 1)")
     ap.add_argument("--skip-run", action="store_true", help="skip step 3")
     ap.add_argument("--json")
     a = ap.parse_args()
@@ -84,12 +85,13 @@ def main() -> int:
             f"{arcs[150]} (N = 150)",
             flush=True,
         )
-        if not a.skip_run:
-            log = Path(tmp) / "run" / "city.mcap"
-            r = _cli("run", "--plan", str(plan), "--speed", "max", "--out", str(log), "--no-progress")
-            summ = json.loads((log.parent / "summary.json").read_text())
-            tot = summ["totals"]
-            out["run"] = {
+        for k in [] if a.skip_run else [int(x) for x in a.shards.split(",")]:
+            log = Path(tmp) / f"run{k}" / "city.mcap"
+            flags = ("--speed", "max", "--twin-shards", str(k), "--no-progress")
+            r = _cli("run", "--plan", str(plan), *flags, "--out", str(log))
+            tot = json.loads((log.parent / "summary.json").read_text())["totals"]
+            run = {
+                "twin_shards": k,
                 "wall_s": r["wall_s"],
                 "exit": r["exit"],
                 "peak_mb": r["peak_mb"],
@@ -98,10 +100,13 @@ def main() -> int:
                 "violations": 2 * tot["hours"] - tot["service_ok_hours"] - tot["sustainable_hours"],
                 "objective": tot.get("objective"),
             }
-            run = out["run"]
+            out.setdefault("runs", []).append(run)
+            log.unlink()
             print(
-                f"run --speed max: {run['wall_s']} s wall, exit {run['exit']}, {run['items_missed']} items "
-                f"missed, {run['violations']} violations, log {run['log_mb']} MB, peak {run['peak_mb']} MB"
+                f"run --speed max --twin-shards {k}: {run['wall_s']} s wall, exit {run['exit']}, "
+                f"{run['items_missed']} items missed, {run['violations']} violations, "
+                f"log {run['log_mb']} MB, peak {run['peak_mb']} MB",
+                flush=True,
             )
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1))

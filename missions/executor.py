@@ -48,7 +48,7 @@ from uav_twin.missions.summary import (
     format_summary,
     summary_path,
 )
-from uav_twin.missions.twinproc import FleetProcess, start_fleet
+from uav_twin.missions.twinproc import FleetProcess, FleetShards, start_fleet
 from uav_twin.missions.window import (
     BRINGUP_WALL_S,
     MARGIN_S,
@@ -78,6 +78,7 @@ class RunOptions:
     end_grace_s: float = 2.0  # wall s to wait for the end-of-day samples
     max_lead_s: float = 120.0  # speed max, embedded twin: how far (sim s) it may run ahead of the log
     twin_process: bool = True  # embedded twin in its own process (its own GIL: runs beside the executor)
+    twin_shards: int = 1  # embedded twin in this many processes, each flying a share of the fleet
     twin_autopilot: str = "px4"  # the autopilot the embedded twin claims and behaves as: "px4" | "ardupilot"
     twin_timing: str = "ideal"  # the embedded twin's moves: "ideal" (distance / speed) | "autopilot"
     on_stop: str = "land"  # SIGINT/SIGTERM (stop_event) during the day: "land" or "hold" every UAV
@@ -297,7 +298,7 @@ def _start(gs, ex: Monitor, missions, opts: RunOptions, held: list[bool], fleet:
     if fc is not None and getattr(fc, "is_max", False) and hasattr(fc, "set_limit"):
         # the first MISSION_START resumes the clock: hold it at 00:00 until every UAV has started
         fc.set_limit(0.0)
-        if isinstance(fleet, FleetProcess):
+        if isinstance(fleet, FleetProcess | FleetShards):
             fleet.stats()  # a round trip: the child has applied the limit
     jobs = {}
     for lk, m in zip(gs.links, missions, strict=True):

@@ -5,6 +5,7 @@ and the executor each get a core and a GIL)."""
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import sys
 from typing import Any
@@ -38,7 +39,9 @@ def start_fleet(plan: Plan, opts: Any, t0_s: float = 0.0, initial_wh: Any = None
     scen = opts.twin_scenario if opts.twin_scenario is not None else plan.scenario
     lf = _link_faults(plan, opts)
     if opts.twin_process:
-        return FleetProcess(
+        make = FleetProcess if opts.twin_shards <= 1 else FleetShards
+        extra = {} if opts.twin_shards <= 1 else {"shards": opts.twin_shards}
+        return make(
             scen,
             plan.n_uavs,
             opts.base_port,
@@ -46,6 +49,7 @@ def start_fleet(plan: Plan, opts: Any, t0_s: float = 0.0, initial_wh: Any = None
             link_faults=lf,
             fault_seed=opts.fault_seed,
             faults=opts.faults,
+            **extra,
             **_vehicle_options(opts, t0_s, initial_wh),
         )
     try:
@@ -76,7 +80,8 @@ def _fleet_child() -> None:
     ``{index: LinkFaults fields}``, ``fault_seed``, ``faults`` ``[[uav, at_s, kind, value]]``,
     ``autopilot`` ``"px4"`` | ``"ardupilot"``, ``timing`` ``"ideal"`` | ``"autopilot"``,
     ``t0_s`` (the day starts there, s since 00:00),
-    ``initial_wh`` (one battery per vehicle, Wh, or one for all)).  Then
+    ``initial_wh`` (one battery per vehicle, Wh, or one for all),
+    ``first_uav`` (a shard: its vehicles are the fleet's first_uav ..)).  Then
     ``limit T`` (sim s, or ``none``), ``resume``, ``mute``, ``stats``, ``unplug I WALL_S``,
     ``fault I KIND VALUE [AT_S]``, ``stop``.  Answers are JSON lines on stdout.
     """
@@ -147,6 +152,7 @@ def _child_fleet(cfg: dict[str, Any]) -> Any:
         timing=cfg.get("timing", "ideal"),
         t0_s=float(cfg.get("t0_s", 0.0)),
         initial_wh=cfg.get("initial_wh"),
+        first_uav=int(cfg.get("first_uav", 0)),
     )
 
 
@@ -192,6 +198,7 @@ class FleetProcess:
         timing: str = "ideal",
         t0_s: float = 0.0,
         initial_wh: float | list[float] | None = None,
+        first_uav: int = 0,
     ):
         import dataclasses
         import subprocess
@@ -216,6 +223,7 @@ class FleetProcess:
             "timing": timing,
             "t0_s": t0_s,
             "initial_wh": None if initial_wh is None else _floats(initial_wh),
+            "first_uav": int(first_uav),
         }
         self.send(json.dumps(cfg))
         first = self._answer(timeout_s)
@@ -269,3 +277,118 @@ class FleetProcess:
         for f in (self._p.stdin, self._p.stdout):
             with contextlib.suppress(OSError, ValueError):
                 f.close()
+
+
+class _ShardClock:
+    """The shards' clocks as one: limits and resumes go to every shard."""
+
+    def __init__(self, clocks: list[_ClockProxy]):
+        self._clocks = clocks
+        self.is_max = clocks[0].is_max
+        self.epoch_unix = clocks[0].epoch_unix
+        self.t0_s = clocks[0].t0_s
+
+    @property
+    def paused(self) -> bool:
+        return any(c.paused for c in self._clocks)
+
+    def now(self) -> float:
+        return self.t0_s
+
+    def set_limit(self, sim_t: float | None) -> None:
+        for c in self._clocks:
+            c.set_limit(sim_t)
+
+    def resume(self) -> None:
+        for c in self._clocks:
+            c.resume()
+
+
+_MAX_STATS = {"heartbeat_max_gap_s", "max_turn_s"}
+
+
+class FleetShards:
+    """The embedded twin as ``shards`` child processes (:class:`FleetProcess`), each flying a contiguous
+    share of the fleet (:class:`twin.fleet.FleetEmulator` with ``first_uav``) on its own core, with the
+    calls the executor makes.  Each shard's clock runs to the executor's limits on its own; the run's
+    time is the slowest vehicle's (:class:`missions.clocks.VehicleClocks`).  Vehicle indices are the
+    fleet's, 0-based."""
+
+    def __init__(
+        self,
+        scenario: Any,
+        n: int,
+        base_port: int,
+        speed: float | None,
+        shards: int = 2,
+        link_faults: dict[int, Any] | None = None,
+        fault_seed: int = 0,
+        faults: list[Any] = (),
+        initial_wh: float | list[float] | None = None,
+        **vehicle: Any,
+    ):
+        import dataclasses
+
+        k = max(1, min(int(shards), n))
+        cuts = [round(j * n / k) for j in range(k + 1)]
+        self.first = cuts[:-1]
+        self.parts: list[FleetProcess] = []
+        try:
+            for a, b in itertools.pairwise(cuts):
+                mine = None if initial_wh is None or isinstance(initial_wh, int | float) else initial_wh[a:b]
+                self.parts.append(
+                    FleetProcess(
+                        scenario,
+                        b - a,
+                        base_port,
+                        speed,
+                        link_faults={i - a: f for i, f in (link_faults or {}).items() if a <= i < b},
+                        fault_seed=fault_seed,
+                        faults=[dataclasses.replace(f, uav=f.uav - a) for f in faults if a <= f.uav < b],
+                        initial_wh=initial_wh if mine is None else mine,
+                        first_uav=a,
+                        **vehicle,
+                    )
+                )
+        except BaseException:
+            self.stop()
+            raise
+        self.clock = _ShardClock([p.clock for p in self.parts])
+
+    def _part(self, i: int) -> tuple[FleetProcess, int]:
+        """(the shard flying fleet vehicle ``i``, its index there)."""
+        k = max(j for j, a in enumerate(self.first) if a <= i)
+        return self.parts[k], i - self.first[k]
+
+    def set_muted(self, muted: bool) -> None:
+        for p in self.parts:
+            p.set_muted(muted)
+
+    def stats(self) -> dict[str, Any]:
+        """Every shard's counters summed (worst gaps: the largest; ``sim_s``: the slowest shard's;
+        ``vehicles``: in fleet order)."""
+        parts = [p.stats() for p in self.parts]
+        out: dict[str, Any] = {}
+        for key, v in parts[0].items():
+            vals = [st[key] for st in parts]
+            if isinstance(v, list):
+                out[key] = [x for part in vals for x in part]
+            elif key in _MAX_STATS:
+                out[key] = max(vals)
+            elif key == "sim_s":
+                out[key] = min(vals)
+            else:
+                out[key] = sum(vals)
+        return out
+
+    def unplug(self, i: int, wall_s: float) -> None:
+        p, j = self._part(i)
+        p.unplug(j, wall_s)
+
+    def schedule_fault(self, i: int, kind: str, value: float = 0.0, at_s: float | None = None) -> None:
+        p, j = self._part(i)
+        p.schedule_fault(j, kind, value, at_s)
+
+    def stop(self) -> None:
+        for p in self.parts:
+            p.stop()

@@ -49,7 +49,8 @@ def make_schedule(
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
     """Plan the day with ``policy`` ('exact', 'ddpg', 'greedy' or 'rollout').
 
-    Keywords: exact: ``bin_wh``, ``time_limit``, ``threads``, ``bound``; ddpg: ``model`` (dir,
+    Keywords: exact: ``bin_wh``, ``time_limit``, ``threads``, ``bound``, ``concurrent_bound`` (the
+    bound on a second core, default True); ddpg: ``model`` (dir,
     default the shipped model), ``repair`` ('none', 'floor', 'promote', 'promote-rollout'; default: the
     model's own training mode), ``samples`` (best of K noisy rollouts, default 0), ``refine``
     (True: improve the actor's day by fortified rollout with the actor as base, see
@@ -201,6 +202,7 @@ def _exact_day(
         time_limit=float(kw.get("time_limit", 120.0)),
         threads=int(kw.get("threads", 1)),
         bound=bool(kw.get("bound", True)),
+        concurrent_bound=bool(kw.get("concurrent_bound", True)),
         periodic=periodic,
     )
     info.update(

@@ -5,6 +5,8 @@ that does not grow with the fleet."""
 from __future__ import annotations
 
 import itertools
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -82,3 +84,28 @@ def test_the_city_p3_solves_a_short_horizon_and_its_flow_does_not_grow_with_n():
     small = make_problem(s.override(**{"fleet.n_uavs": 17}), mapping)
     arcs = [build_flow(p, bin_wh=10.0, rounding="floor").n_arcs for p in (small, prob)]
     assert arcs[0] == arcs[1]  # the time-expanded graph is the same for 17 and 150 UAVs
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    argv = [sys.executable, "-m", "uav_twin", *args]
+    return subprocess.run(argv, capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("scenario", "check", "--scenario", "town"), "shipped scenario: paper, city"),
+        (("p2", "--scenario", "city", "--workers", "0", "--out", "m.json"), "--workers: expected at least 1"),
+        (("run", "--twin-shards", "0", "--out", "x.mcap"), "--twin-shards: expected 1 to 16"),
+    ],
+)
+def test_bad_city_options_exit_2_with_one_line(tmp_path, args, needle):
+    r = _cli(*(a if not a.endswith((".json", ".mcap")) else str(tmp_path / a) for a in args))
+    err = r.stderr.strip()
+    assert r.returncode == 2 and needle in err and len(err.splitlines()) == 1, (r.stdout, err)
+    assert not list(tmp_path.iterdir())  # nothing half-written
+
+
+def test_the_city_checks_and_shows_by_name():
+    r = _cli("scenario", "show", "--scenario", "city")
+    assert r.returncode == 0 and "radio.area_m" in r.stdout and "10000" in r.stdout

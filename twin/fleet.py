@@ -108,7 +108,10 @@ class FleetEmulator:
       unit), e.g. ``{"COM_DISARM_PRFLT": -1}``;
     * ``timing``: ``"ideal"`` (default: moves take distance / speed, as the paper's model) or
       ``"autopilot"`` (plus the personality's spin-up, settling and landing start, as measured on its
-      SITL build: :class:`twin.personality.Timing`).
+      SITL build: :class:`twin.personality.Timing`);
+    * ``first_uav``: this emulator is one shard of a larger fleet: its ``n_uavs`` vehicles are the
+      fleet's ``first_uav`` .. ``first_uav + n_uavs - 1`` (sysid, home, ports and link-fault seeds as
+      in the whole fleet); every index its methods and options take stays its own, 0-based.
     """
 
     def __init__(
@@ -131,15 +134,21 @@ class FleetEmulator:
         initial_wh: float | Sequence[float] | None = None,
         params: Mapping[str, float] | None = None,
         timing: str = "ideal",
+        first_uav: int = 0,
     ):
         self.scenario = scenario if scenario is not None else Scenario()
         n = self.scenario.fleet.n_uavs if n_uavs is None else int(n_uavs)
         if not 1 <= n <= 250:
             raise UavTwinError(f"--uavs: expected 1 to 250 vehicles, got {n}")
         self.n_uavs = n
-        self.base_port = int(base_port)
+        self.first_uav = int(first_uav)
+        if not 0 <= self.first_uav <= 250 - n:
+            raise UavTwinError(f"first_uav: expected 0 to {250 - n} for {n} vehicles, got {first_uav}")
+        self.base_port = int(base_port) + self.first_uav
         self.vehicle_port_base = (
-            self.base_port + 1000 if vehicle_port_base is None else int(vehicle_port_base)
+            self.base_port + 1000
+            if vehicle_port_base is None
+            else int(vehicle_port_base) + (self.first_uav if vehicle_port_base else 0)
         )
         _check_ports(self.base_port, self.vehicle_port_base, n)
         self.bind = bind
@@ -151,8 +160,9 @@ class FleetEmulator:
         )
         self.frame = LocalFrame(self.scenario)
         batteries = _initial_batteries(self.scenario, n, initial_wh)
+        p = self.personality
         self.vehicles: list[Vehicle] = [
-            Vehicle(self.scenario, i, self.t0_s, self.personality, batteries[i], params or {}, timing)
+            Vehicle(self.scenario, self.first_uav + i, self.t0_s, p, batteries[i], params or {}, timing)
             for i in range(n)
         ]
         if isinstance(link_faults, LinkFaults):
@@ -206,11 +216,11 @@ class FleetEmulator:
                 except OSError as err:
                     if err.errno == errno.EADDRINUSE:
                         raise UavTwinError(
-                            f"port {port} ({self.bind}, vehicle {i + 1}) is already in use: "
+                            f"port {port} ({self.bind}, vehicle {v.sysid}) is already in use: "
                             "pick another --base-port or stop the other twin"
                         ) from None
                     raise UavTwinError(
-                        f"cannot bind {self.bind}:{port} for vehicle {i + 1}: {err.strerror}"
+                        f"cannot bind {self.bind}:{port} for vehicle {v.sysid}: {err.strerror}"
                     ) from None
                 sock.setblocking(False)
                 for opt in (socket.SO_SNDBUF, socket.SO_RCVBUF):
@@ -221,10 +231,10 @@ class FleetEmulator:
                 link = VehicleLink(self, v, sock, remote, self.frame)
                 lf = self.link_faults.get(i)
                 if lf is not None and lf.active:
-                    link.set_faults(lf, seed=self.fault_seed * 1000 + i)
+                    link.set_faults(lf, seed=self.fault_seed * 1000 + self.first_uav + i)
                     self._fault_links.append(link)
                 if self.signing_key is not None and i not in self.unsigned_uavs:
-                    link.enable_signing(self.signing_key, link_id=(i + 1) & 0xFF)
+                    link.enable_signing(self.signing_key, link_id=v.sysid & 0xFF)
                 self.links.append(link)
         except BaseException:
             for sock in socks:
@@ -345,7 +355,7 @@ class FleetEmulator:
         out = []
         for i, link in enumerate(self.links):
             line = (
-                f"UAV {i + 1}: {self.personality.name}, sysid {i + 1} compid 1, "
+                f"UAV {link.sysid}: {self.personality.name}, sysid {link.sysid} compid 1, "
                 f"listens on {self.bind}:{self.local_ports[i]}, "
                 f"sends to {self.remote_host}:{self.base_port + i}"
             )

@@ -9,6 +9,8 @@ solved the same way, its start batteries chosen by the solver.
 
 from __future__ import annotations
 
+import concurrent.futures
+import functools
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -145,15 +147,34 @@ def infeasible_hours(
         return None
     if first:
         return []
-    keep = list(hard)
-    for t in list(hard):
-        trial = [h for h in keep if h != t]
-        relax = set(floors_all) - set(trial)
-        res = _feasible(problem, fm, allowed_serving(problem, relax), time_limit, threads)
-        if res is None:
-            return None
-        if not res:
-            keep = trial
+
+    def feasible_without(floors: list[int]) -> bool | None:
+        relax = set(floors_all) - set(floors)
+        return _feasible(problem, fm, allowed_serving(problem, relax), time_limit, threads)
+
+    keep, i = list(hard), 0
+    with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="exact-explain") as pool:
+        while i < len(hard):
+            t, nxt = hard[i], hard[i + 1] if i + 1 < len(hard) else None
+            now = pool.submit(feasible_without, [h for h in keep if h != t])
+            # the next hour's check, speculated with t kept: a feasible answer holds either way (with
+            # t dropped there are fewer floors), an infeasible one only if t is kept
+            ahead = None if nxt is None else pool.submit(feasible_without, [h for h in keep if h != nxt])
+            res = now.result()
+            if res is None:
+                return None
+            if not res:
+                keep = [h for h in keep if h != t]
+            nres = None if ahead is None else ahead.result()
+            if ahead is None or (nres is None and res):
+                if nres is None and ahead is not None:
+                    return None
+                i += 1
+            elif nres or res:  # decided for nxt: kept if feasible, dropped (t kept) if not
+                keep = keep if nres else [h for h in keep if h != nxt]
+                i += 2
+            else:  # t dropped and nxt infeasible with it: check nxt again without t
+                i += 1
     return keep
 
 
@@ -171,10 +192,13 @@ def solve_exact(
     initial_level: Any = None,
     periodic: bool = False,
     end_target_wh: Any = None,
+    concurrent_bound: bool = True,
 ) -> ExactResult:
     """Optimal (or best, with proven gap) feasible schedule, scored by the evaluator.
 
-    ``bound``: also solve the ``ceil`` relaxation for a proven upper bound on the true optimum.
+    ``bound``: also solve the ``ceil`` relaxation for a proven upper bound on the true optimum
+    (``concurrent_bound``: in a thread beside the plan's model, so on two cores at once; HiGHS
+    releases the GIL).
     ``explain``: when no feasible plan exists, name the hours whose floors cannot all be met.
     ``start_hour`` / ``initial_wh`` [N] / ``initial_level`` [N] (or the problem's ``start_wh``): plan
     only hours start_hour .. T-1 from that measured state (re-planning mid-day); the schedule is
@@ -201,15 +225,20 @@ def solve_exact(
     )
     if tail:
         return _solve_tail(problem, fm, time_limit, threads, mip_rel_gap, initial_wh, initial_level, t0)
+    info: dict[str, Any] = {"bin_wh": bin_wh, "floor_arcs": fm.n_arcs, "periodic": periodic}
+    relax = functools.partial(
+        _relaxation, problem, bin_wh, threads=threads, mip_rel_gap=mip_rel_gap, periodic=periodic,
+        explain=explain, info=info, end_target_wh=end_target_wh,
+    )  # fmt: skip
+    beside = None
+    if bound and concurrent_bound:  # the bound's relaxation on a second core, beside the plan's model
+        pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="exact-bound")
+        beside = pool.submit(relax, time_limit)
+        pool.shutdown(wait=False)  # the submitted solve runs on; result() waits for it
     lp, nA = _highs_model(problem, fm, fm.floors, objective=True)
     h = _run(lp, time_limit, threads, mip_rel_gap)
     st = _status(h)
-    info: dict[str, Any] = {
-        "bin_wh": bin_wh,
-        "floor_arcs": fm.n_arcs,
-        "floor_status": st,
-        "periodic": periodic,
-    }
+    info["floor_status"] = st
     sched = start = None
     obj = model_obj = None
     if _has_solution(h):
@@ -227,10 +256,10 @@ def solve_exact(
         info["feasible_by_evaluator"] = ev.feasible
     ub, infeasible, message = None, [], ""
     if bound or sched is None:
-        left = max(1.0, time_limit - (time.perf_counter() - t0))
-        ub, proven, infeasible, message = _relaxation(
-            problem, bin_wh, left, threads, mip_rel_gap, periodic, explain, info, end_target_wh
-        )
+        if beside is not None:
+            ub, proven, infeasible, message = beside.result()
+        else:
+            ub, proven, infeasible, message = relax(max(1.0, time_limit - (time.perf_counter() - t0)))
         if proven:
             st = "infeasible"
         elif sched is None and ub is not None:
@@ -261,6 +290,7 @@ def _relaxation(
     problem: P3Problem,
     bin_wh: float,
     time_limit: float,
+    *,
     threads: int,
     mip_rel_gap: float,
     periodic: bool,

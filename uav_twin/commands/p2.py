@@ -84,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and out.is_dir():
         raise UavTwinError(f"--out: {out} is a folder; pass a file name such as mapping.json")
     hours = _parse_hours(args.hours, scenario.fleet.n_hours)
+    if args.workers is not None and args.workers < 1:
+        raise UavTwinError(f"--workers: expected at least 1 process, got {args.workers}")
     if args.method in ("ddpg", "best"):
         import torch
 

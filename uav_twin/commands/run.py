@@ -118,6 +118,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "autopilot (plus the spin-up, settling and landing start measured on that autopilot's SITL build)",
     )
     p.add_argument(
+        "--twin-shards",
+        type=int,
+        default=1,
+        metavar="K",
+        help="run the embedded twin as K processes, each flying a share of the fleet on its own core "
+        "(default 1: one process beside the executor's)",
+    )
+    p.add_argument(
         "--hours",
         metavar="A-B",
         help="fly the window from A:00 (from the plan's state then) to B (H or H:MM), e.g. 5-8 or 5-5:20",
@@ -142,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
     speed = parse_speed(args.speed)
     if not 1 <= args.base_port <= 65535 - 300:
         raise UavTwinError(f"--base-port: expected a UDP port 1..65235, got {args.base_port}")
+    if not 1 <= args.twin_shards <= 16:
+        raise UavTwinError(f"--twin-shards: expected 1 to 16 processes, got {args.twin_shards}")
     if not 0.05 <= args.protocol_timeout <= 60:
         raise UavTwinError(f"--protocol-timeout: expected 0.05..60 s, got {args.protocol_timeout}")
     if args.upload_deadline is not None and not args.upload_deadline > 0:
@@ -193,6 +203,7 @@ def run(args: argparse.Namespace) -> int:
             sitl=args.sitl,
             twin_autopilot=args.twin_autopilot,
             twin_timing=args.twin_timing,
+            twin_shards=args.twin_shards,
             sitl_dir=args.sitl_dir,
             sitl_speed=args.sitl_speed,
             bringup_wall_s=args.bringup_wall,

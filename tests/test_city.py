@@ -97,6 +97,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
         (("scenario", "check", "--scenario", "town"), "shipped scenario: paper, city"),
         (("p2", "--scenario", "city", "--workers", "0", "--out", "m.json"), "--workers: expected at least 1"),
         (("run", "--twin-shards", "0", "--out", "x.mcap"), "--twin-shards: expected 1 to 16"),
+        (("plan", "--scenario", "city", "--out", "p.json"), "made for a 2000 m area"),
     ],
 )
 def test_bad_city_options_exit_2_with_one_line(tmp_path, args, needle):

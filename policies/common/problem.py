@@ -124,6 +124,13 @@ def check_mapping(scenario: Scenario, mapping: ServiceMap, source: str = "mappin
     and the others are spares (see :func:`make_problem`); a 24-hour mapping repeats each day of a
     multi-day horizon (:meth:`ServiceMap.over_hours`)."""
     T = scenario.fleet.n_hours
+    area = mapping.meta.get("area_m") if isinstance(mapping.meta, dict) else None
+    if area is not None and abs(float(area) - scenario.radio.area_m) > 1e-6:
+        raise UavTwinError(
+            f"{source}: made for a {float(area):g} m area, the scenario's radio.area_m is "
+            f"{scenario.radio.area_m:g} m (make its mapping with 'uav-twin p2 --scenario ... --out "
+            "map.json' and pass --mapping map.json)"
+        )
     if mapping.n_hours < T and mapping.n_hours != 24:
         raise UavTwinError(
             f"{source}: has {mapping.n_hours} hours, the scenario plans {T} (make a mapping for "

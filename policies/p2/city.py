@@ -7,10 +7,10 @@ therefore changes the association only around c, and on an area many radii acros
 (:func:`is_city`) each step of :func:`placement.greedy_curve` is scored on a *window*:
 
 * the UAVs within ``WINDOW_UAV_R`` radii of c (those that may share a user with a UAV near c),
-* the users within r of any of them or of c (everyone those UAVs may serve),
+* the users within r of any of them (everyone those UAVs may serve) and those around c,
 
 with :func:`twin.radio.associate` (the one association, batched over candidate placements).  For
-m = 1..N in turn (nested: the first m - 1 stay where they were):
+m = 1..N in turn (the first m - 1 stay where they were but for the new UAV's neighbours):
 
 1. the m-th UAV goes to the candidate (unserved users and the centroids of the unserved users
    around them, plus a coarse grid) of the largest windowed gain; where none serves one more
@@ -45,7 +45,7 @@ def is_city(model: RadioModel) -> bool:
 
 def _window(users: NDArray, P: NDArray, centre: NDArray, reach_m: float, r: float) -> tuple[NDArray, NDArray]:
     """(indices of the UAVs within ``reach_m`` of ``centre``, indices of the users within r of any
-    of them or within ``reach_m - 2 r`` + r of the centre)."""
+    of them or within max(r, ``reach_m`` - 2 r) + r of the centre), r the coverage radius, m."""
     near = np.flatnonzero(((P - centre) ** 2).sum(axis=1) <= reach_m**2) if len(P) else np.zeros(0, int)
     anchors = np.vstack([P[near], centre[None]])
     d2 = ((users[:, None, :] - anchors[None]) ** 2).sum(-1)

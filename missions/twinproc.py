@@ -4,6 +4,7 @@ and the executor each get a core and a GIL)."""
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import itertools
 import json
@@ -357,7 +358,7 @@ class FleetShards:
 
     def _part(self, i: int) -> tuple[FleetProcess, int]:
         """(the shard flying fleet vehicle ``i``, its index there)."""
-        k = max(j for j, a in enumerate(self.first) if a <= i)
+        k = bisect.bisect_right(self.first, i) - 1
         return self.parts[k], i - self.first[k]
 
     def set_muted(self, muted: bool) -> None:

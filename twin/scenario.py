@@ -430,11 +430,11 @@ def shipped_scenario_path(name: str) -> Path:
 def load_scenario(path: str | Path | None) -> Scenario:
     """Load a TOML (``.toml``) or JSON scenario file, or a shipped scenario by name
     (:data:`SHIPPED`, where no file of that name exists); ``None`` gives the default (the paper's)."""
-    if path is None or (str(path) == "paper" and not Path(path).exists()):
-        return Scenario()
-    p = Path(path)
-    if str(path) in SHIPPED and not p.exists():
-        p = shipped_scenario_path(str(path))
+    p = Path("paper" if path is None else path)
+    if path is None or (str(p) in SHIPPED and not p.exists()):
+        if str(p) == "paper":
+            return Scenario()
+        p = shipped_scenario_path(str(p))
     if not p.is_file():
         raise ScenarioError(
             f"{p}: scenario file not found (pass an existing .toml or .json file, or a shipped "

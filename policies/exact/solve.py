@@ -164,17 +164,16 @@ def infeasible_hours(
             if res is None:
                 return None
             if not res:
-                keep = [h for h in keep if h != t]
+                keep.remove(t)
             nres = None if ahead is None else ahead.result()
-            if ahead is None or (nres is None and res):
-                if nres is None and ahead is not None:
-                    return None
-                i += 1
-            elif nres or res:  # decided for nxt: kept if feasible, dropped (t kept) if not
-                keep = keep if nres else [h for h in keep if h != nxt]
+            if ahead is None or not (nres or res):  # the last hour, or t dropped and nxt not known feasible
+                i += 1  # (nxt is checked again without t)
+            elif nres is None:  # t kept: the speculation was nxt's own check, and it ran out of time
+                return None
+            else:  # nxt decided: kept if feasible, dropped (t kept) if not
+                if not nres:
+                    keep.remove(nxt)
                 i += 2
-            else:  # t dropped and nxt infeasible with it: check nxt again without t
-                i += 1
     return keep
 
 

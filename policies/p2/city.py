@@ -78,8 +78,7 @@ def _refine(users: NDArray, P: NDArray, model: RadioModel, step0_m: float, step_
     near, mine = _window(users, P, c, 2.0 * r + step0_m + WINDOW_UAV_R * r, r)
     if mine.size == 0:
         return P
-    local = {int(j): k for k, j in enumerate(near)}
-    mv = np.asarray([local[int(j)] for j in movable if int(j) in local])
+    mv = np.searchsorted(near, movable)  # the movable are within the window's reach: all in `near`
     Pw, _, _ = local_search(users[mine], P[near], model, step0_m=step0_m, step_min_m=step_min_m, movable=mv)
     out = P.copy()
     out[near] = Pw

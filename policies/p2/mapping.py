@@ -83,7 +83,7 @@ def default_workers(s: Scenario) -> int:
 
 
 def _hour_row(s: Scenario, t: int, N: int, method: str, ddpg_steps: int, busy: bool) -> tuple:
-    """(users, served [N + 1], waypoints, notes) of hour ``t`` (``busy`` False: no users)."""
+    """(users present, served [N + 1], waypoints, notes) of hour ``t`` (``busy`` False: no users)."""
     if not busy:
         r = hour_curve(s.override(**{"users.per_hour": (0,) * s.fleet.n_hours}), t, N)
         n_tot = 0

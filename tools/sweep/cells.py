@@ -117,7 +117,7 @@ def _plan(task: dict[str, Any], planner: str, scenario, mapping, *, model: str |
     kw: dict[str, Any] = {}
     if planner == "exact":
         kw = {"time_limit": float(opts["time_limit"]), "bin_wh": float(opts["bin_wh"]), "threads": 1}
-        kw["concurrent_bound"] = False  # a cell has the one CPU it declares
+        kw["concurrent_bound"] = False  # the bound not on a second core: a cell has the one CPU it declares
     elif planner == "ddpg" and model:
         kw = {"model": model}
     periodic = bool(task["params"].get("periodic", opts.get("periodic", False)))

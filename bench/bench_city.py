@@ -26,8 +26,8 @@ from pathlib import Path
 
 from uav_twin.policies.common.problem import make_problem
 from uav_twin.policies.exact.flow import build_flow
-from uav_twin.twin.mapping import load_mapping
-from uav_twin.twin.scenario import load_scenario
+from uav_twin.twin.model.mapping import load_mapping
+from uav_twin.twin.model.scenario import load_scenario
 
 
 def _cli(*args: str) -> dict:

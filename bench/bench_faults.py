@@ -30,10 +30,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the te
 from pymavlink.dialects.v20 import common as M  # noqa: E402, N812
 
 from support import BENCH_PORTS, DAY_PARAMS, Gcs, free_base_port, fuzz_fleet, schedule_mission  # noqa: E402
-from uav_twin.twin.fleet import FleetEmulator  # noqa: E402
-from uav_twin.twin.netem import LinkFaults  # noqa: E402
-from uav_twin.twin.scenario import Scenario  # noqa: E402
-from uav_twin.twin.signing import enable_signing  # noqa: E402
+from uav_twin.twin.emulator.fleet import FleetEmulator  # noqa: E402
+from uav_twin.twin.emulator.netem import LinkFaults  # noqa: E402
+from uav_twin.twin.emulator.signing import enable_signing  # noqa: E402
+from uav_twin.twin.model.scenario import Scenario  # noqa: E402
 
 KEY = bytes(range(32))
 

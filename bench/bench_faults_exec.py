@@ -41,7 +41,7 @@ from support import port_free, run_argv, sigkill_when_grown, twin_argv, udpin_ur
 from uav_twin.missions.demo import demo_plan  # noqa: E402
 from uav_twin.missions.executor import RunOptions, run_plan  # noqa: E402
 from uav_twin.tools.replay import replay_log  # noqa: E402
-from uav_twin.twin.scenario import save_scenario  # noqa: E402
+from uav_twin.twin.model.scenario import save_scenario  # noqa: E402
 
 SCHED = [[1, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]  # 3 UAVs, 4 h; uav0 serves 2 h (a 50 % battery cannot)
 P_MIN = 0.3
@@ -168,7 +168,7 @@ def kill_attach(tmp: Path) -> dict:
 
 def fuzz_signed(tmp: Path, seconds: float) -> dict:
     from support import Gcs, fuzz_fleet
-    from uav_twin.twin.fleet import FleetEmulator
+    from uav_twin.twin.emulator.fleet import FleetEmulator
 
     plan = demo_plan(SCHED, spread_m=40.0, **{"service.p_min": P_MIN})
     n = plan.n_uavs

@@ -25,7 +25,7 @@ import numpy as np
 from uav_twin.missions.plan import load_plan
 from uav_twin.policies.planners import default_mapping
 from uav_twin.policies.sizing import size_fleet
-from uav_twin.twin.scenario import load_scenario
+from uav_twin.twin.model.scenario import load_scenario
 
 
 def _cli(*args: str) -> tuple[subprocess.CompletedProcess, float]:

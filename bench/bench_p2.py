@@ -24,9 +24,9 @@ from uav_twin.policies.p2.ddpg import ddpg_place
 from uav_twin.policies.p2.mapping import compute_mapping
 from uav_twin.policies.p2.placement import greedy_curve, multistart, random_placement, upper_bound
 from uav_twin.policies.p2.users import hour_users
-from uav_twin.twin.evaluate import min_serving
-from uav_twin.twin.radio import RadioModel, associate
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.evaluate import min_serving
+from uav_twin.twin.model.radio import RadioModel, associate
+from uav_twin.twin.model.scenario import Scenario
 
 CASES = [(5, 1), (6, 2), (7, 4), (11, 5), (9, 6), (13, 6), (16, 8)]
 

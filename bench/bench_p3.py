@@ -11,7 +11,7 @@
     infeasibility proof with the hours whose service floors cannot all be met;
 (3) quality: for N = 16, 17 (full drag) and N = 15 (airframe.profile_drag = false) and
     C in {0.05, 0.1, 0.5}: objective of ddpg and greedy as a fraction of the exact plan's and
-    of its bound, violations (C3.1 / C3.2 / empty battery) of each, all by twin.evaluate;
+    of its bound, violations (C3.1 / C3.2 / empty battery) of each, all by twin.model.evaluate;
     also the greedy plan passed through the 'promote' repair ("greedy+promote"), which shows
     what that repair alone is worth; the fortified-rollout planner from greedy ("rollout",
     policies.rollout, no learning); and each DDPG run's actor improved by the same rollout with
@@ -45,7 +45,7 @@ from uav_twin.policies.greedy import greedy_schedule
 from uav_twin.policies.p3 import P3Batch
 from uav_twin.policies.p3.day import base_day, greedy_base
 from uav_twin.policies.planners import default_mapping, make_schedule
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.scenario import Scenario
 
 CONFIGS = [(16, True), (17, True), (15, False)]
 CS = [0.05, 0.1, 0.5]
@@ -110,7 +110,7 @@ def _first_reach(folder: Path, target: float) -> tuple[int | None, float | None]
 
 
 def quality(mapping, args) -> list[dict]:
-    print("== (3) quality vs exact (twin.evaluate); (4) DDPG training cost")
+    print("== (3) quality vs exact (twin.model.evaluate); (4) DDPG training cost")
     rows = []
     for n, drag in CONFIGS:
         for c in CS:

@@ -32,7 +32,7 @@ from uav_twin.policies.p3 import P3Batch
 from uav_twin.policies.p3.day import policy_returns
 from uav_twin.policies.p3.env import level_to_action, state_from_obs
 from uav_twin.policies.planners import default_mapping
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.scenario import Scenario
 
 GAMMA, SCALE = 0.99, 0.01
 

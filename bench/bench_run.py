@@ -24,7 +24,7 @@ from uav_twin.commands.run import default_plan_path
 from uav_twin.missions.executor import RunOptions, run_plan
 from uav_twin.missions.plan import load_plan
 from uav_twin.tools.replay import comparable, replay_log
-from uav_twin.twin.clock import parse_speed
+from uav_twin.twin.emulator.clock import parse_speed
 
 
 def one(plan, log, args, twin_process: bool) -> None:

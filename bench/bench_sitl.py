@@ -34,7 +34,7 @@ from uav_twin.missions.items import COMMAND_NAMES, HOME, WAIT
 from uav_twin.missions.plan import Plan, load_plan, make_plan
 from uav_twin.missions.window import parse_hours
 from uav_twin.policies.planners import default_mapping
-from uav_twin.twin import physics
+from uav_twin.twin.model import physics
 
 
 def busy_plan(plan: Plan, first: int, last: int, n: int) -> tuple[Plan, list[int]]:

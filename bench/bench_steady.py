@@ -25,8 +25,8 @@ from uav_twin.policies.common.problem import make_problem
 from uav_twin.policies.exact import solve_exact
 from uav_twin.policies.planners import default_mapping, make_schedule
 from uav_twin.policies.sizing import size_fleet
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.scenario import load_scenario
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import load_scenario
 
 BIG_PANEL = '[solar]\npanel_area = 2.5\nmodel = "clearsky"\n[site]\ntimezone = "America/New_York"\n'
 

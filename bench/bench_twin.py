@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the te
 from pymavlink.dialects.v20 import common as M  # noqa: E402, N812
 
 from support import BENCH_PORTS, DAY_PARAMS, Gcs, free_base_port, schedule_mission  # noqa: E402
-from uav_twin.twin.scenario import Scenario  # noqa: E402
+from uav_twin.twin.model.scenario import Scenario  # noqa: E402
 
 
 def schedule_for(i: int, hours: int = 24) -> list[int]:

@@ -16,7 +16,7 @@ from typing import Any
 from uav_twin.missions import gcs
 from uav_twin.missions.dialects import DEFAULT, Dialect, dialect_for
 from uav_twin.missions.items import HOME, MissionItem
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.scenario import Scenario
 
 M = gcs.mavlink
 Job = Generator[Any, None, str | None]

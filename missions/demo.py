@@ -22,8 +22,8 @@ def demo_plan(
     """A small synthetic plan (tests, demos): ``schedule`` [T][N], P2 waypoints within ``spread_m``
     of the homes, ``users`` per hour served in proportion to the serving UAVs."""
     from uav_twin.missions.plan import make_plan
-    from uav_twin.twin.mapping import ServiceMap
-    from uav_twin.twin.scenario import Scenario
+    from uav_twin.twin.model.mapping import ServiceMap
+    from uav_twin.twin.model.scenario import Scenario
 
     sched = np.asarray(schedule, dtype=np.int64)
     T, N = sched.shape

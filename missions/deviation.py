@@ -1,5 +1,5 @@
 """Deviations from the plan during the day: the measured state (or a vehicle's battery fault) against
-the prediction, the rest of the day forecast from it (:func:`twin.forecast.forecast`), and with a
+the prediction, the rest of the day forecast from it (:func:`twin.model.forecast.forecast`), and with a
 re-planner the rest of the day re-planned and the changed UAVs sent new missions."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from uav_twin.missions import gcs
 from uav_twin.missions.items import MOVE, WAIT, MissionItem, home_xy, uav_legs
 from uav_twin.missions.plan import Plan
 from uav_twin.missions.summary import BATTERY_TOL_FRAC, LOG_INFO, LOG_WARN, rounded
-from uav_twin.twin import physics
+from uav_twin.twin.model import physics
 
 
 def waypoints_for(plan: Plan, schedule: np.ndarray) -> tuple:
@@ -139,7 +139,7 @@ class DeviationWatch:
 
         ``underway``: hour b has begun (a boundary check), so it is flown as planned and the re-plan
         starts at b + 1; else (a fault mid hour b - 1) the re-plan starts at b."""
-        from uav_twin.twin.forecast import better, forecast
+        from uav_twin.twin.model.forecast import better, forecast
 
         plan, s = self.mon.plan, self.mon.plan.scenario
         T = self.mon.summary.T

@@ -1,7 +1,7 @@
 """Fly a plan's day: bring the vehicles up, missions up, start, watch every vehicle, log everything.
 
 :func:`run_plan` is ``uav-twin run``.  It listens on one UDP endpoint per UAV and starts the
-vehicles: the embedded twin (:class:`twin.fleet.FleetEmulator`, paused at 00:00), one SITL autopilot
+vehicles: the embedded twin (:class:`twin.emulator.fleet.FleetEmulator`, paused at 00:00), one SITL autopilot
 per UAV (:mod:`missions.sitl`), or none when ``connect`` names vehicles that already run.  It brings
 them up each in its own autopilot's dialect (:mod:`missions.bringup`, :mod:`missions.dialects`: which
 autopilot, ready to fly, telemetry, parameters), makes each UAV's mission for its autopilot, uploads
@@ -58,9 +58,9 @@ from uav_twin.missions.window import (
     twin_batteries,
     window_start_s,
 )
-from uav_twin.twin import physics
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.io import atomic_write_text
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.io import atomic_write_text
 
 
 @dataclass
@@ -89,17 +89,19 @@ class RunOptions:
     signing_key: bytes | None = None  # MAVLink 2 signing of everything we send
     quiet: bool = False
     # --- faults of the embedded twin; vehicle indices 0-based
-    link_faults: Any = None  # twin.netem.LinkFaults for the links of `faulty_uavs` (None: all) both ways
+    link_faults: Any = (
+        None  # twin.emulator.netem.LinkFaults for the links of `faulty_uavs` (None: all) both ways
+    )
     faulty_uavs: set[int] | None = None
     fault_seed: int = 0
-    faults: list[Any] = field(default_factory=list)  # twin.faults.VehicleFault, applied by the twin
+    faults: list[Any] = field(default_factory=list)  # twin.emulator.faults.VehicleFault, applied by the twin
     twin_scenario: Any = None  # the scenario the twin flies (e.g. with --cloud); None: the plan's
     unplugs: list[tuple[int, float, float]] = field(default_factory=list)  # (uav, at sim s, wall s)
     protocol_timeout_s: float = 1.5  # per mission / command protocol step (the protocol's default)
     upload_attempts: int = 3  # whole mission uploads per vehicle at least (then until the deadline)
     upload_deadline_s: float | None = None  # per vehicle, wall s; None: from its mission and its link
     # --- deviations and re-planning
-    replanner: Any = None  # twin.forecast.Replanner: re-plan the rest of the day when it breaks
+    replanner: Any = None  # twin.model.forecast.Replanner: re-plan the rest of the day when it breaks
     # --- real autopilots
     sitl: str | None = None  # "ardupilot" | "px4": one SITL vehicle per UAV instead of the twin
     sitl_dir: str | None = None  # where the SITL builds are (default: missions.sitl.default_sitl_dirs)
@@ -151,7 +153,7 @@ def _open_links(plan: Plan, opts: RunOptions, sitl: Any) -> gcs.GroundStation:
         for lk, v in zip(gs.links, sitl.vehicles, strict=True):
             lk.remote = v.remote  # PX4 answers whoever writes to its link first
     if opts.signing_key is not None:
-        from uav_twin.twin.signing import enable_signing
+        from uav_twin.twin.emulator.signing import enable_signing
 
         for lk in gs.links:
             enable_signing(lk.mav, opts.signing_key, link_id=lk.index)

@@ -25,9 +25,9 @@ from typing import Any
 
 import pymap3d
 
-from uav_twin.twin import physics
-from uav_twin.twin.physics import CHARGE, GROUND, SERVE
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.physics import CHARGE, GROUND, SERVE
+from uav_twin.twin.model.scenario import Scenario
 
 # MAVLink enum values (common.xml), kept literal so this module needs no pymavlink import.
 MAV_FRAME_GLOBAL = 0

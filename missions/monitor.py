@@ -26,15 +26,15 @@ from uav_twin.missions.summary import (
     DaySummary,
 )
 from uav_twin.missions.uploads import UploadJobs
-from uav_twin.twin import physics
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.errors import UavTwinError
 
 GATE_TOL_S = 1.0  # a wait still under way this long (sim s) after its hour began is ended
 _NEVER = 1 << 62
 GATE_RETRY_S = 2.0  # wall s before a MISSION_SET_CURRENT that changed nothing is sent again
 SHADOW_SCHEMA = {
     "title": "uavtwin.ShadowBattery",
-    "description": "The executor's energy shadow: twin.physics over this vehicle's flown motion",
+    "description": "The executor's energy shadow: twin.model.physics over this vehicle's flown motion",
     "type": "object",
     "properties": {
         "battery_wh": {"type": "number", "description": "battery the plan's model gives, Wh"},

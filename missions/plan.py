@@ -3,7 +3,7 @@
 A plan holds the scenario it was made for, the hourly schedule (hours x N actions: 0 ground,
 1 serve, 2 charge), P2's mapping for the hours (total users, users served by m UAVs, the
 waypoints of each hour's serving UAVs), the local origin, and the predicted outcome from
-:func:`twin.evaluate.evaluate`.  Loading checks everything and reports every problem;
+:func:`twin.model.evaluate.evaluate`.  Loading checks everything and reports every problem;
 writing is atomic.
 """
 
@@ -21,12 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from uav_twin.twin.errors import PlanError, ScenarioError
-from uav_twin.twin.evaluate import Evaluation, evaluate
-from uav_twin.twin.io import atomic_write_text
-from uav_twin.twin.mapping import ServiceMap
-from uav_twin.twin.physics import SERVE
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import PlanError, ScenarioError
+from uav_twin.twin.model.evaluate import Evaluation, evaluate
+from uav_twin.twin.model.io import atomic_write_text
+from uav_twin.twin.model.mapping import ServiceMap
+from uav_twin.twin.model.physics import SERVE
+from uav_twin.twin.model.scenario import Scenario
 
 PLAN_FORMAT = "uav-twin.plan/1"
 
@@ -81,9 +81,9 @@ class Plan:
     def next_day(self, end_wh: Any) -> Plan:
         """Tomorrow's plan of a steady-state day, flown from the batteries ``end_wh`` [N] (Wh) each
         UAV ended today with: the j-th fullest UAV takes the plan of the j-th fullest start
-        (:func:`twin.evaluate.next_day_order`); each hour's waypoints go, as always, to its serving
+        (:func:`twin.model.evaluate.next_day_order`); each hour's waypoints go, as always, to its serving
         UAVs in index order."""
-        from uav_twin.twin.evaluate import next_day_order
+        from uav_twin.twin.model.evaluate import next_day_order
 
         end = [float(v) for v in np.asarray(end_wh, dtype=float)]
         if len(end) != self.n_uavs:

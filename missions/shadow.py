@@ -1,4 +1,4 @@
-"""The energy shadow: :mod:`twin.physics` run on a real vehicle's telemetry.
+"""The energy shadow: :mod:`twin.model.physics` run on a real vehicle's telemetry.
 
 A real autopilot's battery is not the paper's, so for a vehicle that reports no battery energy of its
 own (the twin does: NAMED_VALUE_FLOAT BATT_WH), the executor integrates the paper's power model over the
@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from uav_twin.twin import physics
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.scenario import Scenario
 
 AIR_M = 1.0  # above this (m over home) the vehicle flies
 HOLD_MPS = 0.5  # below this speed (m/s, each axis) at the charging level it holds and harvests

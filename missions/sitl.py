@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from uav_twin.missions.ports import port_free
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 AUTOPILOTS = ("ardupilot", "px4")
 _FOLDERS = {"ardupilot": "arducopter", "px4": "px4"}

@@ -16,8 +16,8 @@ from uav_twin.missions import gcs
 from uav_twin.missions.dialects import plan_missions
 from uav_twin.missions.items import COMMAND_NAMES, HOME, MAV_CMD_NAV_LAND, MissionItem, level_of_alt
 from uav_twin.missions.plan import Plan
-from uav_twin.twin import physics
-from uav_twin.twin.evaluate import hour_objective, min_serving
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.evaluate import hour_objective, min_serving
 
 SUMMARY_FORMAT = "uav-twin.summary/1"
 #: MAVLink messages the summary reads (live and in replay)
@@ -40,7 +40,7 @@ LOG_INFO, LOG_WARN, LOG_ERROR = 2, 3, 4
 
 def day_epoch_ns(plan: Plan) -> int:
     """Unix time (ns) of the plan's hour 0: 00:00 local time of ``site.date`` in ``site.timezone``."""
-    from uav_twin.twin.solar import site_midnight_unix
+    from uav_twin.twin.model.solar import site_midnight_unix
 
     site = plan.scenario.site
     return round(site_midnight_unix(site.date, site.timezone)) * 1_000_000_000

@@ -1,4 +1,4 @@
-"""The embedded twin as the executor runs it: in-process (:class:`twin.fleet.FleetEmulator`) or in a
+"""The embedded twin as the executor runs it: in-process (:class:`twin.emulator.fleet.FleetEmulator`) or in a
 child process (:class:`FleetProcess`, ``python -c`` with a line protocol on its stdin, so the twin
 and the executor each get a core and a GIL)."""
 
@@ -12,7 +12,7 @@ import sys
 from typing import Any
 
 from uav_twin.missions.plan import Plan
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 
 def _link_faults(plan: Plan, opts: Any) -> Any:
@@ -54,7 +54,7 @@ def start_fleet(plan: Plan, opts: Any, t0_s: float = 0.0, initial_wh: Any = None
             **_vehicle_options(opts, t0_s, initial_wh),
         )
     try:
-        from uav_twin.twin.fleet import FleetEmulator
+        from uav_twin.twin.emulator.fleet import FleetEmulator
     except ImportError as err:  # pragma: no cover - the twin ships with uav-twin
         raise UavTwinError(f"the embedded twin is not available ({err}); use --connect") from None
     fleet = FleetEmulator(
@@ -134,10 +134,10 @@ def _floats(x: Any) -> float | list[float]:
 
 def _child_fleet(cfg: dict[str, Any]) -> Any:
     """The child's FleetEmulator from its config line (see :func:`_fleet_child`)."""
-    from uav_twin.twin.faults import VehicleFault
-    from uav_twin.twin.fleet import FleetEmulator
-    from uav_twin.twin.netem import LinkFaults
-    from uav_twin.twin.scenario import Scenario
+    from uav_twin.twin.emulator.faults import VehicleFault
+    from uav_twin.twin.emulator.fleet import FleetEmulator
+    from uav_twin.twin.emulator.netem import LinkFaults
+    from uav_twin.twin.model.scenario import Scenario
 
     return FleetEmulator(
         Scenario.from_dict(cfg["scenario"]),
@@ -181,7 +181,7 @@ class _ClockProxy:
 
 
 class FleetProcess:
-    """:class:`twin.fleet.FleetEmulator` in a child process, with the calls the executor makes:
+    """:class:`twin.emulator.fleet.FleetEmulator` in a child process, with the calls the executor makes:
     ``clock.set_limit``, ``clock.resume``, ``set_muted``, ``stats``, ``stop``.  The twin and the
     executor then each have a core (and a GIL) of their own."""
 
@@ -310,8 +310,8 @@ _MAX_STATS = {"heartbeat_max_gap_s", "max_turn_s"}
 
 class FleetShards:
     """The embedded twin as ``shards`` child processes (:class:`FleetProcess`), each flying a contiguous
-    share of the fleet (:class:`twin.fleet.FleetEmulator` with ``first_uav``) on its own core, with the
-    calls the executor makes.  Each shard's clock runs to the executor's limits on its own; the run's
+    share of the fleet (:class:`twin.emulator.fleet.FleetEmulator` with ``first_uav``) on its own core,
+    with the calls the executor makes.  Each shard's clock runs to the executor's limits on its own; the run's
     time is the slowest vehicle's (:class:`missions.clocks.VehicleClocks`).  Vehicle indices are the
     fleet's, 0-based."""
 

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 from uav_twin.missions.items import uav_legs
 from uav_twin.missions.plan import Plan
-from uav_twin.twin import physics
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.errors import UavTwinError
 
 #: SITL speed-up by autopilot (simulated s per wall s): at most (``[0]``), and what the machine's cores
 #: sustain for the whole fleet (``[1]``: speed-up x vehicles).  ArduCopter runs in lockstep up to about

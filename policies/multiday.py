@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 START_TOL_WH = 1.0  # a start this close to the steady state's (each sorted battery) flies it as it is
 

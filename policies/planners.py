@@ -17,9 +17,9 @@ from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem, make_problem
 from uav_twin.policies.common.synthetic import synthetic_mapping
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.mapping import ServiceMap, load_mapping
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.mapping import ServiceMap, load_mapping
+from uav_twin.twin.model.scenario import Scenario
 
 POLICIES = ("exact", "ddpg", "greedy", "rollout")
 ROLLOUT_STARTS = (0, 1, 2)  # greedy bases (extra servers over the floor) the rollout planner starts from
@@ -59,7 +59,7 @@ def make_schedule(
     ``progress`` (a callable given one line per pass).
     ``periodic``: a steady-state day (it ends on the ground at least as full as it starts, so it
     can be flown forever); ``info["start_wh"]`` [N] is then its start batteries and
-    ``info["next_day"]`` which UAV takes which start tomorrow (:func:`twin.evaluate.next_day_order`).
+    ``info["next_day"]`` which UAV takes which start tomorrow (:func:`twin.model.evaluate.next_day_order`).
     The exact planner chooses the start batteries (:mod:`policies.exact.periodic`), the others fly
     their day until it repeats (:mod:`policies.common.steady`).
     Raises :class:`UavTwinError` when no feasible plan exists (exact) or the model does not fit.
@@ -93,7 +93,7 @@ def make_schedule(
     info.update(ev.summary())
     info["feasible"] = ev.feasible
     if periodic:
-        from uav_twin.twin.evaluate import next_day_order, steady_state_problems
+        from uav_twin.twin.model.evaluate import next_day_order, steady_state_problems
 
         start = prob.initial_wh
         info.update(
@@ -127,7 +127,7 @@ def _multi_day(
             return multiday.SteadyRole(np.asarray(dinfo["start_wh"], dtype=float), sched)
 
         def day_of(p: P3Problem, target: Any) -> tuple[NDArray[np.int64], dict[str, Any]]:
-            from uav_twin.twin.evaluate import steady_state_problems
+            from uav_twin.twin.model.evaluate import steady_state_problems
 
             sched = _plan_day(policy, p, kw, {})
             end = p.evaluate(sched).battery_end_wh[-1]

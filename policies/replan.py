@@ -1,7 +1,7 @@
 """Re-planning the rest of a day from a measured state (``uav-twin run --replan``).
 
-:func:`replan_rest_of_day` is the executor's re-planner (:data:`twin.forecast.Replanner`): two
-candidates from the measured (level, battery) of each UAV, scored by :func:`twin.forecast.forecast`
+:func:`replan_rest_of_day` is the executor's re-planner (:data:`twin.model.forecast.Replanner`): two
+candidates from the measured (level, battery) of each UAV, scored by :func:`twin.model.forecast.forecast`
 (per-UAV capacity, failed UAVs grounded): the exact planner from that state and the greedy hourly rule
 from the same state.  The better one is returned.
 """
@@ -15,17 +15,17 @@ import numpy as np
 from uav_twin.policies.common.problem import problem_from_tables
 from uav_twin.policies.exact import solve_exact
 from uav_twin.policies.greedy.greedy import greedy_levels
-from uav_twin.twin.forecast import better, forecast
-from uav_twin.twin.physics import GROUND
+from uav_twin.twin.model.forecast import better, forecast
+from uav_twin.twin.model.physics import GROUND
 
 
 def replan_rest_of_day(
     scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh=None, failed=None
 ):
     """The remaining hours ``start_hour .. T-1`` from the measured (level, battery) of each UAV (the
-    executor's :data:`twin.forecast.Replanner`; missions/ never imports policies/).
+    executor's :data:`twin.model.forecast.Replanner`; missions/ never imports policies/).
 
-    Two candidates, scored by :func:`twin.forecast.forecast` (per-UAV capacity, failed UAVs grounded):
+    Two candidates, scored by :func:`twin.model.forecast.forecast` (per-UAV capacity, failed UAVs grounded):
     the exact planner from that state (policies.exact, one flow source per UAV state; failed UAVs left
     out; it assumes the scenario's capacity for every battery) and the greedy hourly rule run from the
     same state with each battery clipped at what it holds now.  The better one is returned."""

@@ -22,9 +22,9 @@ from typing import Any
 from uav_twin.policies.common.problem import P3Problem, make_problem
 from uav_twin.policies.exact.flow import build_flow
 from uav_twin.policies.exact.solve import feasible_schedule, infeasible_hours, solve_exact
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.mapping import ServiceMap
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.mapping import ServiceMap
+from uav_twin.twin.model.scenario import Scenario
 
 BINS_WH = (10.0, 5.0, 2.0)  # battery bins tried in turn, Wh
 OBJECTIVE_BIN_WH = 5.0  # the exact planner's bin for the objective of a size greedy decided

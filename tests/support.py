@@ -29,10 +29,10 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from uav_twin.missions.ports import free_base_port, port_free  # noqa: F401 (helpers of the tests)
-from uav_twin.twin import physics
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.personality import PX4
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.emulator.personality import PX4
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 

@@ -1,6 +1,7 @@
 """The import rules of docs/architecture.md, read from the source with ``ast``: imports flow one way
-(twin <- missions, policies <- tools <- the CLI), nothing imports the CLI, no import circle inside a
-package, and nothing imports the old top-level names."""
+(twin.model <- twin.emulator <- missions; twin.model <- policies; missions, policies <- tools <- the CLI),
+the planners see only the domain model, nothing imports the CLI, no import circle inside a package, and
+nothing imports the old top-level names."""
 
 from __future__ import annotations
 
@@ -10,19 +11,22 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 #: folder -> its import name
 PACKAGES = {
-    "twin": "uav_twin.twin",
+    "twin/model": "uav_twin.twin.model",
+    "twin/emulator": "uav_twin.twin.emulator",
     "missions": "uav_twin.missions",
     "policies": "uav_twin.policies",
     "tools": "uav_twin.tools",
     "uav_twin": "uav_twin",
 }
 #: which of the project's packages each package may import (besides itself)
+TWIN = {"uav_twin.twin.model", "uav_twin.twin.emulator"}
 ALLOWED = {
-    "uav_twin.twin": set(),
-    "uav_twin.missions": {"uav_twin.twin"},
-    "uav_twin.policies": {"uav_twin.twin"},
-    "uav_twin.tools": {"uav_twin.twin", "uav_twin.missions", "uav_twin.policies"},
-    "uav_twin": {"uav_twin.twin", "uav_twin.missions", "uav_twin.policies", "uav_twin.tools"},
+    "uav_twin.twin.model": set(),
+    "uav_twin.twin.emulator": {"uav_twin.twin.model"},
+    "uav_twin.missions": TWIN,
+    "uav_twin.policies": {"uav_twin.twin.model"},
+    "uav_twin.tools": {*TWIN, "uav_twin.missions", "uav_twin.policies"},
+    "uav_twin": {*TWIN, "uav_twin.missions", "uav_twin.policies", "uav_twin.tools"},
 }
 OLD_NAMES = {"twin", "missions", "policies", "tools"}
 
@@ -121,5 +125,18 @@ def test_no_import_circle_at_module_level():
 
 def test_the_rules_see_every_package():
     mods = _modules()
-    assert "uav_twin.twin.physics" in mods and "uav_twin.missions.executor" in mods
-    assert any(i == "uav_twin.twin.physics" for i, _ in _imports(mods["uav_twin.twin.evaluate"]))
+    assert "uav_twin.twin.model.physics" in mods and "uav_twin.missions.executor" in mods
+    assert any(i == "uav_twin.twin.model.physics" for i, _ in _imports(mods["uav_twin.twin.model.evaluate"]))
+
+
+def test_the_twin_has_two_rooms():
+    """Every module of twin/ is the domain model's or the emulator's; nothing of the emulator is
+    imported by the model (the rules above) and the planners import only the model."""
+    loose = [
+        str(f.relative_to(ROOT))
+        for f in (ROOT / "twin").rglob("*.py")
+        if f != ROOT / "twin" / "__init__.py"
+        and f.relative_to(ROOT / "twin").parts[0] not in ("model", "emulator")
+    ]
+    assert not loose, f"modules outside twin/model and twin/emulator: {loose}"
+    assert ALLOWED["uav_twin.policies"] == {"uav_twin.twin.model"}

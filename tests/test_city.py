@@ -18,10 +18,10 @@ from uav_twin.policies.p2.city import city_curve, is_city, quiet_spots
 from uav_twin.policies.p2.mapping import compute_mapping, hour_curve
 from uav_twin.policies.p2.placement import greedy_curve
 from uav_twin.policies.p2.users import hour_users
-from uav_twin.twin.errors import ScenarioError
-from uav_twin.twin.physics import SERVE
-from uav_twin.twin.radio import RadioModel, associate
-from uav_twin.twin.scenario import Scenario, load_scenario
+from uav_twin.twin.model.errors import ScenarioError
+from uav_twin.twin.model.physics import SERVE
+from uav_twin.twin.model.radio import RadioModel, associate
+from uav_twin.twin.model.scenario import Scenario, load_scenario
 
 CITY = load_scenario("city")
 

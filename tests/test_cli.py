@@ -8,8 +8,8 @@ import sys
 import pytest
 
 from uav_twin.missions.plan import make_plan
-from uav_twin.twin.mapping import PAPER_MIN_SERVING, synthetic_mapping
-from uav_twin.twin.scenario import Scenario, load_scenario
+from uav_twin.twin.model.mapping import PAPER_MIN_SERVING, synthetic_mapping
+from uav_twin.twin.model.scenario import Scenario, load_scenario
 
 
 def cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:

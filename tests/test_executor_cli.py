@@ -12,7 +12,7 @@ import pytest
 from support import free_base_port
 from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.mcaplog import LogReader
-from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.emulator.fleet import FleetEmulator
 
 
 def cli(*args: str, timeout: float = 90) -> subprocess.CompletedProcess:

@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from uav_twin.missions import gcs
 from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.dialects import plan_missions
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 
 def _pymav_dict(msg) -> dict:

@@ -19,7 +19,7 @@ from uav_twin.missions import gcs
 from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.dialects import plan_missions
 from uav_twin.missions.items import f32
-from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.emulator.fleet import FleetEmulator
 
 SCHEDULE = [[1, 0], [2, 1], [1, 1], [0, 2]]
 

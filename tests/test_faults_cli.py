@@ -13,8 +13,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from support import Gcs, free_base_port
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 ROOT = Path(__file__).resolve().parent.parent

@@ -9,7 +9,7 @@ from support import free_base_port, udpin_urls
 from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.executor import RunOptions, run_plan
 from uav_twin.tools.replay import replay_log
-from uav_twin.twin.fleet import FleetEmulator
+from uav_twin.twin.emulator.fleet import FleetEmulator
 
 
 def test_silent_vehicles_are_reported_and_picked_up_again(tmp_path):

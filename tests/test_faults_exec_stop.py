@@ -16,7 +16,7 @@ from uav_twin.missions import gcs
 from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.mcaplog import LogReader
 from uav_twin.tools.replay import replay_log
-from uav_twin.twin.scenario import save_scenario
+from uav_twin.twin.model.scenario import save_scenario
 
 SCHED = [[1, 0], [0, 1], [2, 0], [0, 1], [0, 0]]  # feasible at night (no harvest)
 
@@ -103,7 +103,7 @@ def test_attach_after_sigkill_completes_the_day(tmp_path):
 def test_signing_key_signs_what_the_executor_sends(tmp_path):
     key_file = tmp_path / "key"
     key_file.write_text("a passphrase for the fleet")
-    from uav_twin.twin.signing import enable_signing, load_key
+    from uav_twin.twin.emulator.signing import enable_signing, load_key
 
     key = load_key(key_file)
     gs = gcs.GroundStation.listen([("127.0.0.1", 0)])

@@ -13,9 +13,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from support import LINK_LOST_S, Gcs, free_base_port, fuzz_fleet, paused_fleet, schedule_mission
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.scenario import Scenario
-from uav_twin.twin.signing import enable_signing
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.emulator.signing import enable_signing
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 FUZZ_S = 4.0
@@ -159,7 +159,7 @@ def test_bad_sequence_numbers(fleet_gcs) -> None:
 
 
 def test_stale_upload_of_another_partner_does_not_lock_the_vehicle(fleet_gcs, monkeypatch) -> None:
-    from uav_twin.twin.link import mission as link_mission
+    from uav_twin.twin.emulator.link import mission as link_mission
 
     monkeypatch.setattr(link_mission, "MISSION_RETRY_S", 0.3)
     fleet, gcs = fleet_gcs

@@ -1,5 +1,5 @@
 """Link faults in the twin over real loopback UDP: loss, delay, duplication per vehicle
-(both directions, seeded twin.netem.ImpairedLink), an unplugged link, counters in fleet.stats()."""
+(both directions, seeded twin.emulator.netem.ImpairedLink), an unplugged link, counters in fleet.stats()."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from support import LINK_LOST_S, Gcs, free_base_port, schedule_mission
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.netem import LinkFaults
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.emulator.netem import LinkFaults
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 

@@ -14,8 +14,8 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.failure import FailureAsync, FailureError, FailureType, FailureUnit
 
 from support import free_base_port
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.model.scenario import Scenario
 
 
 def test_mavsdk_failure_plugin() -> None:

@@ -10,10 +10,10 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from support import Gcs, free_base_port
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.mavcodec import ENC, FrameWriter
-from uav_twin.twin.scenario import Scenario
-from uav_twin.twin.signing import enable_signing
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.emulator.mavcodec import ENC, FrameWriter
+from uav_twin.twin.emulator.signing import enable_signing
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 KEY = bytes(range(1, 33))

@@ -11,12 +11,12 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from support import DAY_PARAMS, PX4_DISARM_AFTER_TOUCHDOWN_S, Gcs, free_base_port, schedule_mission
-from uav_twin.twin import physics as ph
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.faults import VehicleFault, apply_clouds, parse_index_list
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.scenario import Scenario
-from uav_twin.twin.vehicle import MissionItem, Vehicle
+from uav_twin.twin.emulator.faults import VehicleFault, apply_clouds, parse_index_list
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.emulator.vehicle import MissionItem, Vehicle
+from uav_twin.twin.model import physics as ph
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 

@@ -9,9 +9,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from uav_twin.missions.plan import make_plan, plan_from_dict
-from uav_twin.twin.errors import PlanError, ScenarioError
-from uav_twin.twin.mapping import PAPER_MIN_SERVING, ServiceMap, synthetic_mapping
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import PlanError, ScenarioError
+from uav_twin.twin.model.mapping import PAPER_MIN_SERVING, ServiceMap, synthetic_mapping
+from uav_twin.twin.model.scenario import Scenario
 
 S = Scenario()
 MAP = synthetic_mapping(PAPER_MIN_SERVING, 4)

@@ -30,7 +30,7 @@ from uav_twin.missions.items import (
     uav_legs,
 )
 from uav_twin.missions.window import window_start_s
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 SCHED = [
     [1, 0, 0],  # h0: uav0 takes off to serve

@@ -16,10 +16,10 @@ from uav_twin.policies.common.problem import day_scenario, make_problem
 from uav_twin.policies.common.synthetic import synthetic_mapping
 from uav_twin.policies.exact import solve_exact
 from uav_twin.policies.planners import default_mapping
-from uav_twin.twin import physics
-from uav_twin.twin.errors import ScenarioError
-from uav_twin.twin.evaluate import steady_state_problems
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.errors import ScenarioError
+from uav_twin.twin.model.evaluate import steady_state_problems
+from uav_twin.twin.model.scenario import Scenario
 
 NIGHT = (1, 1, 1, 1) + (0,) * 20  # one UAV serves in each of hours 0-3
 

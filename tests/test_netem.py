@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.netem import ImpairedLink, LinkFaults
+from uav_twin.twin.emulator.netem import ImpairedLink, LinkFaults
+from uav_twin.twin.model.errors import UavTwinError
 
 
 def test_parse_and_errors():

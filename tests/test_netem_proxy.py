@@ -12,8 +12,8 @@ from pymavlink import mavutil
 
 from support import free_base_port, twin_argv, uav_twin_argv
 from uav_twin.cli import main
-from uav_twin.twin.netem import ImpairedLink, LinkFaults
-from uav_twin.twin.netproxy import NetemProxy
+from uav_twin.twin.emulator.netem import ImpairedLink, LinkFaults
+from uav_twin.twin.emulator.netproxy import NetemProxy
 
 
 def _udp(port: int = 0) -> socket.socket:

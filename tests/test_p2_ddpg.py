@@ -10,8 +10,8 @@ from uav_twin.policies.p2.ddpg import ddpg_place
 from uav_twin.policies.p2.env import PlacementEnv
 from uav_twin.policies.p2.placement import greedy_curve, upper_bound
 from uav_twin.policies.p2.users import hour_users
-from uav_twin.twin.radio import RadioModel, associate
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.radio import RadioModel, associate
+from uav_twin.twin.model.scenario import Scenario
 
 torch.set_num_threads(1)
 S = Scenario()

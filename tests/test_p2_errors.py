@@ -8,9 +8,9 @@ import pytest
 
 from uav_twin.cli import main
 from uav_twin.policies.p2.mapping import compute_mapping
-from uav_twin.twin.errors import ScenarioError, UavTwinError
-from uav_twin.twin.mapping import load_mapping
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import ScenarioError, UavTwinError
+from uav_twin.twin.model.mapping import load_mapping
+from uav_twin.twin.model.scenario import Scenario
 
 S = Scenario()
 

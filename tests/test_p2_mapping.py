@@ -10,10 +10,10 @@ from uav_twin.policies.p2.calibrate import TARGET_MIN_SERVING
 from uav_twin.policies.p2.mapping import compute_mapping, hour_curve
 from uav_twin.policies.p2.placement import greedy_curve, upper_bound
 from uav_twin.policies.p2.users import hotspot_centres, hour_users
-from uav_twin.twin.evaluate import min_serving
-from uav_twin.twin.mapping import load_mapping
-from uav_twin.twin.radio import RadioModel, associate
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.evaluate import min_serving
+from uav_twin.twin.model.mapping import load_mapping
+from uav_twin.twin.model.radio import RadioModel, associate
+from uav_twin.twin.model.scenario import Scenario
 
 S = Scenario()
 

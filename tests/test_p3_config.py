@@ -17,7 +17,7 @@ from uav_twin.policies.common.config import ConfigError
 from uav_twin.policies.ddpg import TABLE_II, DDPGConfig
 from uav_twin.policies.mbpi import MODEL_PI, MBPIConfig
 from uav_twin.policies.planners import DEFAULT_DDPG_MODEL
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.scenario import Scenario
 
 V1_META = Path(__file__).resolve().parent / "data" / "ddpg_meta_v1.json"  # the earlier meta.json format
 

@@ -9,8 +9,8 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from uav_twin.policies.common import make_problem, synthetic_mapping
 from uav_twin.policies.p3 import P3Batch, P3Env, action_to_levels, observe, repair_levels
-from uav_twin.twin.physics import CHARGE, GROUND, SERVE
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.physics import CHARGE, GROUND, SERVE
+from uav_twin.twin.model.scenario import Scenario
 
 PROFILE = (0, 0, 0, 0, 0, 1, 2, 2, 2, 2, 2, 2, 2, 2, 2, 2, 2, 2, 1, 1, 1, 0, 0, 0)
 

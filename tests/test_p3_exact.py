@@ -9,7 +9,7 @@ import pytest
 
 from uav_twin.policies.common import make_problem, synthetic_mapping
 from uav_twin.policies.exact import solve_exact
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.scenario import Scenario
 
 
 def _tiny(initial_wh: float, profile: tuple[int, ...], c: float = 0.1):

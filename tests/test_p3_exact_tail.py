@@ -9,8 +9,8 @@ import pytest
 
 from uav_twin.policies.common import make_problem, synthetic_mapping
 from uav_twin.policies.exact import solve_exact
-from uav_twin.twin.evaluate import evaluate
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.evaluate import evaluate
+from uav_twin.twin.model.scenario import Scenario
 
 
 def _tiny(profile, c=0.1):

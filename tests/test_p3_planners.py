@@ -12,8 +12,8 @@ from uav_twin.missions.plan import load_plan
 from uav_twin.policies.common import make_problem, synthetic_mapping
 from uav_twin.policies.greedy import greedy_schedule
 from uav_twin.policies.planners import make_schedule
-from uav_twin.twin.mapping import load_mapping
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.mapping import load_mapping
+from uav_twin.twin.model.scenario import Scenario
 
 
 def test_greedy_feasible_on_default_scenario():
@@ -141,7 +141,7 @@ def test_train_battery_order_chosen_actions_then_plan(tmp_path):
     mu, meta = load_actor(out)
     assert meta.config.order == "battery" and meta.config.store_action == "chosen"
     assert meta.config.target_discrete is True
-    from uav_twin.twin.mapping import load_mapping
+    from uav_twin.twin.model.mapping import load_mapping
 
     problem = make_problem(Scenario().override(**{"fleet.n_uavs": 3}), load_mapping(mp))
     sched, info = ddpg_schedule(problem, out)

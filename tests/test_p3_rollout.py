@@ -15,7 +15,7 @@ from uav_twin.policies.p3.day import policy_returns
 from uav_twin.policies.p3.env import action_to_levels, level_to_action, observe, repair_levels, state_from_obs
 from uav_twin.policies.p3.vecenv import KeptDay, P3VecEnv
 from uav_twin.policies.rollout import joint_moves
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.scenario import Scenario
 
 PROFILE = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
 # the model-based learner with every option of its own off and Table II's noise: each test turns on one
@@ -146,7 +146,7 @@ def test_repair_pull_marks_exactly_the_overridden_slots():
 def test_train_cli_advantage_critic_then_plan(tmp_path):
     from uav_twin.policies.actor.model import load_actor
     from uav_twin.policies.actor.plan import ddpg_schedule
-    from uav_twin.twin.mapping import load_mapping
+    from uav_twin.twin.model.mapping import load_mapping
 
     mp = tmp_path / "m3.json"
     synthetic_mapping(3, PROFILE).save(mp)

@@ -13,7 +13,7 @@ from uav_twin.policies.exact import solve_exact
 from uav_twin.policies.greedy import greedy_schedule
 from uav_twin.policies.planners import default_mapping, make_schedule
 from uav_twin.policies.rollout import MOVES, greedy_base, joint_moves, rollout_schedule, sample_move
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.scenario import Scenario
 
 PROFILE = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)  # 1 server by day
 
@@ -95,7 +95,7 @@ def test_planner_interface_rollout_keeps_the_best_start():
     p = make_problem(s, m)
     one = rollout_schedule(p, base=greedy_base(p, 1))
     assert info["start_objectives"][1] == pytest.approx(one.objective)
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     with pytest.raises(UavTwinError, match="starts"):
         make_schedule("rollout", s, m, starts=(-1,))

@@ -1,4 +1,4 @@
-"""twin.physics against the hand-computed figures of the foundation issue, plus properties."""
+"""twin.model.physics against the hand-computed figures of the foundation issue, plus properties."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uav_twin.twin import physics as ph
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model import physics as ph
+from uav_twin.twin.model.scenario import Scenario
 
 S = Scenario()
 TAB = ph.transition_table(S)

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from uav_twin.missions.plan import PLAN_FORMAT, load_plan, make_plan, plan_from_dict, plan_schema
-from uav_twin.twin.errors import PlanError
-from uav_twin.twin.evaluate import evaluate, min_serving
-from uav_twin.twin.mapping import PAPER_MIN_SERVING, ServiceMap, load_mapping, synthetic_mapping
-from uav_twin.twin.physics import e_min, transition_table
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import PlanError
+from uav_twin.twin.model.evaluate import evaluate, min_serving
+from uav_twin.twin.model.mapping import PAPER_MIN_SERVING, ServiceMap, load_mapping, synthetic_mapping
+from uav_twin.twin.model.physics import e_min, transition_table
+from uav_twin.twin.model.scenario import Scenario
 
 S = Scenario()
 MAP = synthetic_mapping(PAPER_MIN_SERVING, 17)
@@ -20,7 +20,7 @@ MAP = synthetic_mapping(PAPER_MIN_SERVING, 17)
 
 def _feasible_schedule(n: int = 17) -> np.ndarray:
     """A simple greedy: the fullest UAVs serve the hourly minimum; the rest charge where it pays."""
-    from uav_twin.twin.physics import charging_pays
+    from uav_twin.twin.model.physics import charging_pays
 
     need = min_serving(MAP.served_users, MAP.total_users, 0.85)
     pays = charging_pays(S)
@@ -132,7 +132,7 @@ def test_atomic_write_leaves_old_file_on_failure(tmp_path, monkeypatch):
     plan = make_plan(S, MAP, _feasible_schedule(), {})
     plan.save(path)
     before = path.read_bytes()
-    import uav_twin.twin.io as tio
+    import uav_twin.twin.model.io as tio
 
     def boom(*a, **k):
         raise OSError("disk full")
@@ -165,7 +165,7 @@ def test_plan_format_constant():
 
 def test_level_legs_to_p2_positions_are_in_the_prediction():
     from uav_twin.missions.plan import level_distances
-    from uav_twin.twin.physics import hover_power, level_flight_power
+    from uav_twin.twin.model.physics import hover_power, level_flight_power
 
     s = S.override(**{"fleet.n_uavs": 2})
     sched = np.array([[1, 0], [1, 1], [2, 1], [0, 1]])

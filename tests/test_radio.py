@@ -1,4 +1,4 @@
-"""The radio model and the two-stage association (twin.radio) on small hand-made cases."""
+"""The radio model and the two-stage association (twin.model.radio) on small hand-made cases."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uav_twin.twin.radio import RadioModel, associate, served_users
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.radio import RadioModel, associate, served_users
+from uav_twin.twin.model.scenario import Scenario
 
 S = Scenario()
 

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from uav_twin.twin.errors import ScenarioError
-from uav_twin.twin.scenario import Scenario, field_docs, load_scenario, save_scenario
+from uav_twin.twin.model.errors import ScenarioError
+from uav_twin.twin.model.scenario import Scenario, field_docs, load_scenario, save_scenario
 
 
 def test_defaults_are_table_one():

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from uav_twin.missions.shadow import EnergyShadow
-from uav_twin.twin import physics
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.scenario import Scenario
 
 
 def _fly(sh: EnergyShadow, t0: float, t1: float, alt: float, on_ground: bool | None, dt: float = 0.5) -> None:

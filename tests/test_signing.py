@@ -7,8 +7,8 @@ import socket
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.signing import enable_signing, load_key, signing_stats
+from uav_twin.twin.emulator.signing import enable_signing, load_key, signing_stats
+from uav_twin.twin.model.errors import UavTwinError
 
 KEY = bytes(range(32))
 

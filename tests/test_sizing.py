@@ -9,8 +9,8 @@ import pytest
 from uav_twin.cli import main
 from uav_twin.policies.common.synthetic import synthetic_mapping
 from uav_twin.policies.sizing import size_fleet
-from uav_twin.twin import physics
-from uav_twin.twin.scenario import load_scenario
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.scenario import load_scenario
 
 NIGHT = (1, 1, 1, 1) + (0,) * 20  # one UAV must serve in each of hours 0-3, nobody else needs service
 

@@ -8,9 +8,9 @@ import pvlib
 import pytest
 
 from uav_twin.cli import main
-from uav_twin.twin import physics
-from uav_twin.twin.errors import ScenarioError
-from uav_twin.twin.scenario import load_scenario
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.errors import ScenarioError
+from uav_twin.twin.model.scenario import load_scenario
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning:pvlib")  # pvlib's own pandas calls
 SITE = {"solar.model": "clearsky", "site.timezone": "America/New_York"}

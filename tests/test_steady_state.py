@@ -15,9 +15,9 @@ from uav_twin.missions.plan import load_plan
 from uav_twin.policies.common.problem import make_problem, problem_from_tables
 from uav_twin.policies.exact import solve_exact
 from uav_twin.policies.planners import default_mapping, make_schedule
-from uav_twin.twin.evaluate import hour_objective, next_day_order, steady_state_problems
-from uav_twin.twin.physics import GROUND, TransitionTable
-from uav_twin.twin.scenario import load_scenario
+from uav_twin.twin.model.evaluate import hour_objective, next_day_order, steady_state_problems
+from uav_twin.twin.model.physics import GROUND, TransitionTable
+from uav_twin.twin.model.scenario import load_scenario
 
 H0, T, N, BIN = 9, 4, 2, 20.0  # a 4-hour day cut from 09:00-13:00, two UAVs, 20 Wh bins
 

@@ -10,7 +10,7 @@ import numpy as np
 from support import run_argv, uav_twin_argv
 from uav_twin.missions.plan import load_plan
 from uav_twin.policies.common.synthetic import synthetic_mapping
-from uav_twin.twin.evaluate import steady_state_problems
+from uav_twin.twin.model.evaluate import steady_state_problems
 
 NIGHT = (1, 1, 1, 1) + (0,) * 20  # one UAV serves in each of hours 0-3
 

@@ -18,8 +18,8 @@ from support import uav_twin_argv
 from uav_twin.tools.sweep.cells import run_cell
 from uav_twin.tools.sweep.engine import check_address, done_rows
 from uav_twin.tools.sweep.spec import load_sweep
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.scenario import load_scenario
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import load_scenario
 
 SMALL = """
 [sweep]

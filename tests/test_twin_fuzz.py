@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from support import free_base_port
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 ADDR = ("127.0.0.1", 9)

@@ -12,8 +12,8 @@ import time
 from pymavlink.dialects.v20 import common as mavlink
 
 from support import DAY_PARAMS, LINK_LOST_S, Gcs, free_base_port, schedule_mission
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 

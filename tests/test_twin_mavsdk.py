@@ -16,8 +16,8 @@ from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync  # n
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync  # noqa: E402
 
 from support import LINK_LOST_S, free_base_port  # noqa: E402
-from uav_twin.twin.fleet import FleetEmulator  # noqa: E402
-from uav_twin.twin.scenario import Scenario  # noqa: E402
+from uav_twin.twin.emulator.fleet import FleetEmulator  # noqa: E402
+from uav_twin.twin.model.scenario import Scenario  # noqa: E402
 
 
 async def _until(fn, timeout: float = 10.0, every: float = 0.05):

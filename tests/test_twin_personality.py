@@ -1,4 +1,4 @@
-"""The twin's two personalities (twin/personality.py) without a SITL build: what PX4 and ArduPilot do
+"""The twin's two personalities (twin/emulator/personality.py) without a SITL build: what PX4 and ArduPilot do
 differently, on the vehicle and over MAVLink (tests/conformance compares each with the real one)."""
 
 from __future__ import annotations
@@ -12,13 +12,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from support import DAY_PARAMS, Gcs, free_base_port
 from uav_twin.missions.twinproc import FleetProcess
-from uav_twin.twin import physics as ph
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.mission import utc_wait_s
-from uav_twin.twin.personality import ARDUPILOT, PX4, personality
-from uav_twin.twin.scenario import Scenario
-from uav_twin.twin.vehicle import (
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.emulator.mission import utc_wait_s
+from uav_twin.twin.emulator.personality import ARDUPILOT, PX4, personality
+from uav_twin.twin.emulator.vehicle import (
     MS_ACTIVE,
     MS_COMPLETE,
     MS_NO_MISSION,
@@ -29,6 +26,9 @@ from uav_twin.twin.vehicle import (
     MissionItem,
     Vehicle,
 )
+from uav_twin.twin.model import physics as ph
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 REL = 6

@@ -1,5 +1,5 @@
 """pymavlink against the running fleet over real loopback UDP: a charging mission, energy per
-phase equal to twin.physics, the mission/command/parameter protocols and their errors."""
+phase equal to twin.model.physics, the mission/command/parameter protocols and their errors."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from support import DAY_PARAMS, LINK_LOST_S, free_base_port, paused_fleet, schedule_mission
-from uav_twin.twin import physics as ph
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.link import mission as link_mission
-from uav_twin.twin.mavcodec import px4_custom_mode
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.emulator.link import mission as link_mission
+from uav_twin.twin.emulator.mavcodec import px4_custom_mode
+from uav_twin.twin.model import physics as ph
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 

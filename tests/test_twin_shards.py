@@ -12,9 +12,9 @@ from support import free_base_port
 from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.executor import RunOptions, run_plan
 from uav_twin.missions.twinproc import FleetShards
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.fleet import FleetEmulator
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.fleet import FleetEmulator
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import Scenario
 
 SCHEDULE = [
     [1, 0, 0, 2, 0],

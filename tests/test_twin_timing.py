@@ -13,10 +13,10 @@ import pytest
 from support import free_base_port, run_argv
 from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.dialects import ARDUPILOT, PX4, flown_by_twin, uav_mission
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.mission import NAV_DELAY, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem
-from uav_twin.twin.scenario import Scenario
-from uav_twin.twin.vehicle import Vehicle
+from uav_twin.twin.emulator.mission import NAV_DELAY, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem
+from uav_twin.twin.emulator.vehicle import Vehicle
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import Scenario
 
 #: 2 UAVs, 4 h: take-offs, a landing inside the mission and a take-off after it, a final landing
 SCHED = [[1, 2], [0, 2], [1, 0], [0, 0]]

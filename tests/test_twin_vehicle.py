@@ -1,4 +1,4 @@
-"""The emulated vehicle without sockets: exact energy against twin.physics, missions, failsafe."""
+"""The emulated vehicle without sockets: exact energy against twin.model.physics, missions, failsafe."""
 
 from __future__ import annotations
 
@@ -11,11 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from support import DAY_PARAMS, PX4_DISARM_AFTER_TOUCHDOWN_S, schedule_mission
-from uav_twin.twin import physics as ph
-from uav_twin.twin.clock import SimClock, parse_speed
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.scenario import Scenario
-from uav_twin.twin.vehicle import (
+from uav_twin.twin.emulator.clock import SimClock, parse_speed
+from uav_twin.twin.emulator.vehicle import (
     DO_CHANGE_SPEED,
     LANDED_IN_AIR,
     LANDED_ON_GROUND,
@@ -29,6 +26,9 @@ from uav_twin.twin.vehicle import (
     MissionItem,
     Vehicle,
 )
+from uav_twin.twin.model import physics as ph
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import Scenario
 
 
 def items_from(tuples: list[tuple]) -> list[MissionItem]:

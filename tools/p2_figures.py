@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from uav_twin.twin.mapping import ServiceMap, load_mapping
-from uav_twin.twin.radio import RadioModel, associate
-from uav_twin.twin.scenario import Scenario, load_scenario
+from uav_twin.twin.model.mapping import ServiceMap, load_mapping
+from uav_twin.twin.model.radio import RadioModel, associate
+from uav_twin.twin.model.scenario import Scenario, load_scenario
 
 
 def _mpl():
@@ -34,7 +34,7 @@ def hour_figure(scenario: Scenario, mapping: ServiceMap, hour: int, m: int | Non
     from uav_twin.policies.p2.users import hotspot_centres, hour_users
 
     plt = _mpl()
-    from uav_twin.twin.evaluate import min_serving
+    from uav_twin.twin.model.evaluate import min_serving
 
     model = RadioModel.from_scenario(scenario)
     users = hour_users(scenario, hour)
@@ -107,7 +107,7 @@ def write_figures(
     scenario: Scenario, mapping: ServiceMap, out_dir: str | Path, hour: int | None = None
 ) -> list[Path]:
     """Both figures into ``out_dir``; ``hour`` defaults to the busiest hour."""
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     if hour is None:
         hour = int(np.argmax(mapping.total_users))
@@ -121,7 +121,7 @@ def write_figures(
 
 
 def main(argv: list[str] | None = None) -> int:
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario")

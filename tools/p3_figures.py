@@ -9,7 +9,7 @@ fig2_dynamics.png: (a) hourly radiation above the clouds and the charging rate a
 fig4_plans.png: (a) hourly serving UAVs against the minimum, (b) accumulated served users,
 for N = 16 and 17 and several energy weights.  The paper varies DDPG's (c1, c2), which act
 as its weight C; here each curve is the exact planner's optimum at C = c (and any DDPG model
-given with --ddpg, labelled by its folder), all scored by twin.evaluate.
+given with --ddpg, labelled by its folder), all scored by twin.model.evaluate.
 p3_quality.png (``--bench``, from ``bench/bench_p3.py --json``; only this figure): each planner's
 objective as a share of the exact plan's in every bench case, with the 97 % target.
 """
@@ -24,9 +24,9 @@ import numpy as np
 
 from uav_twin.policies.common.problem import make_problem
 from uav_twin.policies.planners import default_mapping, make_schedule
-from uav_twin.twin import physics as P  # noqa: N812
-from uav_twin.twin.mapping import load_mapping
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model import physics as P  # noqa: N812
+from uav_twin.twin.model.mapping import load_mapping
+from uav_twin.twin.model.scenario import Scenario
 
 
 def fig2(scenario: Scenario, mapping, out: Path) -> None:

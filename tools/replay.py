@@ -23,9 +23,9 @@ from uav_twin.missions.mcaplog import LogReader
 from uav_twin.missions.plan import Plan, plan_from_dict
 from uav_twin.missions.summary import SHADOW_TOPIC, SUMMARY_INPUTS, DaySummary
 from uav_twin.missions.summary import format_summary as _format_day
-from uav_twin.twin.errors import PlanError, UavTwinError
-from uav_twin.twin.evaluate import min_serving
-from uav_twin.twin.io import atomic_write_bytes, atomic_write_text
+from uav_twin.twin.model.errors import PlanError, UavTwinError
+from uav_twin.twin.model.evaluate import min_serving
+from uav_twin.twin.model.io import atomic_write_bytes, atomic_write_text
 
 _TOPIC = re.compile(r"/uav(\d+)/mavlink/([A-Z0-9_]+)$")
 _SHADOW = re.compile(r"/uav(\d+)/" + re.escape(SHADOW_TOPIC) + "$")
@@ -204,7 +204,7 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 
 def _compare_forecast(where: str, logged: Any, fc: Any, out: list[str]) -> None:
-    """Does the re-derived :class:`twin.forecast.Forecast` ``fc`` reproduce ``logged`` (its to_dict)?"""
+    """Does the re-derived :class:`twin.model.forecast.Forecast` ``fc`` reproduce ``logged`` (its to_dict)?"""
     if not isinstance(logged, dict):
         out.append(f"{where}: no forecast logged")
         return
@@ -233,7 +233,7 @@ def _compare_forecast(where: str, logged: Any, fc: Any, out: list[str]) -> None:
 def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> DeviationCheck:
     """Re-derive the live executor's ``deviation`` block (``summary["deviation"]``) from the log.
 
-    Each forecast record is re-run with :func:`twin.forecast.forecast` from its own inputs: the
+    Each forecast record is re-run with :func:`twin.model.forecast.forecast` from its own inputs: the
     plan's scenario and P2 tables; the schedule then in force (the plan's, with the schedule of each
     re-plan adopted by an earlier record from its ``from_hour`` on); ``state_at_hour``, ``state_wh``,
     ``capacity_wh``, ``failed``; and the levels the executor used, which it does not record: for a
@@ -243,7 +243,7 @@ def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> D
     a boundary-triggered record must be the BATT_WH the log holds at that hour (within
     ``BATT_WH_TOL``), where the log holds one.
     """
-    from uav_twin.twin.forecast import forecast
+    from uav_twin.twin.model.forecast import forecast
 
     chk = DeviationCheck()
     out = chk.mismatches

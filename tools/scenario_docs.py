@@ -1,4 +1,4 @@
-"""Regenerate the "Every field" table of docs/scenario.md from twin.scenario.
+"""Regenerate the "Every field" table of docs/scenario.md from twin.model.scenario.
 
 Run: ``python -m uav_twin.tools.scenario_docs`` (tests check that the table lists every field).
 """
@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from uav_twin.twin.scenario import field_docs
+from uav_twin.twin.model.scenario import field_docs
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "scenario.md"
 HEADER = "## Every field\n"

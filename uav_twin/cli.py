@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     parser = build_parser()
     args = parser.parse_args(argv)

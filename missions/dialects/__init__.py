@@ -14,8 +14,8 @@ from uav_twin.missions.dialects.ardupilot import ARDUPILOT
 from uav_twin.missions.dialects.base import BOOT, SECONDS, TIME_OF_DAY, UTC, Dialect, Param
 from uav_twin.missions.dialects.px4 import PX4
 from uav_twin.missions.items import MissionItem, home_xy, uav_legs
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.personality import personality
+from uav_twin.twin.emulator.personality import personality
+from uav_twin.twin.model.errors import UavTwinError
 
 DIALECTS: dict[int, Dialect] = {PX4.autopilot: PX4, ARDUPILOT.autopilot: ARDUPILOT}
 BY_NAME: dict[str, Dialect] = {d.name: d for d in DIALECTS.values()}
@@ -77,7 +77,7 @@ def uav_mission(
     ``start_s`` (simulated s since 00:00 local time of the plan's day; default the window's start).
     ``utc_offset_s``: the vehicle's UTC minus the plan's (a clock shift); the plan's day starts at
     local midnight, so a wait for a time of day adds that midnight's UTC time of day."""
-    from uav_twin.twin.solar import site_midnight_unix
+    from uav_twin.twin.model.solar import site_midnight_unix
 
     site = plan.scenario.site
     midnight_tod = site_midnight_unix(site.date, site.timezone) % 86400.0

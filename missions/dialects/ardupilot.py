@@ -27,8 +27,8 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uav_twin.missions.dialects.base import TIME_OF_DAY, UTC, Dialect, Param
-from uav_twin.twin import personality
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator import personality
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 _INT8, _INT16 = M.MAV_PARAM_TYPE_INT8, M.MAV_PARAM_TYPE_INT16

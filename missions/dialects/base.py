@@ -34,8 +34,8 @@ from uav_twin.missions.items import (
     enu_to_latlon_e7,
     f32,
 )
-from uav_twin.twin.personality import Timing
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.personality import Timing
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 TIME_OF_DAY, SECONDS = "time_of_day", "seconds"  # how a NAV_DELAY waits for an hour

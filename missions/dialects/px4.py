@@ -30,8 +30,8 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uav_twin.missions.dialects.base import BOOT, SECONDS, Dialect, Param
-from uav_twin.twin import personality
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator import personality
+from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
 _REAL = M.MAV_PARAM_TYPE_REAL32

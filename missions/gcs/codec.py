@@ -17,7 +17,7 @@ try:  # pymavlink's own C CRC when fastcrc is installed
 except ImportError:  # pragma: no cover
     _mcrf4xx = None
 if _mcrf4xx is None:  # pragma: no cover
-    from uav_twin.twin.mavcodec import crc_mcrf4xx as _crc_fallback
+    from uav_twin.twin.emulator.mavcodec import crc_mcrf4xx as _crc_fallback
 
     def _crc(data: bytes, extra: int) -> int:
         return _crc_fallback(data + bytes((extra,)))

@@ -15,7 +15,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uav_twin.missions.gcs.codec import SeqGaps
-from uav_twin.twin.errors import UavTwinError, VehicleFailureError
+from uav_twin.twin.model.errors import UavTwinError, VehicleFailureError
 
 PROTOCOL_TIMEOUT_S = 1.5
 PROTOCOL_RETRIES = 5
@@ -132,7 +132,9 @@ class Link:
     def send(self, msg: Any) -> None:
         if self.remote is None:
             return
-        buf = msg.pack(self.mav)  # signed when signing is on for this link (twin.signing.enable_signing)
+        buf = msg.pack(
+            self.mav
+        )  # signed when signing is on for this link (twin.emulator.signing.enable_signing)
         self.mav.seq = (self.mav.seq + 1) & 0xFF
         with contextlib.suppress(OSError):  # a vanished vehicle shows up as silence, which is reported
             self.sock.sendto(buf, self.remote)

@@ -20,7 +20,7 @@ from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.greedy import greedy_levels
 from uav_twin.policies.p3.day import fly, greedy_base
 from uav_twin.policies.p3.env import P3Batch, level_to_action
-from uav_twin.twin.physics import SERVE
+from uav_twin.twin.model.physics import SERVE
 
 
 @dataclass(frozen=True)

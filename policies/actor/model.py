@@ -19,8 +19,8 @@ from uav_twin.policies.actor.learners import config_from_dict
 from uav_twin.policies.common.config import ConfigError
 from uav_twin.policies.ddpg.config import DDPGConfig
 from uav_twin.policies.mbpi.config import MBPIConfig
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import Scenario
 
 MODEL_FORMAT = "uav-twin.ddpg/2"
 V1_FORMAT = "uav-twin.ddpg/1"
@@ -159,7 +159,7 @@ def save_actor(model_dir: str | Path, mu: Any, meta: ModelMeta) -> None:
 
     import torch as th
 
-    from uav_twin.twin.io import atomic_write_bytes, atomic_write_text
+    from uav_twin.twin.model.io import atomic_write_bytes, atomic_write_text
 
     d = Path(model_dir)
     buf = io.BytesIO()

@@ -13,7 +13,7 @@ from uav_twin.policies.actor.model import ModelMeta, ScenarioMismatchError, load
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.p3.day import ActFn, actor_base, base_day, fly
 from uav_twin.policies.p3.env import P3Batch, Repair, action_to_levels, repair_mode
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 
 def torch_act_fn(mu: Any) -> ActFn:

@@ -4,7 +4,7 @@ logs, resumable checkpoints, the model folder and ``convergence.png`` (paper Fig
 Output folder::
 
     episodes.csv     episode, return (unscaled reward), noise variance, wall s
-    eval.csv         episode, objective (twin.evaluate) with and without repair, feasible flags
+    eval.csv         episode, objective (twin.model.evaluate) with and without repair, feasible flags
     checkpoint/      model.zip (SB3 agent incl. optimiser and noise state), replay.npz, state.json
     actor.pt, meta.json   the planning model (best evaluated actor), see policies.actor.model
     model.zip        the last SB3 agent
@@ -30,8 +30,8 @@ from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.ddpg.agent import ClippedDDPG
 from uav_twin.policies.ddpg.config import DDPGConfig
 from uav_twin.policies.p3.vecenv import KeptDay, P3VecEnv
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.io import atomic_write_text
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.io import atomic_write_text
 
 EVAL_HEADER = "episode,wall_s,objective_repair,feasible_repair,objective_raw,feasible_raw\n"
 
@@ -281,7 +281,7 @@ def train_actor(
     """Train (or resume in ``out_dir``) the learner of ``config`` until ``run.episodes`` episodes
     or ``run.time_limit_min``.  ``config.n_envs`` days run in lockstep; each lockstep hour adds
     ``n_envs`` transitions and makes ``config.gradient_steps`` updates.  The saved planning model
-    is the actor with the best true objective (``twin.evaluate``, with the training repair) seen
+    is the actor with the best true objective (``twin.model.evaluate``, with the training repair) seen
     at the evaluations; the model remembers the repair and plans with it."""
     import torch as th
     from tqdm import tqdm

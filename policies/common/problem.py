@@ -2,7 +2,7 @@
 
 Everything the planners need (the hourly transition table, the users served by m = 0..N
 serving UAVs, the minimum serving count per hour, where charging pays) comes from
-:mod:`twin.physics` and :mod:`twin.evaluate`; nothing here restates the energy model.
+:mod:`twin.model.physics` and :mod:`twin.model.evaluate`; nothing here restates the energy model.
 """
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.evaluate import Evaluation, evaluate, min_serving
-from uav_twin.twin.mapping import ServiceMap
-from uav_twin.twin.physics import TransitionTable, charging_pays, transition_table
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.evaluate import Evaluation, evaluate, min_serving
+from uav_twin.twin.model.mapping import ServiceMap
+from uav_twin.twin.model.physics import TransitionTable, charging_pays, transition_table
+from uav_twin.twin.model.scenario import Scenario
 
 
 @dataclass(frozen=True)
@@ -94,7 +94,7 @@ class P3Problem:
         )
 
     def evaluate(self, schedule: ArrayLike) -> Evaluation:
-        """Score ``schedule`` [T, N] with the one evaluator (:func:`twin.evaluate.evaluate`)."""
+        """Score ``schedule`` [T, N] with the one evaluator (:func:`twin.model.evaluate.evaluate`)."""
         return evaluate(
             self.scenario, schedule, self.served, self.total, table=self.table, initial_wh=self.start_wh
         )

@@ -5,7 +5,7 @@ The exact planner chooses the start batteries of a steady-state day itself
 by *fixed-point iteration*, which is what flying it every day would do: plan the day from full
 batteries, start the next day from where it ended (each UAV its own end battery), and stop at
 the first day whose end batteries dominate its start batteries
-(:func:`twin.evaluate.steady_state_problems` is empty).  That day can then be flown forever.
+(:func:`twin.model.evaluate.steady_state_problems` is empty).  That day can then be flown forever.
 Where a day breaks C3.1 / C3.2 on the way, or no day repeats within ``max_days``, there is no
 steady state for this planner and fleet, and the error says which.
 """
@@ -19,9 +19,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.evaluate import steady_state_problems
-from uav_twin.twin.physics import GROUND
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.evaluate import steady_state_problems
+from uav_twin.twin.model.physics import GROUND
 
 DayPlanner = Callable[[P3Problem], NDArray[np.int64]]
 """The planner's day [T, N] for a problem (whose ``start_wh`` is that day's start batteries)."""

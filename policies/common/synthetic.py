@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from uav_twin.twin.evaluate import min_serving
-from uav_twin.twin.mapping import ServiceMap
+from uav_twin.twin.model.evaluate import min_serving
+from uav_twin.twin.model.mapping import ServiceMap
 
 # The default day (paper Fig. 2b shape): fewest serving UAVs per hour for p_min = 0.85.
 DEFAULT_MIN_SERVING: tuple[int, ...] = (

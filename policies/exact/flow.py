@@ -9,7 +9,7 @@ the hour are checked on that exact step.  Two roundings of the arrival battery g
 
 * ``floor`` (a restriction): b' = floor(e_end / bin_wh).  The true battery of every UAV
   stays >= its bin's value (the step is monotone in the starting battery), so every plan
-  it returns is truly feasible under :func:`twin.evaluate.evaluate`.
+  it returns is truly feasible under :func:`twin.model.evaluate.evaluate`.
 * ``ceil`` (a relaxation): b' = ceil(e_end / bin_wh).  Every truly feasible schedule is a
   flow in it, so its optimum (or HiGHS' dual bound) bounds the true optimum from above,
   and its infeasibility *proves* that no feasible schedule exists.
@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
-from uav_twin.twin.physics import GROUND, SERVE
+from uav_twin.twin.model.physics import GROUND, SERVE
 
 _TOL = 1e-7
 

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.exact.flow import FlowModel
-from uav_twin.twin.physics import GROUND
+from uav_twin.twin.model.physics import GROUND
 
 
 @dataclass

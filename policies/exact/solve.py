@@ -1,7 +1,7 @@
 """Solving the exact P3 planner's flow (:mod:`policies.exact.flow`) with HiGHS.
 
 Two roundings of the arrival battery give two models: ``floor`` (a restriction: every plan it
-returns is truly feasible under :func:`twin.evaluate.evaluate`) and ``ceil`` (a relaxation: its
+returns is truly feasible under :func:`twin.model.evaluate.evaluate`) and ``ceil`` (a relaxation: its
 optimum or dual bound bounds the true optimum, and its infeasibility proves that no feasible
 schedule exists).  A steady-state day (``periodic=True``, :mod:`policies.exact.periodic`) is
 solved the same way, its start batteries chosen by the solver.
@@ -22,8 +22,8 @@ from numpy.typing import NDArray
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.exact.flow import FlowModel, _decompose, _highs_model, allowed_serving, build_flow
 from uav_twin.policies.exact.periodic import start_bins
-from uav_twin.twin.evaluate import steady_state_problems
-from uav_twin.twin.physics import GROUND
+from uav_twin.twin.model.evaluate import steady_state_problems
+from uav_twin.twin.model.physics import GROUND
 
 
 @dataclass
@@ -338,7 +338,7 @@ def _solve_tail(
     t0: float,
 ) -> ExactResult:
     """solve_exact for the rest of a day from a measured state (no bound: the start is binned down)."""
-    from uav_twin.twin.evaluate import evaluate
+    from uav_twin.twin.model.evaluate import evaluate
 
     N = problem.n_uavs
     info: dict[str, Any] = {"bin_wh": fm.bin_wh, "floor_arcs": fm.n_arcs, "start_hour": fm.start_hour}

@@ -4,7 +4,7 @@ Each hour, from the battery state reached so far (exactly, via ``TransitionTable
 
 1. serve with the ``min_serving[t]`` UAVs that end the hour fullest after the move (those
    that cannot serve without breaking C3.1 or emptying the battery are skipped);
-2. every other UAV charges where charging pays this hour (``twin.physics.charging_pays``),
+2. every other UAV charges where charging pays this hour (``twin.model.physics.charging_pays``),
    and lands otherwise.
 
 A UAV that cannot afford its choice (e.g. too low to stay at the charging level) lands.
@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
-from uav_twin.twin.physics import CHARGE, GROUND, SERVE
+from uav_twin.twin.model.physics import CHARGE, GROUND, SERVE
 
 _TOL = 1e-9
 

@@ -1,6 +1,6 @@
 """P2: users per hour, serving-UAV placement, association and the hourly served-users mapping.
 
-``compute_mapping(scenario)`` gives the :class:`twin.mapping.ServiceMap`;
+``compute_mapping(scenario)`` gives the :class:`twin.model.mapping.ServiceMap`;
 ``default_mapping()`` loads the shipped one for the default scenario.
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from uav_twin.twin.mapping import ServiceMap, load_mapping
+from uav_twin.twin.model.mapping import ServiceMap, load_mapping
 
 DEFAULT_MAPPING_PATH = Path(__file__).resolve().parent.parent / "data" / "default_mapping.json"
 

@@ -5,7 +5,7 @@ rate (:data:`TARGET_MIN_SERVING`).  For each hour we find, with the default opti
 of user counts whose fewest serving UAVs is the target, keep its part where ``target - 1`` UAVs
 fall short by RB capacity alone (so a better optimiser can never lower the minimum), and take
 the middle (robust against optimiser changes in both directions).  Run
-``python -m uav_twin.policies.p2.calibrate``; paste the printed tuple into ``twin/scenario.py``
+``python -m uav_twin.policies.p2.calibrate``; paste the printed tuple into ``twin/model/scenario.py``
 (``_USERS_PER_HOUR``).
 """
 
@@ -16,8 +16,8 @@ import sys
 import numpy as np
 
 from uav_twin.policies.p2.mapping import hour_curve
-from uav_twin.twin.evaluate import min_serving
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.evaluate import min_serving
+from uav_twin.twin.model.scenario import Scenario
 
 TARGET_MIN_SERVING: tuple[int, ...] = (
     0, 0, 0, 0, 0, 1, 2, 4, 4, 6, 6, 5, 5, 6, 6, 6, 6, 4, 4, 2, 2, 1, 0, 0,
@@ -58,7 +58,7 @@ def band(s: Scenario, t: int, target: int) -> tuple[int, int]:
 
 def capacity_floor(s: Scenario, target: int) -> int:
     """Fewest users that target - 1 UAVs cannot serve at p_min even with every RB used."""
-    from uav_twin.twin.radio import RadioModel
+    from uav_twin.twin.model.radio import RadioModel
 
     model = RadioModel.from_scenario(s)
     cap = model.rbs_per_uav // max(1, model.min_rbs)

@@ -9,7 +9,7 @@ therefore changes the association only around c, and on an area many radii acros
 * the UAVs within ``WINDOW_UAV_R`` radii of c (those that may share a user with a UAV near c),
 * the users within r of any of them (everyone those UAVs may serve) and those around c,
 
-with :func:`twin.radio.associate` (the one association, batched over candidate placements).  For
+with :func:`twin.model.radio.associate` (the one association, batched over candidate placements).  For
 m = 1..N in turn (the first m - 1 stay where they were but for the new UAV's neighbours):
 
 1. the m-th UAV goes to the candidate (unserved users and the centroids of the unserved users
@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.p2.placement import PlacementResult, add_candidates, local_search, score_batch
-from uav_twin.twin.radio import RadioModel, associate
+from uav_twin.twin.model.radio import RadioModel, associate
 
 CITY_RADII = 12.0  # an area this many coverage radii across or more is a city
 WINDOW_UAV_R = 3.0  # window UAVs: within this many coverage radii of the step's centre

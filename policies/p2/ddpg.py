@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from uav_twin.policies.p2.env import PlacementEnv
 from uav_twin.policies.p2.placement import PlacementResult
-from uav_twin.twin.radio import RadioModel
+from uav_twin.twin.model.radio import RadioModel
 
 
 def ddpg_place(

@@ -3,7 +3,7 @@
 State: the M serving UAVs' horizontal positions, scaled to [-1, 1] by half the area side.
 Action: in [-1, 1]^(2M); UAV i moves by ``d_max_m * a_i`` (a_i rescaled to unit length when
 longer, so no UAV moves more than ``d_max_m`` per step), clipped to the area.
-Reward: the number of users served after the move (by :func:`twin.radio.associate`), times
+Reward: the number of users served after the move (by :func:`twin.model.radio.associate`), times
 ``reward_scale`` (default 1 / users, so rewards are service rates; the arg-max is the same).
 Episodes last ``max_steps`` steps and start from uniformly random positions (or ``start``).
 The best placement seen so far is kept in ``best_positions`` / ``best_served``.
@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from uav_twin.twin.radio import RadioModel, associate
+from uav_twin.twin.model.radio import RadioModel, associate
 
 
 class PlacementEnv(gym.Env):

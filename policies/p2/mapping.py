@@ -10,10 +10,10 @@ import numpy as np
 from uav_twin.policies.p2.city import city_curve, is_city
 from uav_twin.policies.p2.placement import PlacementResult, greedy_curve, harmless_spot, random_placement
 from uav_twin.policies.p2.users import check_p2, hour_users
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.mapping import ServiceMap
-from uav_twin.twin.radio import RadioModel, associate
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.mapping import ServiceMap
+from uav_twin.twin.model.radio import RadioModel, associate
+from uav_twin.twin.model.scenario import Scenario
 
 METHODS = ("greedy", "ddpg", "best", "random")
 

@@ -1,6 +1,6 @@
 """Serving-UAV placement for one hour: the default optimiser, k-means and random baselines.
 
-Every placement is scored by the one association, :func:`twin.radio.associate` (batched).
+Every placement is scored by the one association, :func:`twin.model.radio.associate` (batched).
 
 Default optimiser (``greedy``), for M = 1..N in turn so the curve is monotone by construction:
 
@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from uav_twin.twin.radio import RadioModel, associate
+from uav_twin.twin.model.radio import RadioModel, associate
 
 _DIRS = np.array(
     [

@@ -18,8 +18,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from uav_twin.twin.errors import ScenarioError
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import ScenarioError
+from uav_twin.twin.model.scenario import Scenario
 
 
 def check_p2(s: Scenario) -> None:
@@ -30,7 +30,7 @@ def check_p2(s: Scenario) -> None:
             f"users.hotspot_margin_m: must be < half of radio.area_m ({half:g} m), "
             f"got {s.users.hotspot_margin_m:g}"
         )
-    from uav_twin.twin.radio import check_radio
+    from uav_twin.twin.model.radio import check_radio
 
     check_radio(s)
 

@@ -6,14 +6,14 @@
 * Action: one value per UAV in [-1, 1]; the env maps it to the paper's relaxed range
   (-0.5, 2.5) as ``1 + 1.5 x`` and rounds to the nearest level of {0 ground, 1 serve,
   2 charge}: x < -1/3 -> 0, -1/3 <= x < 1/3 -> 1, x >= 1/3 -> 2.
-* Transitions: only :meth:`twin.physics.TransitionTable.step` (exact hourly battery).
+* Transitions: only :meth:`twin.model.physics.TransitionTable.step` (exact hourly battery).
 * Reward r = r1 + r2 + r3 (``scenario.reward``):
   r1 = p_C1 if any UAV breaks C3.1 (end of hour below E_min(a), or an empty battery
   within the hour) plus p_C2 if C3.2 (service rate >= p_min) is broken;
   r2 = users served by the hour's serving UAVs (P2 mapping), 0 when more UAVs serve than
   the fewest that reach 100 % service (no reward for over-provisioning);
   r3 = c1 x (UAVs on the ground) in hours where landing beats charging, c2 x (UAVs
-  charging) in hours where charging pays (``twin.physics.charging_pays``: harvest > hold
+  charging) in hours where charging pays (``twin.model.physics.charging_pays``: harvest > hold
   power, from the physics), plus ``energy_weight`` x C x (harvest - consumption) (0 in the
   paper; our refinement that aligns the reward with the true objective).
 * ``order="battery"`` (a stated choice, not the paper's fixed indexing): the N UAVs are
@@ -46,8 +46,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
-from uav_twin.twin.evaluate import hour_objective
-from uav_twin.twin.physics import CHARGE, GROUND, SERVE
+from uav_twin.twin.model.evaluate import hour_objective
+from uav_twin.twin.model.physics import CHARGE, GROUND, SERVE
 
 _TOL = 1e-9
 #: the env's repair of the agent's levels (not the paper; see :func:`repair_levels`)

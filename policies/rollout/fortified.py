@@ -1,7 +1,7 @@
 """Fortified rollout (Bertsekas, *Reinforcement Learning and Optimal Control*, 2019, Sec. 2.4):
 one-step lookahead over joint moves, a base policy finishing the day, on the exact hourly table.
 
-P3's day is deterministic and its hourly model is known (``twin.physics.TransitionTable``), so
+P3's day is deterministic and its hourly model is known (``twin.model.physics.TransitionTable``), so
 any base policy can be improved by *rollout*: in each hour, try a set of joint actions, finish
 the day from each with the base policy, and apply the best.  Three heuristics finish every
 candidate (the *superheuristic* variant: the best of several bases) -- the base policy itself,

@@ -28,8 +28,8 @@ from station import M, Station  # noqa: E402
 
 from support import free_base_port, sitl_build_or_skip  # noqa: E402
 from uav_twin.missions.sitl import SitlFleet  # noqa: E402
-from uav_twin.twin.fleet import FleetEmulator  # noqa: E402
-from uav_twin.twin.scenario import Scenario  # noqa: E402
+from uav_twin.twin.emulator.fleet import FleetEmulator  # noqa: E402
+from uav_twin.twin.model.scenario import Scenario  # noqa: E402
 
 AUTOPILOTS = ("px4", "ardupilot")
 SPEEDUP = {"px4": 10.0, "ardupilot": 50.0}

@@ -30,7 +30,7 @@ def run_cell(task: dict[str, Any]) -> dict[str, Any]:
 
 
 def _one_line(err: BaseException) -> str:
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     if isinstance(err, UavTwinError):
         return str(err)
@@ -52,7 +52,7 @@ def _node() -> str:
 
 def cell_scenario(task: dict[str, Any]):
     """The base scenario with the cell's grid values applied (a bad value raises one line)."""
-    from uav_twin.twin.scenario import Scenario
+    from uav_twin.twin.model.scenario import Scenario
 
     base = Scenario.from_dict(task["base"])
     changes: dict[str, Any] = {}
@@ -72,7 +72,7 @@ def cell_scenario(task: dict[str, Any]):
 
 
 def _month_date(base_date: str, month: Any) -> str:
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     if isinstance(month, bool) or not isinstance(month, int) or not 1 <= month <= 12:
         raise UavTwinError(f"month: expected 1..12, got {month!r}")
@@ -82,7 +82,7 @@ def _month_date(base_date: str, month: Any) -> str:
 def cell_mapping(task: dict[str, Any], scenario):
     """The P2 mapping the cell plans on: the shipped one, its own (``p2``), or a file."""
     from uav_twin.policies.planners import default_mapping
-    from uav_twin.twin.mapping import load_mapping
+    from uav_twin.twin.model.mapping import load_mapping
 
     src = task["mapping"]
     if src == "default":
@@ -95,7 +95,7 @@ def cell_mapping(task: dict[str, Any], scenario):
 
 
 def _planner(task: dict[str, Any]) -> str:
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     name = task["params"].get("planner", "exact")
     if name not in ("exact", "greedy", "rollout", "ddpg"):
@@ -144,7 +144,7 @@ def plan_cell(task: dict[str, Any]) -> dict[str, Any]:
 def size_cell(task: dict[str, Any]) -> dict[str, Any]:
     """The smallest fleet for one day from full batteries and for good (steady state)."""
     from uav_twin.policies.sizing import size_fleet
-    from uav_twin.twin import physics
+    from uav_twin.twin.model import physics
 
     scenario, mapping = cell_inputs(task)
     res = size_fleet(scenario, mapping, max_uavs=int(task["options"]["max_uavs"]))
@@ -167,7 +167,7 @@ def train_cell(task: dict[str, Any]) -> dict[str, Any]:
     from uav_twin.policies.actor.run import TrainRun
     from uav_twin.policies.actor.train import train_actor
     from uav_twin.policies.common.problem import make_problem
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     opts = task["options"]
     if opts["preset"] not in PRESETS:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from uav_twin.tools.sweep.spec import SweepSpec
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 ROWS = "rows.jsonl"
 TABLE = "results"

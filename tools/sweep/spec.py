@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.scenario import Scenario, load_scenario
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import Scenario, load_scenario
 
 #: what a cell runs, and the CPUs it declares to Ray (a flown day: the executor and the twin process)
 KINDS: dict[str, float] = {"plan": 1.0, "size": 1.0, "train": 1.0, "run": 2.0}

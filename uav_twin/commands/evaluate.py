@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uav_twin.twin.evaluate import steady_state_problems
+    from uav_twin.twin.model.evaluate import steady_state_problems
 
     plan = load_plan(args.plan)
     ev = plan.evaluate()

@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.plan import load_plan
     from uav_twin.missions.qgc import plan_document
     from uav_twin.missions.window import parse_hours
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     out = Path(args.qgc)
     if out.exists() and not out.is_dir():
@@ -64,8 +64,8 @@ def _write_all(folder: Path, files: dict[str, str]) -> None:
     import shutil
     import tempfile
 
-    from uav_twin.twin.errors import UavTwinError
-    from uav_twin.twin.io import atomic_write_text
+    from uav_twin.twin.model.errors import UavTwinError
+    from uav_twin.twin.model.io import atomic_write_text
 
     made = not folder.exists()
     stage = None

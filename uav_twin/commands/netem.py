@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def parse_forward(text: str) -> tuple[str, int]:
     """``HOST:PORT`` -> (host, port); one line if it is not that."""
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
@@ -47,9 +47,9 @@ def parse_forward(text: str) -> tuple[str, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uav_twin.twin.errors import UavTwinError
-    from uav_twin.twin.netem import LinkFaults
-    from uav_twin.twin.netproxy import NetemProxy
+    from uav_twin.twin.emulator.netem import LinkFaults
+    from uav_twin.twin.emulator.netproxy import NetemProxy
+    from uav_twin.twin.model.errors import UavTwinError
 
     if not 0 < args.listen < 65536:
         raise UavTwinError(f"--listen {args.listen}: expected a UDP port 1-65535")

@@ -46,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _parse_hours(text: str | None, T: int) -> list[int] | None:
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     if text is None:
         return None
@@ -70,8 +70,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from uav_twin.policies.p2.mapping import compute_mapping, default_workers
-    from uav_twin.twin.errors import UavTwinError
-    from uav_twin.twin.scenario import load_scenario
+    from uav_twin.twin.model.errors import UavTwinError
+    from uav_twin.twin.model.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     if args.uavs is not None:

@@ -66,9 +66,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def load_inputs(args: argparse.Namespace):
     """(scenario, mapping, mapping source) from --scenario / --uavs / --mapping."""
     from uav_twin.policies.planners import default_mapping
-    from uav_twin.twin.errors import UavTwinError
-    from uav_twin.twin.mapping import load_mapping
-    from uav_twin.twin.scenario import load_scenario
+    from uav_twin.twin.model.errors import UavTwinError
+    from uav_twin.twin.model.mapping import load_mapping
+    from uav_twin.twin.model.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     if getattr(args, "uavs", None) is not None:
@@ -90,7 +90,7 @@ def end_batteries(path: str, scenario) -> list[float]:
     import json
     from pathlib import Path
 
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     p = Path(path)
     if not p.is_file():
@@ -140,8 +140,8 @@ def run(args: argparse.Namespace) -> int:
     from uav_twin.policies.actor.model import ScenarioMismatchError
     from uav_twin.policies.common.problem import make_problem
     from uav_twin.policies.planners import make_schedule
-    from uav_twin.twin.errors import UavTwinError
-    from uav_twin.twin.evaluate import steady_state_problems
+    from uav_twin.twin.model.errors import UavTwinError
+    from uav_twin.twin.model.evaluate import steady_state_problems
 
     if args.time_limit <= 0 or args.bin_wh <= 0:
         raise UavTwinError("--time-limit and --bin-wh: expected positive numbers")

@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
         write_plots,
         write_replay_outputs,
     )
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     log = Path(args.log)
     if args.speed <= 0:

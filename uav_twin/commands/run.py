@@ -144,8 +144,8 @@ def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.plan import load_plan
     from uav_twin.missions.window import parse_hours
     from uav_twin.policies.replan import replan_rest_of_day
-    from uav_twin.twin.clock import parse_speed
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.emulator.clock import parse_speed
+    from uav_twin.twin.model.errors import UavTwinError
 
     speed = parse_speed(args.speed)
     if not 1 <= args.base_port <= 65535 - 300:
@@ -162,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--timeout: expected a positive number of seconds, got {args.timeout}")
     key = None
     if args.signing_key:
-        from uav_twin.twin.signing import load_key
+        from uav_twin.twin.emulator.signing import load_key
 
         key = load_key(args.signing_key)
     plan_path = Path(args.plan) if args.plan else default_plan_path()
@@ -228,9 +228,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _fault_options(args: argparse.Namespace, plan) -> dict:
     """The fault flags as RunOptions fields (one-line UavTwinError on bad input)."""
-    from uav_twin.twin.errors import UavTwinError
-    from uav_twin.twin.faults import VehicleFault, apply_clouds, parse_index_list, parse_time_of_day
-    from uav_twin.twin.netem import LinkFaults
+    from uav_twin.twin.emulator.faults import VehicleFault, apply_clouds, parse_index_list, parse_time_of_day
+    from uav_twin.twin.emulator.netem import LinkFaults
+    from uav_twin.twin.model.errors import UavTwinError
 
     lf = LinkFaults(
         loss=args.loss, delay=args.delay, jitter=args.jitter, duplicate=args.duplicate, reorder=args.reorder

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from uav_twin.twin.scenario import field_docs, load_scenario, save_scenario
+from uav_twin.twin.model.scenario import field_docs, load_scenario, save_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,7 +21,7 @@ def run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     if args.action == "init":
         if not args.out:
-            from uav_twin.twin.errors import UavTwinError
+            from uav_twin.twin.model.errors import UavTwinError
 
             raise UavTwinError("scenario init needs --out FILE (.toml or .json)")
         save_scenario(sc, args.out)

@@ -44,7 +44,7 @@ def add_bringup_wall(p: argparse.ArgumentParser) -> None:
 
 def check_bringup_wall(value: float) -> None:
     """One line when ``--bringup-wall`` is not a positive number of seconds."""
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     if not 0.0 < value <= 3600.0:
         raise UavTwinError(f"--bringup-wall: expected wall seconds in (0, 3600], got {value:g}")

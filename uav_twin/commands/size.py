@@ -51,7 +51,7 @@ def _say(row) -> None:
 def run(args: argparse.Namespace) -> int:
     from uav_twin.commands.plan import load_inputs
     from uav_twin.policies.sizing import size_fleet
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     if args.max_uavs < 1:
         raise UavTwinError(f"--max-uavs: expected a fleet size >= 1, got {args.max_uavs}")

@@ -13,7 +13,7 @@ from typing import Any
 
 def parse_months(text: str) -> list[int]:
     """``'1-12'`` / ``'6'`` -> months; UavTwinError (one line) outside 1..12."""
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     a, _, b = text.partition("-")
     try:
@@ -30,7 +30,7 @@ def month_row(scenario: Any, mapping: Any, month: int, max_uavs: int) -> dict[st
     import numpy as np
 
     from uav_twin.policies.sizing import best_objective, smallest_fleet
-    from uav_twin.twin import physics
+    from uav_twin.twin.model import physics
 
     year = scenario.site.date[:4]
     s = scenario.override(**{"site.date": f"{year}-{month:02d}-15", "solar.model": "clearsky"})
@@ -90,7 +90,7 @@ def figure(rows: list[dict[str, Any]], site: Any) -> bytes:
 
 def run_months(args: argparse.Namespace) -> int:
     from uav_twin.commands.plan import load_inputs
-    from uav_twin.twin.io import atomic_write_bytes
+    from uav_twin.twin.model.io import atomic_write_bytes
 
     months = parse_months(args.months)
     scenario, mapping, _ = load_inputs(args)

@@ -70,7 +70,7 @@ def _options(args: argparse.Namespace):
     from uav_twin.policies.actor.learners import config_from_flags
     from uav_twin.policies.actor.run import TrainRun
     from uav_twin.policies.common.config import ConfigError
-    from uav_twin.twin.errors import UavTwinError
+    from uav_twin.twin.model.errors import UavTwinError
 
     if args.no_repair:
         if args.repair not in (None, "none"):

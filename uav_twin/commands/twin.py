@@ -81,13 +81,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uav_twin.twin.clock import parse_speed
-    from uav_twin.twin.errors import UavTwinError
-    from uav_twin.twin.faults import VehicleFault, apply_clouds, parse_index_list
-    from uav_twin.twin.fleet import FleetEmulator
-    from uav_twin.twin.netem import LinkFaults
-    from uav_twin.twin.scenario import load_scenario
-    from uav_twin.twin.signing import load_key
+    from uav_twin.twin.emulator.clock import parse_speed
+    from uav_twin.twin.emulator.faults import VehicleFault, apply_clouds, parse_index_list
+    from uav_twin.twin.emulator.fleet import FleetEmulator
+    from uav_twin.twin.emulator.netem import LinkFaults
+    from uav_twin.twin.emulator.signing import load_key
+    from uav_twin.twin.model.errors import UavTwinError
+    from uav_twin.twin.model.scenario import load_scenario
 
     speed = parse_speed(args.speed)
     scenario = load_scenario(args.scenario)

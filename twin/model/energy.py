@@ -2,7 +2,7 @@
 when the vehicle holds at the charging level (split where harvest minus hover changes sign, so the
 battery is clipped at capacity exactly), and the instant it runs empty.
 
-:class:`Energy` is the half of :class:`twin.vehicle.Vehicle` that spends and stores energy (a mixin:
+:class:`Energy` is the half of :class:`twin.emulator.vehicle.Vehicle` that spends and stores energy (a mixin:
 the vehicle owns the state named below); :func:`critical_times` is the day's sign changes.
 """
 
@@ -14,12 +14,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from uav_twin.twin import physics as ph
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model import physics as ph
+from uav_twin.twin.model.scenario import Scenario
 
 
 class Energy:
-    """Battery bookkeeping of :class:`twin.vehicle.Vehicle` (Wh; times in simulated s)."""
+    """Battery bookkeeping of :class:`twin.emulator.vehicle.Vehicle` (Wh; times in simulated s)."""
 
     s: Scenario
     cap: float

@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from uav_twin.twin.errors import ScenarioError
-from uav_twin.twin.io import atomic_write_text
+from uav_twin.twin.model.errors import ScenarioError
+from uav_twin.twin.model.io import atomic_write_text
 
 
 def _f(

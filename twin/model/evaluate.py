@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uav_twin.twin.physics import GROUND, SERVE, TransitionTable, level_leg_delta_wh, transition_table
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.physics import GROUND, SERVE, TransitionTable, level_leg_delta_wh, transition_table
+from uav_twin.twin.model.scenario import Scenario
 
 
 @dataclass(frozen=True)

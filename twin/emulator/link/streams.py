@@ -2,14 +2,14 @@
 
 :class:`Telemetry` builds every frame the vehicle sends about itself (the streamed messages,
 HEARTBEAT, STATUSTEXT, the vehicle's mission events) with the link's one
-:class:`~twin.mavcodec.FrameWriter`, and keeps the queue of frames that go out with the link's next
+:class:`~twin.emulator.mavcodec.FrameWriter`, and keeps the queue of frames that go out with the link's next
 datagram.  :class:`StreamScheduler` says which streams are due when.
 
 Stream intervals are in *simulated* seconds: each stream samples on a grid aligned to multiples of
 its interval (10 s by default, 1 s while the vehicle changes altitude; GPS_RAW_INT and
 EKF_STATUS_REPORT only when asked for), the hourly streams also at every whole simulated hour, and
 SET_MESSAGE_INTERVAL overrides the default per stream.  What the messages say follows the vehicle's
-personality (:mod:`twin.personality`): identity and modes, system state, GPS fix, the UTC clock.
+personality (:mod:`twin.emulator.personality`): identity and modes, system state, GPS fix, the UTC clock.
 """
 
 from __future__ import annotations
@@ -20,11 +20,11 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from uav_twin.twin import physics as ph
-from uav_twin.twin.clock import SimClock
-from uav_twin.twin.geo import LocalFrame
-from uav_twin.twin.mavcodec import ENC, FrameWriter
-from uav_twin.twin.vehicle import ACCEPTED, DENIED, UNSUPPORTED, Vehicle
+from uav_twin.twin.emulator.clock import SimClock
+from uav_twin.twin.emulator.mavcodec import ENC, FrameWriter
+from uav_twin.twin.emulator.vehicle import ACCEPTED, DENIED, UNSUPPORTED, Vehicle
+from uav_twin.twin.model import physics as ph
+from uav_twin.twin.model.geo import LocalFrame
 
 M = mavlink
 DEFAULT_INTERVAL_S = 10.0  # simulated
@@ -128,7 +128,7 @@ class Telemetry:
         return frames
 
     def reply(self, name: str, *args: Any) -> None:
-        """Queue one frame of message ``name`` (a :data:`~twin.mavcodec.ENC` key) with ``args``."""
+        """Queue one frame of message ``name`` (a :data:`~twin.emulator.mavcodec.ENC` key) with ``args``."""
         self.queue.append(self.w.frame(ENC[name], *args))
 
     def say(self, severity: int, text: str) -> None:

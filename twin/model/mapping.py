@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from uav_twin.twin.errors import PlanError
-from uav_twin.twin.io import atomic_write_text
+from uav_twin.twin.model.errors import PlanError
+from uav_twin.twin.model.io import atomic_write_text
 
 MAPPING_FORMAT = "uav-twin.mapping/1"
 

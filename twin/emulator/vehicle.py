@@ -1,7 +1,7 @@
 """One emulated UAV: kinematics, with the paper's energy model integrated exactly
-(:class:`twin.energy.Energy`); what it decides to do (commands, arming, the mission executor) is
-:class:`twin.autopilot.Autopilot`, as its personality (PX4 or ArduPilot, :mod:`twin.personality`)
-says.  No networking here (see ``twin.link``).
+(:class:`twin.model.energy.Energy`); what it decides to do (commands, arming, the mission executor) is
+:class:`twin.emulator.autopilot.Autopilot`, as its personality (PX4 or ArduPilot,
+:mod:`twin.emulator.personality`) says.  No networking here (see ``twin.emulator.link``).
 
 Motion is a queue of primitive operations, each with a constant power draw:
 
@@ -13,7 +13,7 @@ Motion is a queue of primitive operations, each with a constant power draw:
 * ``call``  - run a callback (mission bookkeeping, disarm after touchdown)
 
 Timers (:meth:`Vehicle._schedule`: scheduled faults, auto-disarms) run at their exact instant.
-The speeds are the personality's speed parameters (:mod:`twin.params`), which default to the
+The speeds are the personality's speed parameters (:mod:`twin.emulator.params`), which default to the
 scenario's ``airframe.v_up / v_dn / v_lv``.
 
 With no operation queued the vehicle holds where it is.  :meth:`Vehicle.advance` walks the
@@ -35,11 +35,8 @@ import math
 from collections import deque
 from collections.abc import Callable, Sequence
 
-from uav_twin.twin import physics as ph
-from uav_twin.twin.autopilot import Autopilot
-from uav_twin.twin.energy import Energy, critical_times
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.mission import (  # noqa: F401  (re-exported: the vehicle's vocabulary)
+from uav_twin.twin.emulator.autopilot import Autopilot
+from uav_twin.twin.emulator.mission import (  # noqa: F401  (re-exported: the vehicle's vocabulary)
     ACCEPTED,
     DENIED,
     DO_CHANGE_SPEED,
@@ -71,9 +68,12 @@ from uav_twin.twin.mission import (  # noqa: F401  (re-exported: the vehicle's v
     Op,
     hms,
 )
-from uav_twin.twin.params import ParamTable
-from uav_twin.twin.personality import Personality, personality
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.params import ParamTable
+from uav_twin.twin.emulator.personality import Personality, personality
+from uav_twin.twin.model import physics as ph
+from uav_twin.twin.model.energy import Energy, critical_times
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.scenario import Scenario
 
 LEVEL_TOL_M = 1.0  # a vehicle is "at" a level within this many metres
 #: how long moves take: "ideal" (the paper's: distance / speed) or "autopilot" (plus what the

@@ -1,6 +1,6 @@
 """The one energy model of uav-twin (paper Sec. II-C, Eq. 2-5 and Eq. 7).
 
-Pure functions of a :class:`~twin.scenario.Scenario`, vectorised with numpy over the fleet.
+Pure functions of a :class:`~twin.model.scenario.Scenario`, vectorised with numpy over the fleet.
 The emulator, the planners and the evaluator all call this module; none restates it.
 
 Units: power W, energy Wh, time of day in hours (``t``), durations in seconds where named
@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.scenario import Scenario
 
 GROUND, SERVE, CHARGE = 0, 1, 2
 LEVEL_NAMES = ("ground", "serve", "charge")
@@ -89,9 +89,9 @@ def irradiance(s: Scenario, t: ArrayLike) -> Float:
     """Irradiance on the panel at the charging level, W/m^2; ``t`` in hours since 00:00 of the day.
 
     ``solar.model = "paper"``: I_rad(t) = max(0, I_max(-t^2/36 + 2t/3 - 3)) (Eq. 4), ``t`` mod 24;
-    ``"clearsky"``: pvlib's clear-sky GHI at the site and date (:mod:`twin.solar`)."""
+    ``"clearsky"``: pvlib's clear-sky GHI at the site and date (:mod:`twin.model.solar`)."""
     if s.solar.model == "clearsky":
-        from uav_twin.twin import solar
+        from uav_twin.twin.model import solar
 
         ghi = solar.clearsky_ghi(*_clearsky_key(s)[:6])
         t_s = np.arange(ghi.size) * solar.STEP_S
@@ -101,7 +101,7 @@ def irradiance(s: Scenario, t: ArrayLike) -> Float:
 
 
 def _clearsky_key(s: Scenario) -> tuple:
-    """The arguments of :func:`twin.solar.clearsky_cumulative` for scenario ``s``."""
+    """The arguments of :func:`twin.model.solar.clearsky_cumulative` for scenario ``s``."""
     site, sol = s.site, s.solar
     n_days = max(2, -(-s.fleet.n_hours // 24) + 1)  # the horizon and the night after it
     return (
@@ -118,7 +118,7 @@ def _clearsky_key(s: Scenario) -> tuple:
 
 
 def _clearsky_power(s: Scenario) -> tuple[Float, Float, Float]:
-    from uav_twin.twin import solar
+    from uav_twin.twin.model import solar
 
     return solar.clearsky_cumulative(*_clearsky_key(s))
 

@@ -11,8 +11,8 @@
 * MISSION_CLEAR_ALL, MISSION_SET_CURRENT, MISSION_ACK (the end of a download, or a cancel).
 
 Items arrive in a global frame (relative, terrain or AMSL altitude) and are converted to
-:class:`~twin.vehicle.MissionItem` with their local ENU target; what the vehicle cannot fly is
-refused with the MISSION_ACK the mission spec names.  The personality (:mod:`twin.personality`)
+:class:`~twin.emulator.vehicle.MissionItem` with their local ENU target; what the vehicle cannot fly is
+refused with the MISSION_ACK the mission spec names.  The personality (:mod:`twin.emulator.personality`)
 adds its own: which frames a NAV_DELAY may have, whether seq 0 is the home, and how items read back
 (frames, NaN parameters, the ``current`` flag).
 """
@@ -26,10 +26,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from uav_twin.twin.geo import LocalFrame
-from uav_twin.twin.link.streams import Telemetry
-from uav_twin.twin.personality import Personality
-from uav_twin.twin.vehicle import (
+from uav_twin.twin.emulator.link.streams import Telemetry
+from uav_twin.twin.emulator.personality import Personality
+from uav_twin.twin.emulator.vehicle import (
     ACCEPTED,
     DO_CHANGE_SPEED,
     NAV_DELAY,
@@ -43,6 +42,7 @@ from uav_twin.twin.vehicle import (
     MissionItem,
     Vehicle,
 )
+from uav_twin.twin.model.geo import LocalFrame
 
 M = mavlink
 MAX_MISSION_ITEMS = 1000

@@ -4,15 +4,16 @@ A :class:`VehicleLink` owns the vehicle's UDP socket and parses what clients sen
 robust parsing: garbage is dropped and counted).  Each accepted message goes to the handler of its
 protocol, one object per protocol, all owned by the link:
 
-* :class:`~twin.link.mission.MissionProtocol` (``link.mission``): upload, download, clear, set current;
-* :class:`~twin.link.params.ParamProtocol` (``link.params``): the parameter table;
-* :class:`~twin.link.commands.CommandProtocol` (``link.commands``): COMMAND_LONG / COMMAND_INT / SET_MODE;
-* :class:`~twin.link.streams.Telemetry` (``link.telemetry``) builds the vehicle's messages and
-  queues the answers, and :class:`~twin.link.streams.StreamScheduler` (``link.streams``) says which
+* :class:`~.mission.MissionProtocol` (``link.mission``): upload, download, clear, set current;
+* :class:`~.params.ParamProtocol` (``link.params``): the parameter table;
+* :class:`~.commands.CommandProtocol` (``link.commands``): COMMAND_LONG / COMMAND_INT / SET_MODE;
+* :class:`~.streams.Telemetry` (``link.telemetry``) builds the vehicle's messages and
+  queues the answers, and :class:`~.streams.StreamScheduler` (``link.streams``) says which
   stream is due when.
 
-The link does no waiting of its own: the fleet loop (``twin.fleet``) calls :meth:`VehicleLink.receive`,
-:meth:`VehicleLink.emit_due`, :meth:`VehicleLink.heartbeat` and :meth:`VehicleLink.tick_wall`.
+The link does no waiting of its own: the fleet loop (``twin.emulator.fleet``) calls
+:meth:`VehicleLink.receive`, :meth:`VehicleLink.emit_due`, :meth:`VehicleLink.heartbeat` and
+:meth:`VehicleLink.tick_wall`.
 Stream intervals are in *simulated* time; the heartbeat is in wall-clock time (2 Hz) whatever the
 speed, and so are link faults and mission-upload retries.
 """
@@ -27,16 +28,16 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from uav_twin.twin.clock import SimClock
-from uav_twin.twin.geo import LocalFrame
-from uav_twin.twin.link.commands import CommandProtocol
-from uav_twin.twin.link.mission import MissionProtocol
-from uav_twin.twin.link.params import ParamProtocol
-from uav_twin.twin.link.streams import StreamScheduler, Telemetry
-from uav_twin.twin.mavcodec import FrameWriter
-from uav_twin.twin.netem import ImpairedLink, LinkFaults
-from uav_twin.twin.signing import enable_signing
-from uav_twin.twin.vehicle import Vehicle
+from uav_twin.twin.emulator.clock import SimClock
+from uav_twin.twin.emulator.link.commands import CommandProtocol
+from uav_twin.twin.emulator.link.mission import MissionProtocol
+from uav_twin.twin.emulator.link.params import ParamProtocol
+from uav_twin.twin.emulator.link.streams import StreamScheduler, Telemetry
+from uav_twin.twin.emulator.mavcodec import FrameWriter
+from uav_twin.twin.emulator.netem import ImpairedLink, LinkFaults
+from uav_twin.twin.emulator.signing import enable_signing
+from uav_twin.twin.emulator.vehicle import Vehicle
+from uav_twin.twin.model.geo import LocalFrame
 
 M = mavlink
 HEARTBEAT_PERIOD_S = 0.5  # wall clock
@@ -44,7 +45,7 @@ _FTP_NAK, _FTP_UNKNOWN_COMMAND = 129, 7  # MAVLink FTP opcode Nack, error Unknow
 
 
 class FleetHost(Protocol):
-    """What a vehicle link needs of the fleet that runs it (:class:`twin.fleet.FleetEmulator`)."""
+    """What a vehicle link needs of the fleet that runs it (:class:`twin.emulator.fleet.FleetEmulator`)."""
 
     clock: SimClock
     muted: bool
@@ -97,7 +98,7 @@ class VehicleLink:
         self.rx_wrong_target = 0  # for another system or component
         self.rx_rejected = 0  # unsigned or wrongly signed (signing on)
         self.rx_errors = 0  # a handler failed on a field value (defensive)
-        # link faults and "unplugging" (twin.netem; wall-clock times)
+        # link faults and "unplugging" (twin.emulator.netem; wall-clock times)
         self.tx_fault: ImpairedLink | None = None
         self.rx_fault: ImpairedLink | None = None
         self.down = False  # unplugged: nothing goes out or comes in

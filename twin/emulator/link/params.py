@@ -1,6 +1,6 @@
 """The MAVLink parameter protocol of one vehicle: PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET.
 
-The table is the vehicle's (:class:`twin.params.ParamTable`: the personality's parameters with their
+The table is the vehicle's (:class:`twin.emulator.params.ParamTable`: the personality's parameters with their
 real names, types and defaults, then the read-only ``TWIN_*`` ones).  On the wire, integer parameters
 travel as the personality does: PX4 puts the integer's bytes in the float field (bytewise) and ignores
 an integer sent with type REAL32; ArduPilot sends the value itself (C cast), echoes a set with the
@@ -15,9 +15,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from uav_twin.twin.link.streams import Telemetry
-from uav_twin.twin.mavcodec import ENC
-from uav_twin.twin.vehicle import SEV_WARNING, Vehicle
+from uav_twin.twin.emulator.link.streams import Telemetry
+from uav_twin.twin.emulator.mavcodec import ENC
+from uav_twin.twin.emulator.vehicle import SEV_WARNING, Vehicle
 
 M = mavlink
 _REAL32 = M.MAV_PARAM_TYPE_REAL32

@@ -1,8 +1,9 @@
 """What the twin does differently as PX4 or as ArduPilot (ArduCopter): one table per autopilot.
 
 A :class:`Personality` holds every difference the twin reproduces, as data; the vehicle
-(:mod:`twin.vehicle`, :mod:`twin.autopilot`), its parameter table (:mod:`twin.params`) and its
-MAVLink endpoint (:mod:`twin.link`) read these fields instead of asking "which autopilot is this?".
+(:mod:`twin.emulator.vehicle`, :mod:`twin.emulator.autopilot`), its parameter table
+(:mod:`twin.emulator.params`) and its MAVLink endpoint (:mod:`twin.emulator.link`) read these fields
+instead of asking "which autopilot is this?".
 Each entry was observed on the autopilot's SITL build; ``docs/autopilots.md`` names where, and the
 conformance suite (``tests/conformance``) checks the twin against the SITL build on each point.
 
@@ -18,7 +19,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 # MAV_PARAM_TYPE
 INT8, INT16, INT32, REAL32 = 2, 4, 6, 9

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pymap3d
 
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.scenario import Scenario
 
 
 class LocalFrame:

@@ -15,7 +15,7 @@ import math
 import threading
 import time
 
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 
 def parse_speed(value: str | float | None) -> float | None:
@@ -48,7 +48,7 @@ class SimClock:
         t0: float = 0.0,
         timezone: str = "UTC",
     ):
-        from uav_twin.twin.solar import site_midnight_unix
+        from uav_twin.twin.model.solar import site_midnight_unix
 
         #: unix time (s) of 00:00 local time (``timezone``) of the simulated day
         self.epoch_unix: float = float(round(site_midnight_unix(date, timezone)))

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 DEFAULT_ACCEPT_UNSIGNED = frozenset({mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
 _EPOCH_2015 = 1420070400

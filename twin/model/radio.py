@@ -36,8 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uav_twin.twin.errors import ScenarioError
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model.errors import ScenarioError
+from uav_twin.twin.model.scenario import Scenario
 
 C_LIGHT = 299_792_458.0  # m/s
 

@@ -1,7 +1,7 @@
 """The autopilot logic of one emulated UAV: commands, arming and disarming, and the mission executor,
-as the vehicle's personality (:mod:`twin.personality`: PX4 or ArduPilot) says.
+as the vehicle's personality (:mod:`twin.emulator.personality`: PX4 or ArduPilot) says.
 
-:class:`Autopilot` is the half of :class:`twin.vehicle.Vehicle` that decides *what* the vehicle does;
+:class:`Autopilot` is the half of :class:`twin.emulator.vehicle.Vehicle` that decides *what* the vehicle does;
 the vehicle's motion and energy (the queue of operations, :class:`Op`) carry it out.  Everything here
 runs at the vehicle's simulated time; timed events (auto-disarm, the land detector) are timers that
 the vehicle fires at their exact instant.
@@ -13,7 +13,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 
-from uav_twin.twin.mission import (
+from uav_twin.twin.emulator.mission import (
     ACCEPTED,
     DENIED,
     DO_CHANGE_SPEED,
@@ -38,12 +38,12 @@ from uav_twin.twin.mission import (
     delay_field,
     utc_wait_s,
 )
-from uav_twin.twin.params import ParamTable
-from uav_twin.twin.personality import Personality, Timing
+from uav_twin.twin.emulator.params import ParamTable
+from uav_twin.twin.emulator.personality import Personality, Timing
 
 
 class Autopilot:
-    """Commands, arming and the mission executor of :class:`twin.vehicle.Vehicle` (a mixin: the
+    """Commands, arming and the mission executor of :class:`twin.emulator.vehicle.Vehicle` (a mixin: the
     vehicle owns the state named below)."""
 
     p: Personality
@@ -98,7 +98,7 @@ class Autopilot:
             self.params.set("MIS_TAKEOFF_ALT", max(0.0, float(value)))
 
     def set_param(self, name: str, value: float) -> list[tuple[str, float, str]]:
-        """Set a parameter (see :meth:`twin.params.ParamTable.set`); speeds take effect at once."""
+        """Set a parameter (see :meth:`twin.emulator.params.ParamTable.set`); speeds take effect at once."""
         out = self.params.set(name, value)
         self._apply_params()
         for _name, _value, text in out[1:]:

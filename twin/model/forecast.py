@@ -3,7 +3,7 @@
 The executor forecasts the rest of the day at each hour's end once the measured state deviates from
 the plan (a battery off by more than 1 % of capacity, a battery fault reported by the vehicle), and
 re-planners compare their candidates with it.  The forecast is the one evaluator
-(:func:`twin.evaluate.evaluate` with ``start_hour`` / ``initial_wh`` / ``initial_level`` and each
+(:func:`twin.model.evaluate.evaluate` with ``start_hour`` / ``initial_wh`` / ``initial_level`` and each
 battery's capacity now: after a capacity fault, charging clips at what it can hold).  A UAV whose
 battery failed stays on the ground.
 
@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uav_twin.twin import physics
-from uav_twin.twin.evaluate import evaluate
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.model import physics
+from uav_twin.twin.model.evaluate import evaluate
+from uav_twin.twin.model.scenario import Scenario
 
 Replanner = Callable[..., Any]
 

@@ -15,12 +15,12 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from uav_twin.twin.clock import SimClock
-from uav_twin.twin.link.mission import REL_FRAMES
-from uav_twin.twin.link.params import ParamProtocol
-from uav_twin.twin.link.streams import StreamScheduler, Telemetry
-from uav_twin.twin.mavcodec import ENC
-from uav_twin.twin.vehicle import ACCEPTED, DENIED, SEV_WARNING, UNSUPPORTED, Vehicle
+from uav_twin.twin.emulator.clock import SimClock
+from uav_twin.twin.emulator.link.mission import REL_FRAMES
+from uav_twin.twin.emulator.link.params import ParamProtocol
+from uav_twin.twin.emulator.link.streams import StreamScheduler, Telemetry
+from uav_twin.twin.emulator.mavcodec import ENC
+from uav_twin.twin.emulator.vehicle import ACCEPTED, DENIED, SEV_WARNING, UNSUPPORTED, Vehicle
 
 M = mavlink
 # MAV_CMD_INJECT_FAILURE (param1 FAILURE_UNIT, param2 FAILURE_TYPE, param3 instance, param4 here:

@@ -4,17 +4,17 @@ twin's read-only ``TWIN_*`` parameters that publish the physical model.
 Values are kept in the autopilot's own units (cm/s for ArduPilot's speeds); :meth:`ParamTable.si`
 gives them in SI units.  :meth:`ParamTable.set` stores a value the way the autopilot does: integers
 are truncated toward zero and clamped to their type's range (ArduPilot's C cast), and PX4's speed
-limits revert a speed set above its limit (:class:`~twin.personality.Clamp`).  Encoding on the wire
-(bytewise or by value) is the link's business (:mod:`twin.link.params`).
+limits revert a speed set above its limit (:class:`~twin.emulator.personality.Clamp`).  Encoding on the wire
+(bytewise or by value) is the link's business (:mod:`twin.emulator.link.params`).
 """
 
 from __future__ import annotations
 
 import math
 
-from uav_twin.twin import physics as ph
-from uav_twin.twin.personality import INT8, INT16, INT32, REAL32, ParamSpec, Personality
-from uav_twin.twin.scenario import Scenario
+from uav_twin.twin.emulator.personality import INT8, INT16, INT32, REAL32, ParamSpec, Personality
+from uav_twin.twin.model import physics as ph
+from uav_twin.twin.model.scenario import Scenario
 
 _INT_RANGE = {INT8: (-128, 127), INT16: (-32768, 32767), INT32: (-(2**31), 2**31 - 1)}
 

@@ -1,10 +1,10 @@
-"""The twin's link impairment (:mod:`twin.netem`) as a standalone UDP proxy, for any MAVLink peer.
+"""The twin's link impairment (:mod:`twin.emulator.netem`) as a standalone UDP proxy, for any MAVLink peer.
 
 ``NetemProxy(listen_port, forward=(host, port), faults, seed)`` receives datagrams on
 ``listen_port`` (from a vehicle: a SITL autopilot or ``uav-twin twin`` pointed at it) and sends them,
 impaired, to ``forward`` (the ground station); what comes back to the proxy's forwarding socket
 goes, impaired the other way, to the address last heard on the listen port.  Each direction has
-its own seeded :class:`~twin.netem.ImpairedLink` (seed and seed + 1), so the same seed loses,
+its own seeded :class:`~twin.emulator.netem.ImpairedLink` (seed and seed + 1), so the same seed loses,
 delays, duplicates and reorders the same datagrams of the same sequence.  Delays are wall-clock.
 """
 
@@ -17,8 +17,8 @@ import threading
 import time
 from dataclasses import dataclass
 
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.netem import ImpairedLink, LinkFaults, LinkStats
+from uav_twin.twin.emulator.netem import ImpairedLink, LinkFaults, LinkStats
+from uav_twin.twin.model.errors import UavTwinError
 
 
 @dataclass(frozen=True)

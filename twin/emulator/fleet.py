@@ -2,7 +2,7 @@
 
 ::
 
-    from uav_twin.twin.fleet import FleetEmulator
+    from uav_twin.twin.emulator.fleet import FleetEmulator
     with FleetEmulator(scenario, n_uavs=3, base_port=14540, speed=720.0) as fleet:
         ...  # vehicle i (sysid i+1) sends to 127.0.0.1:14540+i and answers whoever writes to it
         fleet.wait_day_end(timeout_s=300)
@@ -28,15 +28,15 @@ import traceback
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from uav_twin.twin.clock import SimClock
-from uav_twin.twin.errors import UavTwinError
-from uav_twin.twin.faults import VehicleFault
-from uav_twin.twin.geo import LocalFrame
-from uav_twin.twin.link import HEARTBEAT_PERIOD_S, VehicleLink
-from uav_twin.twin.netem import LinkFaults
-from uav_twin.twin.personality import personality
-from uav_twin.twin.scenario import Scenario
-from uav_twin.twin.vehicle import Vehicle
+from uav_twin.twin.emulator.clock import SimClock
+from uav_twin.twin.emulator.faults import VehicleFault
+from uav_twin.twin.emulator.link import HEARTBEAT_PERIOD_S, VehicleLink
+from uav_twin.twin.emulator.netem import LinkFaults
+from uav_twin.twin.emulator.personality import personality
+from uav_twin.twin.emulator.vehicle import Vehicle
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.geo import LocalFrame
+from uav_twin.twin.model.scenario import Scenario
 
 _MAX_STEP_S = 10.0  # max mode: never jump more than this much simulated time per turn
 _TURN_BUDGET_S = 0.02  # wall: at most this long simulating before servicing I/O again
@@ -88,11 +88,11 @@ class FleetEmulator:
 
     Faults and security, vehicle indices 0-based (sysid - 1):
 
-    * ``link_faults``: a :class:`~twin.netem.LinkFaults` for every vehicle, or
+    * ``link_faults``: a :class:`~twin.emulator.netem.LinkFaults` for every vehicle, or
       ``{index: LinkFaults}``; both directions of each impaired link get their own seeded
-      :class:`~twin.netem.ImpairedLink` (``fault_seed``).  :meth:`unplug` / :meth:`set_link_down`
+      :class:`~twin.emulator.netem.ImpairedLink` (``fault_seed``).  :meth:`unplug` / :meth:`set_link_down`
       silence a link for a while.
-    * ``faults``: scheduled :class:`~twin.faults.VehicleFault` (battery capacity / failure,
+    * ``faults``: scheduled :class:`~twin.emulator.faults.VehicleFault` (battery capacity / failure,
       motor failure) applied at their exact simulated instant; :meth:`schedule_fault` at run time.
     * ``signing_key``: 32 bytes; every vehicle not in ``unsigned_uavs`` signs what it sends and
       rejects (and counts) unsigned or wrongly signed messages except HEARTBEAT / RADIO_STATUS.
@@ -100,7 +100,7 @@ class FleetEmulator:
     The vehicles and their start:
 
     * ``autopilot``: ``"px4"`` (default) or ``"ardupilot"``: the personality every vehicle has
-      (:mod:`twin.personality`: identity, modes, mission protocol, parameters, as that autopilot);
+      (:mod:`twin.emulator.personality`: identity, modes, mission protocol, parameters, as that autopilot);
     * ``t0_s``: the simulated time the day starts at (s since 00:00, e.g. to fly a window of a plan)
       and ``initial_wh``: each vehicle's battery then (one value for all, or one per vehicle;
       default the scenario's ``battery.initial_wh``);
@@ -108,7 +108,7 @@ class FleetEmulator:
       unit), e.g. ``{"COM_DISARM_PRFLT": -1}``;
     * ``timing``: ``"ideal"`` (default: moves take distance / speed, as the paper's model) or
       ``"autopilot"`` (plus the personality's spin-up, settling and landing start, as measured on its
-      SITL build: :class:`twin.personality.Timing`);
+      SITL build: :class:`twin.emulator.personality.Timing`);
     * ``first_uav``: this emulator is one shard of a larger fleet: its ``n_uavs`` vehicles are the
       fleet's ``first_uav`` .. ``first_uav + n_uavs - 1`` (sysid, home, ports and link-fault seeds as
       in the whole fleet); every index its methods and options take stays its own, 0-based.
@@ -309,7 +309,7 @@ class FleetEmulator:
         link.set_down(down, until)
 
     def schedule_fault(self, i: int, kind: str, value: float = 0.0, at_s: float | None = None) -> None:
-        """Inject a vehicle fault (see :mod:`twin.faults`) at simulated ``at_s`` (None: now), safely
+        """Inject a vehicle fault (see :mod:`twin.emulator.faults`) at simulated ``at_s`` (None: now), safely
         from any thread: the fleet loop applies it."""
         VehicleFault(i, 0.0 if at_s is None else at_s, kind, value)  # validates
         if not 0 <= i < self.n_uavs:
@@ -320,7 +320,7 @@ class FleetEmulator:
         """Counters since start: frames / datagrams / bytes sent, worst heartbeat gap (wall s),
         what was received and dropped (bad = garbage / bad CRC / truncated, wrong_target,
         rejected = unsigned or badly signed), link-fault losses, and ``vehicles``: one dict of
-        counters per vehicle (:meth:`twin.link.VehicleLink.counters`)."""
+        counters per vehicle (:meth:`twin.emulator.link.VehicleLink.counters`)."""
         links = self.links
         per = [lk.counters() for lk in links]
 

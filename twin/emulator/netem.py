@@ -15,7 +15,7 @@ import heapq
 import random
 from dataclasses import dataclass, field, fields
 
-from uav_twin.twin.errors import UavTwinError
+from uav_twin.twin.model.errors import UavTwinError
 
 
 @dataclass(frozen=True)

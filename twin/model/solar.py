@@ -9,7 +9,7 @@ midnight of that date.  The irradiance is sampled every :data:`STEP_S` seconds a
 piecewise linear between samples; the harvest power (Eq. 5 of that irradiance) is taken as
 piecewise linear on a sub-grid of :data:`SUB` points per step, and the power, its integral (the
 harvest energy, exact for that piecewise-linear power) and the charge window all come from that
-one sub-grid, so they agree exactly.  Everything reads it through :mod:`twin.physics`.
+one sub-grid, so they agree exactly.  Everything reads it through :mod:`twin.model.physics`.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ retries, and the wall time.  Rows:
 
 * ``none``: the fault-free day (the reference for served users);
 * ``loss 5/20/40 %``: ``--loss P`` both ways on every link (``--protocol-timeout 0.5``);
-* ``delay 100 ms``: ``--delay 100`` both ways;
+* ``delay 100 ms``: ``--delay 0.1`` both ways;
 * ``kill + attach``: ``uav-twin twin`` runs the fleet, ``uav-twin run --connect`` is SIGKILLed mid-day,
   ``uav-twin run --connect --attach`` finishes it (served users: each hour from whichever log saw it);
 * ``battery 50 %``: ``--fault uav=0,at=00:30,battery=0.5``, without and with ``--replan``;
@@ -236,7 +236,7 @@ def main() -> int:
         ("loss 5 %", lambda: cli_run(tmp, "loss 5 %", "--speed", "max", "--loss", "0.05", *pt)),
         ("loss 20 %", lambda: cli_run(tmp, "loss 20 %", "--speed", "max", "--loss", "0.2", *pt)),
         ("loss 40 %", lambda: cli_run(tmp, "loss 40 %", "--speed", "max", "--loss", "0.4", *pt)),
-        ("delay 100 ms", lambda: cli_run(tmp, "delay 100 ms", "--speed", "max", "--delay", "100")),
+        ("delay 100 ms", lambda: cli_run(tmp, "delay 100 ms", "--speed", "max", "--delay", "0.1")),
         ("kill + attach", lambda: kill_attach(tmp)),
         (
             "battery 50 %",

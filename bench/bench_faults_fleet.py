@@ -35,7 +35,7 @@ ROWS = [
     ("loss 40 %", ("--loss", "0.4")),
     (
         "30 % + dup/reorder/delay",
-        ("--loss", "0.3", "--duplicate", "0.05", "--reorder", "0.05", "--delay", "20", "--jitter", "10"),
+        ("--loss", "0.3", "--duplicate", "0.05", "--reorder", "0.05", "--delay", "0.02", "--jitter", "0.01"),
     ),
 ]
 

@@ -90,7 +90,7 @@ def _train(problem, folder: Path, minutes: float, args) -> dict:
     run = TrainRun(
         episodes=10**6,
         seed=args.seed,
-        time_limit_min=minutes,
+        time_limit_s=minutes * 60.0,
         eval_every=args.eval_every,
         checkpoint_every=1000,
         progress=False,

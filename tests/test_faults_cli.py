@@ -71,7 +71,7 @@ def test_cli_prints_faults_and_signing_and_runs_the_day(tmp_path) -> None:
     base = free_base_port(3)
     r = _run(
         "--uavs", "3", "--base-port", str(base), "--speed", "max", "--exit-at-day-end",
-        "--loss", "0.2", "--delay", "5", "--faulty-uavs", "0,2", "--signing-key", str(key),
+        "--loss", "0.2", "--delay", "0.005", "--faulty-uavs", "0,2", "--signing-key", str(key),
         "--unsigned-uavs", "1", "--fault", "uav=2,at=10:30,battery=0.5", "--fault", "uav=0,at=9.25,motor=off",
         "--bind", "127.0.0.1", "--cloud", "11-14=0.3",
     )  # fmt: skip

@@ -30,7 +30,28 @@ VERBS = (
 )
 
 
+class _Formatter(argparse.HelpFormatter):
+    """argparse's formatter, with every option's default shown where its help does not say it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if shows_default(action) and "default" not in text:
+            text += " (default: %(default)s)"
+        return text
+
+
+def shows_default(action: argparse.Action) -> bool:
+    """Whether ``action`` has a default worth printing (not a flag's False, not None, not empty)."""
+    if action.nargs == 0 or action.default in (None, argparse.SUPPRESS) or action.default == []:
+        return False
+    return not isinstance(action, argparse._HelpAction | argparse._VersionAction)
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> None:  # one line, exit 2 (argparse's own code)
         self.exit(2, f"uav-twin: error: {message} (see '{self.prog} --help')\n")
 

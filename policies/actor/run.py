@@ -19,8 +19,8 @@ class TrainRun(Config):
         200, "episodes between evaluations of the true objective", at_least(1, "an integer")
     )
     checkpoint_every: int = option(1000, "episodes between checkpoints", at_least(1, "an integer"))
-    time_limit_min: float | None = option(
-        None, "stop after this many minutes, writing the model (default: no limit)", above(0)
+    time_limit_s: float | None = option(
+        None, "stop after this many wall seconds, writing the model (default: no limit)", above(0)
     )
     threads: int = option(1, "torch threads (at most 2 are used)", at_least(1, "an integer"))
     progress: bool = option(True, "show a progress bar")

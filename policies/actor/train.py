@@ -269,8 +269,8 @@ def _callback(tr: _Trainer, bar: Any) -> Any:
                 tr.checkpoint(self.done)
             if self.done >= run.episodes:
                 return False
-            limit = run.time_limit_min
-            return not (limit is not None and time.perf_counter() - tr.t_start > limit * 60.0)
+            limit = run.time_limit_s
+            return not (limit is not None and time.perf_counter() - tr.t_start > limit)
 
     return Progress()
 
@@ -279,7 +279,7 @@ def train_actor(
     problem: P3Problem, out_dir: str | Path, config: DDPGConfig, run: TrainRun | None = None
 ) -> dict:
     """Train (or resume in ``out_dir``) the learner of ``config`` until ``run.episodes`` episodes
-    or ``run.time_limit_min``.  ``config.n_envs`` days run in lockstep; each lockstep hour adds
+    or ``run.time_limit_s``.  ``config.n_envs`` days run in lockstep; each lockstep hour adds
     ``n_envs`` transitions and makes ``config.gradient_steps`` updates.  The saved planning model
     is the actor with the best true objective (``twin.model.evaluate``, with the training repair) seen
     at the evaluations; the model remembers the repair and plans with it."""

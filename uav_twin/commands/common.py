@@ -4,12 +4,39 @@ from __future__ import annotations
 
 import argparse
 
+QUIET_HELP = "print nothing but errors (no progress bar, no table, no warnings)"
+
+
+def add_quiet(p: argparse.ArgumentParser) -> None:
+    """``--quiet``: the one meaning every verb gives it."""
+    p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
+
+
+def add_delay_args(g: argparse._ArgumentGroup | argparse.ArgumentParser) -> None:
+    """``--delay S`` / ``--jitter S``: a link's one-way delay and its +- jitter, seconds (in ms in
+    :func:`link_faults`)."""
+    g.add_argument("--delay", type=float, default=0.0, metavar="S", help="one-way delay, s (e.g. 0.02)")
+    g.add_argument("--jitter", type=float, default=0.0, metavar="S", help="+- jitter on the delay, s")
+
+
+def link_faults(args: argparse.Namespace):
+    """The :class:`twin.emulator.netem.LinkFaults` of ``--loss``, ``--delay S``, ``--jitter S``,
+    ``--duplicate`` and ``--reorder`` (its delays in ms)."""
+    from uav_twin.twin.emulator.netem import LinkFaults
+
+    return LinkFaults(
+        loss=args.loss,
+        delay=args.delay * 1000.0,
+        jitter=args.jitter * 1000.0,
+        duplicate=args.duplicate,
+        reorder=args.reorder,
+    )
+
 
 def add_fault_args(g: argparse._ArgumentGroup) -> None:
     """Link and vehicle fault flags of the twin (``uav-twin twin`` and the embedded twin of ``run``)."""
     g.add_argument("--loss", type=float, default=0.0, metavar="P", help="datagram loss probability")
-    g.add_argument("--delay", type=float, default=0.0, metavar="MS", help="one-way delay, ms")
-    g.add_argument("--jitter", type=float, default=0.0, metavar="MS", help="+- jitter on the delay, ms")
+    add_delay_args(g)
     g.add_argument("--duplicate", type=float, default=0.0, metavar="P", help="duplication probability")
     g.add_argument("--reorder", type=float, default=0.0, metavar="P", help="reordering probability")
     g.add_argument(

@@ -9,7 +9,14 @@ from uav_twin.missions.plan import load_plan
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evaluate", help="score a plan: battery, constraints C3.1/C3.2, objective")
+    p = sub.add_parser(
+        "evaluate",
+        help="score a plan: battery, constraints C3.1/C3.2, objective",
+        description="Score a plan's schedule with the one evaluator (twin.model.evaluate): per hour the "
+        "UAVs serving, users served, harvest and energy used; the battery trajectory, the violations of "
+        "C3.1 (service floor) and C3.2 (battery), and the objective. A periodic plan also says whether its "
+        "day ends where it starts.",
+    )
     p.add_argument("plan", help="plan.json")
     p.add_argument("--json", action="store_true", help="print the evaluation as JSON")
     p.set_defaults(func=run)

@@ -6,6 +6,8 @@ import argparse
 import signal
 import time
 
+from uav_twin.commands.common import add_delay_args, add_quiet, link_faults
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -26,13 +28,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--loss", type=float, default=0.0, metavar="P", help="datagram loss probability, both ways"
     )
-    p.add_argument("--delay", type=float, default=0.0, metavar="MS", help="one-way delay, ms")
-    p.add_argument("--jitter", type=float, default=0.0, metavar="MS", help="+- jitter on the delay, ms")
+    add_delay_args(p)
     p.add_argument("--duplicate", type=float, default=0.0, metavar="P", help="duplication probability")
     p.add_argument("--reorder", type=float, default=0.0, metavar="P", help="reordering probability")
     p.add_argument("--seed", type=int, default=0, help="seed of the impairment (the way back uses seed + 1)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -47,7 +48,6 @@ def parse_forward(text: str) -> tuple[str, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uav_twin.twin.emulator.netem import LinkFaults
     from uav_twin.twin.emulator.netproxy import NetemProxy
     from uav_twin.twin.model.errors import UavTwinError
 
@@ -55,9 +55,7 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--listen {args.listen}: expected a UDP port 1-65535")
     if args.duration is not None and args.duration <= 0:
         raise UavTwinError(f"--duration {args.duration}: expected a positive number of seconds")
-    faults = LinkFaults(
-        loss=args.loss, delay=args.delay, jitter=args.jitter, duplicate=args.duplicate, reorder=args.reorder
-    )
+    faults = link_faults(args)
     proxy = NetemProxy(args.listen, parse_forward(args.forward), faults, args.seed)
     old = {s: signal.signal(s, lambda *_: proxy.stop()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from uav_twin.commands.common import add_quiet
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -40,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=int,
         help="processes computing the hours in parallel (default: every core on a city-sized area, else 1)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.add_argument("--out", required=True, help="mapping file to write (.json)")
     p.set_defaults(func=run)
 
@@ -102,7 +104,8 @@ def run(args: argparse.Namespace) -> int:
             workers=default_workers(scenario) if args.workers is None else args.workers,
         )
     mapping.save(out)
-    print(
+    say = (lambda *a: None) if args.quiet else print
+    say(
         f"wrote {out}: {mapping.n_hours} hours x m = 0..{mapping.max_uavs} ({args.method}, "
         f"{mapping.meta['compute_s']:.1f} s)"
     )
@@ -110,5 +113,5 @@ def run(args: argparse.Namespace) -> int:
         from uav_twin.tools.p2_figures import write_figures
 
         for path in write_figures(scenario, mapping, args.figures, hour=args.figure_hour):
-            print(f"wrote {path}")
+            say(f"wrote {path}")
     return 0

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from uav_twin.commands.common import add_quiet
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -18,14 +20,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("log", metavar="LOG.mcap")
     p.add_argument("--out", metavar="DIR", help="folder for summary.json and plots (default: LOG.replay/)")
     p.add_argument("--serve", action="store_true", help="stream the log via the Foxglove WebSocket server")
-    p.add_argument(
-        "--speed", type=float, default=60.0, help="--serve: simulated seconds per wall second (60)"
-    )
-    p.add_argument("--port", type=int, default=8765, help="--serve: WebSocket port (8765)")
-    p.add_argument("--host", default="127.0.0.1", help="--serve: address to bind (127.0.0.1)")
+    p.add_argument("--speed", type=float, default=60.0, help="--serve: simulated seconds per wall second")
+    p.add_argument("--port", type=int, default=8765, help="--serve: WebSocket port")
+    p.add_argument("--host", default="127.0.0.1", help="--serve: address to bind")
     p.add_argument("--loop", action="store_true", help="--serve: start over at the end")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    p.add_argument("--quiet", action="store_true", help="no table")
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     if args.speed <= 0:
         raise UavTwinError(f"--speed: expected a positive number, got {args.speed}")
     rep = replay_log(log)
-    if rep.truncated:
+    if rep.truncated and not args.quiet:
         print(
             f"uav-twin replay: warning: {log} is truncated ({rep.truncated}); replayed up to its last whole "
             f"chunk ({rep.messages} messages, to {_last_hour(rep):.2f} h of the day)",

@@ -9,7 +9,7 @@ import threading
 from importlib import resources
 from pathlib import Path
 
-from uav_twin.commands.common import add_fault_args
+from uav_twin.commands.common import add_fault_args, add_quiet, link_faults
 from uav_twin.commands.sitl import add_bringup_wall, check_bringup_wall
 
 
@@ -131,7 +131,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="fly the window from A:00 (from the plan's state then) to B (H or H:MM), e.g. 5-8 or 5-5:20",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -229,12 +229,9 @@ def run(args: argparse.Namespace) -> int:
 def _fault_options(args: argparse.Namespace, plan) -> dict:
     """The fault flags as RunOptions fields (one-line UavTwinError on bad input)."""
     from uav_twin.twin.emulator.faults import VehicleFault, apply_clouds, parse_index_list, parse_time_of_day
-    from uav_twin.twin.emulator.netem import LinkFaults
     from uav_twin.twin.model.errors import UavTwinError
 
-    lf = LinkFaults(
-        loss=args.loss, delay=args.delay, jitter=args.jitter, duplicate=args.duplicate, reorder=args.reorder
-    )
+    lf = link_faults(args)
     faulty = parse_index_list(args.faulty_uavs, "--faulty-uavs") if args.faulty_uavs else None
     faults = [VehicleFault.parse(spec) for spec in args.fault]
     unplugs = []

@@ -8,7 +8,14 @@ from uav_twin.twin.model.scenario import field_docs, load_scenario, save_scenari
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("scenario", help="show, check or write a scenario (defaults: paper Table I)")
+    p = sub.add_parser(
+        "scenario",
+        help="show, check or write a scenario (defaults: paper Table I)",
+        description="show: every parameter with its value, unit and meaning; check: load a scenario file "
+        "and say whether it is valid (one line naming the bad field if not); init: write the defaults "
+        "(the paper's Table I) to --out as TOML or JSON to edit. Every verb's --scenario takes such a file "
+        "or a shipped name (paper, city).",
+    )
     p.add_argument(
         "action", choices=["show", "check", "init"], help="show values, check a file, write defaults"
     )

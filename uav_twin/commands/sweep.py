@@ -7,6 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from uav_twin.commands.common import add_quiet
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -30,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--retry-failed", action="store_true", help="run the cells that failed before again")
     p.add_argument("--plot", metavar="DIR", help="draw the figures of the sweep in DIR (runs nothing)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -58,9 +60,8 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--out {out}: a file; give a folder")
     check_address(args.address)
     cells = spec.cells()
-    print(
-        f"sweep {spec.path.name}: {len(cells)} cells of '{spec.kind}' -> {out}", file=sys.stderr, flush=True
-    )
+    say = (lambda *a, **k: None) if args.quiet else print
+    say(f"sweep {spec.path.name}: {len(cells)} cells of '{spec.kind}' -> {out}", file=sys.stderr, flush=True)
     bar = None if args.quiet else _Progress()
     try:
         res = run_sweep(
@@ -74,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    print(
+    say(
         f"sweep: {res.cells} cells, {res.ran} run now in {res.wall_s:.1f} s, {res.skipped} done before, "
         f"{res.failed} failed -> {res.table} (and .parquet)"
     )

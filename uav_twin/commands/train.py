@@ -5,13 +5,15 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
+from uav_twin.commands.common import add_quiet
+
 # TrainRun field -> the flag that sets it
 RUN_FLAGS = {
     "episodes": "--episodes",
     "seed": "--seed",
     "eval_every": "--eval-every",
     "checkpoint_every": "--checkpoint-every",
-    "time_limit_min": "--time-limit",
+    "time_limit_s": "--time-limit",
     "threads": "--threads",
 }
 
@@ -53,10 +55,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     fields = {f.name: f for f in dataclasses.fields(TrainRun)}
     for name, fl in RUN_FLAGS.items():
         f = fields[name]
-        kind = float if name == "time_limit_min" else int
+        kind = float if name == "time_limit_s" else int
         tail = "" if f.default is None else f" (default {f.default})"
         p.add_argument(fl, dest=name, type=kind, default=None, help=f"{f.metadata['doc']}{tail}")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.add_argument(
         "--no-repair", action="store_true", help="train without the feasibility repair (= --repair none)"
     )
@@ -107,7 +109,9 @@ def run(args: argparse.Namespace) -> int:
         found = f"best feasible objective {best['objective']:.1f} at episode {best['episode']}"
     else:
         found = "no feasible plan found yet (train longer)"
-    print(
-        f"train: {res['episodes']} episodes in {res['wall_s']:.0f} s{resumed}; {found} -> {args.out}/actor.pt"
-    )
+    if not args.quiet:
+        print(
+            f"train: {res['episodes']} episodes in {res['wall_s']:.0f} s{resumed}; {found} "
+            f"-> {args.out}/actor.pt"
+        )
     return 0

@@ -7,7 +7,7 @@ import signal
 import sys
 import threading
 
-from uav_twin.commands.common import add_fault_args
+from uav_twin.commands import common
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--exit-at-day-end", action="store_true", help="exit 0 once the simulated day (n_hours) is over"
     )
     g = p.add_argument_group("link faults (both directions of each impaired link; wall-clock times)")
-    add_fault_args(g)
+    common.add_fault_args(g)
     g = p.add_argument_group("security")
     g.add_argument(
         "--signing-key",
@@ -94,9 +94,7 @@ def run(args: argparse.Namespace) -> int:
     if args.cloud:
         cf = apply_clouds(scenario.solar.cloud_factor, scenario.fleet.n_hours, args.cloud)
         scenario = scenario.override(**{"solar.cloud_factor": cf})
-    lf = LinkFaults(
-        loss=args.loss, delay=args.delay, jitter=args.jitter, duplicate=args.duplicate, reorder=args.reorder
-    )
+    lf = common.link_faults(args)
     link_faults: LinkFaults | dict[int, LinkFaults] | None = lf if lf.active else None
     if args.faulty_uavs is not None:
         if not lf.active:

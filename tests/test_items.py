@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import datetime as dt
 import math
+from zoneinfo import ZoneInfo
 
 import pymap3d
 import pytest
@@ -95,15 +97,22 @@ def test_px4_takes_off_again_with_a_waypoint_ardupilot_with_a_takeoff(plan):
 
 
 def test_ardupilot_waits_for_the_time_of_day_on_its_clock(plan):
+    """The plan's hours are the site's local hours; ArduCopter's clock is UTC: a wait for hour h waits
+    for h:00 local time as a UTC time of day (Oxford, Ohio in June: EDT, UTC-4)."""
     items = uav_mission(plan, 0, ARDUPILOT)
     waits = [it for it in items if it.kind == WAIT]
     hours = [g.hour for g in uav_legs(plan, 0) if g.kind == WAIT]
+    site = plan.scenario.site
+    zone = dt.datetime.fromisoformat(site.date).replace(tzinfo=ZoneInfo(site.timezone))
+    utc_h = -zone.utcoffset().total_seconds() / 3600.0
+    assert plan.scenario.site.timezone == "America/New_York" and utc_h == 4.0
     assert [(w.param1, w.param2, w.param3, w.param4) for w in waits] == [
-        (-1.0, float(h), 0.0, 0.0) for h in hours
+        (-1.0, float((h + utc_h) % 24), 0.0, 0.0) for h in hours
     ]
     assert all(w.command == MAV_CMD_NAV_DELAY for w in waits)  # in the air too: ArduCopter holds
     shifted = [it for it in uav_mission(plan, 0, ARDUPILOT, utc_offset_s=5 * 3600 + 61) if it.kind == WAIT]
-    assert (shifted[-1].param2, shifted[-1].param3, shifted[-1].param4) == (hours[-1] + 5.0, 1.0, 1.0)
+    last = (shifted[-1].param2, shifted[-1].param3, shifted[-1].param4)
+    assert last == ((hours[-1] + utc_h + 5.0) % 24, 1.0, 1.0)
 
 
 def test_waits_only_at_changing_hours(plan):

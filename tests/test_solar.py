@@ -13,7 +13,7 @@ from uav_twin.twin.model.errors import ScenarioError
 from uav_twin.twin.model.scenario import load_scenario
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning:pvlib")  # pvlib's own pandas calls
-SITE = {"solar.model": "clearsky", "site.timezone": "America/New_York"}
+SITE = {"solar.model": "clearsky"}
 
 
 def _scenario(date: str):
@@ -30,6 +30,22 @@ def test_clearsky_irradiance_is_pvlibs_at_the_site():
         t = pd.DatetimeIndex([pd.Timestamp("2026-06-21", tz=site.timezone) + pd.Timedelta(hours=hour)])
         ref = float(loc.get_clearsky(t, model="ineichen")["ghi"].iloc[0])
         assert float(physics.irradiance(s, hour)) == pytest.approx(ref, rel=1e-6, abs=1e-6)
+
+
+def test_the_papers_site_keeps_its_own_time_and_clearsky_peaks_at_local_solar_noon():
+    """Oxford, Ohio is on America/New_York: the plan's hours are local hours, so the clear-sky
+    harvest peaks in the hour of local solar noon (13:41 EDT on 21 June at 84.75 deg W), and a site
+    moved elsewhere with its own zone peaks at its own solar noon too."""
+    s = _scenario("2026-06-21")
+    assert load_scenario(None).site.timezone == "America/New_York"
+    t = np.linspace(0.0, 24.0, 24 * 60 + 1)
+    noon = float(t[np.argmax(physics.harvest_power(s, t))])
+    assert 13.55 < noon < 13.85, noon
+    zurich = s.override(**{"site.origin_lat": 47.37, "site.origin_lon": 8.55, "site.timezone": "Europe/Zurich"})
+    noon_zh = float(t[np.argmax(physics.harvest_power(zurich, t))])
+    assert 13.3 < noon_zh < 13.6, noon_zh  # 12:00 + (15 - 8.55) deg x 4 min + DST, less 2 min of EoT
+    served = np.asarray(s.users.per_hour, float)
+    assert served[:5].sum() == 0 and served[9:17].min() > 0  # the users' day is the site's daytime
 
 
 def test_june_noon_beats_december_noon_and_nights_are_dark():
@@ -69,6 +85,7 @@ def test_clearsky_reaches_the_planners_through_physics():
     [
         ('[solar]\nmodel = "sunny"\n', "solar.model: expected 'paper' or 'clearsky'"),
         ('[site]\ntimezone = "Mars/Olympus"\n', "site.timezone: unknown time zone 'Mars/Olympus'"),
+        ("[site]\norigin_lat = 47.4\norigin_lon = 8.5\n", "site.timezone: the site is moved"),
     ],
 )
 def test_bad_solar_input_is_one_line(tmp_path, capsys, text, words):

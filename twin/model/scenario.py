@@ -192,7 +192,11 @@ class Site:
     origin_lon: float = _f(-84.7452, "deg", "longitude of the origin", lo=-180.0, hi=180.0)
     origin_alt: float = _f(290.0, "m", "ground altitude (AMSL) at the origin", lo=-500.0, hi=9000.0)
     date: str = _f("2026-06-21", "", "date of the simulated day (YYYY-MM-DD), in site.timezone")
-    timezone: str = _f("UTC", "", "IANA time zone of the plan's hours (hour 0 is 00:00 local time)")
+    timezone: str = _f(
+        "America/New_York",
+        "",
+        "IANA time zone of the site: the plan's hours are its local hours (hour 0 is 00:00)",
+    )
     home_spacing_m: float = _f(10.0, "m", "spacing of the UAVs' homes on a line east of the origin", lo=0.0)
 
 
@@ -280,6 +284,7 @@ class Scenario:
                 except ScenarioError as err:
                     raise ScenarioError(f"{source}: {err}") from None
             sections[name] = sec_cls(**kwargs)
+        _check_site_zone(data.get("site"), source)
         try:
             return cls(**sections)
         except ScenarioError as err:
@@ -324,6 +329,22 @@ class Scenario:
                 raise ScenarioError(f"unknown scenario field '{dotted}'")
             data[sec][key] = list(value) if isinstance(value, tuple) else value
         return Scenario.from_dict(data)
+
+
+def _check_site_zone(site: Any, source: str) -> None:
+    """A scenario that moves the site names its time zone: the plan's hours are the site's local hours,
+    and the paper's zone (Oxford, Ohio) is no default for another place."""
+    if not isinstance(site, dict) or "timezone" in site:
+        return
+    paper = Site()
+    moved = any(
+        k in site and abs(float(site[k]) - getattr(paper, k)) > 1e-9 for k in ("origin_lat", "origin_lon")
+    )
+    if moved:
+        raise ScenarioError(
+            f"{source}: site.timezone: the site is moved (site.origin_lat / origin_lon) but its time zone is "
+            "not given; add site.timezone = the site's IANA zone, e.g. 'Europe/Zurich' or 'UTC'"
+        )
 
 
 def _coerce(name: str, value: Any, hint: Any) -> Any:

@@ -72,10 +72,12 @@ def test_train_then_plan_ddpg_end_to_end(tmp_path, capsys):
     out = tmp_path / "model"
     args = ["train", "--mapping", str(mp), "--uavs", "3", "--episodes", "32", "--n-envs", "8",
             "--gradient-steps", "1", "--learning-starts", "1", "--eval-every", "16",
-            "--checkpoint-every", "16", "--seed", "1", "--quiet", "--out", str(out)]  # fmt: skip
+            "--checkpoint-every", "16", "--seed", "1", "--out", str(out)]  # fmt: skip
     assert main(args) == 0
     for f in ("actor.pt", "meta.json", "model.zip", "episodes.csv", "eval.csv", "convergence.png"):
         assert (out / f).is_file(), f
+    refs = json.loads((out / "references.json").read_text())  # the plot's reference lines
+    assert refs["exact"] >= refs["greedy"] > 0.0
     assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 32
     args[args.index("--episodes") + 1] = "48"  # resume from the checkpoint
     assert main(args) == 0

@@ -8,7 +8,9 @@ Output folder::
     checkpoint/      model.zip (SB3 agent incl. optimiser and noise state), replay.npz, state.json
     actor.pt, meta.json   the planning model (best evaluated actor), see policies.actor.model
     model.zip        the last SB3 agent
-    convergence.png  episode return, moving mean over 300 episodes with its 95 % interval
+    references.json  the exact optimum and greedy's objective of the training problem
+    convergence.png  episode return, moving mean over 300 episodes with its 95 % interval; below it the
+                     evaluations' objective against the exact optimum and greedy
 """
 
 from __future__ import annotations
@@ -85,15 +87,79 @@ def read_returns(episodes_csv: Path) -> np.ndarray:
     return np.array([float(r["return"]) for r in rows])
 
 
-def plot_convergence(episodes_csv: Path, out_png: Path, window: int = 300, label: str = "") -> None:
-    """Fig. 3: episode return, moving mean over ``window`` episodes, 95 % interval of that mean."""
+def reference_objectives(
+    problem: P3Problem, out: Path, time_limit_s: float = 60.0
+) -> dict[str, float | None]:
+    """The training problem's exact optimum and greedy's objective (``twin.model.evaluate``), kept in
+    ``out/references.json`` (a resumed run reads them back); None where a planner finds no plan."""
+    path = out / "references.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    from uav_twin.policies.planners import make_schedule
+
+    refs: dict[str, float | None] = {}
+    for policy, kw in (("exact", {"time_limit": time_limit_s}), ("greedy", {})):
+        try:
+            sched, _ = make_schedule(policy, problem.scenario, None, problem=problem, **kw)
+            refs[policy] = float(problem.evaluate(sched).objective)
+        except UavTwinError:
+            refs[policy] = None
+    atomic_write_text(path, json.dumps(refs) + "\n")
+    return refs
+
+
+def read_evals(eval_csv: Path) -> np.ndarray:
+    """``eval.csv`` as rows of (episode, objective with repair, feasible, objective raw, feasible)."""
+    if not eval_csv.is_file():
+        return np.zeros((0, 5))
+    with eval_csv.open() as fh:
+        rows = list(csv.DictReader(fh))
+    keys = ("episode", "objective_repair", "feasible_repair", "objective_raw", "feasible_raw")
+    return np.array([[float(r[k]) for k in keys] for r in rows]).reshape(-1, 5)
+
+
+def _plot_evals(ax: Any, evals: np.ndarray, refs: dict[str, float | None]) -> None:
+    """The evaluations' objective (filled: feasible) against the exact optimum and greedy."""
+    for col, name, style in ((1, "evaluation, repaired", "o-"), (3, "evaluation, raw actor", "s--")):
+        if evals.size:
+            line = ax.plot(evals[:, 0], evals[:, col], style, ms=3, lw=1, label=name)[0]
+            bad = evals[:, col + 1] == 0
+            ax.plot(evals[bad, 0], evals[bad, col], "x", color=line.get_color(), ms=6)
+    for key, style, color in (("exact", "-", "black"), ("greedy", ":", "tab:red")):
+        if refs.get(key) is not None:
+            ax.axhline(refs[key], ls=style, color=color, lw=1.2, label=f"{key} {refs[key]:.0f}")
+    ax.set_ylabel("objective (x: infeasible)")
+    if refs.get("exact") is not None and evals.size:  # the interesting band: greedy's level and above
+        lo = min(v for v in (refs.get("greedy"), refs["exact"] * 0.8) if v is not None)
+        top = max(refs["exact"], float(np.nanmax(evals[:, [1, 3]])))
+        ax.set_ylim(lo - 0.02 * abs(top), top + 0.02 * abs(top))
+    ax.legend(loc="lower right", fontsize=7)
+
+
+def plot_convergence(
+    episodes_csv: Path,
+    out_png: Path,
+    window: int = 300,
+    label: str = "",
+    eval_csv: Path | None = None,
+    refs: dict[str, float | None] | None = None,
+) -> None:
+    """Fig. 3: episode return, moving mean over ``window`` episodes, 95 % interval of that mean; with
+    ``eval_csv``, a second panel of the evaluations' true objective against ``refs`` (exact, greedy)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     r = read_returns(episodes_csv)
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    evals = read_evals(eval_csv) if eval_csv is not None else np.zeros((0, 5))
+    if eval_csv is not None:
+        fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+        _plot_evals(ax2, evals, refs or {})
+        ax2.set_xlabel("episode")
+    else:
+        fig, ax = plt.subplots(figsize=(7, 3.6))
+        ax.set_xlabel("episode")
     if r.size:
         w = max(1, min(window, r.size // 4 or 1))  # short runs: a shorter window, labelled
         k = np.ones(w) / w
@@ -104,7 +170,6 @@ def plot_convergence(episodes_csv: Path, out_png: Path, window: int = 300, label
         ax.plot(np.arange(1, r.size + 1), r, color="0.8", lw=0.5, label="episode")
         ax.plot(x, mean, lw=1.5, label=label or f"mean over {w}")
         ax.fill_between(x, mean - half, mean + half, alpha=0.3, label="95 % interval")
-    ax.set_xlabel("episode")
     ax.set_ylabel("episode reward")
     ax.set_title("DDPG convergence (P3)")
     ax.legend(loc="lower right", fontsize=8)
@@ -176,7 +241,7 @@ class _Trainer:
 
     def _fresh(self, config: DDPGConfig) -> ClippedDDPG:
         model = agent_class(config).from_config(self.env, config, seed=self.run.seed)
-        for p in (self.ep_csv, self.ev_csv):
+        for p in (self.ep_csv, self.ev_csv, self.out / "references.json"):
             p.unlink(missing_ok=True)
         if config.warm_start == "greedy":
             self.state["warm"] = warm_start_greedy(model, self.problem, self.env, seed=self.run.seed)
@@ -320,5 +385,6 @@ def train_actor(
     tr.checkpoint(done)
     tr.model.save(out / "model.tmp.zip")
     (out / "model.tmp.zip").replace(out / "model.zip")
-    plot_convergence(tr.ep_csv, out / "convergence.png")
+    refs = reference_objectives(problem, out)
+    plot_convergence(tr.ep_csv, out / "convergence.png", eval_csv=tr.ev_csv, refs=refs)
     return {"episodes": done, "wall_s": wall, "best": tr.best, "final": res, "resumed": tr.resumed}

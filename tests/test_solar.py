@@ -41,7 +41,9 @@ def test_the_papers_site_keeps_its_own_time_and_clearsky_peaks_at_local_solar_no
     t = np.linspace(0.0, 24.0, 24 * 60 + 1)
     noon = float(t[np.argmax(physics.harvest_power(s, t))])
     assert 13.55 < noon < 13.85, noon
-    zurich = s.override(**{"site.origin_lat": 47.37, "site.origin_lon": 8.55, "site.timezone": "Europe/Zurich"})
+    zurich = s.override(
+        **{"site.origin_lat": 47.37, "site.origin_lon": 8.55, "site.timezone": "Europe/Zurich"}
+    )
     noon_zh = float(t[np.argmax(physics.harvest_power(zurich, t))])
     assert 13.3 < noon_zh < 13.6, noon_zh  # 12:00 + (15 - 8.55) deg x 4 min + DST, less 2 min of EoT
     served = np.asarray(s.users.per_hour, float)

@@ -64,7 +64,7 @@ def fig2(scenario: Scenario, mapping, out: Path) -> None:
         label=f"min serving UAVs (p_min {scenario.service.p_min})",
     )
     b2.set_ylabel("UAVs")
-    b.set_xlabel("hour")
+    b.set_xlabel(scenario.site.hour_label)
     b.set_title("(b) user demand and minimum serving UAVs")
     h1, l1 = b.get_legend_handles_labels()
     h2, l2 = b2.get_legend_handles_labels()
@@ -117,7 +117,7 @@ def fig4(
     a.set_title("(a) hourly serving UAVs")
     a.legend(fontsize=6, ncol=2)
     b.set_ylabel("served users (accumulated)")
-    b.set_xlabel("hour")
+    b.set_xlabel(scenario.site.hour_label)
     b.set_title("(b) accumulated served users")
     b.legend(fontsize=6, ncol=2)
     fig.tight_layout()

@@ -199,6 +199,11 @@ class Site:
     )
     home_spacing_m: float = _f(10.0, "m", "spacing of the UAVs' homes on a line east of the origin", lo=0.0)
 
+    @property
+    def hour_label(self) -> str:
+        """The axis label of the plan's hours: local hours of the day, the zone named."""
+        return f"hour of day ({self.timezone})"
+
 
 _SECTIONS: dict[str, type] = {
     "levels": Levels,

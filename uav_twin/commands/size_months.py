@@ -77,6 +77,9 @@ def figure(rows: list[dict[str, Any]], site: Any) -> bytes:
     ax.set_xlabel("month (the 15th)")
     ax.set_ylabel("perpetual fleet, UAVs")
     ax.set_xticks(range(1, 13))
+    ax.set_xlim(0.4, 12.6)
+    ax.set_ylim(0, max(4, *sizes) * 1.15)  # a month without a steady state is a grey 'none', not a scale
+    ax.yaxis.get_major_locator().set_params(integer=True)
     ax2 = ax.twinx()
     ax2.plot(months, [r["harvest_wh_per_uav"] for r in rows], "o-", color="tab:orange")
     ax2.set_ylabel("clear-sky harvest per UAV at H_Chg, Wh/day", color="tab:orange")

@@ -11,8 +11,8 @@ Sections (``--only NAME`` runs one):
 * ``link`` - heartbeats and a mission upload through 5 / 20 / 40 % loss both ways (the vehicle
   re-requests, the ground station resends on silence), and 100 ms delay.
 
-The executor-side rows of the issue's fault matrix (executor kill, re-planning, served users)
-are the executor's (bench/bench_run.py and the missions tests).  Usage::
+Faults on the executor's side (executor kill, re-planning, served users) are measured by
+bench/bench_run.py and the missions tests.  Usage::
 
     .venv/bin/python bench/bench_faults.py [--only fuzz|link] [--fuzz-s 30] [--uavs 4]
 """

@@ -1,4 +1,5 @@
-"""Issue 7, executor side: vehicles that go silent are reported and picked up again, no re-upload."""
+"""Executor faults, silent vehicles: a vehicle that goes silent is reported and picked up again when it
+comes back, without a re-upload."""
 
 from __future__ import annotations
 

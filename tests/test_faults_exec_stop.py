@@ -1,4 +1,4 @@
-"""Issue 7, executor side: SIGINT/SIGTERM end a run cleanly; --attach after a SIGKILL; signing."""
+"""Executor faults, stopping: SIGINT/SIGTERM end a run cleanly; --attach after a SIGKILL; signing."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""twin.model.physics against the hand-computed figures of the foundation issue, plus properties."""
+"""twin.model.physics against figures computed by hand from the model's equations, plus properties."""
 
 from __future__ import annotations
 

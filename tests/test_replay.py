@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -72,35 +71,70 @@ def test_replay_of_a_log_cut_inside_the_header(log, tmp_path):
     assert r.returncode == 2 and "no plan" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_serve_streams_over_the_foxglove_websocket(log):
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+def _late_foxglove_client(port: int, subprotocol: str, late_s: float) -> dict:
+    """A Foxglove WebSocket client (the ``websockets`` library) that connects ``late_s`` after the
+    server is up, subscribes to every channel it is advertised and counts the messages that come."""
+    import json as _json
+    import struct
+
+    from websockets.sync.client import connect
+
+    time.sleep(late_s)
+    got = {"channels": 0, "messages": 0, "first_ns": None}
+    with connect(
+        f"ws://127.0.0.1:{port}", subprotocols=[subprotocol], open_timeout=20, close_timeout=1
+    ) as ws:
+        got["subprotocol"] = ws.subprotocol
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end and got["messages"] < 200:
+            try:
+                msg = ws.recv(timeout=5.0)
+            except TimeoutError:
+                break
+            if isinstance(msg, str):
+                doc = _json.loads(msg)
+                if doc.get("op") == "advertise":
+                    subs = [{"id": k, "channelId": c["id"]} for k, c in enumerate(doc["channels"])]
+                    got["channels"] += len(subs)
+                    ws.send(_json.dumps({"op": "subscribe", "subscriptions": subs}))
+            elif msg[0] == 1:  # MessageData: op, subscription id, log time (ns), payload
+                (t_ns,) = struct.unpack_from("<Q", msg, 5)
+                got["first_ns"] = t_ns if got["first_ns"] is None else min(got["first_ns"], t_ns)
+                got["messages"] += 1
+    return got
+
+
+@pytest.mark.parametrize("subprotocol", ["foxglove.sdk.v1", "foxglove.websocket.v1"])
+def test_serve_waits_for_a_late_client_of_either_subprotocol(log, subprotocol):
+    """Both names of the Foxglove WebSocket protocol connect; a client that connects a while after the
+    server started still gets the day from its first message (playback waits for a subscription)."""
     import threading
 
-    out = {}
+    from uav_twin.missions.mcaplog import LogReader
+
+    first_ns = min(t for _, t, _ in LogReader(log.log_path).records())
+    ready: dict = {}
+    out: dict = {}
 
     def run():
         try:
-            out["n"] = serve(log.log_path, speed=1e9, port=port, max_wall_s=5.0)
+            out["n"] = serve(
+                log.log_path, speed=2000.0, port=0, max_wall_s=40.0, on_ready=lambda p: ready.update(port=p)
+            )
         except Exception as err:  # surfaced by the assert below
             out["err"] = repr(err)
 
     th = threading.Thread(target=run)
     th.start()
-    deadline = time.monotonic() + 5
-    connected = False
-    while time.monotonic() < deadline and not connected:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-            connected = True
-        except OSError:
-            time.sleep(0.05)
-    th.join(30)
+    end = time.monotonic() + 30
+    while "port" not in ready:
+        assert time.monotonic() < end and "err" not in out, out
+        time.sleep(0.05)
+    got = _late_foxglove_client(ready["port"], subprotocol, late_s=1.5)
+    th.join(60)
     assert "err" not in out, out
-    assert connected
-    assert out["n"] > 1000
+    assert got["subprotocol"] == subprotocol and got["channels"] > 5
+    assert got["messages"] >= 200 and got["first_ns"] == first_ns  # from the day's start
 
 
 def test_a_killed_run_leaves_a_log_that_replays(tmp_path):

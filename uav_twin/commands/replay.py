@@ -63,11 +63,18 @@ def run(args: argparse.Namespace) -> int:
         )
         print(f"summary: {path} ({live}); plots: {', '.join(f.name for f in files) or 'none'}")
     if args.serve:
-        print(
-            f"serving {log} on ws://{args.host}:{args.port} at {args.speed:g}x (Ctrl-C to stop)",
-            file=sys.stderr,
+
+        def ready(port: int) -> None:
+            print(
+                f"serving {log} on ws://{args.host}:{port} at {args.speed:g}x: playback starts when a "
+                "Foxglove client subscribes (Ctrl-C to stop)",
+                file=sys.stderr,
+                flush=True,
+            )
+
+        sent = serve(
+            log, speed=args.speed, host=args.host, port=args.port, loop=args.loop, linger=True, on_ready=ready
         )
-        sent = serve(log, speed=args.speed, host=args.host, port=args.port, loop=args.loop, linger=True)
         print(f"streamed {sent} messages", file=sys.stderr)
     return 0
 

@@ -13,7 +13,7 @@ from uav_twin.commands.common import add_fault_args
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "twin",
-        help="run N emulated MAVLink 2 UAVs with the paper's physics in fast simulated time",
+        help="run N emulated MAVLink 2 UAVs with the paper's physics, at real time or faster",
         description=(
             "Vehicle i (sysid i+1, compid 1) sends to 127.0.0.1:BASE_PORT+i (connect with MAVSDK "
             "udpin://0.0.0.0:PORT or pymavlink udpin:127.0.0.1:PORT) and answers whoever writes to it."
@@ -33,9 +33,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--speed",
-        default="720",
+        default="1",
         metavar="X|max",
-        help="simulated seconds per wall second, or 'max' (default 720: the day in 2 minutes)",
+        help="simulated seconds per wall second, or 'max' (default 1: real time, as a person at a ground "
+        "station meets a vehicle; e.g. 60 or 720 for a faster day)",
     )
     p.add_argument("--scenario", metavar="FILE", help="TOML or JSON scenario (default: built-in)")
     p.add_argument(

@@ -9,8 +9,8 @@ the exit status and wall time.  Usage::
 
     .venv/bin/python bench/bench_netem_sitl.py [--loss 0 0.2] [--hours 9-11] [--uavs 3] [--bringup-wall 60]
 
-Needs the ArduCopter SITL build (``shared/sitl`` or ``UAV_TWIN_SITL_DIR``).  Wall times depend on
-the machine and on what else runs on it.
+Needs the ArduCopter SITL build (``UAV_TWIN_SITL_DIR``, else the workspace's ``shared/sitl``).  Wall
+times depend on the machine and on what else runs on it.
 """
 
 from __future__ import annotations

@@ -10,8 +10,9 @@ achieved speed-up.  Run as a script::
 
     .venv/bin/python bench/bench_sitl.py [--hours 5-8] [--ardupilot 3] [--px4 2] [--skip px4] [--out DIR]
 
-The SITL builds are found as ``uav-twin run --sitl`` finds them (``--sitl-dir``, ``UAV_TWIN_SITL_DIR``,
-``shared/sitl``).  Wall times depend on the machine and on what else runs on it.
+The SITL builds are found as ``uav-twin run --sitl`` finds them (``UAV_TWIN_SITL_DIR``; the workspace's
+``shared/sitl`` when that is unset, through the tests' support module).  Wall times depend on the
+machine and on what else runs on it.
 """
 
 from __future__ import annotations

@@ -104,7 +104,9 @@ class RunOptions:
     replanner: Any = None  # twin.model.forecast.Replanner: re-plan the rest of the day when it breaks
     # --- real autopilots
     sitl: str | None = None  # "ardupilot" | "px4": one SITL vehicle per UAV instead of the twin
-    sitl_dir: str | None = None  # where the SITL builds are (default: missions.sitl.default_sitl_dirs)
+    sitl_dir: str | None = None  # where the SITL build is (default: UAV_TWIN_SITL_DIR; missions.sitl_builds)
+    sitl_bin: str | None = None  # a bare arducopter / px4 binary instead of sitl_dir
+    sitl_params: str | None = None  # ArduPilot's defaults file (copter.parm) for sitl_bin
     sitl_speed: float | None = None  # SITL speed-up (default: :func:`sitl_speed`)
     bringup_wall_s: float = BRINGUP_WALL_S  # wall s a window's lead allows the SITL bring-up
     first_hour: int = 0  # the flown window: from first_hour:00 (from the plan's state then) ...
@@ -144,7 +146,16 @@ def _start_sitl(plan: Plan, opts: RunOptions, start_s: float) -> Any:
         raise UavTwinError("--sitl starts its own vehicles: leave out --connect and --attach")
     from uav_twin.missions.sitl import sitl_fleet
 
-    return sitl_fleet(plan, opts.sitl, opts.sitl_dir, opts.sitl_speed, start_s, opts.base_port).__enter__()
+    return sitl_fleet(
+        plan,
+        opts.sitl,
+        opts.sitl_dir,
+        opts.sitl_speed,
+        start_s,
+        opts.base_port,
+        sitl_bin=opts.sitl_bin,
+        sitl_params=opts.sitl_params,
+    ).__enter__()
 
 
 def _open_links(plan: Plan, opts: RunOptions, sitl: Any) -> gcs.GroundStation:

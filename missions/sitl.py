@@ -1,13 +1,14 @@
 """Real autopilots as the executor's vehicles: one SITL process per UAV (ArduCopter or PX4 SIH).
 
-:func:`find_build` locates a build (``--sitl-dir``, else ``UAV_TWIN_SITL_DIR``, else ``shared/sitl``
-beside the project); :class:`SitlFleet` starts one vehicle per UAV at that UAV's home, each with its
-own system id, ports and working folder, and stops them all again.  The children die with the
-executor however it ends: a clean exit or an exception stops them (SIGTERM, then SIGKILL), and the
-kernel kills them if the executor itself is killed (``PR_SET_PDEATHSIG``), so no SITL process is
-ever left behind.
+:func:`find_build` (:mod:`missions.sitl_builds`) locates a build: an ArduPilot or PX4-Autopilot
+checkout as their build tools leave it, a bare binary, or a folder of ``run.sh`` wrappers, named by
+``--sitl-dir`` / ``--sitl-bin``, else by ``UAV_TWIN_SITL_DIR``; :class:`SitlFleet` starts one vehicle per
+UAV at that UAV's home, each with its own system id, ports and working folder, and stops them all again.
+The children die with the executor however it ends: a clean exit or an exception stops them (SIGTERM,
+then SIGKILL), and the kernel kills them if the executor itself is killed (``PR_SET_PDEATHSIG``), so no
+SITL process is ever left behind.
 
-Ports.  ArduCopter SITL sends its MAVLink to ``127.0.0.1:PORT`` (``run.sh PORT SPEEDUP INSTANCE``)
+Ports.  ArduCopter SITL sends its MAVLink to ``127.0.0.1:PORT`` (``--serial0 udpclient:127.0.0.1:PORT``)
 and binds TCP 5760 + 10 * INSTANCE (and the next ports) for its other serial ports.  PX4 instance k
 binds its API link on UDP 14580 + k (and 18570 + k, 14280 + k, 13030 + k, 19450 + k for its other
 links) and sends to 14540 + k, but to 14549 for every k > 9; so the ground station listens on a
@@ -31,60 +32,16 @@ from pathlib import Path
 from typing import Any
 
 from uav_twin.missions.ports import port_free
-from uav_twin.twin.model.errors import UavTwinError
-
-AUTOPILOTS = ("ardupilot", "px4")
-_FOLDERS = {"ardupilot": "arducopter", "px4": "px4"}
-SITL_ENV = "UAV_TWIN_SITL_DIR"
-_HOW = (
-    "point --sitl-dir (or UAV_TWIN_SITL_DIR) at a folder holding arducopter/run.sh and px4/run.sh, "
-    "e.g. the shared/sitl folder of the uav-twin workspace"
+from uav_twin.missions.sitl_builds import (  # noqa: F401 (the SITL builds, as callers know them here)
+    AUTOPILOTS,
+    SITL_ENV,
+    SitlBuild,
+    SitlError,
+    find_build,
+    launch,
 )
 
-
-class SitlError(UavTwinError):
-    """A SITL build is missing, or a SITL vehicle cannot be started."""
-
-
-@dataclass(frozen=True)
-class SitlBuild:
-    """One autopilot's SITL build: the folder with its ``run.sh``."""
-
-    autopilot: str  # "ardupilot" | "px4"
-    root: Path
-
-    @property
-    def run_sh(self) -> Path:
-        return self.root / "run.sh"
-
-
-def default_sitl_dirs() -> list[Path]:
-    """Where a SITL folder is looked for when none is named: ``UAV_TWIN_SITL_DIR``, then ``shared/sitl``
-    beside the project checkout and beside the working directory."""
-    out = []
-    if os.environ.get(SITL_ENV):
-        out.append(Path(os.environ[SITL_ENV]))
-    here = Path(__file__).resolve().parents[1]  # the project root (the folder of missions/)
-    out += [here.parent / "shared" / "sitl", Path.cwd().parent / "shared" / "sitl"]
-    return out
-
-
-def find_build(autopilot: str, sitl_dir: str | Path | None = None) -> SitlBuild:
-    """The SITL build of ``autopilot`` in ``sitl_dir`` (a folder holding ``arducopter/`` and ``px4/``,
-    or the autopilot's own folder), else in :func:`default_sitl_dirs`; :class:`SitlError` if none."""
-    if autopilot not in AUTOPILOTS:
-        raise SitlError(f"--sitl {autopilot!r}: expected one of {', '.join(AUTOPILOTS)}")
-    sub = _FOLDERS[autopilot]
-    if sitl_dir is not None:
-        d = Path(sitl_dir)
-        for cand in (d / sub, d):
-            if (cand / "run.sh").is_file():
-                return SitlBuild(autopilot, cand.resolve())
-        raise SitlError(f"--sitl-dir {d}: no {sub}/run.sh there ({_HOW})")
-    for d in default_sitl_dirs():
-        if (d / sub / "run.sh").is_file():
-            return SitlBuild(autopilot, (d / sub).resolve())
-    raise SitlError(f"no {autopilot} SITL build found: {_HOW}")
+_HOW = "point --sitl-dir or --sitl-bin at the autopilot's build (see docs/autopilots.md)"
 
 
 def _udp_free(port: int) -> bool:
@@ -117,7 +74,7 @@ class Vehicle:
 def _px4_bin_dir(build: SitlBuild, work: Path) -> Path | None:
     """PX4's shell scripts call ``px4-<command>`` clients, links to the ``px4`` binary.  A build
     copied without links holds small text files there instead: make real links in ``work``."""
-    bins = sorted(p for p in (build.root / "bin").glob("px4-*") if p.name != "px4-alias.sh")
+    bins = sorted(p for p in build.bin_dir.glob("px4-*") if p.name != "px4-alias.sh")
     if not bins or all(os.access(p, os.X_OK) for p in bins):
         return None
     out = work / "px4-bin"
@@ -125,7 +82,7 @@ def _px4_bin_dir(build: SitlBuild, work: Path) -> Path | None:
     for p in bins:
         link = out / p.name
         if not link.exists():
-            link.symlink_to(build.root / "bin" / "px4")
+            link.symlink_to(build.bin_dir / "px4")
     return out
 
 
@@ -159,8 +116,8 @@ class SitlFleet:
         return [("127.0.0.1", v.port) for v in self.vehicles]
 
     def start(self) -> None:
-        if not os.access(self.build.run_sh, os.X_OK):
-            raise SitlError(f"{self.build.run_sh}: not executable ({_HOW})")
+        if not os.access(self.build.program, os.X_OK):
+            raise SitlError(f"{self.build.program}: not executable ({_HOW})")
         self._work = Path(tempfile.mkdtemp(prefix=f"uav-twin-{self.build.autopilot}-"))
         try:
             ports: set[int] = set()
@@ -181,11 +138,16 @@ class SitlFleet:
             if k in instances:
                 continue
             if self.build.autopilot == "px4":
-                port = 14540 + k if k <= 9 else self._free_port(taken)
                 bound = (14580, 18570, 14280, 13030, 19450)
-                if port in taken or not _udp_free(port) or not all(_udp_free(b + k) for b in bound):
+                if not all(_udp_free(b + k) for b in bound):
                     continue
-                taken.add(port)
+                if k <= 9:
+                    port = 14540 + k
+                    if port in taken or not _udp_free(port):
+                        continue
+                    taken.add(port)
+                else:
+                    port = self._free_port(taken)  # taken by it
                 instances.add(k)
                 return Vehicle(i, port, k + 1, k, remote=("127.0.0.1", 14580 + k))  # MAV_SYS_ID = k + 1
             if all(_tcp_free(5760 + 10 * k + d) for d in (0, 2, 3)):
@@ -204,19 +166,18 @@ class SitlFleet:
         assert self._work is not None
         work = self._work / f"uav{v.index}"
         work.mkdir()
-        env = dict(os.environ)
-        lat, lon, alt = home
-        speed = f"{self.speedup:g}"
-        if self.build.autopilot == "ardupilot":
-            argv = [str(self.build.run_sh), str(v.port), speed, str(v.instance)]
-            argv += ["--home", f"{lat:.7f},{lon:.7f},{alt:.2f},0"]
-            if self.start_unix is not None:
-                argv += ["--start-time", str(int(self.start_unix))]
-            env.update(SITL_DIR=str(work), SYSID=str(v.sysid))
-        else:
-            argv = [str(self.build.run_sh), speed, str(v.instance)]
-            env.update(PX4_DIR=str(work / "px4"), PX4_HOME_LAT=f"{lat:.7f}", PX4_HOME_LON=f"{lon:.7f}")
-            env["PX4_HOME_ALT"] = f"{alt:.2f}"
+        start = launch(
+            self.build,
+            port=v.port,
+            instance=v.instance,
+            sysid=v.sysid,
+            home=home,
+            speedup=self.speedup,
+            start_unix=self.start_unix,
+            work=work,
+        )
+        env = {**os.environ, **start.env}
+        if self.build.autopilot == "px4":
             env.update({f"PX4_PARAM_{k}": f"{val:g}" for k, val in self.params.items()})
             bins = _px4_bin_dir(self.build, self._work)
             if bins is not None:
@@ -226,7 +187,7 @@ class SitlFleet:
         with open(log, "wb") as out:
             try:
                 p = subprocess.Popen(
-                    argv,
+                    start.argv,
                     cwd=work,
                     env=env,
                     stdin=subprocess.DEVNULL,
@@ -235,7 +196,7 @@ class SitlFleet:
                     preexec_fn=_die_with_parent,
                 )
             except OSError as err:
-                raise SitlError(f"{self.build.run_sh}: cannot start ({err.strerror}; {_HOW})") from None
+                raise SitlError(f"{self.build.program}: cannot start ({err.strerror}; {_HOW})") from None
         self._procs.append(p)
 
     def dead(self) -> list[str]:
@@ -276,15 +237,24 @@ class SitlFleet:
 
 
 def sitl_fleet(
-    plan: Any, autopilot: str, sitl_dir: str | None, speed: float | None, start_s: float, base_port: int
+    plan: Any,
+    autopilot: str,
+    sitl_dir: str | None,
+    speed: float | None,
+    start_s: float,
+    base_port: int,
+    *,
+    sitl_bin: str | None = None,
+    sitl_params: str | None = None,
 ) -> Any:
     """A :class:`missions.sitl.SitlFleet` for ``plan`` (not started): one vehicle per UAV at its home,
-    ArduCopter's UTC at the window's start ``start_s`` of the plan's day."""
+    ArduCopter's UTC at the window's start ``start_s`` of the plan's day; the build as
+    :func:`find_build` finds it from ``sitl_dir`` / ``sitl_bin`` / ``sitl_params``."""
     from uav_twin.missions.items import enu_to_latlon_e7, home_xy
     from uav_twin.missions.summary import day_epoch_ns
     from uav_twin.missions.window import sitl_speed
 
-    build = find_build(autopilot, sitl_dir)
+    build = find_build(autopilot, sitl_dir, sitl_bin=sitl_bin, sitl_params=sitl_params)
     homes = []
     for i in range(plan.n_uavs):
         lat, lon = enu_to_latlon_e7(*home_xy(plan.scenario, i), plan.origin)

@@ -429,9 +429,20 @@ def fuzz_fleet(
     return {"sent": sent, "hb_max_gap_s": max(gap), "heartbeats": beats, "received": received}
 
 
+def use_workspace_sitl() -> None:
+    """With ``UAV_TWIN_SITL_DIR`` unset, name the workspace's SITL builds there (``shared/sitl`` beside
+    the project, as ``.ci/run`` does), so the tests, the benchmarks and their children fly on them."""
+    workspace = Path(__file__).resolve().parents[1].parent / "shared" / "sitl"
+    if not os.environ.get("UAV_TWIN_SITL_DIR") and workspace.is_dir():
+        os.environ["UAV_TWIN_SITL_DIR"] = str(workspace)
+
+
+use_workspace_sitl()
+
+
 def sitl_build_or_skip(autopilot: str):
-    """The SITL build of ``autopilot`` (``UAV_TWIN_SITL_DIR``, else shared/sitl beside the project), or
-    skip the test with one line saying how to point at one."""
+    """The SITL build of ``autopilot`` (``UAV_TWIN_SITL_DIR``, else the workspace's shared/sitl beside the
+    project: :func:`use_workspace_sitl`), or skip the test with one line saying how to point at one."""
     import pytest
 
     from uav_twin.missions.sitl import SitlError, find_build
@@ -440,8 +451,8 @@ def sitl_build_or_skip(autopilot: str):
         return find_build(autopilot)
     except SitlError:
         pytest.skip(
-            f"no {autopilot} SITL build: set UAV_TWIN_SITL_DIR to a folder holding arducopter/run.sh and "
-            "px4/run.sh (the workspace's shared/sitl)"
+            f"no {autopilot} SITL build: set UAV_TWIN_SITL_DIR to an ArduPilot / PX4-Autopilot build or a "
+            "folder holding arducopter/run.sh and px4/run.sh (the workspace's shared/sitl)"
         )
 
 

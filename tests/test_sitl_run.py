@@ -153,7 +153,7 @@ def test_attach_resumes_against_running_sitl_vehicles(tmp_path):
 def test_sitl_bad_input_is_one_line(tmp_path):
     plan = _plan(tmp_path)
     cases = [
-        (["--sitl", "px4", "--sitl-dir", str(tmp_path / "nowhere")], "no px4/run.sh"),
+        (["--sitl", "px4", "--sitl-dir", str(tmp_path / "nowhere")], "no such folder"),
         (["--sitl", "ardupilot", "--hours", "3-2"], "--hours"),
         (["--sitl", "ardupilot", "--hours", "1-9"], "--hours"),
     ]

@@ -10,7 +10,7 @@ from importlib import resources
 from pathlib import Path
 
 from uav_twin.commands.common import add_fault_args
-from uav_twin.commands.sitl import add_bringup_wall, check_bringup_wall
+from uav_twin.commands.sitl import add_bringup_wall, add_sitl_build_args, check_bringup_wall
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -92,11 +92,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("ardupilot", "px4"),
         help="fly on one SITL vehicle per UAV (ArduCopter or PX4 SIH) instead of the twin, each at its home",
     )
-    g.add_argument(
-        "--sitl-dir",
-        metavar="DIR",
-        help="folder with the SITL builds (arducopter/, px4/); default: $UAV_TWIN_SITL_DIR, else shared/sitl",
-    )
+    add_sitl_build_args(g)
     g.add_argument(
         "--sitl-speed",
         type=float,
@@ -205,6 +201,8 @@ def run(args: argparse.Namespace) -> int:
             twin_timing=args.twin_timing,
             twin_shards=args.twin_shards,
             sitl_dir=args.sitl_dir,
+            sitl_bin=args.sitl_bin,
+            sitl_params=args.sitl_params,
             sitl_speed=args.sitl_speed,
             bringup_wall_s=args.bringup_wall,
             first_hour=first_hour,

@@ -21,11 +21,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--hours", metavar="A-B", help="the window `uav-twin run --hours A-B` will fly (sets the clock)"
     )
-    p.add_argument("--sitl-dir", metavar="DIR", help="folder with the SITL builds (arducopter/, px4/)")
+    add_sitl_build_args(p)
     p.add_argument("--sitl-speed", type=float, metavar="X", help="speed-up (default: what 2 cores sustain)")
     p.add_argument("--base-port", type=int, default=14540, metavar="P", help="first listen port (14540)")
     add_bringup_wall(p)
     p.set_defaults(func=run)
+
+
+def add_sitl_build_args(p: argparse.ArgumentParser) -> None:
+    """``--sitl-dir DIR`` | ``--sitl-bin FILE [--sitl-params FILE]``: where the SITL autopilot is."""
+    p.add_argument(
+        "--sitl-dir",
+        metavar="DIR",
+        help="the autopilot's build: an ArduPilot checkout after ./waf copter (build/sitl/bin/arducopter, "
+        "Tools/autotest/default_params/copter.parm), a PX4-Autopilot checkout after make px4_sitl "
+        "(build/px4_sitl_default/bin/px4 and etc/), or a folder with arducopter/run.sh and px4/run.sh "
+        "(default: $UAV_TWIN_SITL_DIR, folders separated by ':')",
+    )
+    p.add_argument(
+        "--sitl-bin", metavar="FILE", help="a bare arducopter or px4 SITL binary instead of --sitl-dir"
+    )
+    p.add_argument(
+        "--sitl-params",
+        metavar="FILE",
+        help="with --sitl-bin (ArduPilot): its defaults, Tools/autotest/default_params/copter.parm "
+        "(default: found from the binary's place in its checkout)",
+    )
 
 
 def add_bringup_wall(p: argparse.ArgumentParser) -> None:
@@ -62,7 +83,16 @@ def run(args: argparse.Namespace) -> int:
     first_hour, _ = parse_hours(args.hours, plan.n_hours) if args.hours else (0, None)
     check_bringup_wall(args.bringup_wall)
     start_s = window_start_s(plan, first_hour, args.autopilot, args.sitl_speed, args.bringup_wall)
-    fleet = sitl_fleet(plan, args.autopilot, args.sitl_dir, args.sitl_speed, start_s, args.base_port)
+    fleet = sitl_fleet(
+        plan,
+        args.autopilot,
+        args.sitl_dir,
+        args.sitl_speed,
+        start_s,
+        args.base_port,
+        sitl_bin=args.sitl_bin,
+        sitl_params=args.sitl_params,
+    )
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

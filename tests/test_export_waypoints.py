@@ -5,41 +5,24 @@ MAVProxy's ``wp load`` into the twin of each personality, the vehicle holds exac
 from __future__ import annotations
 
 import dataclasses
-import os
 import subprocess
 from pathlib import Path
 
 import pytest
+import test_export_qgc
 from pymavlink import mavutil, mavwp
-from test_twin_mavproxy import MAVPROXY, _read_until
+from test_twin_mavproxy import MAVPROXY, _read_until, start_mavproxy
 
 from support import free_base_port, twin_argv
 from uav_twin.cli import main
-from uav_twin.missions.demo import demo_plan
-from uav_twin.missions.dialects import ARDUPILOT, PX4, uav_mission
+from uav_twin.missions.dialects import PX4, uav_mission
 from uav_twin.missions.gcs.mission import item_from_msg
 from uav_twin.missions.items import MAV_FRAME_MISSION, MissionItem
 from uav_twin.missions.waypoints import waypoint_line, waypoints_text
 
-SCHED = [
-    [1, 0, 2, 0],  # uav3 stays on the ground all day: an empty mission
-    [1, 1, 2, 0],
-    [0, 1, 1, 0],
-    [0, 2, 0, 0],
-]
-DIALECTS = {"px4": PX4, "ardupilot": ARDUPILOT}
-
-
-@pytest.fixture(scope="module")
-def plan():
-    return demo_plan(SCHED, spread_m=120.0)
-
-
-@pytest.fixture(scope="module")
-def plan_file(plan, tmp_path_factory):
-    path = tmp_path_factory.mktemp("plan") / "plan.json"
-    plan.save(path)
-    return path
+#: the plan of the QGroundControl export's tests (four UAVs, one on the ground all day), and its file
+plan, plan_file = test_export_qgc.plan, test_export_qgc.plan_file
+DIALECTS = test_export_qgc.DIALECTS
 
 
 def _export(plan_file, *flags: str) -> int:
@@ -199,15 +182,7 @@ def test_mavproxy_wp_load_puts_the_mission_on_the_vehicle(plan, plan_file, tmp_p
     twin = subprocess.Popen(
         twin_argv(1, base, scenario, "--speed", "10", "--autopilot", autopilot), stdout=subprocess.DEVNULL
     )
-    mp = subprocess.Popen(
-        [MAVPROXY, "--master", f"udpin:127.0.0.1:{base}"],  # type: ignore[list-item]
-        cwd=tmp_path,
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+    mp = start_mavproxy(base, tmp_path)
     seen: list[str] = []
     try:
         assert _read_until(mp, "Received", 60.0, seen), "".join(seen)
@@ -229,9 +204,5 @@ def test_mavproxy_wp_load_puts_the_mission_on_the_vehicle(plan, plan_file, tmp_p
         if autopilot == "px4":  # no home slot: every item as uploaded, frame 3 read back as 6
             assert [it.key() for it in held] == [it.key() for it in mission]
     finally:
-        twin.terminate()
-        try:
-            twin.wait(10)
-        except subprocess.TimeoutExpired:
-            twin.kill()
-            twin.wait(5)
+        twin.terminate()  # the twin stops at once on SIGTERM
+        assert twin.wait(20) == 0

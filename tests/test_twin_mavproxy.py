@@ -37,20 +37,26 @@ def _read_until(proc: subprocess.Popen, needle: str, timeout: float, seen: list[
     return False
 
 
-def test_mavproxy_connects_and_reads_parameters(tmp_path: Path) -> None:
-    base = free_base_port(1)
-    scenario = tmp_path / "scenario.toml"
-    scenario.write_text("")
-    twin = subprocess.Popen(twin_argv(1, base, scenario, "--speed", "10"), stdout=subprocess.DEVNULL)
-    mp = subprocess.Popen(
-        [MAVPROXY, "--master", f"udpin:127.0.0.1:{base}"],  # type: ignore[list-item]
-        cwd=tmp_path,
+def start_mavproxy(port: int, cwd: Path) -> subprocess.Popen:
+    """Headless MAVProxy listening for a vehicle on 127.0.0.1:``port``; commands go to its stdin, its
+    console comes back line by line on its stdout."""
+    return subprocess.Popen(
+        [MAVPROXY, "--master", f"udpin:127.0.0.1:{port}"],  # type: ignore[list-item]
+        cwd=cwd,
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},  # its print() output would wait in a pipe buffer
     )
+
+
+def test_mavproxy_connects_and_reads_parameters(tmp_path: Path) -> None:
+    base = free_base_port(1)
+    scenario = tmp_path / "scenario.toml"
+    scenario.write_text("")
+    twin = subprocess.Popen(twin_argv(1, base, scenario, "--speed", "10"), stdout=subprocess.DEVNULL)
+    mp = start_mavproxy(base, tmp_path)
     seen: list[str] = []
     try:
         assert _read_until(mp, "Received", 30.0, seen), "".join(seen)

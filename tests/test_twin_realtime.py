@@ -5,16 +5,12 @@ from __future__ import annotations
 
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from support import Gcs, free_base_port
+from support import Gcs, free_base_port, uav_twin_argv
 from uav_twin.cli import build_parser
-
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def _boot_ms(gcs: Gcs) -> int:
@@ -27,13 +23,8 @@ def _boot_ms(gcs: Gcs) -> int:
 def test_twin_alone_keeps_the_wall_clocks_pace_by_default() -> None:
     base = free_base_port(1)
     with Gcs(base) as gcs:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "uav_twin", "twin", "--uavs", "1", "--base-port", str(base)],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        argv = uav_twin_argv("twin", "--uavs", "1", "--base-port", str(base))  # no --speed
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
         try:
             first = proc.stdout.readline()  # type: ignore[union-attr]
             assert "speed 1x (the 24 h day in 86400 s)" in first, first

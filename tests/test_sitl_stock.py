@@ -208,3 +208,31 @@ def test_sitl_starts_a_bare_binary(tmp_path, autopilot):
         proc.terminate()
         proc.wait(30)
     assert proc.returncode == 0, proc.stderr.read()  # type: ignore[union-attr]
+
+
+def test_px4_instances_past_9_when_14540_to_14549_are_held():
+    """A 17-UAV run holds UDP 14540-14556: PX4 instances 0-9, which send there, are passed over and
+    later ones (the ground station writing first) get a listen port of their own."""
+    import socket
+
+    from uav_twin.missions.sitl import SitlBuild, SitlFleet
+
+    held = []
+    for port in range(14540, 14550):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("127.0.0.1", port))
+            held.append(s)
+        except OSError:  # held by someone else already: held all the same
+            s.close()
+    try:
+        fleet = SitlFleet(SitlBuild("px4", Path("/nowhere")), homes=[], base_port=free_base_port(2))
+        taken: set[int] = set()
+        instances: set[int] = set()
+        a, b = (fleet._pick(i, taken, instances) for i in range(2))
+        assert a.instance >= 10 and b.instance >= 10 and a.instance != b.instance
+        assert a.port != b.port and not {a.port, b.port} & set(range(14540, 14550))
+        assert a.remote == ("127.0.0.1", 14580 + a.instance) and a.sysid == a.instance + 1
+    finally:
+        for s in held:
+            s.close()

@@ -13,11 +13,12 @@ import test_export_qgc
 from pymavlink import mavutil, mavwp
 from test_twin_mavproxy import MAVPROXY, _read_until, start_mavproxy
 
-from support import free_base_port, twin_argv
+from support import free_base_port, sitl_build_or_skip, twin_argv
 from uav_twin.cli import main
-from uav_twin.missions.dialects import PX4, uav_mission
+from uav_twin.missions.dialects import ARDUPILOT, PX4, uav_mission
 from uav_twin.missions.gcs.mission import item_from_msg
 from uav_twin.missions.items import MAV_FRAME_MISSION, MissionItem
+from uav_twin.missions.sitl import SitlFleet
 from uav_twin.missions.waypoints import waypoint_line, waypoints_text
 
 #: the plan of the QGroundControl export's tests (four UAVs, one on the ground all day), and its file
@@ -206,3 +207,33 @@ def test_mavproxy_wp_load_puts_the_mission_on_the_vehicle(plan, plan_file, tmp_p
     finally:
         twin.terminate()  # the twin stops at once on SIGTERM
         assert twin.wait(20) == 0
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed (pip install MAVProxy)")
+def test_mavproxy_wp_load_into_arducopter_sitl(plan, plan_file, tmp_path):
+    """The real autopilot: the ArduPilot file loaded by MAVProxy into ArduCopter SITL is what
+    `uav-twin run` would have uploaded, as `run` checks its own uploads."""
+    wp = tmp_path / "wp"
+    assert _export(plan_file, "--waypoints", str(wp), "--autopilot", "ardupilot") == 0
+    mission = uav_mission(plan, 1, ARDUPILOT)
+    home = (*(v / 1e7 for v in (mission[0].x, mission[0].y)), plan.origin[2])
+    with SitlFleet(sitl_build_or_skip("ardupilot"), [home], base_port=free_base_port(1)) as fleet:
+        port = fleet.vehicles[0].port
+        mp = start_mavproxy(port, tmp_path)
+        seen: list[str] = []
+        try:
+            assert _read_until(mp, "Received", 120.0, seen), "".join(seen)
+            for _ in range(10):
+                mp.stdin.write(f"wp load {wp / 'uav1.waypoints'}\n")  # type: ignore[union-attr]
+                mp.stdin.flush()  # type: ignore[union-attr]
+                if _read_until(mp, "waypoints from", 3.0, seen):
+                    break
+            assert _read_until(mp, f"Loaded {len(mission)} waypoints in", 60.0, seen), "".join(seen)
+            _read_until(mp, "never", 2.0, seen)  # the vehicle's MISSION_ACK on the way
+        finally:
+            mp.kill()
+            mp.wait(5)
+        held = _download(port, wall_s=60.0)
+    assert len(held) == len(mission)
+    assert ARDUPILOT.first_difference(mission, held) is None, (mission, held)

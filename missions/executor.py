@@ -141,6 +141,10 @@ def _endpoints(plan: Plan, opts: RunOptions, sitl: Any) -> list[tuple[str, int]]
 def _start_sitl(plan: Plan, opts: RunOptions, start_s: float) -> Any:
     """One SITL vehicle per UAV at its home, its clock at the window's start, or None."""
     if not opts.sitl:
+        if opts.sitl_dir or opts.sitl_bin or opts.sitl_params:
+            raise UavTwinError(
+                "--sitl-dir / --sitl-bin / --sitl-params name a SITL build: give --sitl ardupilot|px4 too"
+            )
         return None
     if opts.connect or opts.attach:
         raise UavTwinError("--sitl starts its own vehicles: leave out --connect and --attach")

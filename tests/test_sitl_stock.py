@@ -139,6 +139,17 @@ def test_front_door_bad_binary_exits_2_with_nothing_started(tmp_path):
         lines = r.stderr.strip().splitlines()
         assert r.returncode == 2 and len(lines) == 1 and "/bin/true: not a" in lines[0], r.stderr
         assert "Traceback" not in r.stderr and "uav-twin run --connect" not in r.stdout
+    r = subprocess.run(
+        uav_twin_argv(
+            "run", "--plan", str(plan), "--out", str(tmp_path / "x.mcap"), "--sitl-bin", "/bin/true"
+        ),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )  # a build named without --sitl: not the twin flown in silence
+    assert (
+        r.returncode == 2 and "give --sitl ardupilot|px4 too" in r.stderr and len(r.stderr.splitlines()) == 1
+    )
     assert not (tmp_path / "summary.json").exists() and not (tmp_path / "x.mcap").exists()
 
 

@@ -112,7 +112,7 @@ class Monitor:
     def begin(self, missions: list[list[MissionItem]], end_s: float) -> None:
         """The day's missions are known (made for each vehicle's dialect): the summary starts."""
         self.missions = missions
-        self.summary = DaySummary(self.plan, missions, end_s=end_s)
+        self.summary = DaySummary(self.plan, missions, end_s=end_s, first_hour=self.opts.first_hour)
         self.deviations = DeviationWatch(self)
 
     def event(self, level: int, text: str, t_ns: int | None = None, kind: str = "") -> None:

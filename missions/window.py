@@ -68,8 +68,9 @@ def prelude_s(plan: Plan, first_hour: int) -> float:
 def twin_batteries(plan: Plan, first_hour: int, start_s: float) -> list[float] | None:
     """The embedded twin's batteries at ``start_s`` for a window from ``first_hour``: the plan's at
     first_hour:00 plus what each UAV spends (by the paper's model) reaching its state then and holding
-    it until the hour (for a day from 00:00: the plan's start batteries; None where those are the
-    scenario's)."""
+    it until the hour, less what a UAV at the charging level harvests meanwhile, so that it is at the
+    plan's battery at first_hour:00 (for a day from 00:00: the plan's start batteries; None where those
+    are the scenario's)."""
     if first_hour == 0:
         return None if plan.initial_battery_wh is None else plan.start_batteries()
     s = plan.scenario
@@ -83,6 +84,8 @@ def twin_batteries(plan: Plan, first_hour: int, start_s: float) -> list[float] |
             arrive = moves[-1].expect_s
             e += float(physics.transit_energy(s, physics.GROUND, lv))
             e += float(physics.hover_power(s)) * max(0.0, first_hour * 3600.0 - arrive) / 3600.0
+            if lv == physics.CHARGE and arrive < first_hour * 3600.0:
+                e -= float(physics.harvest_energy(s, arrive / 3600.0, float(first_hour)))
             if len(moves) > 1:  # the level leg to its serving position
                 e += float(physics.level_flight_power(s)) * (moves[1].expect_s - moves[0].expect_s) / 3600.0
         out.append(min(e, float(s.battery.capacity_wh)))

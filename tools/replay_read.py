@@ -60,10 +60,10 @@ def _day_of(reader: LogReader, path: Path) -> DaySummary:
     run = reader.metadata.get("run", {})
     try:
         missions = [[item_from_dict(d) for d in m] for m in json.loads(run["missions"])]
-        end_s = json.loads(run["window"])["end_s"] if "window" in run else None
+        window = json.loads(run["window"]) if "window" in run else {}
     except (KeyError, TypeError, ValueError):
         return DaySummary(plan)  # a log from before the run began (cut short), or without missions
-    return DaySummary(plan, missions, end_s=end_s)
+    return DaySummary(plan, missions, end_s=window.get("end_s"), first_hour=window.get("first_hour", 0))
 
 
 def _open(p: Path) -> LogReader:

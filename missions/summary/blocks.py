@@ -38,8 +38,16 @@ class DayView(Protocol):
     late: list[list[int]]
     inferred: list[int]
     end_s: float
+    first_hour: int  # the flown window's first hour (0: the whole day)
 
     def battery_series(self, uav: int) -> HourSeries: ...
+
+
+def judged_hours(day: DayView) -> np.ndarray:
+    """The hours the summary judges: the flown window's, from ``first_hour`` to the hour ``end_s`` (sim
+    s) falls in."""
+    last = min(day.T, max(day.first_hour + 1, math.ceil(day.end_s / physics.SECONDS_PER_HOUR - 1e-9)))
+    return np.arange(day.first_hour, last)
 
 
 @dataclass(frozen=True)
@@ -62,13 +70,29 @@ def summary_document(day: DayView) -> dict[str, Any]:
     m = measure(day)
     hours = hour_records(day, m)
     uavs = uav_records(day, m)
-    return {
+    doc = {
         "format": SUMMARY_FORMAT,
         "plan": {"generator": plan.generator, "created": plan.created, "n_uavs": day.N, "n_hours": day.T},
         "totals": totals_block(day, m, hours, uavs),
         "days": day_records(plan.scenario, hours),
         "hours": hours,
         "uavs": uavs,
+    }
+    if day.first_hour:
+        doc["window_start"] = window_start_block(day, m)
+    return doc
+
+
+def window_start_block(day: DayView, m: Measured) -> dict[str, Any]:
+    """A window's start (``first_hour``:00, the end of the hour before it): each UAV's level and
+    battery as measured and as planned."""
+    h = day.first_hour - 1
+    return {
+        "hour": day.first_hour,
+        "levels": [int(v) for v in m.levels[h]],
+        "levels_planned": [int(v) for v in day.schedule[h]],
+        "battery_wh": [rounded(v) for v in m.batt[h]],
+        "battery_wh_predicted": [rounded(v) for v in day.pred_batt[h]],
     }
 
 
@@ -126,7 +150,7 @@ def hour_records(day: DayView, m: Measured) -> list[dict[str, Any]]:
     total = np.asarray(plan.total_users)
     mins = min_serving(plan.served_users, plan.total_users, s.service.p_min)
     e_min = physics.e_min(s, day.schedule)
-    return [_hour_record(day, m, h, total[h], mins[h], e_min[h]) for h in range(day.T)]
+    return [_hour_record(day, m, int(h), total[h], mins[h], e_min[h]) for h in judged_hours(day)]
 
 
 def _hour_record(day: DayView, m: Measured, h: int, total: Any, n_min: Any, e_min: Any) -> dict[str, Any]:
@@ -168,19 +192,20 @@ def uav_records(day: DayView, m: Measured) -> list[dict[str, Any]]:
 
 
 def _uav_energy(day: DayView, m: Measured, i: int) -> dict[str, Any]:
-    """UAV ``i``'s battery at the end and its largest deviation from the plan, harvest, consumption."""
-    pred, ev = day.pred_batt, day.ev
-    dev = m.batt[:, i] - pred[:, i]
+    """UAV ``i``'s battery at the window's end and its largest deviation from the plan, harvest and
+    consumption over the window's hours."""
+    pred, ev, j = day.pred_batt, day.ev, judged_hours(day)
+    dev = m.batt[j, i] - pred[j, i]
     return {
-        "battery_end_wh": rounded(m.batt[-1, i]),
-        "battery_end_wh_predicted": rounded(pred[-1, i]),
+        "battery_end_wh": rounded(m.batt[j[-1], i]),
+        "battery_end_wh_predicted": rounded(pred[j[-1], i]),
         "max_battery_dev_wh": rounded(max_abs(dev)),
         "max_battery_dev_pct": rounded(max_abs(dev) / day.cap * 100),
-        "within_1pct": within_tol(dev[m.seen[:, i]], day.cap),
-        "harvest_wh": rounded(np.nansum(m.harv[:, i])),
-        "harvest_wh_predicted": rounded(ev.harvest_wh[:, i].sum()),
-        "consumption_wh": rounded(np.nansum(m.used[:, i])),
-        "consumption_wh_predicted": rounded(ev.consumption_wh[:, i].sum()),
+        "within_1pct": within_tol(dev[m.seen[j, i]], day.cap),
+        "harvest_wh": rounded(np.nansum(m.harv[j, i])),
+        "harvest_wh_predicted": rounded(ev.harvest_wh[j, i].sum()),
+        "consumption_wh": rounded(np.nansum(m.used[j, i])),
+        "consumption_wh_predicted": rounded(ev.consumption_wh[j, i].sum()),
     }
 
 
@@ -208,11 +233,12 @@ def _uav_items(day: DayView, i: int, t_first: float) -> dict[str, Any]:
 
 
 def _uav_levels(day: DayView, m: Measured, i: int) -> dict[str, Any]:
-    """UAV ``i``'s hours off its scheduled level and hours unobserved (of the hours seen)."""
-    seen = m.seen[:, i]
+    """UAV ``i``'s hours off its scheduled level and hours unobserved (of the window's hours seen)."""
+    j = judged_hours(day)
+    seen = m.seen[j, i]
     return {
-        "hours_off_level": int((m.levels[seen, i] != day.schedule[seen, i]).sum()),
-        "hours_unobserved": int((m.observed & ~seen).sum()),
+        "hours_off_level": int((m.levels[j, i][seen] != day.schedule[j, i][seen]).sum()),
+        "hours_unobserved": int((m.observed[j] & ~seen).sum()),
         "lowest_level_alt_m": rounded(min(day.plan.scenario.heights)),
     }
 
@@ -220,25 +246,30 @@ def _uav_levels(day: DayView, m: Measured, i: int) -> dict[str, Any]:
 def totals_block(
     day: DayView, m: Measured, hours: list[dict[str, Any]], uavs: list[dict[str, Any]]
 ) -> dict[str, Any]:
-    """The day's totals: served users, energies and the objective against the plan, and the checks."""
-    ev, seen, sched = day.ev, m.seen, day.schedule
-    tot_h = float(np.nansum(m.harv))
-    tot_u = float(np.nansum(m.used))
+    """The window's totals (the whole day's, flown from 00:00): served users, energies and the
+    objective against the plan's over the same hours, and the checks."""
+    j = judged_hours(day)
+    ev, seen, sched, obs = day.ev, m.seen[j], day.schedule[j], m.observed[j]
+    tot_h = float(np.nansum(m.harv[j]))
+    tot_u = float(np.nansum(m.used[j]))
+    pred = (ev.served_users[j].sum(), ev.harvest_wh[j].sum(), ev.consumption_wh[j].sum())
+    whole = len(j) == day.T
+    levels = m.levels[j]
     return {
-        "served_users": rounded(m.served.sum()),
-        "served_users_predicted": rounded(ev.served_users.sum()),
+        "served_users": rounded(m.served[j].sum()),
+        "served_users_predicted": rounded(pred[0]),
         "harvest_wh": rounded(tot_h),
-        "harvest_wh_predicted": rounded(ev.harvest_wh.sum()),
+        "harvest_wh_predicted": rounded(pred[1]),
         "consumption_wh": rounded(tot_u),
-        "consumption_wh_predicted": rounded(ev.consumption_wh.sum()),
-        "objective": rounded(hour_objective(day.plan.scenario, m.served.sum(), tot_h, tot_u)),
-        "objective_predicted": rounded(ev.objective),
+        "consumption_wh_predicted": rounded(pred[2]),
+        "objective": rounded(hour_objective(day.plan.scenario, m.served[j].sum(), tot_h, tot_u)),
+        "objective_predicted": rounded(ev.objective if whole else hour_objective(day.plan.scenario, *pred)),
         "service_ok_hours": int(sum(h["service_ok"] for h in hours if h["observed"])),
         "sustainable_hours": int(sum(h["sustainable"] for h in hours if h["observed"])),
-        "hours": day.T,
-        "schedule_followed": bool(m.observed.any() and (m.levels[seen] == sched[seen]).all()),
-        "uav_hours_unobserved": int((m.observed[:, None] & ~seen).sum()),  # a silent link at the hour end
-        "hours_observed": int(m.observed.sum()),
+        "hours": len(j),
+        "schedule_followed": bool(obs.any() and (levels[seen] == sched[seen]).all()),
+        "uav_hours_unobserved": int((obs[:, None] & ~seen).sum()),  # a silent link at the hour end
+        "hours_observed": int(obs.sum()),
         "battery_within_1pct": bool(all(u["within_1pct"] for u in uavs)),
         "items_late": int(sum(u["items_late"] for u in uavs)),
         "items_missed": int(sum(u["items_missed"] for u in uavs)),
@@ -249,10 +280,10 @@ def day_records(scenario: Any, hours: list[dict[str, Any]]) -> list[dict[str, An
     """Per day of the horizon (hours 24 d .. 24 d + 23, ``site.date`` + d): measured against predicted,
     from the hour records; ``battery_wh`` is each UAV's battery at the day's last hour end (midnight)."""
     date0 = dt.date.fromisoformat(scenario.site.date)
-    return [
-        _day_record(scenario, d, date0 + dt.timedelta(days=d), hours[24 * d : 24 * (d + 1)])
-        for d in range(-(-len(hours) // 24))
-    ]
+    days: dict[int, list[dict[str, Any]]] = {}
+    for h in hours:
+        days.setdefault(h["hour"] // 24, []).append(h)
+    return [_day_record(scenario, d, date0 + dt.timedelta(days=d), hs) for d, hs in sorted(days.items())]
 
 
 def _day_record(scenario: Any, d: int, date: dt.date, hs: list[dict[str, Any]]) -> dict[str, Any]:

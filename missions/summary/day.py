@@ -31,7 +31,11 @@ class DaySummary:
     """
 
     def __init__(
-        self, plan: Plan, missions: list[list[MissionItem]] | None = None, end_s: float | None = None
+        self,
+        plan: Plan,
+        missions: list[list[MissionItem]] | None = None,
+        end_s: float | None = None,
+        first_hour: int = 0,
     ):
         self.plan = plan
         self.T, self.N = plan.n_hours, plan.n_uavs
@@ -56,6 +60,7 @@ class DaySummary:
         self.current = [0] * N  # the furthest current item of each mission (index into self.missions)
         self.replanned_from: int | None = None
         self.end_s = float(T * physics.SECONDS_PER_HOUR if end_s is None else end_s)  # the flown window's end
+        self.first_hour = int(first_hour)  # ... and its first hour: hour ends before its start are not judged
 
     def replace_tail(self, uav: int, hour: int, items: list[MissionItem], tail: list[MissionItem]) -> None:
         """UAV ``uav`` flies ``tail`` (its new mission, hours >= ``hour``) from here on: the summary
@@ -106,7 +111,8 @@ class DaySummary:
     def _on_position(self, uav: int, t: float, d: dict[str, Any]) -> Events:
         events: Events = []
         for b in self.alt[uav].add(t, d["relative_alt"] / 1000.0):
-            events += level_off_plan(self.plan.scenario, uav, b, self.T, self.alt[uav], self.schedule)
+            if b >= self.first_hour:  # the window's start (first_hour:00) on
+                events += level_off_plan(self.plan.scenario, uav, b, self.T, self.alt[uav], self.schedule)
         return events
 
     def _on_battery_status(self, uav: int, t: float, d: dict[str, Any]) -> Events:
@@ -150,7 +156,8 @@ class DaySummary:
         """A battery sample (Wh) of the plan's model; the hour ends it completes judged."""
         events: Events = []
         for b in self.batt[uav].add(t, wh):
-            events += battery_off_plan(uav, b, self.T, self.batt[uav], self.pred_batt, self.cap)
+            if b >= self.first_hour:
+                events += battery_off_plan(uav, b, self.T, self.batt[uav], self.pred_batt, self.cap)
         return events
 
     def _infer(self, uav: int, k: int, t: float) -> None:

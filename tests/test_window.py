@@ -1,0 +1,58 @@
+"""A flown window is judged on its own hours: the README's ``uav-twin run --hours 9-10`` on the bundled
+plan prints no warning, its summary counts the window's hour against the plan's objective over the
+same hour, starts where the plan is at 09:00, and replays to the same summary."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from support import free_base_port, run_replay_cli, uav_twin_argv
+from uav_twin.missions.demo import demo_plan
+from uav_twin.missions.summary import DaySummary
+from uav_twin.twin.model.evaluate import hour_objective
+
+
+@pytest.mark.slow
+def test_the_readme_window_prints_no_warning_and_is_judged_on_its_hours(tmp_path):
+    out = tmp_path / "day.mcap"
+    argv = uav_twin_argv("run", "--hours", "9-10", "--speed", "max", "--out", str(out), "--no-progress")
+    r = subprocess.run(
+        [*argv, "--base-port", str(free_base_port(17))], capture_output=True, text=True, timeout=600
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "warning" not in r.stderr, r.stderr[-3000:]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    tot = s["totals"]
+    assert [h["hour"] for h in s["hours"]] == [9] and tot["hours"] == 1
+    assert tot["service_ok_hours"] == tot["sustainable_hours"] == 1 and tot["battery_within_1pct"]
+    assert "service ok 1/1 h" in r.stdout
+    start = s["window_start"]  # where and with what each UAV is at 09:00: the plan's state then
+    assert start["hour"] == 9 and start["levels"] == start["levels_planned"]
+    cap = 600.0
+    assert (
+        max(abs(a - b) for a, b in zip(start["battery_wh"], start["battery_wh_predicted"], strict=True))
+        < 0.01 * cap
+    )
+    assert tot["objective"] == pytest.approx(tot["objective_predicted"], rel=1e-3)
+    rep = run_replay_cli(out, tmp_path / "replay", timeout=300)
+    assert rep.returncode == 0 and "equals the live summary" in rep.stdout, rep.stdout + rep.stderr
+
+
+def test_a_window_summary_counts_only_its_hours():
+    """The plan's objective over the window's hours is the objective the window is judged against."""
+    plan = demo_plan([[1, 0], [2, 1], [1, 2], [0, 0]], spread_m=50.0)
+    day = DaySummary(plan, end_s=3 * 3600.0, first_hour=1)
+    s = day.result()
+    ev = plan.evaluate()
+    assert [h["hour"] for h in s["hours"]] == [1, 2] and s["totals"]["hours"] == 2
+    want = hour_objective(
+        plan.scenario, ev.served_users[1:3].sum(), ev.harvest_wh[1:3].sum(), ev.consumption_wh[1:3].sum()
+    )
+    assert s["totals"]["objective_predicted"] == pytest.approx(want, abs=1e-3)
+    assert s["window_start"]["hour"] == 1 and s["window_start"]["levels_planned"] == [1, 0]
+    whole = DaySummary(plan).result()
+    assert len(whole["hours"]) == 4 and "window_start" not in whole
+    assert whole["totals"]["objective_predicted"] == pytest.approx(ev.objective, abs=1e-3)

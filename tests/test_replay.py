@@ -163,19 +163,56 @@ def test_a_killed_run_leaves_a_log_that_replays(tmp_path):
     assert all(h["levels"] == h["levels_planned"] for h in done)
 
 
-def test_foxglove_layout_points_at_topics_the_log_has(log):
-    import json
+def _layout_topics(text: str) -> set[str]:
+    """The topics a layout (JSON) names: a message path's topic ends at { or ."""
     import re
-    from pathlib import Path
 
-    from uav_twin.tools.replay import foxglove_layout
+    return set(re.findall(r'"(/[A-Za-z0-9_/]+)', text))
+
+
+def test_foxglove_layout_names_only_topics_the_log_has(log, tmp_path):
+    from uav_twin.cli import main
+    from uav_twin.tools.replay import layout_for_log
 
     rep = replay_log(log.log_path)
-    text = foxglove_layout(2)
-    topics = set(re.findall(r'"(/[A-Za-z0-9_/]+)', text))  # a message path's topic ends at { or .
-    # the energy shadow's topic is in logs of real autopilots only (the twin reports its own battery)
-    shadow = {f"/uav{i}/twin/battery" for i in range(2)}
-    assert topics - shadow and topics - shadow <= set(rep.topics), topics - shadow - set(rep.topics)
-    assert shadow <= topics
-    shipped = json.loads((Path(__file__).resolve().parents[1] / "tools" / "foxglove_layout.json").read_text())
-    assert shipped["content"]["type"] == "split"
+    topics = _layout_topics(layout_for_log(log.log_path))
+    assert topics and topics <= set(rep.topics), topics - set(rep.topics)
+    assert {"/uav0/location", "/uav1/location", "/scene", "/uav1/mavlink/GLOBAL_POSITION_INT"} <= topics
+    assert not any(t.endswith("/twin/battery") for t in topics)  # no energy shadow on the twin
+    out = tmp_path / "l.json"
+    assert main(["layout", str(log.log_path), "--out", str(out)]) == 0
+    assert _layout_topics(out.read_text()) == topics
+
+
+def test_foxglove_layout_for_a_150_uav_log_and_bad_input(tmp_path, capsys):
+    """Any fleet: a log of 150 UAVs with positions and shadow batteries only gets a layout of those."""
+    import json
+
+    from mcap.writer import Writer
+
+    from uav_twin.cli import main
+    from uav_twin.tools.replay import layout_for_log
+
+    path = tmp_path / "big.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        sid = w.register_schema("uav", "jsonschema", b"{}")
+        for i in range(150):
+            for topic in (
+                f"/uav{i}/location",
+                f"/uav{i}/twin/battery",
+                f"/uav{i}/mavlink/GLOBAL_POSITION_INT",
+            ):
+                cid = w.register_channel(topic, "json", sid)
+                w.add_message(cid, log_time=1, publish_time=1, data=json.dumps({}).encode())
+        w.finish()
+    topics = _layout_topics(layout_for_log(path))
+    assert {f"/uav{i}/location" for i in range(150)} <= topics and "/uav149/twin/battery" in topics
+    assert "/scene" not in topics and "/events" not in topics and not any("NAMED_VALUE" in t for t in topics)
+    bad = tmp_path / "x.mcap"
+    bad.write_text("not a log")
+    assert main(["layout", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not an MCAP file" in err[0]
+    assert not (tmp_path / "x.layout.json").exists()

@@ -1,21 +1,18 @@
-"""The Foxglove layout of a run's log (:func:`foxglove_layout`): map, 3D scene, battery / altitude /
-harvest plots and the events, built with the foxglove SDK's layout classes.
-
-``python -m uav_twin.tools.foxglove_layout [N]`` (or ``python -m uav_twin.tools.replay [N]``) writes
-it for N UAVs (default 17) to ``tools/foxglove_layout.json``.
+"""The Foxglove layout of a run's log (:func:`layout_for_log`, ``uav-twin layout``): map, 3D scene,
+battery / altitude / harvest plots and the events for the log's whole fleet, naming only the topics the
+log holds, built with the foxglove SDK's layout classes.  ``uav-twin run`` writes one beside its log.
 """
 
 from __future__ import annotations
 
 import json
-import sys
+import re
 from pathlib import Path
 from typing import Any
 
 from uav_twin.missions.summary import SHADOW_TOPIC
+from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.io import atomic_write_text
-
-LAYOUT_FILE = Path(__file__).with_name("foxglove_layout.json")
 
 
 def _nvf(i: int, name: str) -> str:
@@ -64,8 +61,9 @@ def _plots(fl: Any, uavs: range) -> list[Any]:
     return [battery, reported, altitude, harvest]
 
 
-def _views(fl: Any, uavs: range) -> tuple[Any, Any]:
-    """The map (each UAV's last hour of positions) and the 3D scene (site ENU frame)."""
+def _views(fl: Any, uavs: range, has: Any) -> tuple[Any, Any]:
+    """The map (each UAV's last hour of positions) and the 3D scene (site ENU frame); None for a
+    view whose topics ``has`` does not hold."""
     topics = {"/scene": fl.BaseRendererSceneUpdateTopicSettings(visible=True)}
     three = fl.ThreeDeePanel(
         title="Fleet (site ENU frame)",
@@ -81,10 +79,13 @@ def _views(fl: Any, uavs: range) -> tuple[Any, Any]:
                     history_mode="last-n-seconds", time_window_seconds=3600
                 )
                 for i in uavs
+                if has(f"/uav{i}/location")
             },
         ),
     )
-    return mapp, three
+    if not has("/scene"):
+        three = None
+    return (mapp if mapp.config.topic_config else None), three
 
 
 def _column(fl: Any, panels: list[tuple[float, Any]]) -> Any:
@@ -95,16 +96,25 @@ def _column(fl: Any, panels: list[tuple[float, Any]]) -> Any:
     )
 
 
-def foxglove_layout(n_uavs: int = 17) -> str:
-    """A Foxglove layout (JSON) for a run's log: map, 3D scene, battery / altitude / harvest plots, events."""
+def foxglove_layout(n_uavs: int, topics: set[str] | None = None) -> str:
+    """A Foxglove layout (JSON) for a log of ``n_uavs`` UAVs: map, 3D scene, battery / altitude /
+    harvest plots, events; with ``topics``, only the series and panels whose topic the log holds."""
     from foxglove import layouts as fl
 
+    def has(path: str) -> bool:
+        return topics is None or _topic(path) in topics
+
     uavs = range(n_uavs)
-    battery, reported, altitude, harvest = _plots(fl, uavs)
-    mapp, three = _views(fl, uavs)
-    events = fl.LogPanel(title="Events")
-    left = _column(fl, [(1, mapp), (1, three)])
-    right = _column(fl, [(1, battery), (0.7, reported), (1, altitude), (1, harvest), (0.6, events)])
+    plots = [_keep(fl, p, has) for p in _plots(fl, uavs)]
+    mapp, three = _views(fl, uavs, has)
+    events = fl.LogPanel(title="Events") if has("/events") else None
+    left = _column(fl, [(1, p) for p in (mapp, three) if p is not None])
+    weights = (1, 0.7, 1, 1)
+    right = _column(
+        fl,
+        [(w, p) for w, p in zip(weights, plots, strict=True) if p is not None]
+        + ([(0.6, events)] if events is not None else []),
+    )
     layout = fl.Layout(
         content=fl.SplitContainer(
             direction="row",
@@ -114,13 +124,45 @@ def foxglove_layout(n_uavs: int = 17) -> str:
     return layout.to_json()
 
 
-def write_layout(argv: list[str]) -> None:
-    """Write :data:`LAYOUT_FILE` for ``argv[0]`` UAVs (default 17)."""
-    n = int(argv[0]) if argv else 17
-    text = foxglove_layout(n)
-    atomic_write_text(LAYOUT_FILE, json.dumps(json.loads(text), indent=1) + "\n")
-    print(f"wrote tools/foxglove_layout.json for {n} UAVs")
+def _topic(path: str) -> str:
+    """The topic of a message path (``/uav0/mavlink/X{...}.value`` -> ``/uav0/mavlink/X``)."""
+    return re.split(r"[{.]", path, maxsplit=1)[0]
 
 
-if __name__ == "__main__":
-    write_layout(sys.argv[1:])
+def _keep(fl: Any, panel: Any, has: Any) -> Any:
+    """``panel`` with only the series whose topic ``has`` holds; None when none is left."""
+    paths = [s for s in panel.config.paths if has(s.value)]
+    if not paths:
+        return None
+    panel.config.paths = paths
+    return panel
+
+
+def log_fleet(path: str | Path) -> tuple[int, set[str]]:
+    """(the fleet's size, every topic) of a uav-twin MCAP log; one line when it is not one."""
+    from uav_twin.tools.foxglove_serve import log_channels
+
+    p = Path(path)
+    if not p.is_file():
+        raise UavTwinError(f"{p}: no such file (give a uav-twin run's MCAP log)")
+    with open(p, "rb") as fh:
+        if fh.read(8) != b"\x89MCAP0\r\n":
+            raise UavTwinError(f"{p}: not an MCAP file (give a uav-twin run's .mcap log)")
+    topics = {ch[0] for ch in log_channels(p).values()}
+    ids = [int(m.group(1)) for t in topics if (m := re.match(r"/uav(\d+)/", t))]
+    if not ids:
+        raise UavTwinError(f"{p}: no UAV topics (/uav<i>/...): not a uav-twin run's log")
+    return max(ids) + 1, topics
+
+
+def layout_for_log(path: str | Path) -> str:
+    """The Foxglove layout (JSON) of a log: its whole fleet, only the topics it holds."""
+    n, topics = log_fleet(path)
+    return foxglove_layout(n, topics)
+
+
+def write_log_layout(log: str | Path, out: str | Path) -> Path:
+    """Write the layout of ``log`` to ``out`` (atomically); returns ``out``."""
+    text = json.dumps(json.loads(layout_for_log(log)), indent=1) + "\n"
+    atomic_write_text(out, text)
+    return Path(out)

@@ -8,18 +8,17 @@ truncated log (a killed run) replays up to its last whole chunk, with a warning.
 By job: reading the log back and recomputing the summary (:mod:`tools.replay_read`), the deviation
 check (:mod:`tools.replay_check`), the plots (:mod:`tools.replay_plots`), the Foxglove server
 (:mod:`tools.foxglove_serve`) and layout (:mod:`tools.foxglove_layout`); here, what the command
-writes and prints.  ``python -m uav_twin.tools.replay [N]`` regenerates tools/foxglove_layout.json.
+writes and prints.
 """
 
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 from uav_twin.missions.summary import format_summary as _format_day
-from uav_twin.tools.foxglove_layout import foxglove_layout, write_layout
+from uav_twin.tools.foxglove_layout import foxglove_layout, layout_for_log, write_log_layout
 from uav_twin.tools.foxglove_serve import serve
 from uav_twin.tools.replay_check import DeviationCheck, check_deviation, comparable
 from uav_twin.tools.replay_plots import write_plots
@@ -55,12 +54,10 @@ __all__ = [
     "comparable",
     "format_summary",
     "foxglove_layout",
+    "layout_for_log",
     "replay_log",
     "serve",
+    "write_log_layout",
     "write_plots",
     "write_replay_outputs",
 ]
-
-
-if __name__ == "__main__":  # python -m uav_twin.tools.replay [N] -> regenerate tools/foxglove_layout.json
-    write_layout(sys.argv[1:])

@@ -25,6 +25,7 @@ VERBS = (
     "sweep",
     "export",
     "replay",
+    "layout",
     "evaluate",
     "scenario",
 )

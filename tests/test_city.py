@@ -14,9 +14,9 @@ import pytest
 from uav_twin.policies.common.problem import make_problem
 from uav_twin.policies.exact.flow import build_flow
 from uav_twin.policies.exact.solve import solve_exact
-from uav_twin.policies.p2.city import city_curve, is_city, quiet_spots
+from uav_twin.policies.p2.city import city_curve, is_city
 from uav_twin.policies.p2.mapping import compute_mapping, hour_curve
-from uav_twin.policies.p2.placement import greedy_curve
+from uav_twin.policies.p2.placement import greedy_curve, quiet_spots
 from uav_twin.policies.p2.users import hour_users
 from uav_twin.twin.model.errors import ScenarioError
 from uav_twin.twin.model.physics import SERVE

@@ -8,7 +8,7 @@ import pytest
 from uav_twin.policies.p2 import DEFAULT_MAPPING_PATH, default_mapping
 from uav_twin.policies.p2.calibrate import TARGET_MIN_SERVING
 from uav_twin.policies.p2.mapping import compute_mapping, hour_curve
-from uav_twin.policies.p2.placement import greedy_curve, upper_bound
+from uav_twin.policies.p2.placement import greedy_curve, grow_curve, quiet_spots, upper_bound
 from uav_twin.policies.p2.users import hotspot_centres, hour_users
 from uav_twin.twin.model.evaluate import min_serving
 from uav_twin.twin.model.mapping import load_mapping
@@ -87,6 +87,26 @@ def test_greedy_curve_is_monotone_and_below_the_upper_bound():
         for m in range(7):
             assert r.served[m] <= upper_bound(users, m, model)
             assert r.positions[m].shape == (m, 2)
+
+
+def test_a_step_that_would_lose_users_keeps_m_minus_1_and_a_uav_that_covers_nobody():
+    model = RadioModel.from_scenario(S)
+    users = hour_users(S, 9)
+    one = greedy_curve(users, 1, model).positions[1]
+    n1 = int(associate(users, one, model).served)
+
+    def add_one(m: int, P: np.ndarray) -> tuple[np.ndarray | None, int, int]:
+        if m == 1:
+            return one, n1, 1
+        return (None, -1, 1) if m == 2 else (np.vstack([P, P[:1]]), 0, 1)  # nothing / a loss
+
+    r = grow_curve(users, 4, model, add_one)
+    assert r.served == [0, n1, n1, n1, n1] and r.evaluations == 4 and not r.notes
+    spares = quiet_spots(users, model, 3)
+    for m in (2, 3, 4):
+        assert np.array_equal(r.positions[m][:-1], r.positions[m - 1])
+        assert np.array_equal(r.positions[m][-1], spares[m - 2])
+        assert np.linalg.norm(users - r.positions[m][-1], axis=1).min() > model.coverage_radius_m
 
 
 def test_compute_mapping_small_scenario_reproducible():

@@ -14,12 +14,13 @@ m = 1..N in turn (the first m - 1 stay where they were but for the new UAV's nei
 
 1. the m-th UAV goes to the candidate (unserved users and the centroids of the unserved users
    around them, plus a coarse grid) of the largest windowed gain; where none serves one more
-   user, it hovers where its disk holds no user (:func:`quiet_spots`) and step 2 is skipped;
+   user, it hovers where its disk holds no user (:func:`placement.quiet_spots`) and step 2 is
+   skipped;
 2. it and the UAVs within 2 r + ``step0_m`` of it take a pattern search on their window;
 3. the placement is scored by the exact association over *all* users and UAVs: that count is the
    mapping's.  Should it fall below m - 1's (a window misses a chain of spill-overs), the m - 1
-   placement plus one UAV where its disk holds no user (:func:`quiet_spots`) is kept: the curve
-   never falls.
+   placement plus one UAV where its disk holds no user is kept: the curve never falls (the loop
+   over m is :func:`placement.grow_curve`, the default optimiser's).
 
 Cost per m: a few ms per windowed batch and one exact association (about 25 ms for 6400 users and
 150 UAVs), so an hour's curve for m = 0..150 takes tens of seconds and the hours run in parallel
@@ -31,7 +32,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from uav_twin.policies.p2.placement import PlacementResult, add_candidates, local_search, score_batch
+from uav_twin.policies.p2.placement import (
+    PlacementResult,
+    add_candidates,
+    grow_curve,
+    local_search,
+    score_batch,
+)
 from uav_twin.twin.model.radio import RadioModel, associate
 
 CITY_RADII = 12.0  # an area this many coverage radii across or more is a city
@@ -98,54 +105,13 @@ def city_curve(
     """The hour's curve for m = 0..n_max serving UAVs over a city (see the module doc)."""
     rng = np.random.default_rng(seed)
     users = np.asarray(users, dtype=float).reshape(-1, 2)
-    res = PlacementResult(served=[0], positions=[np.zeros((0, 2))])
-    spares = quiet_spots(users, model, n_max)
-    P, used = np.zeros((0, 2)), 0
-    for _m in range(1, n_max + 1):
+
+    def add_one(m: int, P: NDArray) -> tuple[NDArray | None, int, int]:
         cands = add_candidates(users, P, model, rng, n_candidates)
         c, gain = _best_addition(users, P, model, cands)
-        res.evaluations += len(cands) + 1
-        n = -1
-        if gain >= 0.5:  # a candidate serves one more user at least
-            Pn = _refine(users, np.vstack([P, c[None]]), model, step0_m, step_min_m)
-            n = int(associate(users, Pn, model).served)
-        if n < res.served[-1]:  # keep m - 1's placement and one UAV that disturbs nobody
-            Pn, used = np.vstack([P, spares[used % len(spares)][None]]), used + 1
-            n = int(associate(users, Pn, model).served)
-        P = Pn
-        res.served.append(n)
-        res.positions.append(P.copy())
-    return res
+        if gain < 0.5:  # no candidate serves one more user
+            return None, -1, len(cands) + 1
+        Pn = _refine(users, np.vstack([P, c[None]]), model, step0_m, step_min_m)
+        return Pn, int(associate(users, Pn, model).served), len(cands) + 1
 
-
-def quiet_spots(users: NDArray, model: RadioModel, n: int, n_grid: int = 61) -> NDArray[np.float64]:
-    """``n`` hover points [n, 2] for UAVs that cannot help: first where the coverage disk holds no
-    user (such a UAV covers, and so interferes with, nobody), two radii apart where the area allows,
-    then the least crowded."""
-    h = model.half_area_m
-    g = np.linspace(-h, h, n_grid)
-    pts = np.column_stack([a.ravel() for a in np.meshgrid(g, g)])
-    r2 = model.coverage_radius_m**2
-    load = np.zeros(len(pts)) if len(users) == 0 else _count_within(pts, users, r2)
-    order = np.argsort(load, kind="stable")
-    taken = np.zeros(len(pts), dtype=bool)
-    out: list[int] = []
-    for sep, most in ((2.0 * model.coverage_radius_m, 0.0), (0.0, 0.0), (0.0, np.inf)):
-        for j in order:
-            if len(out) == n or load[j] > most:
-                break
-            if taken[j] or any(((pts[j] - pts[o]) ** 2).sum() < sep**2 - 1e-9 for o in out):
-                continue
-            taken[j] = True
-            out.append(int(j))
-    out += [int(order[k % len(pts)]) for k in range(n - len(out))]  # more UAVs than grid points
-    return pts[np.asarray(out, dtype=np.int64)].reshape(n, 2)
-
-
-def _count_within(pts: NDArray, users: NDArray, r2: float, chunk: int = 512) -> NDArray[np.float64]:
-    out = np.zeros(len(pts))
-    for a in range(0, len(pts), chunk):
-        p = pts[a : a + chunk]
-        d2 = ((p[:, None, :] - users[None]) ** 2).sum(-1)
-        out[a : a + chunk] = (d2 <= r2).sum(axis=1)
-    return out
+    return grow_curve(users, n_max, model, add_one)

@@ -8,7 +8,7 @@ from collections.abc import Callable
 import numpy as np
 
 from uav_twin.policies.p2.city import city_curve, is_city
-from uav_twin.policies.p2.placement import PlacementResult, greedy_curve, harmless_spot, random_placement
+from uav_twin.policies.p2.placement import PlacementResult, greedy_curve, quiet_spots, random_placement
 from uav_twin.policies.p2.users import check_p2, hour_users
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.mapping import ServiceMap
@@ -59,10 +59,10 @@ def hour_curve(
                 g.served[m], g.positions[m] = d.served[m], d.positions[m]
                 g.notes.append(f"m={m}: DDPG placement serves more")
             if g.served[m] < g.served[m - 1]:  # keep the curve monotone: m-1's placement + a quiet UAV
-                spot = harmless_spot(users, model)
-                if spot is not None:
-                    P = np.vstack([g.positions[m - 1], spot[None]])
-                    g.served[m], g.positions[m] = int(associate(users, P, model).served), P
+                P = np.vstack([g.positions[m - 1], quiet_spots(users, model, 1)])
+                n = int(associate(users, P, model).served)
+                if n > g.served[m]:
+                    g.served[m], g.positions[m] = n, P
         return g
     raise UavTwinError(f"unknown P2 method '{method}' (choose one of: {', '.join(METHODS)})")
 

@@ -18,12 +18,14 @@ Default optimiser (``greedy``), for M = 1..N in turn so the curve is monotone by
 
 Served counts are never below the (M-1) result in practice because step 1 keeps the old UAVs
 and the local search only accepts improvements; should every position of the new UAV still hurt
-(interference), the M-th UAV hovers where its disk holds no user (:func:`harmless_spot`), and
-only if no such spot exists is the drop kept and reported in ``PlacementResult.notes``.
+(interference), the M-th UAV hovers where its disk holds no user (:func:`grow_curve`, the loop
+over M that :func:`policies.p2.city.city_curve` shares, with :func:`quiet_spots`), and only if no
+such spot exists is the drop kept and reported in ``PlacementResult.notes``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -170,6 +172,38 @@ def add_candidates(
     return _clip(np.vstack(cands), model)
 
 
+def grow_curve(
+    users: NDArray,
+    n_max: int,
+    model: RadioModel,
+    add_one: Callable[[int, NDArray], tuple[NDArray | None, int, int]],
+) -> PlacementResult:
+    """The curve for m = 0..n_max serving UAVs, each m grown from m - 1's placement [m - 1, 2].
+
+    ``add_one(m, P)`` gives (m UAVs' placement [m, 2] or None for none worth flying, its served
+    count, the placements it scored).  Where that serves fewer users than m - 1, m - 1's placement
+    plus one UAV at the next of :func:`quiet_spots` is kept instead (a UAV whose coverage disk holds
+    no user serves, and interferes with, nobody: the curve does not fall); should even that fall
+    short, the drop is reported in ``PlacementResult.notes``.
+    """
+    users = np.asarray(users, dtype=float).reshape(-1, 2)
+    res = PlacementResult(served=[0], positions=[np.zeros((0, 2))])
+    P, spares, used = np.zeros((0, 2)), None, 0
+    for m in range(1, n_max + 1):
+        Pn, n, evals = add_one(m, P)
+        res.evaluations += evals
+        if Pn is None or n < res.served[-1]:
+            spares = quiet_spots(users, model, n_max) if spares is None else spares
+            Pn, used = np.vstack([P, spares[used % len(spares)][None]]), used + 1
+            n = int(associate(users, Pn, model).served)
+            if n < res.served[-1]:
+                res.notes.append(f"m={m}: best found {n} < {res.served[-1]} with m-1 (interference)")
+        P = Pn
+        res.served.append(n)
+        res.positions.append(P.copy())
+    return res
+
+
 def greedy_curve(
     users: NDArray,
     n_max: int,
@@ -184,80 +218,86 @@ def greedy_curve(
     step0_m: float = 160.0,
     step_min_m: float = 10.0,
 ) -> PlacementResult:
-    """The default optimiser's curve for m = 0..n_max serving UAVs (monotone in m)."""
+    """The default optimiser's curve for m = 0..n_max serving UAVs (monotone in m, see the module doc)."""
     rng = np.random.default_rng(seed)
     users = np.asarray(users, dtype=float).reshape(-1, 2)
-    U = len(users)
-    res = PlacementResult(served=[0], positions=[np.zeros((0, 2))])
-    P = np.zeros((0, 2))
     cap_per = model.rbs_per_uav // max(1, model.min_rbs)
-    for m in range(1, n_max + 1):
-        upper = min(U, m * cap_per)
+
+    def add_one(m: int, P: NDArray) -> tuple[NDArray, int, int]:
+        upper = min(len(users), m * cap_per)
         cand = add_candidates(users, P, model, rng, n_candidates)
         batch = np.concatenate([np.repeat(P[None], len(cand), axis=0), cand[:, None, :]], axis=1)
         n, sc = score_batch(users, batch, model)
-        res.evaluations += len(batch)
-        Pg = batch[int(np.argmax(sc))]
-        if int(n.max()) < upper:
+        evals = len(batch)
+        best_P, best_n = batch[int(np.argmax(sc))], int(n.max())
+        if best_n < upper:
             mv = None
             if m > kmeans_upto:  # large fleets: move only the new UAV and its neighbours
-                d = np.linalg.norm(Pg - Pg[-1], axis=1)
+                d = np.linalg.norm(best_P - best_P[-1], axis=1)
                 mv = np.nonzero(d <= 2.0 * model.coverage_radius_m + step0_m)[0]
-            Pg, ng, ev = local_search(
-                users, Pg, model, step0_m=step0_m, step_min_m=step_min_m, target=upper, movable=mv
+            best_P, best_n, ev = local_search(
+                users, best_P, model, step0_m=step0_m, step_min_m=step_min_m, target=upper, movable=mv
             )
-            res.evaluations += ev
-        else:
-            ng = int(n.max())
-        best_P, best_n = Pg, ng
+            evals += ev
         if m <= kmeans_upto and best_n < upper:
             starts = []
-            n_starts = kmeans_starts if m <= kmeans_many_upto else 1
-            for _ in range(n_starts):  # coarse search from each start, then refine the best
-                Pk = kmeans_seed(users, m, model, rng)
+            for _ in range(kmeans_starts if m <= kmeans_many_upto else 1):
+                Pk = kmeans_seed(users, m, model, rng)  # coarse search from each start, refine the best
                 Pk, nk, ev = local_search(users, Pk, model, step0_m=step0_m, step_min_m=40.0, target=upper)
-                res.evaluations += ev
+                evals += ev
                 starts.append((nk, Pk))
             nk, Pk = max(starts, key=lambda x: x[0])
             Pk, nk, ev = local_search(users, Pk, model, step0_m=20.0, step_min_m=step_min_m, target=upper)
-            res.evaluations += ev
+            evals += ev
             if nk > best_n:
                 best_P, best_n = Pk, nk
-        for _ in range(jumps):
-            if best_n >= upper or m < 2 or m > kmeans_upto:
+        for _ in range(jumps if 2 <= m <= kmeans_upto else 0):
+            if best_n >= upper:
                 break
             Pj, nj, ev = relocate(users, best_P, model, rng, n_candidates)
-            res.evaluations += ev
+            evals += ev
             if nj <= best_n:
                 break
-            Pj, nj, ev = local_search(
+            best_P, best_n, ev = local_search(
                 users, Pj, model, step0_m=step0_m / 2, step_min_m=step_min_m, target=upper
             )
-            res.evaluations += ev
-            best_P, best_n = Pj, nj
-        if best_n < res.served[-1]:
-            spot = harmless_spot(users, model)
-            if spot is not None:  # the extra UAV hovers where its disk holds no user: no harm
-                best_P, best_n = np.vstack([P, spot[None]]), res.served[-1]
-            else:
-                res.notes.append(f"m={m}: best found {best_n} < {res.served[-1]} with m-1 (interference)")
-        P = best_P
-        res.served.append(best_n)
-        res.positions.append(P.copy())
-    return res
+            evals += ev
+        return best_P, best_n, evals
+
+    return grow_curve(users, n_max, model, add_one)
 
 
-def harmless_spot(users: NDArray, model: RadioModel, n_grid: int = 41) -> NDArray | None:
-    """A point of the area whose coverage disk holds no user (farthest from them), or None."""
+def quiet_spots(users: NDArray, model: RadioModel, n: int, n_grid: int = 61) -> NDArray[np.float64]:
+    """``n`` hover points [n, 2] for UAVs that cannot help: first where the coverage disk holds no
+    user (such a UAV covers, and so interferes with, nobody), two radii apart where the area allows,
+    then the least crowded."""
     h = model.half_area_m
     g = np.linspace(-h, h, n_grid)
-    gx, gy = np.meshgrid(g, g)
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
-    if len(users) == 0:
-        return pts[0]
-    d2 = ((pts[:, None, :] - users[None]) ** 2).sum(-1).min(axis=1)
-    k = int(np.argmax(d2))
-    return pts[k] if d2[k] > model.coverage_radius_m**2 else None
+    pts = np.column_stack([a.ravel() for a in np.meshgrid(g, g)])
+    load = _users_within(pts, users, model.coverage_radius_m)
+    order = np.argsort(load, kind="stable")
+    taken = np.zeros(len(pts), dtype=bool)
+    out: list[int] = []
+    for sep, most in ((2.0 * model.coverage_radius_m, 0.0), (0.0, 0.0), (0.0, np.inf)):
+        for j in order:
+            if len(out) == n or load[j] > most:
+                break
+            if taken[j] or any(((pts[j] - pts[o]) ** 2).sum() < sep**2 - 1e-9 for o in out):
+                continue
+            taken[j] = True
+            out.append(int(j))
+    out += [int(order[k % len(pts)]) for k in range(n - len(out))]  # more UAVs than grid points
+    return pts[np.asarray(out, dtype=np.int64)].reshape(n, 2)
+
+
+def _users_within(pts: NDArray, users: NDArray, radius_m: float, chunk: int = 512) -> NDArray[np.float64]:
+    """How many of ``users`` [U, 2] lie within ``radius_m`` of each of ``pts`` [K, 2] (m): [K]."""
+    users = np.asarray(users, dtype=float).reshape(-1, 2)
+    out = np.zeros(len(pts))
+    for a in range(0, len(pts), chunk):
+        d2 = ((pts[a : a + chunk, None, :] - users[None]) ** 2).sum(-1)
+        out[a : a + chunk] = (d2 <= radius_m**2).sum(axis=1)
+    return out
 
 
 def relocate(

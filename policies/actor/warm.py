@@ -79,9 +79,7 @@ def warm_start_greedy(
         opt.step()
     model.actor_target.load_state_dict(model.actor.state_dict())
     model.set_logger(Logger(folder=None, output_formats=[]))
-    model.actor_frozen = True
-    model.train(gradient_steps=critic_steps, batch_size=model.batch_size)
-    model.actor_frozen = False
+    model.train_critic(critic_steps, model.batch_size)
     return {
         "demo_transitions": float(Xa.shape[0]),
         "bc_loss": float(loss.item()),

@@ -4,7 +4,7 @@ Table II -> SB3 (every value from :class:`~uav_twin.policies.ddpg.config.DDPGCon
   actor / critic 2 x 400 ReLU, tanh actor output    net_arch, ReLU (SB3 squashes with tanh)
   learning rate 1e-4 (both)                         learning_rate
   L2 regularisation 1e-4                            Adam weight_decay
-  gradient threshold 1                              clip_grad_norm_ in ClippedDDPG.train (SB3 has none)
+  gradient threshold 1                              clip_grad_norm_ in ClippedDDPG's step (SB3 has none)
   target smoothing 0.001, update every step         tau, one soft update per gradient step
   mini-batch 512, buffer 1e6, gamma 0.99            batch_size, buffer_size, gamma
   noise variance 1.5, decay 1e-4, min 0.2           :class:`DecayingGaussianNoise` (MATLAB semantics:
@@ -12,9 +12,11 @@ Table II -> SB3 (every value from :class:`~uav_twin.policies.ddpg.config.DDPGCon
                                                     in the relaxed action's units (-0.5, 2.5))
 
 As the paper says, the buffer stores the discretised action actually applied (after any repair)
-as its level's centre (``store_action="applied"``).  :meth:`ClippedDDPG.train` is SB3's update
+as its level's centre (``store_action="applied"``, :class:`LevelReplayBuffer`).
+:meth:`ClippedDDPG.train` is DDPG's update (one critic, no target noise, soft updates every step)
 with the clip, split into :meth:`~ClippedDDPG._critic_batch` and :meth:`~ClippedDDPG._update_actor`
-so that a learner built on this one (``policies.mbpi``) replaces only what it changes.
+so that a learner built on this one (``policies.mbpi``) replaces only what it changes.  It is built
+on SB3's public API: the algorithm's ``train`` and the replay buffer's ``add``.
 """
 
 from __future__ import annotations
@@ -90,14 +92,39 @@ def snap_to_level_centres(x: th.Tensor) -> th.Tensor:
     return ((lv - 1.0) / RELAXED_HALF_RANGE).to(x.dtype)
 
 
+class LevelReplayBuffer(ReplayBuffer):
+    """SB3's replay buffer storing the action of ``store_action``: "applied" the discretised action
+    the env applied (its ``applied_action`` info, after any repair), "chosen" the chosen action's
+    level centre, "raw" the action as chosen (in the agent's [-1, 1])."""
+
+    def __init__(self, *args: Any, store_action: str = "applied", **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.store_action = store_action
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        if self.store_action == "applied" and infos and all("applied_action" in i for i in infos):
+            action = np.stack([i["applied_action"] for i in infos]).astype(np.float32)
+        elif self.store_action == "chosen":
+            action = level_to_action(action_to_levels(action))
+        super().add(obs, next_obs, action, reward, done, infos)
+
+
 class ClippedDDPG(DDPG):
     """SB3 DDPG with Table II's gradient-norm clipping on actor and critic, configured by a
-    :class:`DDPGConfig` (``config``); build one with :meth:`from_config`.  ``actor_frozen``
-    trains the critic only (the greedy warm start's policy evaluation)."""
+    :class:`DDPGConfig` (``config``); build one with :meth:`from_config`.  ``gradient_updates``
+    counts its updates (critic steps)."""
 
     def __init__(self, *args: Any, config: DDPGConfig = TABLE_II, **kwargs: Any):
         self.config = config
-        self.actor_frozen = False
+        self.gradient_updates = 0
         super().__init__(*args, **kwargs)
 
     @classmethod
@@ -122,6 +149,8 @@ class ClippedDDPG(DDPG):
             train_freq=(1, "step"),
             gradient_steps=c.gradient_steps,
             action_noise=noise,
+            replay_buffer_class=LevelReplayBuffer,
+            replay_buffer_kwargs={"store_action": c.store_action},
             policy_kwargs={
                 "net_arch": list(c.net_arch),
                 "activation_fn": th.nn.ReLU,
@@ -139,17 +168,6 @@ class ClippedDDPG(DDPG):
             raise RuntimeError("the agent has no replay buffer yet")
         return self.replay_buffer
 
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actor_frozen"]
-
-    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
-        mode = self.config.store_action
-        if mode == "applied" and infos and all("applied_action" in i for i in infos):
-            buffer_action = np.stack([i["applied_action"] for i in infos]).astype(np.float32)
-        elif mode == "chosen":
-            buffer_action = level_to_action(action_to_levels(buffer_action))
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
-
     def _step(self, net: Any, loss: th.Tensor) -> None:
         """One optimiser step of ``net`` (actor or critic) on ``loss``, gradient norm clipped."""
         net.optimizer.zero_grad()
@@ -160,7 +178,7 @@ class ClippedDDPG(DDPG):
     def _critic_batch(self, batch_size: int) -> tuple[Any, th.Tensor]:
         """A replay batch and the critic's targets for it: DDPG's one-step bootstrap from the
         target networks (run without gradients)."""
-        data = self.buffer.sample(batch_size, env=self._vec_normalize_env)
+        data = self.buffer.sample(batch_size, env=self.get_vec_normalize_env())
         next_actions = self.actor_target(data.next_observations)
         if self.config.target_discrete:  # the level centre the env applies
             next_actions = snap_to_level_centres(next_actions)
@@ -188,11 +206,19 @@ class ClippedDDPG(DDPG):
         return self._apply_actor(self._actor_loss(obs)[0])
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """``gradient_steps`` updates of the critic, each followed by one of the actor, on replay
+        batches of ``batch_size`` (the learning rate is constant: Table II's)."""
+        self._train(gradient_steps, batch_size, actor=True)
+
+    def train_critic(self, gradient_steps: int, batch_size: int) -> None:
+        """:meth:`train` with the actor held still: the critic's policy evaluation of it."""
+        self._train(gradient_steps, batch_size, actor=False)
+
+    def _train(self, gradient_steps: int, batch_size: int, *, actor: bool) -> None:
         self.policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
-            self._n_updates += 1
+            self.gradient_updates += 1
             with th.no_grad():
                 data, target_q = self._critic_batch(batch_size)
             current_q = self.critic(data.observations, data.actions)[0]
@@ -200,12 +226,13 @@ class ClippedDDPG(DDPG):
             critic_losses.append(critic_loss.item())
             self._step(self.critic, critic_loss)
             polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            if self.actor_frozen:
+            if not actor:
                 continue
             actor_loss = self._update_actor(data.observations)
             if actor_loss is not None:
                 actor_losses.append(actor_loss)
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/learning_rate", self.learning_rate)
+        self.logger.record("train/n_updates", self.gradient_updates, exclude="tensorboard")
         if actor_losses:
             self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))

@@ -16,6 +16,7 @@ Everything it reads of the environment goes through :class:`P3VecEnv`'s public p
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -70,9 +71,12 @@ class ModelBasedPI(ClippedDDPG):
             raise TypeError(f"{type(self).__name__} trains on a P3VecEnv, not {type(self.env).__name__}")
         return self.env
 
-    def _excluded_save_params(self) -> list[str]:
-        # the advantage targets are recomputed after a load (for the buffer loaded beside it)
-        return [*super()._excluded_save_params(), *_STATE]
+    def save(
+        self, path: Any, exclude: Iterable[str] | None = None, include: Iterable[str] | None = None
+    ) -> None:
+        """SB3's save, less the learner's own state: the advantage targets and the exploration's
+        plans are rebuilt after a load (for the buffer loaded beside it)."""
+        super().save(path, exclude=[*(exclude or ()), *_STATE], include=include)
 
     def _act(self, obs: NDArray[np.float32]) -> NDArray[np.floating]:
         """The actor's noise-free actions (no gradients)."""
@@ -209,12 +213,12 @@ class ModelBasedPI(ClippedDDPG):
         kept = env.kept_day
         if kept is None:
             return False
-        if self._sil_check < 0 or self._n_updates - self._sil_check >= every:
+        if self._sil_check < 0 or self.gradient_updates - self._sil_check >= every:
             p = env.problem
             ev = p.evaluate(base_day(p, actor_base(self._act), env.repair_mode, env.order))
             own = ev.objective if ev.feasible else -np.inf
             self._sil_on = kept.objective > own + 1e-6
-            self._sil_check = self._n_updates
+            self._sil_check = self.gradient_updates
         return self._sil_on
 
     def _sil_loss(self) -> th.Tensor | None:

@@ -190,22 +190,6 @@ SCENE_UPDATE = _schema(
     ["deletions", "entities"],
 )
 
-HOUR_SUMMARY = _schema(
-    "uavtwin.HourSummary",
-    "The executor's measurement of one hour (battery at its end, serving UAVs, harvest, consumption)",
-    {
-        "hour": {"type": "integer"},
-        "n_serving": {"type": "integer"},
-        "min_serving": {"type": "integer"},
-        "served_users": _NUM,
-        "harvest_wh": _NUM,
-        "consumption_wh": _NUM,
-        "battery_wh": _arr(_NUM),
-        "predicted_battery_wh": _arr(_NUM),
-    },
-    ["hour", "battery_wh"],
-)
-
 _JSON_TYPES = {
     "float": "number",
     "double": "number",

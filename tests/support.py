@@ -10,10 +10,13 @@
 * :func:`run_argv`, :func:`twin_argv`, :func:`udpin_urls` - command lines for ``uav-twin run`` /
   ``uav-twin twin`` in a child process, and the ``--connect`` URLs of a fleet's ports.
 * :func:`wait_for_size`, :func:`sigkill` - wait for a child's log to grow; kill a child hard.
+* :func:`synthetic_mapping`, :data:`PAPER_MIN_SERVING` - a concave mapping meeting a minimum
+  serving profile, and the authors' profile.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import signal
@@ -26,12 +29,14 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from uav_twin.missions.ports import free_base_port, port_free  # noqa: F401 (helpers of the tests)
 from uav_twin.twin.emulator.fleet import FleetEmulator
 from uav_twin.twin.emulator.personality import PX4
 from uav_twin.twin.model import physics
+from uav_twin.twin.model.mapping import ServiceMap
 from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
@@ -483,3 +488,49 @@ def log_events(path: str | Path) -> list[str]:
         if reader.channels.get(ch, ("",))[0] == "/events":
             out.append(json.loads(data).get("message", ""))
     return out
+
+
+#: Minimum serving UAVs per hour that the authors' published code uses (P2 calibration target).
+PAPER_MIN_SERVING = (0, 0, 0, 0, 0, 1, 2, 4, 4, 6, 6, 5, 5, 6, 6, 6, 6, 4, 4, 2, 2, 1, 0, 0)
+
+
+def synthetic_mapping(
+    min_serving: list[int] | tuple[int, ...],
+    max_uavs: int,
+    users_per_uav: float = 100.0,
+    p_min: float = 0.85,
+) -> ServiceMap:
+    """A simple concave mapping whose minimum serving UAVs per hour is ``min_serving``.
+
+    Hour t has ``users_per_uav * k_t`` users; m UAVs serve ``total * min(1, m / k_t * p_min)``
+    until k_t, then the rest saturates towards all users by ``ceil(k_t / p_min)``.  Waypoints lie
+    on a circle of 300 m.
+    """
+    served, total, wps = [], [], []
+    for k in min_serving:
+        tot = users_per_uav * k
+        row = []
+        for m in range(max_uavs + 1):
+            if k == 0:
+                row.append(0.0)
+            elif m < k:
+                row.append(float(np.floor(tot * p_min * m / k * 0.99)))
+            else:
+                full = max(k / p_min, k + 1)
+                frac = min(1.0, p_min + (1 - p_min) * (m - k) / (full - k))
+                row.append(float(np.ceil(tot * frac)) if m > k else float(np.ceil(tot * p_min)))
+        served.append(tuple(row))
+        total.append(int(tot))
+        wps.append(
+            tuple(
+                tuple(
+                    (
+                        300.0 * math.cos(2 * math.pi * j / max(m, 1)),
+                        300.0 * math.sin(2 * math.pi * j / max(m, 1)),
+                    )
+                    for j in range(m)
+                )
+                for m in range(max_uavs + 1)
+            )
+        )
+    return ServiceMap(tuple(total), tuple(served), tuple(wps), {"method": "synthetic"})

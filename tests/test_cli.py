@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
+from support import PAPER_MIN_SERVING, synthetic_mapping
 from uav_twin.missions.plan import make_plan
-from uav_twin.twin.model.mapping import PAPER_MIN_SERVING, synthetic_mapping
 from uav_twin.twin.model.scenario import Scenario, load_scenario
 
 

@@ -8,9 +8,10 @@ import json
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from support import PAPER_MIN_SERVING, synthetic_mapping
 from uav_twin.missions.plan import make_plan, plan_from_dict
 from uav_twin.twin.model.errors import PlanError, ScenarioError
-from uav_twin.twin.model.mapping import PAPER_MIN_SERVING, ServiceMap, synthetic_mapping
+from uav_twin.twin.model.mapping import ServiceMap
 from uav_twin.twin.model.scenario import Scenario
 
 S = Scenario()

@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
+from support import PAPER_MIN_SERVING, synthetic_mapping
 from uav_twin.missions.plan import PLAN_FORMAT, load_plan, make_plan, plan_from_dict, plan_schema
 from uav_twin.twin.model.errors import PlanError
 from uav_twin.twin.model.evaluate import evaluate, min_serving
-from uav_twin.twin.model.mapping import PAPER_MIN_SERVING, ServiceMap, load_mapping, synthetic_mapping
+from uav_twin.twin.model.mapping import ServiceMap, load_mapping
 from uav_twin.twin.model.physics import e_min, transition_table
 from uav_twin.twin.model.scenario import Scenario
 

@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uav_twin.twin.model.radio import RadioModel, associate, served_users
+from uav_twin.twin.model.radio import RadioModel, associate
 from uav_twin.twin.model.scenario import Scenario
 
 S = Scenario()
@@ -121,4 +121,3 @@ def test_association_invariants_and_batch_equals_singles(n_users, n_uavs, rbs, s
         assert not (served & ~a.covered).any()
         used = np.bincount(a.uav[served], weights=a.rbs[served], minlength=n_uavs)
         assert np.allclose(used, a.rbs_used)
-    assert (served_users(users, batch, m) == ab.served).all()

@@ -34,8 +34,6 @@ from uav_twin.twin.emulator import personality
 from uav_twin.twin.model.scenario import Scenario
 
 M = mavlink
-_REAL = M.MAV_PARAM_TYPE_REAL32
-_INT = M.MAV_PARAM_TYPE_INT32
 
 MODES = {
     (1, 0): "MANUAL",

@@ -38,7 +38,6 @@ from uav_twin.twin.model.scenario import Scenario, load_scenario
 
 #: what a cell runs, and the CPUs it declares to Ray (a flown day: the executor and the twin process)
 KINDS: dict[str, float] = {"plan": 1.0, "size": 1.0, "train": 1.0, "run": 2.0}
-PLANNERS = ("exact", "greedy", "rollout", "ddpg")
 SPECIAL_KEYS = ("planner", "seed", "month", "date", "site", "uavs", "periodic")
 #: the options a cell kind reads from [options], with their defaults
 OPTIONS: dict[str, dict[str, Any]] = {

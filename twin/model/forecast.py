@@ -19,7 +19,6 @@ covers hours ``start_hour .. T-1``); ``uav-twin run --replan`` passes
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,8 +28,6 @@ from numpy.typing import NDArray
 from uav_twin.twin.model import physics
 from uav_twin.twin.model.evaluate import evaluate
 from uav_twin.twin.model.scenario import Scenario
-
-Replanner = Callable[..., Any]
 
 
 @dataclass

@@ -130,10 +130,6 @@ class Association:
     rbs_used: NDArray[np.float64]  # [B, M] / [M]: RBs in use at each UAV
     covered: NDArray[np.bool_]  # [B, U] / [U]: user inside at least one coverage disk
 
-    @property
-    def n_served(self) -> int:
-        return int(np.sum(self.served))
-
 
 def sinr_matrix(
     users: NDArray[np.float64], uavs: NDArray[np.float64], model: RadioModel
@@ -224,8 +220,3 @@ def associate(users: ArrayLike, uavs: ArrayLike, scenario: Scenario | RadioModel
     if single:
         return Association(served[0], uav[0], rbs[0], sinr_db[0], used[0], covered[0])
     return Association(served, uav, rbs, sinr_db, used, covered)
-
-
-def served_users(users: ArrayLike, uavs: ArrayLike, scenario: Scenario | RadioModel) -> NDArray[np.int64]:
-    """Users served by each placement: scalar for ``uavs`` [M, 2], ``[B]`` for [B, M, 2]."""
-    return associate(users, uavs, scenario).served

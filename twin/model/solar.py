@@ -22,7 +22,6 @@ from numpy.typing import NDArray
 
 STEP_S = 60.0  # irradiance sample spacing, s
 SUB = 4  # harvest-power samples per irradiance step (the integral of Eq. 5's quadratic branch)
-MODELS = ("paper", "clearsky")
 
 
 def site_midnight_unix(date: str, timezone: str) -> float:

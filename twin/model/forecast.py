@@ -19,6 +19,7 @@ covers hours ``start_hour .. T-1``); ``uav-twin run --replan`` passes
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +29,8 @@ from numpy.typing import NDArray
 from uav_twin.twin.model import physics
 from uav_twin.twin.model.evaluate import evaluate
 from uav_twin.twin.model.scenario import Scenario
+
+Replanner = Callable[..., Any]
 
 
 @dataclass

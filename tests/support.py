@@ -33,6 +33,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from uav_twin.missions.ports import free_base_port, port_free  # noqa: F401 (helpers of the tests)
+from uav_twin.policies.common.synthetic import DEFAULT_MIN_SERVING
 from uav_twin.twin.emulator.fleet import FleetEmulator
 from uav_twin.twin.emulator.personality import PX4
 from uav_twin.twin.model import physics
@@ -491,7 +492,7 @@ def log_events(path: str | Path) -> list[str]:
 
 
 #: Minimum serving UAVs per hour that the authors' published code uses (P2 calibration target).
-PAPER_MIN_SERVING = (0, 0, 0, 0, 0, 1, 2, 4, 4, 6, 6, 5, 5, 6, 6, 6, 6, 4, 4, 2, 2, 1, 0, 0)
+PAPER_MIN_SERVING = DEFAULT_MIN_SERVING
 
 
 def synthetic_mapping(

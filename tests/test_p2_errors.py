@@ -79,9 +79,7 @@ def test_cli_p2_writes_mapping_and_figures(tmp_path, capsys):
     per_hour[5], per_hour[6] = 40, 120
     sc.write_text(json.dumps({"users": {"per_hour": per_hour}}))
     out = tmp_path / "m.json"
-    rc = main(
-        ["p2", "--scenario", str(sc), "--uavs", "4", "--quiet", "--out", str(out), "--figures", str(tmp_path)]
-    )
+    rc = main(["p2", "--scenario", str(sc), "--uavs", "4", "--out", str(out), "--figures", str(tmp_path)])
     assert rc == 0
     mp = load_mapping(out)
     assert mp.max_uavs == 4 and mp.total_users[6] == 120

@@ -65,6 +65,20 @@ def test_plan_cli_infeasible_names_hours(tmp_path, capsys):
     assert rc == 2 and "cannot all be met" in err and "hours" in err
 
 
+def test_training_references_are_the_exact_optimum_and_greedy(tmp_path):
+    """convergence.png's reference lines: the exact optimum (at least greedy's) and greedy's objective,
+    computed once per training folder."""
+    from uav_twin.policies.actor.train import reference_objectives
+    from uav_twin.policies.exact import solve_exact
+
+    p = make_problem(Scenario(), synthetic_mapping(17))
+    refs = reference_objectives(p, tmp_path)
+    assert refs["exact"] >= refs["greedy"] == pytest.approx(p.evaluate(greedy_schedule(p)).objective)
+    exact = solve_exact(p, bound=False, explain=False)
+    assert refs["exact"] == pytest.approx(p.evaluate(exact.schedule).objective, rel=1e-6)
+    assert json.loads((tmp_path / "references.json").read_text()) == refs
+
+
 def test_train_then_plan_ddpg_end_to_end(tmp_path, capsys):
     mp = tmp_path / "m3.json"
     profile = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
@@ -77,7 +91,7 @@ def test_train_then_plan_ddpg_end_to_end(tmp_path, capsys):
     for f in ("actor.pt", "meta.json", "model.zip", "episodes.csv", "eval.csv", "convergence.png"):
         assert (out / f).is_file(), f
     refs = json.loads((out / "references.json").read_text())  # the plot's reference lines
-    assert refs["exact"] >= refs["greedy"] > 0.0
+    assert refs["exact"] is None and refs["greedy"] > 0.0  # 3 UAVs cannot meet every hour's floor
     assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 32
     args[args.index("--episodes") + 1] = "48"  # resume from the checkpoint
     assert main(args) == 0

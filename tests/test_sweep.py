@@ -49,7 +49,7 @@ def swept(tmp_path_factory) -> tuple[Path, Path, subprocess.CompletedProcess]:
     f = d / "small.toml"
     f.write_text(SMALL)
     _eight_hours(d)
-    return f, d / "out", _sweep(str(f), "--out", str(d / "out"), "--workers", "2", "--quiet")
+    return f, d / "out", _sweep(str(f), "--out", str(d / "out"), "--workers", "2")
 
 
 def test_a_grid_runs_on_embedded_ray_into_one_table(swept) -> None:
@@ -86,7 +86,7 @@ def test_a_bad_scenario_value_fails_its_cell_alone(swept) -> None:
 def test_repeating_the_command_skips_finished_cells_and_figures_are_drawn(swept) -> None:
     f, out, _proc = swept
     before = (out / "rows.jsonl").read_text()
-    again = _sweep(str(f), "--out", str(out), "--quiet")
+    again = _sweep(str(f), "--out", str(out))
     assert "0 run now" in again.stdout and "4 done before" in again.stdout, again.stdout + again.stderr
     assert (out / "rows.jsonl").read_text() == before
     plot = _sweep("--plot", str(out))

@@ -87,23 +87,21 @@ def read_returns(episodes_csv: Path) -> np.ndarray:
     return np.array([float(r["return"]) for r in rows])
 
 
-def reference_objectives(
-    problem: P3Problem, out: Path, time_limit_s: float = 60.0
-) -> dict[str, float | None]:
-    """The training problem's exact optimum and greedy's objective (``twin.model.evaluate``), kept in
-    ``out/references.json`` (a resumed run reads them back); None where a planner finds no plan."""
+def reference_objectives(problem: P3Problem, out: Path, time_limit_s: float = 30.0) -> dict[str, Any]:
+    """The training problem's exact optimum (HiGHS, at most ``time_limit_s``; None where it finds no
+    plan: infeasible or out of time) and greedy's objective (``twin.model.evaluate``), kept in
+    ``out/references.json`` (a resumed run reads them back)."""
     path = out / "references.json"
     if path.is_file():
         return json.loads(path.read_text())
-    from uav_twin.policies.planners import make_schedule
+    from uav_twin.policies.exact import solve_exact
+    from uav_twin.policies.greedy import greedy_schedule
 
-    refs: dict[str, float | None] = {}
-    for policy, kw in (("exact", {"time_limit": time_limit_s}), ("greedy", {})):
-        try:
-            sched, _ = make_schedule(policy, problem.scenario, None, problem=problem, **kw)
-            refs[policy] = float(problem.evaluate(sched).objective)
-        except UavTwinError:
-            refs[policy] = None
+    res = solve_exact(problem, time_limit=time_limit_s, bound=False, explain=False)
+    refs: dict[str, float | None] = {
+        "exact": None if res.schedule is None else float(problem.evaluate(res.schedule).objective),
+        "greedy": float(problem.evaluate(greedy_schedule(problem)).objective),
+    }
     atomic_write_text(path, json.dumps(refs) + "\n")
     return refs
 

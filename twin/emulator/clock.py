@@ -58,9 +58,6 @@ class SimClock:
         self._wall0 = time.monotonic()
         self._paused = bool(start_paused)
         self._limit: float | None = None  # max mode: never advance past this (backpressure)
-        self._resumed = threading.Event()
-        if not self._paused:
-            self._resumed.set()
 
     # ------------------------------------------------------------------ reading
     @property
@@ -77,10 +74,6 @@ class SimClock:
             return self._sim0
         return self._sim0 + (time.monotonic() - self._wall0) * self.speed
 
-    def unix_now(self) -> float:
-        """Simulated unix time, s."""
-        return self.epoch_unix + self.now()
-
     def wall_until(self, sim_t: float) -> float:
         """Wall seconds from now until simulated time ``sim_t`` (inf when paused or in max mode)."""
         if self._paused or self.speed is None:
@@ -94,17 +87,6 @@ class SimClock:
             if self._paused:
                 self._wall0 = time.monotonic()
                 self._paused = False
-                self._resumed.set()
-
-    def pause(self) -> None:
-        with self._lock:
-            if not self._paused:
-                self._sim0 = self.now()
-                self._paused = True
-                self._resumed.clear()
-
-    def wait_resumed(self, timeout: float | None = None) -> bool:
-        return self._resumed.wait(timeout)
 
     def set_limit(self, sim_t: float | None) -> None:
         """Max mode: never advance past simulated time ``sim_t`` (None = no limit, the default).
@@ -113,10 +95,6 @@ class SimClock:
         telemetry.  Ignored at a finite speed (the wall clock rules there).
         """
         self._limit = None if sim_t is None else float(sim_t)
-
-    @property
-    def limit(self) -> float | None:
-        return self._limit
 
     @property
     def at_limit(self) -> bool:

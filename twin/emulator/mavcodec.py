@@ -168,16 +168,3 @@ def px4_custom_mode(mode: str) -> int:
     if sub:
         value |= PX4_AUTO_SUB[sub] << 24
     return value
-
-
-def px4_mode_name(main: int, sub: int) -> str | None:
-    """Inverse of :func:`px4_custom_mode`; None when not a mode the twin knows."""
-    mains = {v: k for k, v in PX4_MAIN.items()}
-    subs = {v: k for k, v in PX4_AUTO_SUB.items()}
-    name = mains.get(int(main))
-    if name is None:
-        return None
-    if name == "AUTO":
-        s = subs.get(int(sub))
-        return f"AUTO.{s}" if s else None
-    return name

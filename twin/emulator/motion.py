@@ -79,7 +79,6 @@ class Motion:
         self._vel = (0.0, 0.0, 0.0)  # current ENU velocity, m/s
         self.heading = 0.0  # rad from north, clockwise (the last direction of level flight)
         self.power_w = 0.0  # power drawn in the current phase
-        self.harvesting = False
 
     @property
     def vertical(self) -> bool:
@@ -277,12 +276,9 @@ class Motion:
         """Hold position from t0 to t1 (hover in the air, nothing on the ground)."""
         if self.alt <= 1e-6:
             self.power_w = 0.0
-            self.harvesting = False
             self.t = t1
             return
-        harvest = self._at_charge_holding()
-        self.harvesting = harvest
-        te = self._spend(t0, t1, self._hover, harvest)
+        te = self._spend(t0, t1, self._hover, self._at_charge_holding())
         if te is not None:
             self.t = te
             self._on_empty()

@@ -18,7 +18,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from uav_twin.twin.emulator.clock import SimClock
 from uav_twin.twin.emulator.link.mission import REL_FRAMES
 from uav_twin.twin.emulator.link.params import ParamProtocol
-from uav_twin.twin.emulator.link.streams import StreamScheduler, Telemetry
+from uav_twin.twin.emulator.link.streams import StreamScheduler
+from uav_twin.twin.emulator.link.telemetry import Telemetry
 from uav_twin.twin.emulator.mavcodec import ENC
 from uav_twin.twin.emulator.vehicle import ACCEPTED, DENIED, SEV_WARNING, UNSUPPORTED, Vehicle
 

@@ -1,17 +1,18 @@
-"""One vehicle's MAVLink 2 endpoint: the socket, link faults, signing, receive, send and dispatch.
+"""One vehicle's MAVLink 2 endpoint: the socket with its link faults and signing, receive and send.
 
-A :class:`VehicleLink` owns the vehicle's UDP socket and parses what clients send (pymavlink,
-robust parsing: garbage is dropped and counted).  Each accepted message goes to the handler of its
-protocol, one object per protocol, all owned by the link:
+A :class:`VehicleLink` owns the vehicle's UDP socket.  What clients send goes through the link
+faults to the link's :class:`~.dispatch.Dispatcher` (``link.dispatch``: robust parsing, filtering and
+counting), which hands each accepted message to the handler of its protocol, one object per protocol,
+all owned by the link:
 
 * :class:`~.mission.MissionProtocol` (``link.mission``): upload, download, clear, set current;
 * :class:`~.params.ParamProtocol` (``link.params``): the parameter table;
 * :class:`~.commands.CommandProtocol` (``link.commands``): COMMAND_LONG / COMMAND_INT / SET_MODE;
-* :class:`~.streams.Telemetry` (``link.telemetry``) builds the vehicle's messages and
+* :class:`~.telemetry.Telemetry` (``link.telemetry``) builds the vehicle's messages and
   queues the answers, and :class:`~.streams.StreamScheduler` (``link.streams``) says which
   stream is due when.
 
-The link does no waiting of its own: the fleet loop (``twin.emulator.fleet``) calls
+The link does no waiting of its own: the fleet loop (``twin.emulator.fleetloop``) calls
 :meth:`VehicleLink.receive`, :meth:`VehicleLink.emit_due`, :meth:`VehicleLink.heartbeat` and
 :meth:`VehicleLink.tick_wall`.
 Stream intervals are in *simulated* time; the heartbeat is in wall-clock time (2 Hz) whatever the
@@ -21,27 +22,23 @@ speed, and so are link faults and mission-upload retries.
 from __future__ import annotations
 
 import socket
-import struct
 import time
-from collections.abc import Callable
 from typing import Any, Protocol
-
-from pymavlink.dialects.v20 import common as mavlink
 
 from uav_twin.twin.emulator.clock import SimClock
 from uav_twin.twin.emulator.link.commands import CommandProtocol
+from uav_twin.twin.emulator.link.dispatch import Dispatcher
 from uav_twin.twin.emulator.link.mission import MissionProtocol
 from uav_twin.twin.emulator.link.params import ParamProtocol
-from uav_twin.twin.emulator.link.streams import StreamScheduler, Telemetry
+from uav_twin.twin.emulator.link.streams import StreamScheduler
+from uav_twin.twin.emulator.link.telemetry import Telemetry
 from uav_twin.twin.emulator.mavcodec import FrameWriter
 from uav_twin.twin.emulator.netem import ImpairedLink, LinkFaults
-from uav_twin.twin.emulator.signing import enable_signing
+from uav_twin.twin.emulator.signing import enable_signing, signing_stats
 from uav_twin.twin.emulator.vehicle import Vehicle
 from uav_twin.twin.model.geo import LocalFrame
 
-M = mavlink
 HEARTBEAT_PERIOD_S = 0.5  # wall clock
-_FTP_NAK, _FTP_UNKNOWN_COMMAND = 129, 7  # MAVLink FTP opcode Nack, error UnknownCommand
 
 
 class FleetHost(Protocol):
@@ -71,8 +68,6 @@ class VehicleLink:
         self.remote = remote  # (host, port) answers go to: whoever wrote last
         self.sysid = vehicle.sysid
         self.w = FrameWriter(self.sysid, 1)
-        self.parser = M.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
-        self.parser.robust_parsing = True
         # the protocols
         self.telemetry = Telemetry(vehicle, self.w, fleet.clock, frame)
         self.streams = StreamScheduler(vehicle, self.telemetry)
@@ -81,23 +76,14 @@ class VehicleLink:
         self.commands = CommandProtocol(
             vehicle, self.telemetry, self.streams, self.params, fleet.clock, self.heartbeat
         )
-        self._handlers: dict[str, Callable[[Any, tuple[int, int]], None]] = {
-            **self.commands.handlers(),
-            **self.params.handlers(),
-            **self.mission.handlers(),
-            "TIMESYNC": self._on_timesync,
-            "HEARTBEAT": self._on_heartbeat,
-            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
-        }
+        handlers = {**self.commands.handlers(), **self.params.handlers(), **self.mission.handlers()}
+        self.dispatch = Dispatcher(
+            vehicle, self.telemetry, handlers, self._answer_to, lambda: fleet.sync_vehicle(self)
+        )
         # counters
         self.bytes_sent = 0
         self.frames_sent = 0
         self.datagrams_sent = 0
-        self.rx_messages = 0
-        self.rx_bad = 0  # garbage, bad CRC, truncated frames
-        self.rx_wrong_target = 0  # for another system or component
-        self.rx_rejected = 0  # unsigned or wrongly signed (signing on)
-        self.rx_errors = 0  # a handler failed on a field value (defensive)
         # link faults and "unplugging" (twin.emulator.netem; wall-clock times)
         self.tx_fault: ImpairedLink | None = None
         self.rx_fault: ImpairedLink | None = None
@@ -113,7 +99,7 @@ class VehicleLink:
     @property
     def rx_dropped(self) -> int:
         """Everything received and not acted on (bad + wrong target + rejected + errors)."""
-        return self.rx_bad + self.rx_wrong_target + self.rx_rejected + self.rx_errors
+        return self.dispatch.rx_dropped
 
     # ------------------------------------------------------------------ link faults, signing
     def set_faults(self, faults: LinkFaults | None, seed: int = 0) -> None:
@@ -137,7 +123,7 @@ class VehicleLink:
     def enable_signing(self, key: bytes, link_id: int) -> None:
         """Sign what goes out; accept only signed messages (HEARTBEAT / RADIO_STATUS excepted)."""
         self.w.enable_signing(key, link_id)
-        enable_signing(self.parser, key, link_id, sign_outgoing=False)
+        enable_signing(self.dispatch.parser, key, link_id, sign_outgoing=False)
         self.signed = True
 
     def next_fault_due(self) -> float | None:
@@ -169,16 +155,17 @@ class VehicleLink:
 
     def counters(self) -> dict[str, Any]:
         """This vehicle's counters (one entry of ``fleet.stats()["vehicles"]``)."""
+        rx = self.dispatch
         out: dict[str, Any] = {
             "sysid": self.sysid,
             "frames_sent": self.frames_sent,
             "datagrams_sent": self.datagrams_sent,
-            "rx_messages": self.rx_messages,
-            "rx_dropped": self.rx_dropped,
-            "rx_bad": self.rx_bad,
-            "rx_wrong_target": self.rx_wrong_target,
-            "rx_rejected": self.rx_rejected,
-            "rx_errors": self.rx_errors,
+            "rx_messages": rx.rx_messages,
+            "rx_dropped": rx.rx_dropped,
+            "rx_bad": rx.rx_bad,
+            "rx_wrong_target": rx.rx_wrong_target,
+            "rx_rejected": rx.rx_rejected,
+            "rx_errors": rx.rx_errors,
             "cmd_refused": self.commands.refused,
             "mission_refused": self.mission.refused,
             "heartbeat_max_gap_s": self.hb_max_gap,
@@ -192,10 +179,10 @@ class VehicleLink:
             for f in ("passed", "dropped", "duplicated", "delayed", "reordered"):
                 out[f"{name}_link_{f}"] = getattr(st, f) if st is not None else 0
         if self.signed:
-            sg = self.parser.signing
-            out["sig_good"] = sg.goodsig_count
-            out["sig_bad"] = sg.badsig_count
-            out["sig_unsigned_accepted"] = sg.unsigned_count
+            sg = signing_stats(rx.parser)
+            out["sig_good"] = sg["good"]
+            out["sig_bad"] = sg["bad"]
+            out["sig_unsigned_accepted"] = sg["unsigned_accepted"]
         return out
 
     # ------------------------------------------------------------------ sending
@@ -274,83 +261,15 @@ class VehicleLink:
             self.on_datagram(d, a)
 
     def on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
-        """Parse and handle one datagram from ``addr``, then send the answers as one datagram."""
-        # One datagram holds whole frames: parse it on its own, so a garbled or truncated
-        # frame can never swallow the start of the next datagram.
-        p = self.parser
-        p.buf = bytearray(data)
-        p.buf_index = 0
-        p.expected_length = 8
-        p.have_prefix_error = False
-        msgs = []
-        for _ in range(1000):
-            try:
-                m = p.parse_char(b"")
-            except Exception:  # garbled input must never take the vehicle down
-                self.rx_bad += 1
-                break
-            if m is None:
-                if len(p.buf) - p.buf_index > 0:
-                    self.rx_bad += 1  # a truncated frame at the end of the datagram
-                break
-            msgs.append(m)
-        p.buf = bytearray()
-        p.buf_index = 0
-        if not msgs:
-            return
-        for msg in msgs:
-            try:
-                self._on_message(msg, addr)
-            except Exception:  # pragma: no cover - defensive: a bad field value
-                self.rx_errors += 1
-        self.flush_events()
-        self.flush_pending()
+        """Parse and handle one datagram from ``addr`` (:class:`~.dispatch.Dispatcher`), then send the
+        answers as one datagram."""
+        if self.dispatch.on_datagram(data, addr):
+            self.flush_events()
+            self.flush_pending()
 
-    def _on_message(self, msg: Any, addr: tuple[str, int]) -> None:
-        """Count and filter one parsed message (bad, rejected, wrong target), then dispatch it."""
-        mtype = msg.get_type()
-        if mtype == "BAD_DATA" or msg.get_msgId() < 0:
-            if getattr(msg, "reason", "") == "Invalid signature":
-                self.rx_rejected += 1
-            else:
-                self.rx_bad += 1
-            return
-        tsys = getattr(msg, "target_system", 0)
-        if tsys not in (0, self.sysid):
-            self.rx_wrong_target += 1
-            return
-        tcomp = getattr(msg, "target_component", 0)
-        if tcomp not in (0, 1):
-            self.rx_wrong_target += 1
-            return
-        self.rx_messages += 1
-        self.remote = addr  # answer whoever last wrote to us
-        partner = (msg.get_srcSystem(), msg.get_srcComponent())
-        handler = self._handlers.get(mtype)
-        if handler is not None:
-            # everything is computed at the vehicle's current simulated time
-            self.fleet.sync_vehicle(self)
-            handler(msg, partner)
-
-    def _on_timesync(self, msg: Any, partner: tuple[int, int]) -> None:
-        """TIMESYNC request (tc1 = 0): answered with the simulated time, ns."""
-        if msg.tc1 == 0:
-            self.telemetry.reply("timesync", int(self.v.t * 1e9), msg.ts1)
-
-    def _on_ftp(self, msg: Any, partner: tuple[int, int]) -> None:
-        """MAVLink FTP: the twin has none (AUTOPILOT_VERSION does not claim it), and NAKs every
-        request (UnknownCommand), so a client that tries FTP first (MAVProxy's parameter download)
-        goes to PARAM_REQUEST_LIST at once instead of waiting for its FTP timeouts."""
-        req = bytes(msg.payload)
-        if len(req) < 12:
-            return
-        seq, session, opcode = struct.unpack_from("<HBB", req)
-        nak = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, _FTP_NAK, 1, opcode, 0, 0, 0)
-        payload = list((nak + bytes((_FTP_UNKNOWN_COMMAND,))).ljust(251, b"\0"))
-        self.telemetry.reply("file_transfer_protocol", 0, partner[0], partner[1], payload)
-
-    def _on_heartbeat(self, msg: Any, partner: tuple[int, int]) -> None:
-        """A client's HEARTBEAT: nothing to answer (handling it syncs the vehicle, as any message)."""
+    def _answer_to(self, addr: tuple[str, int]) -> None:
+        """Answers go to ``addr`` from now on (whoever last wrote to the vehicle)."""
+        self.remote = addr
 
     def tick_wall(self, wall_now: float) -> None:
         """Mission-upload retries and timeouts at wall time ``wall_now`` (s)."""

@@ -26,7 +26,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from uav_twin.twin.emulator.link.streams import Telemetry
+from uav_twin.twin.emulator.link.telemetry import Telemetry
 from uav_twin.twin.emulator.personality import Personality
 from uav_twin.twin.emulator.vehicle import (
     ACCEPTED,
@@ -255,10 +255,10 @@ class MissionProtocol:
 
     def _home_item(self, msg: Any) -> MissionItem:
         """ArduPilot's seq 0: the home (NAV_WAYPOINT, frame GLOBAL, home lat/lon, AMSL altitude)."""
-        tm = self.telemetry
+        pos = self.telemetry.position
         return MissionItem(
             seq=0, frame=M.MAV_FRAME_GLOBAL, command=NAV_WAYPOINT, current=0, autocontinue=1,
-            param1=0.0, param2=0.0, param3=0.0, param4=0.0, x=tm.home_lat_e7, y=tm.home_lon_e7,
+            param1=0.0, param2=0.0, param3=0.0, param4=0.0, x=pos.home_lat_e7, y=pos.home_lon_e7,
             z=float(self.ground_amsl), mission_type=getattr(msg, "mission_type", 0), local=self.v.home,
         )  # fmt: skip
 

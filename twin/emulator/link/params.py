@@ -15,7 +15,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from uav_twin.twin.emulator.link.streams import Telemetry
+from uav_twin.twin.emulator.link.telemetry import Telemetry
 from uav_twin.twin.emulator.mavcodec import ENC
 from uav_twin.twin.emulator.vehicle import SEV_WARNING, Vehicle
 
@@ -36,11 +36,6 @@ class ParamProtocol:
     def names(self) -> list[str]:
         """The parameter names in PARAM_VALUE.param_index order."""
         return self.table.names
-
-    @property
-    def failure_enabled(self) -> int:
-        """SYS_FAILURE_EN (1: MAV_CMD_INJECT_FAILURE acts; also where the table has no such)."""
-        return 1 if self.table.get("SYS_FAILURE_EN", 1.0) == 1 else 0
 
     def handlers(self) -> dict[str, Callable[[Any, tuple[int, int]], None]]:
         """The messages this protocol answers: MAVLink type name -> handler(msg, partner)."""

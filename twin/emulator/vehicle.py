@@ -1,4 +1,4 @@
-"""One emulated UAV, in four parts, each a class of its own module (mixins: one state, split by role):
+"""One emulated UAV, in parts by role, each a class of its own module (mixins: one state, split by file):
 
 * :class:`twin.emulator.motion.Motion`: the queue of moves (climb, descend, fly level, hold, bookkeeping)
   and the timers, walked to a simulated time;
@@ -108,9 +108,8 @@ class Vehicle(Motion, Energy, Failsafe, Autopilot, MissionExecutor):
         self._apply_params()
         self._init_autopilot()
         self._init_mission()
-        self.outbox: list[
-            tuple
-        ] = []  # ('text', severity, str) | ('current',) | ('reached', seq) | ('battery',)
+        #: events for the link: ('text', severity, str) | ('current',) | ('reached', seq) | ('battery',)
+        self.outbox: list[tuple] = []
         self._init_motion()
         self._p_harv_t = -1.0
         self._p_harv = 0.0

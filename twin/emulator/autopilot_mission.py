@@ -38,6 +38,8 @@ from uav_twin.twin.emulator.mission import (
 )
 from uav_twin.twin.emulator.params import ParamTable
 from uav_twin.twin.emulator.personality import Personality
+from uav_twin.twin.model.scenario import Scenario
+from uav_twin.twin.model.solar import site_midnight_unix
 
 
 class MissionExecutor:
@@ -45,6 +47,7 @@ class MissionExecutor:
     state named below; :meth:`_init_mission` sets up the mission's own)."""
 
     p: Personality
+    s: Scenario
     params: ParamTable
     t: float
     alt: float
@@ -281,14 +284,15 @@ class MissionExecutor:
 
     def _delay_until(self, it: MissionItem) -> float:
         """When a NAV_DELAY that begins now ends: param1 seconds, or (ArduPilot, param1 <= 0) the next
-        hh:mm:ss of the vehicle's UTC (the simulated day's 00:00 + simulated time)."""
+        hh:mm:ss of the vehicle's UTC (the simulated day's local 00:00 in UTC + simulated time)."""
         p1 = it.param1 if math.isfinite(it.param1) else 0.0
         if not self.p.time_of_day_delay:
             return self.t + max(0.0, p1)  # PX4: only seconds; a time of day completes at once
         if p1 > 0.0:
             wait = p1
         else:
-            wait = utc_wait_s(self.t % 86400.0, *(delay_field(v) for v in (it.param2, it.param3, it.param4)))
+            utc_tod = (self.t + site_midnight_unix(self.s.site.date, self.s.site.timezone)) % 86400.0
+            wait = utc_wait_s(utc_tod, *(delay_field(v) for v in (it.param2, it.param3, it.param4)))
         if self.p.delay_text:
             self._say(SEV_INFO, f"Delaying {int(wait)} sec")
         return self.t + wait

@@ -191,8 +191,10 @@ def test_mission_items_and_positions() -> None:
 
 def test_delay_time_of_day_and_past() -> None:
     """ArduPilot waits for hh:mm:ss of its UTC, and for the next day when that time has passed;
-    PX4 takes only the seconds form (a time of day completes at once)."""
-    s = Scenario()
+    PX4 takes only the seconds form (a time of day completes at once).  On a site kept in UTC the
+    vehicle's UTC is the plan's time; on the default site (America/New_York, UTC-4 in June) hour h
+    local is h + 4 UTC."""
+    s = Scenario().override(**{"site.timezone": "UTC"})
     tod = [
         MissionItem(1, 2, NAV_DELAY, 0, 1, -1, 5, 30, 15, 0, 0, 0.0),
         MissionItem(2, 2, NAV_DELAY, 0, 1, -1, 1, 0, 0, 0, 0, 0.0),  # already past: the next day
@@ -216,6 +218,13 @@ def test_delay_time_of_day_and_past() -> None:
     px4.start_mission(0)
     px4.advance(1.0)
     assert px4.current == 2 and px4.alt == pytest.approx(4.0)
+    local = Vehicle(Scenario(), 0, autopilot="ardupilot", params={"DISARM_DELAY": 0})
+    local.set_mission([home, *tod])
+    assert local.set_mode("GUIDED") == 0 and local.arm(True) == 0 and local.start_mission(None) == 0
+    local.advance(1 * 3600 + 30 * 60 + 14.9)  # 05:30:15 UTC is 01:30:15 EDT, the site's time
+    assert local.current == 1
+    local.advance(1 * 3600 + 30 * 60 + 15.5)
+    assert local.current == 2
 
 
 def test_commands_and_modes() -> None:

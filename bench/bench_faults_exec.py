@@ -38,8 +38,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' support module
 
 from support import port_free, run_argv, sigkill_when_grown, twin_argv, udpin_urls  # noqa: E402
+from uav_twin.missions.config import HEADLESS, LinkConfig, RunConfig  # noqa: E402
 from uav_twin.missions.demo import demo_plan  # noqa: E402
-from uav_twin.missions.executor import RunOptions, run_plan  # noqa: E402
+from uav_twin.missions.executor import run_plan  # noqa: E402
 from uav_twin.tools.replay import replay_log  # noqa: E402
 from uav_twin.twin.model.scenario import save_scenario  # noqa: E402
 
@@ -195,12 +196,10 @@ def fuzz_signed(tmp: Path, seconds: float) -> dict:
             res = run_plan(
                 plan,
                 tmp / "fuzz.mcap",
-                RunOptions(
-                    connect=udpin_urls(base, n),
-                    signing_key=KEY,
-                    progress=False,
-                    print_summary=False,
-                    quiet=True,
+                RunConfig(
+                    connect=tuple(udpin_urls(base, n)),
+                    link=LinkConfig(signing_key=KEY),
+                    output=HEADLESS,
                 ),
             )
             rc, summary = 0, res.summary

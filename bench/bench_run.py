@@ -21,7 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the te
 
 from support import BENCH_PORTS, free_base_port
 from uav_twin.commands.run import default_plan_path
-from uav_twin.missions.executor import RunOptions, run_plan
+from uav_twin.missions.config import RunConfig, TwinConfig
+from uav_twin.missions.executor import run_plan
 from uav_twin.missions.plan import load_plan
 from uav_twin.tools.replay import comparable, replay_log
 from uav_twin.twin.emulator.clock import parse_speed
@@ -34,13 +35,10 @@ def one(plan, log, args, twin_process: bool) -> None:
     res = run_plan(
         plan,
         log,
-        RunOptions(
+        RunConfig.headless(
+            free_base_port(plan.n_uavs, ports=BENCH_PORTS),
             speed=parse_speed(args.speed),
-            base_port=free_base_port(plan.n_uavs, ports=BENCH_PORTS),
-            progress=False,
-            print_summary=False,
-            quiet=True,
-            twin_process=twin_process,
+            twin=TwinConfig(process=twin_process),
         ),
     )
     wall = time.perf_counter() - t0

@@ -29,7 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the te
 
 from support import BENCH_PORTS, free_base_port
 from uav_twin.commands.run import default_plan_path
-from uav_twin.missions.executor import RunOptions, run_plan
+from uav_twin.missions.config import RunConfig, SitlConfig
+from uav_twin.missions.executor import run_plan
 from uav_twin.missions.items import COMMAND_NAMES, HOME, WAIT
 from uav_twin.missions.plan import Plan, load_plan, make_plan
 from uav_twin.missions.window import parse_hours
@@ -74,24 +75,13 @@ def legs(summary: dict, missions: list) -> dict[str, list[float]]:
     return out
 
 
-def fly(label: str, plan: Plan, hours: str, tmp: Path, **opts) -> None:
+def fly(label: str, plan: Plan, hours: str, tmp: Path, sitl: str | None = None) -> None:
     first, end_s = parse_hours(hours, plan.n_hours)
     log = tmp / f"{label}.mcap"
     t0 = time.monotonic()
-    res = run_plan(
-        plan,
-        log,
-        RunOptions(
-            speed=None,
-            base_port=free_base_port(plan.n_uavs, ports=BENCH_PORTS),
-            progress=False,
-            print_summary=False,
-            quiet=True,
-            first_hour=first,
-            end_s=end_s,
-            **opts,
-        ),
-    )
+    base = free_base_port(plan.n_uavs, ports=BENCH_PORTS)
+    cfg = RunConfig.headless(base, first_hour=first, end_s=end_s, sitl=SitlConfig(autopilot=sitl))
+    res = run_plan(plan, log, cfg)
     wall = time.monotonic() - t0
     s = res.summary
     run, tot = s["run"], s["totals"]

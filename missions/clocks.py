@@ -17,8 +17,6 @@ the window, a UTC clock is the plan's and a boot-time clock counts from the wind
 
 from __future__ import annotations
 
-from typing import Any
-
 UTC, BOOT = "utc", "boot"
 DAY_NS = 86_400 * 1_000_000_000
 SLACK_NS = 120 * 1_000_000_000  # a UTC clock this far past the window's start (its GPS lock) still counts
@@ -36,7 +34,6 @@ class VehicleClocks:
         n: int,
         start_s: float = 0.0,
         attached: bool = False,
-        fleet_clock: Any = None,
         latest_s: float | None = None,
     ):
         self.epoch_ns = epoch_ns  # 00:00 UTC of the plan's day
@@ -45,7 +42,6 @@ class VehicleClocks:
         latest = start_s if latest_s is None else max(start_s, latest_s)
         self.latest_ns = epoch_ns + round(latest * 1e9) + SLACK_NS
         self.attached = attached
-        self.fleet_clock = fleet_clock  # the embedded twin's clock (its pacing), or None
         self.mode: list[str | None] = [None] * n  # UTC | BOOT, once the vehicle's autopilot is known
         self.offset: list[int | None] = [None] * n  # plan ns at time_boot_ms = 0
         self.shift_ns = [0] * n  # UTC vehicles: their UTC minus the plan's

@@ -173,13 +173,13 @@ class DeviationWatch:
             self.pred[b - 1] = e  # the end of the current hour as now expected
         self.pred[b:] = fc.battery_end_wh  # later deviations: from this forecast (re-planned: replaced)
         r = b + 1 if underway else b  # first hour that may change
-        if not fc.breaks or self.mon.opts.replanner is None or r >= T:
+        if not fc.breaks or self.mon.replanner is None or r >= T:
             rec["replanned"] = False
             return
         e_r, lv_r = (fc.battery_end_wh[0], fc.schedule[0]) if underway else (e, lv)
         try:
             tail = np.asarray(
-                self.mon.opts.replanner(s, served, total, r, e_r, lv_r, cap, self.failed), dtype=np.int64
+                self.mon.replanner(s, served, total, r, e_r, lv_r, cap, self.failed), dtype=np.int64
             )
         except Exception as err:  # a planner failure must not end the day: report it
             self.mon.event(LOG_WARN, f"re-planning from hour {r} failed: {err}", t_ns, kind="replan")

@@ -20,7 +20,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from uav_twin.missions import gcs
 from uav_twin.missions.bringup import (
@@ -34,6 +34,7 @@ from uav_twin.missions.bringup import (
     wait_ready,
 )
 from uav_twin.missions.clocks import VehicleClocks
+from uav_twin.missions.config import RunConfig, StopRequest
 from uav_twin.missions.dialects import flown_by_twin, uav_mission
 from uav_twin.missions.items import MissionItem
 from uav_twin.missions.mcaplog import McapLog
@@ -48,9 +49,9 @@ from uav_twin.missions.summary import (
     format_summary,
     summary_path,
 )
-from uav_twin.missions.twinproc import FleetProcess, FleetShards, start_fleet
+from uav_twin.missions.twinproc import start_fleet
+from uav_twin.missions.vehicles import ConnectedVehicles, Vehicles
 from uav_twin.missions.window import (
-    BRINGUP_WALL_S,
     MARGIN_S,
     Window,
     check_window,
@@ -62,54 +63,9 @@ from uav_twin.twin.model import physics
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.io import atomic_write_text
 
-
-@dataclass
-class RunOptions:
-    speed: float | None = 720.0  # None: as fast as possible
-    base_port: int = 14540
-    connect: list[str] | None = None
-    answer_timeout_s: float = 15.0  # a vehicle that sends no HEARTBEAT in this long never answered
-    silent_s: float = 3.0  # heartbeat silence warning (wall s)
-    location_every_s: float = 30.0  # sim s between LocationFix / FrameTransform per UAV
-    scene_every_s: float = 30.0  # sim s between SceneUpdates
-    flush_every_s: float = 1.0  # wall s between MCAP chunk flushes
-    progress: bool = True
-    print_summary: bool = True
-    end_grace_s: float = 2.0  # wall s to wait for the end-of-day samples
-    max_lead_s: float = 120.0  # speed max, embedded twin: how far (sim s) it may run ahead of the log
-    twin_process: bool = True  # embedded twin in its own process (its own GIL: runs beside the executor)
-    twin_shards: int = 1  # embedded twin in this many processes, each flying a share of the fleet
-    twin_autopilot: str = "px4"  # the autopilot the embedded twin claims and behaves as: "px4" | "ardupilot"
-    twin_timing: str = "ideal"  # the embedded twin's moves: "ideal" (distance / speed) | "autopilot"
-    on_stop: str = "land"  # SIGINT/SIGTERM (stop_event) during the day: "land" or "hold" every UAV
-    stop_event: Any = None  # a threading.Event: set it to end the day early, cleanly
-    attach: bool = (
-        False  # vehicles already fly this plan (e.g. after a killed run): no upload if they hold it
-    )
-    signing_key: bytes | None = None  # MAVLink 2 signing of everything we send
-    quiet: bool = False
-    # --- faults of the embedded twin; vehicle indices 0-based
-    link_faults: Any = (
-        None  # twin.emulator.netem.LinkFaults for the links of `faulty_uavs` (None: all) both ways
-    )
-    faulty_uavs: set[int] | None = None
-    fault_seed: int = 0
-    faults: list[Any] = field(default_factory=list)  # twin.emulator.faults.VehicleFault, applied by the twin
-    twin_scenario: Any = None  # the scenario the twin flies (e.g. with --cloud); None: the plan's
-    unplugs: list[tuple[int, float, float]] = field(default_factory=list)  # (uav, at sim s, wall s)
-    protocol_timeout_s: float = 1.5  # per mission / command protocol step (the protocol's default)
-    upload_attempts: int = 3  # whole mission uploads per vehicle at least (then until the deadline)
-    upload_deadline_s: float | None = None  # per vehicle, wall s; None: from its mission and its link
-    # --- deviations and re-planning
-    replanner: Any = None  # twin.model.forecast.Replanner: re-plan the rest of the day when it breaks
-    # --- real autopilots
-    sitl: str | None = None  # "ardupilot" | "px4": one SITL vehicle per UAV instead of the twin
-    sitl_dir: str | None = None  # where the SITL builds are (default: missions.sitl.default_sitl_dirs)
-    sitl_speed: float | None = None  # SITL speed-up (default: :func:`sitl_speed`)
-    bringup_wall_s: float = BRINGUP_WALL_S  # wall s a window's lead allows the SITL bring-up
-    first_hour: int = 0  # the flown window: from first_hour:00 (from the plan's state then) ...
-    end_s: float | None = None  # ... to this simulated time (s since 00:00; None: the end of the plan)
-    ready_timeout_s: float = 180.0  # wall s for every vehicle to be ready to fly (EKF, GPS, home)
+if TYPE_CHECKING:
+    from uav_twin.missions.sitl import SitlFleet
+    from uav_twin.twin.model.forecast import Replanner
 
 
 @dataclass
@@ -123,52 +79,47 @@ class RunResult:
     mcap_bytes: int = 0
 
 
-def _endpoints(plan: Plan, opts: RunOptions, sitl: Any) -> list[tuple[str, int]]:
-    if opts.connect:
-        if len(opts.connect) != plan.n_uavs:
-            raise UavTwinError(
-                f"the plan's fleet has {plan.n_uavs} UAVs but {len(opts.connect)} vehicles were given "
-                "(--connect)"
-            )
-        return [gcs.parse_url(u) for u in opts.connect]
+def _endpoints(plan: Plan, cfg: RunConfig, sitl: SitlFleet | None) -> list[tuple[str, int]]:
+    if cfg.connect:
+        return [gcs.parse_url(u) for u in cfg.connect]
     if sitl is not None:
         return sitl.endpoints
-    return [("127.0.0.1", opts.base_port + i) for i in range(plan.n_uavs)]
+    return [("127.0.0.1", cfg.base_port + i) for i in range(plan.n_uavs)]
 
 
-def _start_sitl(plan: Plan, opts: RunOptions, start_s: float) -> Any:
+def _start_sitl(plan: Plan, cfg: RunConfig, start_s: float) -> SitlFleet | None:
     """One SITL vehicle per UAV at its home, its clock at the window's start, or None."""
-    if not opts.sitl:
+    if not cfg.sitl.autopilot:
         return None
-    if opts.connect or opts.attach:
-        raise UavTwinError("--sitl starts its own vehicles: leave out --connect and --attach")
     from uav_twin.missions.sitl import sitl_fleet
 
-    return sitl_fleet(plan, opts.sitl, opts.sitl_dir, opts.sitl_speed, start_s, opts.base_port).__enter__()
+    sc = cfg.sitl
+    return sitl_fleet(plan, sc.autopilot, sc.dir, sc.speed, start_s, cfg.base_port).__enter__()
 
 
-def _open_links(plan: Plan, opts: RunOptions, sitl: Any) -> gcs.GroundStation:
-    gs = gcs.GroundStation.listen(_endpoints(plan, opts, sitl))  # port in use -> LinkError
+def _open_links(plan: Plan, cfg: RunConfig, sitl: SitlFleet | None) -> gcs.GroundStation:
+    gs = gcs.GroundStation.listen(_endpoints(plan, cfg, sitl))  # port in use -> LinkError
     if sitl is not None:
         for lk, v in zip(gs.links, sitl.vehicles, strict=True):
             lk.remote = v.remote  # PX4 answers whoever writes to its link first
-    if opts.signing_key is not None:
+    if cfg.link.signing_key is not None:
         from uav_twin.twin.emulator.signing import enable_signing
 
         for lk in gs.links:
-            enable_signing(lk.mav, opts.signing_key, link_id=lk.index)
+            enable_signing(lk.mav, cfg.link.signing_key, link_id=lk.index)
     return gs
 
 
-def _wait_heartbeats(gs: gcs.GroundStation, ex: Monitor, opts: RunOptions, sitl: Any) -> None:
+def _wait_heartbeats(gs: gcs.GroundStation, ex: Monitor, cfg: RunConfig, vehicles: Vehicles) -> None:
     """Every vehicle's first HEARTBEAT; one that never answers is left on the ground while the others
     fly (all silent, or attaching: one line, a link failure)."""
-    silent = gs.wait_heartbeats(opts.answer_timeout_s)
-    if sitl is not None and sitl.dead():
-        raise UavTwinError(sitl.dead()[0])  # the build would not run: bad input
-    if silent and len(silent) < len(gs.links) and not opts.attach:
+    timeout_s = cfg.link.answer_timeout_s
+    silent = gs.wait_heartbeats(timeout_s)
+    if vehicles.dead():
+        raise UavTwinError(vehicles.dead()[0])  # the build would not run: bad input
+    if silent and len(silent) < len(gs.links) and not cfg.attach:
         for lk in silent:
-            _leave_on_ground(ex, lk.index, f"never answered: no HEARTBEAT in {opts.answer_timeout_s:g} s")
+            _leave_on_ground(ex, lk.index, f"never answered: no HEARTBEAT in {timeout_s:g} s")
             ex.silent[lk.index] = True  # the day's clock follows the others
         return
     if silent:
@@ -176,7 +127,7 @@ def _wait_heartbeats(gs: gcs.GroundStation, ex: Monitor, opts: RunOptions, sitl:
         more = f" (and {len(silent) - 1} more)" if len(silent) > 1 else ""
         raise gcs.LinkError(
             f"vehicle {lk.index} (udp {lk.host}:{lk.port}) never answered: no HEARTBEAT in "
-            f"{opts.answer_timeout_s:g} s{more}"
+            f"{timeout_s:g} s{more}"
         )
 
 
@@ -187,19 +138,19 @@ def _streams(lk: gcs.Link, d: Any, shadow: bool):
     return None
 
 
-def _bring_up(gs: gcs.GroundStation, ex: Monitor, plan: Plan, opts: RunOptions, sitl: Any) -> None:
+def _bring_up(gs: gcs.GroundStation, ex: Monitor, plan: Plan, cfg: RunConfig, vehicles: Vehicles) -> None:
     """Autopilots, readiness, the fleet check, telemetry and parameters, every vehicle at once."""
-    _wait_heartbeats(gs, ex, opts, sitl)
+    _wait_heartbeats(gs, ex, cfg, vehicles)
     ex.dialects = identify(gs, skip=set(ex.failed))
-    if not opts.connect and not opts.sitl:  # the embedded twin: expect the timing it flies
-        ex.dialects = [flown_by_twin(d, opts.twin_timing) for d in ex.dialects]
+    if not cfg.connect and not cfg.sitl.autopilot:  # the embedded twin: expect the timing it flies
+        ex.dialects = [flown_by_twin(d, cfg.twin.timing) for d in ex.dialects]
     # a vehicle that reports no battery energy of its own gets the energy shadow and its telemetry,
     # asked for (and the rest turned down) at once; every vehicle what tells when it may fly
     own = own_battery(gs, ex)
     live = [i for i in range(plan.n_uavs) if i not in ex.failed]
     jobs = {i: _streams(gs.links[i], ex.dialects[i], not own[i]) for i in live}
     run_jobs(gs, jobs, deadline_s=30.0)
-    _fail_vehicles(gs, ex, wait_ready(gs, ex, opts.ready_timeout_s))
+    _fail_vehicles(gs, ex, wait_ready(gs, ex, cfg.sitl.ready_timeout_s))
     ex.check_fleet(gs)
     shadow = [not b for b in own]
     ex.params = [[] for _ in range(plan.n_uavs)]
@@ -238,9 +189,9 @@ def _begin_shadows(ex: Monitor, plan: Plan, day: Window) -> None:
             ex.shadows[i] = EnergyShadow(s, e0, day.first_hour * 3600.0)
 
 
-def _upload(gs, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions) -> list[bool]:
+def _upload(gs, ex: Monitor, missions: list[list[MissionItem]], cfg: RunConfig) -> list[bool]:
     N = len(missions)
-    why = _held_missions(gs, ex, missions) if opts.attach else ["not attached"] * N
+    why = _held_missions(gs, ex, missions) if cfg.attach else ["not attached"] * N
     held = [w is None for w in why]
     todo = [i for i in range(N) if not held[i] and i not in ex.failed]
     if todo:
@@ -248,11 +199,11 @@ def _upload(gs, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions
         sub.on_message = gs.on_message
         cmp = [ex.dialects[i].first_difference for i in todo]
         errors = gcs.upload_and_verify(
-            sub, [missions[i] for i in todo], opts.upload_attempts, cmp, opts.upload_deadline_s
+            sub, [missions[i] for i in todo], cfg.link.upload_attempts, cmp, cfg.link.upload_deadline_s
         )
         lost = {i: f"mission not uploaded ({e})" for i, e in zip(todo, errors, strict=True) if e}
         _fail_vehicles(gs, ex, lost)
-    if opts.attach:
+    if cfg.attach:
         ex.event(LOG_INFO, f"attached: {sum(held)} UAV(s) hold their mission, {len(todo)} re-uploaded")
         for i in todo:
             ex.event(LOG_INFO, f"uav{i}: re-uploaded: {why[i]}")
@@ -294,89 +245,99 @@ def _leave_on_ground(ex: Monitor, i: int, why: str) -> None:
         ex.deviations.vehicle_lost(i, (ex.clock.now_ns() - ex.clock.epoch_ns) / 1e9)
 
 
-def _start(gs, ex: Monitor, missions, opts: RunOptions, held: list[bool], fleet: Any) -> None:
+def _start(gs, ex: Monitor, missions, cfg: RunConfig, held: list[bool], vehicles: Vehicles) -> None:
     """Every UAV's start sequence at once (its dialect's); the embedded twin's clock waits for all."""
-    fc = ex.clock.fleet_clock
-    if fc is not None and getattr(fc, "is_max", False) and hasattr(fc, "set_limit"):
+    fc = vehicles.clock
+    if fc is not None and fc.is_max:
         # the first MISSION_START resumes the clock: hold it at 00:00 until every UAV has started
         fc.set_limit(0.0)
-        if isinstance(fleet, FleetProcess | FleetShards):
-            fleet.stats()  # a round trip: the child has applied the limit
+        vehicles.sync()  # a twin in another process has applied the limit
     jobs = {}
     for lk, m in zip(gs.links, missions, strict=True):
         i = lk.index
         # a UAV that stays on the ground all day has no mission; attached, one that flies it goes on
-        if not m or i in ex.failed or (opts.attach and held[i] and ex.mode[i] in ("AUTO.MISSION", "AUTO")):
+        if not m or i in ex.failed or (cfg.attach and held[i] and ex.mode[i] in ("AUTO.MISSION", "AUTO")):
             continue
-        first = ex.current[i] if opts.attach else first_item(ex.dialects[i], m)
+        first = ex.current[i] if cfg.attach else first_item(ex.dialects[i], m)
         jobs[i] = start_job(lk, ex.dialects[i], m, first)
     errors = run_jobs(gs, jobs, deadline_s=60.0)
     again = {}
     for i, err in errors.items():  # a lost ack on a lossy link: the vehicle may have started anyway
-        if err and "not acknowledged" in err and opts.upload_attempts > 1:
+        if err and "not acknowledged" in err and cfg.link.upload_attempts > 1:
             gs.links[i].retried(f"mission start repeated ({err})")
             again[i] = start_job(
                 gs.links[i], ex.dialects[i], missions[i], first_item(ex.dialects[i], missions[i])
             )
     errors.update(run_jobs(gs, again, deadline_s=60.0))
     _fail_vehicles(gs, ex, {i: f"mission not started ({err})" for i, err in errors.items() if err})
-    if fleet is not None and hasattr(fleet, "clock"):
-        fleet.clock.resume()  # also when no UAV has a mission (nothing was started)
+    if fc is not None:
+        fc.resume()  # also when no UAV has a mission (nothing was started)
     ex.event(LOG_INFO, "mission started on every UAV")
 
 
-def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> RunResult:
-    """Fly ``plan``'s day (or its window); write the MCAP log at ``out`` and ``summary.json`` beside it.
+def run_plan(
+    plan: Plan,
+    out: str | Path,
+    config: RunConfig | None = None,
+    *,
+    stop: StopRequest | None = None,
+    replanner: Replanner | None = None,
+) -> RunResult:
+    """Fly ``plan``'s day (or its window) as ``config`` says; write the MCAP log at ``out`` and
+    ``summary.json`` beside it.  ``stop``: set it to end the day early, cleanly; ``replanner``
+    (:data:`twin.model.forecast.Replanner`): re-plan the rest of the day when the measured state breaks it.
 
     Raises :class:`UavTwinError` (one line) for bad input: a fleet that does not fit, a port in
     use, a vehicle that never answers or is not ready, an autopilot uav-twin cannot fly, a mission the
     vehicle refuses, a SITL build that is missing or does not start.  The log is then closed and
     readable, no summary is written, and every vehicle uav-twin started is stopped.
     """
-    opts = opts or RunOptions()
+    cfg = config or RunConfig()
     out = Path(out)
     wall0 = time.monotonic()
-    first_hour, end_s = check_window(plan, opts.first_hour, opts.end_s)
+    cfg.check_plan(plan)
+    first_hour, end_s = check_window(plan, cfg.first_hour, cfg.end_s)
     epoch_ns = day_epoch_ns(plan)
     if out.exists() and out.is_dir():
         raise UavTwinError(f"--out {out}: is a folder; give a file name such as {out / 'day.mcap'}")
     spath = summary_path(out)
     sitl = fleet = log = gs = None
     warnings: list[str] = []
-    start_s = window_start_s(plan, first_hour, opts.sitl, opts.sitl_speed, opts.bringup_wall_s)
+    sc = cfg.sitl
+    start_s = window_start_s(plan, first_hour, sc.autopilot, sc.speed, sc.bringup_wall_s)
     try:
-        sitl = _start_sitl(plan, opts, start_s)
-        gs = _open_links(plan, opts, sitl)
+        sitl = _start_sitl(plan, cfg, start_s)
+        gs = _open_links(plan, cfg, sitl)
         with contextlib.suppress(FileNotFoundError):
             old = json.loads(spath.read_text()) if spath.exists() else None
             if old and old.get("log") == out.name:
                 spath.unlink()  # the log it summarised is being replaced
         try:
-            log = McapLog(out, flush_every_s=opts.flush_every_s)
+            log = McapLog(out, flush_every_s=cfg.output.flush_every_s)
         except Exception as err:
             raise UavTwinError(f"--out {out}: cannot write the log ({err})") from None
         _write_header(log, plan, epoch_ns)
-        if not opts.connect and not opts.attach and sitl is None:
-            fleet = start_fleet(plan, opts, start_s, twin_batteries(plan, first_hour, start_s))
-        ex = _monitor(gs, plan, log, opts, warnings, fleet, start_s, first_hour)
-        _bring_up(gs, ex, plan, opts, sitl)
+        if cfg.starts_twin:
+            fleet = start_fleet(plan, cfg, start_s, twin_batteries(plan, first_hour, start_s))
+        vehicles: Vehicles = sitl or fleet or ConnectedVehicles()
+        ex = _monitor(gs, plan, log, cfg, warnings, vehicles, start_s, first_hour, stop, replanner)
+        _bring_up(gs, ex, plan, cfg, vehicles)
         missions, day = _make_missions(ex, plan, first_hour, end_s, start_s)
         ex.begin(missions, day.end_s)
         _begin_shadows(ex, plan, day)
-        _write_run(log, ex, missions, opts, day)
+        _write_run(log, ex, missions, cfg, day)
         ex.run_unplugs(day.start_s)  # an unplug at the day's start hits the upload
-        held = _upload(gs, ex, missions, opts)
-        _start(gs, ex, missions, opts, held, fleet)
+        held = _upload(gs, ex, missions, cfg)
+        _start(gs, ex, missions, cfg, held, vehicles)
         stopped = ex.fly(gs, day.end_s)
         if stopped:
-            _stop_vehicles(gs, ex, opts.on_stop)
-        if fleet is not None and hasattr(fleet, "set_muted"):
-            fleet.set_muted(True)  # the twin stops sending: drain what is on the way, then count
+            _stop_vehicles(gs, ex, cfg.on_stop)
+        if vehicles.set_muted(True):  # the twin stops sending: drain what is on the way, then count
             quiet_end = time.monotonic() + 0.15
             while time.monotonic() < quiet_end:
                 gs.poll(0.02)
-        summary = _summary(ex, gs, plan, opts, day, out, wall0, stopped, fleet, sitl)
-        return _finish(summary, log, out, spath, opts, wall0, warnings)
+        summary = _summary(ex, gs, plan, cfg, day, out, wall0, stopped, vehicles)
+        return _finish(summary, log, out, spath, cfg, wall0, warnings)
     except BaseException as err:
         if log is not None and not log.closed:
             with contextlib.suppress(Exception):
@@ -386,10 +347,10 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
                 log.close()
         raise
     finally:
-        for vehicles in (fleet, sitl):
-            if vehicles is not None:
+        for started in (fleet, sitl):
+            if started is not None:
                 with contextlib.suppress(Exception):
-                    vehicles.stop()
+                    started.stop()
         if gs is not None:
             gs.close()
         if log is not None and not log.closed:
@@ -397,32 +358,30 @@ def run_plan(plan: Plan, out: str | Path, opts: RunOptions | None = None) -> Run
 
 
 def _monitor(
-    gs: gcs.GroundStation, plan: Plan, log: McapLog, opts: RunOptions, warnings: list[str], fleet: Any,
-    start_s: float, first_hour: int,
+    gs: gcs.GroundStation, plan: Plan, log: McapLog, cfg: RunConfig, warnings: list[str], vehicles: Vehicles,
+    start_s: float, first_hour: int, stop: StopRequest | None, replanner: Replanner | None,
 ) -> Monitor:  # fmt: skip
     """The run's monitor, its vehicles' clocks, wired to every link."""
     latest_s = first_hour * 3600.0 - prelude_s(plan, first_hour) - MARGIN_S
-    clock = VehicleClocks(
-        day_epoch_ns(plan), plan.n_uavs, start_s, bool(opts.attach), getattr(fleet, "clock", None), latest_s
-    )
-    ex = Monitor(plan, log, clock, opts, warnings)
-    ex.fleet = fleet
+    clock = VehicleClocks(day_epoch_ns(plan), plan.n_uavs, start_s, cfg.attach, latest_s)
+    ex = Monitor(plan, log, clock, cfg, warnings, stop=stop, replanner=replanner)
+    ex.fleet = vehicles
     ex.start_wh = twin_batteries(plan, first_hour, start_s) or plan.start_batteries()
     gs.on_message = ex.on_message
     for lk in gs.links:
         lk.on_retry = ex.on_retry
-        lk.timeout_s = opts.protocol_timeout_s
+        lk.timeout_s = cfg.link.protocol_timeout_s
     return ex
 
 
 def _finish(
-    summary: dict[str, Any], log: McapLog, out: Path, spath: Path, opts: RunOptions, wall0: float, warnings
+    summary: dict[str, Any], log: McapLog, out: Path, spath: Path, cfg: RunConfig, wall0: float, warnings
 ) -> RunResult:
     """The summary into the log (closed) and beside it, printed; the run's result."""
     log.metadata("summary", {"json": json.dumps(summary)})
     log.close()
     atomic_write_text(spath, json.dumps(summary, indent=1) + "\n")
-    if opts.print_summary and not opts.quiet:
+    if cfg.output.print_summary and not cfg.output.quiet:
         print(format_summary(summary))
         print(f"log: {out} ({out.stat().st_size / 1e6:.1f} MB, {log.messages} messages); summary: {spath}")
     return RunResult(
@@ -453,25 +412,25 @@ def vehicle_failures(failed: dict[int, str], summary: dict[str, Any], plan: Plan
 
 
 def _summary(
-    ex: Monitor, gs, plan: Plan, opts: RunOptions, day: Window, out: Path, wall0, stopped, fleet, sitl
+    ex: Monitor, gs, plan: Plan, cfg: RunConfig, day: Window, out: Path, wall0, stopped, vehicles: Vehicles
 ):
     """The summary document: the day's (:meth:`DaySummary.result`) and the run's block."""
     summary = ex.summary.result()
     summary["log"] = out.name
     summary["run"] = {
-        "speed": "max" if opts.speed is None else opts.speed,
+        "speed": "max" if cfg.speed is None else cfg.speed,
         "wall_s": round(time.monotonic() - wall0, 3),
         "messages_logged": ex.log.messages,
         "mavlink_messages": ex.rx,
         "warnings": len(ex.warnings),
-        "connect": list(opts.connect or []),
-        "sitl": opts.sitl,
+        "connect": list(cfg.connect or []),
+        "sitl": cfg.sitl.autopilot,
         "autopilots": [d.name for d in ex.dialects],
         "window": {"first_hour": day.first_hour, "start_s": round(day.start_s, 3), "end_s": day.end_s},
         "params": [[[n, a, round(r, 6)] for n, a, r in ps] for ps in ex.params],
         "bad_frames": sum(lk.bad[0] for lk in gs.links),
-        "attached": bool(opts.attach),
-        "signed": opts.signing_key is not None,
+        "attached": bool(cfg.attach),
+        "signed": cfg.link.signing_key is not None,
         "restarts": {
             "total": sum(lk.restarts for lk in gs.links),
             "per_uav": [lk.restarts for lk in gs.links],
@@ -487,14 +446,13 @@ def _summary(
         "missions_lost": ex.jobs.missions_lost,
         "silences": ex.silences,
     }
-    if sitl is not None:
-        summary["run"]["sitl_speedup"] = sitl.speedup
-    if opts.link_faults is not None or opts.faults or opts.unplugs:
+    faults = cfg.faults
+    if faults.link is not None or faults.vehicle or faults.unplugs:
         summary["run"]["faults"] = {
-            "link": None if opts.link_faults is None else dict(vars(opts.link_faults)),
-            "faulty_uavs": None if opts.faulty_uavs is None else sorted(opts.faulty_uavs),
-            "vehicle": [[f.uav, f.at_s, f.kind, f.value] for f in opts.faults],
-            "unplugs": [list(u) for u in opts.unplugs],
+            "link": None if faults.link is None else dict(vars(faults.link)),
+            "faulty_uavs": None if faults.faulty_uavs is None else sorted(faults.faulty_uavs),
+            "vehicle": [[f.uav, f.at_s, f.kind, f.value] for f in faults.vehicle],
+            "unplugs": [list(u) for u in faults.unplugs],
         }
     dev = ex.deviations
     if dev is not None and (dev.forecasts or dev.replans):
@@ -507,18 +465,10 @@ def _summary(
         summary["run"]["stopped"] = {
             "signal": stopped,
             "at_h": round((ex.clock.now_ns() - ex.clock.epoch_ns) / 3.6e12, 4),
-            "on_stop": opts.on_stop,
+            "on_stop": cfg.on_stop,
         }
-    if fleet is not None and hasattr(fleet, "stats"):
-        with contextlib.suppress(Exception):
-            st = fleet.stats()
-            summary["run"]["twin_frames_sent"] = int(st["frames_sent"])
-            summary["run"]["twin_heartbeat_max_gap_s"] = round(st["heartbeat_max_gap_s"], 3)
-            # frames the twin put on the wire that we never got (link faults drop before the wire)
-            summary["run"]["mavlink_lost"] = int(st["frames_sent"]) - ex.rx
-            summary["run"]["link_lost"] = {
-                k: int(st.get(k, 0)) for k in ("tx_lost", "rx_lost", "tx_unplugged", "rx_unplugged")
-            }
+    with contextlib.suppress(Exception):  # a twin that stopped answering is not counted
+        summary["run"].update(vehicles.record(ex.rx))
     return summary
 
 
@@ -572,16 +522,16 @@ def _write_header(log: McapLog, plan: Plan, epoch_ns: int) -> None:
     log.flush()
 
 
-def _write_run(log: McapLog, ex: Monitor, missions: list[list[MissionItem]], opts: RunOptions, day) -> None:
+def _write_run(log: McapLog, ex: Monitor, missions: list[list[MissionItem]], cfg: RunConfig, day) -> None:
     """The run's metadata, once the missions are made: what replay needs to summarise the same day
     (which also begins here: what was logged before is in an earlier chunk)."""
     log.flush()
     log.metadata(
         "run",
         {
-            "speed": "max" if opts.speed is None else str(opts.speed),
-            "connect": " ".join(opts.connect or []),
-            "sitl": opts.sitl or "",
+            "speed": "max" if cfg.speed is None else str(cfg.speed),
+            "connect": " ".join(cfg.connect or []),
+            "sitl": cfg.sitl.autopilot or "",
             "started_utc": dt.datetime.now(dt.UTC).isoformat(),
             "autopilots": json.dumps([d.name for d in ex.dialects]),
             "window": json.dumps({"first_hour": day.first_hour, "start_s": day.start_s, "end_s": day.end_s}),

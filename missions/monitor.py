@@ -5,12 +5,13 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pymap3d
 
 from uav_twin.missions import gcs
 from uav_twin.missions.clocks import VehicleClocks
+from uav_twin.missions.config import RunConfig, StopRequest
 from uav_twin.missions.deviation import DeviationWatch
 from uav_twin.missions.dialects import DIALECTS, Dialect
 from uav_twin.missions.items import COMMAND_NAMES, HOME, WAIT, MissionItem, home_xy, level_of_alt
@@ -26,8 +27,12 @@ from uav_twin.missions.summary import (
     DaySummary,
 )
 from uav_twin.missions.uploads import UploadJobs
+from uav_twin.missions.vehicles import ConnectedVehicles, Vehicles
 from uav_twin.twin.model import physics
 from uav_twin.twin.model.errors import UavTwinError
+
+if TYPE_CHECKING:
+    from uav_twin.twin.model.forecast import Replanner
 
 GATE_TOL_S = 1.0  # a wait still under way this long (sim s) after its hour began is ended
 _NEVER = 1 << 62
@@ -61,8 +66,18 @@ RETRY_SCHEMA = {
 class Monitor:
     """Per-message work of the run: log, summary, live checks, Foxglove views."""
 
-    def __init__(self, plan: Plan, log: McapLog, clock: VehicleClocks, opts: Any, warnings: list[str]):
-        self.plan, self.log, self.clock, self.opts = plan, log, clock, opts
+    def __init__(
+        self,
+        plan: Plan,
+        log: McapLog,
+        clock: VehicleClocks,
+        cfg: RunConfig,
+        warnings: list[str],
+        stop: StopRequest | None = None,
+        replanner: Replanner | None = None,
+    ):
+        self.plan, self.log, self.clock, self.cfg = plan, log, clock, cfg
+        self.stop, self.replanner = stop, replanner
         self.warnings = warnings
         self.missions: list[list[MissionItem]] = []  # set by :meth:`begin`
         self.summary: DaySummary | None = None
@@ -88,15 +103,15 @@ class Monitor:
         self._enu_cache: dict[tuple[int, int], tuple[float, float]] = {}
         self._printed: set[tuple[str, str]] = set()
         self.current = [0] * self.N  # MISSION_CURRENT.seq
-        self.quiet = opts.quiet
+        self.quiet = cfg.output.quiet
         # faults, silences, deviations
-        self.fleet: Any = None  # the embedded twin (unplugs), or None
+        self.fleet: Vehicles = ConnectedVehicles()  # the run's vehicles (the embedded twin: unplugs)
         self.failed: dict[int, str] = {}  # vehicles left out of the day (link or vehicle failure): why
         self.start_wh: list[float] = plan.start_batteries()  # [N] Wh the vehicles start with (a window: then)
         self.links: list[gcs.Link] = []
         self.silences: list[dict[str, Any]] = []
         self._silent_at = [0.0] * self.N
-        self._unplugs = sorted(opts.unplugs, key=lambda u: u[1])
+        self._unplugs = sorted(cfg.faults.unplugs, key=lambda u: u[1])
         self.jobs = UploadJobs(self)
         self.deviations: DeviationWatch | None = None
         # the vehicles as they are: autopilot dialect, readiness, energy shadow, hour gates
@@ -172,7 +187,7 @@ class Monitor:
             self.last_hb[i] = time.monotonic()
             if self.silent[i]:
                 self.silent[i] = False
-                gone = self.last_hb[i] - self._silent_at[i] + self.opts.silent_s
+                gone = self.last_hb[i] - self._silent_at[i] + self.cfg.link.silent_s
                 self.event(LOG_INFO, f"uav{i}: heartbeat back after {gone:.1f} s of silence", t_ns)
                 self.silences.append(
                     {"uav": i, "silent_wall_s": round(gone, 2), "back_at_h": round(self.t_h(t_ns), 4)}
@@ -213,7 +228,7 @@ class Monitor:
         t = (t_ns - self.clock.epoch_ns) / 1e9
         if t < self.next_loc[i]:
             return
-        self.next_loc[i] = t + self.opts.location_every_s
+        self.next_loc[i] = t + self.cfg.output.location_every_s
         lat, lon = d["lat"] / 1e7, d["lon"] / 1e7
         key = (d["lat"], d["lon"])
         en = self._enu_cache.get(key)
@@ -231,7 +246,7 @@ class Monitor:
             "site", f"uav{i}", self.enu[i], (0.0, 0.0, math.sin(yaw_enu / 2), math.cos(yaw_enu / 2)), t_ns
         )
         if t >= self.next_scene:
-            self.next_scene = t + self.opts.scene_every_s
+            self.next_scene = t + self.cfg.output.scene_every_s
             ents = []
             for k in range(self.N):
                 lv = self.level[k]
@@ -338,10 +353,9 @@ class Monitor:
     def run_unplugs(self, sim: float) -> None:
         while self._unplugs and sim >= self._unplugs[0][1]:
             i, _at, wall_s = self._unplugs.pop(0)
-            if self.fleet is None or not hasattr(self.fleet, "unplug"):
+            if not self.fleet.unplug(i, wall_s):
                 self.event(LOG_WARN, f"uav{i}: cannot unplug: no embedded twin", kind="unplug")
                 continue
-            self.fleet.unplug(i, wall_s)
             self.event(LOG_INFO, f"uav{i}: link unplugged for {wall_s:g} s of wall time (fault injection)")
 
     def check_fleet(self, gs: gcs.GroundStation) -> None:
@@ -367,7 +381,7 @@ class Monitor:
         for i in range(self.N):
             if i not in self.homes:
                 self.event(LOG_WARN, f"uav{i}: no HOME_POSITION; cannot check that it is the plan's uav{i}")
-        if self.opts.attach:
+        if self.cfg.attach:
             return  # mid-day: the batteries are what the day made of them
         # the battery the plan starts from (vehicles that publish BATT_WH: the twin)
         asks = [
@@ -408,11 +422,13 @@ class Monitor:
     def fly(self, gs: gcs.GroundStation, end_s: float) -> str | None:
         """Poll until every vehicle's time passed the end of the plan (and its end samples came).
 
-        Returns None, or the reason (``opts.stop_event.reason``, e.g. "SIGTERM") when stopped early."""
-        stop = self.opts.stop_event
+        Returns None, or the reason (``StopRequest.reason``, e.g. "SIGTERM") when stopped early."""
+        stop = self.stop
+        out = self.cfg.output
+        silent_s = self.cfg.link.silent_s
         stopped: str | None = None
         bar = None
-        if self.opts.progress and not self.quiet and sys.stderr.isatty():
+        if out.progress and not self.quiet and sys.stderr.isatty():
             try:
                 from tqdm import tqdm
 
@@ -437,16 +453,16 @@ class Monitor:
         all_quiet_since = None
         last_seen: list[int] = []
         # a lossy link may lose the sample at the very end: then let the twin run a few samples past it
-        end_margin = 1.0 if self.opts.link_faults is None else 60.0
+        end_margin = 1.0 if self.cfg.faults.link is None else 60.0
         progress_wall = time.monotonic()
         end_ns = self.clock.epoch_ns + int(end_s * 1e9)
         try:
-            fc = self.clock.fleet_clock
-            pace = fc is not None and getattr(fc, "is_max", False) and hasattr(fc, "set_limit")
-            lead = self.opts.max_lead_s
+            fc = self.fleet.clock
+            pace = fc is not None and fc.is_max
+            lead = self.cfg.twin.max_lead_s
             while True:
                 if stop is not None and stop.is_set():
-                    stopped = getattr(stop, "reason", "") or "stop"
+                    stopped = stop.reason or "stop"
                     self.event(
                         LOG_WARN,
                         f"day stopped at {self.clock.now_ns() / 3.6e12 % 24:.2f} h ({stopped})",
@@ -472,13 +488,13 @@ class Monitor:
                     # end of the day: the log holds the day and its end samples, nothing after)
                     fc.set_limit(min(math.floor((sim + lead) / 10.0) * 10.0, end_s + end_margin))
                 for i in range(self.N):
-                    if not self.silent[i] and now - self.last_hb[i] > self.opts.silent_s:
+                    if not self.silent[i] and now - self.last_hb[i] > silent_s:
                         self.silent[i] = True
                         self._silent_at[i] = now
-                        self.event(LOG_WARN, f"uav{i}: silent for {self.opts.silent_s:g} s (no HEARTBEAT)")
+                        self.event(LOG_WARN, f"uav{i}: silent for {silent_s:g} s (no HEARTBEAT)")
                 if n == 0:
                     all_quiet_since = all_quiet_since or now
-                    if now - all_quiet_since > max(120.0, 10 * self.opts.silent_s):
+                    if now - all_quiet_since > max(120.0, 10 * silent_s):
                         raise gcs.LinkError(
                             f"every vehicle stopped answering at {sim / 3600:.2f} h of the day"
                         )
@@ -502,13 +518,13 @@ class Monitor:
                     break
                 if sim >= end_s:
                     end_wall = end_wall or now
-                    if now - end_wall > self.opts.end_grace_s:
+                    if now - end_wall > out.end_grace_s:
                         break
                 # held at the end of the day (speed max) with a vehicle's last samples lost on the way
                 # (a lossy link): nothing more will come
                 if self.clock.last != last_seen:
                     last_seen, progress_wall = list(self.clock.last), now
-                elif pace and sim + lead >= end_s and now - progress_wall > self.opts.end_grace_s + 1.0:
+                elif pace and sim + lead >= end_s and now - progress_wall > out.end_grace_s + 1.0:
                     late = [i for i in range(self.N) if self.clock.last[i] < end_ns]
                     self.event(
                         LOG_WARN,
@@ -529,7 +545,7 @@ class Monitor:
         for i, items in enumerate(day.missions if day is not None else []):
             due = [k for k, it in enumerate(items) if it.kind != HOME and it.expect_s <= day.end_s]
             missed = [k for k in due if k not in day.reached[i]]
-            if missed and not self.opts.attach:
+            if missed and not self.cfg.attach:
                 self.event(
                     LOG_WARN, f"uav{i}: {len(missed)} mission item(s) never reached (first: {missed[0]})", t
                 )

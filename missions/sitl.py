@@ -250,6 +250,24 @@ class SitlFleet:
                 out.append(f"uav{v.index}: the {self.build.autopilot} SITL exited ({p.returncode}): {tail}")
         return out
 
+    # the run's :class:`missions.vehicles.Vehicles`: real autopilots keep their own time
+    clock = None
+
+    def set_muted(self, muted: bool) -> bool:
+        return False
+
+    def unplug(self, i: int, wall_s: float) -> bool:
+        return False
+
+    def sync(self) -> None:
+        return None
+
+    def stats(self) -> dict[str, Any] | None:
+        return None
+
+    def record(self, received: int) -> dict[str, Any]:
+        return {"sitl_speedup": self.speedup}
+
     @property
     def pids(self) -> list[int]:
         return [p.pid for p in self._procs]

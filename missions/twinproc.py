@@ -9,49 +9,61 @@ import contextlib
 import itertools
 import json
 import sys
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from uav_twin.missions.plan import Plan
+from uav_twin.missions.vehicles import twin_record
 from uav_twin.twin.model.errors import UavTwinError
 
+if TYPE_CHECKING:
+    from uav_twin.missions.config import FaultConfig, RunConfig, TwinConfig
+    from uav_twin.missions.vehicles import Vehicles
+    from uav_twin.twin.emulator.faults import VehicleFault
+    from uav_twin.twin.emulator.fleet import FleetEmulator
+    from uav_twin.twin.emulator.netem import LinkFaults
+    from uav_twin.twin.model.scenario import Scenario
 
-def _link_faults(plan: Plan, opts: Any) -> Any:
-    if opts.link_faults is None or not opts.link_faults.active:
+
+def _link_faults(plan: Plan, faults: FaultConfig) -> dict[int, LinkFaults] | None:
+    if faults.link is None:
         return None
-    idx = range(plan.n_uavs) if opts.faulty_uavs is None else sorted(opts.faulty_uavs)
-    return {i: opts.link_faults for i in idx}
+    idx = range(plan.n_uavs) if faults.faulty_uavs is None else sorted(faults.faulty_uavs)
+    return {i: faults.link for i in idx}
 
 
-def _vehicle_options(opts: Any, t0_s: float, initial_wh: Any) -> dict[str, Any]:
-    """The twin's vehicle options: the autopilot it claims (``opts.twin_autopilot``) and its timing
-    (``opts.twin_timing``), when its day starts (``t0_s``, s since 00:00) and its batteries then
+def _vehicle_options(twin: TwinConfig, t0_s: float, initial_wh: list[float] | None) -> dict[str, Any]:
+    """The twin's vehicle options: the autopilot it claims (``twin.autopilot``) and its timing
+    (``twin.timing``), when its day starts (``t0_s``, s since 00:00) and its batteries then
     (``initial_wh``, Wh; None: the scenario's)."""
     return {
-        "autopilot": opts.twin_autopilot,
-        "timing": opts.twin_timing,
+        "autopilot": twin.autopilot,
+        "timing": twin.timing,
         "t0_s": float(t0_s),
         "initial_wh": initial_wh,
     }
 
 
-def start_fleet(plan: Plan, opts: Any, t0_s: float = 0.0, initial_wh: Any = None) -> Any:
-    """Start the embedded twin for ``plan`` with the executor's options (``missions.executor.RunOptions``),
+def start_fleet(
+    plan: Plan, cfg: RunConfig, t0_s: float = 0.0, initial_wh: list[float] | None = None
+) -> Vehicles:
+    """Start the embedded twin for ``plan`` as the run's config says (its processes, faults, autopilot),
     its day from ``t0_s`` with batteries ``initial_wh``."""
-    scen = opts.twin_scenario if opts.twin_scenario is not None else plan.scenario
-    lf = _link_faults(plan, opts)
-    if opts.twin_process:
-        make = FleetProcess if opts.twin_shards <= 1 else FleetShards
-        extra = {} if opts.twin_shards <= 1 else {"shards": opts.twin_shards}
+    faults = cfg.faults
+    scen = faults.twin_scenario if faults.twin_scenario is not None else plan.scenario
+    lf = _link_faults(plan, faults)
+    common = {"link_faults": lf, "fault_seed": faults.seed, "faults": list(faults.vehicle)}
+    if cfg.twin.process:
+        make = FleetProcess if cfg.twin.shards <= 1 else FleetShards
+        extra = {} if cfg.twin.shards <= 1 else {"shards": cfg.twin.shards}
         return make(
             scen,
             plan.n_uavs,
-            opts.base_port,
-            opts.speed,
-            link_faults=lf,
-            fault_seed=opts.fault_seed,
-            faults=opts.faults,
+            cfg.base_port,
+            cfg.speed,
+            **common,
             **extra,
-            **_vehicle_options(opts, t0_s, initial_wh),
+            **_vehicle_options(cfg.twin, t0_s, initial_wh),
         )
     try:
         from uav_twin.twin.emulator.fleet import FleetEmulator
@@ -60,17 +72,47 @@ def start_fleet(plan: Plan, opts: Any, t0_s: float = 0.0, initial_wh: Any = None
     fleet = FleetEmulator(
         scen,
         n_uavs=plan.n_uavs,
-        base_port=opts.base_port,
-        speed=opts.speed,
+        base_port=cfg.base_port,
+        speed=cfg.speed,
         bind="127.0.0.1",
         start_paused=True,
-        link_faults=lf,
-        fault_seed=opts.fault_seed,
-        faults=opts.faults,
-        **_vehicle_options(opts, t0_s, initial_wh),
+        **common,
+        **_vehicle_options(cfg.twin, t0_s, initial_wh),
     )
     fleet.start()
-    return fleet
+    return InProcessFleet(fleet)
+
+
+class InProcessFleet:
+    """:class:`twin.emulator.fleet.FleetEmulator` in the executor's process (its threads) as the run's
+    :class:`missions.vehicles.Vehicles`."""
+
+    def __init__(self, fleet: FleetEmulator):
+        self.fleet = fleet
+        self.clock = fleet.clock
+
+    def dead(self) -> list[str]:
+        return []
+
+    def set_muted(self, muted: bool) -> bool:
+        self.fleet.set_muted(muted)
+        return True
+
+    def unplug(self, i: int, wall_s: float) -> bool:
+        self.fleet.unplug(i, wall_s)
+        return True
+
+    def sync(self) -> None:
+        return None  # the same process: applied at once
+
+    def stats(self) -> dict[str, Any]:
+        return self.fleet.stats()
+
+    def record(self, received: int) -> dict[str, Any]:
+        return twin_record(self.stats(), received)
+
+    def stop(self) -> None:
+        self.fleet.stop()
 
 
 # --------------------------------------------------------------------------- the twin in a process
@@ -187,14 +229,14 @@ class FleetProcess:
 
     def __init__(
         self,
-        scenario: Any,
+        scenario: Scenario,
         n: int,
         base_port: int,
         speed: float | None,
         timeout_s: float = 60.0,
-        link_faults: dict[int, Any] | None = None,
+        link_faults: dict[int, LinkFaults] | None = None,
         fault_seed: int = 0,
-        faults: list[Any] = (),
+        faults: Sequence[VehicleFault] = (),
         autopilot: str = "px4",
         timing: str = "ideal",
         t0_s: float = 0.0,
@@ -249,18 +291,30 @@ class FleetProcess:
             raise UavTwinError("the embedded twin did not start (or stopped); run with --connect to see why")
         return json.loads(line)
 
-    def set_muted(self, muted: bool) -> None:
+    def dead(self) -> list[str]:
+        return []
+
+    def set_muted(self, muted: bool) -> bool:
         if muted:
             self.send("mute")
             self._answer(10.0)
+        return True
 
-    def stats(self) -> dict[str, float]:
+    def stats(self) -> dict[str, Any]:
         self.send("stats")
         return self._answer(10.0)
 
-    def unplug(self, i: int, wall_s: float) -> None:
+    def sync(self) -> None:
+        """A round trip: the child has applied every line sent before."""
+        self.stats()
+
+    def record(self, received: int) -> dict[str, Any]:
+        return twin_record(self.stats(), received)
+
+    def unplug(self, i: int, wall_s: float) -> bool:
         """Vehicle ``i``'s link silent both ways for ``wall_s`` wall seconds (FleetEmulator.unplug)."""
         self.send(f"unplug {int(i)} {float(wall_s)!r}")
+        return True
 
     def schedule_fault(self, i: int, kind: str, value: float = 0.0, at_s: float | None = None) -> None:
         self.send(f"fault {int(i)} {kind} {float(value)!r}" + ("" if at_s is None else f" {float(at_s)!r}"))
@@ -317,14 +371,14 @@ class FleetShards:
 
     def __init__(
         self,
-        scenario: Any,
+        scenario: Scenario,
         n: int,
         base_port: int,
         speed: float | None,
         shards: int = 2,
-        link_faults: dict[int, Any] | None = None,
+        link_faults: dict[int, LinkFaults] | None = None,
         fault_seed: int = 0,
-        faults: list[Any] = (),
+        faults: Sequence[VehicleFault] = (),
         initial_wh: float | list[float] | None = None,
         **vehicle: Any,
     ):
@@ -361,9 +415,20 @@ class FleetShards:
         k = bisect.bisect_right(self.first, i) - 1
         return self.parts[k], i - self.first[k]
 
-    def set_muted(self, muted: bool) -> None:
+    def dead(self) -> list[str]:
+        return []
+
+    def set_muted(self, muted: bool) -> bool:
         for p in self.parts:
             p.set_muted(muted)
+        return True
+
+    def sync(self) -> None:
+        for p in self.parts:
+            p.sync()
+
+    def record(self, received: int) -> dict[str, Any]:
+        return twin_record(self.stats(), received)
 
     def stats(self) -> dict[str, Any]:
         """Every shard's counters summed (worst gaps: the largest; ``sim_s``: the slowest shard's;
@@ -382,9 +447,9 @@ class FleetShards:
                 out[key] = sum(vals)
         return out
 
-    def unplug(self, i: int, wall_s: float) -> None:
+    def unplug(self, i: int, wall_s: float) -> bool:
         p, j = self._part(i)
-        p.unplug(j, wall_s)
+        return p.unplug(j, wall_s)
 
     def schedule_fault(self, i: int, kind: str, value: float = 0.0, at_s: float | None = None) -> None:
         p, j = self._part(i)

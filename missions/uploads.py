@@ -94,16 +94,16 @@ class UploadJobs:
         fly the new mission (its last item sent: the messages after it are about the new mission)."""
         i = lk.index
         once = _Once(on_done)
-        opts = self.mon.opts
+        link = self.mon.cfg.link
         t0, tries = time.monotonic(), 0
-        limit = opts.upload_deadline_s or gcs.mission_deadline_s(lk, len(items))
+        limit = link.upload_deadline_s or gcs.mission_deadline_s(lk, len(items))
         while True:
             up = gcs.Upload(link=lk, items=items, on_last_sent=once)
             yield up
             tries += 1
             if up.error is None:
                 break
-            wait = gcs.restart_wait_s(up.error, tries, max(1, opts.upload_attempts), t0, limit)
+            wait = gcs.restart_wait_s(up.error, tries, max(1, link.upload_attempts), t0, limit)
             if wait is None:
                 break
             yield gcs.Pause(link=lk, timeout_s=wait)

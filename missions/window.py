@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from uav_twin.missions.config import BRINGUP_WALL_S
 from uav_twin.missions.items import uav_legs
 from uav_twin.missions.plan import Plan
 from uav_twin.twin.model import physics
@@ -26,7 +27,6 @@ def sitl_speed(autopilot: str, n: int) -> float:
 CONNECT_SPEED = 100.0  # the speed assumed of --connect vehicles for the bring-up's allowance
 MARGIN_S = 60.0  # simulated s between a window's first moves being done and its first hour
 BRINGUP_SIM_S = 60.0  # simulated s a vehicle needs to be ready (ArduCopter: its EKF uses GPS at ~42 s)
-BRINGUP_WALL_S = 8.0  # wall s the bring-up, upload and start may take (over a clean loopback link)
 
 
 @dataclass(frozen=True)

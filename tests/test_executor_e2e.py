@@ -9,8 +9,9 @@ import pytest
 from mcap.reader import make_reader
 
 from support import free_base_port
+from uav_twin.missions.config import RunConfig
 from uav_twin.missions.demo import demo_plan
-from uav_twin.missions.executor import RunOptions, run_plan
+from uav_twin.missions.executor import run_plan
 from uav_twin.missions.mcaplog import LOCATION_FIX, LOG, SCENE_UPDATE
 from uav_twin.missions.summary import day_epoch_ns
 from uav_twin.tools.replay import comparable, replay_log
@@ -28,11 +29,7 @@ SCHEDULE = [
 def flown(tmp_path_factory):
     out = tmp_path_factory.mktemp("e2e") / "day.mcap"
     plan = demo_plan(SCHEDULE, spread_m=60.0)
-    res = run_plan(
-        plan,
-        out,
-        RunOptions(speed=None, base_port=free_base_port(3), progress=False, print_summary=False, quiet=True),
-    )
+    res = run_plan(plan, out, RunConfig.headless(free_base_port(3)))
     return plan, res
 
 

@@ -6,8 +6,9 @@ import threading
 import time
 
 from support import free_base_port, udpin_urls
+from uav_twin.missions.config import HEADLESS, RunConfig
 from uav_twin.missions.demo import demo_plan
-from uav_twin.missions.executor import RunOptions, run_plan
+from uav_twin.missions.executor import run_plan
 from uav_twin.tools.replay import replay_log
 from uav_twin.twin.emulator.fleet import FleetEmulator
 
@@ -28,12 +29,7 @@ def test_silent_vehicles_are_reported_and_picked_up_again(tmp_path):
         res = run_plan(
             plan,
             tmp_path / "day.mcap",
-            RunOptions(
-                connect=udpin_urls(base, 2),
-                progress=False,
-                print_summary=False,
-                quiet=True,
-            ),
+            RunConfig(connect=tuple(udpin_urls(base, 2)), output=HEADLESS),
         )
         th.join(5)
     silent = [w for w in res.warnings if "silent for 3 s" in w]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import socket
 import subprocess
@@ -11,8 +12,9 @@ import time
 import pytest
 
 from support import free_base_port, run_argv, run_replay_cli, sigkill, wait_for_size
+from uav_twin.missions.config import HEADLESS, RunConfig
 from uav_twin.missions.demo import demo_plan
-from uav_twin.missions.executor import RunOptions, run_plan
+from uav_twin.missions.executor import run_plan
 from uav_twin.tools.replay import comparable, replay_log, serve, write_plots
 
 
@@ -23,14 +25,7 @@ def log(tmp_path_factory):
     res = run_plan(
         plan,
         d / "day.mcap",
-        RunOptions(
-            speed=None,
-            base_port=free_base_port(2),
-            progress=False,
-            print_summary=False,
-            quiet=True,
-            flush_every_s=0.05,
-        ),
+        RunConfig.headless(free_base_port(2), output=dataclasses.replace(HEADLESS, flush_every_s=0.05)),
     )
     return res
 

@@ -9,8 +9,9 @@ import pytest
 from pymavlink import mavutil
 
 from support import free_base_port
+from uav_twin.missions.config import RunConfig, TwinConfig
 from uav_twin.missions.demo import demo_plan
-from uav_twin.missions.executor import RunOptions, run_plan
+from uav_twin.missions.executor import run_plan
 from uav_twin.missions.twinproc import FleetShards
 from uav_twin.twin.emulator.fleet import FleetEmulator
 from uav_twin.twin.model.errors import UavTwinError
@@ -66,14 +67,7 @@ def test_a_day_on_two_shards_is_the_day_on_one_process(tmp_path):
     plan = demo_plan(SCHEDULE, spread_m=60.0)
     runs = {}
     for k in (1, 2):
-        opts = RunOptions(
-            speed=None,
-            base_port=free_base_port(5),
-            progress=False,
-            print_summary=False,
-            quiet=True,
-            twin_shards=k,
-        )
+        opts = RunConfig.headless(free_base_port(5), twin=TwinConfig(shards=k))
         runs[k] = run_plan(plan, tmp_path / f"k{k}" / "day.mcap", opts).summary
     one, two = runs[1], runs[2]
     assert two["totals"]["schedule_followed"] and two["totals"]["items_missed"] == 0

@@ -192,7 +192,8 @@ def train_cell(task: dict[str, Any]) -> dict[str, Any]:
 def fly_cell(task: dict[str, Any]) -> dict[str, Any]:
     """Plan the day, then fly it in the twin at full speed (the hours in ``[options] hours``, e.g.
     "5-8"; all by default), logging to ``out/runs/<cell>/day.mcap``: the flown figures."""
-    from uav_twin.missions.executor import RunOptions, run_plan
+    from uav_twin.missions.config import RunConfig
+    from uav_twin.missions.executor import run_plan
     from uav_twin.missions.plan import make_plan
     from uav_twin.missions.ports import free_base_port
     from uav_twin.missions.window import parse_hours
@@ -205,19 +206,8 @@ def fly_cell(task: dict[str, Any]) -> dict[str, Any]:
     first, end_s = parse_hours(opts["hours"], plan.n_hours) if opts["hours"] else (0, None)
     log = Path(task["out"]) / "runs" / task["id"] / "day.mcap"
     log.parent.mkdir(parents=True, exist_ok=True)
-    res = run_plan(
-        plan,
-        log,
-        RunOptions(
-            speed=None,
-            base_port=free_base_port(plan.n_uavs, ports=CELL_PORTS),
-            progress=False,
-            print_summary=False,
-            quiet=True,
-            first_hour=first,
-            end_s=end_s,
-        ),
-    )
+    base = free_base_port(plan.n_uavs, ports=CELL_PORTS)
+    res = run_plan(plan, log, RunConfig.headless(base, first_hour=first, end_s=end_s))
     tot = res.summary["totals"]
     return {
         **_plan_figures(info),

@@ -7,7 +7,7 @@ re-planners compare their candidates with it.  The forecast is the one evaluator
 battery's capacity now: after a capacity fault, charging clips at what it can hold).  A UAV whose
 battery failed stays on the ground.
 
-A *replanner* (``missions.executor.RunOptions.replanner``) is a callable
+A *replanner* (the ``replanner`` of ``missions.executor.run_plan``) is a callable
 
     replanner(scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, failed)
         -> schedule [T - h, N]

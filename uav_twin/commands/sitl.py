@@ -30,39 +30,33 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def add_bringup_wall(p: argparse.ArgumentParser) -> None:
     """``--bringup-wall S``: the wall time a window's lead allows for the bring-up."""
-    from uav_twin.missions.window import BRINGUP_WALL_S
+    from uav_twin.missions.config import SitlConfig
 
+    default = SitlConfig.bringup_wall_s
     p.add_argument(
         "--bringup-wall",
         type=float,
-        default=BRINGUP_WALL_S,
+        default=default,
         metavar="S",
         help=f"with --hours: wall s the bring-up, upload and start may take before the window's first "
-        f"moves (default {BRINGUP_WALL_S:g}; more through a lossy or slow link: e.g. 60 at 20 %% loss)",
+        f"moves (default {default:g}; more through a lossy or slow link: e.g. 60 at 20 %% loss)",
     )
-
-
-def check_bringup_wall(value: float) -> None:
-    """One line when ``--bringup-wall`` is not a positive number of seconds."""
-    from uav_twin.twin.model.errors import UavTwinError
-
-    if not 0.0 < value <= 3600.0:
-        raise UavTwinError(f"--bringup-wall: expected wall seconds in (0, 3600], got {value:g}")
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from uav_twin.commands.run import default_plan_path
+    from uav_twin.missions.config import SitlConfig
     from uav_twin.missions.plan import load_plan
     from uav_twin.missions.sitl import sitl_fleet
     from uav_twin.missions.window import parse_hours, window_start_s
 
     plan = load_plan(Path(args.plan) if args.plan else default_plan_path())
     first_hour, _ = parse_hours(args.hours, plan.n_hours) if args.hours else (0, None)
-    check_bringup_wall(args.bringup_wall)
-    start_s = window_start_s(plan, first_hour, args.autopilot, args.sitl_speed, args.bringup_wall)
-    fleet = sitl_fleet(plan, args.autopilot, args.sitl_dir, args.sitl_speed, start_s, args.base_port)
+    sc = SitlConfig(args.autopilot, args.sitl_dir, args.sitl_speed, args.bringup_wall)
+    start_s = window_start_s(plan, first_hour, sc.autopilot, sc.speed, sc.bringup_wall_s)
+    fleet = sitl_fleet(plan, args.autopilot, sc.dir, sc.speed, start_s, args.base_port)
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

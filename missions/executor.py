@@ -45,20 +45,12 @@ from uav_twin.missions.summary import (
     LOG_ERROR,
     LOG_INFO,
     LOG_WARN,
-    day_epoch_ns,
     format_summary,
     summary_path,
 )
 from uav_twin.missions.twinproc import start_fleet
 from uav_twin.missions.vehicles import ConnectedVehicles, Vehicles
-from uav_twin.missions.window import (
-    MARGIN_S,
-    Window,
-    check_window,
-    prelude_s,
-    twin_batteries,
-    window_start_s,
-)
+from uav_twin.missions.window import Window, flown_window
 from uav_twin.twin.model import physics
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.io import atomic_write_text
@@ -161,23 +153,19 @@ def _bring_up(gs: gcs.GroundStation, ex: Monitor, plan: Plan, cfg: RunConfig, ve
     ex.wants_shadow = shadow
 
 
-def _make_missions(ex: Monitor, plan: Plan, first_hour: int, end_s: float, start_s: float) -> tuple:
-    """Each vehicle's mission for its dialect, on its clock; returns (missions, window)."""
+def _make_missions(ex: Monitor, plan: Plan, window: Window) -> list[list[MissionItem]]:
+    """Each vehicle's mission for its dialect, on its clock, for the flown ``window``."""
     clock = ex.clock
-    late = [
-        i
-        for i in range(plan.n_uavs)
-        if clock.plan_s(i) + prelude_s(plan, first_hour) > first_hour * 3600.0 - MARGIN_S / 2 and first_hour
-    ]
+    late = [i for i in range(plan.n_uavs) if window.late(clock.plan_s(i))]
     if late:
         ex.event(
             LOG_WARN, f"uav{late[0]}: the bring-up took longer than allowed: its first moves may be late"
         )
-    missions = [
-        uav_mission(plan, i, d, first_hour, math.ceil(end_s / 3600.0), start_s, clock.shift_ns[i] / 1e9)
+    w = window
+    return [
+        uav_mission(plan, i, d, w.first_hour, w.last_hour, w.start_s, clock.shift_ns[i] / 1e9)
         for i, d in enumerate(ex.dialects)
     ]
-    return missions, Window(first_hour, end_s, start_s)
 
 
 def _begin_shadows(ex: Monitor, plan: Plan, day: Window) -> None:
@@ -296,17 +284,15 @@ def run_plan(
     out = Path(out)
     wall0 = time.monotonic()
     cfg.check_plan(plan)
-    first_hour, end_s = check_window(plan, cfg.first_hour, cfg.end_s)
-    epoch_ns = day_epoch_ns(plan)
+    window = flown_window(plan, cfg)
+    epoch_ns = window.epoch_ns
     if out.exists() and out.is_dir():
         raise UavTwinError(f"--out {out}: is a folder; give a file name such as {out / 'day.mcap'}")
     spath = summary_path(out)
     sitl = fleet = log = gs = None
     warnings: list[str] = []
-    sc = cfg.sitl
-    start_s = window_start_s(plan, first_hour, sc.autopilot, sc.speed, sc.bringup_wall_s)
     try:
-        sitl = _start_sitl(plan, cfg, start_s)
+        sitl = _start_sitl(plan, cfg, window.start_s)
         gs = _open_links(plan, cfg, sitl)
         with contextlib.suppress(FileNotFoundError):
             old = json.loads(spath.read_text()) if spath.exists() else None
@@ -318,25 +304,26 @@ def run_plan(
             raise UavTwinError(f"--out {out}: cannot write the log ({err})") from None
         _write_header(log, plan, epoch_ns)
         if cfg.starts_twin:
-            fleet = start_fleet(plan, cfg, start_s, twin_batteries(plan, first_hour, start_s))
+            twin_wh = None if window.twin_wh is None else list(window.twin_wh)
+            fleet = start_fleet(plan, cfg, window.start_s, twin_wh)
         vehicles: Vehicles = sitl or fleet or ConnectedVehicles()
-        ex = _monitor(gs, plan, log, cfg, warnings, vehicles, start_s, first_hour, stop, replanner)
+        ex = _monitor(gs, plan, log, cfg, warnings, vehicles, window, stop, replanner)
         _bring_up(gs, ex, plan, cfg, vehicles)
-        missions, day = _make_missions(ex, plan, first_hour, end_s, start_s)
-        ex.begin(missions, day.end_s)
-        _begin_shadows(ex, plan, day)
-        _write_run(log, ex, missions, cfg, day)
-        ex.run_unplugs(day.start_s)  # an unplug at the day's start hits the upload
+        missions = _make_missions(ex, plan, window)
+        ex.begin(missions, window.end_s)
+        _begin_shadows(ex, plan, window)
+        _write_run(log, ex, missions, cfg, window)
+        ex.run_unplugs(window.start_s)  # an unplug at the day's start hits the upload
         held = _upload(gs, ex, missions, cfg)
         _start(gs, ex, missions, cfg, held, vehicles)
-        stopped = ex.fly(gs, day.end_s)
+        stopped = ex.fly(gs, window.end_s)
         if stopped:
             _stop_vehicles(gs, ex, cfg.on_stop)
         if vehicles.set_muted(True):  # the twin stops sending: drain what is on the way, then count
             quiet_end = time.monotonic() + 0.15
             while time.monotonic() < quiet_end:
                 gs.poll(0.02)
-        summary = _summary(ex, gs, plan, cfg, day, out, wall0, stopped, vehicles)
+        summary = _summary(ex, gs, plan, cfg, window, out, wall0, stopped, vehicles)
         return _finish(summary, log, out, spath, cfg, wall0, warnings)
     except BaseException as err:
         if log is not None and not log.closed:
@@ -359,14 +346,11 @@ def run_plan(
 
 def _monitor(
     gs: gcs.GroundStation, plan: Plan, log: McapLog, cfg: RunConfig, warnings: list[str], vehicles: Vehicles,
-    start_s: float, first_hour: int, stop: StopRequest | None, replanner: Replanner | None,
+    window: Window, stop: StopRequest | None, replanner: Replanner | None,
 ) -> Monitor:  # fmt: skip
     """The run's monitor, its vehicles' clocks, wired to every link."""
-    latest_s = first_hour * 3600.0 - prelude_s(plan, first_hour) - MARGIN_S
-    clock = VehicleClocks(day_epoch_ns(plan), plan.n_uavs, start_s, cfg.attach, latest_s)
-    ex = Monitor(plan, log, clock, cfg, warnings, stop=stop, replanner=replanner)
-    ex.fleet = vehicles
-    ex.start_wh = twin_batteries(plan, first_hour, start_s) or plan.start_batteries()
+    clock = VehicleClocks(window.epoch_ns, plan.n_uavs, window.start_s, cfg.attach, window.latest_s)
+    ex = Monitor(plan, log, clock, cfg, warnings, vehicles, window.start_wh, stop=stop, replanner=replanner)
     gs.on_message = ex.on_message
     for lk in gs.links:
         lk.on_retry = ex.on_retry

@@ -27,7 +27,7 @@ from uav_twin.missions.summary import (
     DaySummary,
 )
 from uav_twin.missions.uploads import UploadJobs
-from uav_twin.missions.vehicles import ConnectedVehicles, Vehicles
+from uav_twin.missions.vehicles import Vehicles
 from uav_twin.twin.model import physics
 from uav_twin.twin.model.errors import UavTwinError
 
@@ -73,6 +73,8 @@ class Monitor:
         clock: VehicleClocks,
         cfg: RunConfig,
         warnings: list[str],
+        vehicles: Vehicles,
+        start_wh: tuple[float, ...],
         stop: StopRequest | None = None,
         replanner: Replanner | None = None,
     ):
@@ -105,9 +107,9 @@ class Monitor:
         self.current = [0] * self.N  # MISSION_CURRENT.seq
         self.quiet = cfg.output.quiet
         # faults, silences, deviations
-        self.fleet: Vehicles = ConnectedVehicles()  # the run's vehicles (the embedded twin: unplugs)
+        self.fleet = vehicles  # the run's vehicles (the embedded twin: unplugs, pacing)
         self.failed: dict[int, str] = {}  # vehicles left out of the day (link or vehicle failure): why
-        self.start_wh: list[float] = plan.start_batteries()  # [N] Wh the vehicles start with (a window: then)
+        self.start_wh = start_wh  # [N] Wh the vehicles start with (a window: then)
         self.links: list[gcs.Link] = []
         self.silences: list[dict[str, Any]] = []
         self._silent_at = [0.0] * self.N

@@ -3,13 +3,19 @@ to be there in time, and the SITL speed-ups this machine sustains."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from uav_twin.missions.config import BRINGUP_WALL_S
 from uav_twin.missions.items import uav_legs
 from uav_twin.missions.plan import Plan
+from uav_twin.missions.summary import day_epoch_ns
 from uav_twin.twin.model import physics
 from uav_twin.twin.model.errors import UavTwinError
+
+if TYPE_CHECKING:
+    from uav_twin.missions.config import RunConfig
 
 #: SITL speed-up by autopilot (simulated s per wall s): at most (``[0]``), and what the machine's cores
 #: sustain for the whole fleet (``[1]``: speed-up x vehicles).  ArduCopter runs in lockstep up to about
@@ -31,13 +37,60 @@ BRINGUP_SIM_S = 60.0  # simulated s a vehicle needs to be ready (ArduCopter: its
 
 @dataclass(frozen=True)
 class Window:
-    """The flown part of the plan: from ``first_hour``:00 (from the plan's state then) to ``end_s``;
-    the missions start at ``start_s`` (simulated s since 00:00; before ``first_hour``:00 by the time
-    the UAVs need to reach their state then)."""
+    """The flown part of the plan: from ``first_hour``:00 (from the plan's state then) to ``end_s``.
+
+    The missions start at ``start_s`` (simulated s since 00:00; before ``first_hour``:00 by the time
+    the UAVs need to reach their state then, ``prelude_s``, a margin and the bring-up's lead).
+    ``epoch_ns``: unix time of the plan's 00:00; ``start_wh``: each UAV's battery at ``start_s``, Wh;
+    ``twin_wh``: what the embedded twin is given (None: the scenario's own)."""
 
     first_hour: int
     end_s: float
     start_s: float
+    prelude_s: float
+    epoch_ns: int
+    start_wh: tuple[float, ...]
+    twin_wh: tuple[float, ...] | None
+
+    @property
+    def last_hour(self) -> int:
+        """The hour after the last one flown (an hour cut short counts)."""
+        return math.ceil(self.end_s / 3600.0)
+
+    @property
+    def hours(self) -> range:
+        """The hours flown, whole or in part."""
+        return range(self.first_hour, self.last_hour)
+
+    @property
+    def latest_s(self) -> float:
+        """The latest a UTC vehicle clock on the plan's day may be (s since 00:00) and still leave the
+        window its time: the window's first moves done, with the margin, by ``first_hour``:00."""
+        return self.first_hour * 3600.0 - self.prelude_s - MARGIN_S
+
+    def late(self, plan_s: float) -> bool:
+        """Does a vehicle whose clock reads ``plan_s`` (s since 00:00) start its first moves late?"""
+        return bool(self.first_hour) and plan_s + self.prelude_s > self.first_hour * 3600.0 - MARGIN_S / 2
+
+
+def flown_window(plan: Plan, cfg: RunConfig) -> Window:
+    """The window ``cfg`` asks of ``plan`` (one line if it does not fit), with when its vehicles start
+    and their batteries then."""
+    first_hour, end_s = check_window(plan, cfg.first_hour, cfg.end_s)
+    pre = prelude_s(plan, first_hour)
+    sc = cfg.sitl
+    start_s = window_start_s(plan, first_hour, sc.autopilot, sc.speed, sc.bringup_wall_s, prelude=pre)
+    twin = twin_batteries(plan, first_hour, start_s)
+    start = twin if twin is not None else plan.start_batteries()
+    return Window(
+        first_hour=first_hour,
+        end_s=end_s,
+        start_s=start_s,
+        prelude_s=pre,
+        epoch_ns=day_epoch_ns(plan),
+        start_wh=tuple(start),
+        twin_wh=None if twin is None else tuple(twin),
+    )
 
 
 def check_window(plan: Plan, first_hour: int, end_s: float | None) -> tuple[int, float]:
@@ -95,16 +148,19 @@ def window_start_s(
     sitl: str | None = None,
     speed: float | None = None,
     bringup_wall_s: float = BRINGUP_WALL_S,
+    prelude: float | None = None,
 ) -> float:
     """When the flown window's vehicles start (simulated s since 00:00): at once for a day flown from
     00:00 (the embedded twin waits, paused); for a later window, early enough that every UAV is in its
     state at first_hour:00, after a margin and the bring-up (``bringup_wall_s`` wall s at the vehicles'
-    speed: ``sitl``'s, else that assumed of --connect vehicles)."""
+    speed: ``sitl``'s, else that assumed of --connect vehicles); ``prelude``: :func:`prelude_s` when
+    known."""
     if first_hour == 0:
         return 0.0
     speed = speed or (sitl_speed(sitl, plan.n_uavs) if sitl else CONNECT_SPEED)
     lead = MARGIN_S + BRINGUP_SIM_S + bringup_wall_s * speed
-    return first_hour * 3600.0 - prelude_s(plan, first_hour) - lead
+    pre = prelude_s(plan, first_hour) if prelude is None else prelude
+    return first_hour * 3600.0 - pre - lead
 
 
 def parse_hours(spec: str, n_hours: int) -> tuple[int, float]:

@@ -11,12 +11,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Generator, Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from uav_twin.missions import gcs
 from uav_twin.missions.dialects import DEFAULT, Dialect, dialect_for
 from uav_twin.missions.items import HOME, MissionItem
 from uav_twin.twin.model.scenario import Scenario
+
+if TYPE_CHECKING:
+    from uav_twin.missions.tracking import VehicleState
 
 M = gcs.mavlink
 Job = Generator[Any, None, str | None]
@@ -90,21 +93,23 @@ def not_ready(dialect: Dialect, state: dict[str, Any]) -> str:
 ASK_AGAIN_S = 5.0
 
 
-def wait_ready(gs: gcs.GroundStation, mon: Any, timeout_s: float) -> dict[int, str]:
+def wait_ready(
+    gs: gcs.GroundStation, states: list[VehicleState], failed: dict[int, str], timeout_s: float
+) -> dict[int, str]:
     """Poll until every vehicle's dialect says it may fly, for at most ``timeout_s``; returns the
     vehicles still not ready then, each with what it lacks (the caller leaves them on the ground)."""
     end = time.monotonic() + timeout_s
     next_ask = 0.0
     while True:
-        waiting = [i for i, d in enumerate(mon.dialects) if i not in mon.failed and not d.ready(mon.state[i])]
+        waiting = [st.index for st in states if st.index not in failed and not st.dialect.ready(st.readiness)]
         if not waiting:
             return {}
         now = time.monotonic()
         if now > end:
+            lacks = {i: not_ready(states[i].dialect, states[i].readiness) for i in waiting}
             return {
-                i: f"not ready to fly after {timeout_s:g} s: {not_ready(mon.dialects[i], mon.state[i])} "
-                "(is its simulator running?)"
-                for i in waiting
+                i: f"not ready to fly after {timeout_s:g} s: {why} (is its simulator running?)"
+                for i, why in lacks.items()
             }
         if now >= next_ask:  # a vehicle that streams nothing yet, or whose answers were lost
             next_ask = now + ASK_AGAIN_S
@@ -144,17 +149,19 @@ def stream_job(lk: gcs.Link, dialect: Dialect, ready: bool = False) -> Job:
     return None
 
 
-def own_battery(gs: gcs.GroundStation, mon: Any, wall_s: float = 1.0) -> list[bool]:
+def own_battery(
+    gs: gcs.GroundStation, states: list[VehicleState], failed: dict[int, str], wall_s: float = 1.0
+) -> list[bool]:
     """Which vehicles report their battery energy (the twin's NAMED_VALUE_FLOAT BATT_WH); the others
     get the executor's energy shadow."""
     for lk in gs.links:
         send_command(lk, M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT))
     end = time.monotonic() + wall_s
     while time.monotonic() < end and any(
-        math.isnan(b) for i, b in enumerate(mon.batt) if i not in mon.failed
+        math.isnan(st.battery_wh) for st in states if st.index not in failed
     ):
         gs.poll(0.05)
-    return [not math.isnan(b) for b in mon.batt]
+    return [not math.isnan(st.battery_wh) for st in states]
 
 
 def param_job(lk: gcs.Link, dialect: Dialect, scenario: Scenario, record: list) -> Job:

@@ -6,15 +6,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from uav_twin.missions import gcs
 from uav_twin.missions.items import MOVE, WAIT, MissionItem, home_xy, uav_legs
 from uav_twin.missions.plan import Plan
-from uav_twin.missions.summary import BATTERY_TOL_FRAC, LOG_INFO, LOG_WARN, rounded
+from uav_twin.missions.summary import BATTERY_TOL_FRAC, LOG_INFO, LOG_WARN, DaySummary, rounded
 from uav_twin.twin.model import physics
+
+if TYPE_CHECKING:
+    from uav_twin.missions.clocks import VehicleClocks
+    from uav_twin.missions.events import RunEvents
+    from uav_twin.missions.silence import SilenceWatch
+    from uav_twin.missions.tracking import VehicleState
+    from uav_twin.missions.uploads import UploadJobs
+    from uav_twin.twin.model.forecast import Forecast, Replanner
 
 
 def waypoints_for(plan: Plan, schedule: np.ndarray) -> tuple:
@@ -46,31 +54,54 @@ def _move(it: MissionItem) -> tuple:
 
 
 class DeviationWatch:
-    """What the run knows of each battery and of the schedule it flies, checked at every hour."""
+    """What the run knows of each battery and of the schedule it flies, checked at every hour against
+    the day's ``summary``; with a ``replanner``, the rest of the day re-planned when it breaks and the
+    changed missions uploaded (``jobs``)."""
 
-    def __init__(self, mon: Any):
-        self.mon = mon  # the :class:`missions.monitor.Monitor` of the run
-        s = mon.plan.scenario
-        N = mon.N
+    def __init__(
+        self,
+        plan: Plan,
+        summary: DaySummary,
+        clock: VehicleClocks,
+        events: RunEvents,
+        states: list[VehicleState],
+        silence: SilenceWatch,
+        jobs: UploadJobs,
+        replanner: Replanner | None = None,
+    ):
+        self.plan, self.summary, self.clock, self.events = plan, summary, clock, events
+        self.states, self.silence, self.jobs, self.replanner = states, silence, jobs, replanner
+        s = plan.scenario
+        N = len(states)
         self.cap = [float(s.battery.capacity_wh)] * N  # what each battery holds now (faults)
         self.failed = [False] * N
         self.lost: set[int] = set()  # failed by its link (left on the ground), not by its battery
         self._fault_news = False
         self._fault_events: list[tuple[int, float, float]] = []  # (uav, sim s, BATT_WH before)
-        self.schedule = mon.plan.schedule_array()  # the schedule being flown (re-planned: changed)
-        self.pred = np.asarray(mon.summary.pred_batt, dtype=float).copy()  # [T, N] its battery
+        self.schedule = plan.schedule_array()  # the schedule being flown (re-planned: changed)
+        self.pred = np.asarray(summary.pred_batt, dtype=float).copy()  # [T, N] its battery
         self._next_b = 1  # next hour boundary to check the measured state at
         self._reported: str | None = None
         self.forecasts: list[dict[str, Any]] = []
         self.replans: list[dict[str, Any]] = []
         self.planned_outcome: dict[str, Any] | None = None
 
+    def _t_s(self, t_ns: int) -> float:
+        return (t_ns - self.clock.epoch_ns) / 1e9
+
+    def named_value(self, i: int, d: dict[str, Any], t_ns: int) -> None:
+        if d["name"] == "BATT_CAP":
+            self.capacity(i, d["value"], self._t_s(t_ns))
+
+    def battery_status(self, i: int, d: dict[str, Any], t_ns: int) -> None:
+        self.battery_state(i, d["charge_state"], self._t_s(t_ns))
+
     def capacity(self, i: int, wh: float, t_s: float) -> None:
         """Vehicle ``i`` reports its battery holds at most ``wh`` now (NAMED_VALUE_FLOAT BATT_CAP)."""
         if wh < self.cap[i] - CAP_TOL_WH and not self.failed[i]:
             self.cap[i] = wh
             self._fault_news = True
-            self._fault_events.append((i, t_s - 1e-3, self.mon.batt[i]))  # before this sample's BATT_WH
+            self._fault_events.append((i, t_s - 1e-3, self.states[i].battery_wh))  # before this BATT_WH
 
     def vehicle_lost(self, i: int, t_s: float) -> None:
         """Vehicle ``i`` was left on the ground at simulated ``t_s`` (its link or itself failed): the
@@ -86,16 +117,16 @@ class DeviationWatch:
         if charge_state == gcs.mavlink.MAV_BATTERY_CHARGE_STATE_FAILED and not self.failed[i]:
             self.failed[i] = True
             self._fault_news = True
-            self._fault_events.append((i, t_s - 1e-3, self.mon.batt[i]))
+            self._fault_events.append((i, t_s - 1e-3, self.states[i].battery_wh))
 
     def check_hours(self, sim: float) -> None:
         """Does the measured state still fit the plan?  Checked when a vehicle reports a battery
         fault (from the measured drop: the state expected at the end of that hour) and at each hour
         boundary b once every UAV's battery at b is measured."""
-        T = self.mon.summary.T
+        T = self.summary.T
         while self._fault_events:
             i, t_f, before = self._fault_events[0]
-            ser = self.mon.summary.batt[i]
+            ser = self.summary.batt[i]
             if not (ser.t and ser.t[-1] > t_f) and not self.failed[i] and sim < t_f + 600:
                 break  # wait for the first battery sample after the fault
             self._fault_events.pop(0)
@@ -116,24 +147,24 @@ class DeviationWatch:
             self.deviation(h + 1, e, self.schedule[h], f"uav{i} {what} at {t_f / 3600:.2f} h", False)
         while self._next_b < T:
             b = self._next_b
-            vals = [ser.at_b[b] for ser in self.mon.summary.batt]
+            vals = [ser.at_b[b] for ser in self.summary.batt]
             if (
-                not all(math.isfinite(v) or self.mon.silent[k] for k, v in enumerate(vals))
+                not all(math.isfinite(v) or self.silence.silent[k] for k, v in enumerate(vals))
                 and sim < b * 3600 + 900
             ):
                 return
             self._next_b += 1
             e = np.array([v if math.isfinite(v) else self.pred[b - 1, k] for k, v in enumerate(vals)])
-            dev = np.abs(e - self.pred[b - 1]) > BATTERY_TOL_FRAC * self.mon.plan.scenario.battery.capacity_wh
+            dev = np.abs(e - self.pred[b - 1]) > BATTERY_TOL_FRAC * self.plan.scenario.battery.capacity_wh
             if dev.any() or self._fault_news:
                 self._fault_news = False
-                lv = self.mon.summary.levels_at(b, self.schedule[b - 1])
+                lv = self.summary.levels_at(b, self.schedule[b - 1])
                 why = ", ".join(f"uav{k} {e[k] - self.pred[b - 1, k]:+.1f} Wh" for k in np.nonzero(dev)[0])
                 self.deviation(
                     b, e, lv, f"battery at {b:02d}:00 off the plan: {why or 'fault reported'}", True
                 )
 
-    def deviation(self, b: int, e: np.ndarray, lv: Any, why: str, underway: bool) -> None:
+    def deviation(self, b: int, e: np.ndarray, lv: np.ndarray, why: str, underway: bool) -> None:
         """The state at the start of hour ``b`` (measured, or expected from a fault's measured drop)
         does not fit the plan: forecast the rest of the day; with a replanner, re-plan it.
 
@@ -141,15 +172,15 @@ class DeviationWatch:
         starts at b + 1; else (a fault mid hour b - 1) the re-plan starts at b."""
         from uav_twin.twin.model.forecast import better, forecast
 
-        plan, s = self.mon.plan, self.mon.plan.scenario
-        T = self.mon.summary.T
-        t_ns = self.mon.clock.now_ns()
+        plan, s = self.plan, self.plan.scenario
+        T = self.summary.T
+        t_ns = self.clock.now_ns()
         served, total = np.asarray(plan.served_users), np.asarray(plan.total_users)
         cap = np.asarray(self.cap)
         lv = np.asarray(lv, dtype=np.int64)
         fc = forecast(s, self.schedule[b:], served, total, b, e, lv, cap, self.failed)
         rec: dict[str, Any] = {
-            "at_h": round(self.mon.t_h(t_ns), 4),
+            "at_h": round(self._t_s(t_ns) / 3600.0, 4),
             "state_at_hour": b,
             "trigger": why,
             "underway": underway,
@@ -162,27 +193,27 @@ class DeviationWatch:
         self.forecasts.append(rec)
         if self.planned_outcome is None:
             self.planned_outcome = {
-                "objective": rounded(self.mon.summary.ev.objective),
-                "served_users": rounded(self.mon.summary.ev.served_users.sum()),
+                "objective": rounded(self.summary.ev.objective),
+                "served_users": rounded(self.summary.ev.served_users.sum()),
             }
         msg = f"deviation ({why}); the rest of the day from {b:02d}:00 as planned: {fc.describe(s)}"
         if msg != self._reported:
             self._reported = msg
-            self.mon.event(LOG_WARN if fc.breaks else LOG_INFO, msg, t_ns, kind="forecast")
+            self.events.event(LOG_WARN if fc.breaks else LOG_INFO, msg, t_ns, kind="forecast")
         if not underway:
             self.pred[b - 1] = e  # the end of the current hour as now expected
         self.pred[b:] = fc.battery_end_wh  # later deviations: from this forecast (re-planned: replaced)
         r = b + 1 if underway else b  # first hour that may change
-        if not fc.breaks or self.mon.replanner is None or r >= T:
+        if not fc.breaks or self.replanner is None or r >= T:
             rec["replanned"] = False
             return
         e_r, lv_r = (fc.battery_end_wh[0], fc.schedule[0]) if underway else (e, lv)
         try:
             tail = np.asarray(
-                self.mon.replanner(s, served, total, r, e_r, lv_r, cap, self.failed), dtype=np.int64
+                self.replanner(s, served, total, r, e_r, lv_r, cap, self.failed), dtype=np.int64
             )
         except Exception as err:  # a planner failure must not end the day: report it
-            self.mon.event(LOG_WARN, f"re-planning from hour {r} failed: {err}", t_ns, kind="replan")
+            self.events.event(LOG_WARN, f"re-planning from hour {r} failed: {err}", t_ns, kind="replan")
             rec["replanned"] = False
             return
         new = self.schedule.copy()
@@ -193,7 +224,7 @@ class DeviationWatch:
         rec["replan_forecast"] = fc_new.to_dict()
         if not better(fc_new, fc):
             rec["replanned"] = False
-            self.mon.event(
+            self.events.event(
                 LOG_WARN, f"re-plan from hour {r}: no better schedule found; flying on", t_ns, kind="replan"
             )
             return
@@ -206,57 +237,55 @@ class DeviationWatch:
         hour has begun is left out: the moves of the hour under way are flown again from where it is,
         and are not late)."""
         legs = [g for g in uav_legs(plan, i) if g.hour >= b0 and not (g.kind == WAIT and g.expect_s <= now_s)]
-        shift = self.mon.clock.shift_ns[i] / 1e9
-        d = self.mon.dialects[i]
+        shift = self.clock.shift_ns[i] / 1e9
+        d = self.states[i].dialect
         items = d.render(legs, plan.origin, home_xy(plan.scenario, i), now_s, shift)
         return [dataclasses.replace(it, expect_s=math.inf) if 0 <= it.hour < r else it for it in items]
 
-    def adopt(self, r: int, b: int, new: np.ndarray, fc_new: Any, t_ns: int) -> None:
+    def adopt(self, r: int, b: int, new: np.ndarray, fc_new: Forecast, t_ns: int) -> None:
         """Fly ``new`` from hour r on (``fc_new``: its forecast from hour b): new missions to the UAVs
         whose moves changed.  A new mission holds the steps of hours >= r - 1 (those of the hour under
         way are flown again from where the UAV is), so its start never cuts a move short."""
         b0 = max(r - 1, 0)
-        plan = self.mon.plan
+        plan = self.plan
         newplan = dataclasses.replace(
             plan,
             schedule=tuple(tuple(int(v) for v in row) for row in new),
             waypoints=waypoints_for(plan, new),
         )
-        now_s = (t_ns - self.mon.clock.epoch_ns) / 1e9
+        now_s = self._t_s(t_ns)
         changed = []
-        for i in range(self.mon.N):
+        for i in range(len(self.states)):
             if self.failed[i]:
                 continue  # its battery failed: the twin lands it; nothing to fly
             items = self._tail(newplan, i, b0, r, now_s)
             moves = [_move(it) for it in items if it.kind == MOVE]
-            if moves == [
-                _move(it) for it in self.mon.summary.missions[i] if it.hour >= b0 and it.kind == MOVE
-            ]:
+            if moves == [_move(it) for it in self.summary.missions[i] if it.hour >= b0 and it.kind == MOVE]:
                 continue
             changed.append(i)
 
             def done(i: int = i, tail: list[MissionItem] = items) -> None:
-                self.mon.summary.replace_tail(i, b0, self.mon.summary.missions[i], tail)
+                self.summary.replace_tail(i, b0, self.summary.missions[i], tail)
 
-            self.mon.jobs.add(i, self.mon.jobs.upload(self.mon.links[i], items, 0, on_done=done))
+            self.jobs.add(i, self.jobs.upload(i, items, 0, on_done=done))
         pred = self.pred.copy()
         pred[b:] = fc_new.battery_end_wh
         self.schedule = new
         self.pred = pred
-        self.mon.summary.replace_schedule(new, pred)
-        self.mon.summary.replanned_from = r
+        self.summary.replace_schedule(new, pred)
+        self.summary.replanned_from = r
         self.replans.append(
             {
-                "at_h": round(self.mon.t_h(t_ns), 4),
+                "at_h": round(self._t_s(t_ns) / 3600.0, 4),
                 "from_hour": r,
                 "uavs_uploaded": changed,
                 "schedule": new[r:].tolist(),
                 "forecast": fc_new.to_dict(),
             }
         )
-        self.mon.event(
+        self.events.event(
             LOG_WARN,
-            f"re-planned hours {r}-{self.mon.summary.T - 1} from the measured state: new missions for "
+            f"re-planned hours {r}-{self.summary.T - 1} from the measured state: new missions for "
             f"{', '.join(f'uav{i}' for i in changed) or 'no UAV'}; forecast objective {fc_new.objective:.1f}"
             f" (served {fc_new.served_users.sum():.1f}): {fc_new.describe(plan.scenario)}",
             t_ns,

@@ -10,15 +10,20 @@ from typing import Any
 
 from uav_twin.missions import gcs
 from uav_twin.missions.bringup import restart_job
+from uav_twin.missions.config import LinkConfig
+from uav_twin.missions.events import RunEvents
 from uav_twin.missions.items import HOME, MissionItem
-from uav_twin.missions.summary import LOG_ERROR, LOG_INFO, LOG_WARN
+from uav_twin.missions.summary import LOG_ERROR, LOG_INFO, LOG_WARN, DaySummary
+from uav_twin.missions.tracking import VehicleState
 
 
 class UploadJobs:
-    """The jobs of every link, advanced by :meth:`run` from the monitor's poll loop."""
+    """The jobs of every link (``links``), advanced by :meth:`run` from the day's poll loop; the
+    vehicles' dialects, modes and current items are read from ``states``."""
 
-    def __init__(self, mon: Any):
-        self.mon = mon  # the :class:`missions.monitor.Monitor` of the run
+    def __init__(self, links: list[gcs.Link], states: list[VehicleState], events: RunEvents, cfg: LinkConfig):
+        self.links, self.states, self.events, self.cfg = links, states, events, cfg
+        self.summary: DaySummary | None = None  # the day's missions, once they are made (:meth:`begin`)
         self.queues: dict[int, list[Any]] = {}  # per link: generators yielding transactions, run in turn
         self._tx: dict[int, Any] = {}
         self.uploads = 0  # missions uploaded during the day (re-plans, a vehicle that lost its mission)
@@ -26,6 +31,10 @@ class UploadJobs:
 
     def __bool__(self) -> bool:
         return bool(self.queues)
+
+    def begin(self, summary: DaySummary) -> None:
+        """The day's missions are made: what a vehicle back from a silence must hold."""
+        self.summary = summary
 
     def add(self, i: int, job: Any) -> None:
         """Queue ``job`` (a generator of transactions) on link ``i``."""
@@ -53,48 +62,51 @@ class UploadJobs:
                 gs.transactions.pop(i, None)
                 del self.queues[i]
 
-    def back(self, lk: gcs.Link, rec: dict[str, Any]):
-        """A vehicle that was silent is back: does it still hold its mission?  Re-upload only if not."""
-        i = lk.index
+    def back(self, i: int, rec: dict[str, Any]):
+        """Vehicle ``i`` was silent and is back: does it still hold its mission?  Re-upload only if not."""
+        lk = self.links[i]
+        st = self.states[i]
         d = gcs.Download(link=lk)
         yield d
         want = self.flying_mission(i)
         if d.error:
             rec["holds_mission"] = None
-            self.mon.event(
+            self.events.event(
                 LOG_WARN, f"uav{i}: back, but its mission could not be read ({d.error})", kind="back"
             )
             return
-        if self.mon.dialects[i].first_difference(want, d.items) is None:
+        if st.dialect.first_difference(want, d.items) is None:
             rec["holds_mission"] = True
-            self.mon.event(
+            self.events.event(
                 LOG_INFO,
-                f"uav{i}: back, holds its mission ({len(want)} items, at item {self.mon.current[i]}): "
-                "not re-uploaded",
+                f"uav{i}: back, holds its mission ({len(want)} items, at item {st.current}): not re-uploaded",
             )
             return
         rec["holds_mission"] = False
         self.missions_lost += 1
-        self.mon.event(
+        self.events.event(
             LOG_WARN, f"uav{i}: back without its mission ({len(d.items)} items held): re-uploading"
         )
-        yield from self.upload(lk, want, start_at=self.mon.current[i])
+        yield from self.upload(i, want, start_at=st.current)
 
     def flying_mission(self, i: int) -> list[MissionItem]:
-        """The mission vehicle ``i`` should hold now (re-planned: the tail it was sent)."""
-        off = self.mon.summary.seq_offset[i]
-        tail = self.mon.summary.missions[i][off:]
+        """The mission vehicle ``i`` should hold now (re-planned: the tail it was sent); none before
+        the day's missions are made."""
+        if self.summary is None:
+            return []
+        off = self.summary.seq_offset[i]
+        tail = self.summary.missions[i][off:]
         first = next((k for k, it in enumerate(tail) if it.kind != HOME), 0)
         return [dataclasses.replace(it, seq=k, current=int(k == first)) for k, it in enumerate(tail)]
 
-    def upload(self, lk: gcs.Link, items: list[MissionItem], start_at: int = 0, on_done=None):
+    def upload(self, i: int, items: list[MissionItem], start_at: int = 0, on_done=None):
         """Upload ``items`` and fly them from ``start_at``: whole uploads begun again after a backoff, at
         least the run's ``upload_attempts`` times and then until its deadline (``upload_deadline_s``,
         default :func:`gcs.mission_deadline_s`); ``on_done`` is called once, as soon as the vehicle may
         fly the new mission (its last item sent: the messages after it are about the new mission)."""
-        i = lk.index
+        lk = self.links[i]
         once = _Once(on_done)
-        link = self.mon.cfg.link
+        link = self.cfg
         t0, tries = time.monotonic(), 0
         limit = link.upload_deadline_s or gcs.mission_deadline_s(lk, len(items))
         while True:
@@ -110,17 +122,17 @@ class UploadJobs:
             lk.restarted(up.error)
         if up.error is not None:
             self.missions_lost += 1
-            self.mon.event(LOG_ERROR, f"uav{i}: mission upload failed: {up.error}", kind="upload")
+            self.events.event(LOG_ERROR, f"uav{i}: mission upload failed: {up.error}", kind="upload")
             return
         self.uploads += 1
         once()  # an empty mission has no last item
         first = max(start_at, next((it.seq for it in items if it.kind != HOME), 0))
         if items:
-            in_auto = self.mon.mode[i] in ("AUTO.MISSION", "AUTO")
-            err = yield from restart_job(lk, self.mon.dialects[i], items, first, in_auto)
+            st = self.states[i]
+            err = yield from restart_job(lk, st.dialect, items, first, st.in_mission)
             if err:
-                self.mon.event(LOG_WARN, f"uav{i}: starting the new mission: {err}", kind="upload")
-        self.mon.event(
+                self.events.event(LOG_WARN, f"uav{i}: starting the new mission: {err}", kind="upload")
+        self.events.event(
             LOG_INFO, f"uav{i}: new mission uploaded ({len(items)} items) and started at item {first}"
         )
 

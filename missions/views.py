@@ -1,0 +1,131 @@
+"""What the log shows beside the raw MAVLink, for Foxglove: each UAV's LocationFix and FrameTransform
+(every ``location_every_s`` of simulated time), the fleet's SceneUpdate (every ``scene_every_s``), the
+energy shadow's battery (``/uav<i>/twin/battery``) and the ground station's protocol retries
+(``/executor/retries``)."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import pymap3d
+
+from uav_twin.missions import gcs
+from uav_twin.missions.clocks import VehicleClocks
+from uav_twin.missions.items import home_xy
+from uav_twin.missions.mcaplog import McapLog, scene_entity
+from uav_twin.missions.plan import Plan
+from uav_twin.missions.summary import LOG_INFO, SHADOW_TOPIC
+from uav_twin.missions.tracking import VehicleState
+from uav_twin.twin.model import physics
+
+SHADOW_SCHEMA = {
+    "title": "uavtwin.ShadowBattery",
+    "description": "The executor's energy shadow: twin.model.physics over this vehicle's flown motion",
+    "type": "object",
+    "properties": {
+        "battery_wh": {"type": "number", "description": "battery the plan's model gives, Wh"},
+        "harvest_wh": {"type": "number", "description": "solar energy stored since the window began, Wh"},
+        "used_wh": {"type": "number", "description": "energy used since the window began, Wh"},
+        "power_w": {"type": "number", "description": "power drawn now, W"},
+    },
+    "required": ["battery_wh", "harvest_wh", "used_wh"],
+}
+RETRY_SCHEMA = {
+    "title": "uavtwin.Retry",
+    "description": "A protocol retry of the executor (a step resent after its timeout, an item re-requested)",
+    "type": "object",
+    "properties": {
+        "uav": {"type": "integer"},
+        "what": {"type": "string"},
+        "retries": {"type": "integer", "description": "retries of this UAV's link so far"},
+        "wall_s": {"type": "number", "description": "monotonic wall clock, s"},
+    },
+    "required": ["uav", "what", "retries"],
+}
+ENU_CACHE_MAX = 100_000  # positions remembered (UAVs hover most of the day: the same lat/lon again)
+
+
+class LogViews:
+    """The Foxglove views of the run's log, from the messages and the vehicles' state."""
+
+    def __init__(
+        self,
+        plan: Plan,
+        log: McapLog,
+        clock: VehicleClocks,
+        states: list[VehicleState],
+        location_every_s: float,
+        scene_every_s: float,
+    ):
+        self.log, self.clock, self.states = log, clock, states
+        self.origin = plan.origin
+        s = plan.scenario
+        self.coverage_m = s.radio.coverage_radius_m
+        self.location_every_s, self.scene_every_s = location_every_s, scene_every_s
+        n = len(states)
+        self.enu = [(*home_xy(s, i), 0.0) for i in range(n)]  # m east, north, up of the origin
+        self.yaw = [0.0] * n  # rad, clockwise from north
+        self.next_location = [0.0] * n  # sim s
+        self.next_scene = 0.0  # sim s
+        self._enu_cache: dict[tuple[int, int], tuple[float, float]] = {}
+
+    def attitude(self, i: int, d: dict[str, Any], t_ns: int) -> None:
+        self.yaw[i] = d["yaw"] or 0.0
+
+    def position(self, i: int, d: dict[str, Any], t_ns: int) -> None:
+        """LocationFix and FrameTransform of UAV ``i``, and the scene, when theirs are due."""
+        t = (t_ns - self.clock.epoch_ns) / 1e9
+        if t < self.next_location[i]:
+            return
+        self.next_location[i] = t + self.location_every_s
+        alt = d["relative_alt"] / 1000.0
+        lat, lon = d["lat"] / 1e7, d["lon"] / 1e7
+        en = self._east_north(d["lat"], d["lon"])
+        self.enu[i] = (en[0], en[1], alt)
+        self.log.location(i, lat, lon, d["alt"] / 1000.0, t_ns)
+        half = self.yaw[i] / 2.0  # ENU yaw: heading (clockwise from north) -> counter-clockwise from east
+        yaw_enu = math.pi / 2 - 2 * half
+        self.log.transform(
+            "site", f"uav{i}", self.enu[i], (0.0, 0.0, math.sin(yaw_enu / 2), math.cos(yaw_enu / 2)), t_ns
+        )
+        if t >= self.next_scene:
+            self.next_scene = t + self.scene_every_s
+            self._scene(t_ns)
+
+    def _east_north(self, lat_e7: int, lon_e7: int) -> tuple[float, float]:
+        key = (lat_e7, lon_e7)
+        en = self._enu_cache.get(key)
+        if en is None:
+            e, n, _ = pymap3d.geodetic2enu(lat_e7 / 1e7, lon_e7 / 1e7, self.origin[2], *self.origin)
+            en = (float(e), float(n))
+            if len(self._enu_cache) > ENU_CACHE_MAX:
+                self._enu_cache.clear()
+            self._enu_cache[key] = en
+        return en
+
+    def _scene(self, t_ns: int) -> None:
+        ents = []
+        for k, st in enumerate(self.states):
+            lv = st.level
+            name = physics.LEVEL_NAMES[lv] if lv >= 0 else "moving"
+            b = st.battery_wh
+            label = f"uav{k} {name}" + ("" if math.isnan(b) else f" {b:.0f} Wh")
+            ents.append(scene_entity(k, self.enu[k], lv, self.coverage_m, label, t_ns))
+        self.log.scene(ents, t_ns)
+
+    def shadow_battery(self, i: int, rec: dict[str, Any], t_ns: int) -> None:
+        """The energy shadow's state (``TWIN_BATTERY``) on ``/uav<i>/twin/battery``."""
+        self.log.write(f"/uav{i}/{SHADOW_TOPIC}", SHADOW_SCHEMA, rec, t_ns)
+
+    def retry(self, lk: gcs.Link, what: str) -> None:
+        """A protocol retry on a link (its ``on_retry``): on ``/events`` and ``/executor/retries``."""
+        t_ns = self.clock.now_ns()
+        self.log.event(LOG_INFO, f"uav{lk.index}: retry: {what}", t_ns)
+        self.log.write(
+            "/executor/retries",
+            RETRY_SCHEMA,
+            {"uav": lk.index, "what": what, "retries": lk.retries, "wall_s": round(time.monotonic(), 3)},
+            t_ns,
+        )

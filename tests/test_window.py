@@ -39,6 +39,8 @@ def test_the_readme_window_prints_no_warning_and_is_judged_on_its_hours(tmp_path
     assert tot["objective"] == pytest.approx(tot["objective_predicted"], rel=1e-3)
     rep = run_replay_cli(out, tmp_path / "replay", timeout=300)
     assert rep.returncode == 0 and "equals the live summary" in rep.stdout, rep.stdout + rep.stderr
+    layout = (tmp_path / "day.layout.json").read_text()  # the run's Foxglove layout, beside its log
+    assert '"/uav16/location"' in layout and "/twin/battery" not in layout
 
 
 def test_a_window_summary_counts_only_its_hours():

@@ -187,6 +187,11 @@ def run(args: argparse.Namespace) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+    from uav_twin.tools.foxglove_layout import write_log_layout
+
+    layout = write_log_layout(res.log_path, res.log_path.with_suffix(".layout.json"))
+    if not cfg.output.quiet:
+        print(f"Foxglove layout: {layout} (open the log in Foxglove, then Import layout)")
     t = res.summary["totals"]
     if not cfg.output.quiet and res.warnings:
         print(f"uav-twin run: {len(res.warnings)} warning(s), all in the log's /events", file=sys.stderr)

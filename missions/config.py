@@ -205,7 +205,7 @@ class RunConfig:
     None: the end of the plan)."""
 
     speed: float | None = 720.0  # simulated s per wall s; None: as fast as possible
-    base_port: int = 14540  # embedded twin: vehicle i talks to base_port + i
+    base_port: int = 14540  # embedded twin: vehicle i talks to base_port + i, passing over 14550
     connect: tuple[str, ...] | None = None  # vehicles that already run, one URL per UAV
     attach: bool = False  # the vehicles already fly this plan: no upload where they hold it
     on_stop: str = "land"  # a stop request during the day: "land" or "hold" every UAV

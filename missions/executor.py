@@ -36,6 +36,7 @@ from uav_twin.missions.twinproc import start_fleet
 from uav_twin.missions.vehicles import ConnectedVehicles
 from uav_twin.missions.watch import DayWatch, Watch, watch_day, watch_links
 from uav_twin.missions.window import Window, flown_window
+from uav_twin.twin.emulator.ports import client_port
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.io import atomic_write_text
 
@@ -60,7 +61,7 @@ def _endpoints(plan: Plan, cfg: RunConfig, sitl: SitlFleet | None) -> list[tuple
         return [gcs.parse_url(u) for u in cfg.connect]
     if sitl is not None:
         return sitl.endpoints
-    return [("127.0.0.1", cfg.base_port + i) for i in range(plan.n_uavs)]
+    return [("127.0.0.1", client_port(cfg.base_port, i)) for i in range(plan.n_uavs)]
 
 
 def _start_sitl(plan: Plan, cfg: RunConfig, start_s: float) -> SitlFleet | None:

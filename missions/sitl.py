@@ -40,6 +40,7 @@ from uav_twin.missions.sitl_builds import (  # noqa: F401 (the SITL builds, as c
     find_build,
     launch,
 )
+from uav_twin.twin.emulator.ports import GCS_PORT
 
 _HOW = "point --sitl-dir or --sitl-bin at the autopilot's build (see docs/autopilots.md)"
 
@@ -157,7 +158,7 @@ class SitlFleet:
 
     def _free_port(self, taken: set[int]) -> int:
         port = self.base_port
-        while port in taken or not _udp_free(port):
+        while port in taken or port == GCS_PORT or not _udp_free(port):
             port += 1
         taken.add(port)
         return port

@@ -15,6 +15,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uav_twin.missions.gcs.codec import SeqGaps
+from uav_twin.twin.emulator.ports import usual_holder
 from uav_twin.twin.model.errors import UavTwinError, VehicleFailureError
 
 PROTOCOL_TIMEOUT_S = 1.5
@@ -149,8 +150,10 @@ def open_link(index: int, host: str, port: int) -> Link:
     except OSError as err:
         sock.close()
         if err.errno == errno.EADDRINUSE:
+            holder = usual_holder(port)
             raise UavTwinError(
-                f"udp port {port} is already in use (stop the other client or pick another port)"
+                f"udp port {port} is already in use ({holder + '; ' if holder else ''}stop the other "
+                "client or pick another --base-port)"
             ) from None
         raise UavTwinError(f"cannot listen on udp {host}:{port}: {err.strerror}") from None
     sock.setblocking(False)

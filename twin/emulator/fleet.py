@@ -31,6 +31,7 @@ from uav_twin.twin.emulator.fleetstats import describe_link, fleet_stats
 from uav_twin.twin.emulator.link import VehicleLink
 from uav_twin.twin.emulator.netem import LinkFaults
 from uav_twin.twin.emulator.personality import personality
+from uav_twin.twin.emulator.ports import client_port
 from uav_twin.twin.emulator.vehicle import Vehicle
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.geo import LocalFrame
@@ -185,6 +186,7 @@ class FleetEmulator:
         self.first_uav = int(first_uav)
         if not 0 <= self.first_uav <= 250 - n:
             raise UavTwinError(f"first_uav: expected 0 to {250 - n} for {n} vehicles, got {first_uav}")
+        self.client_base = int(base_port)  # the whole fleet's: vehicle k sends to client_port(base, k)
         self.base_port = int(base_port) + self.first_uav
         self.vehicle_port_base = (
             self.base_port + 1000
@@ -254,7 +256,7 @@ class FleetEmulator:
     def _open_link(self, i: int, v: Vehicle, sock: socket.socket) -> VehicleLink:
         """Vehicle ``i``'s link on ``sock``, with its link faults (seeded as in the whole fleet) and
         signing."""
-        link = VehicleLink(self, v, sock, (self.remote_host, self.base_port + i), self.frame)
+        link = VehicleLink(self, v, sock, (self.remote_host, self.client_port(i)), self.frame)
         lf = self.link_faults.get(i)
         if lf is not None and lf.active:
             link.set_faults(lf, seed=self.fault_seed * 1000 + self.first_uav + i)
@@ -348,6 +350,10 @@ class FleetEmulator:
         ``vehicles``: one dict of counters per vehicle (:meth:`twin.emulator.link.VehicleLink.counters`)."""
         return fleet_stats(self.links, self.turns, self.max_turn_s, self.clock.now())
 
+    def client_port(self, i: int) -> int:
+        """The port this shard's vehicle ``i`` sends to (the whole fleet's numbering, 14550 passed over)."""
+        return client_port(self.client_base, self.first_uav + i)
+
     def describe(self) -> list[str]:
         """One line per vehicle: where it listens and where it sends."""
         return [
@@ -355,7 +361,7 @@ class FleetEmulator:
                 link,
                 self.personality.name,
                 f"{self.bind}:{self.local_ports[i]}",
-                f"{self.remote_host}:{self.base_port + i}",
+                f"{self.remote_host}:{self.client_port(i)}",
                 self.signing_key is not None,
                 self.link_faults.get(i),
                 [f for f in self.faults if f.uav == i],

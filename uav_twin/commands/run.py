@@ -62,7 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--base-port",
         type=int,
         default=RunConfig.base_port,
-        help=f"embedded twin: vehicle i talks to base+i ({RunConfig.base_port})",
+        help="embedded twin: vehicle i talks to base+i, passing over 14550 (the ground stations' port)",
     )
     p.add_argument(
         "--timeout",

@@ -9,7 +9,7 @@ retries) until the link has measured its round trip and loss, then srtt + 4 rttv
 most the default) and as many retries as that loss needs (commands keep the default timeout): the
 mission protocol (:mod:`.mission`, whose uploads restart as a whole with backoff until a deadline from
 the mission's size and the link's measurements), commands (:mod:`.command`) and parameters
-(:mod:`.params`). """
+(:mod:`.params`)."""
 
 from uav_twin.missions.gcs.codec import MSG_TYPES, Msg, MsgType, SeqGaps, decode_datagram, msg_type
 from uav_twin.missions.gcs.command import Command

@@ -181,11 +181,16 @@ class SitlFleet:
             if k in instances:
                 continue
             if self.build.autopilot == "px4":
-                port = 14540 + k if k <= 9 else self._free_port(taken)
                 bound = (14580, 18570, 14280, 13030, 19450)
-                if port in taken or not _udp_free(port) or not all(_udp_free(b + k) for b in bound):
+                if not all(_udp_free(b + k) for b in bound):
                     continue
-                taken.add(port)
+                if k > 9:
+                    port = self._free_port(taken)
+                elif 14540 + k in taken or not _udp_free(14540 + k):
+                    continue
+                else:
+                    port = 14540 + k
+                    taken.add(port)
                 instances.add(k)
                 return Vehicle(i, port, k + 1, k, remote=("127.0.0.1", 14580 + k))  # MAV_SYS_ID = k + 1
             if all(_tcp_free(5760 + 10 * k + d) for d in (0, 2, 3)):

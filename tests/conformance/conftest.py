@@ -34,7 +34,8 @@ from uav_twin.twin.model.scenario import Scenario  # noqa: E402
 AUTOPILOTS = ("px4", "ardupilot")
 SPEEDUP = {"px4": 10.0, "ardupilot": 50.0}
 TWIN_SPEED = 30.0
-READY_WALL_S = {"px4": 40.0, "ardupilot": 40.0}
+#: simulated s from the first message to ready (PX4 SIH: ~15 s; ArduCopter: its EKF uses GPS at ~42 s)
+READY_S = {"px4": 120.0, "ardupilot": 150.0}
 
 #: PX4's high-rate default streams, turned off (ATTITUDE, HIGHRES_IMU, ODOMETRY, ...)
 _PX4_NOISY = (30, 31, 105, 331, 32, 141, 132, 83, 85, 36, 74, 230, 12901, 12902, 241, 65, 62, 29)
@@ -56,9 +57,10 @@ def sitl_build(autopilot: str):
     return sitl_build_or_skip(autopilot)
 
 
-def ready(gs: Station, autopilot: str, wall_s: float) -> None:
-    """Wait for the first HEARTBEAT, ask for the streams, wait until the vehicle may fly."""
-    assert gs.until(lambda: gs.target is not None, wall_s), "no HEARTBEAT"
+def ready(gs: Station, autopilot: str, sim_s: float) -> None:
+    """Wait for the first HEARTBEAT, ask for the streams, wait until the vehicle may fly (within
+    ``sim_s`` simulated seconds of the vehicle's clock)."""
+    assert gs.until(lambda: gs.target is not None, sim_s), "no HEARTBEAT"
     if autopilot == "px4":
         for mid in _PX4_NOISY:
             gs.set_interval(mid, 0.0)
@@ -73,7 +75,7 @@ def ready(gs: Station, autopilot: str, wall_s: float) -> None:
             return st["ekf"] & 0x33F == 0x33F
         return gs.hb.system_status == M.MAV_STATE_STANDBY
 
-    assert gs.until(flyable, wall_s), f"not ready: {st} {gs.hb}"
+    assert gs.until(flyable, sim_s), f"not ready: {st} {gs.hb}"
 
 
 @contextlib.contextmanager
@@ -89,14 +91,14 @@ def vehicle(kind: str, autopilot: str) -> Iterator[Station]:
                     s, n_uavs=1, base_port=base, speed=TWIN_SPEED, autopilot=autopilot, timing="autopilot"
                 )
             )
-            gs = Station(base)
+            gs = Station(base, TWIN_SPEED)
         else:
             build = sitl_build(autopilot)
             fleet = stack.enter_context(SitlFleet(build, [home], speedup=SPEEDUP[autopilot], base_port=base))
             v = fleet.vehicles[0]
-            gs = Station(v.port, remote=v.remote)
+            gs = Station(v.port, SPEEDUP[autopilot], remote=v.remote)
         stack.callback(gs.close)
-        ready(gs, autopilot, READY_WALL_S[autopilot])
+        ready(gs, autopilot, READY_S[autopilot])
         yield gs
 
 

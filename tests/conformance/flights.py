@@ -42,7 +42,7 @@ def _set(gs: Station, name: str, value: float, ptype: int) -> bool:
     """PARAM_SET until echoed or read back with the value (PX4 does not always echo a set that
     changes nothing)."""
     for _ in range(3):
-        if gs.set_param(name, value, ptype, wall_s=0.5, settle_s=0.0):
+        if gs.set_param(name, value, ptype, settle_s=0.0):
             return True
         pv = gs.get_param(name, tries=1)
         if pv is not None and pv.param_value == value:
@@ -62,7 +62,7 @@ def px4_start(gs: Station, n: int) -> int | None:
         res = gs.command(M.MAV_CMD_MISSION_START, 0, n - 1)
         if res == M.MAV_RESULT_ACCEPTED:
             return res
-        gs.pump(0.1)
+        gs.wait_sim(1.0)
     return res
 
 

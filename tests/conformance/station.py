@@ -2,9 +2,17 @@
 
 :class:`Station` listens on one UDP port (where the vehicle sends), writes to whoever it last heard
 (or first to a given address: PX4 SITL answers whoever wrote to it first), sends a GCS HEARTBEAT
-every wall second, and records what a ground station observes: the simulated time (newest
+every wall second (every 50 ms until it hears the vehicle), and records what a ground station observes: the simulated time (newest
 ``time_boot_ms``), HEARTBEAT mode / armed / system state and their transitions, MISSION_CURRENT,
 MISSION_ITEM_REACHED, STATUSTEXT, position, landed state, GPS fix, EKF flags, home and UTC.
+
+Every wait is paced by the vehicle's own clock: it lasts a number of simulated seconds of the
+newest ``time_boot_ms`` heard, and at least the wall time those take at the speed asked of the
+vehicle.  A vehicle slowed by a busy host gets the same simulated time to answer as an idle one;
+only a vehicle silent for :data:`SILENT_WALL_S` wall seconds ends a wait early.  Before every
+request the station reads what the vehicle already sent (:meth:`Station.catch_up`): PX4 floods its
+link for its first seconds, and a request's deadline counts from the vehicle's clock now, not from
+a backlog's.
 """
 
 from __future__ import annotations
@@ -21,6 +29,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 M = mavlink
 NAN = float("nan")
 REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+#: wall s without a datagram from the vehicle after which a wait gives up (a vehicle that hung or died)
+SILENT_WALL_S = 60.0
+#: simulated s an answer to one request is waited for (PX4 SIH answers within 2 s of its clock)
+ANSWER_S = 5.0
+#: wall s reading a backlog may take before a request goes out anyway (PX4's first seconds come
+#: faster than they are read)
+CATCH_UP_WALL_S = 5.0
 
 
 @dataclass
@@ -51,9 +66,11 @@ class Observed:
 
 
 class Station:
-    """One ground station (sysid 255, compid 190) for one vehicle on ``port``."""
+    """One ground station (sysid 255, compid 190) for one vehicle on ``port``; ``speed``: the
+    simulated seconds per wall second asked of the vehicle (each wait lasts at least its simulated
+    seconds divided by it)."""
 
-    def __init__(self, port: int, remote: tuple[str, int] | None = None):
+    def __init__(self, port: int, speed: float, remote: tuple[str, int] | None = None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", port))
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
@@ -69,6 +86,8 @@ class Station:
         self.cur: tuple[int, int, int, int] | None = None  # seq, total, mission_state, mission_mode
         self.obs = Observed()
         self.inbox: list[Any] = []
+        self.speed = speed
+        self.heard = time.monotonic()  # wall time of the newest datagram
 
     def close(self) -> None:
         self.sock.close()
@@ -78,20 +97,36 @@ class Station:
         """Read for ``wall_s`` wall seconds (and send the GCS heartbeat when due)."""
         end = time.monotonic() + wall_s
         while True:
-            now = time.monotonic()
-            if self.addr is not None and now - self.last_hb_tx > 1.0:
-                self.last_hb_tx = now
-                self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (TimeoutError, BlockingIOError):
-                data = b""
-            if data:
-                self.addr = addr
-                for m in self.mav.parse_buffer(data) or []:
-                    self._handle(m)
+            self._read()
             if time.monotonic() >= end:
                 return
+
+    def catch_up(self) -> None:
+        """Read what the vehicle has sent so far, until its socket is empty (at most
+        :data:`CATCH_UP_WALL_S`)."""
+        end = time.monotonic() + CATCH_UP_WALL_S
+        self.sock.setblocking(False)
+        try:
+            while self._read() and time.monotonic() < end:
+                pass
+        finally:
+            self.sock.settimeout(0.02)
+
+    def _read(self) -> bool:
+        """Send the GCS heartbeat when due; read one datagram (False: none came)."""
+        now = time.monotonic()
+        # every 50 ms until the vehicle is heard: PX4 talks to the first peer that writes to it
+        if self.addr is not None and now - self.last_hb_tx > (1.0 if self.target else 0.05):
+            self.last_hb_tx = now
+            self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
+        try:
+            data, addr = self.sock.recvfrom(65535)
+        except (TimeoutError, BlockingIOError):
+            return False
+        self.addr, self.heard = addr, time.monotonic()
+        for m in self.mav.parse_buffer(data) or []:
+            self._handle(m)
+        return True
 
     def _handle(self, m: Any) -> None:
         t = m.get_type()
@@ -158,48 +193,88 @@ class Station:
     def armed(self) -> bool:
         return bool(self.hb is not None and self.hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
 
-    def until(self, pred: Callable[[], bool], wall_s: float) -> bool:
-        end = time.monotonic() + wall_s
-        while time.monotonic() < end:
-            if pred():
-                return True
-            self.pump(0.05)
-        return pred()
+    def until(self, pred: Callable[[], bool], sim_s: float) -> bool:
+        """Pump until ``pred()`` holds (True), or until ``sim_s`` simulated seconds have passed on
+        the vehicle's clock (False; see the module docstring)."""
+        self.catch_up()
+        expired = self._deadline(sim_s)
+        while not pred():
+            if expired():
+                self.catch_up()
+                return pred()
+            self.pump(0.02)
+        return True
 
-    def wait_sim(self, sim_s: float, wall_s: float) -> bool:
-        """Pump until ``sim_s`` more simulated seconds have passed."""
-        t = self.sim + sim_s
-        return self.until(lambda: self.sim >= t, wall_s)
+    def _deadline(self, sim_s: float) -> Callable[[], bool]:
+        """Whether ``sim_s`` simulated seconds from now have passed on the vehicle's clock (and at
+        least ``sim_s / speed`` wall seconds), or the vehicle has been silent too long."""
+        wall_end = time.monotonic() + sim_s / self.speed
+        t_end = self.sim + sim_s if self.sim else None  # from the first clock heard, if none yet
 
-    def recv(self, mtype: str, wall_s: float = 2.0, pred: Callable[[Any], bool] | None = None) -> Any:
-        """The first message of ``mtype`` (matching ``pred``) from now on, or None."""
-        self.inbox.clear()
-        end = time.monotonic() + wall_s
-        while time.monotonic() < end:
+        def expired() -> bool:
+            nonlocal t_end
+            now = time.monotonic()
+            if t_end is None and self.sim:
+                t_end = self.sim + sim_s
+            late = t_end is not None and self.sim >= t_end and now >= wall_end
+            return late or now - self.heard > SILENT_WALL_S
+
+        return expired
+
+    def wait_sim(self, sim_s: float) -> None:
+        """Pump until ``sim_s`` more simulated seconds have passed on the vehicle's clock."""
+        self.until(lambda: False, sim_s)
+
+    def recv(
+        self,
+        mtype: str,
+        sim_s: float = ANSWER_S,
+        pred: Callable[[Any], bool] | None = None,
+        fresh: bool = True,
+    ) -> Any:
+        """The first message of ``mtype`` (matching ``pred``) within ``sim_s`` simulated seconds, or
+        None: from now on (``fresh``: what the vehicle sent before is read and dropped first), else
+        from the oldest message in the inbox on."""
+        if fresh:
+            self.catch_up()
+            self.inbox.clear()
+        expired = self._deadline(sim_s)
+        while True:
             for i, m in enumerate(self.inbox):
                 if m.get_type() == mtype and (pred is None or pred(m)):
                     del self.inbox[: i + 1]
                     return m
             self.inbox.clear()
+            if expired():
+                return None
             self.pump(0.02)
-        return None
 
     # ------------------------------------------------------------------ sending
     def send(self, msg: Any) -> None:
         if self.addr is not None:
             self.sock.sendto(msg.pack(self.mav), self.addr)
 
+    def request(self, msg: Any) -> None:
+        """Send ``msg`` once the station has read what the vehicle sent before (the inbox then holds
+        only what came after it)."""
+        self.catch_up()
+        self.inbox.clear()
+        self.send(msg)
+
     def command(
-        self, cmd: int, *params: float, retries: int = 3, wall_s: float = 1.5, second_s: float = 0.0
+        self, cmd: int, *params: float, retries: int = 3, sim_s: float = ANSWER_S, second_s: float = 0.0
     ) -> int | None:
-        """COMMAND_LONG; the result of its COMMAND_ACK, or None.  ``second_s``: wait that long for a
-        second ACK and take it (PX4 sends two for DO_SET_MODE)."""
+        """COMMAND_LONG; the result of its COMMAND_ACK (within ``sim_s`` simulated seconds a try),
+        or None.  ``second_s``: wait that long for a second ACK and take it (PX4 sends two for
+        DO_SET_MODE)."""
         p = [*params, *[0.0] * (7 - len(params))]
         for k in range(retries):
-            self.send(M.MAVLink_command_long_message(self.target, 1, cmd, k, *p))
-            ack = self.recv("COMMAND_ACK", wall_s, lambda a: a.command == cmd)
+            self.request(M.MAVLink_command_long_message(self.target, 1, cmd, k, *p))
+            ack = self.recv("COMMAND_ACK", sim_s, lambda a: a.command == cmd, fresh=False)
             if ack is not None:
-                again = self.recv("COMMAND_ACK", second_s, lambda a: a.command == cmd) if second_s else None
+                again = None
+                if second_s:
+                    again = self.recv("COMMAND_ACK", second_s, lambda a: a.command == cmd, fresh=False)
                 return (again or ack).result
         return None
 
@@ -213,97 +288,102 @@ class Station:
         )
 
     def set_param(
-        self, name: str, value: float, ptype: int, wall_s: float = 1.0, settle_s: float = 0.3
+        self, name: str, value: float, ptype: int, sim_s: float = ANSWER_S, settle_s: float = 3.0
     ) -> list[Any]:
-        """PARAM_SET; the PARAM_VALUEs of ``name`` (the echo first, within ``wall_s``; then those
-        within ``settle_s`` of the last one); the STATUSTEXTs meanwhile are in ``obs.texts``."""
-        self.send(M.MAVLink_param_set_message(self.target, 1, name.encode(), value, ptype))
+        """PARAM_SET; the PARAM_VALUEs of ``name`` (the echo first, within ``sim_s`` simulated
+        seconds; then those within ``settle_s`` of the last one); the STATUSTEXTs meanwhile are in
+        ``obs.texts``."""
+        self.request(M.MAVLink_param_set_message(self.target, 1, name.encode(), value, ptype))
         out = []
-        wait = wall_s
-        while True:
-            m = self.recv("PARAM_VALUE", wait, lambda v: v.param_id == name)
+        wait = sim_s
+        while wait > 0:
+            m = self.recv("PARAM_VALUE", wait, lambda v: v.param_id == name, fresh=False)
             if m is None:
                 return out
             out.append(m)
             wait = settle_s
+        return out
 
     def get_param(self, name: str, tries: int = 2) -> Any:
         for _ in range(tries):
-            self.send(M.MAVLink_param_request_read_message(self.target, 1, name.encode(), -1))
-            m = self.recv("PARAM_VALUE", 1.0, lambda v: v.param_id == name)
+            self.request(M.MAVLink_param_request_read_message(self.target, 1, name.encode(), -1))
+            m = self.recv("PARAM_VALUE", ANSWER_S, lambda v: v.param_id == name, fresh=False)
             if m is not None:
                 return m
         return None
 
-    def upload(self, items: Sequence[Item], wall_s: float = 5.0) -> tuple[int | None, list[str]]:
-        """MISSION_COUNT, the items as asked for: (MISSION_ACK type or None, the request types)."""
-        self.inbox.clear()
-        self.send(M.MAVLink_mission_count_message(self.target, 1, len(items), 0))
+    def upload(self, items: Sequence[Item], tries: int = 3) -> tuple[int | None, list[str]]:
+        """MISSION_COUNT, the items as asked for: (MISSION_ACK type or None, the request type of
+        each item asked for).
+        Each request or ACK is waited for :data:`ANSWER_S` (twice that after an item: the vehicle
+        asks again on its own clock); MISSION_COUNT is sent again (``tries`` in all) while nothing
+        answers it."""
+        types = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
         asked: list[str] = []
-        end = time.monotonic() + wall_s
-        while time.monotonic() < end:
-            m = self._next_of(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), end)
-            if m is None:
+        seen: set[int] = set()
+        m = None
+        for _ in range(tries):
+            self.request(M.MAVLink_mission_count_message(self.target, 1, len(items), 0))
+            m = self._next_of(types, ANSWER_S)
+            if m is not None:
                 break
+        while m is not None:
             if m.get_type() == "MISSION_ACK":
-                if m.type == M.MAV_MISSION_INVALID_SEQUENCE:
-                    continue  # an item answered twice (the vehicle asked again meanwhile): ignored
-                return m.type, asked
-            asked.append(m.get_type())
-            it = items[m.seq]
-            self.send(
-                M.MAVLink_mission_item_int_message(
-                    self.target,
-                    1,
-                    m.seq,
-                    it.frame,
-                    it.command,
-                    0,
-                    1,
-                    it.p1,
-                    it.p2,
-                    it.p3,
-                    it.p4,
-                    it.x,
-                    it.y,
-                    it.z,
-                    0,
-                )
-            )
+                stale = m.type == M.MAV_MISSION_ACCEPTED and items and not asked  # the last upload's, again
+                if not stale and m.type != M.MAV_MISSION_INVALID_SEQUENCE:
+                    return m.type, asked
+                # an item answered twice (the vehicle asked again meanwhile): ignored
+            else:
+                if m.seq not in seen:  # asked again (its answer came late on the vehicle's clock)
+                    asked.append(m.get_type())
+                    seen.add(m.seq)
+                self._send_item(m.seq, items[m.seq])
+            m = self._next_of(types, 2 * ANSWER_S)
         return None, asked
 
-    def _next_of(self, types: tuple[str, ...], end: float) -> Any:
-        """The next message of ``types`` in the inbox (what came after it stays there), or None."""
-        while time.monotonic() < end:
+    def _send_item(self, seq: int, it: Item) -> None:
+        p = (it.p1, it.p2, it.p3, it.p4)
+        self.send(
+            M.MAVLink_mission_item_int_message(
+                self.target, 1, seq, it.frame, it.command, 0, 1, *p, it.x, it.y, it.z, 0
+            )
+        )
+
+    def _next_of(self, types: tuple[str, ...], sim_s: float) -> Any:
+        """The next message of ``types`` in the inbox within ``sim_s`` simulated seconds (what came
+        after it stays there), or None."""
+        expired = self._deadline(sim_s)
+        while True:
             for i, m in enumerate(self.inbox):
                 if m.get_type() in types:
                     del self.inbox[: i + 1]
                     return m
             self.inbox.clear()
+            if expired():
+                return None
             self.pump(0.02)
-        return None
 
     def readback(self) -> list[Any] | None:
         """The stored mission, item by item (MISSION_REQUEST_LIST, MISSION_REQUEST_INT)."""
-        c = None
-        for _ in range(3):
-            self.send(M.MAVLink_mission_request_list_message(self.target, 1, 0))
-            c = self.recv("MISSION_COUNT", 1.0)
-            if c is not None:
-                break
+        c = self._ask(M.MAVLink_mission_request_list_message(self.target, 1, 0), "MISSION_COUNT")
         if c is None:
             return None
         out = []
         for seq in range(c.count):
-            it = None
-            for _ in range(3):
-                self.send(M.MAVLink_mission_request_int_message(self.target, 1, seq, 0))
-                it = self.recv("MISSION_ITEM_INT", 1.0, lambda m, s=seq: m.seq == s)
-                if it is not None:
-                    break
-            out.append(it)
+            req = M.MAVLink_mission_request_int_message(self.target, 1, seq, 0)
+            out.append(self._ask(req, "MISSION_ITEM_INT", lambda m, s=seq: m.seq == s))
         self.send(M.MAVLink_mission_ack_message(self.target, 1, 0, 0))
         return out
+
+    def _ask(self, msg: Any, mtype: str, pred: Callable[[Any], bool] | None = None, tries: int = 3) -> Any:
+        """``msg``, sent again (``tries`` in all) until a message of ``mtype`` (matching ``pred``)
+        answers it within :data:`ANSWER_S`; None if none does."""
+        for _ in range(tries):
+            self.request(msg)
+            m = self.recv(mtype, ANSWER_S, pred, fresh=False)
+            if m is not None:
+                return m
+        return None
 
     def texts_since(self, t: float) -> list[str]:
         return [x for s, _sev, x in self.obs.texts if s >= t - 1e-6]

@@ -25,7 +25,7 @@ def _both(script) -> dict:
 
 def _mode(gs: Station) -> tuple[int, bool]:
     """(custom_mode, armed) of the newest HEARTBEAT after a short while."""
-    gs.pump(0.2)
+    gs.wait_sim(3.0)
     return gs.hb.custom_mode, gs.armed
 
 
@@ -38,9 +38,9 @@ def _guided_arm_start(gs: Station) -> tuple:
 
 
 def _fly_until_disarmed(gs: Station, t0: float, sim_s: float) -> None:
-    gs.until(lambda: gs.armed, 5.0)
-    gs.until(lambda: not gs.armed or gs.sim > t0 + sim_s, sim_s / 10.0 + 20.0)
-    gs.wait_sim(3.0, 5.0)
+    gs.until(lambda: gs.armed, 20.0)
+    gs.until(lambda: not gs.armed, t0 + sim_s - gs.sim)
+    gs.wait_sim(3.0)
 
 
 def _here_items(gs: Station, *cmds: tuple) -> list[Item]:
@@ -92,10 +92,10 @@ def test_disarm_delay_on_the_ground_restarts_the_mission() -> None:
         assert gs.set_param("DISARM_DELAY", 4.0, INT8)[0].param_value == 4.0
         gs.upload(_here_items(gs, (DELAY, 0.0, 20.0), (TK, 5.0, 0.0), (LAND, 0.0, 0.0)))
         _res, t0 = _guided_arm_start(gs)
-        gs.until(lambda: gs.armed, 5.0)
-        gs.until(lambda: not gs.armed, 10.0)
-        gs.until(lambda: gs.cur[0] == 2 or gs.sim > t0 + 60.0, 10.0)
-        gs.wait_sim(3.0, 5.0)
+        gs.until(lambda: gs.armed, 20.0)
+        gs.until(lambda: not gs.armed, 60.0)
+        gs.until(lambda: gs.cur[0] == 2, t0 + 60.0 - gs.sim)
+        gs.wait_sim(3.0)
         f = flight(gs, t0)
         t_off = next((t for t, a in f["armed"] if not a), float("nan"))  # the HEARTBEAT that said so
         top = max((a for t, a in gs.obs.alts if t >= t0), default=0.0)
@@ -148,9 +148,9 @@ def test_time_of_day_delay_and_airborne_delay() -> None:
         gs.upload(items)
         _res, t0 = _guided_arm_start(gs)
         start_utc = off + t0
-        gs.until(lambda: gs.cur[0] == 4, 60.0)
+        gs.until(lambda: gs.cur[0] == 4, 120.0)
         t4 = gs.sim
-        gs.wait_sim(8.0, 5.0)
+        gs.wait_sim(8.0)
         stuck = gs.cur[0] == 4
         gs.send(M.MAVLink_mission_set_current_message(gs.target, 1, 5))
         _fly_until_disarmed(gs, t0, 120.0)

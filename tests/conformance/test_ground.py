@@ -14,6 +14,7 @@ from uav_twin.missions.items import f32
 
 KINDS = ("twin", "sitl")
 PX4, AP = "px4", "ardupilot"
+HB_S = 30.0  # simulated s a HEARTBEAT is waited for (1 Hz simulated on SITL, 2 Hz wall on the twin)
 
 
 BOTH = pytest.mark.parametrize("ground", AUTOPILOTS, indirect=True)
@@ -36,9 +37,9 @@ def agree(out: dict[str, object]) -> object:
 
 
 def _prearm_healthy(gs: Station) -> bool:
-    """SYS_STATUS reports the pre-arm checks healthy (within a few wall seconds of ready)."""
+    """SYS_STATUS reports the pre-arm checks healthy (within 10 simulated seconds)."""
     bit = M.MAV_SYS_STATUS_PREARM_CHECK
-    return gs.recv("SYS_STATUS", 5.0, lambda m: m.onboard_control_sensors_health & bit) is not None
+    return gs.recv("SYS_STATUS", 10.0, lambda m: m.onboard_control_sensors_health & bit) is not None
 
 
 @BOTH
@@ -46,7 +47,7 @@ def test_identity_and_ready_state(ground) -> None:
     autopilot = _autopilot(ground)
 
     def script(gs: Station) -> tuple:
-        hb = gs.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS)
+        hb = gs.recv("HEARTBEAT", HB_S, lambda m: m.type != M.MAV_TYPE_GCS)
         st = gs.state
         return (
             hb.autopilot, hb.type, hb.base_mode, hb.custom_mode, hb.system_status,
@@ -71,9 +72,9 @@ def test_modes_on_the_ground(ground) -> None:
     def script(gs: Station) -> list:
         out = []
         for p2, p3 in MODES[autopilot]:
-            res = gs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, second_s=0.3)
-            hb = gs.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS)
-            hb = gs.recv("HEARTBEAT", 3.0, lambda m: m.type != M.MAV_TYPE_GCS) or hb
+            res = gs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2, p3, second_s=3.0)
+            hb = gs.recv("HEARTBEAT", HB_S, lambda m: m.type != M.MAV_TYPE_GCS)
+            hb = gs.recv("HEARTBEAT", HB_S, lambda m: m.type != M.MAV_TYPE_GCS) or hb
             out.append((res, hb.custom_mode, hb.base_mode))
         return out
 
@@ -118,14 +119,14 @@ def test_px4_parameters_and_speed_clamp(ground) -> None:
         t0 = gs.sim
         echo = gs.set_param("MPC_Z_V_AUTO_UP", 4.0, real)
         out["echo"] = echo[0].param_value
-        gs.pump(0.5)
+        gs.wait_sim(5.0)
         out["after"] = gs.get_param("MPC_Z_V_AUTO_UP").param_value
         out["text"] = any("constrained by max speed" in x for x in gs.texts_since(t0))
         out["int_as_int"] = [
             _decode(pv, True) for pv in gs.set_param("NAV_DLL_ACT", _int32(0), M.MAV_PARAM_TYPE_INT32)
         ]
-        out["int_as_float"] = len(gs.set_param("NAV_DLL_ACT", 0.0, real, wall_s=0.6))
-        out["unknown"] = len(gs.set_param("NO_SUCH_PARAM", 1.0, real, wall_s=0.6))
+        out["int_as_float"] = len(gs.set_param("NAV_DLL_ACT", 0.0, real, sim_s=6.0))
+        out["unknown"] = len(gs.set_param("NO_SUCH_PARAM", 1.0, real, sim_s=6.0))
         return out
 
     got = agree(both(ground, script))
@@ -145,11 +146,11 @@ def test_ardupilot_parameters_c_cast(ground) -> None:
         for name in ("WPNAV_SPEED", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN", "LAND_SPEED"):
             out[name] = gs.get_param(name).param_type
         for value in (2.7, 300.0, -3.0, 10.0):
-            pv = gs.set_param("DISARM_DELAY", value, real, wall_s=0.5)
+            pv = gs.set_param("DISARM_DELAY", value, real)
             out[f"dd {value}"] = [(v.param_type, v.param_value) for v in pv]
-        out["up"] = [(v.param_type, v.param_value) for v in gs.set_param("WPNAV_SPEED_UP", 400.0, real, 0.5)]
-        gs.set_param("WPNAV_SPEED_UP", 250.0, real, 0.3)
-        out["unknown"] = len(gs.set_param("NO_SUCH_PARAM", 1.0, real, wall_s=0.6))
+        out["up"] = [(v.param_type, v.param_value) for v in gs.set_param("WPNAV_SPEED_UP", 400.0, real)]
+        gs.set_param("WPNAV_SPEED_UP", 250.0, real)
+        out["unknown"] = len(gs.set_param("NO_SUCH_PARAM", 1.0, real, sim_s=6.0))
         out["unknown read"] = gs.get_param("NO_SUCH_PARAM", tries=1)
         return out
 
@@ -252,12 +253,12 @@ def test_px4_second_takeoff_makes_the_mission_invalid(ground) -> None:
                 Item(M.MAV_CMD_NAV_LAND),
             ]
             ack, _ = gs.upload(items)
-            gs.pump(1.0)
+            gs.wait_sim(5.0)
             state = gs.cur[2]
             if second == M.MAV_CMD_NAV_TAKEOFF:
                 t0 = gs.sim
                 res = gs.command(M.MAV_CMD_MISSION_START, 0, len(items) - 1)
-                text = gs.until(lambda t0=t0: any("No valid mission" in x for x in gs.texts_since(t0)), 5.0)
+                text = gs.until(lambda t0=t0: any("No valid mission" in x for x in gs.texts_since(t0)), 20.0)
                 out.append((ack, state, res, text, gs.armed))
             else:
                 out.append((ack, state))
@@ -280,18 +281,18 @@ def test_mission_set_current(ground) -> None:
         if autopilot == AP:
             items.insert(0, Item(M.MAV_CMD_NAV_WAYPOINT))
         gs.upload(items)
-        gs.pump(0.5)
+        gs.wait_sim(5.0)
         out = {}
         t0 = gs.sim
-        gs.send(M.MAVLink_mission_set_current_message(gs.target, 1, 2))
-        cur = gs.recv("MISSION_CURRENT", 3.0, lambda m: m.seq == 2)
+        gs.request(M.MAVLink_mission_set_current_message(gs.target, 1, 2))
+        cur = gs.recv("MISSION_CURRENT", 10.0, lambda m: m.seq == 2, fresh=False)
         out["set 2"] = (cur is not None and cur.seq, cur is not None and cur.mission_state)
         gs.send(M.MAVLink_mission_set_current_message(gs.target, 1, 40))
-        gs.pump(1.0)
+        gs.wait_sim(5.0)
         out["set 40"] = (gs.cur[0], any("Not in list" in x for x in gs.texts_since(t0)))
         out["acks"] = [m.get_type() for m in gs.inbox if m.get_type() in ("MISSION_ACK", "COMMAND_ACK")]
         res = gs.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 3)
-        gs.pump(0.5)
+        gs.wait_sim(5.0)
         out["do 3"] = (res, gs.cur[0])
         return out
 

@@ -20,10 +20,10 @@ def _run(gs: Station, items: list[Item], sim_s: float) -> dict:
     assert gs.upload(items)[0] == M.MAV_MISSION_ACCEPTED
     t0 = gs.sim
     res = px4_start(gs, len(items))
-    gs.until(lambda: gs.armed, 10.0)
+    gs.until(lambda: gs.armed, 30.0)
     mode = gs.hb.custom_mode
-    gs.until(lambda: not gs.armed or gs.sim > t0 + sim_s, sim_s / 5.0 + 20.0)
-    gs.wait_sim(2.0, 5.0)
+    gs.until(lambda: not gs.armed, t0 + sim_s - gs.sim)
+    gs.wait_sim(2.0)
     return {"start": res, "mode": mode, "t0": t0, **flight(gs, t0), "end": gs.cur}
 
 

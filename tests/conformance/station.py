@@ -2,9 +2,10 @@
 
 :class:`Station` listens on one UDP port (where the vehicle sends), writes to whoever it last heard
 (or first to a given address: PX4 SITL answers whoever wrote to it first), sends a GCS HEARTBEAT
-every wall second (every 50 ms until it hears the vehicle), and records what a ground station observes: the simulated time (newest
-``time_boot_ms``), HEARTBEAT mode / armed / system state and their transitions, MISSION_CURRENT,
-MISSION_ITEM_REACHED, STATUSTEXT, position, landed state, GPS fix, EKF flags, home and UTC.
+every wall second (every 50 ms until it hears the vehicle), and records what a ground station
+observes: the simulated time (newest ``time_boot_ms``), HEARTBEAT mode / armed / system state and
+their transitions, MISSION_CURRENT, MISSION_ITEM_REACHED, STATUSTEXT, position, landed state, GPS
+fix, EKF flags, home and UTC.
 
 Every wait is paced by the vehicle's own clock: it lasts a number of simulated seconds of the
 newest ``time_boot_ms`` heard, and at least the wall time those take at the speed asked of the
@@ -33,9 +34,9 @@ REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 SILENT_WALL_S = 60.0
 #: simulated s an answer to one request is waited for (PX4 SIH answers within 2 s of its clock)
 ANSWER_S = 5.0
-#: wall s reading a backlog may take before a request goes out anyway (PX4's first seconds come
-#: faster than they are read)
-CATCH_UP_WALL_S = 5.0
+#: wall s reading a backlog may take before a request goes out anyway (a vehicle that sends faster
+#: than the station reads; the idle vehicle of a pair piles up a minute of telemetry meanwhile)
+CATCH_UP_WALL_S = 60.0
 
 
 @dataclass

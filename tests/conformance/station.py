@@ -18,9 +18,11 @@ a backlog's.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import socket
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,6 +39,8 @@ ANSWER_S = 5.0
 #: wall s reading a backlog may take before a request goes out anyway (a vehicle that sends faster
 #: than the station reads; the idle vehicle of a pair piles up a minute of telemetry meanwhile)
 CATCH_UP_WALL_S = 60.0
+#: datagrams of a backlog that :meth:`Station.catch_up` parses at most (the newest)
+BACKLOG = 1000
 
 
 @dataclass
@@ -104,30 +108,47 @@ class Station:
 
     def catch_up(self) -> None:
         """Read what the vehicle has sent so far, until its socket is empty (at most
-        :data:`CATCH_UP_WALL_S`)."""
+        :data:`CATCH_UP_WALL_S`).  Of a backlog longer than :data:`BACKLOG` datagrams (a vehicle
+        nobody read for a while: the idle one of a pair) only the newest are parsed: the state
+        they carry is the vehicle's now."""
         end = time.monotonic() + CATCH_UP_WALL_S
         self.sock.setblocking(False)
         try:
-            while self._read() and time.monotonic() < end:
-                pass
+            while time.monotonic() < end:
+                self._heartbeat()
+                batch: deque[tuple[bytes, Any]] = deque(maxlen=BACKLOG)
+                with contextlib.suppress(BlockingIOError):
+                    while True:
+                        batch.append(self.sock.recvfrom(65535))
+                if not batch:
+                    return
+                for data, addr in batch:
+                    self._take(data, addr)
         finally:
             self.sock.settimeout(0.02)
 
     def _read(self) -> bool:
         """Send the GCS heartbeat when due; read one datagram (False: none came)."""
-        now = time.monotonic()
-        # every 50 ms until the vehicle is heard: PX4 talks to the first peer that writes to it
-        if self.addr is not None and now - self.last_hb_tx > (1.0 if self.target else 0.05):
-            self.last_hb_tx = now
-            self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
+        self._heartbeat()
         try:
             data, addr = self.sock.recvfrom(65535)
         except (TimeoutError, BlockingIOError):
             return False
+        self._take(data, addr)
+        return True
+
+    def _heartbeat(self) -> None:
+        """The GCS HEARTBEAT, every wall second; every 50 ms until the vehicle is heard (PX4 talks
+        to the first peer that writes to it)."""
+        now = time.monotonic()
+        if self.addr is not None and now - self.last_hb_tx > (1.0 if self.target else 0.05):
+            self.last_hb_tx = now
+            self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
+
+    def _take(self, data: bytes, addr: Any) -> None:
         self.addr, self.heard = addr, time.monotonic()
         for m in self.mav.parse_buffer(data) or []:
             self._handle(m)
-        return True
 
     def _handle(self, m: Any) -> None:
         t = m.get_type()

@@ -366,3 +366,32 @@ def test_ardupilot_start_on_the_ground_needs_a_takeoff_next() -> None:
     assert v.set_current(3) == 0 and v.mission_start(0, 0) == 4  # a waypoint first: FAILED
     assert "Auto: Missing Takeoff Cmd" in texts(v) and v.mode == "GUIDED"
     assert v.set_current(1) == 0 and v.mission_start(0, 0) == 0  # a NAV_DELAY, then the take-off
+
+
+def _climb_to(gcs: Gcs, alt_m: float, timeout: float = 30.0) -> float:
+    """The relative altitude (m) once GLOBAL_POSITION_INT shows ``alt_m`` reached (or the last seen)."""
+    end, rel = time.monotonic() + timeout, -1.0
+    while time.monotonic() < end and abs(rel - alt_m) > 0.2:
+        rel = gcs.recv_type("GLOBAL_POSITION_INT", 5.0).relative_alt / 1000.0
+    return rel
+
+
+def test_hand_takeoff_climbs_where_the_autopilot_would() -> None:
+    """COMMAND_LONG NAV_TAKEOFF as a ground station sends it (MAVProxy's ``takeoff 20``): ArduCopter
+    climbs to param7 m above home (in GUIDED), PX4 to param7 m AMSL; RTL brings either home."""
+    base = free_base_port(1)
+    s = Scenario()
+    for p, param7 in ((ARDUPILOT, 20.0), (PX4, s.site.origin_alt + 20.0)):
+        with (
+            Gcs(base) as gcs,
+            FleetEmulator(s, n_uavs=1, base_port=base, speed=10.0, autopilot=p.name),
+        ):
+            gcs.wait_heartbeat(3.0)
+            if p is ARDUPILOT:
+                guided = p.modes["GUIDED"].custom_mode
+                assert gcs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, guided) == 0
+            assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+            assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, param7) == 0
+            assert _climb_to(gcs, 20.0) == pytest.approx(20.0, abs=0.2), p.name
+            assert gcs.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == 0
+            assert _climb_to(gcs, 0.0, timeout=60.0) == pytest.approx(0.0, abs=0.2), p.name

@@ -113,6 +113,7 @@ class Personality:
     mission_mode: str  # the mode that runs the mission
     hold_mode: str  # where the vehicle goes when the mission cannot go on
     takeoff_mode: str  # the mode of MAV_CMD_NAV_TAKEOFF
+    takeoff_alt_above_home: bool  # COMMAND_LONG NAV_TAKEOFF's param7 is m above home (else m AMSL)
     after_takeoff_mode: str  # ... and once it reached the altitude
     land_mode: str  # the mode of MAV_CMD_NAV_LAND and of a failsafe landing
     rtl_mode: str
@@ -226,6 +227,7 @@ PX4 = Personality(
     mission_mode="AUTO.MISSION",
     hold_mode="AUTO.LOITER",
     takeoff_mode="AUTO.TAKEOFF",
+    takeoff_alt_above_home=False,  # PX4 takes param7 as AMSL (commander's vehicle_command handling)
     after_takeoff_mode="AUTO.LOITER",
     land_mode="AUTO.LAND",
     rtl_mode="AUTO.RTL",
@@ -328,6 +330,7 @@ ARDUPILOT = Personality(
     mission_mode="AUTO",
     hold_mode="BRAKE",
     takeoff_mode="GUIDED",
+    takeoff_alt_above_home=True,  # ArduCopter SITL: 'takeoff 20' climbs to 20 m above home
     after_takeoff_mode="GUIDED",
     land_mode="LAND",
     rtl_mode="RTL",

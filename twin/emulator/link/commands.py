@@ -130,10 +130,12 @@ class CommandProtocol:
         return self.v.arm(p[0] > 0.5, force=abs(p[1] - _DISARM_FORCE) < 0.5), ()
 
     def _takeoff(self, p: Params, frame: int | None) -> Answer:
-        """param7: altitude, m AMSL (COMMAND_INT: per its frame); NaN = MIS_TAKEOFF_ALT."""
+        """param7: altitude (COMMAND_INT: per its frame; COMMAND_LONG: m above home on ArduPilot, m AMSL
+        on PX4); NaN = MIS_TAKEOFF_ALT."""
         alt = p[6]
-        if math.isfinite(alt):
-            alt = alt if frame in REL_FRAMES else alt - self.ground_amsl
+        relative = frame in REL_FRAMES or (frame is None and self.v.p.takeoff_alt_above_home)
+        if math.isfinite(alt) and not relative:
+            alt -= self.ground_amsl
         return self.v.takeoff(alt if math.isfinite(alt) else None), ()
 
     def _set_mode(self, p: Params, frame: int | None) -> Answer:

@@ -178,3 +178,28 @@ def test_time_of_day_delay_and_airborne_delay() -> None:
         assert o["stuck"] and len(o["waits"]) >= 3 and o["waits"][-1] > 80_000, o  # passed: the next day
         assert o["hold"] < 1.0, o  # the airborne NAV_DELAY holds its altitude
         assert abs(o["first wait"]) <= 1.5, o  # "Delaying N sec": N from the start to the target
+
+
+def test_hand_takeoff_climbs_above_home_and_rtl_lands() -> None:
+    """A ground station's hand flight (MAVProxy: ``mode guided``, ``arm throttle``, ``takeoff 20``,
+    ``mode rtl``): COMMAND_LONG NAV_TAKEOFF's param7 is metres above home; RTL lands at home."""
+
+    def script(gs: Station) -> dict:
+        out = {"guided": gs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED)}
+        out["arm"] = gs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        out["takeoff"] = gs.command(TK, 0, 0, 0, float("nan"), float("nan"), float("nan"), 20.0)
+        gs.until(lambda: gs.state.get("relalt", 0.0) > 19.0, 60.0)
+        gs.wait_sim(8.0)  # settled at its altitude
+        out["top"] = gs.state.get("relalt", 0.0)
+        out["rtl"] = gs.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        gs.until(lambda: gs.state.get("relalt", 99.0) < 0.3, 120.0)
+        gs.wait_sim(3.0)
+        out["end"] = gs.state.get("relalt", 99.0)
+        return out
+
+    out = _both(script)
+    tw, si = out["twin"], out["sitl"]
+    for key in ("guided", "arm", "takeoff", "rtl"):
+        assert tw[key] == si[key] == M.MAV_RESULT_ACCEPTED, (key, tw[key], si[key])
+    assert abs(si["top"] - 20.0) < 1.0 and abs(tw["top"] - si["top"]) < 1.0, (tw["top"], si["top"])
+    assert si["end"] < 0.5 and tw["end"] < 0.5, (tw["end"], si["end"])

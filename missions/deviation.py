@@ -170,7 +170,7 @@ class DeviationWatch:
 
         ``underway``: hour b has begun (a boundary check), so it is flown as planned and the re-plan
         starts at b + 1; else (a fault mid hour b - 1) the re-plan starts at b."""
-        from uav_twin.twin.model.forecast import better, forecast
+        from uav_twin.twin.model.forecast import forecast
 
         plan, s = self.plan, self.plan.scenario
         T = self.summary.T
@@ -207,6 +207,26 @@ class DeviationWatch:
         if not fc.breaks or self.replanner is None or r >= T:
             rec["replanned"] = False
             return
+        self._replan(rec, fc, b, r, e, lv, underway, t_ns)
+
+    def _replan(
+        self,
+        rec: dict[str, Any],
+        fc: Forecast,
+        b: int,
+        r: int,
+        e: np.ndarray,
+        lv: np.ndarray,
+        underway: bool,
+        t_ns: int,
+    ) -> None:
+        """Re-plan hours ``r`` .. from the state at ``b`` (``fc``: its forecast as planned) and fly the
+        new schedule if its forecast is better; ``rec`` (the forecast's record) is told what came of it."""
+        from uav_twin.twin.model.forecast import better, forecast
+
+        s = self.plan.scenario
+        served, total = np.asarray(self.plan.served_users), np.asarray(self.plan.total_users)
+        cap = np.asarray(self.cap)
         e_r, lv_r = (fc.battery_end_wh[0], fc.schedule[0]) if underway else (e, lv)
         try:
             tail = np.asarray(

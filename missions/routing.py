@@ -53,12 +53,3 @@ class MessageRouter:
         """A message the executor made (logged by its own handlers): to the handlers of ``name``."""
         for handler in self._table.get(name, ()):
             handler(i, d, t_ns)
-
-
-def merged(*tables: Table) -> Table:
-    """The handlers of each name in ``tables`` one after the other, in the order given."""
-    out: Table = {}
-    for t in tables:
-        for name, handlers in t.items():
-            out.setdefault(name, []).extend(handlers)
-    return out

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from uav_twin.missions.ports import port_free
+from uav_twin.missions.vehicles import OwnTime
 from uav_twin.twin.model.errors import UavTwinError
 
 AUTOPILOTS = ("ardupilot", "px4")
@@ -130,7 +131,7 @@ def _px4_bin_dir(build: SitlBuild, work: Path) -> Path | None:
 
 
 @dataclass
-class SitlFleet:
+class SitlFleet(OwnTime):
     """One SITL vehicle per UAV.  ``homes``: (lat, lon, alt AMSL m) per UAV; ``speedup``: simulated
     seconds per wall second asked of the autopilot; ``start_unix`` (ArduCopter): the vehicle's UTC at
     boot; ``params``: PX4 parameters set at boot (``PX4_PARAM_<NAME>``), e.g. for logging."""
@@ -250,22 +251,8 @@ class SitlFleet:
                 out.append(f"uav{v.index}: the {self.build.autopilot} SITL exited ({p.returncode}): {tail}")
         return out
 
-    # the run's :class:`missions.vehicles.Vehicles`: real autopilots keep their own time
-    clock = None
-
-    def set_muted(self, muted: bool) -> bool:
-        return False
-
-    def unplug(self, i: int, wall_s: float) -> bool:
-        return False
-
-    def sync(self) -> None:
-        return None
-
-    def stats(self) -> dict[str, Any] | None:
-        return None
-
     def record(self, received: int) -> dict[str, Any]:
+        """The run's :class:`missions.vehicles.Vehicles` record: the speed-up asked of the autopilots."""
         return {"sitl_speedup": self.speedup}
 
     @property

@@ -55,15 +55,6 @@ class Tracker:
         self.publish = publish
         self.states = [VehicleState(i) for i in range(n)]
 
-    def __getitem__(self, i: int) -> VehicleState:
-        return self.states[i]
-
-    def __iter__(self):
-        return iter(self.states)
-
-    def __len__(self) -> int:
-        return len(self.states)
-
     # ------------------------------------------------------------------ what the bring-up sets
     def set_dialects(self, dialects: list[Dialect]) -> None:
         """Each vehicle's dialect as the bring-up identified it."""
@@ -80,10 +71,6 @@ class Tracker:
         """Each vehicle counts as heard from ``now`` (wall s) if it never was (the day's start)."""
         for st in self.states:
             st.last_heartbeat = st.last_heartbeat or now
-
-    @property
-    def dialects(self) -> list[Dialect | None]:
-        return [st.dialect for st in self.states]
 
     # ------------------------------------------------------------------ handlers
     def heartbeat_seen(self, i: int, d: dict[str, Any], t_ns: int) -> None:

@@ -67,13 +67,11 @@ class Vehicles(Protocol):
         ...
 
 
-class ConnectedVehicles:
-    """Vehicles the run did not start (``--connect``, ``--attach``): nothing to pace, mute or stop."""
+class OwnTime:
+    """What vehicles that keep their own time do of :class:`Vehicles`: nothing to pace, mute, unplug
+    or count (real autopilots, vehicles the run did not start)."""
 
     clock: FleetClock | None = None
-
-    def dead(self) -> list[str]:
-        return []
 
     def set_muted(self, muted: bool) -> bool:
         return False
@@ -86,6 +84,13 @@ class ConnectedVehicles:
 
     def stats(self) -> dict[str, Any] | None:
         return None
+
+
+class ConnectedVehicles(OwnTime):
+    """Vehicles the run did not start (``--connect``, ``--attach``): nothing to stop either."""
+
+    def dead(self) -> list[str]:
+        return []
 
     def record(self, received: int) -> dict[str, Any]:
         return {}

@@ -80,7 +80,8 @@ class DeviationWatch:
         self._fault_events: list[tuple[int, float, float]] = []  # (uav, sim s, BATT_WH before)
         self.schedule = plan.schedule_array()  # the schedule being flown (re-planned: changed)
         self.pred = np.asarray(summary.pred_batt, dtype=float).copy()  # [T, N] its battery
-        self._next_b = 1  # next hour boundary to check the measured state at
+        # the next hour boundary to check the measured state at: the flown window's start on
+        self._next_b = max(1, summary.first_hour)
         self._reported: str | None = None
         self.forecasts: list[dict[str, Any]] = []
         self.replans: list[dict[str, Any]] = []

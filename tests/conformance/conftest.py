@@ -34,6 +34,9 @@ from uav_twin.twin.model.scenario import Scenario  # noqa: E402
 AUTOPILOTS = ("px4", "ardupilot")
 SPEEDUP = {"px4": 10.0, "ardupilot": 50.0}
 TWIN_SPEED = 30.0
+#: wall s each wait on the twin lasts at least: its clock is the wall clock times its speed, and a busy
+#: host delays its answers on it
+TWIN_MIN_WALL_S = 1.0
 #: simulated s from the first message to ready (PX4 SIH: ~15 s; ArduCopter: its EKF uses GPS at ~42 s)
 READY_S = {"px4": 120.0, "ardupilot": 150.0}
 
@@ -91,7 +94,7 @@ def vehicle(kind: str, autopilot: str) -> Iterator[Station]:
                     s, n_uavs=1, base_port=base, speed=TWIN_SPEED, autopilot=autopilot, timing="autopilot"
                 )
             )
-            gs = Station(base, TWIN_SPEED)
+            gs = Station(base, TWIN_SPEED, min_wall_s=TWIN_MIN_WALL_S)
         else:
             build = sitl_build(autopilot)
             fleet = stack.enter_context(SitlFleet(build, [home], speedup=SPEEDUP[autopilot], base_port=base))

@@ -73,9 +73,12 @@ class Observed:
 class Station:
     """One ground station (sysid 255, compid 190) for one vehicle on ``port``; ``speed``: the
     simulated seconds per wall second asked of the vehicle (each wait lasts at least its simulated
-    seconds divided by it)."""
+    seconds divided by it, and at least ``min_wall_s``: a vehicle whose clock is the wall clock
+    times its speed answers a busy host's requests late on that clock)."""
 
-    def __init__(self, port: int, speed: float, remote: tuple[str, int] | None = None):
+    def __init__(
+        self, port: int, speed: float, remote: tuple[str, int] | None = None, min_wall_s: float = 0.0
+    ):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", port))
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
@@ -91,7 +94,7 @@ class Station:
         self.cur: tuple[int, int, int, int] | None = None  # seq, total, mission_state, mission_mode
         self.obs = Observed()
         self.inbox: list[Any] = []
-        self.speed = speed
+        self.speed, self.min_wall_s = speed, min_wall_s
         self.heard = time.monotonic()  # wall time of the newest datagram
 
     def close(self) -> None:
@@ -229,8 +232,9 @@ class Station:
 
     def _deadline(self, sim_s: float) -> Callable[[], bool]:
         """Whether ``sim_s`` simulated seconds from now have passed on the vehicle's clock (and at
-        least ``sim_s / speed`` wall seconds), or the vehicle has been silent too long."""
-        wall_end = time.monotonic() + sim_s / self.speed
+        least ``sim_s / speed`` and ``min_wall_s`` wall seconds), or the vehicle has been silent
+        too long."""
+        wall_end = time.monotonic() + max(sim_s / self.speed, self.min_wall_s)
         t_end = self.sim + sim_s if self.sim else None  # from the first clock heard, if none yet
 
         def expired() -> bool:
@@ -260,16 +264,29 @@ class Station:
         if fresh:
             self.catch_up()
             self.inbox.clear()
+        return self._first(lambda m: m.get_type() == mtype and (pred is None or pred(m)), sim_s)
+
+    def _first(self, match: Callable[[Any], bool], sim_s: float) -> Any:
+        """The first message in the inbox that ``match``es within ``sim_s`` simulated seconds (those
+        before it are dropped, those after it stay), or None.  At the deadline what the vehicle has
+        sent meanwhile is read too: the twin answers in the turn whose telemetry ends the wait."""
         expired = self._deadline(sim_s)
         while True:
-            for i, m in enumerate(self.inbox):
-                if m.get_type() == mtype and (pred is None or pred(m)):
-                    del self.inbox[: i + 1]
-                    return m
-            self.inbox.clear()
+            m = self._pop(match)
+            if m is not None:
+                return m
             if expired():
-                return None
+                self.catch_up()
+                return self._pop(match)
             self.pump(0.02)
+
+    def _pop(self, match: Callable[[Any], bool]) -> Any:
+        for i, m in enumerate(self.inbox):
+            if match(m):
+                del self.inbox[: i + 1]
+                return m
+        self.inbox.clear()
+        return None
 
     # ------------------------------------------------------------------ sending
     def send(self, msg: Any) -> None:
@@ -372,18 +389,8 @@ class Station:
         )
 
     def _next_of(self, types: tuple[str, ...], sim_s: float) -> Any:
-        """The next message of ``types`` in the inbox within ``sim_s`` simulated seconds (what came
-        after it stays there), or None."""
-        expired = self._deadline(sim_s)
-        while True:
-            for i, m in enumerate(self.inbox):
-                if m.get_type() in types:
-                    del self.inbox[: i + 1]
-                    return m
-            self.inbox.clear()
-            if expired():
-                return None
-            self.pump(0.02)
+        """The next message of ``types`` within ``sim_s`` simulated seconds, or None."""
+        return self._first(lambda m: m.get_type() in types, sim_s)
 
     def readback(self) -> list[Any] | None:
         """The stored mission, item by item (MISSION_REQUEST_LIST, MISSION_REQUEST_INT)."""

@@ -52,7 +52,7 @@ def test_run_sitl_flies_a_window_end_to_end(tmp_path, autopilot):
     assert run["autopilots"] == [autopilot] * 2 and run["window"]["first_hour"] == 1
     assert tot["items_missed"] == 0 and tot["schedule_followed"]
     assert s["uavs"][0]["items_reached"] == s["uavs"][0]["items"] >= 3  # wait, take off, go serve
-    assert s["hours"][0]["observed"] and s["hours"][0]["levels"] == [0, 2]  # the plan's state at 01:00
+    assert s["window_start"]["levels"] == s["window_start"]["levels_planned"] == [0, 2]  # the state at 01:00
     for name, asked, read in run["params"][0]:
         assert read == pytest.approx(asked, abs=1e-4), name
     topics = _topics(out)

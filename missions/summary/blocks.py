@@ -255,6 +255,13 @@ def totals_block(
     pred = (ev.served_users[j].sum(), ev.harvest_wh[j].sum(), ev.consumption_wh[j].sum())
     whole = len(j) == day.T
     levels = m.levels[j]
+    # a window's start (first_hour:00, the end of the hour before it) is where the plan has the UAVs
+    h0 = day.first_hour - 1
+    start_seen = m.seen[h0] if day.first_hour else np.zeros(day.N, dtype=bool)
+    start_ok = (
+        bool((m.levels[h0][start_seen] == day.schedule[h0][start_seen]).all()) if day.first_hour else True
+    )
+    followed = (obs.any() or start_seen.any()) and (levels[seen] == sched[seen]).all() and start_ok
     return {
         "served_users": rounded(m.served[j].sum()),
         "served_users_predicted": rounded(pred[0]),
@@ -267,7 +274,7 @@ def totals_block(
         "service_ok_hours": int(sum(h["service_ok"] for h in hours if h["observed"])),
         "sustainable_hours": int(sum(h["sustainable"] for h in hours if h["observed"])),
         "hours": len(j),
-        "schedule_followed": bool(obs.any() and (levels[seen] == sched[seen]).all()),
+        "schedule_followed": bool(followed),
         "uav_hours_unobserved": int((obs[:, None] & ~seen).sum()),  # a silent link at the hour end
         "hours_observed": int(obs.sum()),
         "battery_within_1pct": bool(all(u["within_1pct"] for u in uavs)),

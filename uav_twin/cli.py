@@ -28,6 +28,7 @@ VERBS = (
     "layout",
     "evaluate",
     "scenario",
+    "calibrate",
 )
 
 

@@ -1,0 +1,67 @@
+"""``uav-twin calibrate LOG [LOG ...] --out FILE``: the airframe of the energy model fitted to flight logs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="fit the energy model's airframe (weight, rotor, P_static) to a vehicle's flight logs",
+        description="Split each log (a uav-twin .mcap, an ArduPilot DataFlash .bin or a PX4 .ulg) into "
+        "phases (ground, hover at each level, climb, descent, level flight), fit the airframe fields of "
+        "Eq. 2-3 that power identifies (weight_n from climbs and descents, rotor_radius from level flight, "
+        "p_static from hover; the rest stay the scenario's) to the measured electrical power by bounded "
+        "least squares, and write the scenario with the fitted airframe (and the battery capacity where "
+        "the log states it).",
+    )
+    p.add_argument("logs", nargs="+", metavar="LOG", help="flight logs (.mcap, .bin, .ulg)")
+    p.add_argument(
+        "--out", required=True, metavar="FILE", help="the fitted scenario to write (.toml or .json)"
+    )
+    p.add_argument(
+        "--scenario", help="the scenario whose other sections the fit keeps (default: the paper's)"
+    )
+    p.add_argument(
+        "--fix",
+        metavar="NAME[,NAME]",
+        default="",
+        help="airframe fields to keep at the scenario's values (weight_n, rotor_radius, p_static)",
+    )
+    p.add_argument(
+        "--json", action="store_true", help="print phases, residuals and fitted parameters as JSON"
+    )
+    p.add_argument("--report", metavar="FILE.png", help="write a figure of measured vs modelled power")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from uav_twin.tools.calib_logs import read_flights
+    from uav_twin.tools.calibrate import fit_flights, fit_json, write_fit
+    from uav_twin.twin.model.errors import UavTwinError
+    from uav_twin.twin.model.scenario import load_scenario
+
+    out = Path(args.out)
+    if out.is_dir() or out.suffix.lower() not in (".toml", ".json"):
+        raise UavTwinError(f"--out {out}: expected a scenario file name ending .toml or .json")
+    report = Path(args.report) if args.report else None
+    if report is not None and report.suffix.lower() != ".png":
+        raise UavTwinError(f"--report {report}: expected a .png file name")
+    base = load_scenario(args.scenario)
+    flights = [f for log in args.logs for f in read_flights(log)]
+    fit = fit_flights(flights, base, {n.strip() for n in args.fix.split(",") if n.strip()})
+    write_fit(fit, out)
+    if report is not None:
+        from uav_twin.tools.calib_report import write_report
+
+        write_report(fit, report)
+    if args.json:
+        print(json.dumps(fit_json(fit, out), indent=2))
+    else:
+        for name, v in fit.values.items():
+            print(f"airframe.{name} = {v:.6g} ± {fit.sigma[name]:.2g} (was {fit.initial[name]:.6g})")
+        print(f"wrote {out}" + (f" and {report}" if report else ""))
+    return 0

@@ -50,7 +50,8 @@ def read_flights(path: str | Path) -> list[Flight]:
     if head[:2] == b"\xa3\x95":
         return [_read_dataflash(p)]
     raise UavTwinError(
-        f"{p}: not a flight log uav-twin reads (give a uav-twin .mcap, an ArduPilot DataFlash .bin or a PX4 .ulg)"
+        f"{p}: not a flight log uav-twin reads "
+        "(give a uav-twin .mcap, an ArduPilot DataFlash .bin or a PX4 .ulg)"
     )
 
 

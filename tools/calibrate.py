@@ -131,7 +131,7 @@ class Fit:
         return [model_power(self.scenario, f, ph) for f, ph in zip(self.flights, self.phases, strict=True)]
 
 
-def _free(base: Scenario, seconds: dict[str, float], fix: set[str]) -> list[str]:
+def _free(seconds: dict[str, float], fix: set[str]) -> list[str]:
     """The parameters to fit; a missing phase is bad input naming the flight that adds it."""
     free = []
     for name, (_, kind, flight) in FITTED.items():
@@ -140,8 +140,9 @@ def _free(base: Scenario, seconds: dict[str, float], fix: set[str]) -> list[str]
         if seconds[kind] < NEED_S[kind]:
             label = "climb or descent" if kind == "climb" else kind
             raise UavTwinError(
-                f"too little {label} in the logs to fit airframe.{name} ({seconds[kind]:.0f} s): add a flight "
-                f"with {flight.format(need=NEED_S[kind])}, or pass --fix {name} to keep the scenario's"
+                f"too little {label} in the logs to fit airframe.{name} ({seconds[kind]:.0f} s): "
+                f"add a flight with {flight.format(need=NEED_S[kind])}, "
+                f"or pass --fix {name} to keep the scenario's"
             )
         free.append(name)
     return free
@@ -160,7 +161,7 @@ def fit_flights(flights: list[Flight], base: Scenario, fix: set[str] | None = No
     for f, ph in zip(flights, phases, strict=True):
         for k, v in _phase_seconds(f, ph).items():
             seconds[k] += v
-    free = _free(base, seconds, fix)
+    free = _free(seconds, fix)
     if not free:
         raise UavTwinError("--fix: every fitted parameter is fixed; leave at least one free")
     v_h = np.concatenate([f.v_h[ph.fit] for f, ph in zip(flights, phases, strict=True)])

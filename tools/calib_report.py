@@ -29,8 +29,10 @@ def write_report(fit: Fit, out: Path) -> Path:
     n = len(fit.flights)
     fig, axes = plt.subplots(n + 1, 1, figsize=(11, 3.2 * n + 3.2), squeeze=False)
     hovers = sorted({p for ph in fit.phases for p in ph.name if p.startswith("hover")}, key=_hover_alt)
+    longest = max(float(f.t_s[-1]) for f in fit.flights)
+    unit, per = ("s", 1.0) if longest < 600 else ("min", 60.0) if longest < 3 * 3600 else ("h", 3600.0)
     for ax, f, ph, mod in zip(axes[:-1, 0], fit.flights, fit.phases, fit.modelled(), strict=True):
-        t_h = f.t_s / 3600.0
+        t_h = f.t_s / per
         names = np.asarray(ph.name)
         for name in dict.fromkeys(ph.name):
             sel = names == name
@@ -42,7 +44,7 @@ def write_report(fit: Fit, out: Path) -> Path:
         alt.plot(t_h, f.alt_m, color="#607d8b", lw=0.6, ls=":")
         alt.set_ylabel("altitude above start, m", color="#607d8b")
         ax.legend(fontsize=7, loc="upper right", ncol=2, markerscale=2)
-    axes[-2, 0].set_xlabel("time since the log's start, h")
+    axes[-2, 0].set_xlabel(f"time since the log's start, {unit}")
     _bars(axes[-1, 0], fit, hovers)
     fig.tight_layout()
     fig.savefig(out, dpi=110)

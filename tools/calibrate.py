@@ -50,7 +50,7 @@ FIXED = {
 #: Seconds of each phase kind a fitted parameter needs.
 NEED_S = {"climb": 10.0, "level": 10.0, "hover": 20.0}
 
-V_Z_MOVE = 0.5  # m/s: climbing or descending above this vertical speed
+V_Z_MOVE = 0.25  # m/s: climbing or descending above this vertical speed
 V_H_MOVE = 1.0  # m/s: level flight above this horizontal speed
 GROUND_M = 1.5  # m above the log's lowest sample: on the ground
 TRIM_S = 2.0  # s at each end of a phase left out of the fit (accelerations, sampling edges)
@@ -65,7 +65,7 @@ class Phases:
     kind: tuple[str, ...]  # ground / hover / climb / descent / level
 
 
-def split_phases(f: Flight, level_tol_m: float = 15.0) -> Phases:
+def split_phases(f: Flight, level_tol_m: float = 5.0) -> Phases:
     """Label every sample of ``f``: ground, hover <alt> m, climb, descent, level; samples within
     :data:`TRIM_S` of a phase change do not enter the fit."""
     kind = np.where(

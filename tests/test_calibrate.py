@@ -115,18 +115,15 @@ def _fails(argv: list[str], capsys, *words: str) -> str:
 
 
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys):
-    from mcap.writer import Writer
+    from pymavlink.dialects.v20 import common as mavlink
 
-    no_batt = tmp_path / "nobatt.mcap"
-    with open(no_batt, "wb") as fh:
-        w = Writer(fh)
-        w.start()
-        sid = w.register_schema("GLOBAL_POSITION_INT", "jsonschema", b"{}")
-        cid = w.register_channel("/uav0/mavlink/GLOBAL_POSITION_INT", "json", sid)
+    from uav_twin.missions.mcaplog import McapLog
+
+    no_batt = tmp_path / "nobatt.mcap"  # a flight's positions, no battery
+    with McapLog(no_batt) as log:
         for i in range(50):
-            d = {"relative_alt": 1000 * i, "vx": 0, "vy": 0, "vz": -100, "time_boot_ms": 1000 * i}
-            w.add_message(cid, log_time=i * 10**9, data=json.dumps(d).encode(), publish_time=i * 10**9)
-        w.finish()
+            msg = mavlink.MAVLink_global_position_int_message(1000 * i, 0, 0, 0, 1000 * i, 0, 0, -100, 0)
+            log.mavlink(0, msg, i * 10**9)
     text = tmp_path / "notes.bin"
     text.write_text("not a log\n")
     out = tmp_path / "fitted.toml"

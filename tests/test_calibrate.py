@@ -151,12 +151,57 @@ def test_a_missing_phase_names_the_flight_that_adds_it(tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------- ArduCopter SITL DataFlash
-def _fly_arducopter(build, work: Path) -> Path:
-    """Take off to 15 m, hover, climb to 35 m, hover, land on ArduCopter SITL; its DataFlash log."""
-    os.environ["MAVLINK20"] = "1"
+def _fly(port: int) -> None:
+    """The flight over MAVLink (GUIDED take-off, a position-target climb, LAND), paced by the
+    vehicle's clock (its boot time)."""
     from pymavlink import mavutil
 
     M = mavutil.mavlink
+    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    assert m.wait_heartbeat(timeout=60) is not None
+    for mid in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_EKF_STATUS_REPORT):
+        m.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 2e5, 0, 0, 0, 0, 0)
+    state = {"alt": 0.0, "ekf": 0, "armed": False, "boot": 0}
+
+    def pump(until, limit_sim_s: float) -> None:
+        start = state["boot"]
+        while not until():
+            msg = m.recv_match(blocking=True, timeout=5)
+            if msg is None:
+                continue
+            t = msg.get_type()
+            if t == "GLOBAL_POSITION_INT":
+                state["alt"], state["boot"] = msg.relative_alt / 1e3, msg.time_boot_ms / 1e3
+            elif t == "EKF_STATUS_REPORT":
+                state["ekf"] = msg.flags
+            elif t == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                state["armed"] = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            assert state["boot"] - start < limit_sim_s, f"SITL: stuck at {state}"
+
+    ok = M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_POS_HORIZ_ABS | M.EKF_PRED_POS_HORIZ_ABS
+    pump(lambda: state["ekf"] & ok == ok and state["boot"] > 45, 120)
+    m.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0)  # GUIDED
+    m.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    pump(lambda: state["armed"], 20)
+    m.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 15)
+    pump(lambda: state["alt"] > 14.5, 60)
+    t_hover = state["boot"]
+    pump(lambda: state["boot"] > t_hover + 15, 30)
+    m.mav.command_long_send(1, 1, M.MAV_CMD_DO_CHANGE_SPEED, 0, 2, 2.0, -1, 0, 0, 0, 0)
+    m.mav.set_position_target_local_ned_send(
+        0, 1, 1, M.MAV_FRAME_LOCAL_OFFSET_NED, 0b110111111000, 0, 0, -20, 0, 0, 0, 0, 0, 0, 0, 0
+    )
+    pump(lambda: state["alt"] > 34.5, 60)
+    t_hover = state["boot"]
+    pump(lambda: state["boot"] > t_hover + 15, 30)
+    m.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 9, 0, 0, 0, 0, 0)  # LAND
+    pump(lambda: not state["armed"], 120)
+    t_end = state["boot"]
+    pump(lambda: state["boot"] > t_end + 3, 30)
+
+
+def _fly_arducopter(build, work: Path) -> Path:
+    """Take off to 15 m, hover, climb to 35 m, hover, land on ArduCopter SITL; its DataFlash log."""
     port = free_base_port(1)
     inst = random.randint(20, 90)
     env = {**os.environ, "SITL_DIR": str(work)}
@@ -171,47 +216,7 @@ def _fly_arducopter(build, work: Path) -> Path:
         start_new_session=True,
     )
     try:
-        m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-        assert m.wait_heartbeat(timeout=60) is not None
-        for mid in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_EKF_STATUS_REPORT):
-            m.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 2e5, 0, 0, 0, 0, 0)
-        state = {"alt": 0.0, "ekf": 0, "armed": False, "boot": 0}
-
-        def pump(until, limit_sim_s: float) -> None:
-            start = state["boot"]
-            while not until():
-                msg = m.recv_match(blocking=True, timeout=5)
-                if msg is None:
-                    continue
-                t = msg.get_type()
-                if t == "GLOBAL_POSITION_INT":
-                    state["alt"], state["boot"] = msg.relative_alt / 1e3, msg.time_boot_ms / 1e3
-                elif t == "EKF_STATUS_REPORT":
-                    state["ekf"] = msg.flags
-                elif t == "HEARTBEAT" and msg.get_srcComponent() == 1:
-                    state["armed"] = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
-                assert state["boot"] - start < limit_sim_s, f"SITL: stuck at {state}"
-
-        ok = M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_POS_HORIZ_ABS | M.EKF_PRED_POS_HORIZ_ABS
-        pump(lambda: state["ekf"] & ok == ok and state["boot"] > 45, 120)
-        m.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0)  # GUIDED
-        m.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-        pump(lambda: state["armed"], 20)
-        m.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 15)
-        pump(lambda: state["alt"] > 14.5, 60)
-        t_hover = state["boot"]
-        pump(lambda: state["boot"] > t_hover + 15, 30)
-        m.mav.command_long_send(1, 1, M.MAV_CMD_DO_CHANGE_SPEED, 0, 2, 2.0, -1, 0, 0, 0, 0)
-        m.mav.set_position_target_local_ned_send(
-            0, 1, 1, M.MAV_FRAME_LOCAL_OFFSET_NED, 0b110111111000, 0, 0, -20, 0, 0, 0, 0, 0, 0, 0, 0
-        )
-        pump(lambda: state["alt"] > 34.5, 60)
-        t_hover = state["boot"]
-        pump(lambda: state["boot"] > t_hover + 15, 30)
-        m.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 9, 0, 0, 0, 0, 0)  # LAND
-        pump(lambda: not state["armed"], 120)
-        t_end = state["boot"]
-        pump(lambda: state["boot"] > t_end + 3, 30)
+        _fly(port)
     finally:
         os.killpg(proc.pid, 15)
         proc.wait(timeout=20)

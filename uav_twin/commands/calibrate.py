@@ -50,6 +50,9 @@ def run(args: argparse.Namespace) -> int:
     report = Path(args.report) if args.report else None
     if report is not None and report.suffix.lower() != ".png":
         raise UavTwinError(f"--report {report}: expected a .png file name")
+    for flag, path in (("--out", out), ("--report", report)):
+        if path is not None and not path.parent.is_dir():
+            raise UavTwinError(f"{flag} {path}: no folder {path.parent}; create it or write elsewhere")
     base = load_scenario(args.scenario)
     flights = [f for log in args.logs for f in read_flights(log)]
     fit = fit_flights(flights, base, {n.strip() for n in args.fix.split(",") if n.strip()})

@@ -27,13 +27,14 @@ TRUE = {"weight_n": 60.0, "rotor_radius": 0.25, "p_static": 60.0}
 
 
 def _twin_log(path: Path, spread_m: float) -> Path:
-    """A twin-made log of the :data:`TRUE` airframe: take-off, serving hovers with level legs of
-    about ``spread_m`` / v_lv seconds, a climb to the charging level, a descent and a landing."""
+    """A twin-made log of the :data:`TRUE` airframe, the window 08:00-15:00: take-off, serving hovers
+    with level legs of about ``spread_m`` / v_lv seconds, two hours at the charging level in the sun
+    (the battery's power there is net of the harvest), a descent and a landing."""
     fields = {f"airframe.{k}": v for k, v in TRUE.items()}
     fields.update({"battery.capacity_wh": 3000.0, "battery.initial_wh": 3000.0})
-    plan = demo_plan([[1], [1], [1], [2], [1], [1], [0]], spread_m=spread_m, **fields)
+    plan = demo_plan([[0]] * 8 + [[1], [1], [2], [2], [1], [1], [0]], spread_m=spread_m, **fields)
     opts = RunOptions(
-        speed=None, base_port=free_base_port(1), progress=False, print_summary=False, quiet=True
+        speed=None, base_port=free_base_port(1), progress=False, print_summary=False, quiet=True, first_hour=8
     )
     run_plan(plan, path, opts)
     return path
@@ -57,7 +58,7 @@ def test_fit_recovers_the_airframe_and_writes_a_scenario(twin_log, tmp_path, cap
     assert all(v["sigma"] < 0.01 * v["value"] for v in doc["parameters"].values())
     phases = {r["phase"]: r for r in doc["phases"]}
     assert {"climb", "descent", "level", "hover 300 m", "hover 1400 m", "ground"} <= set(phases)
-    for name in ("climb", "descent", "level", "hover 300 m"):
+    for name in ("climb", "descent", "level", "hover 300 m", "hover 1400 m"):
         assert abs(phases[name]["residual_w"]) < 1.0, name
     assert phases["climb"]["measured_w"] > phases["hover 300 m"]["measured_w"] > phases["level"]["measured_w"]
     fitted = load_scenario(out)

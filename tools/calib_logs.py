@@ -103,19 +103,27 @@ def _read_mcap(p: Path) -> list[Flight]:
         rows.setdefault(parts[1], {}).setdefault(parts[3], []).append((t_ns / 1e9, json.loads(data)))
     if not rows:
         raise UavTwinError(f"{p}: an MCAP without vehicle telemetry; {NEEDS_BATTERY} and GLOBAL_POSITION_INT")
-    return [_mcap_flight(f"{p.name} {uav}", msgs) for uav, msgs in sorted(rows.items())]
+    flights, errors = [], []
+    for uav, msgs in sorted(rows.items()):  # a vehicle that never flew has no power to fit: left out
+        try:
+            flights.append(_mcap_flight(f"{p.name} {uav}", msgs))
+        except UavTwinError as err:
+            errors.append(err)
+    if not flights:
+        raise errors[0]
+    return flights
 
 
 def _mcap_power(msgs: dict[str, list]) -> tuple[Float, Float]:
     """(t, W): SYS_STATUS V*I, else BATTERY_STATUS V*I, else the rate of consumed energy."""
     sys_ = [(t, d["voltage_battery"], d["current_battery"]) for t, d in msgs.get("SYS_STATUS", [])]
-    sys_ = [(t, v, i) for t, v, i in sys_ if 0 < v < 65535 and i >= 0]
+    sys_ = [(t, v, i) for t, v, i in sys_ if 0 < v < 65535 and i != -1]  # -1: unknown; < 0: charging
     if len(sys_) >= 2 and any(i > 0 for _, _, i in sys_):
         t, v, i = np.array(sys_, dtype=float).T
         return t, v / 1e3 * i / 1e2
     bat = msgs.get("BATTERY_STATUS", [])
     vi = [(t, d["voltages"][0], d["current_battery"]) for t, d in bat]
-    vi = [(t, v, i) for t, v, i in vi if 0 < v < 65535 and i >= 0]
+    vi = [(t, v, i) for t, v, i in vi if 0 < v < 65535 and i != -1]
     if len(vi) >= 2 and any(i > 0 for _, _, i in vi):
         t, v, i = np.array(vi, dtype=float).T
         return t, v / 1e3 * i / 1e2
@@ -134,8 +142,13 @@ def _mcap_flight(name: str, msgs: dict[str, list]) -> Flight:
         [(t, d["relative_alt"] / 1e3, np.hypot(d["vx"], d["vy"]) / 1e2, -d["vz"] / 1e2) for t, d in gpi],
         dtype=float,
     ).reshape(-1, 4)
-    caps = [d["value"] for _, d in msgs.get("NAMED_VALUE_FLOAT", []) if d["name"] == "BATT_CAP"]
-    return _flight(name, _mcap_power(msgs), tuple(kin.T), float(caps[-1]) if caps else None)
+    nvf = msgs.get("NAMED_VALUE_FLOAT", [])
+    caps = [d["value"] for _, d in nvf if d["name"] == "BATT_CAP"]
+    t, w = _mcap_power(msgs)
+    harv = np.array([(tt, d["value"]) for tt, d in nvf if d["name"] == "P_HARV"], dtype=float).reshape(-1, 2)
+    if harv.shape[0] >= 2 and t.size:  # the battery's power is net of the harvest: add it back
+        w = w + np.interp(t, harv[:, 0], harv[:, 1])
+    return _flight(name, (t, w), tuple(kin.T), float(caps[-1]) if caps else None)
 
 
 # --------------------------------------------------------------------------- ArduPilot DataFlash

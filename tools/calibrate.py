@@ -53,6 +53,7 @@ NEED_S = {"climb": 10.0, "level": 10.0, "hover": 20.0}
 V_Z_MOVE = 0.25  # m/s: climbing or descending above this vertical speed
 V_H_MOVE = 1.0  # m/s: level flight above this horizontal speed
 GROUND_M = 1.5  # m above the log's lowest sample: on the ground
+MAX_GAP_S = 30.0  # s: the most one sample stands for
 TRIM_S = 2.0  # s at each end of a phase left out of the fit (accelerations, sampling edges)
 
 
@@ -92,9 +93,16 @@ def split_phases(f: Flight, level_tol_m: float = 5.0) -> Phases:
     return Phases(tuple(names), fit, tuple(kind))
 
 
+def sample_seconds(f: Flight) -> Float:
+    """The seconds each sample stands for: its share of the gaps to its neighbours, at most
+    :data:`MAX_GAP_S` (a log that pauses between phases does not stretch them)."""
+    dt = np.gradient(f.t_s) if f.t_s.size > 1 else np.zeros(f.t_s.size)
+    return np.minimum(dt, MAX_GAP_S)
+
+
 def _phase_seconds(f: Flight, ph: Phases) -> dict[str, float]:
-    """Seconds of fitted samples per phase kind (each sample stands for its share of the gaps)."""
-    dt = np.gradient(f.t_s) if f.t_s.size > 1 else np.zeros(1)
+    """Seconds of fitted samples per phase kind."""
+    dt = sample_seconds(f)
     kinds = np.asarray(ph.kind)
     out = {}
     for k in ("hover", "climb", "descent", "level"):
@@ -214,7 +222,7 @@ def phase_table(fit: Fit) -> list[dict[str, Any]]:
     """Per phase name: seconds, samples, mean measured and modelled power and the residual RMS, W."""
     rows: dict[str, dict[str, Any]] = {}
     for f, ph, mod in zip(fit.flights, fit.phases, fit.modelled(), strict=True):
-        dt = np.gradient(f.t_s) if f.t_s.size > 1 else np.zeros(1)
+        dt = sample_seconds(f)
         names = np.asarray(ph.name)
         for name in dict.fromkeys(ph.name):
             sel = names == name

@@ -104,7 +104,8 @@ def _read_mcap(p: Path) -> list[Flight]:
     if not rows:
         raise UavTwinError(f"{p}: an MCAP without vehicle telemetry; {NEEDS_BATTERY} and GLOBAL_POSITION_INT")
     flights, errors = [], []
-    for uav, msgs in sorted(rows.items()):  # a vehicle that never flew has no power to fit: left out
+    by_index = sorted(rows.items(), key=lambda kv: (len(kv[0]), kv[0]))  # uav2 before uav10
+    for uav, msgs in by_index:  # a vehicle that never flew has no power to fit: left out
         try:
             flights.append(_mcap_flight(f"{p.name} {uav}", msgs))
         except UavTwinError as err:

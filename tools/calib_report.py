@@ -9,6 +9,7 @@ import numpy as np
 from uav_twin.tools.calibrate import Fit, phase_table
 
 COLOURS = {"ground": "#9e9e9e", "climb": "#d62728", "descent": "#1f77b4", "level": "#2ca02c"}
+MAX_PANELS = 6  # vehicles drawn over time (the per-phase bars count every vehicle)
 HOVER_COLOURS = ("#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
 
 
@@ -19,19 +20,21 @@ def _colour(name: str, hovers: list[str]) -> str:
 
 
 def write_report(fit: Fit, out: Path) -> Path:
-    """One panel per flight (measured power as dots coloured by phase, the fitted model as a line,
-    altitude on the right axis) and a bar panel of each phase's mean measured and modelled power."""
+    """One panel per flight, the first :data:`MAX_PANELS` (measured power as dots coloured by
+    phase, the fitted model as a line, altitude on the right axis), and a bar panel of each phase's
+    mean measured and modelled power."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    n = len(fit.flights)
+    n = min(len(fit.flights), MAX_PANELS)
     fig, axes = plt.subplots(n + 1, 1, figsize=(11, 3.2 * n + 3.2), squeeze=False)
     hovers = sorted({p for ph in fit.phases for p in ph.name if p.startswith("hover")}, key=_hover_alt)
     longest = max(float(f.t_s[-1]) for f in fit.flights)
     unit, per = ("s", 1.0) if longest < 600 else ("min", 60.0) if longest < 3 * 3600 else ("h", 3600.0)
-    for ax, f, ph, mod in zip(axes[:-1, 0], fit.flights, fit.phases, fit.modelled(), strict=True):
+    shown = zip(fit.flights[:n], fit.phases[:n], fit.modelled()[:n], strict=True)
+    for ax, (f, ph, mod) in zip(axes[:-1, 0], shown, strict=True):
         t_h = f.t_s / per
         names = np.asarray(ph.name)
         for name in dict.fromkeys(ph.name):
@@ -39,7 +42,12 @@ def write_report(fit: Fit, out: Path) -> Path:
             ax.scatter(t_h[sel], f.power_w[sel], s=6, color=_colour(name, hovers), label=f"{name} (measured)")
         ax.plot(t_h, mod, color="black", lw=0.8, label="fitted model")
         ax.set_ylabel("power, W")
-        ax.set_title(f"{f.name}: measured (dots, by phase) and fitted model (line)", fontsize=10)
+        more = (
+            f" ({n} of {len(fit.flights)} vehicles shown)"
+            if len(fit.flights) > n and ax is axes[0, 0]
+            else ""
+        )
+        ax.set_title(f"{f.name}: measured (dots, by phase) and fitted model (line){more}", fontsize=10)
         alt = ax.twinx()
         alt.plot(t_h, f.alt_m, color="#607d8b", lw=0.6, ls=":")
         alt.set_ylabel("altitude above start, m", color="#607d8b")

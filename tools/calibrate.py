@@ -67,14 +67,16 @@ class Phases:
 
 
 def split_phases(f: Flight, level_tol_m: float = 5.0) -> Phases:
-    """Label every sample of ``f``: ground, hover <alt> m, climb, descent, level; samples within
-    :data:`TRIM_S` of a phase change do not enter the fit."""
+    """Label every sample of ``f``: ground, hover <alt> m, climb, descent, level.  Samples within
+    :data:`TRIM_S` of a phase change, on the ground or drawing no power (a charger outweighing the
+    draw) do not enter the fit."""
     kind = np.where(
         f.v_z > V_Z_MOVE,
         "climb",
         np.where(f.v_z < -V_Z_MOVE, "descent", np.where(f.v_h > V_H_MOVE, "level", "hover")),
     ).astype(object)
-    kind[((f.alt_m < GROUND_M) & (np.abs(f.v_z) <= V_Z_MOVE)) | (f.power_w <= 0.0)] = "ground"
+    low = f.alt_m < GROUND_M
+    kind[low & ((np.abs(f.v_z) <= V_Z_MOVE) | (f.power_w <= 0.0))] = "ground"
     names = kind.copy()
     hover = np.flatnonzero(kind == "hover")
     levels: list[float] = []
@@ -89,7 +91,7 @@ def split_phases(f: Flight, level_tol_m: float = 5.0) -> Phases:
     near_edge = np.zeros(f.t_s.size, dtype=bool)
     for e in edges:
         near_edge |= np.abs(f.t_s - e) < TRIM_S
-    fit = (kind != "ground") & ~near_edge
+    fit = (kind != "ground") & ~near_edge & (f.power_w > 0.0)
     return Phases(tuple(names), fit, tuple(kind))
 
 

@@ -56,11 +56,11 @@ def run(args: argparse.Namespace) -> int:
     base = load_scenario(args.scenario)
     flights = [f for log in args.logs for f in read_flights(log)]
     fit = fit_flights(flights, base, {n.strip() for n in args.fix.split(",") if n.strip()})
-    write_fit(fit, out)
-    if report is not None:
+    if report is not None:  # the figure first: a scenario is written only beside its report
         from uav_twin.tools.calib_report import write_report
 
         write_report(fit, report)
+    write_fit(fit, out)
     if args.json:
         print(json.dumps(fit_json(fit, out), indent=2))
     else:

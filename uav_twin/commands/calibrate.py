@@ -28,8 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--fix",
         metavar="NAME[,NAME]",
-        default="",
-        help="airframe fields to keep at the scenario's values (weight_n, rotor_radius, p_static)",
+        help="airframe fields to keep at the scenario's values (weight_n, rotor_radius, p_static; "
+        "default: none, all three fitted)",
     )
     p.add_argument(
         "--json", action="store_true", help="print phases, residuals and fitted parameters as JSON"
@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
             raise UavTwinError(f"{flag} {path}: no folder {path.parent}; create it or write elsewhere")
     base = load_scenario(args.scenario)
     flights = [f for log in args.logs for f in read_flights(log)]
-    fit = fit_flights(flights, base, {n.strip() for n in args.fix.split(",") if n.strip()})
+    fix = {n.strip() for n in (args.fix or "").split(",") if n.strip()}
+    fit = fit_flights(flights, base, fix)
     if report is not None:  # the figure first: a scenario is written only beside its report
         from uav_twin.tools.calib_report import write_report
 

@@ -62,7 +62,7 @@ def main() -> None:
     ap.add_argument("--top", type=int, default=12, help="how many classes and functions to list")
     ap.add_argument(
         "--classes",
-        default="Monitor,RunOptions,RunConfig,VehicleState,Window,DaySummary",
+        default="Monitor,RunOptions,RunConfig,VehicleState,Window,DaySummary,Tracker,Watch",
         help="classes whose attributes to count (those present)",
     )
     a = ap.parse_args()

@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import json
+import math
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -54,6 +55,7 @@ def write_run(
             "missions": json.dumps([[it.to_dict() for it in m] for m in missions]),
         },
     )
+    w.views.plan_battery(window.first_hour, math.ceil(window.end_s / 3600.0))
     log.flush()
 
 

@@ -1,7 +1,8 @@
 """What the log shows beside the raw MAVLink, for Foxglove: each UAV's LocationFix and FrameTransform
 (every ``location_every_s`` of simulated time), the fleet's SceneUpdate (every ``scene_every_s``), the
-energy shadow's battery (``/uav<i>/twin/battery``) and the ground station's protocol retries
-(``/executor/retries``)."""
+energy shadow's battery (``/uav<i>/twin/battery``), the plan's battery at each hour end of the window
+(``/plan/battery``, written when the day begins), the UAVs serving against the plan's (``/fleet/serving``,
+with each scene) and the ground station's protocol retries (``/executor/retries``)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import math
 import time
 from typing import Any
 
+import numpy as np
 import pymap3d
 
 from uav_twin.missions import gcs
@@ -19,6 +21,7 @@ from uav_twin.missions.plan import Plan
 from uav_twin.missions.summary import LOG_INFO, SHADOW_TOPIC
 from uav_twin.missions.tracking import VehicleState
 from uav_twin.twin.model import physics
+from uav_twin.twin.model.evaluate import min_serving
 
 SHADOW_SCHEMA = {
     "title": "uavtwin.ShadowBattery",
@@ -44,6 +47,27 @@ RETRY_SCHEMA = {
     },
     "required": ["uav", "what", "retries"],
 }
+PLAN_BATTERY_SCHEMA = {
+    "title": "uavtwin.PlanBattery",
+    "description": "The plan's predicted battery of every UAV at an hour's end (twin.model.evaluate)",
+    "type": "object",
+    "properties": {
+        "hour_end": {"type": "integer", "description": "the hour boundary, hours since 00:00 local"},
+        "battery_wh": {"type": "array", "items": {"type": "number"}, "description": "per UAV, Wh"},
+    },
+    "required": ["hour_end", "battery_wh"],
+}
+SERVING_SCHEMA = {
+    "title": "uavtwin.Serving",
+    "description": "UAVs at the serving level now, against the plan's for this hour and the service floor's",
+    "type": "object",
+    "properties": {
+        "serving": {"type": "integer", "description": "UAVs at the serving level"},
+        "planned": {"type": "integer", "description": "UAVs the plan has serving this hour"},
+        "min_serving": {"type": "integer", "description": "fewest serving UAVs meeting p_min this hour"},
+    },
+    "required": ["serving", "planned", "min_serving"],
+}
 ENU_CACHE_MAX = 100_000  # positions remembered (UAVs hover most of the day: the same lat/lon again)
 
 
@@ -59,7 +83,7 @@ class LogViews:
         location_every_s: float,
         scene_every_s: float,
     ):
-        self.log, self.clock, self.states = log, clock, states
+        self.plan, self.log, self.clock, self.states = plan, log, clock, states
         self.origin = plan.origin
         s = plan.scenario
         self.coverage_m = s.radio.coverage_radius_m
@@ -70,6 +94,18 @@ class LogViews:
         self.next_location = [0.0] * n  # sim s
         self.next_scene = 0.0  # sim s
         self._enu_cache: dict[tuple[int, int], tuple[float, float]] = {}
+        self.planned = (plan.schedule_array() == physics.SERVE).sum(axis=1)  # [T] UAVs serving per hour
+        self.min_serving = np.maximum(min_serving(plan.served_users, plan.total_users, s.service.p_min), 0)
+
+    def plan_battery(self, first_hour: int, last_hour: int) -> None:
+        """The plan's battery at the hour ends from ``first_hour``:00 to ``last_hour``:00 on
+        ``/plan/battery`` (stamped at those hour ends: Foxglove plots them against the flown one)."""
+        plan = self.plan
+        pred = np.asarray(plan.predicted.get("battery_wh") or plan.evaluate().battery_end_wh)
+        for b in range(max(1, first_hour), last_hour + 1):
+            rec = {"hour_end": b, "battery_wh": [round(float(v), 3) for v in pred[b - 1]]}
+            t_ns = self.clock.epoch_ns + b * 3_600_000_000_000
+            self.log.write("/plan/battery", PLAN_BATTERY_SCHEMA, rec, t_ns)
 
     def attitude(self, i: int, d: dict[str, Any], t_ns: int) -> None:
         self.yaw[i] = d["yaw"] or 0.0
@@ -114,6 +150,10 @@ class LogViews:
             label = f"uav{k} {name}" + ("" if math.isnan(b) else f" {b:.0f} Wh")
             ents.append(scene_entity(k, self.enu[k], lv, self.coverage_m, label, t_ns))
         self.log.scene(ents, t_ns)
+        h = min(max(0, int((t_ns - self.clock.epoch_ns) // 3_600_000_000_000)), len(self.planned) - 1)
+        serving = sum(1 for st in self.states if st.level == physics.SERVE)
+        rec = {"serving": serving, "planned": int(self.planned[h]), "min_serving": int(self.min_serving[h])}
+        self.log.write("/fleet/serving", SERVING_SCHEMA, rec, t_ns)
 
     def shadow_battery(self, i: int, rec: dict[str, Any], t_ns: int) -> None:
         """The energy shadow's state (``TWIN_BATTERY``) on ``/uav<i>/twin/battery``."""

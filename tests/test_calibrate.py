@@ -16,8 +16,9 @@ import pytest
 
 from support import free_base_port, sitl_build_or_skip
 from uav_twin.cli import main
+from uav_twin.missions.config import RunConfig
 from uav_twin.missions.demo import demo_plan
-from uav_twin.missions.executor import RunOptions, run_plan
+from uav_twin.missions.executor import run_plan
 from uav_twin.tools.calib_logs import read_flights
 from uav_twin.tools.calibrate import fit_flights, split_phases
 from uav_twin.twin.model.scenario import Scenario, load_scenario
@@ -33,10 +34,7 @@ def _twin_log(path: Path, spread_m: float) -> Path:
     fields = {f"airframe.{k}": v for k, v in TRUE.items()}
     fields.update({"battery.capacity_wh": 3000.0, "battery.initial_wh": 3000.0})
     plan = demo_plan([[0]] * 8 + [[1], [1], [2], [2], [1], [1], [0]], spread_m=spread_m, **fields)
-    opts = RunOptions(
-        speed=None, base_port=free_base_port(1), progress=False, print_summary=False, quiet=True, first_hour=8
-    )
-    run_plan(plan, path, opts)
+    run_plan(plan, path, RunConfig.headless(free_base_port(1), first_hour=8))
     return path
 
 

@@ -173,6 +173,7 @@ def test_foxglove_layout_names_only_topics_the_log_has(log, tmp_path):
     topics = _layout_topics(layout_for_log(log.log_path))
     assert topics and topics <= set(rep.topics), topics - set(rep.topics)
     assert {"/uav0/location", "/uav1/location", "/scene", "/uav1/mavlink/GLOBAL_POSITION_INT"} <= topics
+    assert {"/plan/battery", "/fleet/serving"} <= topics  # battery plan vs flown, the serving count
     assert not any(t.endswith("/twin/battery") for t in topics)  # no energy shadow on the twin
     out = tmp_path / "l.json"
     assert main(["layout", str(log.log_path), "--out", str(out)]) == 0
@@ -205,6 +206,7 @@ def test_foxglove_layout_for_a_150_uav_log_and_bad_input(tmp_path, capsys):
     topics = _layout_topics(layout_for_log(path))
     assert {f"/uav{i}/location" for i in range(150)} <= topics and "/uav149/twin/battery" in topics
     assert "/scene" not in topics and "/events" not in topics and not any("NAMED_VALUE" in t for t in topics)
+    assert "/plan/battery" not in topics and "/fleet/serving" not in topics
     bad = tmp_path / "x.mcap"
     bad.write_text("not a log")
     assert main(["layout", str(bad)]) == 2

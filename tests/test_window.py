@@ -11,6 +11,7 @@ import pytest
 
 from support import free_base_port, run_replay_cli, uav_twin_argv
 from uav_twin.missions.demo import demo_plan
+from uav_twin.missions.mcaplog import LogReader
 from uav_twin.missions.summary import DaySummary
 from uav_twin.twin.model.evaluate import hour_objective
 
@@ -42,7 +43,17 @@ def test_the_readme_window_prints_no_warning_and_is_judged_on_its_hours(tmp_path
     rep = run_replay_cli(out, tmp_path / "replay", timeout=300)
     assert rep.returncode == 0 and "equals the live summary" in rep.stdout, rep.stdout + rep.stderr
     layout = (tmp_path / "day.layout.json").read_text()  # the run's Foxglove layout, beside its log
-    assert '"/uav16/location"' in layout and "/twin/battery" not in layout
+    assert '"/uav16/location"' in layout and "/twin/battery" not in layout and "/plan/battery" in layout
+    reader = LogReader(out)
+    views: dict[str, list] = {"/plan/battery": [], "/fleet/serving": []}
+    for cid, _t, data in reader.records():
+        if reader.channels[cid][0] in views:
+            views[reader.channels[cid][0]].append(json.loads(data))
+    plan_batt, serving = views["/plan/battery"], views["/fleet/serving"]
+    assert [d["hour_end"] for d in plan_batt] == [9, 10]  # the window's start and its hour's end
+    assert plan_batt[0]["battery_wh"] == pytest.approx(start["battery_wh_predicted"], abs=1e-3)
+    n9 = s["hours"][0]["n_serving_planned"]  # hour 9 served as planned, seen by the serving view
+    assert any(d["serving"] == d["planned"] == n9 for d in serving), serving
 
 
 def test_a_window_summary_counts_only_its_hours():

@@ -42,7 +42,8 @@ def _plots(fl: Any, uavs: range) -> list[Any]:
         fl,
         "Battery, the plan's model (twin BATT_WH; energy shadow on a real autopilot)",
         [(_nvf(i, "BATT_WH"), f"uav{i}") for i in uavs]
-        + [(f"/uav{i}/{SHADOW_TOPIC}.battery_wh", f"uav{i} shadow") for i in uavs],
+        + [(f"/uav{i}/{SHADOW_TOPIC}.battery_wh", f"uav{i} shadow") for i in uavs]
+        + [(f"/plan/battery.battery_wh[{i}]", f"uav{i} plan") for i in uavs],
         "Wh",
     )
     reported = _plot(
@@ -58,7 +59,17 @@ def _plots(fl: Any, uavs: range) -> list[Any]:
         "mm",
     )
     harvest = _plot(fl, "Harvest power (P_HARV)", [(_nvf(i, "P_HARV"), f"uav{i}") for i in uavs], "W")
-    return [battery, reported, altitude, harvest]
+    serving = _plot(
+        fl,
+        "UAVs serving against the plan and the service floor",
+        [
+            ("/fleet/serving.serving", "serving"),
+            ("/fleet/serving.planned", "planned"),
+            ("/fleet/serving.min_serving", "floor (p_min)"),
+        ],
+        "UAVs",
+    )
+    return [battery, reported, altitude, harvest, serving]
 
 
 def _views(fl: Any, uavs: range, has: Any) -> tuple[Any, Any]:
@@ -109,7 +120,7 @@ def foxglove_layout(n_uavs: int, topics: set[str] | None = None) -> str:
     mapp, three = _views(fl, uavs, has)
     events = fl.LogPanel(title="Events") if has("/events") else None
     left = _column(fl, [(1, p) for p in (mapp, three) if p is not None])
-    weights = (1, 0.7, 1, 1)
+    weights = (1, 0.7, 1, 1, 0.8)
     right = _column(
         fl,
         [(w, p) for w, p in zip(weights, plots, strict=True) if p is not None]

@@ -114,12 +114,19 @@ def serve(
 
 
 def _stream(path, channels: dict[int, Any], speed: float, loop: bool, out_of_time) -> int:
-    """The log's messages on their channels at ``speed``, once or (``loop``) over and over."""
+    """The log's messages on their channels at ``speed``, once or (``loop``) over and over (the plan's
+    own topics, stamped ahead of the day, at once)."""
+    ahead = {cid for cid, ch in channels.items() if ch.topic().startswith("/plan/")}
     sent = 0
     while True:
         reader = LogReader(path)  # streamed, not loaded: a day is millions of messages
         start_wall = start_t = None
         for cid, t_ns, data in reader.records():
+            ch = channels.get(cid)
+            if cid in ahead:  # the plan's hour ends, known from the start: sent at once
+                ch.log(data, log_time=t_ns)
+                sent += 1
+                continue
             if start_wall is None:
                 start_wall, start_t = time.monotonic(), t_ns
             due = start_wall + (t_ns - start_t) / 1e9 / speed
@@ -127,7 +134,6 @@ def _stream(path, channels: dict[int, Any], speed: float, loop: bool, out_of_tim
                 time.sleep(min(wait, 0.25))
                 if out_of_time():
                     return sent
-            ch = channels.get(cid)
             if ch is not None:
                 ch.log(data, log_time=t_ns)
                 sent += 1

@@ -11,6 +11,8 @@ import pytest
 
 from support import free_base_port, run_argv
 from uav_twin.missions.demo import demo_plan
+from uav_twin.missions.plan import load_plan
+from uav_twin.missions.summary import day_epoch_ns
 from uav_twin.tools.replay import comparable, replay_log
 
 
@@ -193,8 +195,7 @@ def test_items_reached_after_a_replan_name_the_item_of_the_day(tmp_path):
             if text.startswith("uav0: reached item"):
                 hour = int(text.split("(hour ", 1)[1].split(",", 1)[0])
                 reached.append((t_ns, hour))
-    t0 = min(t for t, _h in reached)
-    day0 = t0 - (t0 - (t0 // 86_400_000_000_000) * 86_400_000_000_000)
+    day0 = day_epoch_ns(load_plan(tmp_path / "p.json"))  # the plan's hour 0: 00:00 at the site
     # (a MISSION_ITEM_REACHED carries no time: it is stamped with the vehicle's latest sample, which the
     # twin sends every 10 s simulated)
     late = [(round((t - day0) / 3.6e12, 3), h) for t, h in reached if h > (t - day0 + 60e9) / 3.6e12]

@@ -28,7 +28,6 @@ from uav_twin.twin.model.scenario import Scenario
 
 BINS_WH = (10.0, 5.0, 2.0)  # battery bins tried in turn, Wh
 OBJECTIVE_BIN_WH = 5.0  # the exact planner's bin for the objective of a size greedy decided
-EXPLAIN_S = 4.0  # time limit of each check naming the failing hours, s
 
 
 @dataclass(frozen=True)
@@ -121,7 +120,7 @@ def check_size(
         obj = _better(prob, periodic, b or OBJECTIVE_BIN_WH, objective_s, obj)
     elif ok is False and explain:
         fm = build_flow(prob, bin_wh=b, rounding="ceil", periodic=periodic)
-        hours = infeasible_hours(prob, fm=fm, time_limit=EXPLAIN_S) or []
+        hours = infeasible_hours(prob, fm=fm) or []
     return SizeRow(n, periodic, ok, b or 0.0, obj, hours, time.perf_counter() - t0)
 
 

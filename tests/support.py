@@ -217,6 +217,9 @@ def paused_fleet(
 
 
 # ----------------------------------------------------------------------------- child processes
+MAX_UAVS = 200  # the ports a test's run draws are free for a fleet this large
+
+
 def uav_twin_argv(command: str, *args: str) -> list[str]:
     """``python -m uav_twin COMMAND ARGS...`` with this interpreter."""
     return [sys.executable, "-m", "uav_twin", command, *args]
@@ -229,8 +232,11 @@ def run_replay_cli(log: str | Path, out: str | Path, timeout: float = 60.0) -> s
 
 
 def run_argv(plan: str | Path, out: str | Path, *flags: str) -> list[str]:
-    """``uav-twin run --plan PLAN --out OUT --no-progress FLAGS...`` (see :func:`uav_twin_argv`)."""
-    return uav_twin_argv("run", "--plan", str(plan), "--out", str(out), "--no-progress", *flags)
+    """``uav-twin run --plan PLAN --out OUT --no-progress FLAGS...`` (see :func:`uav_twin_argv`); an
+    embedded twin's run gets ports drawn at random (:func:`free_base_port`) unless FLAGS name them."""
+    own = {"--base-port", "--connect", "--sitl"}.intersection(flags)
+    ports = () if own else ("--base-port", str(free_base_port(MAX_UAVS)))
+    return uav_twin_argv("run", "--plan", str(plan), "--out", str(out), "--no-progress", *ports, *flags)
 
 
 def twin_argv(n_uavs: int, base_port: int, scenario: str | Path, *flags: str) -> list[str]:
@@ -460,6 +466,33 @@ def sitl_build_or_skip(autopilot: str):
             f"no {autopilot} SITL build: set UAV_TWIN_SITL_DIR to an ArduPilot / PX4-Autopilot build or a "
             "folder holding arducopter/run.sh and px4/run.sh (the workspace's shared/sitl)"
         )
+
+
+def stock_tree(root: Path, autopilot: str) -> Path:
+    """A checkout of ``autopilot`` laid out as its build tools leave it (an ArduPilot tree after
+    ``./waf copter``, a PX4-Autopilot tree after ``make px4_sitl``), made in ``root`` of links to the
+    workspace's build (skips without one); returns the checkout's folder."""
+    from uav_twin.missions.sitl_builds import AP_BIN, AP_PARAMS, PX4_BUILD
+
+    wrapper = sitl_build_or_skip(autopilot).root  # the run.sh folder: arducopter/ or px4/
+    tree = root / {"ardupilot": "ardupilot", "px4": "PX4-Autopilot"}[autopilot]
+    if autopilot == "ardupilot":
+        for link, target in ((AP_BIN, "arducopter"), (AP_PARAMS, "copter.parm")):
+            (tree / link).parent.mkdir(parents=True, exist_ok=True)
+            (tree / link).symlink_to(wrapper / target)
+    else:
+        (tree / PX4_BUILD).mkdir(parents=True)
+        for name in ("bin", "etc"):
+            (tree / PX4_BUILD / name).symlink_to(wrapper / name)
+    return tree
+
+
+def env_without_sitl_dir() -> dict[str, str]:
+    """This process's environment without ``UAV_TWIN_SITL_DIR``: a build named on the command line is
+    the only one a child finds."""
+    from uav_twin.missions.sitl import SITL_ENV
+
+    return {k: v for k, v in os.environ.items() if k != SITL_ENV}
 
 
 def child_pids(pid: int) -> list[int]:

@@ -224,6 +224,7 @@ def _fly_arducopter(build, work: Path) -> Path:
     return logs[-1]
 
 
+@pytest.mark.sitl
 def test_phase_split_on_an_arducopter_sitl_dataflash_log(tmp_path, capsys):
     build = sitl_build_or_skip("ardupilot")
     t0 = time.monotonic()

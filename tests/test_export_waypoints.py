@@ -209,6 +209,7 @@ def test_mavproxy_wp_load_puts_the_mission_on_the_vehicle(plan, plan_file, tmp_p
         assert twin.wait(20) == 0
 
 
+@pytest.mark.sitl
 @pytest.mark.slow
 @pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed (pip install MAVProxy)")
 def test_mavproxy_wp_load_into_arducopter_sitl(plan, plan_file, tmp_path):

@@ -8,6 +8,7 @@ import subprocess
 import threading
 import time
 
+import pytest
 from pymavlink import mavutil
 
 from support import free_base_port, twin_argv, uav_twin_argv
@@ -143,6 +144,7 @@ def test_bad_input_one_line(capsys):
         busy.close()
 
 
+@pytest.mark.sitl
 def test_ardupilot_sitl_behind_netem_answers_through_it(tmp_path):
     """A real ArduCopter SITL (`uav-twin sitl`) sends to `uav-twin netem` at 20 % loss both ways; a pymavlink
     ground station behind it hears ArduPilot's HEARTBEAT and reads DISARM_DELAY through the loss."""

@@ -1,5 +1,6 @@
-"""`uav-twin run --sitl ardupilot|px4` flies a short window of a 2-UAV plan on real SITL autopilots end to
-end (MCAP read back, every item reached); a SIGKILLed executor leaves no SITL process behind; `--attach`
+"""`uav-twin run --sitl ardupilot|px4 --sitl-dir TREE` flies a short window of a 2-UAV plan end to end on
+real SITL autopilots started from stock build trees (an ArduPilot checkout, a PX4-Autopilot checkout;
+MCAP read back, every item reached); a SIGKILLed executor leaves no SITL process behind; `--attach`
 resumes against SITL vehicles that run on (`uav-twin sitl`); bad input is one line, exit 2."""
 
 from __future__ import annotations
@@ -12,9 +13,21 @@ import time
 import pytest
 from mcap.reader import make_reader
 
-from support import alive, child_pids, free_base_port, log_events, sigkill, sitl_build_or_skip, uav_twin_argv
+from support import (
+    alive,
+    child_pids,
+    env_without_sitl_dir,
+    free_base_port,
+    log_events,
+    sigkill,
+    sitl_build_or_skip,
+    stock_tree,
+    uav_twin_argv,
+)
 from uav_twin.missions.demo import demo_plan
 from uav_twin.tools.replay import comparable, replay_log
+
+pytestmark = pytest.mark.sitl  # flies a SITL build: the sitl group of tests/conftest.py
 
 # uav0 takes off at 01:00 to serve; uav1 charges from 00:00 (its state at 01:00: at the charging level)
 SCHED = [[0, 2], [1, 2], [1, 1], [0, 0]]
@@ -40,11 +53,17 @@ def _topics(path):
 @pytest.mark.slow
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_run_sitl_flies_a_window_end_to_end(tmp_path, autopilot):
-    sitl_build_or_skip(autopilot)
+    tree = stock_tree(tmp_path, autopilot)
     plan, out = _plan(tmp_path), tmp_path / "day.mcap"
-    argv = uav_twin_argv("run", "--plan", str(plan), "--out", str(out), "--sitl", autopilot)
+    argv = uav_twin_argv(
+        "run", "--plan", str(plan), "--out", str(out), "--sitl", autopilot, "--sitl-dir", str(tree)
+    )
     r = subprocess.run(
-        [*argv, "--hours", WINDOW[autopilot], "--no-progress"], capture_output=True, text=True, timeout=400
+        [*argv, "--hours", WINDOW[autopilot], "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=400,
+        env=env_without_sitl_dir(),  # the tree, and nothing else, is the build
     )
     assert r.returncode == 0, r.stderr[-3000:]
     s = json.loads((tmp_path / "summary.json").read_text())

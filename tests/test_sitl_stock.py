@@ -1,47 +1,28 @@
 """Stock SITL trees: an ArduPilot checkout after ``./waf copter`` and a PX4-Autopilot checkout after
 ``make px4_sitl`` (built here from the workspace's SITL builds by links), and bare binaries
-(``--sitl-bin``), found and started with their own launchers' arguments; a short window of a 2-UAV plan
-flown from each tree; bad input (a tree without the binary, a binary that is not an autopilot, nothing
-named) is one line naming it and the fix, exit 2, nothing started."""
+(``--sitl-bin``), found and started with their own launchers' arguments (tests/test_sitl_run.py flies
+a window of a 2-UAV plan from each tree); bad input (a tree without the binary, a binary that is not an
+autopilot, nothing named) is one line naming it and the fix, exit 2, nothing started."""
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
-from test_sitl_run import AUTOPILOT_ID, WINDOW, _plan
+from test_sitl_run import AUTOPILOT_ID, _plan
 
-from support import free_base_port, sitl_build_or_skip, uav_twin_argv
+from support import env_without_sitl_dir, free_base_port, stock_tree, uav_twin_argv
 from uav_twin.missions.sitl import SITL_ENV, SitlError, find_build
 from uav_twin.missions.sitl_builds import AP_BIN, AP_PARAMS, BINARY, PX4_BUILD, launch
 
-
-def _stock_trees(root: Path, autopilot: str) -> Path:
-    """A checkout of ``autopilot`` laid out as its build tools leave it, made of links to the
-    workspace's build; returns the checkout's folder."""
-    wrapper = sitl_build_or_skip(autopilot).root  # the run.sh folder: arducopter/ or px4/
-    tree = root / {"ardupilot": "ardupilot", "px4": "PX4-Autopilot"}[autopilot]
-    if autopilot == "ardupilot":
-        for link, target in ((AP_BIN, "arducopter"), (AP_PARAMS, "copter.parm")):
-            (tree / link).parent.mkdir(parents=True, exist_ok=True)
-            (tree / link).symlink_to(wrapper / target)
-    else:
-        (tree / PX4_BUILD).mkdir(parents=True)
-        for name in ("bin", "etc"):
-            (tree / PX4_BUILD / name).symlink_to(wrapper / name)
-    return tree
-
-
-def _env_without_sitl_dir() -> dict[str, str]:
-    return {k: v for k, v in os.environ.items() if k != SITL_ENV}
+pytestmark = pytest.mark.sitl  # flies a SITL build: the sitl group of tests/conftest.py
 
 
 def test_stock_layouts_are_found_and_started_as_their_launchers_do(tmp_path, monkeypatch):
-    ap, px4 = _stock_trees(tmp_path, "ardupilot"), _stock_trees(tmp_path, "px4")
+    ap, px4 = stock_tree(tmp_path, "ardupilot"), stock_tree(tmp_path, "px4")
     monkeypatch.delenv(SITL_ENV)
     b = find_build("ardupilot", ap)
     assert (b.layout, b.binary, b.data) == (BINARY, ap / AP_BIN, ap / AP_PARAMS)
@@ -134,7 +115,7 @@ def test_front_door_bad_binary_exits_2_with_nothing_started(tmp_path):
             capture_output=True,
             text=True,
             timeout=60,
-            env=_env_without_sitl_dir(),
+            env=env_without_sitl_dir(),
         )
         lines = r.stderr.strip().splitlines()
         assert r.returncode == 2 and len(lines) == 1 and "/bin/true: not a" in lines[0], r.stderr
@@ -155,30 +136,8 @@ def test_front_door_bad_binary_exits_2_with_nothing_started(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
-def test_run_flies_a_window_from_a_stock_tree(tmp_path, autopilot):
-    tree = _stock_trees(tmp_path, autopilot)
-    plan, out = _plan(tmp_path), tmp_path / "day.mcap"
-    argv = uav_twin_argv(
-        "run", "--plan", str(plan), "--out", str(out), "--sitl", autopilot, "--sitl-dir", str(tree)
-    )
-    r = subprocess.run(
-        [*argv, "--hours", WINDOW[autopilot], "--no-progress"],
-        capture_output=True,
-        text=True,
-        timeout=400,
-        env=_env_without_sitl_dir(),  # the tree, and nothing else, is the build
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["run"]["autopilots"] == [autopilot] * 2
-    assert s["totals"]["items_missed"] == 0 and s["totals"]["schedule_followed"]
-    assert s["uavs"][0]["items_reached"] == s["uavs"][0]["items"] >= 3  # wait, take off, go serve
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_sitl_starts_a_bare_binary(tmp_path, autopilot):
-    tree = _stock_trees(tmp_path, autopilot)
+    tree = stock_tree(tmp_path, autopilot)
     binary = tree / (AP_BIN if autopilot == "ardupilot" else PX4_BUILD / "bin" / "px4")
     flags = ["--sitl-bin", str(binary)]
     if autopilot == "ardupilot":
@@ -201,7 +160,7 @@ def test_sitl_starts_a_bare_binary(tmp_path, autopilot):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=_env_without_sitl_dir(),
+        env=env_without_sitl_dir(),
     )
     try:
         line = ""

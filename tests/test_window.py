@@ -19,7 +19,18 @@ from uav_twin.twin.model.evaluate import hour_objective
 @pytest.mark.slow
 def test_the_readme_window_prints_no_warning_and_is_judged_on_its_hours(tmp_path):
     out = tmp_path / "day.mcap"
-    argv = uav_twin_argv("run", "--hours", "9-10", "--speed", "max", "--out", str(out), "--no-progress")
+    argv = uav_twin_argv(
+        "run",
+        "--hours",
+        "9-10",
+        "--speed",
+        "max",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--base-port",
+        str(free_base_port(17)),
+    )
     r = subprocess.run(
         [*argv, "--base-port", str(free_base_port(17))], capture_output=True, text=True, timeout=600
     )

@@ -25,6 +25,10 @@ from uav_twin.policies.exact.periodic import start_bins
 from uav_twin.twin.model.evaluate import steady_state_problems
 from uav_twin.twin.model.physics import GROUND
 
+#: branch-and-bound nodes each check naming the failing hours may take (the relaxation's checks
+#: settle at the root node on the shipped scenarios; a work limit gives the same answer on any host)
+EXPLAIN_NODES = 2000
+
 
 @dataclass
 class ExactResult:
@@ -66,10 +70,14 @@ def _new_highs() -> highspy.Highs:
     return h
 
 
-def _run(lp: highspy.HighsLp, time_limit: float, threads: int, gap: float) -> highspy.Highs:
+def _run(
+    lp: highspy.HighsLp, time_limit: float, threads: int, gap: float, max_nodes: int | None = None
+) -> highspy.Highs:
     h = _new_highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("time_limit", float(time_limit))
+    if max_nodes is not None:  # a limit of work, not of wall time: the same answer on a busy host
+        h.setOptionValue("mip_max_nodes", int(max_nodes))
     h.setOptionValue("threads", int(threads))
     h.setOptionValue("mip_rel_gap", float(gap))
     h.setOptionValue("random_seed", 0)
@@ -94,17 +102,28 @@ def _has_solution(h: highspy.Highs) -> bool:
 
 
 def _feasible(
-    problem: P3Problem, fm: FlowModel, floors: dict[int, list[int]], time_limit: float, threads: int
+    problem: P3Problem,
+    fm: FlowModel,
+    floors: dict[int, list[int]],
+    time_limit: float,
+    threads: int,
+    max_nodes: int | None = None,
 ) -> bool | None:
-    return feasible_schedule(problem, fm, floors, time_limit, threads)[0]
+    return feasible_schedule(problem, fm, floors, time_limit, threads, max_nodes)[0]
 
 
 def feasible_schedule(
-    problem: P3Problem, fm: FlowModel, floors: dict[int, list[int]], time_limit: float, threads: int = 1
+    problem: P3Problem,
+    fm: FlowModel,
+    floors: dict[int, list[int]],
+    time_limit: float,
+    threads: int = 1,
+    max_nodes: int | None = None,
 ) -> tuple[bool | None, NDArray[np.int64] | None, NDArray[np.float64] | None]:
-    """(feasible in the model or None if undecided, a schedule of the model, its start batteries)."""
+    """(feasible in the model or None if undecided within ``time_limit`` s or ``max_nodes``
+    branch-and-bound nodes, a schedule of the model, its start batteries)."""
     lp, nA = _highs_model(problem, fm, floors, objective=False)
-    h = _run(lp, time_limit, threads, 1.0)
+    h = _run(lp, time_limit, threads, 1.0, max_nodes)
     if _status(h) == "infeasible":
         return False, None, None
     if not _has_solution(h):
@@ -128,21 +147,24 @@ def infeasible_hours(
     problem: P3Problem,
     *,
     bin_wh: float = 2.0,
-    time_limit: float = 60.0,
+    time_limit: float = 600.0,
     threads: int = 1,
     fm: FlowModel | None = None,
+    max_nodes: int | None = EXPLAIN_NODES,
 ) -> list[int] | None:
     """A minimal set of hours whose service floors (C3.2) cannot all be met (proven on the relaxation).
 
     Deletion filter on the ``ceil`` relaxation: drop each hour's floor in turn and keep it dropped
     if the rest stays infeasible.  Returns ``[]`` if the relaxation is feasible (no proof), ``None``
-    if a check ran out of time.  Dropping any one returned hour makes the rest satisfiable (on the
-    relaxation); with none of them dropped no schedule exists at all.
+    if a check was undecided within ``max_nodes`` branch-and-bound nodes (a limit of work, so the
+    answer does not depend on how busy the host is; ``time_limit`` s is a backstop).  Dropping any
+    one returned hour makes the rest satisfiable (on the relaxation); with none of them dropped no
+    schedule exists at all.
     """
     fm = fm or build_flow(problem, bin_wh=bin_wh, rounding="ceil")
     floors_all = allowed_serving(problem)
     hard = [t for t in floors_all if problem.min_serving[t] > 0 or problem.min_serving[t] < 0]
-    first = _feasible(problem, fm, floors_all, time_limit, threads)
+    first = _feasible(problem, fm, floors_all, time_limit, threads, max_nodes)
     if first is None:
         return None
     if first:
@@ -150,7 +172,7 @@ def infeasible_hours(
 
     def feasible_without(floors: list[int]) -> bool | None:
         relax = set(floors_all) - set(floors)
-        return _feasible(problem, fm, allowed_serving(problem, relax), time_limit, threads)
+        return _feasible(problem, fm, allowed_serving(problem, relax), time_limit, threads, max_nodes)
 
     keep, i = list(hard), 0
     with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="exact-explain") as pool:
@@ -307,11 +329,7 @@ def _relaxation(
     info["ceil_arcs"] = fc.n_arcs
     what = "steady-state schedule" if periodic else "feasible schedule"
     if stc == "infeasible":
-        hrs = (
-            infeasible_hours(problem, fm=fc, time_limit=max(5.0, time_limit), threads=threads)
-            if explain
-            else []
-        )
+        hrs = infeasible_hours(problem, fm=fc, threads=threads) if explain else []
         hrs = hrs or []
         message = f"no {what} for N = {problem.n_uavs} (proven on the relaxation)"
         if hrs:

@@ -29,6 +29,7 @@ TWIN_TIMINGS = ("ideal", "autopilot")
 SITL_AUTOPILOTS = ("ardupilot", "px4")
 ON_STOP = ("land", "hold")
 MAX_SHARDS = 16
+ENERGY_TOL_FRAC = 0.10  # the vehicle's measured consumption may part from the model's by this share
 
 
 def _set(obj: object, name: str, value: object) -> None:
@@ -216,8 +217,18 @@ class RunConfig:
     sitl: SitlConfig = field(default_factory=SitlConfig)
     twin: TwinConfig = field(default_factory=TwinConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    # the energy model the flight is judged by (its airframe; None: the plan's scenario's): every
+    # vehicle gets the energy shadow on it
+    energy_model: Scenario | None = None
+    # the deviation watch warns once per UAV when the vehicle's measured consumption parts from the
+    # model's over the window by more than this share of the model's
+    energy_tol_frac: float = ENERGY_TOL_FRAC
 
     def __post_init__(self) -> None:
+        if not 0.0 < self.energy_tol_frac <= 10.0:
+            raise UavTwinError(
+                f"--energy-tol: expected a share in (0, 10] (0.1 = 10 %), got {self.energy_tol_frac}"
+            )
         if self.speed is not None and not self.speed > 0:
             raise UavTwinError(f"--speed: expected a positive number or 'max', got {self.speed!r}")
         if not 1 <= self.base_port <= 65535 - 300:

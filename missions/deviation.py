@@ -46,6 +46,7 @@ def waypoints_for(plan: Plan, schedule: np.ndarray) -> tuple:
 
 
 CAP_TOL_WH = 0.5  # a capacity this much below the one known is a capacity fault
+ENERGY_FLOOR_FRAC = 0.03  # the energy watch judges once the model has used this share of the capacity
 
 
 def _move(it: MissionItem) -> tuple:
@@ -68,8 +69,11 @@ class DeviationWatch:
         silence: SilenceWatch,
         jobs: UploadJobs,
         replanner: Replanner | None = None,
+        energy_tol_frac: float = 0.10,
     ):
         self.plan, self.summary, self.clock, self.events = plan, summary, clock, events
+        self.energy_tol_frac = energy_tol_frac
+        self.energy_warned: dict[int, dict[str, Any]] = {}  # uav -> what parted (the first time)
         self.states, self.silence, self.jobs, self.replanner = states, silence, jobs, replanner
         s = plan.scenario
         N = len(states)
@@ -96,6 +100,29 @@ class DeviationWatch:
 
     def battery_status(self, i: int, d: dict[str, Any], t_ns: int) -> None:
         self.battery_state(i, d["charge_state"], self._t_s(t_ns))
+
+    def energy(self, i: int, d: dict[str, Any], t_ns: int) -> None:
+        """The energy shadow's record (``TWIN_BATTERY``) of vehicle ``i``: the first time its measured
+        consumption since the window began parts from the model's by more than ``energy_tol_frac`` of
+        the model's (once the model has used :data:`ENERGY_FLOOR_FRAC` of the capacity), a warning."""
+        v, m = d.get("vehicle_wh"), d.get("model_wh")
+        if i in self.energy_warned or v is None or m is None:
+            return
+        if m < ENERGY_FLOOR_FRAC * self.plan.scenario.battery.capacity_wh:
+            return
+        off = (v - m) / m
+        if abs(off) <= self.energy_tol_frac:
+            return
+        at_h = self._t_s(t_ns) / 3600.0
+        self.energy_warned[i] = {"uav": i, "at_h": round(at_h, 4), "vehicle_wh": v, "model_wh": m}
+        self.events.event(
+            LOG_WARN,
+            f"uav{i}: the vehicle measured {v:.1f} Wh since the window began, the energy model {m:.1f} Wh "
+            f"({off * 100:+.0f} %, more than {self.energy_tol_frac * 100:g} %) at {at_h:.2f} h: the airframe "
+            "flying is not the model's (fit one from this log: uav-twin calibrate LOG --out fitted.toml)",
+            t_ns,
+            kind="energy",
+        )
 
     def capacity(self, i: int, wh: float, t_s: float) -> None:
         """Vehicle ``i`` reports its battery holds at most ``wh`` now (NAMED_VALUE_FLOAT BATT_CAP)."""
@@ -148,7 +175,12 @@ class DeviationWatch:
             self.deviation(h + 1, e, self.schedule[h], f"uav{i} {what} at {t_f / 3600:.2f} h", False)
         while self._next_b < T:
             b = self._next_b
-            vals = [ser.at_b[b] for ser in self.summary.batt]
+            # re-planning: from the state the vehicles measured where they measure their consumption
+            vals = (
+                self.summary.measured_battery_at(b)
+                if self.replanner is not None
+                else [ser.at_b[b] for ser in self.summary.batt]
+            )
             if (
                 not all(math.isfinite(v) or self.silence.silent[k] for k, v in enumerate(vals))
                 and sim < b * 3600 + 900

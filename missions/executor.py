@@ -15,6 +15,7 @@ exact dicts that go into the log, so ``uav-twin replay`` reproduces it.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import time
@@ -43,6 +44,7 @@ from uav_twin.twin.model.io import atomic_write_text
 if TYPE_CHECKING:
     from uav_twin.missions.sitl import SitlFleet
     from uav_twin.twin.model.forecast import Replanner
+    from uav_twin.twin.model.scenario import Scenario
 
 
 @dataclass
@@ -174,8 +176,8 @@ def _fly(
     None) and the parameters set."""
     params, shadow = bring_up(gs, w, plan, cfg, window)
     missions = _make_missions(w, plan, window)
-    day = watch_day(w, plan, missions, window, replanner)
-    _begin_shadows(w, day, plan, shadow, window)
+    day = watch_day(w, plan, missions, window, replanner, cfg.energy_tol_frac)
+    _begin_shadows(w, day, plan, shadow, window, cfg.energy_model)
     write_run(w.router.log, w, missions, cfg, window)
     unplugs = Unplugs(cfg.faults.unplugs, w.vehicles, w.events)
     unplugs.run(window.start_s)  # an unplug at the day's start hits the upload
@@ -207,14 +209,20 @@ def _make_missions(w: Watch, plan: Plan, window: Window) -> list[list[MissionIte
     ]
 
 
-def _begin_shadows(w: Watch, day: DayWatch, plan: Plan, wanted: list[bool], window: Window) -> None:
-    """The energy shadows of the vehicles that report no battery: from the plan's battery at the
-    window's first hour (the prediction's)."""
+def _begin_shadows(
+    w: Watch, day: DayWatch, plan: Plan, wanted: list[bool], window: Window, model: Scenario | None
+) -> None:
+    """The energy shadows of the vehicles that report no battery (with ``model``, the run's energy
+    model: of every vehicle, on its airframe): from the plan's battery at the window's first hour (the
+    prediction's)."""
     fh = window.first_hour
     start = plan.start_batteries()
     pred = day.summary.pred_batt
-    e0 = [(float(pred[fh - 1][i]) if fh else start[i]) if want else None for i, want in enumerate(wanted)]
-    w.tracker.begin_shadows(e0, fh * 3600.0)
+    every = [True] * len(wanted) if model is not None else wanted
+    e0 = [(float(pred[fh - 1][i]) if fh else start[i]) if want else None for i, want in enumerate(every)]
+    shadow_model = None if model is None else dataclasses.replace(plan.scenario, airframe=model.airframe)
+    own = [not want for want in wanted]
+    w.tracker.begin_shadows(e0, fh * 3600.0, window.end_s, shadow_model, own)
 
 
 def _finish(

@@ -9,7 +9,8 @@ Layout (every message JSON-encoded, every channel with a JSON Schema):
 * ``/tf`` ``foxglove.FrameTransform``: ``site`` (ENU at the plan origin) -> ``uav<i>``;
 * ``/events`` ``foxglove.Log``: item reached, mode changes, deviations, warnings;
 * ``/uav<i>/twin/battery`` ``uavtwin.ShadowBattery``: the energy shadow of a vehicle that reports no
-  battery energy of its own (a real autopilot);
+  battery energy of its own (a real autopilot; every vehicle with ``run --energy-model``), beside the
+  consumption the vehicle measured itself;
 * ``/executor/retries`` ``uavtwin.Retry``: every protocol retry;
 * metadata ``plan``/``scenario``/``run``/``summary`` and attachments ``plan.json``/``scenario.json``.
 

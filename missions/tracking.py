@@ -15,7 +15,8 @@ from uav_twin.missions.dialects import DIALECTS, Dialect
 from uav_twin.missions.events import RunEvents
 from uav_twin.missions.items import level_of_alt
 from uav_twin.missions.routing import Publish
-from uav_twin.missions.shadow import EnergyShadow
+from uav_twin.missions.shadow import EnergyMeter, EnergyShadow
+from uav_twin.missions.summary.schema import rounded
 from uav_twin.twin.model import physics
 from uav_twin.twin.model.scenario import Scenario
 
@@ -38,7 +39,9 @@ class VehicleState:
     current: int = 0  # MISSION_CURRENT.seq
     home: tuple[int, int] | None = None  # HOME_POSITION (lat, lon), 1e-7 deg
     readiness: dict[str, Any] = field(default_factory=dict)  # what its dialect's ``ready`` reads
-    shadow: EnergyShadow | None = None  # the energy shadow of a vehicle that reports no battery energy
+    shadow: EnergyShadow | None = None  # the energy model over its flown motion (see begin_shadows)
+    meter: EnergyMeter | None = None  # the energy it measured itself, beside its shadow
+    stands_in: bool = True  # its shadow's battery is its battery (it reports none of its own)
 
     @property
     def in_mission(self) -> bool:
@@ -61,11 +64,22 @@ class Tracker:
         for st, d in zip(self.states, dialects, strict=True):
             st.dialect = d
 
-    def begin_shadows(self, e0_wh: list[float | None], t0_s: float) -> None:
-        """An energy shadow from simulated ``t0_s`` for each vehicle with a start battery in ``e0_wh``."""
-        for st, e0 in zip(self.states, e0_wh, strict=True):
+    def begin_shadows(
+        self,
+        e0_wh: list[float | None],
+        t0_s: float,
+        t1_s: float,
+        model: Scenario | None = None,
+        own: list[bool] | None = None,
+    ) -> None:
+        """An energy shadow (on ``model``'s airframe; None: the plan's) and an energy meter from
+        simulated ``t0_s`` to ``t1_s`` for each vehicle with a start battery in ``e0_wh``; ``own[i]``:
+        vehicle i reports its own battery, so its shadow only judges its energy."""
+        for k, (st, e0) in enumerate(zip(self.states, e0_wh, strict=True)):
             if e0 is not None:
-                st.shadow = EnergyShadow(self.scenario, e0, t0_s)
+                st.shadow = EnergyShadow(model or self.scenario, e0, t0_s)
+                st.meter = EnergyMeter(t0_s, t1_s)
+                st.stands_in = not (own and own[k])
 
     def heard_from(self, now: float) -> None:
         """Each vehicle counts as heard from ``now`` (wall s) if it never was (the day's start)."""
@@ -111,16 +125,31 @@ class Tracker:
         known = st.landed not in (None, gcs.mavlink.MAV_LANDED_STATE_UNDEFINED)  # else: by the altitude
         down = st.landed == gcs.mavlink.MAV_LANDED_STATE_ON_GROUND or st.armed is False
         times = sh.sample(t, d["relative_alt"] / 1000.0, vz_up, vh, down if known else None)
+        m = st.meter
         for k, ts in enumerate(times):
-            b, h, u = sh.start if k < len(times) - 1 else (sh.battery_wh, sh.harvest_wh, sh.used_wh)
+            start = k < len(times) - 1
+            b, h, u = sh.start if start else (sh.battery_wh, sh.harvest_wh, sh.used_wh)
             rec = {
                 "battery_wh": round(b, 4),
                 "harvest_wh": round(h, 4),
                 "used_wh": round(u, 4),
                 "power_w": round(sh.power_w, 3),
+                "model_wh": 0.0 if start else round(sh.drawn_wh, 4),
+                "vehicle_wh": rounded(m.used_wh) if m else None,
+                "vehicle_w": rounded(m.power_w, 3) if m else None,
+                "stands_in": st.stands_in,
             }
             self.publish(i, "TWIN_BATTERY", rec, self.clock.epoch_ns + round(ts * 1e9))
-        st.battery_wh = sh.battery_wh
+        if st.stands_in:
+            st.battery_wh = sh.battery_wh
+
+    def battery_status(self, i: int, d: dict[str, Any], t_ns: int) -> None:
+        if (m := self.states[i].meter) is not None:
+            m.battery_status((t_ns - self.clock.epoch_ns) / 1e9, d)
+
+    def sys_status(self, i: int, d: dict[str, Any], t_ns: int) -> None:
+        if (m := self.states[i].meter) is not None:
+            m.sys_status((t_ns - self.clock.epoch_ns) / 1e9, d)
 
     def landed(self, i: int, d: dict[str, Any], t_ns: int) -> None:
         self.states[i].landed = d["landed_state"]
@@ -129,8 +158,11 @@ class Tracker:
         self.states[i].current = d["seq"]
 
     def named_value(self, i: int, d: dict[str, Any], t_ns: int) -> None:
+        st = self.states[i]
         if d["name"] == "BATT_WH":
-            self.states[i].battery_wh = d["value"]
+            st.battery_wh = d["value"]
+        elif st.meter is not None:
+            st.meter.named_value((t_ns - self.clock.epoch_ns) / 1e9, d["name"], d["value"])
 
     def home(self, i: int, d: dict[str, Any], t_ns: int) -> None:
         st = self.states[i]

@@ -1,8 +1,9 @@
 """What the log shows beside the raw MAVLink, for Foxglove: each UAV's LocationFix and FrameTransform
 (every ``location_every_s`` of simulated time), the fleet's SceneUpdate (every ``scene_every_s``), the
-energy shadow's battery (``/uav<i>/twin/battery``), the plan's battery at each hour end of the window
-(``/plan/battery``, written when the day begins), the UAVs serving against the plan's (``/fleet/serving``,
-with each scene) and the ground station's protocol retries (``/executor/retries``)."""
+energy shadow's battery beside the vehicle's measured consumption (``/uav<i>/twin/battery``), the
+plan's battery at each hour end of the window (``/plan/battery``, written when the day begins), the UAVs
+serving against the plan's (``/fleet/serving``, with each scene) and the ground station's protocol
+retries (``/executor/retries``)."""
 
 from __future__ import annotations
 
@@ -25,13 +26,35 @@ from uav_twin.twin.model.evaluate import min_serving
 
 SHADOW_SCHEMA = {
     "title": "uavtwin.ShadowBattery",
-    "description": "The executor's energy shadow: twin.model.physics over this vehicle's flown motion",
+    "description": "The executor's energy shadow (twin.model.physics over this vehicle's flown motion, on "
+    "the run's energy model) beside the energy the vehicle measured itself; energies since the window began",
     "type": "object",
     "properties": {
-        "battery_wh": {"type": "number", "description": "battery the plan's model gives, Wh"},
+        "battery_wh": {"type": "number", "description": "battery the model gives, Wh"},
         "harvest_wh": {"type": "number", "description": "solar energy stored since the window began, Wh"},
         "used_wh": {"type": "number", "description": "energy used since the window began, Wh"},
-        "power_w": {"type": "number", "description": "power drawn now, W"},
+        "power_w": {"type": "number", "description": "power the model draws now, W"},
+        "model_wh": {
+            "type": "number",
+            "description": "the model's consumption since the window began, not capped by an "
+            "empty battery, Wh",
+        },
+        "vehicle_wh": {
+            "type": ["number", "null"],
+            "description": "the consumption the vehicle measured since the window began (E_USED, "
+            "BATTERY_STATUS energy_consumed or current_consumed, SYS_STATUS V x I), Wh; null: it "
+            "reports none",
+        },
+        "vehicle_w": {
+            "type": ["number", "null"],
+            "description": "the power the vehicle reports drawing now (V x I), W; null: it reports none",
+        },
+        "stands_in": {
+            "type": "boolean",
+            "description": "battery_wh is the vehicle's battery of record (it reports none of its "
+            "own); false: the vehicle reports its own and this shadow only judges its energy "
+            "(run --energy-model)",
+        },
     },
     "required": ["battery_wh", "harvest_wh", "used_wh"],
 }

@@ -91,15 +91,22 @@ def watch_links(
 
 
 def watch_day(
-    w: Watch, plan: Plan, missions: list[list[MissionItem]], window: Window, replanner: Replanner | None
+    w: Watch,
+    plan: Plan,
+    missions: list[list[MissionItem]],
+    window: Window,
+    replanner: Replanner | None,
+    energy_tol_frac: float = 0.10,
 ) -> DayWatch:
     """The day's missions are known (made for each vehicle's dialect): the summary, its feed, the hour
-    gate and the deviation watch start."""
+    gate and the deviation watch (``energy_tol_frac``: RunConfig's) start."""
     summary = DaySummary(plan, missions, end_s=window.end_s, first_hour=window.first_hour)
     w.jobs.begin(summary)
     feed = SummaryFeed(summary, w.clock, w.events)
     gate = HourGate(summary, w.clock, w.states, w.silence, w.events)
-    dev = DeviationWatch(plan, summary, w.clock, w.events, w.states, w.silence, w.jobs, replanner)
+    dev = DeviationWatch(
+        plan, summary, w.clock, w.events, w.states, w.silence, w.jobs, replanner, energy_tol_frac
+    )
     day = DayWatch(summary, feed, gate, dev)
     w.router.route(route_table(w, day))
     return day
@@ -120,7 +127,8 @@ def route_table(w: Watch, day: DayWatch | None = None) -> Table:
         "MISSION_ITEM_REACHED": first("MISSION_ITEM_REACHED"),
         "MISSION_CURRENT": [*first("MISSION_CURRENT"), tr.current],
         "NAMED_VALUE_FLOAT": [*first("NAMED_VALUE_FLOAT"), tr.named_value],
-        "BATTERY_STATUS": first("BATTERY_STATUS"),
+        "BATTERY_STATUS": [*first("BATTERY_STATUS"), tr.battery_status],
+        "SYS_STATUS": [tr.sys_status],
         "TWIN_BATTERY": [views.shadow_battery, *first("TWIN_BATTERY")],
         "HEARTBEAT": [tr.heartbeat_seen, silence.heartbeat, tr.heartbeat],
         "ATTITUDE": [views.attitude],
@@ -134,4 +142,5 @@ def route_table(w: Watch, day: DayWatch | None = None) -> Table:
         table["MISSION_CURRENT"].insert(-1, day.gate.current)
         table["NAMED_VALUE_FLOAT"].append(day.deviation.named_value)
         table["BATTERY_STATUS"].append(day.deviation.battery_status)
+        table["TWIN_BATTERY"].append(day.deviation.energy)
     return {name: hs for name, hs in table.items() if hs}

@@ -42,6 +42,8 @@ class DayView(Protocol):
 
     def battery_series(self, uav: int) -> HourSeries: ...
 
+    def energy_wh(self, uav: int) -> tuple[float, float]: ...
+
 
 def judged_hours(day: DayView) -> np.ndarray:
     """The hours the summary judges: the flown window's, from ``first_hour`` to the hour ``end_s`` (sim
@@ -77,6 +79,7 @@ def summary_document(day: DayView) -> dict[str, Any]:
         "days": day_records(plan.scenario, hours),
         "hours": hours,
         "uavs": uavs,
+        "energy": energy_block(day),
     }
     if day.first_hour:
         doc["window_start"] = window_start_block(day, m)
@@ -93,6 +96,26 @@ def window_start_block(day: DayView, m: Measured) -> dict[str, Any]:
         "levels_planned": [int(v) for v in day.schedule[h]],
         "battery_wh": [rounded(v) for v in m.batt[h]],
         "battery_wh_predicted": [rounded(v) for v in day.pred_batt[h]],
+    }
+
+
+def energy_block(day: DayView) -> dict[str, Any]:
+    """Per UAV over the flown window: ``vehicle_wh`` the consumption the vehicle measured (null where it
+    reports none), ``model_wh`` the energy model's over the same trajectory, ``off_pct`` how far the
+    vehicle's is off the model's (% of the model's); the fleet's totals where every UAV has both."""
+    rows = []
+    for i in range(day.N):
+        v, m = day.energy_wh(i)
+        off = (v - m) / m * 100.0 if m > 0 else math.nan
+        rows.append(
+            {"uav": i, "vehicle_wh": rounded(v, 3), "model_wh": rounded(m, 3), "off_pct": rounded(off, 2)}
+        )
+    vs = [r["vehicle_wh"] for r in rows]
+    ms = [r["model_wh"] for r in rows]
+    return {
+        "vehicle_wh": None if None in vs else rounded(sum(vs), 3),
+        "model_wh": None if None in ms else rounded(sum(ms), 3),
+        "uavs": rows,
     }
 
 

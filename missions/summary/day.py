@@ -53,6 +53,11 @@ class DaySummary:
         self.harv = [HourSeries(T) for _ in range(N)]
         self.used = [HourSeries(T) for _ in range(N)]
         self.alt = [HourSeries(T, step=True) for _ in range(N)]
+        # the energy loop: the model's and the vehicle's consumption since the window began (Wh), from
+        # the energy shadow's records; a vehicle without one (the twin) reports its model's as E_USED
+        self.model_used = [HourSeries(T) for _ in range(N)]
+        self.vehicle_used = [HourSeries(T) for _ in range(N)]
+        self.own_used = [[math.nan, math.nan] for _ in range(N)]  # E_USED at the window's start, end
         self.reached: list[dict[int, float]] = [{} for _ in range(N)]
         self.late: list[list[int]] = [[] for _ in range(N)]
         self.inferred = [0] * N  # items known reached from MISSION_CURRENT only (their REACHED was lost)
@@ -93,6 +98,12 @@ class DaySummary:
 
     # ------------------------------------------------------------ one handler per message
     def _on_twin_battery(self, uav: int, t: float, d: dict[str, Any]) -> Events:
+        if t <= self.end_s and d.get("model_wh") is not None:
+            self.model_used[uav].add(t, d["model_wh"])
+            if d.get("vehicle_wh") is not None:
+                self.vehicle_used[uav].add(t, d["vehicle_wh"])
+        if not d.get("stands_in", True):
+            return []  # the vehicle reports its own battery: this shadow only judges its energy
         events = self._add_battery(uav, t, d["battery_wh"])
         self.harv[uav].add(t, d["harvest_wh"])
         self.used[uav].add(t, d["used_wh"])
@@ -106,6 +117,10 @@ class DaySummary:
             self.harv[uav].add(t, d["value"])
         elif key == "E_USED":
             self.used[uav].add(t, d["value"])
+            own = self.own_used[uav]
+            if self.first_hour * physics.SECONDS_PER_HOUR <= t <= self.end_s:
+                own[0] = d["value"] if math.isnan(own[0]) else own[0]
+                own[1] = d["value"]
         return []
 
     def _on_position(self, uav: int, t: float, d: dict[str, Any]) -> Events:
@@ -171,6 +186,27 @@ class DaySummary:
         """``uav``'s battery (Wh): the plan's model's (BATT_WH, the energy shadow), else the vehicle's
         BATTERY_STATUS."""
         return self.batt[uav] if self.batt[uav].t else self.batt_status[uav]
+
+    def energy_wh(self, uav: int) -> tuple[float, float]:
+        """(the vehicle's, the model's) consumption over the flown window so far, Wh: the energy
+        shadow's records where it has one, else the twin's own E_USED (the model it flies) for both;
+        NaN where unknown."""
+        m, v = self.model_used[uav], self.vehicle_used[uav]
+        if m.t:
+            return (v.v[-1] if v.t else math.nan), m.v[-1]
+        a, b = self.own_used[uav]
+        return b - a, b - a
+
+    def measured_battery_at(self, b: int) -> list[float]:
+        """Each UAV's battery at the boundary ``b`` (Wh; NaN: not seen): the battery of record (the
+        vehicle's own, else its energy shadow's) less what the vehicle measured beyond the model's
+        consumption where it measures it (the state to re-plan from)."""
+        out = []
+        for i in range(self.N):
+            e = self.batt[i].at_b[b]
+            dv = self.vehicle_used[i].at_b[b] - self.model_used[i].at_b[b]
+            out.append(e - dv if math.isfinite(dv) else e)
+        return out
 
     def levels_at(self, b: int, fallback: Any) -> np.ndarray:
         """[N] each UAV's level at the start of hour ``b`` from its logged altitude; ``fallback[i]``

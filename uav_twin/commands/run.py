@@ -24,6 +24,7 @@ from uav_twin.missions.config import (
 if TYPE_CHECKING:
     from uav_twin.missions.config import FaultConfig
     from uav_twin.missions.plan import Plan
+    from uav_twin.twin.model.scenario import Scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -109,6 +110,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="when the measured state breaks the rest of the plan, re-plan the remaining hours from it "
         "and upload the changed missions (without: report which constraint breaks and when)",
+    )
+    p.add_argument(
+        "--energy-model",
+        metavar="FILE",
+        help="judge the flight's energy by this scenario's airframe (a fitted one: uav-twin calibrate) "
+        "instead of the plan's: every vehicle gets the energy shadow on it; the plan stays",
+    )
+    p.add_argument(
+        "--energy-tol",
+        type=float,
+        default=RunConfig.energy_tol_frac,
+        metavar="SHARE",
+        help="warn when a vehicle's measured consumption parts from the energy model's by more than this "
+        f"share of the model's (default {RunConfig.energy_tol_frac:g})",
     )
     g = p.add_argument_group("real autopilots (SITL)")
     g.add_argument(
@@ -240,9 +255,24 @@ def run_config(args: argparse.Namespace, plan: Plan) -> RunConfig:
         ),
         twin=TwinConfig(shards=args.twin_shards, autopilot=args.twin_autopilot, timing=args.twin_timing),
         output=OutputConfig(progress=not args.no_progress, quiet=args.quiet),
+        energy_model=_energy_model(args.energy_model),
+        energy_tol_frac=args.energy_tol,
     )
     cfg.check_plan(plan)
     return cfg
+
+
+def _energy_model(path: str | None) -> Scenario | None:
+    """The scenario ``--energy-model`` names (one line when it is not one)."""
+    if path is None:
+        return None
+    from uav_twin.twin.model.errors import UavTwinError
+    from uav_twin.twin.model.scenario import load_scenario
+
+    try:
+        return load_scenario(path)
+    except UavTwinError as err:
+        raise UavTwinError(f"--energy-model: {err}") from None
 
 
 def _fault_config(args: argparse.Namespace, plan: Plan) -> FaultConfig:

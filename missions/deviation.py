@@ -218,6 +218,8 @@ class DeviationWatch:
             "trigger": why,
             "underway": underway,
             "state_wh": [rounded(v, 3) for v in e],
+            # re-planning: the state as the vehicles measured it (DaySummary.measured_battery_at)
+            "state_measured": self.replanner is not None,
             "capacity_wh": list(map(rounded, cap)),
             "failed": list(self.failed),
             "forecast": fc.to_dict(),

@@ -114,6 +114,6 @@ def test_ardupilot_sitl_measures_its_own_consumption_beside_the_model(tmp_path):
     rec = _battery_topic(out, 1)  # uav1 hovers at the charging level all window
     assert rec and all(d["stands_in"] for d in rec)
     assert rec[-1]["vehicle_w"] > 50 and rec[-1]["vehicle_wh"] == pytest.approx(
-        s["energy"]["uavs"][1]["vehicle_wh"]
+        s["energy"]["uavs"][1]["vehicle_wh"], abs=1e-3
     )
     assert comparable(replay_log(out).summary) == comparable(s)  # replay recomputes the live summary

@@ -171,8 +171,9 @@ class _Rederive:
         if not rec.get("underway"):
             return sched[b - 1].copy()
         lv = self.day.levels_at(b, sched[b - 1])  # an hour-boundary check: levels and state measured at b
+        measured = self.day.measured_battery_at(b) if rec.get("state_measured") else None
         for i in range(len(st.e)):
-            meas = self.day.batt[i].at_b[b]
+            meas = self.day.batt[i].at_b[b] if measured is None else measured[i]
             if not math.isfinite(meas):
                 continue  # no BATT_WH at that hour in the log: the executor used its prediction
             chk.states += 1
@@ -213,7 +214,8 @@ def check_deviation(plan: Plan, day: DaySummary, deviation: dict[str, Any]) -> D
     (:meth:`DaySummary.levels_at`), for a fault the schedule's level of the hour before.  An
     adopted re-plan's ``replan_forecast`` is re-run the same way under its new schedule.  The state of
     a boundary-triggered record must be the BATT_WH the log holds at that hour (within
-    ``BATT_WH_TOL``), where the log holds one.
+    ``BATT_WH_TOL``), where the log holds one; for a record with ``state_measured`` (a re-planning run),
+    that battery less what the vehicle measured beyond the model (:meth:`DaySummary.measured_battery_at`).
     """
     replans = list(deviation.get("replans") or [])
     walk = _Rederive(plan, day, replans, plan.schedule_array().astype(np.int64))

@@ -17,6 +17,7 @@ def format_summary(summary: dict[str, Any]) -> str:
     if dev:
         lines.append("")
         lines += _deviation_rows(dev)
+    lines += _energy_rows(summary.get("energy") or {})
     lines += _link_rows(summary.get("run", {}))
     lines.append("")
     lines.append(_totals_row(summary["totals"]))
@@ -87,6 +88,17 @@ def _deviation_rows(dev: dict[str, Any]) -> list[str]:
                 f"{fc.get('replan_breaks') or 'holds'}"
             )
     return lines
+
+
+def _energy_rows(energy: dict[str, Any]) -> list[str]:
+    """One row per UAV whose measured consumption is not its energy model's (none on the twin flying its
+    own model)."""
+    return [
+        f"uav{u['uav']} energy over the window: measured {_f(u['vehicle_wh'], 1)} Wh, the energy model "
+        f"{_f(u['model_wh'], 1)} Wh ({_f(u['off_pct'], 1)} %)"
+        for u in energy.get("uavs", [])
+        if u["vehicle_wh"] is not None and u["model_wh"] is not None and u["vehicle_wh"] != u["model_wh"]
+    ]
 
 
 def _link_rows(run: dict[str, Any]) -> list[str]:

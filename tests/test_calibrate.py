@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from support import free_base_port, sitl_build_or_skip
+from support import free_base_port, sitl_build_or_skip, uav_twin_argv
 from uav_twin.cli import main
 from uav_twin.missions.config import RunConfig
 from uav_twin.missions.demo import demo_plan
@@ -289,3 +289,60 @@ def test_ulog_reader_on_a_ulog_written_here(tmp_path):
     kinds = np.asarray(ph.kind)
     assert f.power_w[(kinds == "climb") & ph.fit] == pytest.approx(480.0)
     assert f.power_w[(kinds == "level") & ph.fit] == pytest.approx(320.0)
+
+
+def test_the_calibration_mission_flown_on_the_twin_fits_its_airframe(tmp_path, capsys):
+    from uav_twin.missions.plan import load_plan
+    from uav_twin.missions.window import parse_hours
+    from uav_twin.twin.model.scenario import save_scenario
+
+    fields = {f"airframe.{k}": v for k, v in TRUE.items()}
+    truth = Scenario().override(**fields, **{"battery.capacity_wh": 3000.0, "battery.initial_wh": 3000.0})
+    save_scenario(truth, tmp_path / "truth.toml")
+    cal = tmp_path / "cal.plan.json"
+    argv = ["calibrate", "--mission", "--out", str(cal), "--scenario", str(tmp_path / "truth.toml")]
+    assert main(argv) == 0
+    hours = capsys.readouterr().out.split("--hours ")[1].split()[0]
+    plan = load_plan(cal)
+    assert plan.n_uavs == 1 and [r[0] for r in plan.schedule] == [0, 1, 2, 0]
+    assert plan.scenario.airframe == truth.airframe and plan.scenario.levels == truth.levels
+    first, end_s = parse_hours(hours, plan.n_hours)
+    log = tmp_path / "cal.mcap"
+    res = run_plan(plan, log, RunConfig.headless(free_base_port(1), first_hour=first, end_s=end_s))
+    assert res.summary["totals"]["schedule_followed"] and res.summary["totals"]["items_missed"] == 0
+    fitted = tmp_path / "fitted.toml"
+    assert main(["calibrate", str(log), "--out", str(fitted)]) == 0
+    af = load_scenario(fitted).airframe
+    _within({k: getattr(af, k) for k in TRUE})
+
+
+@pytest.mark.parametrize(
+    "argv, why",
+    [
+        (["--out", "cal.toml"], "expected a plan file name ending .json"),
+        (["--out", "cal.json", "some.mcap"], "leave out the LOG files"),
+        (["--out", "cal.json", "--scenario", "nope.toml"], "scenario file not found"),
+        (["--out", "cal.json", "--fix", "p_static"], "belong to a fit"),
+    ],
+)
+def test_a_bad_calibration_mission_is_one_line_exit_2_and_nothing_written(tmp_path, argv, why):
+    r = subprocess.run(
+        uav_twin_argv("calibrate", "--mission", *argv),
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=60,
+    )
+    assert r.returncode == 2 and why in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not list(tmp_path.iterdir())
+
+
+def test_calibrate_without_logs_says_what_to_give(tmp_path):
+    r = subprocess.run(
+        uav_twin_argv("calibrate", "--out", "x.toml"),
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=60,
+    )
+    assert r.returncode == 2 and "--mission" in r.stderr and len(r.stderr.strip().splitlines()) == 1

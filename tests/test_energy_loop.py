@@ -117,3 +117,42 @@ def test_ardupilot_sitl_measures_its_own_consumption_beside_the_model(tmp_path):
         s["energy"]["uavs"][1]["vehicle_wh"], abs=1e-3
     )
     assert comparable(replay_log(out).summary) == comparable(s)  # replay recomputes the live summary
+
+
+def test_the_meter_reads_the_best_counter_from_the_window_start_on():
+    from uav_twin.missions.shadow import EnergyMeter
+
+    m = EnergyMeter(t0_s=3600.0, t1_s=7200.0)
+    assert m.source is None and m.used_wh != m.used_wh  # NaN: nothing measured yet
+    sys_status = {"voltage_battery": 12600, "current_battery": 2800}  # 12.6 V x 28 A = 352.8 W
+    for t in (3000.0, 3600.0, 3960.0):  # before the window: not counted
+        m.sys_status(t, sys_status)
+    assert m.source == "sys_status" and m.used_wh == pytest.approx(352.8 * 0.1)
+    assert m.power_w == pytest.approx(352.8)
+    bat = {"voltages": [12600] + [65535] * 9, "current_battery": 2800, "current_consumed": -1}
+    m.battery_status(3700.0, {**bat, "energy_consumed": 3600})  # hJ: 100 Wh since boot
+    m.battery_status(3960.0, {**bat, "energy_consumed": 4860})  # 135 Wh
+    assert m.source == "energy_consumed" and m.used_wh == pytest.approx(35.0)  # the better counter
+    m.battery_status(8000.0, {**bat, "energy_consumed": 9000})  # after the window: not counted
+    assert m.used_wh == pytest.approx(35.0)
+    m.named_value(3700.0, "E_USED", 10.0)
+    m.named_value(3800.0, "E_USED", 12.5)
+    assert m.source == "E_USED" and m.used_wh == pytest.approx(2.5)  # the twin's own: the best
+
+
+def test_replanning_starts_from_the_battery_the_vehicle_measured():
+    from uav_twin.missions.summary import DaySummary
+
+    plan = demo_plan(SCHED, spread_m=40.0, **LEVELS)
+    day = DaySummary(plan, first_hour=1)
+    rec = {"battery_wh": 500.0, "harvest_wh": 0.0, "used_wh": 0.0, "power_w": 0.0, "stands_in": True}
+    epoch = day.epoch_ns
+    for t, batt, model, vehicle in ((3600.0, 500.0, 0.0, 0.0), (7200.0, 300.0, 200.0, 300.0)):
+        d = {**rec, "battery_wh": batt, "used_wh": model, "model_wh": model, "vehicle_wh": vehicle}
+        for uav in (0, 1):
+            day.feed(uav, epoch + round(t * 1e9), "TWIN_BATTERY", {**d, "stands_in": uav == 0})
+    # uav0's shadow stands in for its battery: 100 Wh more measured than modelled is 100 Wh less in it;
+    # uav1 reports its own battery (its shadow only judges the energy): none of it stands in
+    assert day.batt[0].at_b[2] == 300.0 and day.measured_battery_at(2)[0] == pytest.approx(200.0)
+    assert day.energy_wh(0) == (300.0, 200.0) and day.energy_wh(1) == (300.0, 200.0)
+    assert day.measured_battery_at(2)[1] != day.measured_battery_at(2)[1]  # uav1's own: none fed here

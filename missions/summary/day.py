@@ -58,6 +58,7 @@ class DaySummary:
         self.model_used = [HourSeries(T) for _ in range(N)]
         self.vehicle_used = [HourSeries(T) for _ in range(N)]
         self.own_used = [[math.nan, math.nan] for _ in range(N)]  # E_USED at the window's start, end
+        self.stands_in = [False] * N  # the energy shadow's battery is the UAV's battery of record
         self.reached: list[dict[int, float]] = [{} for _ in range(N)]
         self.late: list[list[int]] = [[] for _ in range(N)]
         self.inferred = [0] * N  # items known reached from MISSION_CURRENT only (their REACHED was lost)
@@ -104,6 +105,7 @@ class DaySummary:
                 self.vehicle_used[uav].add(t, d["vehicle_wh"])
         if not d.get("stands_in", True):
             return []  # the vehicle reports its own battery: this shadow only judges its energy
+        self.stands_in[uav] = True
         events = self._add_battery(uav, t, d["battery_wh"])
         self.harv[uav].add(t, d["harvest_wh"])
         self.used[uav].add(t, d["used_wh"])
@@ -198,14 +200,14 @@ class DaySummary:
         return b - a, b - a
 
     def measured_battery_at(self, b: int) -> list[float]:
-        """Each UAV's battery at the boundary ``b`` (Wh; NaN: not seen): the battery of record (the
-        vehicle's own, else its energy shadow's) less what the vehicle measured beyond the model's
-        consumption where it measures it (the state to re-plan from)."""
+        """Each UAV's battery at the boundary ``b`` (Wh; NaN: not seen), the state to re-plan from: the
+        vehicle's own where it reports one; else its energy shadow's less what the vehicle measured
+        beyond the model's consumption, where it measures it."""
         out = []
         for i in range(self.N):
             e = self.batt[i].at_b[b]
             dv = self.vehicle_used[i].at_b[b] - self.model_used[i].at_b[b]
-            out.append(e - dv if math.isfinite(dv) else e)
+            out.append(e - dv if self.stands_in[i] and math.isfinite(dv) else e)
         return out
 
     def levels_at(self, b: int, fallback: Any) -> np.ndarray:

@@ -89,6 +89,8 @@ class EnergyShadow:
 
 #: the vehicle's energy counters, best first
 METER_SOURCES = ("E_USED", "energy_consumed", "current_consumed", "sys_status")
+#: currents (cA) that say "not measured": MAVLink's -1, and PX4's -1 A (its battery simulator, SIH)
+NO_CURRENT_CA = (-1, -100)
 _NONE = (math.nan, math.nan)
 
 
@@ -100,7 +102,9 @@ class EnergyMeter:
     the best counter's rise since then (:data:`METER_SOURCES` order), NaN while no counter has a
     sample in the window (``t0_s`` to ``t1_s``, simulated s since 00:00).  A battery monitor's
     counter (BATTERY_STATUS, SYS_STATUS) is net of any charging current; the twin's E_USED is its
-    gross consumption.  ``power_w``: the latest V x I the vehicle reported (W)."""
+    gross consumption.  ``power_w``: the latest V x I the vehicle reported (W).  A negative counter
+    and a current of :data:`NO_CURRENT_CA` are no measurement (PX4 SIH's battery simulator drains by
+    time, reporting -1 A and a falling current_consumed: its consumption is unknown)."""
 
     t0_s: float
     t1_s: float = math.inf
@@ -137,7 +141,7 @@ class EnergyMeter:
     def battery_status(self, t_s: float, d: dict) -> None:
         """BATTERY_STATUS: energy_consumed (hJ), else current_consumed (mAh) at the pack voltage."""
         volt = d["voltages"][0] if d.get("voltages") else 65535
-        if 0 < volt < 65535 and d.get("current_battery", -1) != -1:
+        if 0 < volt < 65535 and d.get("current_battery", -1) not in NO_CURRENT_CA:
             self.power_w = volt / 1e3 * d["current_battery"] / 1e2
         if d.get("energy_consumed", -1) >= 0:
             self._read("energy_consumed", t_s, d["energy_consumed"] / 36.0)
@@ -147,7 +151,7 @@ class EnergyMeter:
     def sys_status(self, t_s: float, d: dict) -> None:
         """SYS_STATUS voltage_battery (mV) x current_battery (cA), integrated (trapezoids)."""
         volt, amp = d["voltage_battery"], d["current_battery"]
-        if not (0 < volt < 65535) or amp == -1:
+        if not (0 < volt < 65535) or amp in NO_CURRENT_CA:
             return
         w = volt / 1e3 * amp / 1e2
         t_prev, w_prev = self._vi

@@ -11,10 +11,12 @@ re-planner) is given to :func:`missions.executor.run_plan` beside it.
 
 from __future__ import annotations
 
+import re
 import threading
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
 
+from uav_twin.twin.emulator.ports import GCS_PORT
 from uav_twin.twin.model.errors import UavTwinError
 
 if TYPE_CHECKING:
@@ -29,6 +31,21 @@ TWIN_TIMINGS = ("ideal", "autopilot")
 SITL_AUTOPILOTS = ("ardupilot", "px4")
 ON_STOP = ("land", "hold")
 MAX_SHARDS = 16
+
+
+def parse_gcs_out(value: str) -> tuple[str, int]:
+    """``--gcs-out udp:HOST:PORT`` -> (host, port); one line naming it and the fix if not."""
+    m = re.fullmatch(r"udp:(?://)?([^:/\s]+):(\d{1,5})", value.strip())
+    if not m:
+        raise UavTwinError(
+            f"--gcs-out {value!r}: expected udp:HOST:PORT, e.g. udp:127.0.0.1:{GCS_PORT} (QGroundControl)"
+        )
+    port = int(m.group(2))
+    if not 1 <= port <= 65535:
+        raise UavTwinError(
+            f"--gcs-out {value!r}: port {port} out of range 1..65535 (QGroundControl: {GCS_PORT})"
+        )
+    return m.group(1), port
 
 
 def _set(obj: object, name: str, value: object) -> None:
@@ -51,8 +68,16 @@ class LinkConfig:
     answer_timeout_s: float = 15.0  # wall s: a vehicle that sends no HEARTBEAT in this long never answered
     silent_s: float = 3.0  # wall s of heartbeat silence before a vehicle is reported silent
     signing_key: bytes | None = None  # MAVLink 2 signing of everything sent (32 bytes)
+    gcs_out: str | None = None  # udp:HOST:PORT: every vehicle's MAVLink mirrored to a ground station there
+    gcs_control: bool = False  # what that ground station sends reaches the vehicles (else it is dropped)
 
     def __post_init__(self) -> None:
+        if self.gcs_out is not None:
+            parse_gcs_out(self.gcs_out)
+        elif self.gcs_control:
+            raise UavTwinError(
+                "--gcs-control passes on what --gcs-out's ground station sends: give --gcs-out too"
+            )
         if not 0.05 <= self.protocol_timeout_s <= 60:
             raise UavTwinError(f"--protocol-timeout: expected 0.05..60 s, got {self.protocol_timeout_s}")
         if self.upload_deadline_s is not None and not self.upload_deadline_s > 0:
@@ -65,6 +90,11 @@ class LinkConfig:
             )
         if not self.silent_s > 0:
             raise UavTwinError(f"silent_s: expected a positive number of wall seconds, got {self.silent_s}")
+
+    @property
+    def gcs_out_address(self) -> tuple[str, int] | None:
+        """Where the vehicles' MAVLink is mirrored to (``--gcs-out``), or None."""
+        return None if self.gcs_out is None else parse_gcs_out(self.gcs_out)
 
 
 class Unplug(NamedTuple):
@@ -239,6 +269,12 @@ class RunConfig:
         printing nothing; ``fields``: any other of :class:`RunConfig`'s."""
         fields.setdefault("output", HEADLESS)
         return cls(speed=speed, base_port=base_port, **fields)  # type: ignore[arg-type]
+
+    @property
+    def avoid_ports(self) -> frozenset[int]:
+        """The ports the run's vehicle ports pass over: the ground stations' 14550 and ``--gcs-out``'s."""
+        gcs = self.link.gcs_out_address
+        return frozenset({GCS_PORT} if gcs is None else {GCS_PORT, gcs[1]})
 
     @property
     def starts_twin(self) -> bool:

@@ -26,6 +26,7 @@ from uav_twin.missions import gcs
 from uav_twin.missions.config import RunConfig, StopRequest
 from uav_twin.missions.dayloop import DayLoop, Unplugs
 from uav_twin.missions.dialects import uav_mission
+from uav_twin.missions.gcs_mirror import open_mirror
 from uav_twin.missions.items import MissionItem
 from uav_twin.missions.launch import Params, bring_up, start, upload
 from uav_twin.missions.mcaplog import McapLog
@@ -61,7 +62,7 @@ def _endpoints(plan: Plan, cfg: RunConfig, sitl: SitlFleet | None) -> list[tuple
         return [gcs.parse_url(u) for u in cfg.connect]
     if sitl is not None:
         return sitl.endpoints
-    return [("127.0.0.1", client_port(cfg.base_port, i)) for i in range(plan.n_uavs)]
+    return [("127.0.0.1", client_port(cfg.base_port, i, cfg.avoid_ports)) for i in range(plan.n_uavs)]
 
 
 def _start_sitl(plan: Plan, cfg: RunConfig, start_s: float) -> SitlFleet | None:
@@ -128,9 +129,10 @@ def run_plan(
     if out.exists() and out.is_dir():
         raise UavTwinError(f"--out {out}: is a folder; give a file name such as {out / 'day.mcap'}")
     spath = summary_path(out)
-    sitl = fleet = log = gs = None
+    sitl = fleet = log = gs = mirror = None
     warnings: list[str] = []
     try:
+        mirror = open_mirror(cfg.link.gcs_out_address, cfg.link.gcs_control)
         sitl = _start_sitl(plan, cfg, window.start_s)
         gs = _open_links(plan, cfg, sitl)
         log = _open_log(out, spath, cfg, plan, window)
@@ -139,7 +141,11 @@ def run_plan(
                 plan, cfg, window.start_s, None if window.twin_wh is None else list(window.twin_wh)
             )
         w = watch_links(gs, plan, log, cfg, window, sitl or fleet or ConnectedVehicles(), warnings)
+        if mirror is not None:
+            mirror.attach(gs, w.events)
         day, stopped, params = _fly(gs, w, plan, cfg, window, stop, replanner)
+        if mirror is not None:
+            mirror.report()
         summary = summary_document(w, day, gs, plan, cfg, window, out.name, wall0, stopped, params)
         return _finish(summary, log, out, spath, cfg, wall0, warnings)
     except BaseException as err:
@@ -155,8 +161,9 @@ def run_plan(
             if started is not None:
                 with contextlib.suppress(Exception):
                     started.stop()
-        if gs is not None:
-            gs.close()
+        for sock in (gs, mirror):
+            if sock is not None:
+                sock.close()
         if log is not None and not log.closed:
             log.close()
 

@@ -52,7 +52,12 @@ def start_fleet(
     faults = cfg.faults
     scen = faults.twin_scenario if faults.twin_scenario is not None else plan.scenario
     lf = _link_faults(plan, faults)
-    common = {"link_faults": lf, "fault_seed": faults.seed, "faults": list(faults.vehicle)}
+    common = {
+        "link_faults": lf,
+        "fault_seed": faults.seed,
+        "faults": list(faults.vehicle),
+        "avoid_ports": sorted(cfg.avoid_ports),
+    }
     if cfg.twin.process:
         make = FleetProcess if cfg.twin.shards <= 1 else FleetShards
         extra = {} if cfg.twin.shards <= 1 else {"shards": cfg.twin.shards}
@@ -196,6 +201,7 @@ def _child_fleet(cfg: dict[str, Any]) -> Any:
         t0_s=float(cfg.get("t0_s", 0.0)),
         initial_wh=cfg.get("initial_wh"),
         first_uav=int(cfg.get("first_uav", 0)),
+        avoid_ports=cfg.get("avoid_ports", ()),
     )
 
 
@@ -242,6 +248,7 @@ class FleetProcess:
         t0_s: float = 0.0,
         initial_wh: float | list[float] | None = None,
         first_uav: int = 0,
+        avoid_ports: Sequence[int] = (),
     ):
         import dataclasses
         import subprocess
@@ -267,6 +274,7 @@ class FleetProcess:
             "t0_s": t0_s,
             "initial_wh": None if initial_wh is None else _floats(initial_wh),
             "first_uav": int(first_uav),
+            "avoid_ports": [int(p) for p in avoid_ports],
         }
         self.send(json.dumps(cfg))
         first = self._answer(timeout_s)

@@ -8,6 +8,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from uav_twin.missions.gcs.link import GCS_SYSID
 from uav_twin.missions.gcs.transaction import Transaction
 
 
@@ -31,7 +32,7 @@ class Command(Transaction):
         )
 
     def on_message(self, msg: Any) -> None:
-        if msg.get_type() == "COMMAND_ACK" and msg.command == self.command:
+        if msg.get_type() == "COMMAND_ACK" and msg.command == self.command and _for_us(msg):
             if msg.result == mavlink.MAV_RESULT_IN_PROGRESS:
                 self._arm()
                 return
@@ -49,3 +50,9 @@ class Command(Transaction):
 
     def timeout_reason(self) -> str:
         return f"command {self.command} not acknowledged ({self.retries_text()})"
+
+
+def _for_us(ack: Any) -> bool:
+    """A COMMAND_ACK for this ground station (or for anyone): not one for another ground station on the
+    vehicle's link (``--gcs-control`` passes another's commands on)."""
+    return getattr(ack, "target_system", 0) in (0, GCS_SYSID)

@@ -137,6 +137,12 @@ class Link:
             self.mav
         )  # signed when signing is on for this link (twin.emulator.signing.enable_signing)
         self.mav.seq = (self.mav.seq + 1) & 0xFF
+        self.send_bytes(buf)
+
+    def send_bytes(self, buf: bytes) -> None:
+        """Send packed frames to the vehicle (nowhere before it was heard from)."""
+        if self.remote is None:
+            return
         with contextlib.suppress(OSError):  # a vanished vehicle shows up as silence, which is reported
             self.sock.sendto(buf, self.remote)
 

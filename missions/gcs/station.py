@@ -32,6 +32,9 @@ class GroundStation:
         self._fds = list(self._by_fd)
         self.transactions: dict[int, Transaction] = {}
         self.on_message: Callable[[Link, MsgType, dict[str, Any]], None] | None = None
+        #: every datagram a vehicle sent, as it came (vehicle index, bytes), before it is decoded
+        self.on_datagram: Callable[[int, bytes], None] | None = None
+        self._readers: dict[int, Callable[[], None]] = {}  # other sockets read in the loop: fd -> reader
         self.hb = mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
         )
@@ -48,6 +51,15 @@ class GroundStation:
                 lk.sock.close()
             raise
         return cls(links)
+
+    def add_reader(self, sock: Any, read: Callable[[], None]) -> None:
+        """Read ``sock`` in the same loop: ``read()`` is called whenever it is readable."""
+        self._readers[sock.fileno()] = read
+        self._fds.append(sock.fileno())
+
+    def send_raw(self, i: int, data: bytes) -> None:
+        """Send ``data`` (whole MAVLink frames, as they are) to vehicle ``i``."""
+        self.links[i].send_bytes(data)
 
     def close(self) -> None:
         for lk in self.links:
@@ -81,7 +93,10 @@ class GroundStation:
         decoded: list = []
         seqs: list[int] = []
         for fd in ready:
-            lk = self._by_fd[fd]
+            lk = self._by_fd.get(fd)
+            if lk is None:
+                self._readers[fd]()
+                continue
             sock = lk.sock
             n0 = n
             tx = self.transactions.get(lk.index)
@@ -93,6 +108,8 @@ class GroundStation:
                 except OSError:
                     break
                 lk.remote = addr
+                if self.on_datagram is not None:
+                    self.on_datagram(lk.index, data)
                 decoded.clear()
                 seqs.clear()
                 decode_datagram(data, decoded, lk.bad, seqs)

@@ -31,7 +31,7 @@ from uav_twin.twin.emulator.fleetstats import describe_link, fleet_stats
 from uav_twin.twin.emulator.link import VehicleLink
 from uav_twin.twin.emulator.netem import LinkFaults
 from uav_twin.twin.emulator.personality import personality
-from uav_twin.twin.emulator.ports import client_port
+from uav_twin.twin.emulator.ports import GCS_PORT, client_port
 from uav_twin.twin.emulator.vehicle import Vehicle
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.geo import LocalFrame
@@ -127,7 +127,8 @@ class FleetEmulator:
       SITL build: :class:`twin.emulator.personality.Timing`);
     * ``first_uav``: this emulator is one shard of a larger fleet: its ``n_uavs`` vehicles are the
       fleet's ``first_uav`` .. ``first_uav + n_uavs - 1`` (sysid, home, ports and link-fault seeds as
-      in the whole fleet); every index its methods and options take stays its own, 0-based.
+      in the whole fleet); every index its methods and options take stays its own, 0-based;
+    * ``avoid_ports``: ports the vehicles' client ports pass over besides 14550 (a ground station's).
     """
 
     def __init__(
@@ -151,6 +152,7 @@ class FleetEmulator:
         params: Mapping[str, float] | None = None,
         timing: str = "ideal",
         first_uav: int = 0,
+        avoid_ports: Iterable[int] = (),
     ):
         self.scenario = scenario if scenario is not None else Scenario()
         n = self.scenario.fleet.n_uavs if n_uavs is None else int(n_uavs)
@@ -158,6 +160,7 @@ class FleetEmulator:
             raise UavTwinError(f"--uavs: expected 1 to 250 vehicles, got {n}")
         self.n_uavs = n
         self._init_ports(first_uav, base_port, vehicle_port_base, bind, remote_host)
+        self.avoid_ports = frozenset({GCS_PORT, *(int(p) for p in avoid_ports)})
         self.personality = personality(autopilot)
         self.t0_s = _check_t0(t0_s)
         self.clock = SimClock(
@@ -352,7 +355,7 @@ class FleetEmulator:
 
     def client_port(self, i: int) -> int:
         """The port this shard's vehicle ``i`` sends to (the whole fleet's numbering, 14550 passed over)."""
-        return client_port(self.client_base, self.first_uav + i)
+        return client_port(self.client_base, self.first_uav + i, self.avoid_ports)
 
     def describe(self) -> list[str]:
         """One line per vehicle: where it listens and where it sends."""

@@ -62,7 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--base-port",
         type=int,
         default=RunConfig.base_port,
-        help="embedded twin: vehicle i talks to base+i, passing over 14550 (the ground stations' port)",
+        help="embedded twin: vehicle i talks to base+i, passing over 14550 (the ground stations' port) and "
+        "--gcs-out's port",
     )
     p.add_argument(
         "--timeout",
@@ -93,6 +94,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"on SIGINT/SIGTERM every UAV lands or holds (default {RunConfig.on_stop})",
     )
     p.add_argument("--signing-key", metavar="FILE", help="sign everything sent (MAVLink 2 signing, key file)")
+    p.add_argument(
+        "--gcs-out",
+        metavar="udp:HOST:PORT",
+        default=LinkConfig.gcs_out,
+        help="a live view: mirror every vehicle's MAVLink, as it comes, to a ground station there (e.g. "
+        "udp:127.0.0.1:14550 for QGroundControl): the whole fleet, each under its own system id; what it "
+        "sends back is dropped unless --gcs-control (default: none)",
+    )
+    p.add_argument(
+        "--gcs-control",
+        action="store_true",
+        default=LinkConfig.gcs_control,
+        help="pass what the --gcs-out ground station sends (commands, parameter and mission requests) on "
+        "to the vehicles it names",
+    )
     g = p.add_argument_group(
         "faults of the embedded twin (not with --connect: give them to `uav-twin twin` there)"
     )
@@ -228,6 +244,8 @@ def run_config(args: argparse.Namespace, plan: Plan) -> RunConfig:
             upload_deadline_s=args.upload_deadline,
             answer_timeout_s=args.timeout,
             signing_key=key,
+            gcs_out=args.gcs_out,
+            gcs_control=args.gcs_control,
         ),
         faults=_fault_config(args, plan),
         sitl=SitlConfig(

@@ -101,7 +101,7 @@ class Autopilot:
         self.armed = True
         self.armed_at = self.t
         self._ground_gen += 1
-        self._say(SEV_INFO, "Armed")
+        self._say(SEV_INFO, self.p.arm_text)
         self._arm_timers()
         if self._blocked is not None and self.mode == self.p.mission_mode:
             i, self._blocked = self._blocked, None
@@ -138,6 +138,8 @@ class Autopilot:
         self._ground_gen += 1
         self._say(SEV_INFO, text)
         p = self.p
+        if self.mode in p.disarm_leaves and self.on_ground:
+            self.mode = p.hold_mode
         if p.disarm_resets_mission and self.mode == p.mission_mode and self.mission_valid and self.mission:
             self._replace_ops()
             self.mission_state = MS_ACTIVE
@@ -145,7 +147,7 @@ class Autopilot:
 
     def _touchdown(self) -> None:
         if self.armed:
-            self._disarm("Landing detected, disarmed")
+            self._disarm(self.p.land_disarm_text)
 
     # ------------------------------------------------------------------ commands
     def arm(self, arm: bool, force: bool = False) -> int:
@@ -164,7 +166,10 @@ class Autopilot:
         self._disarm("Disarmed")
         return ACCEPTED
 
-    def takeoff(self, alt: float | None = None) -> int:
+    def takeoff(self, alt: float | None = None, climb: bool = True) -> int:
+        """Take off to ``alt`` m above home (None: MIS_TAKEOFF_ALT); ``climb`` False: a take-off the
+        autopilot accepts and never flies (it waits in the take-off mode, see
+        :attr:`twin.emulator.personality.Personality.far_takeoff_stays`)."""
         if not self.armed:
             self._say(SEV_WARNING, "Takeoff denied: disarmed")
             return DENIED
@@ -174,6 +179,8 @@ class Autopilot:
         self._pause_mission()
         self._replace_ops()
         self.mode = self.p.takeoff_mode
+        if not climb:
+            return ACCEPTED
         target = self.takeoff_alt if alt is None or not math.isfinite(alt) else alt
         self._queue_goto(None, target, tag="takeoff", speed=self.v_takeoff)
         self._ops.append(Op("call", fn=lambda: self._set_mode_quiet(self.p.after_takeoff_mode)))

@@ -174,6 +174,14 @@ class Personality:
     land_alt_param: str
     takeoff_speed_param: str  # a NAV_TAKEOFF climbs at this speed ("": the climb speed)
     takeoff_ramp_param: str  # s over which a take-off's climb speed ramps up ("": none)
+    # what a ground station flying by hand meets (MAVProxy, Mission Planner)
+    data_streams: bool = False  # REQUEST_DATA_STREAM sets the rate of its stream group (else ignored)
+    arm_text: str = "Armed"  # STATUSTEXT at arming
+    land_disarm_text: str = "Landing detected, disarmed"  # STATUSTEXT at the disarm after a landing
+    #: COMMAND_LONG NAV_TAKEOFF with finite param5 / param6 (lat / lon deg) far from the site (MAVProxy's
+    #: ``takeoff``: 0, 0): ACCEPTED, the take-off mode, no climb
+    far_takeoff_stays: bool = False
+    disarm_leaves: frozenset[str] = frozenset()  # modes a disarm on the ground leaves for the hold mode
 
     @property
     def first_item(self) -> int:
@@ -305,6 +313,12 @@ PX4 = Personality(
     land_alt_param="MPC_LAND_ALT1",
     takeoff_speed_param="MPC_TKO_SPEED",
     takeoff_ramp_param="MPC_TKO_RAMP_T",
+    arm_text="Armed by external command",  # PX4 SITL, arming by COMMAND_LONG
+    # PX4 SITL, armed, MAVProxy's ``takeoff 310`` (lat / lon 0, 0): no climb, AUTO.TAKEOFF until the
+    # preflight auto-disarm, then AUTO.LOITER (with lat / lon NaN it climbs to param7 m AMSL)
+    far_takeoff_stays=True,
+    # PX4 SITL: that take-off ends at the preflight auto-disarm, RTL at the landing's disarm, in AUTO.LOITER
+    disarm_leaves=frozenset({"AUTO.TAKEOFF", "AUTO.RTL"}),
 )
 
 _AP_GUIDED = _MANUAL | _STABILIZE | _GUIDED
@@ -401,6 +415,9 @@ ARDUPILOT = Personality(
     land_alt_param="LAND_ALT_LOW",
     takeoff_speed_param="",
     takeoff_ramp_param="",
+    data_streams=True,  # GCS_MAVLINK::handle_request_data_stream: SRx_ rates, Hz of the vehicle's clock
+    arm_text="Arming motors",  # ArduCopter SITL, arming by MAVProxy's "arm throttle"
+    land_disarm_text="Disarming motors",  # ArduCopter SITL, RTL's landing
 )
 
 PERSONALITIES: Mapping[str, Personality] = _ro({p.name: p for p in (PX4, ARDUPILOT)})

@@ -74,11 +74,18 @@ class CommandProtocol:
 
     def handlers(self) -> dict[str, Callable[[Any, tuple[int, int]], None]]:
         """The messages this protocol answers: MAVLink type name -> handler(msg, partner)."""
-        return {
+        out = {
             "COMMAND_LONG": self.on_command_long,
             "COMMAND_INT": self.on_command_int,
             "SET_MODE": self.on_set_mode,
         }
+        if self.v.p.data_streams:
+            out["REQUEST_DATA_STREAM"] = self.on_request_data_stream
+        return out
+
+    def on_request_data_stream(self, msg: Any, partner: tuple[int, int]) -> None:
+        """REQUEST_DATA_STREAM (MAVProxy's and Mission Planner's stream rates): no answer."""
+        self.streams.request_data_stream(msg.req_stream_id, float(msg.req_message_rate), bool(msg.start_stop))
 
     def on_command_long(self, msg: Any, partner: tuple[int, int]) -> None:
         """COMMAND_LONG: param1..param7 as sent (a position's altitude in param7 is AMSL)."""
@@ -132,6 +139,8 @@ class CommandProtocol:
     def _takeoff(self, p: Params, frame: int | None) -> Answer:
         """param7: altitude (COMMAND_INT: per its frame; COMMAND_LONG: m above home on ArduPilot, m AMSL
         on PX4); NaN = MIS_TAKEOFF_ALT."""
+        if frame is None and self.v.p.far_takeoff_stays and _far(self.v.s.site, p[4], p[5]):
+            return self.v.takeoff(None, climb=False), ()
         alt = p[6]
         relative = frame in REL_FRAMES or (frame is None and self.v.p.takeoff_alt_above_home)
         if math.isfinite(alt) and not relative:
@@ -197,3 +206,15 @@ class CommandProtocol:
             return UNSUPPORTED, ()
         frame = self.telemetry.w.frame(ENC["message_interval"], msgid, self.streams.interval_us(msgid))
         return ACCEPTED, [frame]
+
+
+#: deg of latitude or longitude from the site beyond which a take-off position is "far" (not in the area)
+FAR_DEG = 1.0
+
+
+def _far(site: Any, lat: float, lon: float) -> bool:
+    """Is (``lat``, ``lon``) deg a position far from the site (both finite, either more than
+    :data:`FAR_DEG` away)?"""
+    if not (math.isfinite(lat) and math.isfinite(lon)):
+        return False
+    return abs(lat - site.origin_lat) > FAR_DEG or abs(lon - site.origin_lon) > FAR_DEG

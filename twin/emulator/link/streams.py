@@ -33,6 +33,25 @@ _HOURLY = {
 }
 
 
+#: ArduPilot's stream groups (REQUEST_DATA_STREAM.req_stream_id) -> the twin's streams in each
+#: (ArduCopter's GCS_Mavlink.cpp: STREAM_EXTENDED_STATUS, STREAM_POSITION, STREAM_EXTRA1, STREAM_EXTRA3)
+DATA_STREAMS = {
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        M.MAVLINK_MSG_ID_SYS_STATUS,
+        M.MAVLINK_MSG_ID_MISSION_CURRENT,
+        M.MAVLINK_MSG_ID_GPS_RAW_INT,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    ),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA3: (
+        M.MAVLINK_MSG_ID_SYSTEM_TIME,
+        M.MAVLINK_MSG_ID_BATTERY_STATUS,
+        EKF_STATUS_REPORT,
+    ),
+}
+
+
 class StreamScheduler:
     """When each stream of one vehicle is due, in simulated seconds since 00:00 UTC."""
 
@@ -96,6 +115,17 @@ class StreamScheduler:
         self.due[msgid] = (math.floor(t / iv) + 1.0) * iv if math.isfinite(iv) else math.inf
         self.next_due = min(self.due.values())
         return ACCEPTED
+
+    def request_data_stream(self, stream_id: int, rate_hz: float, start: bool) -> None:
+        """REQUEST_DATA_STREAM (ArduPilot): every stream of group ``stream_id`` (MAV_DATA_STREAM_ALL:
+        of every group) at ``rate_hz`` per simulated s; ``start`` False or a rate of 0: off."""
+        groups = (
+            DATA_STREAMS.values() if stream_id == M.MAV_DATA_STREAM_ALL else [DATA_STREAMS.get(stream_id, ())]
+        )
+        interval_us = 1e6 / rate_hz if start and rate_hz > 0 else -1.0
+        for msgid in (m for group in groups for m in group):
+            if msgid in self.due:
+                self.set_interval(msgid, interval_us)
 
     def interval_us(self, msgid: int) -> int:
         """MESSAGE_INTERVAL's value for stream ``msgid``: simulated µs, -1 = off."""

@@ -73,7 +73,15 @@ def _start_sitl(plan: Plan, cfg: RunConfig, start_s: float) -> SitlFleet | None:
 
     sc = cfg.sitl
     return sitl_fleet(
-        plan, sc.autopilot, sc.dir, sc.speed, start_s, cfg.base_port, sitl_bin=sc.bin, sitl_params=sc.params
+        plan,
+        sc.autopilot,
+        sc.dir,
+        sc.speed,
+        start_s,
+        cfg.base_port,
+        sitl_bin=sc.bin,
+        sitl_params=sc.params,
+        avoid=cfg.avoid_ports,
     ).__enter__()
 
 

@@ -109,6 +109,7 @@ class SitlFleet(OwnTime):
     start_unix: float | None = None
     base_port: int = 14540
     params: dict[str, float] = field(default_factory=dict)
+    avoid: frozenset[int] = frozenset({GCS_PORT})  # ports the ground station listens on none of
     vehicles: list[Vehicle] = field(default_factory=list)
     _procs: list[subprocess.Popen] = field(default_factory=list)
     _logs: list[Path] = field(default_factory=list)
@@ -154,7 +155,7 @@ class SitlFleet(OwnTime):
                     continue
                 if k <= 9:
                     port = 14540 + k
-                    if port in taken or not _udp_free(port):
+                    if port in taken or port in self.avoid or not _udp_free(port):
                         continue
                     taken.add(port)
                 else:
@@ -168,7 +169,7 @@ class SitlFleet(OwnTime):
 
     def _free_port(self, taken: set[int]) -> int:
         port = self.base_port
-        while port in taken or port == GCS_PORT or not _udp_free(port):
+        while port in taken or port in self.avoid or not _udp_free(port):
             port += 1
         taken.add(port)
         return port
@@ -261,6 +262,7 @@ def sitl_fleet(
     *,
     sitl_bin: str | None = None,
     sitl_params: str | None = None,
+    avoid: frozenset[int] = frozenset({GCS_PORT}),
 ) -> Any:
     """A :class:`missions.sitl.SitlFleet` for ``plan`` (not started): one vehicle per UAV at its home,
     ArduCopter's UTC at the window's start ``start_s`` of the plan's day; the build as
@@ -275,4 +277,5 @@ def sitl_fleet(
         lat, lon = enu_to_latlon_e7(*home_xy(plan.scenario, i), plan.origin)
         homes.append((lat / 1e7, lon / 1e7, plan.origin[2]))
     start_unix = day_epoch_ns(plan) / 1e9 + start_s
-    return SitlFleet(build, homes, speed or sitl_speed(autopilot, plan.n_uavs), start_unix, base_port)
+    speedup = speed or sitl_speed(autopilot, plan.n_uavs)
+    return SitlFleet(build, homes, speedup, start_unix, base_port, avoid=avoid)

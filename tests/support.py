@@ -446,6 +446,19 @@ def use_workspace_sitl() -> None:
 use_workspace_sitl()
 
 
+def run_in_netns(script: str, cwd: Path, timeout: float) -> subprocess.CompletedProcess:
+    """Run the Python ``script`` (written to ``cwd/in_ns.py``) in a network namespace of its own (root,
+    ``unshare -n``, its loopback up): fixed ports such as 14550 are its own there."""
+    (cwd / "in_ns.py").write_text(script)
+    return subprocess.run(
+        ["unshare", "-n", "sh", "-c", f"ip link set lo up && exec {sys.executable} in_ns.py"],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+    )
+
+
 def sitl_build_or_skip(autopilot: str):
     """The SITL build of ``autopilot`` (``UAV_TWIN_SITL_DIR``, else the workspace's shared/sitl beside the
     project: :func:`use_workspace_sitl`), or skip the test with one line saying how to point at one."""

@@ -9,14 +9,13 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import sys
 import textwrap
 import time
 
 import pytest
 from pymavlink import mavutil
 
-from support import free_base_port, run_argv
+from support import free_base_port, run_argv, run_in_netns
 from uav_twin.cli import main
 from uav_twin.missions.demo import demo_plan
 
@@ -118,14 +117,7 @@ def test_a_run_mirrored_to_a_listener_holding_14550_flies(tmp_path):
         print(p.stderr.read()[-2000:], file=sys.stderr)
         """
     )
-    (tmp_path / "in_ns.py").write_text(script)
-    r = subprocess.run(
-        ["unshare", "-n", "sh", "-c", f"ip link set lo up && exec {sys.executable} in_ns.py"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=tmp_path,
-    )
+    r = run_in_netns(script, tmp_path, timeout=300)
     assert "RC 0 BEATS [1, 2, 3]" in r.stdout, r.stdout + r.stderr[-3000:]
 
 
@@ -137,6 +129,7 @@ def test_a_run_mirrored_to_a_listener_holding_14550_flies(tmp_path):
         (["--gcs-out", "udp:127.0.0.1:70000"], ["--gcs-out", "out of range"]),
         (["--gcs-out", "udp:127.0.0.1:0"], ["--gcs-out", "out of range"]),
         (["--gcs-control"], ["--gcs-control", "--gcs-out"]),
+        (["--gcs-out", "udp:no.such.host.invalid:14550"], ["--gcs-out", "cannot resolve"]),
     ],
 )
 def test_bad_gcs_out_is_one_line_exit_2_nothing_started(tmp_path, capsys, flags, words):
@@ -146,3 +139,13 @@ def test_bad_gcs_out_is_one_line_exit_2_nothing_started(tmp_path, capsys, flags,
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert all(w in err for w in words), err
     assert not out.exists() and not (tmp_path / "summary.json").exists()
+
+
+def test_the_runs_vehicle_ports_pass_over_14550_and_the_gcs_out_port():
+    from uav_twin.missions.config import LinkConfig, RunConfig
+    from uav_twin.twin.emulator.ports import client_port
+
+    cfg = RunConfig(link=LinkConfig(gcs_out="udp:127.0.0.1:14545"))
+    assert cfg.avoid_ports == {14545, 14550} and RunConfig().avoid_ports == {14550}
+    ports = [client_port(14540, i, cfg.avoid_ports) for i in range(17)]
+    assert ports == [*range(14540, 14545), *range(14546, 14550), *range(14551, 14559)]

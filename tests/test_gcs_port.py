@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import os
 import shutil
-import subprocess
-import sys
 import textwrap
 
 import pytest
 
+from support import run_in_netns
 from uav_twin.twin.emulator.ports import GCS_PORT, client_port, usual_holder
 
 
@@ -63,14 +62,7 @@ def test_a_run_on_the_default_ports_flies_beside_a_socket_holding_14550(tmp_path
         print("BAD", bad.returncode)
         """
     )
-    (tmp_path / "in_ns.py").write_text(script)
-    r = subprocess.run(
-        ["unshare", "-n", "sh", "-c", f"ip link set lo up && exec {sys.executable} in_ns.py"],
-        capture_output=True,
-        text=True,
-        timeout=900,
-        cwd=tmp_path,
-    )
+    r = run_in_netns(script, tmp_path, timeout=900)
     out = r.stdout
     assert "RC 0 HEARD 0" in out, out + r.stderr[-3000:]
     assert "BAD 0" in out, out + r.stderr[-3000:]  # 14549 + 17 ports, 14550 passed over

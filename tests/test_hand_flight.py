@@ -1,7 +1,9 @@
-"""Hand flight with MAVProxy's own commands (``mode guided``, ``arm throttle``, ``takeoff 20``,
-``mode rtl``) against ``uav-twin twin`` as ArduPilot and as PX4, and against the ArduCopter SITL build:
-where each vehicle went (the height it climbed to above home, back home, landed and disarmed), the
-twin's answers asserted to be what the real autopilot did.
+"""Hand flight with MAVProxy's own commands against ``uav-twin twin`` as ArduPilot and as PX4 and
+against the SITL builds (ArduCopter, PX4 SIH): ArduPilot ``mode guided``, ``arm throttle``, ``takeoff 20``,
+``mode rtl``; PX4 ``arm throttle``, ``takeoff H`` (which PX4 does not fly: MAVProxy sends lat / lon 0, 0),
+then ``long NAV_TAKEOFF ... H`` and ``long NAV_RETURN_TO_LAUNCH``.  Where each vehicle went (its modes,
+the height it climbed to above home, back home, landed and disarmed) is asserted to be what the real
+autopilot did (:data:`REAL`).
 
 MAVProxy (headless, its commands on stdin) is the vehicle's only ground station; it forwards what the
 vehicle sends to a side pymavlink listener (``--out``), which only listens: every wait is paced by the
@@ -53,7 +55,6 @@ class Seen:
     armed: bool = False
     mode: int = -1
     relalt: float = 0.0
-    fix: int = 0
     ekf: int = 0
     home: bool = False
     system_status: int = 0
@@ -63,7 +64,6 @@ class Seen:
     amsl: float = math.nan  # m
     texts: list[str] = field(default_factory=list)
     modes: list[tuple[float, int, bool]] = field(default_factory=list)  # (sim s, custom_mode, armed)
-    acks: list[tuple[float, int, int]] = field(default_factory=list)  # (sim s, command, result)
 
 
 class Side:
@@ -91,22 +91,18 @@ class Side:
         boot_ms = getattr(msg, "time_boot_ms", None)
         if boot_ms:
             s.sim = max(s.sim, boot_ms / 1e3)
+            if self._rate is None:
+                self._rate = (time.monotonic(), s.sim)
         if t == "GLOBAL_POSITION_INT":
             s.relalt = msg.relative_alt / 1e3
             s.lat, s.lon, s.amsl = msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3
             if s.armed:
                 s.max_relalt = max(s.max_relalt, s.relalt)
-            if self._rate is None:
-                self._rate = (time.monotonic(), s.sim)
         elif t == "HEARTBEAT" and msg.type != M.MAV_TYPE_GCS:
             s.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             s.mode, s.system_status = msg.custom_mode, msg.system_status
             if not s.modes or s.modes[-1][1:] != (s.mode, s.armed):
                 s.modes.append((s.sim, s.mode, s.armed))
-        elif t == "COMMAND_ACK":
-            s.acks.append((s.sim, msg.command, msg.result))
-        elif t == "GPS_RAW_INT":
-            s.fix = msg.fix_type
         elif t == "EKF_STATUS_REPORT":
             s.ekf = msg.flags
         elif t == "HOME_POSITION":
@@ -295,14 +291,16 @@ def fly_px4(hf: HandFlight) -> list[Phase]:
     return [first, hf.phase()]
 
 
-def hand_flight(master: str, side_port: int, cwd: Path, autopilot: str, asked: float) -> list[Phase]:
-    """The hand flight of ``autopilot``'s vehicle at ``master`` (:func:`fly_ardupilot`, :func:`fly_px4`)."""
+def hand_flight(
+    master: str, side_port: int, cwd: Path, autopilot: str, asked: float
+) -> tuple[list[Phase], str]:
+    """The hand flight of ``autopilot``'s vehicle at ``master`` (:func:`fly_ardupilot`, :func:`fly_px4`):
+    its phases and MAVProxy's console."""
     hf = HandFlight(master, side_port, cwd, autopilot, asked)
     try:
         assert hf.ready(), f"not ready to fly: {hf.side.seen}"
         phases = (fly_ardupilot if autopilot == "ardupilot" else fly_px4)(hf)
-        phases[-1].console = hf.mp.text()  # type: ignore[attr-defined]
-        return phases
+        return phases, hf.mp.text()
     finally:
         hf.close()
 
@@ -326,12 +324,12 @@ def twin(tmp_path: Path, autopilot: str) -> Iterator[int]:
             proc.kill()
 
 
-def _fly_twin(tmp_path: Path, autopilot: str) -> list[Phase]:
+def _fly_twin(tmp_path: Path, autopilot: str) -> tuple[list[Phase], str]:
     with twin(tmp_path, autopilot) as base:
         return hand_flight(f"udpin:127.0.0.1:{base}", base + 1, tmp_path, autopilot, TWIN_SPEED)
 
 
-def _fly_sitl(tmp_path: Path, autopilot: str) -> list[Phase]:
+def _fly_sitl(tmp_path: Path, autopilot: str) -> tuple[list[Phase], str]:
     from uav_twin.missions.sitl import SitlFleet
     from uav_twin.twin.model.scenario import Scenario
 
@@ -360,12 +358,13 @@ def _merged(names: list[str]) -> list[str]:
     return [n for k, n in enumerate(names) if k == 0 or names[k - 1] != n]
 
 
-def check_as_the_real_one(autopilot: str, phases: list[Phase]) -> None:
+def check_as_the_real_one(autopilot: str, flown: tuple[list[Phase], str]) -> None:
     """Each phase went where the real autopilot went: its modes, 20 m above home or not off the ground,
     down at home and disarmed at its end, and what it said."""
-    assert len(phases) == len(REAL[autopilot])
+    phases, console = flown
+    assert len(phases) == len(REAL[autopilot]), console[-3000:]
     for ph, (modes, climbed, texts) in zip(phases, REAL[autopilot], strict=True):
-        assert _merged(ph.modes) == modes, ph
+        assert _merged(ph.modes) == modes, (ph, console[-3000:])
         if climbed:
             assert TAKEOFF_M - 0.6 <= ph.max_relalt <= TAKEOFF_M + 2.5, ph  # PX4 SIH overshoots ~1.4 m
             assert ph.home_dist_m < 3.0, ph
@@ -393,7 +392,7 @@ if __name__ == "__main__":  # a measurement: python tests/test_hand_flight.py tw
 
     with tempfile.TemporaryDirectory() as d:
         fly = _fly_twin if sys.argv[1] == "twin" else _fly_sitl
-        phases = fly(Path(d), sys.argv[2])
+        phases, console = fly(Path(d), sys.argv[2])
         for ph in phases:
-            print({k: v for k, v in ph.__dict__.items() if k != "console"})
-        print(phases[-1].console[-3000:])  # type: ignore[attr-defined]
+            print(ph)
+        print(console[-3000:])

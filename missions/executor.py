@@ -9,7 +9,8 @@ mission for its autopilot, uploads them all concurrently (read back and compared
 them, and then, until the end of the flown window (:mod:`missions.window`), logs every MAVLink message
 to the MCAP log (:mod:`missions.mcaplog`) and watches the day against the plan's prediction
 (:mod:`missions.watch`, :mod:`missions.dayloop`).  The summary (:mod:`missions.summary`) is fed the
-exact dicts that go into the log, so ``uav-twin replay`` reproduces it.
+exact dicts that go into the log, so ``uav-twin replay`` reproduces it.  With ``--gcs-out`` every
+vehicle's datagrams are also mirrored to a ground station (:mod:`missions.gcs_mirror`).
 """
 
 from __future__ import annotations

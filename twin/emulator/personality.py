@@ -314,6 +314,7 @@ PX4 = Personality(
     takeoff_speed_param="MPC_TKO_SPEED",
     takeoff_ramp_param="MPC_TKO_RAMP_T",
     arm_text="Armed by external command",  # PX4 SITL, arming by COMMAND_LONG
+    land_disarm_text="Disarmed by landing",  # PX4 SITL, after "Landing detected" (RTL's landing)
     # PX4 SITL, armed, MAVProxy's ``takeoff 310`` (lat / lon 0, 0): no climb, AUTO.TAKEOFF until the
     # preflight auto-disarm, then AUTO.LOITER (with lat / lon NaN it climbs to param7 m AMSL)
     far_takeoff_stays=True,

@@ -9,7 +9,8 @@ mission for its autopilot, uploads them all concurrently (read back and compared
 them, and then, until the end of the flown window (:mod:`missions.window`), logs every MAVLink message
 to the MCAP log (:mod:`missions.mcaplog`) and watches the day against the plan's prediction
 (:mod:`missions.watch`, :mod:`missions.dayloop`).  The summary (:mod:`missions.summary`) is fed the
-exact dicts that go into the log, so ``uav-twin replay`` reproduces it.
+exact dicts that go into the log, so ``uav-twin replay`` reproduces it.  With ``--gcs-out`` every
+vehicle's datagrams are also mirrored to a ground station (:mod:`missions.gcs_mirror`).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from uav_twin.missions import gcs
 from uav_twin.missions.config import RunConfig, StopRequest
 from uav_twin.missions.dayloop import DayLoop, Unplugs
 from uav_twin.missions.dialects import uav_mission
+from uav_twin.missions.gcs_mirror import open_mirror
 from uav_twin.missions.items import MissionItem
 from uav_twin.missions.launch import Params, bring_up, start, upload
 from uav_twin.missions.mcaplog import McapLog
@@ -63,7 +65,7 @@ def _endpoints(plan: Plan, cfg: RunConfig, sitl: SitlFleet | None) -> list[tuple
         return [gcs.parse_url(u) for u in cfg.connect]
     if sitl is not None:
         return sitl.endpoints
-    return [("127.0.0.1", client_port(cfg.base_port, i)) for i in range(plan.n_uavs)]
+    return [("127.0.0.1", client_port(cfg.base_port, i, cfg.avoid_ports)) for i in range(plan.n_uavs)]
 
 
 def _start_sitl(plan: Plan, cfg: RunConfig, start_s: float) -> SitlFleet | None:
@@ -74,7 +76,15 @@ def _start_sitl(plan: Plan, cfg: RunConfig, start_s: float) -> SitlFleet | None:
 
     sc = cfg.sitl
     return sitl_fleet(
-        plan, sc.autopilot, sc.dir, sc.speed, start_s, cfg.base_port, sitl_bin=sc.bin, sitl_params=sc.params
+        plan,
+        sc.autopilot,
+        sc.dir,
+        sc.speed,
+        start_s,
+        cfg.base_port,
+        sitl_bin=sc.bin,
+        sitl_params=sc.params,
+        avoid=cfg.avoid_ports,
     ).__enter__()
 
 
@@ -130,9 +140,10 @@ def run_plan(
     if out.exists() and out.is_dir():
         raise UavTwinError(f"--out {out}: is a folder; give a file name such as {out / 'day.mcap'}")
     spath = summary_path(out)
-    sitl = fleet = log = gs = None
+    sitl = fleet = log = gs = mirror = None
     warnings: list[str] = []
     try:
+        mirror = open_mirror(cfg.link.gcs_out_address, cfg.link.gcs_control)
         sitl = _start_sitl(plan, cfg, window.start_s)
         gs = _open_links(plan, cfg, sitl)
         log = _open_log(out, spath, cfg, plan, window)
@@ -141,7 +152,11 @@ def run_plan(
                 plan, cfg, window.start_s, None if window.twin_wh is None else list(window.twin_wh)
             )
         w = watch_links(gs, plan, log, cfg, window, sitl or fleet or ConnectedVehicles(), warnings)
+        if mirror is not None:
+            mirror.attach(gs, w.events)
         day, stopped, params = _fly(gs, w, plan, cfg, window, stop, replanner)
+        if mirror is not None:
+            mirror.report()
         summary = summary_document(w, day, gs, plan, cfg, window, out.name, wall0, stopped, params)
         return _finish(summary, log, out, spath, cfg, wall0, warnings)
     except BaseException as err:
@@ -157,8 +172,9 @@ def run_plan(
             if started is not None:
                 with contextlib.suppress(Exception):
                     started.stop()
-        if gs is not None:
-            gs.close()
+        for sock in (gs, mirror):
+            if sock is not None:
+                sock.close()
         if log is not None and not log.closed:
             log.close()
 

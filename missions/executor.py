@@ -68,8 +68,9 @@ def _endpoints(plan: Plan, cfg: RunConfig, sitl: SitlFleet | None) -> list[tuple
     return [("127.0.0.1", client_port(cfg.base_port, i, cfg.avoid_ports)) for i in range(plan.n_uavs)]
 
 
-def _start_sitl(plan: Plan, cfg: RunConfig, start_s: float) -> SitlFleet | None:
-    """One SITL vehicle per UAV at its home, its clock at the window's start, or None."""
+def _start_sitl(plan: Plan, cfg: RunConfig, window: Window) -> SitlFleet | None:
+    """One SITL vehicle per UAV at its home at the window's speed-up, its clock at the window's
+    start, or None."""
     if not cfg.sitl.autopilot:
         return None
     from uav_twin.missions.sitl import sitl_fleet
@@ -79,8 +80,8 @@ def _start_sitl(plan: Plan, cfg: RunConfig, start_s: float) -> SitlFleet | None:
         plan,
         sc.autopilot,
         sc.dir,
-        sc.speed,
-        start_s,
+        window.sitl_speed,
+        window.start_s,
         cfg.base_port,
         sitl_bin=sc.bin,
         sitl_params=sc.params,
@@ -144,7 +145,7 @@ def run_plan(
     warnings: list[str] = []
     try:
         mirror = open_mirror(cfg.link.gcs_out_address, cfg.link.gcs_control)
-        sitl = _start_sitl(plan, cfg, window.start_s)
+        sitl = _start_sitl(plan, cfg, window)
         gs = _open_links(plan, cfg, sitl)
         log = _open_log(out, spath, cfg, plan, window)
         if cfg.starts_twin:

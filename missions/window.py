@@ -4,6 +4,8 @@ to be there in time, and the SITL speed-ups this machine sustains."""
 from __future__ import annotations
 
 import math
+import os
+import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -17,17 +19,41 @@ from uav_twin.twin.model.errors import UavTwinError
 if TYPE_CHECKING:
     from uav_twin.missions.config import RunConfig
 
-#: SITL speed-up by autopilot (simulated s per wall s): at most (``[0]``), and what the machine's cores
-#: sustain for the whole fleet (``[1]``: speed-up x vehicles).  ArduCopter runs in lockstep up to about
-#: 50x at two thirds of a core; PX4 SIH takes a core at 10x (9x achieved), and a PX4 starved of CPU stops
-#: answering its parameter protocol, so a fleet shares about 1.4 cores.
+#: SITL speed-up by autopilot (simulated s per wall s): at most (``[0]``), and what two idle cores
+#: sustain for the whole fleet (``[1]``: speed-up x vehicles), using ``FLEET_CORES`` of them.
+#: ArduCopter runs in lockstep up to about 50x at two thirds of a core; PX4 SIH takes a core at 10x (9x
+#: achieved), and a PX4 starved of CPU stops answering its parameter protocol and times its own sensors
+#: out (SIH is not in lockstep), so a fleet shares about 1.4 cores.
 SITL_SPEED = {"ardupilot": (50.0, 115.0), "px4": (10.0, 14.0)}
+FLEET_CORES = {"ardupilot": 1.5, "px4": 1.4}
+MIN_SITL_SPEED = 1.0  # the default never asks a SITL build to run slower than real time
 
 
-def sitl_speed(autopilot: str, n: int) -> float:
-    """The default SITL speed-up for ``n`` vehicles of ``autopilot`` on this machine."""
+def sitl_speed(autopilot: str, n: int, others: float | None = None) -> float:
+    """The default SITL speed-up for ``n`` vehicles of ``autopilot`` on this host: the fleet's sustained
+    speed-up scaled by the share of ``FLEET_CORES`` the fleet gets beside ``others`` tasks runnable
+    now (the kernel shares the cores out evenly; measured by :func:`runnable_others` when None)."""
     top, fleet = SITL_SPEED[autopilot]
-    return round(min(top, fleet / max(1, n)), 1)
+    n = max(1, n)
+    busy = runnable_others() if others is None else max(0.0, others)
+    cores = min(FLEET_CORES[autopilot], (os.cpu_count() or 1) * n / (n + busy))
+    return round(max(MIN_SITL_SPEED, min(top, fleet * cores / FLEET_CORES[autopilot] / n)), 1)
+
+
+def runnable_others(samples: int = 10, every_s: float = 0.03) -> float:
+    """Tasks runnable on this host besides the caller: the mean of ``/proc/stat``'s ``procs_running``
+    over ``samples`` reads ``every_s`` s apart, less the reading thread; 0.0 where it cannot be read."""
+    seen = []
+    for k in range(samples):
+        try:
+            with open("/proc/stat", "rb") as f:
+                line = next(ln for ln in f if ln.startswith(b"procs_running"))
+        except (OSError, StopIteration):
+            return 0.0
+        seen.append(int(line.split()[1]))
+        if k + 1 < samples:
+            time.sleep(every_s)
+    return max(0.0, sum(seen) / len(seen) - 1.0)
 
 
 CONNECT_SPEED = 100.0  # the speed assumed of --connect vehicles for the bring-up's allowance
@@ -42,7 +68,9 @@ class Window:
     The missions start at ``start_s`` (simulated s since 00:00; before ``first_hour``:00 by the time
     the UAVs need to reach their state then, ``prelude_s``, a margin and the bring-up's lead).
     ``epoch_ns``: unix time of the plan's 00:00; ``start_wh``: each UAV's battery at ``start_s``, Wh;
-    ``twin_wh``: what the embedded twin is given (None: the scenario's own)."""
+    ``twin_wh``: what the embedded twin is given (None: the scenario's own); ``sitl_speed``: the
+    speed-up asked of SITL vehicles (``--sitl-speed``, else :func:`sitl_speed` measured once here;
+    None without SITL)."""
 
     first_hour: int
     end_s: float
@@ -51,6 +79,7 @@ class Window:
     epoch_ns: int
     start_wh: tuple[float, ...]
     twin_wh: tuple[float, ...] | None
+    sitl_speed: float | None = None
 
     @property
     def last_hour(self) -> int:
@@ -79,7 +108,8 @@ def flown_window(plan: Plan, cfg: RunConfig) -> Window:
     first_hour, end_s = check_window(plan, cfg.first_hour, cfg.end_s)
     pre = prelude_s(plan, first_hour)
     sc = cfg.sitl
-    start_s = window_start_s(plan, first_hour, sc.autopilot, sc.speed, sc.bringup_wall_s, prelude=pre)
+    speed = sc.speed or (sitl_speed(sc.autopilot, plan.n_uavs) if sc.autopilot else None)
+    start_s = window_start_s(plan, first_hour, sc.autopilot, speed, sc.bringup_wall_s, prelude=pre)
     twin = twin_batteries(plan, first_hour, start_s)
     start = twin if twin is not None else plan.start_batteries()
     return Window(
@@ -90,6 +120,7 @@ def flown_window(plan: Plan, cfg: RunConfig) -> Window:
         epoch_ns=day_epoch_ns(plan),
         start_wh=tuple(start),
         twin_wh=None if twin is None else tuple(twin),
+        sitl_speed=speed,
     )
 
 

@@ -1,7 +1,9 @@
 """The vehicle's own battery in the loop: the summary's ``energy`` block lists per UAV the consumption the
 vehicle measured over the flown window beside the energy model's over the same trajectory; the deviation
 watch warns once per UAV when they part; ``run --energy-model FILE`` judges the flight by another
-scenario's airframe (the plan stays); a bad FILE is one line, exit 2, nothing written."""
+scenario's airframe (the plan stays); a bad FILE is one line, exit 2, nothing written.  The SITL
+vehicles' own measurement (ArduCopter's, and PX4 SIH's that measures nothing) is checked by the window
+tests/test_sitl_run.py flies."""
 
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ import subprocess
 
 import pytest
 
-from support import free_base_port, log_events, run_argv, sitl_build_or_skip
+from support import free_base_port, log_events, run_argv
 from uav_twin.missions.demo import demo_plan
 from uav_twin.missions.mcaplog import LogReader
 from uav_twin.tools.replay import comparable, replay_log
@@ -96,27 +98,6 @@ def test_a_bad_energy_model_is_one_line_exit_2_and_nothing_written(tmp_path, con
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "--energy-model" in lines[0] and why in lines[0], r.stderr
     assert not (tmp_path / "runs").exists()
-
-
-@pytest.mark.slow
-def test_ardupilot_sitl_measures_its_own_consumption_beside_the_model(tmp_path):
-    sitl_build_or_skip("ardupilot")
-    out = tmp_path / "day.mcap"
-    argv = run_argv(_plan(tmp_path), out, "--sitl", "ardupilot", "--hours", "1-1:03")
-    r = subprocess.run(argv, capture_output=True, text=True, timeout=400)
-    assert r.returncode == 0, r.stderr[-3000:]
-    s = json.loads((tmp_path / "summary.json").read_text())
-    for u in s["energy"]["uavs"]:
-        v, m = u["vehicle_wh"], u["model_wh"]
-        assert v is not None and m is not None, u  # measured by the vehicle, modelled by the shadow
-        # ArduCopter's motor model is not the paper's 5 kg UAV: measured, not the model's, but sane
-        assert v != pytest.approx(m, rel=0.02) and 0.3 * m < v < 4.0 * m, u
-    rec = _battery_topic(out, 1)  # uav1 hovers at the charging level all window
-    assert rec and all(d["stands_in"] for d in rec)
-    assert rec[-1]["vehicle_w"] > 50 and rec[-1]["vehicle_wh"] == pytest.approx(
-        s["energy"]["uavs"][1]["vehicle_wh"], abs=1e-3
-    )
-    assert comparable(replay_log(out).summary) == comparable(s)  # replay recomputes the live summary
 
 
 def test_the_meter_reads_the_best_counter_from_the_window_start_on():

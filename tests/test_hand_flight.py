@@ -385,6 +385,7 @@ def test_hand_flight_on_the_twin_goes_where_the_real_autopilot_goes(tmp_path, au
     check_as_the_real_one(autopilot, _fly_twin(tmp_path, autopilot))
 
 
+@pytest.mark.sitl
 @pytest.mark.slow
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_hand_flight_on_sitl(tmp_path, autopilot):

@@ -1,7 +1,8 @@
 """`uav-twin run --sitl ardupilot|px4 --sitl-dir TREE` flies a short window of a 2-UAV plan end to end on
 real SITL autopilots started from stock build trees (an ArduPilot checkout, a PX4-Autopilot checkout;
-MCAP read back, every item reached); a SIGKILLed executor leaves no SITL process behind; `--attach`
-resumes against SITL vehicles that run on (`uav-twin sitl`); bad input is one line, exit 2."""
+MCAP read back, every item reached, the vehicles' own energy beside the model's); a SIGKILLed executor
+leaves no SITL process behind; `--attach` resumes against SITL vehicles that run on (`uav-twin sitl`);
+bad input is one line, exit 2."""
 
 from __future__ import annotations
 
@@ -81,7 +82,26 @@ def test_run_sitl_flies_a_window_end_to_end(tmp_path, autopilot):
     assert shadow[0] > shadow[-1] > 0  # uav1 hovers at the charging level: the shadow battery drains
     timing = s["uavs"][0]["timing"]
     assert timing and all(reached >= hour * 3600.0 - 1.0 for _k, hour, _e, reached in timing)  # not early
+    _check_energy(s, topics, autopilot)
     assert comparable(replay_log(out).summary) == comparable(s)  # replay recomputes the live summary
+
+
+def _check_energy(s: dict, topics: dict, autopilot: str) -> None:
+    """The summary's ``energy`` block: the vehicle's own measurement beside the shadow's model.
+    ArduCopter's motor model is not the paper's 5 kg UAV: measured, not the model's, but sane; PX4
+    SIH's battery drains by time and reports a constant -1 A: nothing measured."""
+    for u in s["energy"]["uavs"]:
+        v, m = u["vehicle_wh"], u["model_wh"]
+        assert m is not None and m > 0, u
+        if autopilot == "px4":
+            assert v is None, u
+        else:
+            assert v is not None and v != pytest.approx(m, rel=0.02) and 0.3 * m < v < 4.0 * m, u
+    rec = [json.loads(m.data) for m in topics["/uav1/twin/battery"]]  # uav1 hovers all window
+    assert rec and all(d["stands_in"] for d in rec)
+    if autopilot == "ardupilot":
+        assert rec[-1]["vehicle_w"] > 50
+        assert rec[-1]["vehicle_wh"] == pytest.approx(s["energy"]["uavs"][1]["vehicle_wh"], abs=1e-3)
 
 
 @pytest.mark.slow

@@ -152,7 +152,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--sitl-speed",
         type=float,
         metavar="X",
-        help="SITL speed-up (default: what 2 cores sustain for the fleet; ArduCopter up to 50, PX4 up to 10)",
+        help=(
+            "SITL speed-up (default: what the cores free at the start sustain for the fleet, measured; "
+            "ArduCopter up to 50, PX4 up to 10)"
+        ),
     )
     add_bringup_wall(g)
     p.add_argument(

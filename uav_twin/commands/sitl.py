@@ -22,7 +22,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--hours", metavar="A-B", help="the window `uav-twin run --hours A-B` will fly (sets the clock)"
     )
     add_sitl_build_args(p)
-    p.add_argument("--sitl-speed", type=float, metavar="X", help="speed-up (default: what 2 cores sustain)")
+    p.add_argument(
+        "--sitl-speed",
+        type=float,
+        metavar="X",
+        help="speed-up (default: what the cores free at the start sustain, measured)",
+    )
     p.add_argument("--base-port", type=int, default=14540, metavar="P", help="first listen port (14540)")
     add_bringup_wall(p)
     p.set_defaults(func=run)
@@ -71,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.config import SitlConfig
     from uav_twin.missions.plan import load_plan
     from uav_twin.missions.sitl import sitl_fleet
-    from uav_twin.missions.window import parse_hours, window_start_s
+    from uav_twin.missions.window import parse_hours, sitl_speed, window_start_s
 
     plan = load_plan(Path(args.plan) if args.plan else default_plan_path())
     first_hour, _ = parse_hours(args.hours, plan.n_hours) if args.hours else (0, None)
@@ -83,9 +88,10 @@ def run(args: argparse.Namespace) -> int:
         speed=args.sitl_speed,
         bringup_wall_s=args.bringup_wall,
     )
-    start_s = window_start_s(plan, first_hour, sc.autopilot, sc.speed, sc.bringup_wall_s)
+    speed = sc.speed or sitl_speed(sc.autopilot, plan.n_uavs)  # measured once: the lead and the fleet
+    start_s = window_start_s(plan, first_hour, sc.autopilot, speed, sc.bringup_wall_s)
     fleet = sitl_fleet(
-        plan, sc.autopilot, sc.dir, sc.speed, start_s, args.base_port, sitl_bin=sc.bin, sitl_params=sc.params
+        plan, sc.autopilot, sc.dir, speed, start_s, args.base_port, sitl_bin=sc.bin, sitl_params=sc.params
     )
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -27,15 +27,17 @@ if TYPE_CHECKING:
 SITL_SPEED = {"ardupilot": (50.0, 115.0), "px4": (10.0, 14.0)}
 FLEET_CORES = {"ardupilot": 1.5, "px4": 1.4}
 MIN_SITL_SPEED = 1.0  # the default never asks a SITL build to run slower than real time
+EXECUTOR_TASKS = 1.0  # the executor's own share: it runs beside the fleet all day
 
 
 def sitl_speed(autopilot: str, n: int, others: float | None = None) -> float:
     """The default SITL speed-up for ``n`` vehicles of ``autopilot`` on this host: the fleet's sustained
-    speed-up scaled by the share of ``FLEET_CORES`` the fleet gets beside ``others`` tasks runnable
-    now (the kernel shares the cores out evenly; measured by :func:`runnable_others` when None)."""
+    speed-up scaled by the share of ``FLEET_CORES`` the fleet gets beside the executor and ``others``
+    tasks runnable now (the kernel shares the cores out evenly; measured by :func:`runnable_others`
+    when None)."""
     top, fleet = SITL_SPEED[autopilot]
     n = max(1, n)
-    busy = runnable_others() if others is None else max(0.0, others)
+    busy = EXECUTOR_TASKS + (runnable_others() if others is None else max(0.0, others))
     cores = min(FLEET_CORES[autopilot], (os.cpu_count() or 1) * n / (n + busy))
     return round(max(MIN_SITL_SPEED, min(top, fleet * cores / FLEET_CORES[autopilot] / n)), 1)
 

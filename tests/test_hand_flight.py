@@ -44,6 +44,9 @@ TAKEOFF_M = 20.0
 #: simulated s the vehicle may take to be ready (ArduCopter's EKF uses GPS at ~42 s), to climb, to
 #: return and land
 READY_S, CLIMB_S, RTL_S = 150.0, 60.0, 240.0
+#: simulated s the twin may take to be ready: MAVProxy asks for its streams (the EKF's among them) when
+#: it has started, in wall time, while the twin's clock runs at TWIN_SPEED (a busy host delays MAVProxy)
+TWIN_READY_S = 60.0 * TWIN_SPEED
 PREFLIGHT_S = 60.0  # PX4: armed on the ground, COM_DISARM_PRFLT (10 s) and its land detector
 #: m above home that are still the ground (PX4 SIH's altitude estimate jumps by up to 1.7 m)
 GROUND_M = 2.0
@@ -205,7 +208,8 @@ class HandFlight:
         self.side.conn.close()
 
     def ready(self) -> bool:
-        ok = self.side.until(lambda s: _ready(s, self.autopilot), READY_S, self.asked)
+        sim_s = TWIN_READY_S if self.asked == TWIN_SPEED else READY_S
+        ok = self.side.until(lambda s: _ready(s, self.autopilot), sim_s, self.asked)
         self.home = (self.side.seen.lat, self.side.seen.lon)
         return ok
 

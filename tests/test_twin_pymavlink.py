@@ -13,7 +13,6 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from support import DAY_PARAMS, LINK_LOST_S, free_base_port, paused_fleet, schedule_mission
 from uav_twin.twin.emulator.fleet import FleetEmulator
-from uav_twin.twin.emulator.link import mission as link_mission
 from uav_twin.twin.emulator.mavcodec import px4_custom_mode
 from uav_twin.twin.model import physics as ph
 from uav_twin.twin.model.scenario import Scenario
@@ -83,7 +82,7 @@ def test_charging_mission_energy_per_phase(fleet1) -> None:
     assert fleet.stats()["heartbeat_max_gap_s"] < LINK_LOST_S
 
 
-def test_mission_protocol_and_errors(fleet1, monkeypatch) -> None:
+def test_mission_protocol_and_errors(fleet1) -> None:
     fleet, gcs = fleet1
     ok = (M.MAV_CMD_NAV_TAKEOFF, 6, 0, 0, 0, 0, int(39.5071e7), int(-84.7452e7), 30.0)
     # unsupported command / frame / bad latitude, each refused with its MISSION_ACK
@@ -98,10 +97,10 @@ def test_mission_protocol_and_errors(fleet1, monkeypatch) -> None:
     )
     assert gcs.upload([(M.MAV_CMD_NAV_DELAY, 2, -1, 25, 0, 0, 0, 0, 0.0)]) == M.MAV_MISSION_INVALID_PARAM2
     assert fleet.vehicles[0].mission == []  # a refused upload leaves the old mission
-    # too many items / fence type
+    # too many items / a mission type no upload can have
     gcs.send(M.MAVLink_mission_count_message(1, 1, 5000, 0))
     assert gcs.recv_type("MISSION_ACK").type == M.MAV_MISSION_NO_SPACE
-    gcs.send(M.MAVLink_mission_count_message(1, 1, 3, M.MAV_MISSION_TYPE_FENCE))
+    gcs.send(M.MAVLink_mission_count_message(1, 1, 3, M.MAV_MISSION_TYPE_ALL))
     assert gcs.recv_type("MISSION_ACK").type == M.MAV_MISSION_UNSUPPORTED
     # an item with no upload in progress
     gcs.send(M.MAVLink_mission_item_int_message(1, 1, 0, 6, 16, 0, 1, 0, 0, 0, 0, 0, 0, 10.0, 0))
@@ -137,13 +136,19 @@ def test_mission_protocol_and_errors(fleet1, monkeypatch) -> None:
     gcs.send(M.MAVLink_mission_clear_all_message(1, 1, 0))
     assert gcs.recv_type("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
     assert fleet.vehicles[0].mission == []
-    # a stalled upload is re-requested, then cancelled (timeouts shortened for the test)
-    monkeypatch.setattr(link_mission, "MISSION_RETRY_S", 0.2)
-    monkeypatch.setattr(link_mission, "MISSION_MAX_RETRIES", 2)
+    # a stalled upload is re-requested, then given up as PX4 does (STATUSTEXT, no MISSION_ACK; the
+    # clock is paused, so the timers count wall seconds)
     gcs.send(M.MAVLink_mission_count_message(1, 1, 1, 0))
     seqs = [gcs.recv_type("MISSION_REQUEST_INT").seq for _ in range(3)]
     assert seqs == [0, 0, 0]
-    assert gcs.recv_type("MISSION_ACK", 3.0).type == M.MAV_MISSION_OPERATION_CANCELLED
+    seen: list[str] = []
+
+    def timeout_text(m) -> bool:
+        seen.append(m.get_type())
+        return m.get_type() == "STATUSTEXT" and m.text == "Operation timeout"
+
+    gcs.recv(timeout_text, 8.0)
+    assert "MISSION_ACK" not in seen
 
 
 def test_commands_params_streams(fleet1) -> None:

@@ -165,9 +165,12 @@ class Autopilot:
         return ACCEPTED
 
     def takeoff(self, alt: float | None = None) -> int:
-        if not self.armed:
-            self._say(SEV_WARNING, "Takeoff denied: disarmed")
-            return DENIED
+        if not self.armed:  # PX4: the takeoff mode, on the ground; ArduPilot: FAILED
+            if self.p.takeoff_disarmed == ACCEPTED:
+                self._pause_mission()
+                self._replace_ops()
+                self.mode = self.p.takeoff_mode
+            return self.p.takeoff_disarmed
         if self.no_climb:
             self._say(SEV_WARNING, "Takeoff denied: motor failure")
             return DENIED

@@ -75,6 +75,7 @@ class MissionExecutor:
         """No mission yet."""
         self.mission: list[MissionItem] = []
         self.current = self.p.first_item
+        self.current_unset = False  # uploaded, not yet run or set (MISSION_CURRENT per personality)
         self.mission_state = MS_NO_MISSION
         self.mission_valid = True
         self.mission_id = 0
@@ -92,6 +93,7 @@ class MissionExecutor:
         flagged = [it.seq for it in self.mission if it.current]
         cur = flagged[0] if flagged else min(self.current, n - 1)
         self.current = max(cur, min(p.first_item, n - 1), 0)
+        self.current_unset = not flagged
         takeoffs = [it for it in self.mission if it.command == NAV_TAKEOFF]
         two = len(takeoffs) > 1 or any(t.rel_alt <= 0 for t in takeoffs)
         self.mission_valid = not (p.single_takeoff and two)
@@ -150,6 +152,7 @@ class MissionExecutor:
         if not 0 <= seq < len(self.mission):
             return DENIED
         self.current = seq
+        self.current_unset = False
         if self.mode == self.p.mission_mode and self.mission_valid:
             self.mission_state = MS_ACTIVE
             self._replace_ops()
@@ -176,6 +179,7 @@ class MissionExecutor:
             self._mission_finished()
             return
         self.current = i
+        self.current_unset = False
         self.outbox.append(("current",))
         it = self.mission[i]
         cmd = it.command

@@ -23,7 +23,7 @@ from uav_twin.twin.emulator.link import HEARTBEAT_PERIOD_S, VehicleLink
 _MAX_STEP_S = 10.0  # max mode: never jump more than this much simulated time per turn
 _TURN_BUDGET_S = 0.02  # wall: at most this long simulating before servicing I/O again
 _IDLE_WAIT_S = 0.05
-_WALL_TICK_S = 0.1  # wall: mission-upload retries and timeouts are checked this often
+_WALL_TICK_S = 0.02  # wall: the mission protocol's timers are checked this often
 #: a fault to apply: (vehicle index, simulated s or None: now, kind, value)
 QueuedFault = tuple[int, float | None, str, float]
 

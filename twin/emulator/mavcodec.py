@@ -146,6 +146,7 @@ ENC = {
         "command_ack",
         "statustext",
         "param_value",
+        "param_error",
         "autopilot_version",
         "timesync",
         "message_interval",

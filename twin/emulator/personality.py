@@ -127,10 +127,20 @@ class Personality:
     gps_fix: int  # GPS_RAW_INT.fix_type once ready
     ekf_status: bool  # sends EKF_STATUS_REPORT (flags 0x33f)
     capabilities: int  # AUTOPILOT_VERSION bits beyond the twin's common ones
+    unknown_read_error: bool  # PARAM_REQUEST_READ of an unknown name / index: PARAM_ERROR (else silence)
+    takeoff_disarmed: int  # MAV_RESULT of NAV_TAKEOFF while disarmed (ACCEPTED: the takeoff mode, grounded)
     host_utc: bool  # SYSTEM_TIME's UTC is the host clock (else start UTC + simulated time)
     # mission protocol
     request_int: bool  # asks for items with MISSION_REQUEST_INT (else MISSION_REQUEST)
-    home_slot: bool  # seq 0 is replaced by home; the mission flies from seq 1
+    home_slot: bool  # seq 0 is replaced by home; the mission flies from seq 1 (read back until a clear)
+    current_before_start: int | None  # MISSION_CURRENT.seq after an upload until the mission runs or an
+    # item is made current (None: the current item)
+    upload_retry_s: float  # vehicle-clock s after which a missing item is asked for again
+    upload_timeout_s: float  # vehicle-clock s without a wanted item after which an upload is given up
+    upload_timeout_ack: int | None  # MISSION_ACK type sent when it is given up (None: none)
+    upload_timeout_text: tuple[int, str]  # STATUSTEXT (severity, text) sent then
+    out_of_sequence_ack: int | None  # MISSION_ACK type for an item other than the one asked for, before
+    # asking again (None: only asked again)
     delay_frames: frozenset[int] | None  # frames a NAV_DELAY may have (None: any)
     single_takeoff: bool  # a second NAV_TAKEOFF (or one at z = 0) makes the mission invalid
     invalid_text: str  # STATUSTEXT when a start finds no valid mission
@@ -241,9 +251,17 @@ PX4 = Personality(
     gps_fix=3,
     ekf_status=False,
     capabilities=16,  # MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    unknown_read_error=True,  # PARAM_ERROR, error MAV_PARAM_ERROR_DOES_NOT_EXIST
+    takeoff_disarmed=0,  # ACCEPTED: AUTO.TAKEOFF, still disarmed
     host_utc=True,
     request_int=True,
     home_slot=False,
+    current_before_start=None,
+    upload_retry_s=0.25,  # mavlink_mission: MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT
+    upload_timeout_s=5.0,  # ... MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT
+    upload_timeout_ack=None,
+    upload_timeout_text=(2, "Operation timeout"),
+    out_of_sequence_ack=None,
     delay_frames=frozenset({FRAME_MISSION}),
     single_takeoff=True,
     invalid_text="Mission start denied! No valid mission",
@@ -344,13 +362,23 @@ ARDUPILOT = Personality(
     gps_fix=6,
     ekf_status=True,
     capabilities=1 << 17,  # MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    unknown_read_error=False,
+    takeoff_disarmed=4,  # FAILED, no STATUSTEXT
     host_utc=False,
     request_int=False,
     home_slot=True,
+    current_before_start=0,
+    upload_retry_s=1.0,  # MissionItemProtocol: 1 s without the item asked for
+    upload_timeout_s=8.0,  # ... upload_timeout_ms
+    upload_timeout_ack=15,  # MAV_MISSION_OPERATION_CANCELLED
+    upload_timeout_text=(4, "Mission upload timeout"),
+    out_of_sequence_ack=13,  # MAV_MISSION_INVALID_SEQUENCE
     delay_frames=None,
     single_takeoff=False,
     invalid_text="",
-    readback_frames=_ro({FRAME_REL_INT: FRAME_REL, FRAME_MISSION: FRAME_GLOBAL}),
+    readback_frames=_ro(
+        {FRAME_REL_INT: FRAME_REL, FRAME_GLOBAL_INT: FRAME_GLOBAL, FRAME_MISSION: FRAME_GLOBAL}
+    ),
     readback_command_frames=_ro({NAV_DELAY: FRAME_GLOBAL}),
     readback_nan=0.0,
     readback_rules=(

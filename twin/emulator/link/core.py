@@ -16,7 +16,8 @@ The link does no waiting of its own: the fleet loop (``twin.emulator.fleetloop``
 :meth:`VehicleLink.receive`, :meth:`VehicleLink.emit_due`, :meth:`VehicleLink.heartbeat` and
 :meth:`VehicleLink.tick_wall`.
 Stream intervals are in *simulated* time; the heartbeat is in wall-clock time (2 Hz) whatever the
-speed, and so are link faults and mission-upload retries.
+speed, and so are link faults; the mission protocol's timers run on the vehicle's clock
+(:mod:`~.mission`), checked at every :meth:`VehicleLink.tick_wall`.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ class VehicleLink:
         self.telemetry = Telemetry(vehicle, self.w, fleet.clock, frame)
         self.streams = StreamScheduler(vehicle, self.telemetry)
         self.params = ParamProtocol(vehicle, self.telemetry)
-        self.mission = MissionProtocol(vehicle, self.telemetry, frame)
+        self.mission = MissionProtocol(vehicle, self.telemetry, frame, fleet.clock)
         self.commands = CommandProtocol(
             vehicle, self.telemetry, self.streams, self.params, fleet.clock, self.heartbeat
         )
@@ -272,6 +273,7 @@ class VehicleLink:
         self.remote = addr
 
     def tick_wall(self, wall_now: float) -> None:
-        """Mission-upload retries and timeouts at wall time ``wall_now`` (s)."""
+        """The mission protocol's timers (requests asked again, uploads given up) at wall time
+        ``wall_now`` (s)."""
         if self.mission.tick(wall_now):
             self.flush_pending()

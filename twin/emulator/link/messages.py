@@ -60,6 +60,8 @@ _CAPS = (
     | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
 _PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF  # v1.15.0 release
 _V_EMPTY, _V_FULL = 19.8, 25.2  # 6S pack voltage, V
@@ -128,12 +130,15 @@ class SystemMessages:
         v, p = self.v, self.p
         n = len(v.mission)
         seq = min(v.current, max(0, n - 1)) if n else 0
+        if v.current_unset and p.current_before_start is not None:
+            seq = p.current_before_start
         total = max(0, n - p.first_item) if n else (0 if p.home_slot else 65535)
         mode = 1 if v.mode == p.mission_mode else p.mission_mode_other
         return self.w.frame(ENC["mission_current"], seq, total, v.mission_state, mode)
 
     def autopilot_version(self) -> bytes:
-        """Capabilities (the twin's, no MAVLink FTP, and the personality's parameter encoding), version
+        """Capabilities (what the twin implements: mission, fence and rally protocols, COMMAND_INT,
+        MAVLink 2, and the personality's parameter encoding; no MAVLink FTP), version
         of a v1.15.0 release; uid = sysid."""
         return self.w.frame(
             ENC["autopilot_version"],

@@ -1,12 +1,18 @@
-"""The MAVLink mission protocol of one vehicle (mission type MISSION; fence and rally stay empty).
+"""The MAVLink mission protocol of one vehicle: mission types MISSION, FENCE and RALLY.
 
 * Upload: MISSION_COUNT, then the vehicle asks for each item in turn (MISSION_REQUEST_INT, or
   MISSION_REQUEST once a legacy MISSION_ITEM came or where the personality always does) and applies
-  the mission only when the last item
-  is accepted, never half of one.  A missing item is asked for again after :data:`MISSION_RETRY_S`
-  wall seconds, :data:`MISSION_MAX_RETRIES` times, then the upload is cancelled.  One partner
-  uploads at a time; an upload whose partner has been silent for :data:`MISSION_RETRY_S` gives way
-  to a new one.
+  the mission only when the last item is accepted, never half of one.  An item other than the one
+  asked for is asked for again (after the personality's MISSION_ACK, if it sends one).  The timers
+  run on the vehicle's clock (simulated seconds): a missing item is asked for again every
+  ``upload_retry_s``; an upload without a wanted item for ``upload_timeout_s`` is given up, with the
+  personality's STATUSTEXT and MISSION_ACK.  A paused clock, or one driven as fast as it can go
+  ("max"), keeps no pace a ground station could follow: there the timers count wall seconds; a
+  give-up never comes sooner than :data:`TIMEOUT_MIN_WALL_S` wall seconds (a ground station's round
+  trip on a busy host at a high speed-up).  One partner uploads at a time; an upload whose partner
+  has been silent for :data:`MISSION_RETRY_S` gives way to a new one.
+* Fence and rally items (MAV_CMD_NAV_FENCE_*, MAV_CMD_NAV_RALLY_POINT) are stored and read back as
+  the autopilot does; the twin flies no fence and returns to its home, not to a rally point.
 * Download: MISSION_REQUEST_LIST, MISSION_REQUEST_INT / MISSION_REQUEST.
 * MISSION_CLEAR_ALL, MISSION_SET_CURRENT, MISSION_ACK (the end of a download, or a cancel).
 
@@ -26,6 +32,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from uav_twin.twin.emulator.clock import SimClock
 from uav_twin.twin.emulator.link.telemetry import Telemetry
 from uav_twin.twin.emulator.personality import Personality
 from uav_twin.twin.emulator.vehicle import (
@@ -46,8 +53,14 @@ from uav_twin.twin.model.geo import LocalFrame
 
 M = mavlink
 MAX_MISSION_ITEMS = 1000
-MISSION_RETRY_S = 1.5  # wall: re-request a missing item after this long (MAVLink mission spec)
-MISSION_MAX_RETRIES = 5
+#: vehicle-clock s of silence after which another partner's MISSION_COUNT takes over an upload
+MISSION_RETRY_S = 1.5
+#: wall s an upload is kept at least before it is given up (see the module docstring)
+TIMEOUT_MIN_WALL_S = 0.5
+FENCE, RALLY = M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY
+#: the commands each stored mission type takes (fence: polygon and circle vertices, return point)
+_GEO_COMMANDS = {FENCE: frozenset(range(5000, 5005)), RALLY: frozenset({5100})}
+Stamp = tuple[float, float]  # (vehicle-clock s, wall s) of an event
 _POSITION_COMMANDS = {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_LAND, NAV_TAKEOFF}
 #: frames whose z is metres above the ground
 REL_FRAMES = {
@@ -62,14 +75,13 @@ _FLOAT_FRAME = {v: k for k, v in _INT_FRAME.items()}
 
 
 class _Upload:
-    """One upload in progress: its partner (sysid, compid), the items so far, wall times."""
+    """One upload in progress: its partner (sysid, compid), the items so far, when (:data:`Stamp`) the
+    vehicle last asked and the partner last moved the upload on."""
 
-    __slots__ = (
-        "count", "expected", "int_mode", "items", "last_rx", "last_tx", "mission_type", "partner", "retries",
-    )  # fmt: skip
+    __slots__ = ("count", "expected", "int_mode", "items", "last_rx", "last_tx", "mission_type", "partner")
 
     def __init__(
-        self, partner: tuple[int, int], count: int, mission_type: int, now: float, int_mode: bool = True
+        self, partner: tuple[int, int], count: int, mission_type: int, now: Stamp, int_mode: bool = True
     ):
         self.partner = partner
         self.count = count
@@ -78,19 +90,21 @@ class _Upload:
         self.expected = 0
         self.int_mode = int_mode
         self.last_tx = now
-        self.last_rx = now  # wall time the partner last moved the upload on
-        self.retries = 0
+        self.last_rx = now
 
 
 class MissionProtocol:
     """Upload, download, clear and set-current for one vehicle; answers go to the telemetry queue."""
 
-    def __init__(self, vehicle: Vehicle, telemetry: Telemetry, frame: LocalFrame):
+    def __init__(self, vehicle: Vehicle, telemetry: Telemetry, frame: LocalFrame, clock: SimClock):
         self.v = vehicle
         self.telemetry = telemetry
         self.geo = frame
+        self.clock = clock
         self.ground_amsl = vehicle.s.site.origin_alt  # m AMSL of the flat ground
         self.upload: _Upload | None = None
+        self.stored: dict[int, list[MissionItem]] = {FENCE: [], RALLY: []}
+        self.home_listed = vehicle.p.home_slot  # an empty mission reads back its home (until a clear)
         self._last_upload_done: tuple[tuple[int, int], int] | None = None  # (partner, count)
         self.refused = 0  # MISSION_ACKs sent with an error (upload refused or cancelled)
 
@@ -118,18 +132,28 @@ class MissionProtocol:
         """Ask the uploading partner for the item it owes next."""
         name = "mission_request_int" if up.int_mode else "mission_request"
         self.telemetry.reply(name, up.partner[0], up.partner[1], up.expected, up.mission_type)
-        up.last_tx = time.monotonic()
+        up.last_tx = self._now()
+
+    def _now(self, wall: float | None = None) -> Stamp:
+        return self.clock.now(), time.monotonic() if wall is None else wall
+
+    def _elapsed(self, since: Stamp, now: Stamp) -> float:
+        """Seconds from ``since`` to ``now`` on the vehicle's clock (wall seconds where the clock is
+        paused or runs as fast as it can: see the module docstring)."""
+        if self.clock.paused or self.clock.is_max:
+            return now[1] - since[1]
+        return now[0] - since[0]
 
     # ------------------------------------------------------------------ upload
     def on_count(self, msg: Any, partner: tuple[int, int]) -> None:
         """MISSION_COUNT: start an upload (0 items: clear the mission)."""
         mt = getattr(msg, "mission_type", 0)
-        if mt != M.MAV_MISSION_TYPE_MISSION:
+        if mt not in (M.MAV_MISSION_TYPE_MISSION, FENCE, RALLY):
             self._ack(partner, M.MAV_MISSION_UNSUPPORTED, mt)
             return
         up = self.upload
         if up is not None and up.partner != partner:
-            if time.monotonic() - up.last_rx < MISSION_RETRY_S:
+            if self._elapsed(up.last_rx, self._now()) < MISSION_RETRY_S:
                 self._ack(partner, M.MAV_MISSION_DENIED, mt)
                 return
             # an upload its partner abandoned does not lock the vehicle: cancel it, take the new one
@@ -141,10 +165,10 @@ class MissionProtocol:
             return
         if msg.count == 0:
             self.upload = None
-            self.v.clear_mission()
+            self._store(mt, [])
             self._ack(partner, M.MAV_MISSION_ACCEPTED, mt)
             return
-        self.upload = _Upload(partner, msg.count, mt, time.monotonic(), self.v.p.request_int)
+        self.upload = _Upload(partner, msg.count, mt, self._now(), self.v.p.request_int)
         self._request_item(self.upload)
 
     def on_item_int(self, msg: Any, partner: tuple[int, int]) -> None:
@@ -170,11 +194,14 @@ class MissionProtocol:
             return
         if not is_int:
             up.int_mode = False
-        if msg.seq != up.expected:
-            self._request_item(up)  # out of order: ask again for the one we need
+        if msg.seq != up.expected:  # out of order: ask again for the one we need
+            if self.v.p.out_of_sequence_ack is not None:
+                self._ack(partner, self.v.p.out_of_sequence_ack, mt)
+            self._request_item(up)
             return
         try:
-            item, err = self._convert_item(msg, is_int)
+            convert = self._convert_item if mt == M.MAV_MISSION_TYPE_MISSION else self._convert_geo
+            item, err = convert(msg, is_int)
         except (ValueError, OverflowError):  # a non-finite value where a number is needed
             item, err = None, M.MAV_MISSION_INVALID
         if err != M.MAV_MISSION_ACCEPTED:
@@ -183,28 +210,41 @@ class MissionProtocol:
             return
         up.items.append(item)  # type: ignore[arg-type]
         up.expected += 1
-        up.retries = 0
-        up.last_rx = time.monotonic()
+        up.last_rx = self._now()
         if up.expected < up.count:
             self._request_item(up)
             return
         self.upload = None
         self._last_upload_done = (partner, up.count)
-        self.v.set_mission(up.items)
+        self._store(mt, up.items)
         self._ack(partner, M.MAV_MISSION_ACCEPTED, mt)
 
-    def tick(self, wall_now: float) -> bool:
-        """Re-request a missing item, or cancel the upload after its retries (wall s); True if
-        something was queued."""
-        up = self.upload
-        if up is None or wall_now - up.last_tx < MISSION_RETRY_S:
-            return False
-        if up.retries >= MISSION_MAX_RETRIES:
-            self.upload = None
-            self._ack(up.partner, M.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
+    def _store(self, mission_type: int, items: list[MissionItem]) -> None:
+        """The items of a finished upload (none: cleared) become the vehicle's ``mission_type``."""
+        if mission_type == M.MAV_MISSION_TYPE_MISSION:
+            self.home_listed = self.home_listed and bool(items)
+            self.v.set_mission(items)
         else:
-            up.retries += 1
-            self._request_item(up)
+            self.stored[mission_type] = list(items)
+
+    def tick(self, wall_now: float) -> bool:
+        """Ask again for a missing item, or give the upload up (the personality's timers on the
+        vehicle's clock, see the module docstring); True if something was queued."""
+        up = self.upload
+        if up is None:
+            return False
+        p = self.v.p
+        now = self._now(wall_now)
+        late = self._elapsed(up.last_rx, now) >= p.upload_timeout_s
+        if late and now[1] - up.last_rx[1] >= TIMEOUT_MIN_WALL_S:
+            self.upload = None
+            self.telemetry.say(*p.upload_timeout_text)
+            if p.upload_timeout_ack is not None:
+                self._ack(up.partner, p.upload_timeout_ack, up.mission_type)
+            return True
+        if late or self._elapsed(up.last_tx, now) < p.upload_retry_s:
+            return False
+        self._request_item(up)
         return True
 
     # ------------------------------------------------------------------ item conversion
@@ -253,6 +293,25 @@ class MissionProtocol:
         )
         return item, M.MAV_MISSION_ACCEPTED
 
+    def _convert_geo(self, msg: Any, is_int: bool) -> tuple[MissionItem | None, int]:
+        """A fence or rally MISSION_ITEM(_INT), stored as sent (lat, lon degE7): (item, ACCEPTED) or
+        (None, UNSUPPORTED) for a command its mission type does not take."""
+        mt = getattr(msg, "mission_type", 0)
+        if msg.command not in _GEO_COMMANDS[mt]:
+            return None, M.MAV_MISSION_UNSUPPORTED
+        if is_int:
+            frame, xi, yi = msg.frame, int(msg.x), int(msg.y)
+        else:
+            if not (math.isfinite(msg.x) and math.isfinite(msg.y)):
+                return None, M.MAV_MISSION_INVALID_PARAM5_X
+            frame, xi, yi = _INT_FRAME.get(msg.frame, msg.frame), round(msg.x * 1e7), round(msg.y * 1e7)
+        item = MissionItem(
+            seq=msg.seq, frame=frame, command=msg.command, current=0, autocontinue=msg.autocontinue,
+            param1=msg.param1, param2=msg.param2, param3=msg.param3, param4=msg.param4,
+            x=xi, y=yi, z=float(msg.z), mission_type=mt, local=None, rel_alt=float(msg.z),
+        )  # fmt: skip
+        return item, M.MAV_MISSION_ACCEPTED
+
     def _home_item(self, msg: Any) -> MissionItem:
         """ArduPilot's seq 0: the home (NAV_WAYPOINT, frame GLOBAL, home lat/lon, AMSL altitude)."""
         pos = self.telemetry.position
@@ -263,10 +322,11 @@ class MissionProtocol:
         )  # fmt: skip
 
     def _items(self, mission_type: int) -> list[MissionItem]:
-        """The stored items of ``mission_type`` (ArduPilot's mission always holds its home)."""
+        """The stored items of ``mission_type`` (ArduPilot's empty mission holds its home until a
+        clear)."""
         if mission_type != M.MAV_MISSION_TYPE_MISSION:
-            return []
-        if not self.v.mission and self.v.p.home_slot:
+            return self.stored.get(mission_type, [])
+        if not self.v.mission and self.home_listed:
             return [self._home_item(None)]
         return self.v.mission
 
@@ -294,7 +354,7 @@ class MissionProtocol:
 
     # ------------------------------------------------------------------ download and the rest
     def on_request_list(self, msg: Any, partner: tuple[int, int]) -> None:
-        """MISSION_REQUEST_LIST: MISSION_COUNT (0 for fence and rally)."""
+        """MISSION_REQUEST_LIST: MISSION_COUNT of the mission type asked for."""
         mt = getattr(msg, "mission_type", 0)
         self.telemetry.reply("mission_count", partner[0], partner[1], len(self._items(mt)), mt)
 
@@ -336,11 +396,13 @@ class MissionProtocol:
             self.upload = None
 
     def on_clear_all(self, msg: Any, partner: tuple[int, int]) -> None:
-        """MISSION_CLEAR_ALL: clears the mission (and any upload); fence and rally are empty anyway."""
+        """MISSION_CLEAR_ALL: clears the mission type asked for (ALL: every one) and any upload."""
         mt = getattr(msg, "mission_type", 0)
-        if mt in (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_ALL):
-            self.upload = None
-            self.v.clear_mission()
+        every = mt == M.MAV_MISSION_TYPE_ALL
+        for kind in (M.MAV_MISSION_TYPE_MISSION, FENCE, RALLY):
+            if every or mt == kind:
+                self.upload = None
+                self._store(kind, [])
         self._ack(partner, M.MAV_MISSION_ACCEPTED, mt)
 
     def on_set_current(self, msg: Any, partner: tuple[int, int]) -> None:

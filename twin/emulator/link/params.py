@@ -2,9 +2,10 @@
 
 The table is the vehicle's (:class:`twin.emulator.params.ParamTable`: the personality's parameters with their
 real names, types and defaults, then the read-only ``TWIN_*`` ones).  On the wire, integer parameters
-travel as the personality does: PX4 puts the integer's bytes in the float field (bytewise) and ignores
-an integer sent with type REAL32; ArduPilot sends the value itself (C cast), echoes a set with the
-parameter's own type whatever type was sent, and does not answer for a name it does not know.
+travel as the personality does: PX4 puts the integer's bytes in the float field (bytewise), ignores
+an integer sent with type REAL32 and answers a read of a parameter it does not have with PARAM_ERROR;
+ArduPilot sends the value itself (C cast), echoes a set with the parameter's own type whatever type
+was sent, and does not answer for a name or index it does not know.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from uav_twin.twin.emulator.vehicle import SEV_WARNING, Vehicle
 
 M = mavlink
 _REAL32 = M.MAV_PARAM_TYPE_REAL32
+_DOES_NOT_EXIST = 1  # MAV_PARAM_ERROR
 
 
 class ParamProtocol:
@@ -62,15 +64,21 @@ class ParamProtocol:
         self.telemetry.queue.extend(self._value(n) for n in self.table.names)
 
     def on_request_read(self, msg: Any, partner: tuple[int, int]) -> None:
-        """One parameter by index (param_index >= 0) or by name; unknown ones get no answer."""
+        """One parameter by index (param_index >= 0) or by name; an unknown one gets PARAM_ERROR
+        DOES_NOT_EXIST (the name and index as asked) where the personality sends it, else nothing."""
         names = self.table.names
+        name = _pname(msg.param_id)
         if msg.param_index >= 0:
             if msg.param_index < len(names):
                 self.telemetry.queue.append(self._value(names[msg.param_index]))
-            return
-        name = _pname(msg.param_id)
-        if name in self.table:
+                return
+        elif name in self.table:
             self.telemetry.queue.append(self._value(name, index=self.v.p.read_by_name_index))
+            return
+        if self.v.p.unknown_read_error:
+            self.telemetry.reply(
+                "param_error", partner[0], partner[1], name.encode()[:16], msg.param_index, _DOES_NOT_EXIST
+            )
 
     def on_set(self, msg: Any, partner: tuple[int, int]) -> None:
         """Write a parameter (non-finite values keep the old one); answer with its PARAM_VALUE, then

@@ -82,8 +82,9 @@ def ready(gs: Station, autopilot: str, sim_s: float) -> None:
 
 
 @contextlib.contextmanager
-def vehicle(kind: str, autopilot: str) -> Iterator[Station]:
-    """One ready vehicle: a twin of personality ``autopilot`` or its SITL build (``kind``)."""
+def vehicle(kind: str, autopilot: str, twin_speed: float = TWIN_SPEED) -> Iterator[Station]:
+    """One ready vehicle: a twin of personality ``autopilot`` (at ``twin_speed``) or its SITL build
+    (``kind``)."""
     s = Scenario()
     base = free_base_port(1)
     home = (s.site.origin_lat, s.site.origin_lon, s.site.origin_alt)
@@ -91,10 +92,10 @@ def vehicle(kind: str, autopilot: str) -> Iterator[Station]:
         if kind == "twin":
             stack.enter_context(
                 FleetEmulator(
-                    s, n_uavs=1, base_port=base, speed=TWIN_SPEED, autopilot=autopilot, timing="autopilot"
+                    s, n_uavs=1, base_port=base, speed=twin_speed, autopilot=autopilot, timing="autopilot"
                 )
             )
-            gs = Station(base, TWIN_SPEED, min_wall_s=TWIN_MIN_WALL_S)
+            gs = Station(base, twin_speed, min_wall_s=TWIN_MIN_WALL_S)
         else:
             build = sitl_build(autopilot)
             fleet = stack.enter_context(SitlFleet(build, [home], speedup=SPEEDUP[autopilot], base_port=base))

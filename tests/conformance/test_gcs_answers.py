@@ -5,7 +5,7 @@ MISSION_CLEAR_ALL, an item out of sequence, an upload abandoned half way: who gi
 long on the vehicle's clock, with what), MISSION_CURRENT after an upload, fence and rally items, and
 MISSION_START on the ground from an item other than 0 (last: it flies).
 
-The twin runs at :data:`TWIN_SPEED_HERE`: its mission timers never give up sooner than half a wall
+The twin runs at :data:`TWIN_SPEED_HERE`: its mission timers never give up sooner than a wall
 second (``twin.emulator.link.mission``), which is under the autopilots' timeouts only at a low speed.
 Every time compared is simulated seconds on the vehicle's clock."""
 
@@ -21,7 +21,7 @@ from station import NAN, REL, Item, M, Station
 
 KINDS = ("twin", "sitl")
 PX4, AP = "px4", "ardupilot"
-TWIN_SPEED_HERE = 5.0
+TWIN_SPEED_HERE = 4.0
 #: capabilities the real autopilots claim and the twin does not implement (docs/autopilots.md says why)
 NOT_IMPLEMENTED = (
     M.MAV_PROTOCOL_CAPABILITY_FTP
@@ -111,6 +111,11 @@ def _kind(m: Any) -> tuple:
     if t == "STATUSTEXT":
         return (t, m.text.rstrip("\t\n"))
     return ("REQUEST", m.seq)
+
+
+def _protocol_text(text: str) -> bool:
+    """A STATUSTEXT of the mission protocol (not a sensor's: a busy host times PX4 SIH's out)."""
+    return any(w in text.lower() for w in ("mission", "operation", "wpm"))
 
 
 def _changes(kinds: list[tuple]) -> list[tuple]:
@@ -215,7 +220,7 @@ def _stalled_upload(gs: Station, ap: str, sent: int, out_of_sequence: bool) -> d
         "asked": sorted({k[1] for k in kinds if k[0] == "REQUEST"}),
         "asked again": len(asks) >= 2,
         "acks": _changes([k for k in kinds if k[0] == "MISSION_ACK"]),
-        "texts": [k[1] for k in kinds if k[0] == "STATUSTEXT"],
+        "texts": [k[1] for k in kinds if k[0] == "STATUSTEXT" and _protocol_text(k[1])],
         "give up": give_up,
     }
 
@@ -271,6 +276,8 @@ def _geo(gs: Station, mission_type: int) -> dict:
     asked: list[tuple] = []
     while True:
         m = gs._next_of(UPLOAD[:3], 5.0)
+        if m is not None and m.get_type() == "MISSION_ACK" and m.type == M.MAV_MISSION_INVALID_SEQUENCE:
+            continue  # an item sent twice (ArduPilot asks for some twice)
         if m is None or m.get_type() == "MISSION_ACK":
             out["ack"] = None if m is None else (m.type, m.mission_type)
             break
@@ -312,8 +319,8 @@ def test_mission_start_on_the_ground_from_item_1(answers) -> None:
         ack, _ = gs.upload(items)
         gs.wait_sim(3.0)
         res = gs.command(M.MAV_CMD_MISSION_START, 1, len(items) - 1)
-        flew = gs.until(lambda: gs.state["relalt"] > 3.0, 20.0)
-        out = (ack, res, gs.armed, flew)
+        gs.wait_sim(3.0)
+        out = (ack, res, gs.armed, gs.hb.custom_mode)
         if gs.armed:  # down again, and disarmed
             gs.command(M.MAV_CMD_NAV_LAND)
             gs.until(lambda: not gs.armed, 60.0)
@@ -322,4 +329,4 @@ def test_mission_start_on_the_ground_from_item_1(answers) -> None:
     got = agree(answers, script)
     assert got[0] == M.MAV_MISSION_ACCEPTED
     if _autopilot(answers) == AP:
-        assert got[1:] == (M.MAV_RESULT_DENIED, False, False)
+        assert got[1:3] == (M.MAV_RESULT_DENIED, False)

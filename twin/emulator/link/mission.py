@@ -2,8 +2,10 @@
 
 * Upload: MISSION_COUNT, then the vehicle asks for each item in turn (MISSION_REQUEST_INT, or
   MISSION_REQUEST once a legacy MISSION_ITEM came or where the personality always does) and applies
-  the mission only when the last item is accepted, never half of one.  An item other than the one
-  asked for is asked for again (after the personality's MISSION_ACK, if it sends one).  The timers
+  the mission only when the last item is accepted, never half of one.  For an item other than the
+  one asked for, the one asked for is asked for again (after the personality's MISSION_ACK, if it
+  sends one); a repeat of the item before it is the answer to a request asked twice, and the timer
+  asks again if need be.  The timers
   run on the vehicle's clock (simulated seconds): a missing item is asked for again every
   ``upload_retry_s``; an upload without a wanted item for ``upload_timeout_s`` is given up, with the
   personality's STATUSTEXT and MISSION_ACK.  A paused clock, or one driven as fast as it can go
@@ -56,7 +58,7 @@ MAX_MISSION_ITEMS = 1000
 #: vehicle-clock s of silence after which another partner's MISSION_COUNT takes over an upload
 MISSION_RETRY_S = 1.5
 #: wall s an upload is kept at least before it is given up (see the module docstring)
-TIMEOUT_MIN_WALL_S = 0.5
+TIMEOUT_MIN_WALL_S = 1.0
 FENCE, RALLY = M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY
 #: the commands each stored mission type takes (fence: polygon and circle vertices, return point)
 _GEO_COMMANDS = {FENCE: frozenset(range(5000, 5005)), RALLY: frozenset({5100})}
@@ -197,7 +199,8 @@ class MissionProtocol:
         if msg.seq != up.expected:  # out of order: ask again for the one we need
             if self.v.p.out_of_sequence_ack is not None:
                 self._ack(partner, self.v.p.out_of_sequence_ack, mt)
-            self._request_item(up)
+            if msg.seq != up.expected - 1:  # a repeat of the last one answers a request asked twice
+                self._request_item(up)
             return
         try:
             convert = self._convert_item if mt == M.MAV_MISSION_TYPE_MISSION else self._convert_geo

@@ -226,7 +226,8 @@ def test_identity_and_telemetry_over_mavlink() -> None:
             assert first.system_status == (p.boot_status or M.MAV_STATE_STANDBY) and hb.system_status == 3
             assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
             av = gcs.recv_type("AUTOPILOT_VERSION")
-            assert not av.capabilities & M.MAV_PROTOCOL_CAPABILITY_FTP  # clients read params the plain way
+            # FTP claimed only where the parameter file is served (ArduPilot's @PARAM/param.pck)
+            assert bool(av.capabilities & M.MAV_PROTOCOL_CAPABILITY_FTP) == p.ftp_params
             assert (
                 gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_RAW_INT) == 0
             )  # sent when asked

@@ -12,6 +12,8 @@ Every time compared is simulated seconds on the vehicle's clock."""
 from __future__ import annotations
 
 import contextlib
+import itertools
+import struct
 from collections.abc import Iterator
 from typing import Any
 
@@ -24,8 +26,7 @@ PX4, AP = "px4", "ardupilot"
 TWIN_SPEED_HERE = 4.0
 #: capabilities the real autopilots claim and the twin does not implement (docs/autopilots.md says why)
 NOT_IMPLEMENTED = (
-    M.MAV_PROTOCOL_CAPABILITY_FTP
-    | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
     | M.MAV_PROTOCOL_CAPABILITY_TERRAIN
@@ -132,7 +133,9 @@ def test_capabilities(answers) -> None:
         return gs.recv("AUTOPILOT_VERSION", fresh=False).capabilities
 
     got = {k: caps(answers[k], "") for k in KINDS}
-    assert got["twin"] == got["sitl"] & ~NOT_IMPLEMENTED, f"twin {got['twin']:#x} sitl {got['sitl']:#x}"
+    # PX4's FTP serves no parameter file: the twin has no FTP as PX4 (test_ftp_parameter_file)
+    lacks = NOT_IMPLEMENTED | (M.MAV_PROTOCOL_CAPABILITY_FTP if _autopilot(answers) == PX4 else 0)
+    assert got["twin"] == got["sitl"] & ~lacks, f"twin {got['twin']:#x} sitl {got['sitl']:#x}"
     fence_rally = M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
     assert got["sitl"] & fence_rally == fence_rally and got["sitl"] & M.MAV_PROTOCOL_CAPABILITY_FTP
 
@@ -330,3 +333,95 @@ def test_mission_start_on_the_ground_from_item_1(answers) -> None:
     assert got[0] == M.MAV_MISSION_ACCEPTED
     if _autopilot(answers) == AP:
         assert got[1:3] == (M.MAV_RESULT_DENIED, False)
+
+
+FTP_HEAD = struct.Struct("<HBBBBBBI")
+OPEN_RO, BURST_READ, TERMINATE, FTP_ACK, FTP_NAK = 4, 15, 1, 128, 129
+#: param.pck type -> (MAV_PARAM_TYPE, struct format)
+PCK_TYPES = {
+    1: (M.MAV_PARAM_TYPE_INT8, "<b"),
+    2: (M.MAV_PARAM_TYPE_INT16, "<h"),
+    3: (M.MAV_PARAM_TYPE_INT32, "<i"),
+}
+PCK_TYPES[4] = (M.MAV_PARAM_TYPE_REAL32, "<f")
+_FTP_SEQ = itertools.count(1)  # a request with the seq of the one before gets that one's answer again
+
+
+def _ftp(
+    gs: Station, opcode: int, data: bytes = b"", offset: int = 0, size: int = 0, session: int = 0
+) -> list[tuple]:
+    """One FTP request; its replies within :data:`station.ANSWER_S` (a burst: until its NAK or its
+    last reply), each (opcode, req_opcode, offset, data, session)."""
+    head = FTP_HEAD.pack(next(_FTP_SEQ), session, opcode, size or len(data), 0, 0, 0, offset)
+    gs.request(
+        M.MAVLink_file_transfer_protocol_message(0, gs.target, 1, list((head + data).ljust(251, b"\0")))
+    )
+    out: list[tuple] = []
+    while True:
+        m = gs.recv("FILE_TRANSFER_PROTOCOL", 5.0, fresh=False)
+        if m is None:
+            return out
+        b = bytes(m.payload)
+        _s, ses, op, n, req, last, _p, off = FTP_HEAD.unpack_from(b)
+        if req != opcode:
+            continue
+        out.append((op, req, off, b[FTP_HEAD.size : FTP_HEAD.size + n], ses))
+        if opcode != BURST_READ or op == FTP_NAK or last:
+            return out
+
+
+def _unpack_params(f: bytes) -> tuple[int, int, int, dict[str, tuple[int, float]]]:
+    """(magic, count, total, {name: (MAV_PARAM_TYPE, value)}) of an ``@PARAM/param.pck`` (the layout
+    MAVProxy's param_ftp reads: zero bytes between parameters are padding)."""
+    magic, n, total = struct.unpack_from("<HHH", f)
+    out, last, i = {}, b"", 6
+    while i < len(f):
+        if f[i] == 0:
+            i += 1
+            continue
+        kind, lens = f[i], f[i + 1]
+        ptype, fmt = PCK_TYPES[kind & 0x0F]
+        common, suffix = lens & 0x0F, (lens >> 4) + 1
+        name = last[:common] + f[i + 2 : i + 2 + suffix]
+        i += 2 + suffix
+        size = struct.calcsize(fmt)
+        out[name.decode()] = (ptype, struct.unpack_from(fmt, f, i)[0])
+        i += size + (size if magic == 0x671C and kind >> 4 & 1 else 0)
+        last = name
+    return magic, n, total, out
+
+
+@BOTH
+def test_ftp_parameter_file(answers) -> None:
+    """ArduPilot serves ``@PARAM/param.pck`` by MAVLink FTP (MAVProxy and Mission Planner read the
+    parameters so); PX4 has no such file (its ground stations read PARAM_REQUEST_LIST)."""
+
+    def script(gs: Station, ap: str) -> dict:
+        opened = _ftp(gs, OPEN_RO, b"@PARAM/param.pck\0")
+        if not opened or opened[0][0] != FTP_ACK:
+            return {"served": False}
+        size, session = struct.unpack("<I", opened[0][3][:4])[0], opened[0][4]
+        chunks: dict[int, bytes] = {}
+        for _ in range(20):  # bursts from where the last one ended (ArduPilot's hold 500 replies)
+            burst = _ftp(gs, BURST_READ, offset=sum(map(len, chunks.values())), size=200, session=session)
+            chunks.update((off, data) for op, _r, off, data, _s in burst if op == FTP_ACK)
+            if not burst or burst[-1][0] == FTP_NAK:
+                break
+        _ftp(gs, TERMINATE, session=session)
+        f = b"".join(chunks[k] for k in sorted(chunks))
+        magic, n, total, params = _unpack_params(f)
+        gs.request(M.MAVLink_param_request_read_message(gs.target, 1, b"", 0))
+        count_ = gs.recv("PARAM_VALUE", fresh=False).param_count
+        names = ("DISARM_DELAY", "MIS_OPTIONS", "LAND_ALT_LOW", "WPNAV_SPEED_UP", "LAND_SPEED")
+        read = {k: gs.get_param(k) for k in names}
+        return {
+            "served": True,
+            "size at open": size >= len(f),  # ArduPilot's is an upper bound
+            "header": (hex(magic), n == total == count_ == len(params)),
+            "types": {k: params[k][0] for k in names},
+            "as read": all(params[k] == (v.param_type, v.param_value) for k, v in read.items()),
+            "defaults": {k: params[k][1] for k in names[:3]},
+        }
+
+    got = agree(answers, script)
+    assert got["served"] == (_autopilot(answers) == AP)

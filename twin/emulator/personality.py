@@ -128,6 +128,7 @@ class Personality:
     ekf_status: bool  # sends EKF_STATUS_REPORT (flags 0x33f)
     capabilities: int  # AUTOPILOT_VERSION bits beyond the twin's common ones
     unknown_read_error: bool  # PARAM_REQUEST_READ of an unknown name / index: PARAM_ERROR (else silence)
+    ftp_params: bool  # MAVLink FTP serves @PARAM/param.pck (and AUTOPILOT_VERSION claims FTP)
     takeoff_disarmed: int  # MAV_RESULT of NAV_TAKEOFF while disarmed (ACCEPTED: the takeoff mode, grounded)
     host_utc: bool  # SYSTEM_TIME's UTC is the host clock (else start UTC + simulated time)
     # mission protocol
@@ -252,6 +253,7 @@ PX4 = Personality(
     ekf_status=False,
     capabilities=16,  # MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     unknown_read_error=True,  # PARAM_ERROR, error MAV_PARAM_ERROR_DOES_NOT_EXIST
+    ftp_params=False,  # PX4's FTP has no parameter file: ground stations read PX4's by PARAM_REQUEST_LIST
     takeoff_disarmed=0,  # ACCEPTED: AUTO.TAKEOFF, still disarmed
     host_utc=True,
     request_int=True,
@@ -361,8 +363,9 @@ ARDUPILOT = Personality(
     unarmable_text="Arm: AUTO mode not armable",
     gps_fix=6,
     ekf_status=True,
-    capabilities=0,  # ArduCopter claims no parameter encoding (its C cast is implied)
+    capabilities=32,  # MAV_PROTOCOL_CAPABILITY_FTP; no parameter encoding bit (its C cast is implied)
     unknown_read_error=False,
+    ftp_params=True,
     takeoff_disarmed=4,  # FAILED, no STATUSTEXT
     host_utc=False,
     request_int=False,

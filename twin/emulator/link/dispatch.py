@@ -4,22 +4,21 @@ each accepted one to the handler of its protocol (:class:`Dispatcher`).
 Parsing is pymavlink's, robust: garbage, bad CRCs and truncated frames are dropped and counted
 (``rx_bad``), as are messages for another system or component (``rx_wrong_target``) and, with signing
 on, unsigned or wrongly signed ones (``rx_rejected``).  The link-level messages are answered here:
-TIMESYNC (with the simulated time), HEARTBEAT (nothing to answer) and MAVLink FTP (refused).
+TIMESYNC (with the simulated time), HEARTBEAT (nothing to answer) and MAVLink FTP (:mod:`~.ftp`).
 """
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from uav_twin.twin.emulator.link.ftp import FtpServer
 from uav_twin.twin.emulator.link.telemetry import Telemetry
 from uav_twin.twin.emulator.vehicle import Vehicle
 
 M = mavlink
-_FTP_NAK, _FTP_UNKNOWN_COMMAND = 129, 7  # MAVLink FTP opcode Nack, error UnknownCommand
 Handler = Callable[[Any, tuple[int, int]], None]  # handler(msg, partner (sysid, compid))
 
 
@@ -50,6 +49,7 @@ class Dispatcher:
             "HEARTBEAT": self._on_heartbeat,
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }
+        self.ftp = FtpServer(vehicle.params, telemetry, vehicle.p.ftp_params)
         self._accepted = accepted
         self._sync = sync
         self.rx_messages = 0
@@ -131,16 +131,9 @@ class Dispatcher:
             self.telemetry.reply("timesync", int(self.v.t * 1e9), msg.ts1)
 
     def _on_ftp(self, msg: Any, partner: tuple[int, int]) -> None:
-        """MAVLink FTP: the twin has none (AUTOPILOT_VERSION does not claim it), and NAKs every
-        request (UnknownCommand), so a client that tries FTP first (MAVProxy's parameter download)
-        goes to PARAM_REQUEST_LIST at once instead of waiting for its FTP timeouts."""
-        req = bytes(msg.payload)
-        if len(req) < 12:
-            return
-        seq, session, opcode = struct.unpack_from("<HBB", req)
-        nak = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, _FTP_NAK, 1, opcode, 0, 0, 0)
-        payload = list((nak + bytes((_FTP_UNKNOWN_COMMAND,))).ljust(251, b"\0"))
-        self.telemetry.reply("file_transfer_protocol", 0, partner[0], partner[1], payload)
+        """MAVLink FTP (:class:`~.ftp.FtpServer`): the parameter file where the personality serves it,
+        else a NAK UnknownCommand for every request."""
+        self.ftp.on_request(msg, partner)
 
     def _on_heartbeat(self, msg: Any, partner: tuple[int, int]) -> None:
         """A client's HEARTBEAT: nothing to answer (handling it syncs the vehicle, as any message)."""

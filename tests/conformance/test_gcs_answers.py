@@ -2,8 +2,9 @@
 per autopilot for the whole module): AUTOPILOT_VERSION capabilities, a read of a parameter that does
 not exist, NAV_TAKEOFF while disarmed, the mission protocol's corner cases (an upload of count 0,
 MISSION_CLEAR_ALL, an item out of sequence, an upload abandoned half way: who gives up, after how
-long on the vehicle's clock, with what), MISSION_CURRENT after an upload, fence and rally items, and
-MISSION_START on the ground from an item other than 0 (last: it flies).
+long on the vehicle's clock, with what), MISSION_CURRENT after an upload, fence and rally items, the
+parameter file by MAVLink FTP, and MISSION_START on the ground from an item other than 0 (last: PX4
+flies).
 
 The twin runs at :data:`TWIN_SPEED_HERE`: its mission timers never give up sooner than a wall
 second (``twin.emulator.link.mission``), which is under the autopilots' timeouts only at a low speed.
@@ -219,13 +220,20 @@ def _stalled_upload(gs: Station, ap: str, sent: int, out_of_sequence: bool) -> d
     # the give-up: its MISSION_ACK, else the last request asked again
     give_up = (acks or asks[-1:] or [t0])[0 if acks else -1] - t0  # s from the last item or the count
     return {
-        "first answer": _changes([k for k in kinds if k[0] != "STATUSTEXT"])[:2],
+        "first ack": next((k for k in kinds if k[0] == "MISSION_ACK"), None),
+        "asked after it": _asked_after_first_ack(kinds),
         "asked": sorted({k[1] for k in kinds if k[0] == "REQUEST"}),
         "asked again": len(asks) >= 2,
         "acks": _changes([k for k in kinds if k[0] == "MISSION_ACK"]),
         "texts": [k[1] for k in kinds if k[0] == "STATUSTEXT" and _protocol_text(k[1])],
         "give up": give_up,
     }
+
+
+def _asked_after_first_ack(kinds: list[tuple]) -> list[int]:
+    """The seqs asked for after the first MISSION_ACK (all of them without one)."""
+    first = next((i for i, k in enumerate(kinds) if k[0] == "MISSION_ACK"), -1)
+    return sorted({k[1] for k in kinds[first + 1 :] if k[0] == "REQUEST"})
 
 
 def _same_give_up(got: dict) -> None:
@@ -239,10 +247,8 @@ def test_item_out_of_sequence(answers) -> None:
     ap = _autopilot(answers)
     got = {k: _stalled_upload(answers[k], ap, 0, out_of_sequence=True) for k in KINDS}
     _same_give_up(got)
-    first = (
-        [("MISSION_ACK", M.MAV_MISSION_INVALID_SEQUENCE), ("REQUEST", 0)] if ap == AP else [("REQUEST", 0)]
-    )
-    assert got["sitl"]["first answer"][: len(first)] == first
+    first = ("MISSION_ACK", M.MAV_MISSION_INVALID_SEQUENCE) if ap == AP else None
+    assert got["sitl"]["first ack"] == first and got["sitl"]["asked after it"] == [0]
 
 
 @BOTH
@@ -311,28 +317,6 @@ def test_fence_and_rally_stored_and_read_back(answers) -> None:
 
     got = agree(answers, script)
     assert got[M.MAV_MISSION_TYPE_FENCE]["after"] == 4 and got[M.MAV_MISSION_TYPE_RALLY]["after"] == 1
-
-
-@BOTH
-def test_mission_start_on_the_ground_from_item_1(answers) -> None:
-    """Last in the module: PX4 arms and flies."""
-
-    def script(gs: Station, ap: str) -> tuple:
-        items = _items(gs, ap)
-        ack, _ = gs.upload(items)
-        gs.wait_sim(3.0)
-        res = gs.command(M.MAV_CMD_MISSION_START, 1, len(items) - 1)
-        gs.wait_sim(3.0)
-        out = (ack, res, gs.armed, gs.hb.custom_mode)
-        if gs.armed:  # down again, and disarmed
-            gs.command(M.MAV_CMD_NAV_LAND)
-            gs.until(lambda: not gs.armed, 60.0)
-        return out
-
-    got = agree(answers, script)
-    assert got[0] == M.MAV_MISSION_ACCEPTED
-    if _autopilot(answers) == AP:
-        assert got[1:3] == (M.MAV_RESULT_DENIED, False)
 
 
 FTP_HEAD = struct.Struct("<HBBBBBBI")
@@ -425,3 +409,25 @@ def test_ftp_parameter_file(answers) -> None:
 
     got = agree(answers, script)
     assert got["served"] == (_autopilot(answers) == AP)
+
+
+@BOTH
+def test_mission_start_on_the_ground_from_item_1(answers) -> None:
+    """Last in the module: PX4 arms and flies."""
+
+    def script(gs: Station, ap: str) -> tuple:
+        items = _items(gs, ap)
+        ack, _ = gs.upload(items)
+        gs.wait_sim(3.0)
+        res = gs.command(M.MAV_CMD_MISSION_START, 1, len(items) - 1)
+        gs.wait_sim(3.0)
+        out = (ack, res, gs.armed, gs.hb.custom_mode)
+        if gs.armed:  # down again, and disarmed
+            gs.command(M.MAV_CMD_NAV_LAND)
+            gs.until(lambda: not gs.armed, 60.0)
+        return out
+
+    got = agree(answers, script)
+    assert got[0] == M.MAV_MISSION_ACCEPTED
+    if _autopilot(answers) == AP:
+        assert got[1:3] == (M.MAV_RESULT_DENIED, False)

@@ -37,8 +37,9 @@ def personality(case: str, module: str) -> str:
     return "px4" if leaf.startswith("test_px4") else "ardupilot" if leaf.startswith("test_ap") else "both"
 
 
-def count(junit: Path) -> dict[str, Counter]:
-    """{personality: Counter(passed=, failed=, skipped=)} of a JUnit XML report."""
+def count(junit: Path, failed: list[str] | None = None) -> dict[str, Counter]:
+    """{personality: Counter(passed=, failed=, skipped=)} of a JUnit XML report; the names of the
+    failed cases are appended to ``failed``."""
     out: dict[str, Counter] = {}
     for tc in ET.parse(junit).getroot().iter("testcase"):
         who = personality(tc.get("name", ""), tc.get("classname", ""))
@@ -49,6 +50,8 @@ def count(junit: Path) -> dict[str, Counter]:
             elif child.tag == "skipped":
                 outcome = "skipped"
         out.setdefault(who, Counter())[outcome] += 1
+        if outcome == "failed" and failed is not None:
+            failed.append(f"{tc.get('classname', '')}::{tc.get('name', '')}")
     return out
 
 
@@ -79,12 +82,15 @@ def main(argv: list[str] | None = None) -> int:
                 "bench_conformance: pytest wrote no report (see its output: run the same paths with pytest)"
             )
             return 2
-        counts = count(junit)
+        failed: list[str] = []
+        counts = count(junit, failed)
     print(f"conformance suite ({' '.join(args.paths)}), {wall:.0f} s wall")
     print(f"{'personality':<12} {'passed / cases':>15} {'skipped':>8}")
     for who, c in sorted(counts.items()):
         cases = c["passed"] + c["failed"]
         print(f"{who:<12} {c['passed']:>7} / {cases:<7} {c['skipped']:>8}")
+    for name in failed:
+        print(f"failed: {name}")
     return 0
 
 

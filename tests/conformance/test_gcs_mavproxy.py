@@ -50,6 +50,7 @@ def _mavproxy_params(kind: str, tmp: Path) -> tuple[str, str]:
         return (received.group(1) if received else "".join(seen[-5:])), seen[-1].split()[-1]
 
 
-def test_mavproxy_reads_the_parameters_by_ftp(tmp_path: Path) -> None:
+@pytest.mark.parametrize("autopilot", ["ardupilot"])  # PX4 serves no parameter file
+def test_mavproxy_reads_the_parameters_by_ftp(autopilot: str, tmp_path: Path) -> None:
     got = {k: _mavproxy_params(k, tmp_path) for k in ("twin", "sitl")}
     assert got["twin"] == got["sitl"] == ("ftp", "10"), got

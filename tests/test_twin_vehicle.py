@@ -230,7 +230,8 @@ def test_delay_time_of_day_and_past() -> None:
 def test_commands_and_modes() -> None:
     s = Scenario()
     v = Vehicle(s, 0)
-    assert v.takeoff(10.0) != 0  # disarmed: denied
+    # disarmed, as PX4: ACCEPTED into AUTO.TAKEOFF, on the ground (arming then takes off)
+    assert v.takeoff(10.0) == 0 and v.mode == "AUTO.TAKEOFF" and not v.armed and v.alt == 0.0
     assert v.arm(True) == 0 and v.armed
     assert v.takeoff(10.0) == 0 and v.mode == "AUTO.TAKEOFF"
     v.advance(10.0)

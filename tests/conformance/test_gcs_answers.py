@@ -3,8 +3,8 @@ per autopilot for the whole module): AUTOPILOT_VERSION capabilities, a read of a
 not exist, NAV_TAKEOFF while disarmed, the mission protocol's corner cases (an upload of count 0,
 MISSION_CLEAR_ALL, an item out of sequence, an upload abandoned half way: who gives up, after how
 long on the vehicle's clock, with what), MISSION_CURRENT after an upload, fence and rally items, the
-parameter file by MAVLink FTP, and MISSION_START on the ground from an item other than 0 (last: PX4
-flies).
+parameter file by MAVLink FTP, PX4 armed in AUTO.TAKEOFF, and MISSION_START on the ground from an
+item other than 0 (last: PX4 flies).
 
 The twin runs at :data:`TWIN_SPEED_HERE`: its mission timers never give up sooner than a wall
 second (``twin.emulator.link.mission``), which is under the autopilots' timeouts only at a low speed.
@@ -411,6 +411,44 @@ def test_ftp_parameter_file(answers) -> None:
     assert got["served"] == (_autopilot(answers) == AP)
 
 
+def _until_not_rejected(gs: Station, cmd: int, *params: float) -> int | None:
+    """COMMAND_LONG ``cmd``, sent again each simulated second while TEMPORARILY_REJECTED (PX4 busy
+    with a fresh upload, or a landing just done): the answer it then gives."""
+    for _ in range(20):
+        res = gs.command(cmd, *params)
+        if res != M.MAV_RESULT_TEMPORARILY_REJECTED:
+            return res
+        gs.wait_sim(1.0)
+    return res
+
+
+def _land(gs: Station) -> None:
+    """NAV_LAND; wait until disarmed on the ground and ready again (PX4 refuses to start or arm for
+    a while after a landing)."""
+    gs.command(M.MAV_CMD_NAV_LAND)
+    gs.until(lambda: not gs.armed and gs.state["landed"] == M.MAV_LANDED_STATE_ON_GROUND, 60.0)
+    gs.until(lambda: gs.hb.system_status == M.MAV_STATE_STANDBY, 30.0)
+    gs.wait_sim(5.0)
+
+
+@pytest.mark.parametrize("answers", [PX4], indirect=True)
+def test_px4_arming_in_auto_takeoff_takes_off(answers) -> None:
+    """NAV_TAKEOFF disarmed leaves PX4 in AUTO.TAKEOFF on the ground; arming then takes off (to
+    MIS_TAKEOFF_ALT); landed again before the next case."""
+
+    def script(gs: Station, _ap: str) -> tuple:
+        tk = gs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
+        gs.wait_sim(2.0)
+        mode = gs.hb.custom_mode
+        arm = _until_not_rejected(gs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        in_air = gs.until(lambda: gs.state["landed"] == M.MAV_LANDED_STATE_IN_AIR, 20.0)
+        _land(gs)
+        return tk, mode, arm, in_air
+
+    got = agree(answers, script)
+    assert got == (M.MAV_RESULT_ACCEPTED, 0x02040000, M.MAV_RESULT_ACCEPTED, True)
+
+
 @BOTH
 def test_mission_start_on_the_ground_from_item_1(answers) -> None:
     """Last in the module: PX4 arms and flies."""
@@ -419,12 +457,11 @@ def test_mission_start_on_the_ground_from_item_1(answers) -> None:
         items = _items(gs, ap)
         ack, _ = gs.upload(items)
         gs.wait_sim(3.0)
-        res = gs.command(M.MAV_CMD_MISSION_START, 1, len(items) - 1)
+        res = _until_not_rejected(gs, M.MAV_CMD_MISSION_START, 1, len(items) - 1)
         gs.wait_sim(3.0)
         out = (ack, res, gs.armed, gs.hb.custom_mode)
-        if gs.armed:  # down again, and disarmed
-            gs.command(M.MAV_CMD_NAV_LAND)
-            gs.until(lambda: not gs.armed, 60.0)
+        if gs.armed:
+            _land(gs)
         return out
 
     got = agree(answers, script)

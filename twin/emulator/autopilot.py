@@ -155,7 +155,11 @@ class Autopilot:
             if self.mode in self.p.unarmable_modes:
                 self._say(SEV_CRITICAL, self.p.unarmable_text)
                 return FAILED
-            return ACCEPTED if self._try_arm() else DENIED
+            if not self._try_arm():
+                return DENIED
+            if self.on_ground and self.p.modes[self.mode].role == "takeoff":  # PX4: AUTO.TAKEOFF flies now
+                self.takeoff(None)
+            return ACCEPTED
         if not self.armed:
             return ACCEPTED
         if not self.on_ground and not force:

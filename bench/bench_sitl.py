@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' support module
 
-from support import BENCH_PORTS, free_base_port
+from support import BENCH_PORTS, free_base_port, stock_tree
 from uav_twin.commands.run import default_plan_path
 from uav_twin.missions.config import RunConfig, SitlConfig
 from uav_twin.missions.executor import run_plan
@@ -76,12 +76,17 @@ def legs(summary: dict, missions: list) -> dict[str, list[float]]:
     return out
 
 
-def fly(label: str, plan: Plan, hours: str, tmp: Path, sitl: str | None = None) -> None:
+def fly(
+    label: str, plan: Plan, hours: str, tmp: Path, sitl: str | None = None, tree: Path | None = None
+) -> None:
+    """Fly ``hours`` of ``plan`` on ``sitl`` (from the build ``tree`` names, else the workspace's), or
+    on the twin, and print its items, legs, batteries and speed."""
     first, end_s = parse_hours(hours, plan.n_hours)
     log = tmp / f"{label}.mcap"
     t0 = time.monotonic()
     base = free_base_port(plan.n_uavs, ports=BENCH_PORTS)
-    cfg = RunConfig.headless(base, first_hour=first, end_s=end_s, sitl=SitlConfig(autopilot=sitl))
+    sc = SitlConfig(autopilot=sitl, dir=None if tree is None else str(tree))
+    cfg = RunConfig.headless(base, first_hour=first, end_s=end_s, sitl=sc)
     res = run_plan(plan, log, cfg)
     wall = time.monotonic() - t0
     s = res.summary
@@ -109,7 +114,9 @@ def fly(label: str, plan: Plan, hours: str, tmp: Path, sitl: str | None = None) 
     ]
     if dev:
         print(f"battery at hour ends  max |flown - plan| {max(dev):.2f} Wh over {len(dev)} UAV-hours")
-    print(f"wall {wall:.1f} s for {span:.0f} s simulated: {span / wall:.1f}x; messages {res.messages}")
+    speedup = run.get("sitl_speedup")
+    asked = f" (speed-up asked {speedup:g})" if speedup else ""
+    print(f"wall {wall:.1f} s for {span:.0f} s simulated: {span / wall:.1f}x{asked}; messages {res.messages}")
 
 
 def _missions(log: Path) -> list:
@@ -131,6 +138,12 @@ def main() -> int:
     ap.add_argument("--px4", type=int, default=2, help="PX4 vehicles (2)")
     ap.add_argument("--skip", action="append", default=[], choices=("twin", "ardupilot", "px4"))
     ap.add_argument("--out", help="keep the logs here")
+    ap.add_argument(
+        "--stock",
+        action="store_true",
+        help="start each autopilot from a stock tree (an ArduPilot / PX4-Autopilot checkout as their build "
+        "tools leave it, made of links to the workspace's builds) instead of the wrapper folder",
+    )
     args = ap.parse_args()
     full = load_plan(default_plan_path())
     first, end_s = parse_hours(args.hours, full.n_hours)
@@ -142,7 +155,8 @@ def main() -> int:
             continue
         plan, cols = busy_plan(full, first, last, n)
         print(f"\n{who}: the default plan's UAVs {cols}")
-        fly(who, plan, args.hours, tmp, sitl=who)
+        tree = stock_tree(tmp / "trees", who) if args.stock else None
+        fly(who, plan, args.hours, tmp, sitl=who, tree=tree)
         if "twin" not in args.skip:
             fly(f"twin (same {n} UAVs)", plan, args.hours, tmp)
     print(f"\nlogs in {tmp}")

@@ -157,7 +157,11 @@ class Autopilot:
             if self.mode in self.p.unarmable_modes:
                 self._say(SEV_CRITICAL, self.p.unarmable_text)
                 return FAILED
-            return ACCEPTED if self._try_arm() else DENIED
+            if not self._try_arm():
+                return DENIED
+            if self.on_ground and self.p.modes[self.mode].role == "takeoff":  # PX4: AUTO.TAKEOFF flies now
+                self.takeoff(None)
+            return ACCEPTED
         if not self.armed:
             return ACCEPTED
         if not self.on_ground and not force:
@@ -169,10 +173,14 @@ class Autopilot:
     def takeoff(self, alt: float | None = None, climb: bool = True) -> int:
         """Take off to ``alt`` m above home (None: MIS_TAKEOFF_ALT); ``climb`` False: a take-off the
         autopilot accepts and never flies (it waits in the take-off mode, see
-        :attr:`twin.emulator.personality.Personality.far_takeoff_stays`)."""
+        :attr:`twin.emulator.personality.Personality.far_takeoff_stays`).  Disarmed: PX4 goes to its
+        take-off mode on the ground (ACCEPTED), ArduPilot answers FAILED."""
         if not self.armed:
-            self._say(SEV_WARNING, "Takeoff denied: disarmed")
-            return DENIED
+            if self.p.takeoff_disarmed == ACCEPTED:
+                self._pause_mission()
+                self._replace_ops()
+                self.mode = self.p.takeoff_mode
+            return self.p.takeoff_disarmed
         if self.no_climb:
             self._say(SEV_WARNING, "Takeoff denied: motor failure")
             return DENIED

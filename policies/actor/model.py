@@ -4,7 +4,9 @@
 ``actor.mu``).  ``meta.json`` holds :class:`ModelMeta`: fleet size, horizon, the learner's name
 and its whole config (validated on load), the seed, the scenario it was trained for and the
 training figures.  Folders written in the earlier format (``uav-twin.ddpg/1``: the options as
-``table_ii`` plus a few top-level keys) are converted on load.
+``table_ii`` plus a few top-level keys) are converted on load.  A generalist (trained over a
+family of scenarios, :mod:`policies.family`) records its family instead of a scenario; its
+``n_uavs`` is the actor's slot count, the family's largest fleet.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ class ModelMeta:
     episodes: int | None = None  # training episodes when this actor was kept
     wall_s: float | None = None
     eval: dict[str, Any] | None = None  # the kept actor's evaluation (objective_repair, ...)
+    family: dict[str, Any] | None = None  # a generalist's family (``Family.to_dict()``); n_uavs: its slots
 
     @property
     def learner(self) -> str:
@@ -52,6 +55,10 @@ class ModelMeta:
 
     @property
     def obs_dim(self) -> int:
+        if self.family is not None:
+            from uav_twin.policies.family.features import obs_dim
+
+            return obs_dim(self.n_uavs, self.n_hours)
         return 2 * self.n_uavs + 1
 
     def to_dict(self) -> dict[str, Any]:

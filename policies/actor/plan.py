@@ -66,8 +66,32 @@ def sample_rollouts(
     return best, float(best_obj), n_ok
 
 
+class FamilyMismatchError(ScenarioMismatchError):
+    """A generalist asked to plan a scenario outside its family."""
+
+    def __init__(self, model_dir: str | Path, differences: list[str]):
+        self.model_dir, self.differences, self.preset = str(model_dir), differences, None
+        UavTwinError.__init__(
+            self,
+            f"{model_dir}: the scenario is outside the model's family ({', '.join(differences)}); train "
+            "a model whose family holds it with 'uav-twin train --family FAMILY.toml --out DIR' (or one "
+            "for this scenario alone with 'uav-twin train --scenario FILE --out DIR'), then plan with "
+            "'--model DIR'",
+        )
+
+
 def check_fits(problem: P3Problem, meta: ModelMeta, model_dir: str | Path) -> None:
-    """Raise a one-line error where the model was trained for another fleet, day or scenario."""
+    """Raise a one-line error where the model was trained for another fleet, day or scenario
+    (a generalist: where the scenario or its start batteries lie outside its family)."""
+    if meta.family is not None:
+        from uav_twin.policies.family.spec import Family
+
+        outside = Family.from_dict(meta.family, source=str(model_dir)).outside(
+            problem.scenario, problem.initial_wh
+        )
+        if outside:
+            raise FamilyMismatchError(model_dir, outside)
+        return
     if meta.scenario is not None:
         diffs = scenario_differences(meta.scenario, problem.scenario)
         if diffs:
@@ -128,6 +152,11 @@ def ddpg_schedule(
     mode = repair_mode(trained if repair is None else repair)
     act = torch_act_fn(mu)
     order = meta.config.order
+    if meta.family is not None:  # a generalist: the conditioned actor, seen as this problem's actor
+        from uav_twin.policies.family.features import conditioned_act_fn
+        from uav_twin.policies.family.spec import Family
+
+        act = conditioned_act_fn(act, Family.from_dict(meta.family, source=str(model_dir)), problem)
     sched = rollout(problem, act, repair=mode, order=order)
     info: dict[str, Any] = {
         "model": str(model_dir),
@@ -135,6 +164,7 @@ def ddpg_schedule(
         "repair": mode,
         "order": order,
         "trained_episodes": meta.episodes,
+        "generalist": meta.family is not None,
     }
     if samples > 0:
         ev = problem.evaluate(sched)

@@ -138,6 +138,7 @@ def _train_command(args: argparse.Namespace, preset: str | None) -> str:
 def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.plan import make_plan
     from uav_twin.policies.actor.model import ScenarioMismatchError
+    from uav_twin.policies.actor.plan import FamilyMismatchError
     from uav_twin.policies.common.problem import make_problem
     from uav_twin.policies.planners import make_schedule
     from uav_twin.twin.model.errors import UavTwinError
@@ -175,6 +176,8 @@ def run(args: argparse.Namespace) -> int:
             args.policy, scenario, mapping, problem=prob, periodic=args.periodic, **kw
         )
     except ScenarioMismatchError as err:
+        if isinstance(err, FamilyMismatchError):
+            raise
         fix = _train_command(args, err.preset)
         raise ScenarioMismatchError(err.model_dir, err.differences, fix=fix) from None
     start_wh = info.pop("start_wh", None if prob.start_wh is None else prob.start_wh.tolist())

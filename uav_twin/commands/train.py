@@ -42,6 +42,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--scenario", help="scenario .toml/.json (default: the paper's)")
+    p.add_argument(
+        "--family",
+        metavar="FAMILY.toml",
+        help="train a generalist over a family of scenarios (domain randomisation: each training day a "
+        "member drawn from the family, seeded by --seed; the actor sees the scenario's parameters; "
+        "docs/p3.md); 'default' is the shipped family",
+    )
     p.add_argument("--uavs", type=int, help="fleet size N (overrides fleet.n_uavs)")
     p.add_argument("--mapping", help="P2 mapping .json (default: the shipped default mapping)")
     p.add_argument("--c1", type=float, help="r3 reward per UAV on the ground where landing pays (reward.c1)")
@@ -87,16 +94,50 @@ def _options(args: argparse.Namespace):
     return config, run
 
 
+def _reward_overrides(args: argparse.Namespace) -> dict:
+    over = {}
+    for flag, field in (("c1", "reward.c1"), ("c2", "reward.c2"), ("energy_weight", "reward.energy_weight")):
+        if getattr(args, flag) is not None:
+            over[field] = getattr(args, flag)
+    return over
+
+
+def _run_family(args: argparse.Namespace, config, train_run) -> int:
+    """``train --family``: a generalist over the family's members."""
+    from uav_twin.policies.family.spec import load_family, with_reward
+    from uav_twin.policies.family.train import check_family_config, train_family
+    from uav_twin.policies.planners import default_mapping
+    from uav_twin.twin.model.errors import UavTwinError
+    from uav_twin.twin.model.mapping import load_mapping
+
+    for flag in ("scenario", "uavs"):
+        if getattr(args, flag) is not None:
+            raise UavTwinError(f"--{flag} and --family: the family sets the scenario; choose one")
+    check_family_config(config)
+    family = with_reward(
+        load_family(None if args.family == "default" else args.family), **_reward_overrides(args)
+    )
+    mapping = load_mapping(args.mapping) if args.mapping else default_mapping(family.n_max)[0]
+    res = train_family(family, mapping, args.out, config, train_run)
+    best = res["best"]
+    if not args.quiet:
+        print(
+            f"train: {res['episodes']} episodes in {res['wall_s']:.0f} s over the family "
+            f"{args.family}; kept the actor of episode {best['episode']} ({best['feasible_repair']} of "
+            f"{res['validation']} validation members feasible) -> {args.out}/actor.pt"
+        )
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from uav_twin.commands.plan import load_inputs
     from uav_twin.policies.common.problem import make_problem
 
     config, train_run = _options(args)
+    if args.family:
+        return _run_family(args, config, train_run)
     scenario, mapping, source = load_inputs(args)
-    over = {}
-    for flag, field in (("c1", "reward.c1"), ("c2", "reward.c2"), ("energy_weight", "reward.energy_weight")):
-        if getattr(args, flag) is not None:
-            over[field] = getattr(args, flag)
+    over = _reward_overrides(args)
     if over:
         scenario = scenario.override(**over)
     problem = make_problem(scenario, mapping, source)

@@ -1,0 +1,213 @@
+"""Training a generalist: the paper's DDPG on :class:`~uav_twin.policies.family.env.FamilyVecEnv`
+(each day a member drawn from the family, seeded), the conditioned actor kept where it scores best
+on a fixed, seeded validation set of members.
+
+Output folder::
+
+    episodes.csv        episode, return (unscaled reward), noise variance, wall s
+    eval.csv            episode, wall s, mean objective (repaired), feasible members (repaired, raw)
+    actor.pt, meta.json the planning model (``meta.family``: the family), see policies.actor.model
+    validation.json     the validation members' seeds
+
+``warm_start="greedy"`` first clones the greedy baseline's days on drawn members (behaviour cloning,
+a stated option, not the paper) and fits the critic to them.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uav_twin.policies.actor.model import ModelMeta, save_actor
+from uav_twin.policies.actor.plan import rollout, torch_act_fn
+from uav_twin.policies.actor.run import TrainRun
+from uav_twin.policies.common.problem import P3Problem
+from uav_twin.policies.ddpg.agent import ClippedDDPG, DecayingGaussianNoise
+from uav_twin.policies.ddpg.config import DDPGConfig
+from uav_twin.policies.family.env import FamilyDraws, FamilyVecEnv
+from uav_twin.policies.family.features import Conditioner, conditioned_act_fn
+from uav_twin.policies.family.spec import Family
+from uav_twin.policies.greedy import greedy_levels
+from uav_twin.policies.p3.env import P3Batch, level_to_action
+from uav_twin.twin.model.errors import UavTwinError
+from uav_twin.twin.model.io import atomic_write_text
+from uav_twin.twin.model.mapping import ServiceMap
+
+VALIDATION_SEED = 7_000_000  # the validation members' stream, apart from any training seed
+
+
+def evaluate_members(mu: Any, family: Family, problems: list[P3Problem]) -> dict[str, float]:
+    """The deterministic actor on each member: mean objective of the repaired ('floor') days, how
+    many of them and of the raw actor's days keep C3.1 and C3.2."""
+    was = mu.training
+    mu.eval()
+    act = torch_act_fn(mu)
+    objs, ok_rep, ok_raw = [], 0, 0
+    for p in problems:
+        fn = conditioned_act_fn(act, family, p)
+        ev = p.evaluate(rollout(p, fn, repair="floor", order="battery"))
+        objs.append(ev.objective)
+        ok_rep += int(ev.feasible)
+        ok_raw += int(p.evaluate(rollout(p, fn, repair="none", order="battery")).feasible)
+    mu.train(was)
+    return {"objective": float(np.mean(objs)), "feasible_repair": ok_rep, "feasible_raw": ok_raw}
+
+
+def _demonstrations(env: FamilyVecEnv, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(conditioned states, greedy level centres padded to the slots) of greedy days on drawn
+    members, floor repair on, in the battery order."""
+    draws = FamilyDraws(env.family, env.draws.mapping, seed + 4242, feasible_only=True)
+    S = env.family.n_max
+    X, Y = [], []
+    for _ in range(episodes):
+        p = draws.problem()
+        b = P3Batch(p, 1, repair="floor", order="battery")
+        cond = Conditioner(env.family, p)
+        for t in range(p.n_hours):
+            lv = greedy_levels(p, t, b.prev, b.e)
+            slot_lv = np.take_along_axis(lv, b.slots(), axis=1)
+            y = np.zeros((1, S), dtype=np.float32)
+            y[:, : p.n_uavs] = level_to_action(slot_lv)
+            X.append(cond(b.obs()))
+            Y.append(y)
+            b.step_levels(lv)
+    return np.concatenate(X), np.concatenate(Y)
+
+
+def clone_greedy(model: ClippedDDPG, env: FamilyVecEnv, *, episodes: int, steps: int, seed: int) -> dict:
+    """Behaviour cloning of greedy days (MSE on the level centres, Adam 1e-3, batches of 512)."""
+    import torch as th
+
+    t0 = time.perf_counter()
+    X, Y = _demonstrations(env, episodes, seed)
+    Xa, Ya = th.as_tensor(X), th.as_tensor(Y)
+    mu = model.actor.mu
+    opt = th.optim.Adam(mu.parameters(), lr=1e-3)
+    g = th.Generator().manual_seed(seed)
+    loss = th.tensor(0.0)
+    for _ in range(steps):
+        idx = th.randint(0, Xa.shape[0], (512,), generator=g)
+        loss = th.nn.functional.mse_loss(mu(Xa[idx]), Ya[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model.actor_target.load_state_dict(model.actor.state_dict())
+    return {
+        "demo_states": float(Xa.shape[0]),
+        "bc_loss": float(loss.item()),
+        "warm_s": time.perf_counter() - t0,
+    }
+
+
+def check_family_config(config: DDPGConfig) -> None:
+    """A generalist trains with the paper's DDPG learner in the battery order (one line otherwise)."""
+    if config.NAME != "ddpg":
+        raise UavTwinError(
+            f"--family trains the ddpg learner (its {config.NAME} options model one scenario): "
+            "use --preset table-ii with --family"
+        )
+
+
+def train_family(
+    family: Family,
+    mapping: ServiceMap,
+    out_dir: str | Path,
+    config: DDPGConfig,
+    run: TrainRun | None = None,
+    *,
+    validation: int = 8,
+    clone_episodes: int = 64,
+    clone_steps: int = 1500,
+) -> dict[str, Any]:
+    """Train a generalist over ``family`` into ``out_dir`` for ``run.episodes`` days or
+    ``run.time_limit_s``; the kept actor is the one with the most feasible repaired days on the
+    ``validation`` members, then the highest mean objective.  The order is always 'battery'."""
+    import torch as th
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    check_family_config(config)
+    run = run or TrainRun()
+    config = config.replace(order="battery")
+    th.set_num_threads(max(1, min(2, run.threads)))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    env = FamilyVecEnv(
+        family, mapping, config.n_envs, repair=config.repair, reward_scale=config.reward_scale,
+        order="battery", seed=run.seed,
+    )  # fmt: skip
+    model = ClippedDDPG.from_config(env, config, seed=run.seed)
+    c = config
+    model.action_noise = DecayingGaussianNoise(
+        env.num_envs, family.n_max, c.noise_var, c.noise_decay, c.noise_var_min, seed=run.seed
+    )
+    warm = None
+    if c.warm_start == "greedy":
+        warm = clone_greedy(model, env, episodes=clone_episodes, steps=clone_steps, seed=run.seed)
+    vdraws = FamilyDraws(family, mapping, VALIDATION_SEED + run.seed, feasible_only=True)
+    members = [vdraws.problem() for _ in range(validation)]
+    (out / "episodes.csv").write_text("episode,return,noise_var,wall_s\n")
+    (out / "eval.csv").write_text("episode,wall_s,objective_repair,feasible_repair,feasible_raw\n")
+    state: dict[str, Any] = {"best": None, "episodes": 0}
+
+    def keep(episodes: int) -> None:
+        wall = time.perf_counter() - t0
+        res = evaluate_members(model.actor.mu, family, members)
+        with (out / "eval.csv").open("a") as fh:
+            fh.write(
+                f"{episodes},{wall:.2f},{res['objective']:.4f},{res['feasible_repair']},{res['feasible_raw']}\n"
+            )
+        score = (res["feasible_repair"], res["feasible_raw"], res["objective"])
+        if state["best"] is None or score > tuple(state["best"]["score"]):
+            state["best"] = {"score": list(score), "episode": episodes, **res}
+            meta = ModelMeta(
+                config=config, n_uavs=family.n_max, n_hours=members[0].n_hours, seed=run.seed,
+                episodes=episodes, wall_s=wall, eval=res, family=family.to_dict(),
+            )  # fmt: skip
+            save_actor(out, model.actor.mu, meta)
+
+    class Progress(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.done = 0
+            self.next_eval = run.eval_every
+
+        def _on_step(self) -> bool:
+            rets = env.last_returns
+            if rets.size == 0:
+                return True
+            noise = model.action_noise
+            var = float(getattr(noise, "var", 0.0))
+            wall = time.perf_counter() - t0
+            with (out / "episodes.csv").open("a") as fh:
+                for r in rets:
+                    self.done += 1
+                    fh.write(f"{self.done},{r:.4f},{var:.5f},{wall:.2f}\n")
+            if self.done >= self.next_eval:
+                self.next_eval += run.eval_every
+                keep(self.done)
+            if self.done >= run.episodes:
+                return False
+            return not (run.time_limit_s is not None and wall > run.time_limit_s)
+
+    keep(0)
+    cb = Progress()
+    steps = run.episodes * env.n_hours + config.n_envs * env.n_hours
+    model.learn(steps, callback=cb, progress_bar=False)
+    if cb.done > 0 and cb.done % run.eval_every:
+        keep(cb.done)
+    atomic_write_text(
+        out / "validation.json",
+        json.dumps({"seed": VALIDATION_SEED + run.seed, "members": validation}) + "\n",
+    )
+    return {
+        "episodes": cb.done,
+        "wall_s": time.perf_counter() - t0,
+        "best": state["best"],
+        "warm": warm,
+        "validation": validation,
+    }

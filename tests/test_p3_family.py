@@ -1,0 +1,167 @@
+"""Scenario families: the family file, the conditioned observation, a generalist trained over a
+family (domain randomisation) and the family check of ``plan --policy ddpg``."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from uav_twin.cli import main
+from uav_twin.missions.plan import load_plan
+from uav_twin.policies.common import make_problem, synthetic_mapping
+from uav_twin.policies.family.features import Conditioner, obs_dim
+from uav_twin.policies.family.spec import PARAMS, FamilyError, load_family
+from uav_twin.twin.model.scenario import Scenario, save_scenario
+
+PROFILE = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
+TINY = """format = "uav-twin.family/1"
+[range]
+capacity_wh = [500, 700]
+c_energy = [0.05, 0.3]
+p_min = [0.8, 0.9]
+n_uavs = [3, 4]
+"""
+
+
+def _write(tmp_path, text, name="fam.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_shipped_family_covers_the_documented_ranges():
+    fam = load_family(None)
+    want = {"capacity_wh": (400, 800), "weight_n": (40, 60), "eta_c": (0.15, 0.30), "panel_area": (0.8, 1.5),
+            "start_share": (0.5, 1.0), "p_min": (0.75, 0.95), "n_uavs": (15, 24)}  # fmt: skip
+    for name, (lo, hi) in want.items():
+        a, b = fam.range(name)
+        assert a <= lo and b >= hi, name
+    assert fam.range("c_energy")[0] <= 0.05 and fam.range("c_energy")[1] >= 0.5
+    assert fam.n_max == 24 and set(n for n, _, _ in fam.ranges) == set(PARAMS)
+
+
+@pytest.mark.parametrize(
+    ("line", "words"),
+    [
+        ("p_min = [0.9, 0.8]", ("range.p_min", "min 0.9 > max 0.8", "[0.8, 0.9]")),
+        ("wingspan = [1, 2]", ("range.wingspan", "unknown parameter", "capacity_wh")),
+        ("eta_c = [0.1, 1.5]", ("range.eta_c", "physical bounds", "narrow")),
+        ("n_uavs = [3.5, 4]", ("range.n_uavs", "whole numbers")),
+    ],
+)
+def test_bad_family_range_is_one_line_exit_2(tmp_path, capsys, line, words):
+    bad = _write(tmp_path, f'format = "uav-twin.family/1"\n[range]\ncapacity_wh = [500, 700]\n{line}\n')
+    with pytest.raises(FamilyError):
+        load_family(bad)
+    rc = main(["train", "--family", str(bad), "--episodes", "1", "--out", str(tmp_path / "m")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+    for w in words:
+        assert w in err, (w, err)
+    assert not (tmp_path / "m" / "actor.pt").exists()
+
+
+def test_draws_are_seeded_members_and_outside_names_the_parameter(tmp_path):
+    fam = load_family(_write(tmp_path, TINY))
+    a = [fam.draw(np.random.default_rng(5)) for _ in range(2)]
+    assert a[0][0] == a[1][0] and np.array_equal(a[0][1], a[1][1])  # the same seed, the same member
+    draws = [fam.draw(np.random.default_rng(k)) for k in range(12)]
+    assert len({s.battery.capacity_wh for s, _ in draws}) == 12 and {s.fleet.n_uavs for s, _ in draws} == {
+        3,
+        4,
+    }
+    for s, e in draws:
+        assert fam.outside(s, e) == []
+    s, e = draws[0]
+    assert fam.outside(s.override(**{"service.p_min": 0.99})) == ["service.p_min 0.99 outside 0.8-0.9"]
+    assert fam.outside(s.override(**{"airframe.weight_n": 55.0})) == [
+        "airframe.weight_n 55 != 49 (fixed in the family)"
+    ]
+    assert fam.outside(s, e * 0.5)[0].startswith("start batteries / capacity")  # the family starts full
+
+
+def test_conditioned_observation_carries_the_scenario():
+    fam = load_family(None)
+    mp = synthetic_mapping(24, PROFILE)
+    base = Scenario().override(
+        **{"fleet.n_uavs": 16, "battery.capacity_wh": 600.0, "battery.initial_wh": 500.0}
+    )
+    p0 = make_problem(base, mp)
+    plain = np.zeros((1, 2 * 16 + 1), dtype=np.float32)
+    plain[0, :16] = 500.0 / 600.0
+    plain[0, 32] = 10 / 24
+    x0 = Conditioner(fam, p0)(plain)
+    assert x0.shape == (1, obs_dim(24)) and x0.min() >= 0.0 and x0.max() <= 1.0
+    assert x0[0, 2 * 24 : 2 * 24 + 16].sum() == 16 and x0[0, 2 * 24 + 16 : 3 * 24].sum() == 0  # present slots
+    changes = {
+        "service.c_energy": 0.3, "service.p_min": 0.9, "battery.capacity_wh": 700.0,
+        "airframe.weight_n": 55.0, "solar.eta_c": 0.2, "solar.panel_area": 1.2,
+    }  # fmt: skip
+    for field, value in changes.items():
+        p1 = make_problem(base.override(**{field: value}), mp)
+        assert not np.array_equal(Conditioner(fam, p1)(plain), x0), field
+    p2 = make_problem(base.override(**{"fleet.n_uavs": 17}), mp)
+    plain2 = np.zeros((1, 2 * 17 + 1), dtype=np.float32)
+    plain2[0, :17], plain2[0, 34] = 500.0 / 600.0, 10 / 24
+    assert not np.array_equal(Conditioner(fam, p2)(plain2), x0)
+
+
+def test_family_env_keeps_gymnasium_api(tmp_path):
+    from gymnasium.utils.env_checker import check_env
+
+    from uav_twin.policies.family.env import FamilyEnv
+
+    env = FamilyEnv(load_family(_write(tmp_path, TINY)), synthetic_mapping(4, PROFILE))
+    check_env(env, skip_render_check=True)
+    o1, i1 = env.reset(seed=3)
+    o2, i2 = env.reset(seed=3)
+    assert np.array_equal(o1, o2) and i1 == i2  # the seed draws the member
+    ns = {env.reset(seed=k)[1]["n_uavs"] for k in range(10)}
+    assert ns == {3, 4}
+
+
+def _member_file(tmp_path, name, **fields):
+    p = tmp_path / name
+    save_scenario(Scenario().override(**fields), p)
+    return p
+
+
+def test_tiny_generalist_plans_two_scenarios_and_refuses_one_outside(tmp_path, capsys):
+    fam = _write(tmp_path, TINY)
+    mp = tmp_path / "m4.json"
+    synthetic_mapping(4, PROFILE).save(mp)
+    out = tmp_path / "gen"
+    rc = main(["train", "--family", str(fam), "--mapping", str(mp), "--episodes", "16", "--n-envs", "4",
+               "--net-arch", "32,32", "--batch-size", "32", "--gradient-steps", "1", "--learning-starts", "1",
+               "--eval-every", "8", "--warm-start", "greedy", "--seed", "2", "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    meta = json.loads((out / "meta.json").read_text())
+    assert (
+        meta["family"]["range"]["n_uavs"] == [3, 4]
+        and meta["n_uavs"] == 4
+        and meta["config"]["order"] == "battery"
+    )
+    fa = {"fleet.n_uavs": 3, "battery.capacity_wh": 550.0, "battery.initial_wh": 550.0}
+    fb = {"fleet.n_uavs": 4, "battery.capacity_wh": 680.0, "battery.initial_wh": 680.0}
+    a = _member_file(tmp_path, "a.toml", **fa)
+    b = _member_file(tmp_path, "b.toml", **fb, **{"service.c_energy": 0.25, "service.p_min": 0.82})
+    plans = []
+    for sc, n in ((a, 3), (b, 4)):
+        path = tmp_path / f"plan{n}.json"
+        rc = main(["plan", "--policy", "ddpg", "--model", str(out), "--mapping", str(mp),
+                   "--scenario", str(sc), "--out", str(path)])  # fmt: skip
+        assert rc in (0, 1)  # 1: a 16-episode actor may break a constraint; the plan is complete
+        plan = load_plan(path)
+        assert plan.n_uavs == n and plan.generator["generalist"] is True
+        assert np.asarray(plan.schedule).shape == (24, n)
+        plans.append(plan)
+    capsys.readouterr()
+    c = _member_file(tmp_path, "c.toml", **{"fleet.n_uavs": 3, "service.p_min": 0.99})
+    rc = main(["plan", "--policy", "ddpg", "--model", str(out), "--mapping", str(mp), "--scenario", str(c),
+               "--out", str(tmp_path / "x.json")])  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "service.p_min 0.99 outside 0.8-0.9" in err and "uav-twin train --family" in err
+    assert not (tmp_path / "x.json").exists()

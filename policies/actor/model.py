@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from uav_twin.policies.actor.learners import config_from_dict
-from uav_twin.policies.common.config import ConfigError
+from uav_twin.policies.common.config import ConfigError, flatten
 from uav_twin.policies.ddpg.config import DDPGConfig
 from uav_twin.policies.mbpi.config import MBPIConfig
 from uav_twin.twin.model.errors import UavTwinError
@@ -103,21 +103,11 @@ def from_v1(meta: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def scenario_differences(trained: dict[str, Any], asked: Scenario) -> list[str]:
     """``'fleet.n_uavs 17 != 15'`` for each field of the scenario planned for that differs from the
     model's training scenario (the ``reward`` section only shapes training and is not compared).  A
     field the stored scenario lacks (it was saved before the field existed) has its default value."""
-    a, b = {**_flat(Scenario().to_dict()), **_flat(trained)}, _flat(asked.to_dict())
+    a, b = {**flatten(Scenario().to_dict()), **flatten(trained)}, flatten(asked.to_dict())
     out = []
     for key in sorted(set(a) | set(b)):
         if key.split(".")[0] in NOT_PLANNING or a.get(key) == b.get(key):

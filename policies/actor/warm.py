@@ -61,18 +61,34 @@ def warm_start_greedy(
     3. Policy evaluation: ``critic_steps`` critic updates with the actor frozen.
     Then the learner (from its noise's start value) takes over.
     """
+    t0 = time.perf_counter()
+    X, Y = _demonstrations(model, problem, env, episodes, eps, seed)
+    loss = clone_then_evaluate(
+        model, X, Y, bc_steps=bc_steps, critic_steps=critic_steps, batch=512, seed=seed
+    )
+    return {
+        "demo_transitions": float(X.shape[0]),
+        "bc_loss": loss,
+        "warm_s": time.perf_counter() - t0,
+    }
+
+
+def clone_then_evaluate(
+    model: ClippedDDPG, X: Any, Y: Any, *, bc_steps: int, critic_steps: int, batch: int, seed: int
+) -> float:
+    """Behaviour cloning of the actor on states ``X`` -> actions ``Y`` (MSE, Adam 1e-3, ``batch``
+    samples a step), the target actor copied from it, then ``critic_steps`` critic updates with the
+    actor held still (on what the buffer holds).  Returns the last cloning loss."""
     import torch as th
     from stable_baselines3.common.logger import Logger
 
-    t0 = time.perf_counter()
-    X, Y = _demonstrations(model, problem, env, episodes, eps, seed)
     Xa, Ya = th.as_tensor(X), th.as_tensor(Y)
     mu = model.actor.mu
     opt = th.optim.Adam(mu.parameters(), lr=1e-3)
     g = th.Generator().manual_seed(seed)
     loss = th.tensor(0.0)
     for _ in range(bc_steps):
-        idx = th.randint(0, Xa.shape[0], (512,), generator=g)
+        idx = th.randint(0, Xa.shape[0], (batch,), generator=g)
         loss = th.nn.functional.mse_loss(mu(Xa[idx]), Ya[idx])
         opt.zero_grad()
         loss.backward()
@@ -80,8 +96,4 @@ def warm_start_greedy(
     model.actor_target.load_state_dict(model.actor.state_dict())
     model.set_logger(Logger(folder=None, output_formats=[]))
     model.train_critic(critic_steps, model.batch_size)
-    return {
-        "demo_transitions": float(Xa.shape[0]),
-        "bc_loss": float(loss.item()),
-        "warm_s": time.perf_counter() - t0,
-    }
+    return float(loss.item())

@@ -142,3 +142,14 @@ class Config:
     def replace(self: C, **changes: Any) -> C:
         """A validated copy with ``changes``."""
         return dataclasses.replace(self, **changes)
+
+
+def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested dict as ``{"section.key": value}`` (e.g. ``Scenario.to_dict()``'s fields)."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, Mapping):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out

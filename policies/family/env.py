@@ -22,12 +22,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
-from stable_baselines3.common.vec_env import VecEnv
 
 from uav_twin.policies.common.problem import P3Problem, make_problem
 from uav_twin.policies.family.features import Conditioner, obs_dim
 from uav_twin.policies.family.spec import Family
 from uav_twin.policies.p3.env import P3Batch, Repair, level_to_action
+from uav_twin.policies.p3.vecenv import LockstepVecEnv
 from uav_twin.twin.model.mapping import ServiceMap
 
 #: draws a feasible-only stream makes before it keeps a member the greedy day cannot fly
@@ -119,7 +119,7 @@ class FamilyEnv(gym.Env):
         return self._row.obs(), r, done, False, info
 
 
-class FamilyVecEnv(VecEnv):
+class FamilyVecEnv(LockstepVecEnv):
     """``n_envs`` lockstep days, each row a member drawn at every reset (seeded), as an SB3 VecEnv.
 
     ``infos[i]["applied_action"]`` is the level centre applied in each slot (after any repair; 0 in
@@ -196,26 +196,3 @@ class FamilyVecEnv(VecEnv):
                 infos[i]["episode"] = {"r": float(self._ret[i]), "l": self.n_hours}
             obs = self.reset()
         return obs, (rewards * self.reward_scale).astype(np.float32), np.full(self.num_envs, done), infos
-
-    def close(self) -> None:
-        return None
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self, attr_name)] * len(self._idx(indices))
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
-        return [getattr(self, method_name)(*args, **kwargs)] * len(self._idx(indices))
-
-    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
-        return [False] * len(self._idx(indices))
-
-    def seed(self, seed: int | None = None) -> list[int | None]:
-        return [seed] * self.num_envs
-
-    def _idx(self, indices: Any) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        return [indices] if isinstance(indices, int) else list(indices)

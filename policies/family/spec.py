@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from uav_twin.policies.common.config import flatten
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.scenario import Scenario, load_scenario
 
@@ -146,7 +147,7 @@ class Family:
             elif bad:
                 out.append(f"{label} {bad[0]:g} outside {lo:g}-{hi:g}")
         ranged = {PARAMS[n].field for n in PARAMS} | {"battery.initial_wh"}
-        a, b = _flat(self.base.to_dict()), _flat(scenario.to_dict())
+        a, b = flatten(self.base.to_dict()), flatten(scenario.to_dict())
         for key in sorted(a):
             if key.split(".")[0] == "reward" or key in ranged or a[key] == b.get(key):
                 continue
@@ -225,16 +226,6 @@ def base_value(scenario: Scenario, name: str) -> float:
         return scenario.battery.initial_wh / scenario.battery.capacity_wh
     sec, _, key = PARAMS[name].field.partition(".")
     return float(getattr(getattr(scenario, sec), key))
-
-
-def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 def load_family(path: str | Path | None) -> Family:

@@ -10,7 +10,7 @@ Output folder::
     validation.json     the validation members' seeds
 
 ``warm_start="greedy"`` first clones the greedy baseline's days on drawn members (behaviour cloning,
-a stated option, not the paper) and fits the critic to them.
+a stated option, not the paper) and fits the critic to their transitions with the actor held still.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import numpy as np
 from uav_twin.policies.actor.model import ModelMeta, save_actor
 from uav_twin.policies.actor.plan import rollout, torch_act_fn
 from uav_twin.policies.actor.run import TrainRun
+from uav_twin.policies.actor.warm import clone_then_evaluate
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.ddpg.agent import ClippedDDPG, DecayingGaussianNoise
 from uav_twin.policies.ddpg.config import DDPGConfig
@@ -57,50 +58,53 @@ def evaluate_members(mu: Any, family: Family, problems: list[P3Problem]) -> dict
     return {"objective": float(np.mean(objs)), "feasible_repair": ok_rep, "feasible_raw": ok_raw}
 
 
-def _demonstrations(env: FamilyVecEnv, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(conditioned states, greedy level centres padded to the slots) of greedy days on drawn
-    members, floor repair on, in the battery order."""
+def _demonstrations(
+    model: ClippedDDPG, env: FamilyVecEnv, episodes: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy days on drawn members (floor repair, battery order): their transitions go into the
+    buffer (applied level centres, 0 in empty slots); returns (conditioned states, greedy level
+    centres) for cloning."""
     draws = FamilyDraws(env.family, env.draws.mapping, seed + 4242, feasible_only=True)
     S = env.family.n_max
-    X, Y = [], []
+    X, Y, trans = [], [], []
     for _ in range(episodes):
         p = draws.problem()
         b = P3Batch(p, 1, repair="floor", order="battery")
         cond = Conditioner(env.family, p)
+        obs = cond(b.obs())
         for t in range(p.n_hours):
             lv = greedy_levels(p, t, b.prev, b.e)
-            slot_lv = np.take_along_axis(lv, b.slots(), axis=1)
+            perm = b.slots()
             y = np.zeros((1, S), dtype=np.float32)
-            y[:, : p.n_uavs] = level_to_action(slot_lv)
-            X.append(cond(b.obs()))
+            y[:, : p.n_uavs] = level_to_action(np.take_along_axis(lv, perm, axis=1))
+            r, comps = b.step_levels(lv)
+            nxt = cond(b.obs())
+            applied = np.zeros((1, S), dtype=np.float32)
+            applied[:, : p.n_uavs] = level_to_action(np.take_along_axis(comps["levels"], perm, axis=1))
+            reward = (r * env.reward_scale).astype(np.float32)
+            trans.append((obs, nxt, applied, reward, np.array([t == p.n_hours - 1])))
+            X.append(obs)
             Y.append(y)
-            b.step_levels(lv)
+            obs = nxt
+    n = model.buffer.n_envs  # the buffer takes one row per env at a time
+    for k in range(0, len(trans) - n + 1, n):
+        parts = [np.concatenate(col) for col in zip(*trans[k : k + n], strict=True)]
+        model.buffer.add(*parts, [{} for _ in range(n)])
     return np.concatenate(X), np.concatenate(Y)
 
 
-def clone_greedy(model: ClippedDDPG, env: FamilyVecEnv, *, episodes: int, steps: int, seed: int) -> dict:
-    """Behaviour cloning of greedy days (MSE on the level centres, Adam 1e-3, batches of 512)."""
-    import torch as th
-
+def clone_greedy(
+    model: ClippedDDPG, env: FamilyVecEnv, *, episodes: int, steps: int, critic_steps: int, seed: int
+) -> dict:
+    """Behaviour cloning of greedy days (MSE on the level centres, Adam 1e-3, batches of the
+    learner's ``batch_size``), then
+    ``critic_steps`` critic updates on their transitions with the actor held still."""
     t0 = time.perf_counter()
-    X, Y = _demonstrations(env, episodes, seed)
-    Xa, Ya = th.as_tensor(X), th.as_tensor(Y)
-    mu = model.actor.mu
-    opt = th.optim.Adam(mu.parameters(), lr=1e-3)
-    g = th.Generator().manual_seed(seed)
-    loss = th.tensor(0.0)
-    for _ in range(steps):
-        idx = th.randint(0, Xa.shape[0], (512,), generator=g)
-        loss = th.nn.functional.mse_loss(mu(Xa[idx]), Ya[idx])
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    model.actor_target.load_state_dict(model.actor.state_dict())
-    return {
-        "demo_states": float(Xa.shape[0]),
-        "bc_loss": float(loss.item()),
-        "warm_s": time.perf_counter() - t0,
-    }
+    X, Y = _demonstrations(model, env, episodes, seed)
+    loss = clone_then_evaluate(
+        model, X, Y, bc_steps=steps, critic_steps=critic_steps, batch=model.batch_size, seed=seed
+    )
+    return {"demo_states": float(X.shape[0]), "bc_loss": loss, "warm_s": time.perf_counter() - t0}
 
 
 def check_family_config(config: DDPGConfig) -> None:
@@ -120,12 +124,13 @@ def train_family(
     run: TrainRun | None = None,
     *,
     validation: int = 8,
-    clone_episodes: int = 64,
+    clone_batches: int = 16,
     clone_steps: int = 1500,
 ) -> dict[str, Any]:
     """Train a generalist over ``family`` into ``out_dir`` for ``run.episodes`` days or
     ``run.time_limit_s``; the kept actor is the one with the most feasible repaired days on the
-    ``validation`` members, then the highest mean objective.  The order is always 'battery'."""
+    ``validation`` members, then the highest mean objective.  The order is always 'battery'.  The
+    greedy warm start clones ``clone_batches x n_envs`` greedy days with ``clone_steps`` updates."""
     import torch as th
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -147,7 +152,14 @@ def train_family(
     )
     warm = None
     if c.warm_start == "greedy":
-        warm = clone_greedy(model, env, episodes=clone_episodes, steps=clone_steps, seed=run.seed)
+        warm = clone_greedy(
+            model,
+            env,
+            episodes=clone_batches * config.n_envs,
+            steps=clone_steps,
+            critic_steps=clone_steps,
+            seed=run.seed,
+        )
     vdraws = FamilyDraws(family, mapping, VALIDATION_SEED + run.seed, feasible_only=True)
     members = [vdraws.problem() for _ in range(validation)]
     (out / "episodes.csv").write_text("episode,return,noise_var,wall_s\n")

@@ -30,7 +30,35 @@ class KeptDay:
     centres: NDArray[np.float32]  # [T, N] the applied levels' centres in the agent's slots
 
 
-class P3VecEnv(VecEnv):
+class LockstepVecEnv(VecEnv):
+    """What every lockstep VecEnv here shares: one object answers for all its rows (attributes,
+    methods, seeds), nothing to close, no wrappers."""
+
+    def close(self) -> None:
+        return None
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self, attr_name)] * len(self._idx(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
+        return [getattr(self, method_name)(*args, **kwargs)] * len(self._idx(indices))
+
+    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
+        return [False] * len(self._idx(indices))
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        return [seed] * self.num_envs
+
+    def _idx(self, indices: Any) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)
+
+
+class P3VecEnv(LockstepVecEnv):
     """:class:`P3Batch` as an SB3 VecEnv; ``infos[i]["applied_action"]`` is the level centre the
     env applied (after any repair), ``infos[i]["episode"]`` the unscaled return of an ended day,
     :attr:`last_returns` the returns of the days that just ended."""
@@ -121,26 +149,3 @@ class P3VecEnv(VecEnv):
             obs = self.reset()
         self._obs = obs
         return obs, (r * self.reward_scale).astype(np.float32), dones, infos
-
-    def close(self) -> None:
-        return None
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self, attr_name)] * len(self._idx(indices))
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
-        return [getattr(self, method_name)(*args, **kwargs)] * len(self._idx(indices))
-
-    def env_is_wrapped(self, wrapper_class: Any, indices: Any = None) -> list[bool]:
-        return [False] * len(self._idx(indices))
-
-    def seed(self, seed: int | None = None) -> list[int | None]:
-        return [seed] * self.num_envs
-
-    def _idx(self, indices: Any) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        return [indices] if isinstance(indices, int) else list(indices)

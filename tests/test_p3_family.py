@@ -165,3 +165,9 @@ def test_tiny_generalist_plans_two_scenarios_and_refuses_one_outside(tmp_path, c
     assert rc == 2 and len(err.splitlines()) == 1
     assert "service.p_min 0.99 outside 0.8-0.9" in err and "uav-twin train --family" in err
     assert not (tmp_path / "x.json").exists()
+
+
+def test_workers_needs_a_family(tmp_path, capsys):
+    assert main(["train", "--workers", "2", "--episodes", "1", "--out", str(tmp_path / "m")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--workers" in err and "--family" in err

@@ -175,7 +175,7 @@ def train_family(
             )
         score = (res["feasible_repair"], res["feasible_raw"], res["objective"])
         if state["best"] is None or score > tuple(state["best"]["score"]):
-            state["best"] = {"score": list(score), "episode": episodes, **res}
+            state["best"] = {"score": list(score), "episode": episodes, "members": validation, **res}
             meta = ModelMeta(
                 config=config, n_uavs=family.n_max, n_hours=members[0].n_hours, seed=run.seed,
                 episodes=episodes, wall_s=wall, eval=res, family=family.to_dict(),

@@ -59,6 +59,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=1.0,
         help="weight of C x (harvest - consumption) in r3 (reward.energy_weight; default 1, 0 = the paper's)",
     )
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="K",
+        help="with --family: train K seeds (--seed .. --seed + K - 1) at once as Ray tasks embedded on this "
+        "machine, one CPU each, into OUT/seed-S; OUT gets the best seed's model (default 1: this process)",
+    )
     fields = {f.name: f for f in dataclasses.fields(TrainRun)}
     for name, fl in RUN_FLAGS.items():
         f = fields[name]
@@ -118,13 +125,18 @@ def _run_family(args: argparse.Namespace, config, train_run) -> int:
         load_family(None if args.family == "default" else args.family), **_reward_overrides(args)
     )
     mapping = load_mapping(args.mapping) if args.mapping else default_mapping(family.n_max)[0]
-    res = train_family(family, mapping, args.out, config, train_run)
+    if (args.workers or 1) > 1:
+        from uav_twin.policies.family.parallel import train_family_seeds
+
+        res = train_family_seeds(family, mapping, args.out, config, train_run, args.workers)
+    else:
+        res = train_family(family, mapping, args.out, config, train_run)
     best = res["best"]
     if not args.quiet:
         print(
             f"train: {res['episodes']} episodes in {res['wall_s']:.0f} s over the family "
             f"{args.family}; kept the actor of episode {best['episode']} ({best['feasible_repair']} of "
-            f"{res['validation']} validation members feasible) -> {args.out}/actor.pt"
+            f"{best['members']} validation members feasible) -> {args.out}/actor.pt"
         )
     return 0
 
@@ -132,8 +144,11 @@ def _run_family(args: argparse.Namespace, config, train_run) -> int:
 def run(args: argparse.Namespace) -> int:
     from uav_twin.commands.plan import load_inputs
     from uav_twin.policies.common.problem import make_problem
+    from uav_twin.twin.model.errors import UavTwinError
 
     config, train_run = _options(args)
+    if args.workers is not None and (args.workers < 1 or not args.family):
+        raise UavTwinError("--workers K: K >= 1 seeds of a --family training (train --family FAMILY.toml)")
     if args.family:
         return _run_family(args, config, train_run)
     scenario, mapping, source = load_inputs(args)

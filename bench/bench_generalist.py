@@ -39,37 +39,42 @@ HERE = Path(__file__).resolve().parent
 
 
 def heldout_set(family: Family, n: int, seed: int, limit: float, path: Path) -> dict:
-    """The held-out members (scenario, start batteries, exact objective), drawn or read back."""
+    """The held-out members (scenario, start batteries, exact objective), drawn or read back; the
+    file is written after each member, and a run with the same seed goes on from it."""
+    data = {"seed": seed, "exact_limit_s": limit, "draws": 0, "dropped": {"infeasible": 0, "time_limit": 0}}
+    data["members"] = []
     if path.is_file():
-        data = json.loads(path.read_text())
-        if data.get("seed") == seed and len(data.get("members", [])) == n:
-            return data
+        old = json.loads(path.read_text())
+        if old.get("seed") == seed:
+            data = old
     mapping = default_mapping(family.n_max)[0]
     draws = FamilyDraws(family, mapping, seed)
-    members, dropped = [], {"infeasible": 0, "time_limit": 0}
-    while len(members) < n and sum(dropped.values()) + len(members) < 6 * n:
+    for _ in range(data["draws"]):  # the stream up to where the file ends
+        family.draw(draws.rng)
+    members, dropped = data["members"], data["dropped"]
+    while len(members) < n and data["draws"] < 6 * n:
         p = draws.problem()
+        data["draws"] += 1
         t0 = time.perf_counter()
         res = solve_exact(p, time_limit=limit, bound=False, explain=False)
         dt = time.perf_counter() - t0
         if res.schedule is None or not p.evaluate(res.schedule).feasible:
             dropped["infeasible" if res.status == "infeasible" else "time_limit"] += 1
-            continue
-        members.append({
-            "scenario": p.scenario.to_dict(),
-            "start_wh": [float(v) for v in p.initial_wh],
-            "exact": float(p.evaluate(res.schedule).objective),
-            "exact_status": res.status,
-            "exact_s": dt,
-        })  # fmt: skip
-        n_uavs, obj = p.scenario.fleet.n_uavs, members[-1]["exact"]
-        print(
-            f"  held-out member {len(members)}: N = {n_uavs}, exact {obj:.1f} ({res.status}, {dt:.0f} s)",
-            flush=True,
-        )
-    data = {"seed": seed, "exact_limit_s": limit, "dropped": dropped, "members": members}
-    path.write_text(json.dumps(data, indent=1) + "\n")
-    return data
+        else:
+            members.append({
+                "scenario": p.scenario.to_dict(),
+                "start_wh": [float(v) for v in p.initial_wh],
+                "exact": float(p.evaluate(res.schedule).objective),
+                "exact_status": res.status,
+                "exact_s": dt,
+            })  # fmt: skip
+            n_uavs, obj = p.scenario.fleet.n_uavs, members[-1]["exact"]
+            print(
+                f"  held-out member {len(members)}: N = {n_uavs}, exact {obj:.1f} ({res.status}, {dt:.0f} s)",
+                flush=True,
+            )
+        path.write_text(json.dumps(data, indent=1) + "\n")
+    return {**data, "members": members[:n]}
 
 
 def _problem(member: dict, mapping) -> P3Problem:

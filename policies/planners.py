@@ -26,6 +26,8 @@ ROLLOUT_STARTS = (0, 1, 2)  # greedy bases (extra servers over the floor) the ro
 DATA_DIR = Path(__file__).resolve().parent / "data"
 DEFAULT_MAPPING = DATA_DIR / "default_mapping.json"
 DEFAULT_DDPG_MODEL = DATA_DIR / "ddpg_default"
+#: the shipped generalist (``--model family``): one actor for the shipped family of scenarios
+FAMILY_DDPG_MODEL = DATA_DIR / "ddpg_family"
 
 
 def default_mapping(n_uavs: int) -> tuple[ServiceMap, str]:
@@ -50,9 +52,9 @@ def make_schedule(
     """Plan the day with ``policy`` ('exact', 'ddpg', 'greedy' or 'rollout').
 
     Keywords: exact: ``bin_wh``, ``time_limit``, ``threads``, ``bound``, ``concurrent_bound`` (the
-    bound on a second core, default True); ddpg: ``model`` (dir,
-    default the shipped model), ``repair`` ('none', 'floor', 'promote', 'promote-rollout'; default: the
-    model's own training mode), ``samples`` (best of K noisy rollouts, default 0), ``refine``
+    bound on a second core, default True); ddpg: ``model`` (dir, default the shipped model;
+    "family" the shipped generalist), ``repair`` ('none', 'floor', 'promote', 'promote-rollout';
+    default: the model's own training mode), ``samples`` (best of K noisy rollouts, default 0), ``refine``
     (True: improve the actor's day by fortified rollout with the actor as base, see
     :mod:`policies.rollout`); greedy: ``extra_serving``; rollout: ``starts`` (greedy bases by
     extra servers, default :data:`ROLLOUT_STARTS`; the best improved day is kept), ``passes``,
@@ -157,6 +159,7 @@ def _plan_day(
     from uav_twin.policies.actor.plan import ddpg_schedule
 
     model = kw.get("model") or DEFAULT_DDPG_MODEL
+    model = FAMILY_DDPG_MODEL if str(model) == "family" else model
     sched, dinfo = ddpg_schedule(
         prob,
         model,

@@ -171,3 +171,27 @@ def test_workers_needs_a_family(tmp_path, capsys):
     assert main(["train", "--workers", "2", "--episodes", "1", "--out", str(tmp_path / "m")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--workers" in err and "--family" in err
+
+
+def test_shipped_generalist_plans_inside_its_family_and_refuses_outside(tmp_path, capsys):
+    from uav_twin.policies.actor.model import load_meta
+    from uav_twin.policies.planners import DEFAULT_MAPPING, FAMILY_DDPG_MODEL
+
+    if not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file():
+        pytest.skip("no shipped generalist / mapping")
+    meta = load_meta(FAMILY_DDPG_MODEL)
+    assert meta.family is not None and meta.family["range"] == load_family(None).to_dict()["range"]
+    fields = {"fleet.n_uavs": 20, "battery.capacity_wh": 700.0, "battery.initial_wh": 630.0}
+    inside = _member_file(tmp_path, "in.toml", **fields, **{"service.c_energy": 0.3})
+    out = tmp_path / "plan.json"
+    rc = main(["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(inside), "--out", str(out)])
+    assert rc == 0
+    plan = load_plan(out)
+    assert plan.n_uavs == 20 and plan.evaluate().feasible and plan.generator["generalist"] is True
+    capsys.readouterr()
+    outside = _member_file(tmp_path, "out.toml", **{"fleet.n_uavs": 20, "service.p_min": 0.99})
+    rc = main(["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(outside),
+               "--out", str(tmp_path / "x.json")])  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "service.p_min 0.99 outside 0.75-0.95" in err and "uav-twin train --family" in err

@@ -9,8 +9,10 @@ Output folder::
     actor.pt, meta.json the planning model (``meta.family``: the family), see policies.actor.model
     validation.json     the validation members' seeds
 
-``warm_start="greedy"`` first clones the greedy baseline's days on drawn members (behaviour cloning,
-a stated option, not the paper) and fits the critic to their transitions with the actor held still.
+``warm_start="greedy"`` first clones the greedy baseline's days, through the training repair, on
+drawn members (behaviour cloning, a stated option, not the paper) and fits the critic to their
+transitions with the actor held still.  The evaluations plan through the training repair ('floor'
+for a model trained without one), as ``plan --policy ddpg`` does.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from uav_twin.policies.family.env import FamilyDraws, FamilyVecEnv
 from uav_twin.policies.family.features import Conditioner, conditioned_act_fn
 from uav_twin.policies.family.spec import Family
 from uav_twin.policies.greedy import greedy_levels
-from uav_twin.policies.p3.env import P3Batch, level_to_action
+from uav_twin.policies.p3.env import P3Batch, Repair, level_to_action
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.io import atomic_write_text
 from uav_twin.twin.model.mapping import ServiceMap
@@ -41,8 +43,10 @@ from uav_twin.twin.model.mapping import ServiceMap
 VALIDATION_SEED = 7_000_000  # the validation members' stream, apart from any training seed
 
 
-def evaluate_members(mu: Any, family: Family, problems: list[P3Problem]) -> dict[str, float]:
-    """The deterministic actor on each member: mean objective of the repaired ('floor') days, how
+def evaluate_members(
+    mu: Any, family: Family, problems: list[P3Problem], repair: Repair = "floor"
+) -> dict[str, float]:
+    """The deterministic actor on each member: mean objective of the days through ``repair``, how
     many of them and of the raw actor's days keep C3.1 and C3.2."""
     was = mu.training
     mu.eval()
@@ -50,7 +54,7 @@ def evaluate_members(mu: Any, family: Family, problems: list[P3Problem]) -> dict
     objs, ok_rep, ok_raw = [], 0, 0
     for p in problems:
         fn = conditioned_act_fn(act, family, p)
-        ev = p.evaluate(rollout(p, fn, repair="floor", order="battery"))
+        ev = p.evaluate(rollout(p, fn, repair=repair, order="battery"))
         objs.append(ev.objective)
         ok_rep += int(ev.feasible)
         ok_raw += int(p.evaluate(rollout(p, fn, repair="none", order="battery")).feasible)
@@ -69,14 +73,12 @@ def _demonstrations(
     X, Y, trans = [], [], []
     for _ in range(episodes):
         p = draws.problem()
-        b = P3Batch(p, 1, repair="floor", order="battery")
+        b = P3Batch(p, 1, repair=env.repair_mode, order="battery")
         cond = Conditioner(env.family, p)
         obs = cond(b.obs())
         for t in range(p.n_hours):
             lv = greedy_levels(p, t, b.prev, b.e)
             perm = b.slots()
-            y = np.zeros((1, S), dtype=np.float32)
-            y[:, : p.n_uavs] = level_to_action(np.take_along_axis(lv, perm, axis=1))
             r, comps = b.step_levels(lv)
             nxt = cond(b.obs())
             applied = np.zeros((1, S), dtype=np.float32)
@@ -84,7 +86,7 @@ def _demonstrations(
             reward = (r * env.reward_scale).astype(np.float32)
             trans.append((obs, nxt, applied, reward, np.array([t == p.n_hours - 1])))
             X.append(obs)
-            Y.append(y)
+            Y.append(applied)
             obs = nxt
     n = model.buffer.n_envs  # the buffer takes one row per env at a time
     for k in range(0, len(trans) - n + 1, n):
@@ -160,6 +162,7 @@ def train_family(
             critic_steps=clone_steps,
             seed=run.seed,
         )
+    plan_repair: Repair = "floor" if config.repair == "none" else config.repair  # type: ignore[assignment]
     vdraws = FamilyDraws(family, mapping, VALIDATION_SEED + run.seed, feasible_only=True)
     members = [vdraws.problem() for _ in range(validation)]
     (out / "episodes.csv").write_text("episode,return,noise_var,wall_s\n")
@@ -168,7 +171,7 @@ def train_family(
 
     def keep(episodes: int) -> None:
         wall = time.perf_counter() - t0
-        res = evaluate_members(model.actor.mu, family, members)
+        res = evaluate_members(model.actor.mu, family, members, plan_repair)
         with (out / "eval.csv").open("a") as fh:
             fh.write(
                 f"{episodes},{wall:.2f},{res['objective']:.4f},{res['feasible_repair']},{res['feasible_raw']}\n"

@@ -20,7 +20,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="exact",
         help="planner (default exact); rollout: greedy improved by fortified rollout (seconds)",
     )
-    p.add_argument("--model", help="trained DDPG model folder (default: the shipped model)")
+    p.add_argument(
+        "--model",
+        help="trained DDPG model folder (default: the shipped model, trained for the paper's scenario; "
+        "'family': the shipped generalist, for any scenario of policies/data/family_default.toml)",
+    )
     p.add_argument("--scenario", help="scenario .toml/.json (default: the paper's)")
     p.add_argument("--mapping", help="P2 mapping .json (default: the shipped default mapping)")
     p.add_argument("--uavs", type=int, help="fleet size N (overrides fleet.n_uavs)")

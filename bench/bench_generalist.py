@@ -10,7 +10,8 @@ exact planner (HiGHS, ``--exact-limit`` s) finds a plan, until ``--members`` are
 no plan at all, or none in time, are counted and reported).  The set with its exact objectives is
 written to ``--heldout`` (default ``bench/generalist_heldout.json``) and read back on a re-run with
 the same seed and size.  Per member: the generalist's day through its training repair ('floor'),
-the raw actor's day (no repair: feasible or not), greedy's, all by twin.model.evaluate; plan time
+the raw actor's day (no repair: feasible or not), greedy's, and greedy's day through the
+generalist's repair (what the repair alone is worth), all by twin.model.evaluate; plan time
 is the wall time of ``ddpg_schedule`` (the actor's forwards and the repair, model loading included).
 The box plot (``--png``) shows each planner's share of exact with the 98 % and 99 % lines.
 Timings on the shared 2-core machine are noisy.
@@ -32,7 +33,9 @@ from uav_twin.policies.exact import solve_exact
 from uav_twin.policies.family.env import FamilyDraws
 from uav_twin.policies.family.spec import Family
 from uav_twin.policies.greedy import greedy_schedule
+from uav_twin.policies.p3.day import base_day, greedy_base
 from uav_twin.policies.planners import DEFAULT_DDPG_MODEL, default_mapping
+from uav_twin.twin.model.io import atomic_write_text
 from uav_twin.twin.model.scenario import Scenario
 
 HERE = Path(__file__).resolve().parent
@@ -73,7 +76,7 @@ def heldout_set(family: Family, n: int, seed: int, limit: float, path: Path) -> 
                 f"  held-out member {len(members)}: N = {n_uavs}, exact {obj:.1f} ({res.status}, {dt:.0f} s)",
                 flush=True,
             )
-        path.write_text(json.dumps(data, indent=1) + "\n")
+        atomic_write_text(path, json.dumps(data, indent=1) + "\n")
     return {**data, "members": members[:n]}
 
 
@@ -99,9 +102,14 @@ def bench(args: argparse.Namespace) -> dict:
         row["plan_s"] = time.perf_counter() - t0
         ev = p.evaluate(sched)
         row["generalist"] = ev.objective / ex if ev.feasible else float("nan")
-        row["raw_feasible"] = bool(p.evaluate(ddpg_schedule(p, args.model, repair="none")[0]).feasible)
+        raw = p.evaluate(ddpg_schedule(p, args.model, repair="none")[0])
+        row["raw_feasible"] = bool(raw.feasible)
+        row["raw"] = raw.objective / ex if raw.feasible else float("nan")
         g = p.evaluate(greedy_schedule(p))
         row["greedy"] = g.objective / ex if g.feasible else float("nan")
+        rep = "floor" if meta.config.repair == "none" else meta.config.repair  # the generalist's own
+        gr = p.evaluate(base_day(p, greedy_base(p), rep, "battery"))  # what the repair alone gives greedy
+        row["greedy+repair"] = gr.objective / ex if gr.feasible else float("nan")
         if args.refine:
             t0 = time.perf_counter()
             ev_r = p.evaluate(ddpg_schedule(p, args.model, refine=True)[0])
@@ -115,7 +123,8 @@ def bench(args: argparse.Namespace) -> dict:
         rows.append(row)
         print(
             f"member {k:2d} N = {p.n_uavs:2d}: generalist {row['generalist']:.2%} (raw "
-            f"{'feasible' if row['raw_feasible'] else 'infeasible'}), greedy {row['greedy']:.2%}, plan "
+            f"{'feasible' if row['raw_feasible'] else 'infeasible'}), greedy {row['greedy']:.2%}, "
+            f"greedy+repair {row['greedy+repair']:.2%}, plan "
             f"{row['plan_s'] * 1000:.0f} ms"
             + (f", +refine {row['generalist+refine']:.2%}" if args.refine else "")
             + (f", rollout {row['rollout']:.2%}" if args.rollout else ""),
@@ -127,7 +136,7 @@ def bench(args: argparse.Namespace) -> dict:
 def summary(res: dict) -> dict:
     rows = res["rows"]
     out: dict = {"members": len(rows), "dropped": res["heldout"]["dropped"]}
-    for key in ("generalist", "greedy", "generalist+refine", "rollout"):
+    for key in ("generalist", "raw", "greedy", "greedy+repair", "generalist+refine", "rollout"):
         v = np.array([r[key] for r in rows if key in r], dtype=float)
         if v.size == 0:
             continue
@@ -150,7 +159,8 @@ def box_plot(res: dict, png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = [k for k in ("greedy", "generalist", "generalist+refine", "rollout") if k in res["rows"][0]]
+    keys = ("greedy", "greedy+repair", "raw", "generalist", "generalist+refine", "rollout")
+    keys = [k for k in keys if k in res["rows"][0]]
     data = [[100 * r[k] for r in res["rows"] if np.isfinite(r[k])] for k in keys]
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
     ax.boxplot(data, showfliers=True)

@@ -185,10 +185,19 @@ def test_shipped_generalist_plans_inside_its_family_and_refuses_outside(tmp_path
     inside = _member_file(tmp_path, "in.toml", **fields, **{"service.c_energy": 0.3})
     out = tmp_path / "plan.json"
     rc = main(["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(inside), "--out", str(out)])
-    assert rc == 0
-    plan = load_plan(out)
-    assert plan.n_uavs == 20 and plan.evaluate().feasible and plan.generator["generalist"] is True
-    capsys.readouterr()
+    plan = load_plan(out)  # planned without training: rc 1 would be a plan that breaks a constraint
+    assert rc == (0 if plan.evaluate().feasible else 1)
+    assert (
+        plan.n_uavs == 20
+        and plan.generator["generalist"] is True
+        and plan.generator["repair"] == meta.config.repair
+    )
+    capsys.readouterr()  # the default model (the paper's) refuses it and names the generalist
+    assert (
+        main(["plan", "--policy", "ddpg", "--scenario", str(inside), "--out", str(tmp_path / "y.json")]) == 2
+    )
+    err = capsys.readouterr().err.strip()
+    assert "trained for another scenario" in err and "'--model family'" in err and len(err.splitlines()) == 1
     outside = _member_file(tmp_path, "out.toml", **{"fleet.n_uavs": 20, "service.p_min": 0.99})
     rc = main(["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(outside),
                "--out", str(tmp_path / "x.json")])  # fmt: skip

@@ -128,12 +128,13 @@ class ScenarioMismatchError(UavTwinError):
         *,
         preset: str | None = None,
         fix: str | None = None,
+        hint: str = "",
     ):
         self.model_dir, self.differences, self.preset = str(model_dir), differences, preset
         fix = fix or f"uav-twin train{f' --preset {preset}' if preset else ''} ... --out DIR"
         super().__init__(
             f"{model_dir}: the model was trained for another scenario ({', '.join(differences)}); "
-            f"train one for this scenario with '{fix}', then plan with '--model DIR'"
+            f"train one for this scenario with '{fix}', then plan with '--model DIR'{hint}"
         )
 
 

@@ -139,6 +139,21 @@ def _train_command(args: argparse.Namespace, preset: str | None) -> str:
     return " ".join([*parts, "--out DIR"])
 
 
+def _generalist_hint(prob) -> str:
+    """'; or plan it now with --model family ...' where the shipped generalist's family holds the
+    scenario (and its start batteries), else ''."""
+    from uav_twin.policies.actor.model import load_meta
+    from uav_twin.policies.family.spec import Family
+    from uav_twin.policies.planners import FAMILY_DDPG_MODEL
+
+    if not (FAMILY_DDPG_MODEL / "meta.json").is_file():
+        return ""
+    family = load_meta(FAMILY_DDPG_MODEL).family
+    if family is None or Family.from_dict(family).outside(prob.scenario, prob.initial_wh):
+        return ""
+    return " (or plan it now with '--model family', the shipped generalist, whose family holds it)"
+
+
 def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.plan import make_plan
     from uav_twin.policies.actor.model import ScenarioMismatchError
@@ -183,7 +198,8 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(err, FamilyMismatchError):
             raise
         fix = _train_command(args, err.preset)
-        raise ScenarioMismatchError(err.model_dir, err.differences, fix=fix) from None
+        hint = _generalist_hint(prob) if args.model is None else ""
+        raise ScenarioMismatchError(err.model_dir, err.differences, fix=fix, hint=hint) from None
     start_wh = info.pop("start_wh", None if prob.start_wh is None else prob.start_wh.tolist())
     generator = {
         "policy": args.policy,

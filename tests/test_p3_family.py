@@ -196,11 +196,12 @@ def test_shipped_generalist_plans_inside_its_family_and_refuses_outside(tmp_path
     assert (
         main(["plan", "--policy", "ddpg", "--scenario", str(inside), "--out", str(tmp_path / "y.json")]) == 2
     )
-    err = capsys.readouterr().err.strip()
-    assert "trained for another scenario" in err and "'--model family'" in err and len(err.splitlines()) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # after the note on the spare UAVs
+    assert "error:" in err and "trained for another scenario" in err and "'--model family'" in err
     outside = _member_file(tmp_path, "out.toml", **{"fleet.n_uavs": 20, "service.p_min": 0.99})
     rc = main(["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(outside),
                "--out", str(tmp_path / "x.json")])  # fmt: skip
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and len(err.splitlines()) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    err = lines[-1]
+    assert rc == 2 and sum("error:" in line for line in lines) == 1
     assert "service.p_min 0.99 outside 0.75-0.95" in err and "uav-twin train --family" in err

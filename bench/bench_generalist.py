@@ -34,7 +34,7 @@ from uav_twin.policies.family.env import FamilyDraws
 from uav_twin.policies.family.spec import Family
 from uav_twin.policies.greedy import greedy_schedule
 from uav_twin.policies.p3.day import base_day, greedy_base
-from uav_twin.policies.planners import DEFAULT_DDPG_MODEL, default_mapping
+from uav_twin.policies.planners import FAMILY_DDPG_MODEL, default_mapping
 from uav_twin.twin.model.io import atomic_write_text
 from uav_twin.twin.model.scenario import Scenario
 
@@ -180,7 +180,9 @@ def box_plot(res: dict, png: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default=str(DEFAULT_DDPG_MODEL.with_name("ddpg_family")))
+    ap.add_argument(
+        "--model", default=str(FAMILY_DDPG_MODEL), help="a generalist's folder (default: the shipped one)"
+    )
     ap.add_argument("--members", type=int, default=20)
     ap.add_argument("--seed", type=int, default=20261220)
     ap.add_argument("--heldout", default=str(HERE / "generalist_heldout.json"))
@@ -190,6 +192,7 @@ def main() -> None:
     ap.add_argument("--png", default=str(HERE.parent / "docs" / "img" / "p3_generalist_box.png"))
     ap.add_argument("--json", help="write the rows and the summary here")
     args = ap.parse_args()
+    args.model = str(FAMILY_DDPG_MODEL) if args.model == "family" else args.model
     import torch as th
 
     th.set_num_threads(1)

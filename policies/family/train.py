@@ -128,11 +128,13 @@ def train_family(
     validation: int = 8,
     clone_batches: int = 16,
     clone_steps: int = 1500,
+    critic_steps: int | None = None,
 ) -> dict[str, Any]:
     """Train a generalist over ``family`` into ``out_dir`` for ``run.episodes`` days or
     ``run.time_limit_s``; the kept actor is the one with the most feasible repaired days on the
     ``validation`` members, then the highest mean objective.  The order is always 'battery'.  The
-    greedy warm start clones ``clone_batches x n_envs`` greedy days with ``clone_steps`` updates."""
+    greedy warm start clones ``clone_batches x n_envs`` greedy days with ``clone_steps`` updates,
+    then fits the critic with ``critic_steps`` (default ``clone_steps``)."""
     import torch as th
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -159,7 +161,7 @@ def train_family(
             env,
             episodes=clone_batches * config.n_envs,
             steps=clone_steps,
-            critic_steps=clone_steps,
+            critic_steps=clone_steps if critic_steps is None else critic_steps,
             seed=run.seed,
         )
     plan_repair: Repair = "floor" if config.repair == "none" else config.repair  # type: ignore[assignment]

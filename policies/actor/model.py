@@ -4,7 +4,9 @@
 ``actor.mu``).  ``meta.json`` holds :class:`ModelMeta`: fleet size, horizon, the learner's name
 and its whole config (validated on load), the seed, the scenario it was trained for and the
 training figures.  Folders written in the earlier format (``uav-twin.ddpg/1``: the options as
-``table_ii`` plus a few top-level keys) are converted on load.
+``table_ii`` plus a few top-level keys) are converted on load.  A generalist (trained over a
+family of scenarios, :mod:`policies.family`) records its family instead of a scenario; its
+``n_uavs`` is the actor's slot count, the family's largest fleet.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from uav_twin.policies.actor.learners import config_from_dict
-from uav_twin.policies.common.config import ConfigError
+from uav_twin.policies.common.config import ConfigError, flatten
 from uav_twin.policies.ddpg.config import DDPGConfig
 from uav_twin.policies.mbpi.config import MBPIConfig
 from uav_twin.twin.model.errors import UavTwinError
@@ -45,6 +47,7 @@ class ModelMeta:
     episodes: int | None = None  # training episodes when this actor was kept
     wall_s: float | None = None
     eval: dict[str, Any] | None = None  # the kept actor's evaluation (objective_repair, ...)
+    family: dict[str, Any] | None = None  # a generalist's family (``Family.to_dict()``); n_uavs: its slots
 
     @property
     def learner(self) -> str:
@@ -52,6 +55,10 @@ class ModelMeta:
 
     @property
     def obs_dim(self) -> int:
+        if self.family is not None:
+            from uav_twin.policies.family.features import obs_dim
+
+            return obs_dim(self.n_uavs, self.n_hours)
         return 2 * self.n_uavs + 1
 
     def to_dict(self) -> dict[str, Any]:
@@ -96,21 +103,11 @@ def from_v1(meta: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def scenario_differences(trained: dict[str, Any], asked: Scenario) -> list[str]:
     """``'fleet.n_uavs 17 != 15'`` for each field of the scenario planned for that differs from the
     model's training scenario (the ``reward`` section only shapes training and is not compared).  A
     field the stored scenario lacks (it was saved before the field existed) has its default value."""
-    a, b = {**_flat(Scenario().to_dict()), **_flat(trained)}, _flat(asked.to_dict())
+    a, b = {**flatten(Scenario().to_dict()), **flatten(trained)}, flatten(asked.to_dict())
     out = []
     for key in sorted(set(a) | set(b)):
         if key.split(".")[0] in NOT_PLANNING or a.get(key) == b.get(key):
@@ -131,12 +128,13 @@ class ScenarioMismatchError(UavTwinError):
         *,
         preset: str | None = None,
         fix: str | None = None,
+        hint: str = "",
     ):
         self.model_dir, self.differences, self.preset = str(model_dir), differences, preset
         fix = fix or f"uav-twin train{f' --preset {preset}' if preset else ''} ... --out DIR"
         super().__init__(
             f"{model_dir}: the model was trained for another scenario ({', '.join(differences)}); "
-            f"train one for this scenario with '{fix}', then plan with '--model DIR'"
+            f"train one for this scenario with '{fix}', then plan with '--model DIR'{hint}"
         )
 
 

@@ -20,7 +20,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="exact",
         help="planner (default exact); rollout: greedy improved by fortified rollout (seconds)",
     )
-    p.add_argument("--model", help="trained DDPG model folder (default: the shipped model)")
+    p.add_argument(
+        "--model",
+        help="trained DDPG model folder (default: the shipped model, trained for the paper's scenario; "
+        "'family': the shipped generalist, for any scenario of policies/data/family_default.toml)",
+    )
     p.add_argument("--scenario", help="scenario .toml/.json (default: the paper's)")
     p.add_argument("--mapping", help="P2 mapping .json (default: the shipped default mapping)")
     p.add_argument("--uavs", type=int, help="fleet size N (overrides fleet.n_uavs)")
@@ -135,9 +139,25 @@ def _train_command(args: argparse.Namespace, preset: str | None) -> str:
     return " ".join([*parts, "--out DIR"])
 
 
+def _generalist_hint(prob) -> str:
+    """'; or plan it now with --model family ...' where the shipped generalist's family holds the
+    scenario (and its start batteries), else ''."""
+    from uav_twin.policies.actor.model import load_meta
+    from uav_twin.policies.family.spec import Family
+    from uav_twin.policies.planners import FAMILY_DDPG_MODEL
+
+    if not (FAMILY_DDPG_MODEL / "meta.json").is_file():
+        return ""
+    family = load_meta(FAMILY_DDPG_MODEL).family
+    if family is None or Family.from_dict(family).outside(prob.scenario, prob.initial_wh):
+        return ""
+    return " (or plan it now with '--model family', the shipped generalist, whose family holds it)"
+
+
 def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.plan import make_plan
     from uav_twin.policies.actor.model import ScenarioMismatchError
+    from uav_twin.policies.actor.plan import FamilyMismatchError
     from uav_twin.policies.common.problem import make_problem
     from uav_twin.policies.planners import make_schedule
     from uav_twin.twin.model.errors import UavTwinError
@@ -175,8 +195,11 @@ def run(args: argparse.Namespace) -> int:
             args.policy, scenario, mapping, problem=prob, periodic=args.periodic, **kw
         )
     except ScenarioMismatchError as err:
+        if isinstance(err, FamilyMismatchError):
+            raise
         fix = _train_command(args, err.preset)
-        raise ScenarioMismatchError(err.model_dir, err.differences, fix=fix) from None
+        hint = _generalist_hint(prob) if args.model is None else ""
+        raise ScenarioMismatchError(err.model_dir, err.differences, fix=fix, hint=hint) from None
     start_wh = info.pop("start_wh", None if prob.start_wh is None else prob.start_wh.tolist())
     generator = {
         "policy": args.policy,

@@ -375,7 +375,8 @@ def check_as_the_real_one(autopilot: str, flown: tuple[list[Phase], str]) -> Non
     for ph, (modes, climbed, texts) in zip(phases, REAL[autopilot], strict=True):
         assert _merged(ph.modes) == modes, (ph, console[-3000:])
         if climbed:
-            assert TAKEOFF_M - 0.6 <= ph.max_relalt <= TAKEOFF_M + 2.5, ph  # PX4 SIH overshoots ~1.4 m
+            # PX4 SIH overshoots ~1.4 m (up to 2.8 m measured on a busy host); far from AMSL or 0
+            assert TAKEOFF_M - 0.6 <= ph.max_relalt <= TAKEOFF_M + 4.0, ph
             assert ph.home_dist_m < 3.0, ph
         else:
             assert ph.max_relalt < GROUND_M, ph

@@ -37,7 +37,8 @@ def _plot(fl: Any, title: str, paths: list[tuple[str, str]], ylabel: str) -> Any
 
 
 def _plots(fl: Any, uavs: range) -> list[Any]:
-    """The battery (the plan's model, Wh), reported battery (%), altitude (mm) and harvest (W) plots."""
+    """The battery (the plan's model, Wh), reported battery (%), energy used (measured and modelled, Wh),
+    altitude (mm), harvest (W) and serving plots."""
     battery = _plot(
         fl,
         "Battery, the plan's model (twin BATT_WH; energy shadow on a real autopilot)",
@@ -69,7 +70,14 @@ def _plots(fl: Any, uavs: range) -> list[Any]:
         ],
         "UAVs",
     )
-    return [battery, reported, altitude, harvest, serving]
+    energy = _plot(
+        fl,
+        "Energy used in the window: the vehicle's own measurement against the model's",
+        [(f"/uav{i}/{SHADOW_TOPIC}.vehicle_wh", f"uav{i} measured") for i in uavs]
+        + [(f"/uav{i}/{SHADOW_TOPIC}.model_wh", f"uav{i} model") for i in uavs],
+        "Wh",
+    )
+    return [battery, reported, energy, altitude, harvest, serving]
 
 
 def _views(fl: Any, uavs: range, has: Any) -> tuple[Any, Any]:
@@ -120,7 +128,7 @@ def foxglove_layout(n_uavs: int, topics: set[str] | None = None) -> str:
     mapp, three = _views(fl, uavs, has)
     events = fl.LogPanel(title="Events") if has("/events") else None
     left = _column(fl, [(1, p) for p in (mapp, three) if p is not None])
-    weights = (1, 0.7, 1, 1, 0.8)
+    weights = (1, 0.7, 0.8, 1, 1, 0.8)
     right = _column(
         fl,
         [(w, p) for w, p in zip(weights, plots, strict=True) if p is not None]

@@ -4,7 +4,8 @@
   receive and send, the heartbeat, wall-clock ticks) and :class:`FleetHost`;
 * :mod:`~twin.emulator.link.dispatch`: parsing a datagram, filtering and counting its messages,
   and handing each to its protocol;
-* :mod:`~twin.emulator.link.mission`: the mission protocol;
+* :mod:`~twin.emulator.link.mission`: the mission protocol, its items decoded by
+  :mod:`~twin.emulator.link.mission_items`;
 * :mod:`~twin.emulator.link.params`: the parameter protocol;
 * :mod:`~twin.emulator.link.commands`: COMMAND_LONG / COMMAND_INT / SET_MODE;
 * :mod:`~twin.emulator.link.telemetry`: the frames a vehicle sends about itself and their queue, built

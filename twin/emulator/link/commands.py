@@ -16,7 +16,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from uav_twin.twin.emulator.clock import SimClock
-from uav_twin.twin.emulator.link.mission import REL_FRAMES
+from uav_twin.twin.emulator.link.mission_items import REL_FRAMES
 from uav_twin.twin.emulator.link.params import ParamProtocol
 from uav_twin.twin.emulator.link.streams import StreamScheduler
 from uav_twin.twin.emulator.link.telemetry import Telemetry

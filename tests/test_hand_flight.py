@@ -194,12 +194,13 @@ def _ready(s: Seen, autopilot: str) -> bool:
 
 
 class HandFlight:
-    """A person at MAVProxy flying the vehicle at ``master``; ``asked``: the vehicle's speed-up."""
+    """A person at MAVProxy flying the vehicle at ``master``; ``asked``: the vehicle's speed-up;
+    ``ready_s``: simulated s it may take to be ready to fly."""
 
-    def __init__(self, master: str, side_port: int, cwd: Path, autopilot: str, asked: float):
+    def __init__(self, master: str, side_port: int, cwd: Path, autopilot: str, asked: float, ready_s: float):
         self.side = Side(side_port)
         self.mp = MavProxy(master, side_port, cwd)
-        self.autopilot, self.asked = autopilot, asked
+        self.autopilot, self.asked, self.ready_s = autopilot, asked, ready_s
         self.home = (math.nan, math.nan)
         self._phase_start = (0, 0)  # (modes seen, texts seen)
 
@@ -208,8 +209,7 @@ class HandFlight:
         self.side.conn.close()
 
     def ready(self) -> bool:
-        sim_s = TWIN_READY_S if self.asked == TWIN_SPEED else READY_S
-        ok = self.side.until(lambda s: _ready(s, self.autopilot), sim_s, self.asked)
+        ok = self.side.until(lambda s: _ready(s, self.autopilot), self.ready_s, self.asked)
         self.home = (self.side.seen.lat, self.side.seen.lon)
         return ok
 
@@ -299,11 +299,11 @@ def fly_px4(hf: HandFlight) -> list[Phase]:
 
 
 def hand_flight(
-    master: str, side_port: int, cwd: Path, autopilot: str, asked: float
+    master: str, side_port: int, cwd: Path, autopilot: str, asked: float, ready_s: float = READY_S
 ) -> tuple[list[Phase], str]:
     """The hand flight of ``autopilot``'s vehicle at ``master`` (:func:`fly_ardupilot`, :func:`fly_px4`):
     its phases and MAVProxy's console."""
-    hf = HandFlight(master, side_port, cwd, autopilot, asked)
+    hf = HandFlight(master, side_port, cwd, autopilot, asked, ready_s)
     try:
         assert hf.ready(), f"not ready to fly: {hf.side.seen}"
         phases = (fly_ardupilot if autopilot == "ardupilot" else fly_px4)(hf)
@@ -333,7 +333,9 @@ def twin(tmp_path: Path, autopilot: str) -> Iterator[int]:
 
 def _fly_twin(tmp_path: Path, autopilot: str) -> tuple[list[Phase], str]:
     with twin(tmp_path, autopilot) as base:
-        return hand_flight(f"udpin:127.0.0.1:{base}", base + 1, tmp_path, autopilot, TWIN_SPEED)
+        return hand_flight(
+            f"udpin:127.0.0.1:{base}", base + 1, tmp_path, autopilot, TWIN_SPEED, ready_s=TWIN_READY_S
+        )
 
 
 def _fly_sitl(tmp_path: Path, autopilot: str) -> tuple[list[Phase], str]:

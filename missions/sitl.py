@@ -59,22 +59,14 @@ _PR_CAPBSET_DROP = 24
 _CAP_SYS_NICE = 23
 
 
-#: the nice value of a SITL vehicle where the host allows it (root): its simulator keeps its pace beside
-#: batch work on a small host (a share of the CPU, not all of it: the executor and the rest go on)
-SITL_NICE = -10
-
-
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """The child gets SIGKILL when the executor dies, however it dies (Linux prctl); it runs at
-    :data:`SITL_NICE` where allowed, and without CAP_SYS_NICE: PX4 started by root would run its
-    threads SCHED_FIFO at priority 99 and starve the executor and every other process on a small
-    host; without the capability it falls back to normal threads at the process's nice value, as it
-    does for any user but root (see docs/autopilots.md)."""
+    """The child gets SIGKILL when the executor dies, however it dies (Linux prctl), and it runs
+    without CAP_SYS_NICE: PX4 started by root would run its threads SCHED_FIFO at priority 99 and
+    starve the executor and every other process on a small host; without the capability it falls
+    back to normal threads, as it does for any user but root (see docs/autopilots.md)."""
     with contextlib.suppress(Exception):
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-        with contextlib.suppress(OSError):
-            os.setpriority(os.PRIO_PROCESS, 0, SITL_NICE)
         libc.prctl(_PR_CAPBSET_DROP, _CAP_SYS_NICE)
     os.setpgrp()  # its own process group: a Ctrl-C at the terminal goes to the executor alone
 

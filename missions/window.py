@@ -26,10 +26,6 @@ if TYPE_CHECKING:
 #: out (SIH is not in lockstep), so a fleet shares about 1.4 cores.
 SITL_SPEED = {"ardupilot": (50.0, 115.0), "px4": (10.0, 14.0)}
 FLEET_CORES = {"ardupilot": 1.5, "px4": 1.4}
-#: how a fleet's speed-up follows its share of those cores: ArduCopter in lockstep slows in proportion;
-#: PX4 SIH's 250 Hz loop must also wake on time, which a contended host delays, so it needs the square
-#: (measured with two CPU-bound loops on two cores: 2 PX4 vehicles flew a window at 2x, not at 3.3x)
-SHARE_POWER = {"ardupilot": 1.0, "px4": 2.0}
 MIN_SITL_SPEED = 1.0  # the default never asks a SITL build to run slower than real time
 EXECUTOR_TASKS = 1.0  # the executor's own share: it runs beside the fleet all day
 
@@ -38,13 +34,12 @@ def sitl_speed(autopilot: str, n: int, others: float | None = None) -> float:
     """The default SITL speed-up for ``n`` vehicles of ``autopilot`` on this host: the fleet's sustained
     speed-up scaled by the share of ``FLEET_CORES`` the fleet gets beside the executor and ``others``
     tasks runnable now (the kernel shares the cores out evenly; measured by :func:`runnable_others`
-    when None), to the power ``SHARE_POWER``."""
+    when None)."""
     top, fleet = SITL_SPEED[autopilot]
     n = max(1, n)
     busy = EXECUTOR_TASKS + (runnable_others() if others is None else max(0.0, others))
     cores = min(FLEET_CORES[autopilot], (os.cpu_count() or 1) * n / (n + busy))
-    share = (cores / FLEET_CORES[autopilot]) ** SHARE_POWER[autopilot]
-    return round(max(MIN_SITL_SPEED, min(top, fleet * share / n)), 1)
+    return round(max(MIN_SITL_SPEED, min(top, fleet * cores / FLEET_CORES[autopilot] / n)), 1)
 
 
 def runnable_others(samples: int = 10, every_s: float = 0.03) -> float:

@@ -1,10 +1,10 @@
-"""The suite runs on two pytest-xdist workers (``make test``: ``-n 2 --dist loadgroup``).
-
-The tests marked ``sitl`` (and every case of ``tests/conformance/``) fly SITL builds: they run one
-after another in one worker (group ``sitl``), so at most one set of autopilots takes the host's CPU at
-a time and PX4's fixed instance ports (14540 + i, 18570 + i) are never asked for twice; every other
-test draws its ports at random (``support.free_base_port``) and runs in either worker beside them,
-which is the busy host the SITL cases are paced for (their waits run on the vehicles' own clocks)."""
+"""``make test`` runs the suite in two parts: every test but those marked ``sitl`` on two pytest-xdist
+workers (``-n 2 -m "not sitl"``), then the ``sitl`` tests, which fly SITL builds, one after another
+(``-m sitl``).  A SITL build beside a busy pytest worker runs slower than the speed-up its fleet was
+given for (PX4 SIH, not in lockstep, then times its own sensors out), and PX4's instance ports
+(14540 + i, 18570 + i) are fixed; every other test draws its ports at random
+(``support.free_base_port``).  Under pytest-xdist the ``sitl`` tests also share one worker (group
+``sitl``)."""
 
 from __future__ import annotations
 
@@ -13,5 +13,5 @@ import pytest
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
-        if item.get_closest_marker("sitl") is not None or "conformance" in item.path.parts:
+        if item.get_closest_marker("sitl") is not None:
             item.add_marker(pytest.mark.xdist_group("sitl"))

@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import datetime as dt
 
+import pytest
 from flights import ap_speeds, flight, fly, north, same_times
 from station import Item, M, Station
+
+pytestmark = pytest.mark.sitl  # flies a SITL build: run apart from the rest (tests/conftest.py)
 
 AP = "ardupilot"
 GUIDED, AUTO = 4, 3

@@ -22,6 +22,8 @@ import pytest
 from conftest import AUTOPILOTS, sitl_build, tolerance, vehicle
 from station import NAN, REL, Item, M, Station
 
+pytestmark = pytest.mark.sitl  # flies a SITL build: run apart from the rest (tests/conftest.py)
+
 KINDS = ("twin", "sitl")
 PX4, AP = "px4", "ardupilot"
 TWIN_SPEED_HERE = 4.0

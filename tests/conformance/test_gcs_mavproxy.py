@@ -17,7 +17,10 @@ from uav_twin.missions.sitl import SitlFleet
 from uav_twin.twin.emulator.fleet import FleetEmulator
 from uav_twin.twin.model.scenario import Scenario
 
-pytestmark = pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed (pip install MAVProxy)")
+pytestmark = [
+    pytest.mark.sitl,  # flies a SITL build: run apart from the rest (tests/conftest.py)
+    pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed (pip install MAVProxy)"),
+]
 #: wall s MAVProxy has to say it received the parameters (ArduCopter SITL sends 1300 by FTP)
 RECEIVED_WALL_S = 90.0
 

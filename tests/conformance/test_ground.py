@@ -12,6 +12,8 @@ from station import NAN, REL, Item, M, Station
 
 from uav_twin.missions.items import f32
 
+pytestmark = pytest.mark.sitl  # flies a SITL build: run apart from the rest (tests/conftest.py)
+
 KINDS = ("twin", "sitl")
 PX4, AP = "px4", "ardupilot"
 HB_S = 30.0  # simulated s a HEARTBEAT is waited for (1 Hz simulated on SITL, 2 Hz wall on the twin)

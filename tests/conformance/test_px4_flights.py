@@ -7,8 +7,11 @@ from __future__ import annotations
 
 import datetime as dt
 
+import pytest
 from flights import flight, fly, north, px4_speeds, px4_start, same_times, when
 from station import Item, M, Station
+
+pytestmark = pytest.mark.sitl  # flies a SITL build: run apart from the rest (tests/conftest.py)
 
 PX4 = "px4"
 MISSION = M.MAV_FRAME_MISSION

@@ -7,10 +7,9 @@ The SITL builds are looked for where :func:`uav_twin.missions.sitl.find_build` l
 autopilot are skipped with one line saying how to point at one.
 
 Vehicles: :func:`vehicle` starts one (``"twin"`` or ``"sitl"``) at the scenario's origin, waits
-until it may fly, and gives its :class:`station.Station`.  SITL speeds: what the host's free cores
-sustain for one vehicle when it starts (:func:`uav_twin.missions.window.sitl_speed`, as ``run --sitl``
-picks them), at most :data:`SPEEDUP` (ArduCopter ``--speedup 50``, about 50x; PX4 SIH speed factor 10,
-about 9x); the twin runs at :data:`TWIN_SPEED`, with its personality's measured timing
+until it may fly, and gives its :class:`station.Station`.  SITL speeds: :data:`SPEEDUP` (ArduCopter
+``--speedup 50``, about 50x; PX4 SIH speed factor 10, about 9x: the cases run alone, see
+tests/conftest.py); the twin runs at :data:`TWIN_SPEED`, with its personality's measured timing
 (``timing="autopilot"``).
 """
 
@@ -30,7 +29,6 @@ from station import M, Station  # noqa: E402
 
 from support import free_base_port, sitl_build_or_skip  # noqa: E402
 from uav_twin.missions.sitl import SitlFleet  # noqa: E402
-from uav_twin.missions.window import sitl_speed  # noqa: E402
 from uav_twin.twin.emulator.fleet import FleetEmulator  # noqa: E402
 from uav_twin.twin.model.scenario import Scenario  # noqa: E402
 
@@ -101,7 +99,7 @@ def vehicle(kind: str, autopilot: str, twin_speed: float = TWIN_SPEED) -> Iterat
             gs = Station(base, twin_speed, min_wall_s=TWIN_MIN_WALL_S)
         else:
             build = sitl_build(autopilot)
-            speedup = min(SPEEDUP[autopilot], sitl_speed(autopilot, 1))
+            speedup = SPEEDUP[autopilot]
             fleet = stack.enter_context(SitlFleet(build, [home], speedup=speedup, base_port=base))
             v = fleet.vehicles[0]
             gs = Station(v.port, speedup, remote=v.remote)

@@ -54,20 +54,11 @@ def _tcp_free(port: int) -> bool:
     return port_free(port, socket.SOCK_STREAM)
 
 
-_PR_SET_PDEATHSIG = 1
-_PR_CAPBSET_DROP = 24
-_CAP_SYS_NICE = 23
-
-
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """The child gets SIGKILL when the executor dies, however it dies (Linux prctl), and it runs
-    without CAP_SYS_NICE: PX4 started by root would run its threads SCHED_FIFO at priority 99 and
-    starve the executor and every other process on a small host; without the capability it falls
-    back to normal threads, as it does for any user but root (see docs/autopilots.md)."""
+    """The child gets SIGKILL when the executor dies, however it dies (Linux prctl)."""
     with contextlib.suppress(Exception):
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-        libc.prctl(_PR_CAPBSET_DROP, _CAP_SYS_NICE)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     os.setpgrp()  # its own process group: a Ctrl-C at the terminal goes to the executor alone
 
 

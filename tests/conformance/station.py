@@ -351,9 +351,13 @@ class Station:
                 return m
         return None
 
-    def upload(self, items: Sequence[Item], tries: int = 3) -> tuple[int | None, list[str]]:
+    def upload(
+        self, items: Sequence[Item], tries: int = 3, settle_s: float = 1.0
+    ) -> tuple[int | None, list[str]]:
         """MISSION_COUNT, the items as asked for: (MISSION_ACK type or None, the request type of
-        each item asked for).
+        each item asked for).  After the final ACK, what answers an item sent twice (a vehicle
+        that asked again before the first copy reached it: ArduPilot then sends MISSION_ACK ERROR)
+        is read for ``settle_s`` simulated seconds and dropped, as a ground station drops it.
         Each request or ACK is waited for :data:`ANSWER_S` (twice that after an item: the vehicle
         asks again on its own clock); MISSION_COUNT is sent again (``tries`` in all) while nothing
         answers it."""
@@ -370,6 +374,7 @@ class Station:
             if m.get_type() == "MISSION_ACK":
                 stale = m.type == M.MAV_MISSION_ACCEPTED and items and not asked  # the last upload's, again
                 if not stale and m.type != M.MAV_MISSION_INVALID_SEQUENCE:
+                    self._drain(types, settle_s)
                     return m.type, asked
                 # an item answered twice (the vehicle asked again meanwhile): ignored
             else:
@@ -379,6 +384,11 @@ class Station:
                 self._send_item(m.seq, items[m.seq])
             m = self._next_of(types, 2 * ANSWER_S)
         return None, asked
+
+    def _drain(self, types: tuple[str, ...], sim_s: float) -> None:
+        """Read ``sim_s`` simulated seconds and drop the messages of ``types`` meanwhile."""
+        self.until(lambda: False, sim_s)
+        self.inbox[:] = [m for m in self.inbox if m.get_type() not in types]
 
     def _send_item(self, seq: int, it: Item) -> None:
         p = (it.p1, it.p2, it.p3, it.p4)

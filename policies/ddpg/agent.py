@@ -27,6 +27,7 @@ import numpy as np
 import torch as th
 from stable_baselines3 import DDPG
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import VectorizedActionNoise
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as nnf
@@ -126,6 +127,7 @@ class ClippedDDPG(DDPG):
         self.config = config
         self.gradient_updates = 0
         super().__init__(*args, **kwargs)
+        self.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a temp folder
 
     @classmethod
     def from_config(cls, env: P3VecEnv, config: DDPGConfig, *, seed: int = 0, device: str = "cpu") -> Self:

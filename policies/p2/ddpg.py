@@ -32,6 +32,7 @@ def ddpg_place(
     """Train DDPG for ``steps`` env steps; (best placement [m, 2], its served users, evaluations)."""
     import torch
     from stable_baselines3 import DDPG
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.noise import NormalActionNoise
 
     torch.manual_seed(seed)
@@ -52,6 +53,7 @@ def ddpg_place(
         device="cpu",
         verbose=0,
     )
+    agent.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a temp folder
     agent.learn(total_timesteps=int(steps))
     obs, _ = env.reset()
     for _ in range(max_steps):

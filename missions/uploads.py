@@ -112,6 +112,10 @@ class UploadJobs:
         while True:
             up = gcs.Upload(link=lk, items=items, on_last_sent=once)
             yield up
+            if up.error is None and up.unsure:  # its end was not heard for sure: the read-back decides
+                d = gcs.Download(link=lk)
+                yield d
+                up.error = d.error or self.states[i].dialect.first_difference(items, d.items)
             tries += 1
             if up.error is None:
                 break

@@ -191,6 +191,98 @@ def test_upload_retries_after_the_spec_timeout():
         gs.close()
 
 
+class _AckLost:
+    """A one-vehicle mission server that answers as ArduCopter SITL does: the upload's ACCEPTED is lost
+    (``lose_ack``) or the mission is refused (``refuse``), and an item arriving after the upload
+    ended gets MISSION_ACK ERROR; it answers a download with what it stored."""
+
+    def __init__(self, gcs_port: int, lose_ack: bool = True, refuse: bool = False):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.gcs = ("127.0.0.1", gcs_port)
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.parser = mavlink.MAVLink(None)
+        self.lose_ack, self.refuse = lose_ack, refuse
+        self.stored: list = []
+        self.receiving: dict[int, object] | None = None
+        self.count = 0
+        self.late = 0  # items answered with ERROR after the upload
+        self.stop = False
+
+    def send(self, m):
+        self.sock.sendto(m.pack(self.mav), self.gcs)
+
+    def _ack(self, kind: int) -> None:
+        self.send(mavlink.MAVLink_mission_ack_message(255, 190, kind, 0))
+
+    def on(self, m) -> None:
+        t = m.get_type()
+        if t == "MISSION_COUNT":
+            self.receiving, self.count = {}, m.count
+            self.send(mavlink.MAVLink_mission_request_int_message(255, 190, 0, 0))
+        elif t == "MISSION_ITEM_INT" and self.receiving is None:
+            self.late += 1
+            self._ack(mavlink.MAV_MISSION_ERROR)
+        elif t == "MISSION_ITEM_INT" and m.seq == len(self.receiving):
+            self.receiving[m.seq] = m
+            if len(self.receiving) < self.count:
+                self.send(mavlink.MAVLink_mission_request_int_message(255, 190, m.seq + 1, 0))
+                return
+            items, self.receiving = self.receiving, None
+            if self.refuse:
+                self._ack(mavlink.MAV_MISSION_ERROR)
+                return
+            self.stored = [items[k] for k in sorted(items)]
+            if self.lose_ack:
+                self.lose_ack = False  # the first ACCEPTED is lost on the way
+            else:
+                self._ack(mavlink.MAV_MISSION_ACCEPTED)
+        elif t == "MISSION_REQUEST_LIST":
+            self.send(mavlink.MAVLink_mission_count_message(255, 190, len(self.stored), 0))
+        elif t == "MISSION_REQUEST_INT" and m.seq < len(self.stored):
+            self.send(self.stored[m.seq])
+
+    def run(self):
+        last_hb = 0.0
+        while not self.stop:
+            if time.monotonic() - last_hb > 0.2:
+                last_hb = time.monotonic()
+                self.send(mavlink.MAVLink_heartbeat_message(2, 3, 0, 0, 3, 3))
+            try:
+                data, _ = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for m in self.parser.parse_buffer(data) or []:
+                self.on(m)
+
+
+@pytest.mark.parametrize("refuse", [False, True])
+def test_a_refusal_of_the_last_item_sent_again_is_settled_by_the_read_back(refuse):
+    """The upload's ACCEPTED lost, the last item sent again, answered with ERROR: the read-back shows
+    the mission stored and the upload stands; a vehicle that refuses the first copy refused it."""
+    items = plan_missions(demo_plan([[1], [2]]))[0]
+    gs = gcs.GroundStation.listen([("127.0.0.1", 0)])
+    veh = _AckLost(gs.links[0].sock.getsockname()[1], lose_ack=not refuse, refuse=refuse)
+    th = threading.Thread(target=veh.run, daemon=True)
+    th.start()
+    seen: list[str] = []
+    gs.links[0].on_retry = lambda _lk, what: seen.append(what)
+    try:
+        assert gs.wait_heartbeats(5.0) == []
+        errors = gcs.upload_and_verify(gs, [items], deadline_s=10.0)
+        if refuse:
+            assert errors[0] == "mission rejected: MAV_MISSION_ERROR" and veh.late == 0 and not veh.stored
+            return
+        assert errors == [None] and veh.late >= 1
+        assert [m.command for m in veh.stored] == [it.command for it in items]
+        assert any("MAV_MISSION_ERROR after the last item was sent again" in w for w in seen), seen
+    finally:
+        veh.stop = True
+        th.join(2)
+        gs.close()
+
+
 def test_upload_gives_up_after_5_retries():
     gs = gcs.GroundStation.listen([("127.0.0.1", 0)])
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

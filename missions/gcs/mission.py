@@ -62,13 +62,20 @@ REJECTED = "mission rejected"
 @dataclass
 class Upload(Transaction):
     """Upload ``items``; ``on_last_sent`` is called when the last item is first sent: a vehicle may fly
-    the new mission from the moment it has it, before its MISSION_ACK arrives (PX4, the twin)."""
+    the new mission from the moment it has it, before its MISSION_ACK arrives (PX4, the twin).
+
+    A refusal that answers a second copy of the last item is not taken as the vehicle's word: the
+    first copy may have completed the upload and its ACCEPTED been lost, and ArduCopter answers an
+    item that arrives after an upload with MAV_MISSION_ERROR.  Such an upload ends ``unsure`` and
+    the read-back that follows it decides."""
 
     items: list[MissionItem] = field(default_factory=list)
     on_last_sent: Callable[[], None] | None = None
     _last_sent: int = -1
     requested: int = 0
     _sent_seqs: set[int] = field(default_factory=set)
+    _last_copies: int = 0  # copies of the last item sent
+    unsure: bool = False
 
     def start(self) -> None:
         self._send_count()
@@ -83,7 +90,12 @@ class Upload(Transaction):
         if self._last_sent < 0:
             self._send_count()
         else:
-            self.link.send(item_msg(self.link, self.items[self._last_sent]))
+            self._send_item(self._last_sent)
+
+    def _send_item(self, seq: int) -> None:
+        self.link.send(item_msg(self.link, self.items[seq]))
+        self._last_sent = seq
+        self._last_copies += seq == len(self.items) - 1
 
     def on_message(self, msg: Any) -> None:
         t = msg.get_type()
@@ -97,8 +109,7 @@ class Upload(Transaction):
             if seq in self._sent_seqs:  # the vehicle asks again: its request or our item was lost
                 self.link.retried(f"mission upload: item {seq} re-requested by the vehicle")
             self._sent_seqs.add(seq)
-            self.link.send(item_msg(self.link, self.items[seq]))
-            self._last_sent = seq
+            self._send_item(seq)
             if seq == len(self.items) - 1 and self.on_last_sent is not None:
                 self.on_last_sent()
                 self.on_last_sent = None
@@ -111,8 +122,14 @@ class Upload(Transaction):
                     self.done = True
                 # an ACCEPTED before the last item is a stale ack of an earlier transfer: ignore
             else:
-                name = mavlink.enums["MAV_MISSION_RESULT"].get(msg.type)
-                self.fail(f"{REJECTED}: {name.name if name else msg.type}")
+                e = mavlink.enums["MAV_MISSION_RESULT"].get(msg.type)
+                name = e.name if e else str(msg.type)
+                if self._last_copies > 1:  # it may answer a copy sent after the upload ended
+                    self.link.retried(f"mission upload: {name} after the last item was sent again")
+                    self._answered(rearm=False)
+                    self.unsure = self.done = True
+                else:
+                    self.fail(f"{REJECTED}: {name}")
 
     def retry_stage(self) -> str:
         return "mission upload: " + ("MISSION_COUNT" if self._last_sent < 0 else f"item {self._last_sent}")

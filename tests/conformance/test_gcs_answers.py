@@ -197,6 +197,26 @@ def test_upload_of_none_and_clear_all(answers) -> None:
     assert got["count 0"] == [("MISSION_ACK", M.MAV_MISSION_ACCEPTED)] and got["after clear"] == 0
 
 
+@BOTH
+def test_item_sent_again_after_the_upload(answers) -> None:
+    """The last item, then the first, sent again once the upload's ACCEPTED came (a ground station
+    whose copy crossed the ACK, or whose ACK was lost): what the vehicle answers each with."""
+
+    def script(gs: Station, ap: str) -> dict:
+        items = _items(gs, ap)
+        out: dict[str, Any] = {"upload": gs.upload(items)[0]}
+        for name, seq in (("last again", len(items) - 1), ("first again", 0)):
+            gs.catch_up()
+            gs.inbox.clear()
+            _send_item(gs, seq, items[seq])
+            out[name] = [_kind(m) for _t, m in collect(gs, UPLOAD, 3.0) if _kind(m)[0] != "STATUSTEXT"]
+        out["count"] = count(gs)
+        return out
+
+    got = agree(answers, script)
+    assert got["upload"] == M.MAV_MISSION_ACCEPTED and got["count"] >= 3
+
+
 def _stalled_upload(gs: Station, ap: str, sent: int, out_of_sequence: bool) -> dict:
     """MISSION_COUNT of the test mission, items 0 .. ``sent`` - 1 as asked for, then (with
     ``out_of_sequence``) item ``sent`` + 1 for the one asked for next; then silence: what the

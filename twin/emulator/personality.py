@@ -142,6 +142,7 @@ class Personality:
     upload_timeout_text: tuple[int, str]  # STATUSTEXT (severity, text) sent then
     out_of_sequence_ack: int | None  # MISSION_ACK type for an item other than the one asked for, before
     # asking again (None: only asked again)
+    late_last_item_ack: int  # MISSION_ACK type for the last item arriving again after the upload ended
     delay_frames: frozenset[int] | None  # frames a NAV_DELAY may have (None: any)
     single_takeoff: bool  # a second NAV_TAKEOFF (or one at z = 0) makes the mission invalid
     invalid_text: str  # STATUSTEXT when a start finds no valid mission
@@ -272,6 +273,7 @@ PX4 = Personality(
     upload_timeout_ack=None,
     upload_timeout_text=(2, "Operation timeout"),
     out_of_sequence_ack=None,
+    late_last_item_ack=0,  # MAV_MISSION_ACCEPTED again (measured on the SITL build)
     delay_frames=frozenset({FRAME_MISSION}),
     single_takeoff=True,
     invalid_text="Mission start denied! No valid mission",
@@ -391,6 +393,7 @@ ARDUPILOT = Personality(
     upload_timeout_ack=15,  # MAV_MISSION_OPERATION_CANCELLED
     upload_timeout_text=(4, "Mission upload timeout"),
     out_of_sequence_ack=13,  # MAV_MISSION_INVALID_SEQUENCE
+    late_last_item_ack=1,  # MAV_MISSION_ERROR: no upload is in progress (measured on the SITL build)
     delay_frames=None,
     single_takeoff=False,
     invalid_text="",

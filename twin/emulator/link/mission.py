@@ -167,7 +167,7 @@ class MissionProtocol:
         if up is None or up.partner != partner:
             done = self._last_upload_done
             if done is not None and done[0] == partner and msg.seq == done[1] - 1:
-                self._ack(partner, M.MAV_MISSION_ACCEPTED, mt)  # our ACK was lost
+                self._ack(partner, self.v.p.late_last_item_ack, mt)  # perhaps our ACK was lost
             else:
                 self._ack(partner, M.MAV_MISSION_ERROR, mt)
             return

@@ -196,14 +196,14 @@ class _AckLost:
     (``lose_ack``) or the mission is refused (``refuse``), and an item arriving after the upload
     ended gets MISSION_ACK ERROR; it answers a download with what it stored."""
 
-    def __init__(self, gcs_port: int, lose_ack: bool = True, refuse: bool = False):
+    def __init__(self, gcs_port: int, lose_ack: bool = True, refuse: bool = False, cancel: bool = False):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
         self.gcs = ("127.0.0.1", gcs_port)
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.parser = mavlink.MAVLink(None)
-        self.lose_ack, self.refuse = lose_ack, refuse
+        self.lose_ack, self.refuse, self.cancel = lose_ack, refuse, cancel
         self.stored: list = []
         self.receiving: dict[int, object] | None = None
         self.count = 0
@@ -224,6 +224,9 @@ class _AckLost:
         elif t == "MISSION_ITEM_INT" and self.receiving is None:
             self.late += 1
             self._ack(mavlink.MAV_MISSION_ERROR)
+        elif t == "MISSION_ITEM_INT" and self.cancel:  # gives the first upload up after item 0
+            self.cancel, self.receiving = False, None
+            self._ack(mavlink.MAV_MISSION_OPERATION_CANCELLED)
         elif t == "MISSION_ITEM_INT" and m.seq == len(self.receiving):
             self.receiving[m.seq] = m
             if len(self.receiving) < self.count:
@@ -277,6 +280,25 @@ def test_a_refusal_of_the_last_item_sent_again_is_settled_by_the_read_back(refus
         assert errors == [None] and veh.late >= 1
         assert [m.command for m in veh.stored] == [it.command for it in items]
         assert any("MAV_MISSION_ERROR after the last item was sent again" in w for w in seen), seen
+    finally:
+        veh.stop = True
+        th.join(2)
+        gs.close()
+
+
+def test_an_upload_the_vehicle_cancels_is_begun_again():
+    """MISSION_ACK OPERATION_CANCELLED (ArduCopter gave up waiting for an item) is no refusal: the
+    upload starts again from MISSION_COUNT and the mission is stored."""
+    items = plan_missions(demo_plan([[1], [2]]))[0]
+    gs = gcs.GroundStation.listen([("127.0.0.1", 0)])
+    veh = _AckLost(gs.links[0].sock.getsockname()[1], lose_ack=False, cancel=True)
+    th = threading.Thread(target=veh.run, daemon=True)
+    th.start()
+    try:
+        assert gs.wait_heartbeats(5.0) == []
+        assert gcs.upload_and_verify(gs, [items], deadline_s=10.0) == [None]
+        assert gs.links[0].restarts == 1 and not veh.cancel
+        assert [m.command for m in veh.stored] == [it.command for it in items]
     finally:
         veh.stop = True
         th.join(2)

@@ -64,6 +64,9 @@ class Upload(Transaction):
     """Upload ``items``; ``on_last_sent`` is called when the last item is first sent: a vehicle may fly
     the new mission from the moment it has it, before its MISSION_ACK arrives (PX4, the twin).
 
+    MAV_MISSION_OPERATION_CANCELLED is the vehicle giving the transfer up (ArduCopter: 8 s of its
+    clock without the item it asked for, 0.2 wall s at a 40x speed-up), not a refusal of the mission:
+    the upload fails and is begun again like one whose retries ran out.
     A refusal that answers a second copy of the last item is not taken as the vehicle's word: the
     first copy may have completed the upload and its ACCEPTED been lost, and ArduCopter answers an
     item that arrives after an upload with MAV_MISSION_ERROR.  Such an upload ends ``unsure`` and
@@ -128,6 +131,8 @@ class Upload(Transaction):
                     self.link.retried(f"mission upload: {name} after the last item was sent again")
                     self._answered(rearm=False)
                     self.unsure = self.done = True
+                elif msg.type == mavlink.MAV_MISSION_OPERATION_CANCELLED:  # it gave up waiting
+                    self.fail(f"the vehicle cancelled the upload ({name}): items came too late")
                 else:
                     self.fail(f"{REJECTED}: {name}")
 

@@ -386,8 +386,13 @@ class Station:
         return None, asked
 
     def _drain(self, types: tuple[str, ...], sim_s: float) -> None:
-        """Read ``sim_s`` simulated seconds and drop the messages of ``types`` meanwhile."""
-        self.until(lambda: False, sim_s)
+        """Read ``sim_s`` simulated seconds (and ``sim_s / speed`` wall seconds, not ``min_wall_s``:
+        the vehicle answers at once on its clock) and drop the messages of ``types`` meanwhile."""
+        t_end, wall_end = self.sim + sim_s, time.monotonic() + sim_s / self.speed
+        while self.sim < t_end or time.monotonic() < wall_end:
+            if time.monotonic() - self.heard > SILENT_WALL_S:
+                break
+            self.pump(0.02)
         self.inbox[:] = [m for m in self.inbox if m.get_type() not in types]
 
     def _send_item(self, seq: int, it: Item) -> None:

@@ -142,13 +142,22 @@ def test_time_of_day_delay_and_airborne_delay() -> None:
     def script(gs: Station) -> dict:
         ap_speeds(gs, DAY)
         off = gs.state["utc_off"]
-        now = dt.datetime.fromtimestamp(off + gs.sim, dt.UTC)
-        target, passed = now + dt.timedelta(seconds=25), now - dt.timedelta(seconds=60)
-        items = _here_items(gs, (DELAY, 0.0, -1.0), (TK, 10.0, 0.0), (DELAY, 0.0, 4.0), (DELAY, 0.0, -1.0))
-        items += _here_items(gs, (LAND, 0.0, 0.0))[1:]
-        for k, t in ((1, target), (4, passed)):
-            items[k].p2, items[k].p3, items[k].p4 = t.hour, t.minute, t.second
-        gs.upload(items)
+        lead = 25.0  # simulated s from the upload to item 1's time of day
+        for _ in range(3):  # a busy host makes the upload and the start cost more of the vehicle's clock
+            t_up = gs.sim
+            now = dt.datetime.fromtimestamp(off + t_up, dt.UTC)
+            target, passed = now + dt.timedelta(seconds=lead), now - dt.timedelta(seconds=60)
+            items = _here_items(
+                gs, (DELAY, 0.0, -1.0), (TK, 10.0, 0.0), (DELAY, 0.0, 4.0), (DELAY, 0.0, -1.0)
+            )
+            items += _here_items(gs, (LAND, 0.0, 0.0))[1:]
+            for k, t in ((1, target), (4, passed)):
+                items[k].p2, items[k].p3, items[k].p4 = t.hour, t.minute, t.second
+            gs.upload(items)
+            spent = gs.sim - t_up
+            if 4.0 * spent + 10.0 <= lead:  # the start (a few commands) fits in what is left
+                break
+            lead = 8.0 * spent + 25.0
         _res, t0 = _guided_arm_start(gs)
         start_utc = off + t0
         gs.until(lambda: gs.cur[0] == 4, 120.0)

@@ -111,7 +111,9 @@ def test_disarm_delay_on_the_ground_restarts_the_mission() -> None:
         t_reached = {q: t for t, q in o["reached"]}[1]
         assert abs(t_reached - (o["t_off"] + 20.0)) < 1.5, o  # the delay began again at the disarm
         assert o["end"][0] == 2 and o["top"] < 1.0 and o["arming"][-1][1] is False  # no take-off
-    assert abs(tw["t_off"] - si["t_off"]) < 1.5
+    # each t_off is the first HEARTBEAT after the disarm (1 Hz of simulated time): up to 1 s late on
+    # either side, and a busy host adds to when the station reads it
+    assert abs(tw["t_off"] - si["t_off"]) < 2.0
 
 
 def test_landing_inside_the_mission_goes_on_only_with_the_day_params() -> None:

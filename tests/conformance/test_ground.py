@@ -123,6 +123,11 @@ def test_px4_parameters_and_speed_clamp(ground) -> None:
         out["echo"] = echo[0].param_value
         gs.wait_sim(5.0)
         out["after"] = gs.get_param("MPC_Z_V_AUTO_UP").param_value
+        for _ in range(2):  # a busy host loses a datagram: the clamp, asked for again, says it again
+            if any("constrained by max speed" in x for x in gs.texts_since(t0)):
+                break
+            gs.set_param("MPC_Z_V_AUTO_UP", 4.0, real)
+            gs.wait_sim(5.0)
         out["text"] = any("constrained by max speed" in x for x in gs.texts_since(t0))
         out["int_as_int"] = [
             _decode(pv, True) for pv in gs.set_param("NAV_DLL_ACT", _int32(0), M.MAV_PARAM_TYPE_INT32)

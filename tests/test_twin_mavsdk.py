@@ -4,6 +4,7 @@ vehicles on 3 ports, telemetry, mission_raw upload/download/progress, action arm
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 
 import pytest
@@ -122,6 +123,12 @@ async def _scenario() -> None:
 
             await _until(in_mission, 5)
             await _until(mr.is_mission_finished, 30)
+
+            async def last_progress():  # its stream may bring the last update after the answer above
+                return bool(progress) and progress[-1] == (3, 3)
+
+            with contextlib.suppress(TimeoutError):
+                await _until(last_progress, 5)
             watcher.cancel()
             assert progress and progress[-1] == (3, 3)
             v2 = fleet.vehicles[1]

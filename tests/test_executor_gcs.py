@@ -120,8 +120,11 @@ def test_parse_url():
         gcs.parse_url("serial:///dev/ttyUSB0")
 
 
-class _Lossy:
-    """A one-vehicle mission server that ignores the first MISSION_COUNT and the first item."""
+class _MissionServer:
+    """A one-vehicle mission server on loopback UDP: HEARTBEATs of autopilot ``AUTOPILOT`` every 0.2 s,
+    each message it receives handed to :meth:`on`."""
+
+    AUTOPILOT = 12  # MAV_AUTOPILOT_PX4
 
     def __init__(self, gcs_port: int):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -130,43 +133,56 @@ class _Lossy:
         self.gcs = ("127.0.0.1", gcs_port)
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.parser = mavlink.MAVLink(None)
-        self.items: dict[int, object] = {}
-        self.count = None
-        self.dropped = {"count": 0, "item": 0}
         self.stop = False
-        self.acked = False
 
     def send(self, m):
         self.sock.sendto(m.pack(self.mav), self.gcs)
+
+    def on(self, m) -> None:
+        raise NotImplementedError
 
     def run(self):
         last_hb = 0.0
         while not self.stop:
             if time.monotonic() - last_hb > 0.2:
                 last_hb = time.monotonic()
-                self.send(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+                self.send(mavlink.MAVLink_heartbeat_message(2, self.AUTOPILOT, 0, 0, 3, 3))
             try:
                 data, _ = self.sock.recvfrom(65536)
             except TimeoutError:
                 continue
             for m in self.parser.parse_buffer(data) or []:
-                t = m.get_type()
-                if t == "MISSION_COUNT":
-                    if not self.dropped["count"]:
-                        self.dropped["count"] += 1
-                        continue
-                    self.count = m.count
-                    self.send(mavlink.MAVLink_mission_request_int_message(255, 190, 0, 0))
-                elif t == "MISSION_ITEM_INT":
-                    if m.seq == 1 and not self.dropped["item"]:
-                        self.dropped["item"] += 1
-                        continue
-                    self.items[m.seq] = m
-                    if len(self.items) == self.count:
-                        self.acked = True
-                        self.send(mavlink.MAVLink_mission_ack_message(255, 190, 0, 0))
-                    else:
-                        self.send(mavlink.MAVLink_mission_request_int_message(255, 190, len(self.items), 0))
+                self.on(m)
+
+
+class _Lossy(_MissionServer):
+    """A mission server that ignores the first MISSION_COUNT and the first item."""
+
+    def __init__(self, gcs_port: int):
+        super().__init__(gcs_port)
+        self.items: dict[int, object] = {}
+        self.count = None
+        self.dropped = {"count": 0, "item": 0}
+        self.acked = False
+
+    def on(self, m) -> None:
+        t = m.get_type()
+        if t == "MISSION_COUNT":
+            if not self.dropped["count"]:
+                self.dropped["count"] += 1
+                return
+            self.count = m.count
+            self.send(mavlink.MAVLink_mission_request_int_message(255, 190, 0, 0))
+        elif t == "MISSION_ITEM_INT":
+            if m.seq == 1 and not self.dropped["item"]:
+                self.dropped["item"] += 1
+                return
+            self.items[m.seq] = m
+            if len(self.items) == self.count:
+                self.acked = True
+                self.send(mavlink.MAVLink_mission_ack_message(255, 190, 0, 0))
+            else:
+                self.send(mavlink.MAVLink_mission_request_int_message(255, 190, len(self.items), 0))
 
 
 def test_upload_retries_after_the_spec_timeout():
@@ -191,27 +207,21 @@ def test_upload_retries_after_the_spec_timeout():
         gs.close()
 
 
-class _AckLost:
-    """A one-vehicle mission server that answers as ArduCopter SITL does: the upload's ACCEPTED is lost
-    (``lose_ack``) or the mission is refused (``refuse``), and an item arriving after the upload
-    ended gets MISSION_ACK ERROR; it answers a download with what it stored."""
+class _AckLost(_MissionServer):
+    """A mission server that answers as ArduCopter SITL does: the upload's ACCEPTED is lost
+    (``lose_ack``), the mission refused (``refuse``) or the first upload given up after item 0
+    (``cancel``), and an item arriving after the upload ended gets MISSION_ACK ERROR; it answers a
+    download with what it stored."""
+
+    AUTOPILOT = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
 
     def __init__(self, gcs_port: int, lose_ack: bool = True, refuse: bool = False, cancel: bool = False):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
-        self.gcs = ("127.0.0.1", gcs_port)
-        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-        self.parser = mavlink.MAVLink(None)
+        super().__init__(gcs_port)
         self.lose_ack, self.refuse, self.cancel = lose_ack, refuse, cancel
         self.stored: list = []
         self.receiving: dict[int, object] | None = None
         self.count = 0
         self.late = 0  # items answered with ERROR after the upload
-        self.stop = False
-
-    def send(self, m):
-        self.sock.sendto(m.pack(self.mav), self.gcs)
 
     def _ack(self, kind: int) -> None:
         self.send(mavlink.MAVLink_mission_ack_message(255, 190, kind, 0))
@@ -245,19 +255,6 @@ class _AckLost:
             self.send(mavlink.MAVLink_mission_count_message(255, 190, len(self.stored), 0))
         elif t == "MISSION_REQUEST_INT" and m.seq < len(self.stored):
             self.send(self.stored[m.seq])
-
-    def run(self):
-        last_hb = 0.0
-        while not self.stop:
-            if time.monotonic() - last_hb > 0.2:
-                last_hb = time.monotonic()
-                self.send(mavlink.MAVLink_heartbeat_message(2, 3, 0, 0, 3, 3))
-            try:
-                data, _ = self.sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            for m in self.parser.parse_buffer(data) or []:
-                self.on(m)
 
 
 @pytest.mark.parametrize("refuse", [False, True])

@@ -16,9 +16,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import random
+import shutil
 import signal
 import socket
 import subprocess
@@ -266,6 +268,36 @@ def sigkill(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     """SIGKILL a child process (no clean-up of its own) and reap it; returns its exit status."""
     os.kill(proc.pid, signal.SIGKILL)
     return proc.wait(timeout)
+
+
+#: MAVProxy's launcher: beside this Python, else on PATH (None: not installed)
+MAVPROXY = shutil.which(
+    "mavproxy.py", path=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
+)
+
+
+def start_mavproxy(master: str, cwd: Path, *flags: str) -> subprocess.Popen:
+    """Headless MAVProxy (``mavproxy.py`` beside this Python) with its ``--master``: commands go to its
+    stdin, its console comes back line by line on its stdout.  It runs in a session of its own, so
+    :func:`stop_mavproxy` ends the processes it forks too."""
+    return subprocess.Popen(
+        [MAVPROXY, "--master", master, *flags],  # type: ignore[list-item]
+        cwd=cwd,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},  # its print() output would wait in a pipe buffer
+        start_new_session=True,
+    )
+
+
+def stop_mavproxy(proc: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGKILL MAVProxy and every process it forked (nothing of theirs to keep; MAVProxy sits out
+    SIGTERM), and reap it; a forked child left alive would hold its UDP port."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout)
 
 
 def sigkill_when_grown(

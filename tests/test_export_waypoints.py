@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 import test_export_qgc
 from pymavlink import mavutil, mavwp
-from test_twin_mavproxy import MAVPROXY, _read_until, start_mavproxy
+from test_twin_mavproxy import _read_until
 
-from support import free_base_port, sitl_build_or_skip, twin_argv
+from support import MAVPROXY, free_base_port, sitl_build_or_skip, start_mavproxy, stop_mavproxy, twin_argv
 from uav_twin.cli import main
 from uav_twin.missions.dialects import ARDUPILOT, PX4, uav_mission
 from uav_twin.missions.gcs.mission import item_from_msg
@@ -183,7 +183,7 @@ def test_mavproxy_wp_load_puts_the_mission_on_the_vehicle(plan, plan_file, tmp_p
     twin = subprocess.Popen(
         twin_argv(1, base, scenario, "--speed", "10", "--autopilot", autopilot), stdout=subprocess.DEVNULL
     )
-    mp = start_mavproxy(base, tmp_path)
+    mp = start_mavproxy(f"udpin:127.0.0.1:{base}", tmp_path)
     seen: list[str] = []
     try:
         assert _read_until(mp, "Received", 60.0, seen), "".join(seen)
@@ -196,8 +196,7 @@ def test_mavproxy_wp_load_puts_the_mission_on_the_vehicle(plan, plan_file, tmp_p
         assert _read_until(mp, f"Loaded {len(mission)} waypoints in", 30.0, seen), "".join(seen)
         _read_until(mp, "never", 1.0, seen)  # the vehicle's MISSION_ACK on the way
     finally:
-        mp.kill()  # nothing of MAVProxy's to keep; it would sit out SIGTERM
-        mp.wait(5)
+        stop_mavproxy(mp)
     try:
         held = _download(base)
         assert len(held) == len(mission)
@@ -221,7 +220,7 @@ def test_mavproxy_wp_load_into_arducopter_sitl(plan, plan_file, tmp_path):
     home = (*(v / 1e7 for v in (mission[0].x, mission[0].y)), plan.origin[2])
     with SitlFleet(sitl_build_or_skip("ardupilot"), [home], base_port=free_base_port(1)) as fleet:
         port = fleet.vehicles[0].port
-        mp = start_mavproxy(port, tmp_path)
+        mp = start_mavproxy(f"udpin:127.0.0.1:{port}", tmp_path)
         seen: list[str] = []
         try:
             assert _read_until(mp, "Received", 120.0, seen), "".join(seen)
@@ -233,8 +232,7 @@ def test_mavproxy_wp_load_into_arducopter_sitl(plan, plan_file, tmp_path):
             assert _read_until(mp, f"Loaded {len(mission)} waypoints in", 60.0, seen), "".join(seen)
             _read_until(mp, "never", 2.0, seen)  # the vehicle's MISSION_ACK on the way
         finally:
-            mp.kill()
-            mp.wait(5)
+            stop_mavproxy(mp)
         held = _download(port, wall_s=60.0)
     assert len(held) == len(mission)
     assert ARDUPILOT.first_difference(mission, held) is None, (mission, held)

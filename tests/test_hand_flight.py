@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
-import shutil
 import subprocess
 import sys
 import threading
@@ -28,13 +26,10 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from support import free_base_port, sitl_build_or_skip, twin_argv
+from support import MAVPROXY, free_base_port, sitl_build_or_skip, start_mavproxy, stop_mavproxy, twin_argv
 from uav_twin.twin.emulator.personality import ARDUPILOT, PX4
 
 M = mavutil.mavlink
-MAVPROXY = shutil.which(
-    "mavproxy.py", path=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
-)
 pytestmark = pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed (pip install MAVProxy)")
 
 TWIN_SPEED = 20.0  # the twin alone runs at real time by default: sped up for the test
@@ -140,18 +135,14 @@ class Side:
 
 class MavProxy:
     """Headless MAVProxy, the vehicle's ground station: commands typed on its stdin, its console read
-    line by line; everything the vehicle sends forwarded to ``out_port``."""
+    line by line; everything the vehicle sends forwarded to ``out_port``.  It asks for ArduPilot's
+    streams at 1 Hz of the vehicle's clock (``--streamrate 1``, MAVProxy's option for a slow link; its
+    default 4 Hz is about 120 datagrams a simulated second, at 10x more than its UDP receive buffer
+    holds for the fraction of a second a busy host leaves MAVProxy unscheduled: the text saying
+    "Disarming motors" was among those dropped)."""
 
     def __init__(self, master: str, out_port: int, cwd: Path):
-        self.proc = subprocess.Popen(
-            [MAVPROXY, "--master", master, "--out", f"udp:127.0.0.1:{out_port}"],  # type: ignore[list-item]
-            cwd=cwd,
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
+        self.proc = start_mavproxy(master, cwd, "--out", f"udp:127.0.0.1:{out_port}", "--streamrate", "1")
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -168,8 +159,7 @@ class MavProxy:
         return "".join(self.lines)
 
     def close(self) -> None:
-        self.proc.kill()  # nothing of MAVProxy's to keep; it would sit out SIGTERM
-        self.proc.wait(10)
+        stop_mavproxy(self.proc)
         self._reader.join(5)
 
 

@@ -4,21 +4,15 @@ connect (SYS_STATUS: no fence, reported healthy), the parameters come by PARAM_R
 
 from __future__ import annotations
 
-import os
 import select
-import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from support import free_base_port, twin_argv
+from support import MAVPROXY, free_base_port, start_mavproxy, stop_mavproxy, twin_argv
 
-MAVPROXY = shutil.which(
-    "mavproxy.py", path=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
-)
 pytestmark = pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed (pip install MAVProxy)")
 
 
@@ -37,26 +31,12 @@ def _read_until(proc: subprocess.Popen, needle: str, timeout: float, seen: list[
     return False
 
 
-def start_mavproxy(port: int, cwd: Path) -> subprocess.Popen:
-    """Headless MAVProxy listening for a vehicle on 127.0.0.1:``port``; commands go to its stdin, its
-    console comes back line by line on its stdout."""
-    return subprocess.Popen(
-        [MAVPROXY, "--master", f"udpin:127.0.0.1:{port}"],  # type: ignore[list-item]
-        cwd=cwd,
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},  # its print() output would wait in a pipe buffer
-    )
-
-
 def test_mavproxy_connects_and_reads_parameters(tmp_path: Path) -> None:
     base = free_base_port(1)
     scenario = tmp_path / "scenario.toml"
     scenario.write_text("")
     twin = subprocess.Popen(twin_argv(1, base, scenario, "--speed", "10"), stdout=subprocess.DEVNULL)
-    mp = start_mavproxy(base, tmp_path)
+    mp = start_mavproxy(f"udpin:127.0.0.1:{base}", tmp_path)
     seen: list[str] = []
     try:
         assert _read_until(mp, "Received", 30.0, seen), "".join(seen)
@@ -71,8 +51,7 @@ def test_mavproxy_connects_and_reads_parameters(tmp_path: Path) -> None:
         text = "".join(seen)
         assert "fence breach" not in text and "FTP: request timed out" not in text, text
     finally:
-        mp.kill()  # nothing of MAVProxy's to keep; it would sit out SIGTERM
-        mp.wait(5)
+        stop_mavproxy(mp)
         twin.terminate()
         try:
             twin.wait(10)

@@ -154,6 +154,7 @@ class SitlConfig:
     bin: str | None = None  # a bare arducopter / px4 binary instead of ``dir``
     params: str | None = None  # ArduPilot's defaults file (copter.parm) for ``bin``
     speed: float | None = None  # SITL speed-up (None: missions.window.sitl_speed)
+    nice: int = 0  # the autopilots' niceness (negative: ahead of the host's other work; needs root)
     bringup_wall_s: float = BRINGUP_WALL_S  # wall s a window's lead allows the bring-up
     ready_timeout_s: float = 180.0  # wall s for every vehicle to be ready to fly (EKF, GPS, home)
 
@@ -167,6 +168,8 @@ class SitlConfig:
         check_bringup_wall(self.bringup_wall_s)
         if self.speed is not None and not 0 < self.speed <= 1000:
             raise UavTwinError(f"--sitl-speed: expected a speed-up in (0, 1000], got {self.speed:g}")
+        if not -20 <= self.nice <= 19:
+            raise UavTwinError(f"--sitl-nice: expected a niceness in -20..19, got {self.nice}")
         if not self.ready_timeout_s > 0:
             raise UavTwinError(
                 f"ready_timeout_s: expected a positive number of seconds, got {self.ready_timeout_s}"

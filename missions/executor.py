@@ -86,6 +86,7 @@ def _start_sitl(plan: Plan, cfg: RunConfig, window: Window) -> SitlFleet | None:
         sitl_bin=sc.bin,
         sitl_params=sc.params,
         avoid=cfg.avoid_ports,
+        nice=sc.nice,
     ).__enter__()
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 import shutil
 import signal
@@ -54,12 +55,16 @@ def _tcp_free(port: int) -> bool:
     return port_free(port, socket.SOCK_STREAM)
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """The child gets SIGKILL when the executor dies, however it dies (Linux prctl)."""
+def _child_setup(nice: int) -> None:  # pragma: no cover - runs in the child between fork and exec
+    """The child gets SIGKILL when the executor dies, however it dies (Linux prctl), and the
+    niceness ``nice`` where the host allows it."""
     with contextlib.suppress(Exception):
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     os.setpgrp()  # its own process group: a Ctrl-C at the terminal goes to the executor alone
+    if nice:
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
 
 
 @dataclass(frozen=True)
@@ -92,7 +97,9 @@ def _px4_bin_dir(build: SitlBuild, work: Path) -> Path | None:
 class SitlFleet(OwnTime):
     """One SITL vehicle per UAV.  ``homes``: (lat, lon, alt AMSL m) per UAV; ``speedup``: simulated
     seconds per wall second asked of the autopilot; ``start_unix`` (ArduCopter): the vehicle's UTC at
-    boot; ``params``: PX4 parameters set at boot (``PX4_PARAM_<NAME>``), e.g. for logging."""
+    boot; ``params``: PX4 parameters set at boot (``PX4_PARAM_<NAME>``), e.g. for logging;
+    ``nice``: the autopilots' niceness (negative: ahead of the host's other work, where the host
+    allows it, e.g. as root; a starved PX4 SIH runs its controllers late on its own clock)."""
 
     build: SitlBuild
     homes: list[tuple[float, float, float]]
@@ -100,6 +107,7 @@ class SitlFleet(OwnTime):
     start_unix: float | None = None
     base_port: int = 14540
     params: dict[str, float] = field(default_factory=dict)
+    nice: int = 0
     avoid: frozenset[int] = frozenset({GCS_PORT})  # ports the ground station listens on none of
     vehicles: list[Vehicle] = field(default_factory=list)
     _procs: list[subprocess.Popen] = field(default_factory=list)
@@ -196,7 +204,7 @@ class SitlFleet(OwnTime):
                     stdin=subprocess.DEVNULL,
                     stdout=out,
                     stderr=subprocess.STDOUT,
-                    preexec_fn=_die_with_parent,
+                    preexec_fn=functools.partial(_child_setup, self.nice),
                 )
             except OSError as err:
                 raise SitlError(f"{self.build.program}: cannot start ({err.strerror}; {_HOW})") from None
@@ -254,10 +262,12 @@ def sitl_fleet(
     sitl_bin: str | None = None,
     sitl_params: str | None = None,
     avoid: frozenset[int] = frozenset({GCS_PORT}),
+    nice: int = 0,
 ) -> Any:
     """A :class:`missions.sitl.SitlFleet` for ``plan`` (not started): one vehicle per UAV at its home,
     ArduCopter's UTC at the window's start ``start_s`` of the plan's day; the build as
-    :func:`find_build` finds it from ``sitl_dir`` / ``sitl_bin`` / ``sitl_params``."""
+    :func:`find_build` finds it from ``sitl_dir`` / ``sitl_bin`` / ``sitl_params``; ``nice``: the
+    autopilots' niceness (:class:`SitlFleet`)."""
     from uav_twin.missions.items import enu_to_latlon_e7, home_xy
     from uav_twin.missions.summary import day_epoch_ns
     from uav_twin.missions.window import sitl_speed
@@ -269,4 +279,4 @@ def sitl_fleet(
         homes.append((lat / 1e7, lon / 1e7, plan.origin[2]))
     start_unix = day_epoch_ns(plan) / 1e9 + start_s
     speedup = speed or sitl_speed(autopilot, plan.n_uavs)
-    return SitlFleet(build, homes, speedup, start_unix, base_port, avoid=avoid)
+    return SitlFleet(build, homes, speedup, start_unix, base_port, nice=nice, avoid=avoid)

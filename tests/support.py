@@ -270,6 +270,13 @@ def sigkill(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     return proc.wait(timeout)
 
 
+#: the SITL autopilots' niceness in the tests: ahead of whatever else keeps the host busy (as root,
+#: as CI runs; elsewhere the host refuses it and they run at their own).  Measured beside two
+#: CPU-bound loops: PX4 SIH at factor 10 and niceness 0 runs its controllers and land detector late
+#: on its own clock (a 5 m landing detected after 8.5-18.2 simulated s against 8.2-8.8 on an idle
+#: host); at -19, 8.7-9.7 s.
+SITL_NICE = -19
+
 #: MAVProxy's launcher: beside this Python, else on PATH (None: not installed)
 MAVPROXY = shutil.which(
     "mavproxy.py", path=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"

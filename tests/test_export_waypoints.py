@@ -13,7 +13,15 @@ import test_export_qgc
 from pymavlink import mavutil, mavwp
 from test_twin_mavproxy import _read_until
 
-from support import MAVPROXY, free_base_port, sitl_build_or_skip, start_mavproxy, stop_mavproxy, twin_argv
+from support import (
+    MAVPROXY,
+    SITL_NICE,
+    free_base_port,
+    sitl_build_or_skip,
+    start_mavproxy,
+    stop_mavproxy,
+    twin_argv,
+)
 from uav_twin.cli import main
 from uav_twin.missions.dialects import ARDUPILOT, PX4, uav_mission
 from uav_twin.missions.gcs.mission import item_from_msg
@@ -218,7 +226,8 @@ def test_mavproxy_wp_load_into_arducopter_sitl(plan, plan_file, tmp_path):
     assert _export(plan_file, "--waypoints", str(wp), "--autopilot", "ardupilot") == 0
     mission = uav_mission(plan, 1, ARDUPILOT)
     home = (*(v / 1e7 for v in (mission[0].x, mission[0].y)), plan.origin[2])
-    with SitlFleet(sitl_build_or_skip("ardupilot"), [home], base_port=free_base_port(1)) as fleet:
+    build = sitl_build_or_skip("ardupilot")
+    with SitlFleet(build, [home], base_port=free_base_port(1), nice=SITL_NICE) as fleet:
         port = fleet.vehicles[0].port
         mp = start_mavproxy(f"udpin:127.0.0.1:{port}", tmp_path)
         seen: list[str] = []

@@ -26,7 +26,15 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from support import MAVPROXY, free_base_port, sitl_build_or_skip, start_mavproxy, stop_mavproxy, twin_argv
+from support import (
+    MAVPROXY,
+    SITL_NICE,
+    free_base_port,
+    sitl_build_or_skip,
+    start_mavproxy,
+    stop_mavproxy,
+    twin_argv,
+)
 from uav_twin.twin.emulator.personality import ARDUPILOT, PX4
 
 M = mavutil.mavlink
@@ -336,7 +344,7 @@ def _fly_sitl(tmp_path: Path, autopilot: str) -> tuple[list[Phase], str]:
     s = Scenario()
     base = free_base_port(2)
     home = (s.site.origin_lat, s.site.origin_lon, s.site.origin_alt)
-    with SitlFleet(build, [home], speedup=SITL_SPEED[autopilot], base_port=base) as fleet:
+    with SitlFleet(build, [home], speedup=SITL_SPEED[autopilot], base_port=base, nice=SITL_NICE) as fleet:
         v = fleet.vehicles[0]
         return hand_flight(
             f"udpin:127.0.0.1:{v.port}", free_base_port(1), tmp_path, autopilot, SITL_SPEED[autopilot]

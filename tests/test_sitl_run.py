@@ -7,6 +7,7 @@ bad input is one line, exit 2."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import time
@@ -15,6 +16,7 @@ import pytest
 from mcap.reader import make_reader
 
 from support import (
+    SITL_NICE,
     alive,
     child_pids,
     env_without_sitl_dir,
@@ -57,7 +59,17 @@ def test_run_sitl_flies_a_window_end_to_end(tmp_path, autopilot):
     tree = stock_tree(tmp_path, autopilot)
     plan, out = _plan(tmp_path), tmp_path / "day.mcap"
     argv = uav_twin_argv(
-        "run", "--plan", str(plan), "--out", str(out), "--sitl", autopilot, "--sitl-dir", str(tree)
+        "run",
+        "--plan",
+        str(plan),
+        "--out",
+        str(out),
+        "--sitl",
+        autopilot,
+        "--sitl-dir",
+        str(tree),
+        "--sitl-nice",
+        str(SITL_NICE),
     )
     r = subprocess.run(
         [*argv, "--hours", WINDOW[autopilot], "--no-progress"],
@@ -109,7 +121,17 @@ def test_sigkilled_executor_leaves_no_sitl_process(tmp_path):
     sitl_build_or_skip("ardupilot")
     plan, out = _plan(tmp_path), tmp_path / "day.mcap"
     argv = uav_twin_argv(
-        "run", "--plan", str(plan), "--out", str(out), "--sitl", "ardupilot", "--hours", "1-2"
+        "run",
+        "--plan",
+        str(plan),
+        "--out",
+        str(out),
+        "--sitl",
+        "ardupilot",
+        "--hours",
+        "1-2",
+        "--sitl-nice",
+        "7",
     )
     proc = subprocess.Popen(
         [*argv, "--no-progress", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
@@ -121,6 +143,7 @@ def test_sigkilled_executor_leaves_no_sitl_process(tmp_path):
             kids = child_pids(proc.pid)
             time.sleep(0.2)
         assert len(kids) == 2, "the executor did not start its two SITL vehicles"
+        assert [os.getpriority(os.PRIO_PROCESS, k) for k in kids] == [7, 7]  # --sitl-nice
         time.sleep(2.0)
         sigkill(proc)
         end = time.monotonic() + 10
@@ -148,6 +171,8 @@ def test_attach_resumes_against_running_sitl_vehicles(tmp_path):
             hours,
             "--base-port",
             str(free_base_port(2)),
+            "--sitl-nice",
+            str(SITL_NICE),
         ),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

@@ -12,7 +12,7 @@ import pytest
 from conftest import SPEEDUP, sitl_build
 from test_twin_mavproxy import MAVPROXY, _read_until, start_mavproxy
 
-from support import free_base_port
+from support import SITL_NICE, free_base_port
 from uav_twin.missions.sitl import SitlFleet
 from uav_twin.twin.emulator.fleet import FleetEmulator
 from uav_twin.twin.model.scenario import Scenario
@@ -36,7 +36,13 @@ def _mavproxy_params(kind: str, tmp: Path) -> tuple[str, str]:
         else:
             home = (s.site.origin_lat, s.site.origin_lon, s.site.origin_alt)
             fleet = stack.enter_context(
-                SitlFleet(sitl_build("ardupilot"), [home], speedup=SPEEDUP["ardupilot"], base_port=base)
+                SitlFleet(
+                    sitl_build("ardupilot"),
+                    [home],
+                    speedup=SPEEDUP["ardupilot"],
+                    base_port=base,
+                    nice=SITL_NICE,
+                )
             )
             port = fleet.vehicles[0].port
         mp = start_mavproxy(port, tmp)

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from uav_twin.commands.common import add_fault_args, add_quiet, link_faults
-from uav_twin.commands.sitl import add_bringup_wall, add_sitl_build_args
+from uav_twin.commands.sitl import add_bringup_wall, add_sitl_build_args, add_sitl_nice
 from uav_twin.missions.config import (
     ON_STOP,
     SITL_AUTOPILOTS,
@@ -157,6 +157,7 @@ def register(sub: argparse._SubParsersAction) -> None:
             "ArduCopter up to 50, PX4 up to 10)"
         ),
     )
+    add_sitl_nice(g)
     add_bringup_wall(g)
     p.add_argument(
         "--twin-autopilot",
@@ -272,6 +273,7 @@ def run_config(args: argparse.Namespace, plan: Plan) -> RunConfig:
             bin=args.sitl_bin,
             params=args.sitl_params,
             speed=args.sitl_speed,
+            nice=args.sitl_nice,
             bringup_wall_s=args.bringup_wall,
         ),
         twin=TwinConfig(shards=args.twin_shards, autopilot=args.twin_autopilot, timing=args.twin_timing),

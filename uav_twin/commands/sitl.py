@@ -29,6 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="speed-up (default: what the cores free at the start sustain, measured)",
     )
     p.add_argument("--base-port", type=int, default=14540, metavar="P", help="first listen port (14540)")
+    add_sitl_nice(p)
     add_bringup_wall(p)
     p.set_defaults(func=run)
 
@@ -51,6 +52,22 @@ def add_sitl_build_args(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="with --sitl-bin (ArduPilot): its defaults, Tools/autotest/default_params/copter.parm "
         "(default: found from the binary's place in its checkout)",
+    )
+
+
+def add_sitl_nice(p: argparse.ArgumentParser) -> None:
+    """``--sitl-nice N``: the autopilots' niceness."""
+    from uav_twin.missions.config import SitlConfig
+
+    default = SitlConfig.nice
+    p.add_argument(
+        "--sitl-nice",
+        type=int,
+        default=default,
+        metavar="N",
+        help=f"the SITL autopilots' niceness, -20..19 (default {default}; negative, e.g. -19, runs them "
+        "ahead of the host's other work where the host allows it, e.g. as root: a starved PX4 SIH runs "
+        "its controllers late on its own clock)",
     )
 
 
@@ -86,12 +103,21 @@ def run(args: argparse.Namespace) -> int:
         bin=args.sitl_bin,
         params=args.sitl_params,
         speed=args.sitl_speed,
+        nice=args.sitl_nice,
         bringup_wall_s=args.bringup_wall,
     )
     speed = sc.speed or sitl_speed(sc.autopilot, plan.n_uavs)  # measured once: the lead and the fleet
     start_s = window_start_s(plan, first_hour, sc.autopilot, speed, sc.bringup_wall_s)
     fleet = sitl_fleet(
-        plan, sc.autopilot, sc.dir, speed, start_s, args.base_port, sitl_bin=sc.bin, sitl_params=sc.params
+        plan,
+        sc.autopilot,
+        sc.dir,
+        speed,
+        start_s,
+        args.base_port,
+        sitl_bin=sc.bin,
+        sitl_params=sc.params,
+        nice=sc.nice,
     )
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -263,10 +264,12 @@ class DeviationWatch:
         served, total = np.asarray(self.plan.served_users), np.asarray(self.plan.total_users)
         cap = np.asarray(self.cap)
         e_r, lv_r = (fc.battery_end_wh[0], fc.schedule[0]) if underway else (e, lv)
+        t0 = time.perf_counter()
         try:
             tail = np.asarray(
                 self.replanner(s, served, total, r, e_r, lv_r, cap, self.failed), dtype=np.int64
             )
+            rec["replan_s"] = round(time.perf_counter() - t0, 4)  # wall s the re-planner took
         except Exception as err:  # a planner failure must not end the day: report it
             self.events.event(LOG_WARN, f"re-planning from hour {r} failed: {err}", t_ns, kind="replan")
             rec["replanned"] = False

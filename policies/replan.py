@@ -1,9 +1,13 @@
-"""Re-planning the rest of a day from a measured state (``uav-twin run --replan``).
+"""Re-planning the rest of a day from a measured state (``uav-twin run --replan [exact|actor]``).
 
-:func:`replan_rest_of_day` is the executor's re-planner (:data:`twin.model.forecast.Replanner`): two
-candidates from the measured (level, battery) of each UAV, scored by :func:`twin.model.forecast.forecast`
-(per-UAV capacity, failed UAVs grounded): the exact planner from that state and the greedy hourly rule
-from the same state.  The better one is returned.
+Two re-planners of the executor's kind (:data:`twin.model.forecast.Replanner`), each with candidates
+from the measured (level, battery) of each UAV, scored by :func:`twin.model.forecast.forecast`
+(per-UAV capacity, failed UAVs grounded); the better candidate is returned:
+
+* :func:`replan_rest_of_day` (``--replan exact``): the exact planner from that state and the greedy
+  hourly rule from the same state (seconds: the exact solve);
+* :class:`ActorReplanner` (``--replan actor``): a trained actor's decisions from that state, hour by
+  hour, and the same greedy rule (milliseconds: one forward pass per hour).
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ import contextlib
 
 import numpy as np
 
-from uav_twin.policies.common.problem import problem_from_tables
+from uav_twin.policies.common.problem import P3Problem, problem_from_tables
 from uav_twin.policies.exact import solve_exact
 from uav_twin.policies.greedy.greedy import greedy_levels
 from uav_twin.twin.model.forecast import better, forecast
@@ -39,6 +43,11 @@ def replan_rest_of_day(
     cands.append(
         _greedy_tail(scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead)
     )
+    return _best(cands, scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead)
+
+
+def _best(cands, scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead):
+    """The candidate (levels [T - start_hour, N], None: none) the forecast scores best."""
     best = None
     for sched in cands:
         if sched is None:
@@ -88,3 +97,75 @@ def _greedy_tail(scenario, served, total, start_hour, initial_wh, initial_level,
         e = np.minimum(e, cap)
         prev = act
     return out
+
+
+class ActorReplanner:
+    """``--replan actor``: the rest of the day decided by a trained actor from the measured state.
+
+    ``problem``: the plan's day (the actor's fit is checked on it once, here: a one-line
+    :class:`UavTwinError` where the model was trained for another scenario or fleet); ``model_dir``:
+    the model folder (:func:`shipped_model` picks the shipped one that fits).  Each call flies the
+    actor from ``start_hour`` with the measured batteries and levels (a failed UAV seen with an
+    empty battery and kept on the ground), through the floor repair, and returns it or the greedy
+    rule's day from the same state, whichever :func:`twin.model.forecast.forecast` scores better."""
+
+    def __init__(self, problem: P3Problem, model_dir):
+        from uav_twin.policies.actor.plan import planning_actor
+
+        self.problem, self.model_dir = problem, model_dir
+        self.act, meta = planning_actor(problem, model_dir)
+        self.order = meta.config.order
+
+    def actor_tail(self, start_hour: int, initial_wh, initial_level, dead) -> np.ndarray:
+        """The actor's levels [T - start_hour, N] from the state at ``start_hour``."""
+        from uav_twin.policies.p3.day import actor_base, fly
+        from uav_twin.policies.p3.env import P3Batch
+
+        dead = np.asarray(dead, bool)
+        b = P3Batch(self.problem, 1, repair="floor", order=self.order)
+        b.reset()
+        b.t = int(start_hour)
+        b.e = np.where(dead, 0.0, np.asarray(initial_wh, dtype=float))[None, :]
+        b.prev = np.where(dead, GROUND, np.asarray(initial_level, dtype=np.int64))[None, :]
+        base = actor_base(self.act)
+
+        def policy(batch: P3Batch) -> np.ndarray:
+            lv = base(batch)
+            lv[:, dead] = GROUND
+            return lv
+
+        return fly(b, policy).levels[:, 0]
+
+    def __call__(
+        self, scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh=None, failed=None
+    ):
+        N = np.asarray(served).shape[1] - 1
+        dead = np.zeros(N, bool) if failed is None else np.asarray(failed, bool)
+        cands = [
+            self.actor_tail(start_hour, initial_wh, initial_level, dead),
+            _greedy_tail(scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead),
+        ]
+        return _best(cands, scenario, served, total, start_hour, initial_wh, initial_level, capacity_wh, dead)
+
+
+def shipped_model(problem: P3Problem):
+    """The shipped actor that plans ``problem``: the default model (the paper's scenario), else the
+    shipped generalist (a member of its family); a one-line :class:`UavTwinError` naming both and
+    ``--replan-model`` where neither does."""
+    from uav_twin.policies.actor.model import load_actor
+    from uav_twin.policies.actor.plan import check_fits
+    from uav_twin.policies.planners import DEFAULT_DDPG_MODEL, FAMILY_DDPG_MODEL
+    from uav_twin.twin.model.errors import UavTwinError
+
+    why = []
+    for d in (DEFAULT_DDPG_MODEL, FAMILY_DDPG_MODEL):
+        try:
+            check_fits(problem, load_actor(d)[1], d.name)
+        except UavTwinError as err:
+            why.append(str(err).split(";")[0])
+            continue
+        return d
+    raise UavTwinError(
+        f"--replan actor: no shipped model plans this scenario ({'; '.join(why)}); train one with "
+        "'uav-twin train' and give it with --replan-model DIR"
+    )

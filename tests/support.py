@@ -270,12 +270,19 @@ def sigkill(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     return proc.wait(timeout)
 
 
-#: the SITL autopilots' niceness in the tests: ahead of whatever else keeps the host busy (as root,
-#: as CI runs; elsewhere the host refuses it and they run at their own).  Measured beside two
-#: CPU-bound loops: PX4 SIH at factor 10 and niceness 0 runs its controllers and land detector late
-#: on its own clock (a 5 m landing detected after 8.5-18.2 simulated s against 8.2-8.8 on an idle
-#: host); at -19, 8.7-9.7 s.
+#: PX4 SIH's niceness in the tests: ahead of whatever else keeps the host busy (as root, as CI runs;
+#: elsewhere the host refuses it and it runs at its own).  Measured beside two CPU-bound loops: PX4
+#: SIH at factor 10 and niceness 0 runs its controllers and land detector late on its own clock (a
+#: 5 m landing detected after 8.5-18.2 simulated s against 8.2-8.8 on an idle host); at -19, 8.7-9.7 s.
 SITL_NICE = -19
+
+
+def sitl_nice(autopilot: str) -> int:
+    """The niceness to run ``autopilot``'s SITL build at in the tests: :data:`SITL_NICE` for PX4 SIH,
+    0 for ArduCopter, whose SITL steps physics and controllers together: a busy host slows its clock
+    as a whole, with the ground station's; ahead of the host it would outrun the ground station."""
+    return SITL_NICE if autopilot == "px4" else 0
+
 
 #: MAVProxy's launcher: beside this Python, else on PATH (None: not installed)
 MAVPROXY = shutil.which(

@@ -15,7 +15,6 @@ from test_twin_mavproxy import _read_until
 
 from support import (
     MAVPROXY,
-    SITL_NICE,
     free_base_port,
     sitl_build_or_skip,
     start_mavproxy,
@@ -227,7 +226,7 @@ def test_mavproxy_wp_load_into_arducopter_sitl(plan, plan_file, tmp_path):
     mission = uav_mission(plan, 1, ARDUPILOT)
     home = (*(v / 1e7 for v in (mission[0].x, mission[0].y)), plan.origin[2])
     build = sitl_build_or_skip("ardupilot")
-    with SitlFleet(build, [home], base_port=free_base_port(1), nice=SITL_NICE) as fleet:
+    with SitlFleet(build, [home], base_port=free_base_port(1)) as fleet:
         port = fleet.vehicles[0].port
         mp = start_mavproxy(f"udpin:127.0.0.1:{port}", tmp_path)
         seen: list[str] = []

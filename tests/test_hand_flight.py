@@ -28,9 +28,9 @@ from pymavlink import mavutil
 
 from support import (
     MAVPROXY,
-    SITL_NICE,
     free_base_port,
     sitl_build_or_skip,
+    sitl_nice,
     start_mavproxy,
     stop_mavproxy,
     twin_argv,
@@ -344,7 +344,9 @@ def _fly_sitl(tmp_path: Path, autopilot: str) -> tuple[list[Phase], str]:
     s = Scenario()
     base = free_base_port(2)
     home = (s.site.origin_lat, s.site.origin_lon, s.site.origin_alt)
-    with SitlFleet(build, [home], speedup=SITL_SPEED[autopilot], base_port=base, nice=SITL_NICE) as fleet:
+    with SitlFleet(
+        build, [home], speedup=SITL_SPEED[autopilot], base_port=base, nice=sitl_nice(autopilot)
+    ) as fleet:
         v = fleet.vehicles[0]
         return hand_flight(
             f"udpin:127.0.0.1:{v.port}", free_base_port(1), tmp_path, autopilot, SITL_SPEED[autopilot]

@@ -16,7 +16,6 @@ import pytest
 from mcap.reader import make_reader
 
 from support import (
-    SITL_NICE,
     alive,
     child_pids,
     env_without_sitl_dir,
@@ -24,6 +23,7 @@ from support import (
     log_events,
     sigkill,
     sitl_build_or_skip,
+    sitl_nice,
     stock_tree,
     uav_twin_argv,
 )
@@ -69,7 +69,7 @@ def test_run_sitl_flies_a_window_end_to_end(tmp_path, autopilot):
         "--sitl-dir",
         str(tree),
         "--sitl-nice",
-        str(SITL_NICE),
+        str(sitl_nice(autopilot)),
     )
     r = subprocess.run(
         [*argv, "--hours", WINDOW[autopilot], "--no-progress"],
@@ -171,8 +171,6 @@ def test_attach_resumes_against_running_sitl_vehicles(tmp_path):
             hours,
             "--base-port",
             str(free_base_port(2)),
-            "--sitl-nice",
-            str(SITL_NICE),
         ),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

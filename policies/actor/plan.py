@@ -105,6 +105,20 @@ def check_fits(problem: P3Problem, meta: ModelMeta, model_dir: str | Path) -> No
         )
 
 
+def planning_actor(problem: P3Problem, model_dir: str | Path) -> tuple[ActFn, ModelMeta]:
+    """The model at ``model_dir`` as ``problem``'s actor (a generalist's conditioned on it) and its
+    meta; a one-line :class:`UavTwinError` where it does not fit (:func:`check_fits`)."""
+    mu, meta = load_actor(model_dir)
+    check_fits(problem, meta, model_dir)
+    act = torch_act_fn(mu)
+    if meta.family is not None:  # a generalist: the conditioned actor, seen as this problem's actor
+        from uav_twin.policies.family.features import conditioned_act_fn
+        from uav_twin.policies.family.spec import Family
+
+        act = conditioned_act_fn(act, Family.from_dict(meta.family, source=str(model_dir)), problem)
+    return act, meta
+
+
 def _refine(
     problem: P3Problem, act: ActFn, sched: NDArray[np.int64], repair: str, order: str, info: dict[str, Any]
 ) -> NDArray[np.int64]:
@@ -146,17 +160,10 @@ def ddpg_schedule(
     the actor's own day is kept in ``info["actor_objective"]``.  A model trained for another
     scenario raises :class:`ScenarioMismatchError` naming the fields that differ.
     """
-    mu, meta = load_actor(model_dir)
-    check_fits(problem, meta, model_dir)
+    act, meta = planning_actor(problem, model_dir)
     trained = "floor" if meta.config.repair == "none" else meta.config.repair  # a raw model plans repaired
     mode = repair_mode(trained if repair is None else repair)
-    act = torch_act_fn(mu)
     order = meta.config.order
-    if meta.family is not None:  # a generalist: the conditioned actor, seen as this problem's actor
-        from uav_twin.policies.family.features import conditioned_act_fn
-        from uav_twin.policies.family.spec import Family
-
-        act = conditioned_act_fn(act, Family.from_dict(meta.family, source=str(model_dir)), problem)
     sched = rollout(problem, act, repair=mode, order=order)
     info: dict[str, Any] = {
         "model": str(model_dir),

@@ -8,9 +8,9 @@ autopilot are skipped with one line saying how to point at one.
 
 Vehicles: :func:`vehicle` starts one (``"twin"`` or ``"sitl"``) at the scenario's origin, waits
 until it may fly, and gives its :class:`station.Station`.  SITL speeds: :data:`SPEEDUP` (ArduCopter
-``--speedup 50``, about 50x; PX4 SIH speed factor 10, about 9x: the cases run alone, see
-tests/conftest.py), at niceness :data:`support.SITL_NICE`; the twin runs at :data:`TWIN_SPEED`, with
-its personality's measured timing (``timing="autopilot"``).
+``--speedup 50``, about 50x; PX4 SIH speed factor 10, about 9x, at :func:`support.sitl_nice`: the
+cases run alone, see tests/conftest.py); the twin runs at :data:`TWIN_SPEED`, with its personality's
+measured timing (``timing="autopilot"``).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ sys.path[:0] = [str(_HERE), str(_HERE.parent)]  # station.py here, support.py in
 
 from station import M, Station  # noqa: E402
 
-from support import SITL_NICE, free_base_port, sitl_build_or_skip  # noqa: E402
+from support import free_base_port, sitl_build_or_skip, sitl_nice  # noqa: E402
 from uav_twin.missions.sitl import SitlFleet  # noqa: E402
 from uav_twin.twin.emulator.fleet import FleetEmulator  # noqa: E402
 from uav_twin.twin.model.scenario import Scenario  # noqa: E402
@@ -101,7 +101,7 @@ def vehicle(kind: str, autopilot: str, twin_speed: float = TWIN_SPEED) -> Iterat
             build = sitl_build(autopilot)
             speedup = SPEEDUP[autopilot]
             fleet = stack.enter_context(
-                SitlFleet(build, [home], speedup=speedup, base_port=base, nice=SITL_NICE)
+                SitlFleet(build, [home], speedup=speedup, base_port=base, nice=sitl_nice(autopilot))
             )
             v = fleet.vehicles[0]
             gs = Station(v.port, speedup, remote=v.remote)

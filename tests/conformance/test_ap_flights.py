@@ -161,7 +161,6 @@ def test_time_of_day_delay_and_airborne_delay() -> None:
                 break
             lead = 8.0 * spent + 25.0
         _res, t0 = _guided_arm_start(gs)
-        start_utc = off + t0
         gs.until(lambda: gs.cur[0] == 4, 120.0)
         t4 = gs.sim
         gs.wait_sim(8.0)
@@ -170,12 +169,19 @@ def test_time_of_day_delay_and_airborne_delay() -> None:
         _fly_until_disarmed(gs, t0, 120.0)
         f = flight(gs, t0)
         r = {q: t0 + t for t, q in f["reached"]}
-        waits = [int(x.split()[1]) for x in gs.texts_since(t0) if x.startswith("Delaying")]
+        said = [
+            (t, int(x.split()[1]))
+            for t, _sev, x in gs.obs.texts
+            if t >= t0 - 1e-6 and x.startswith("Delaying")
+        ]
+        waits = [n for _t, n in said]
         alts = [a for t, a in gs.obs.alts if r[2] + 0.5 <= t <= r[3]]
         return {
             "at target": abs(off + r[1] - target.replace(microsecond=0).timestamp()),
-            "first wait": waits[0] - (target.replace(microsecond=0).timestamp() - start_utc)
-            if waits
+            # N of the first "Delaying N sec" against the vehicle's UTC when it said so (on a busy host
+            # the start's commands may cost seconds of the vehicle's clock before the item begins)
+            "first wait": said[0][1] - (target.replace(microsecond=0).timestamp() - (off + said[0][0]))
+            if said
             else None,
             "waits": waits,
             "stuck": stuck and t4 > 0,

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 from conftest import SPEEDUP, sitl_build
-from test_twin_mavproxy import MAVPROXY, _read_until, start_mavproxy
+from test_twin_mavproxy import _read_until
 
-from support import SITL_NICE, free_base_port
+from support import MAVPROXY, free_base_port, start_mavproxy, stop_mavproxy
 from uav_twin.missions.sitl import SitlFleet
 from uav_twin.twin.emulator.fleet import FleetEmulator
 from uav_twin.twin.model.scenario import Scenario
@@ -41,13 +41,11 @@ def _mavproxy_params(kind: str, tmp: Path) -> tuple[str, str]:
                     [home],
                     speedup=SPEEDUP["ardupilot"],
                     base_port=base,
-                    nice=SITL_NICE,
                 )
             )
             port = fleet.vehicles[0].port
-        mp = start_mavproxy(port, tmp)
-        stack.callback(mp.wait, 5)
-        stack.callback(mp.kill)  # nothing of MAVProxy's to keep; it would sit out SIGTERM
+        mp = start_mavproxy(f"udpin:127.0.0.1:{port}", tmp)
+        stack.callback(stop_mavproxy, mp)
         seen: list[str] = []
         assert _read_until(mp, "parameters", RECEIVED_WALL_S, seen), "".join(seen)
         received = re.search(r"Received \d+ parameters \((\w+)\)", "".join(seen))

@@ -7,7 +7,7 @@ import signal
 import sys
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from uav_twin.commands.common import add_fault_args, add_quiet, link_faults
 from uav_twin.commands.sitl import add_bringup_wall, add_sitl_build_args, add_sitl_nice
@@ -123,9 +123,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--replan",
-        action="store_true",
+        nargs="?",
+        const="exact",
+        choices=REPLANNERS,
         help="when the measured state breaks the rest of the plan, re-plan the remaining hours from it "
-        "and upload the changed missions (without: report which constraint breaks and when)",
+        "and upload the changed missions (without: report which constraint breaks and when); 'exact' "
+        "(the default): the exact planner (seconds), 'actor': a trained actor's decisions from that "
+        "state (milliseconds); the greedy rule from the same state is the other candidate of both",
+    )
+    p.add_argument(
+        "--replan-model",
+        metavar="DIR",
+        help="with --replan actor: the model folder (default: the shipped model that plans the plan's "
+        "scenario, the paper's model or the generalist 'family')",
     )
     p.add_argument(
         "--energy-model",
@@ -195,16 +205,45 @@ def default_plan_path() -> Path:
     return Path(str(resources.files("uav_twin").joinpath("data/default_plan.json")))
 
 
+REPLANNERS = ("exact", "actor")
+
+
+def make_replanner(args: argparse.Namespace, plan: Plan) -> Any:
+    """``--replan [exact|actor]`` (with ``--replan-model DIR``) as the executor's re-planner, or None;
+    an actor that does not fit the plan is one line, exit 2, before anything flies."""
+    from uav_twin.twin.model.errors import UavTwinError
+
+    if args.replan_model and args.replan != "actor":
+        raise UavTwinError("--replan-model DIR is the actor's: give --replan actor too")
+    if args.replan is None:
+        return None
+    if args.replan == "exact":
+        from uav_twin.policies.replan import replan_rest_of_day
+
+        return replan_rest_of_day
+    from uav_twin.policies.common.problem import problem_from_tables
+    from uav_twin.policies.planners import FAMILY_DDPG_MODEL
+    from uav_twin.policies.replan import ActorReplanner, shipped_model
+
+    problem = problem_from_tables(plan.scenario, plan.served_users, plan.total_users)
+    model = args.replan_model
+    if model is None:
+        return ActorReplanner(problem, shipped_model(problem))
+    if model != "family" and not Path(model).is_dir():
+        raise UavTwinError(f"--replan-model {model}: no such model folder (train one with 'uav-twin train')")
+    return ActorReplanner(problem, FAMILY_DDPG_MODEL if model == "family" else Path(model))
+
+
 def run(args: argparse.Namespace) -> int:
     from uav_twin.missions.config import StopRequest
     from uav_twin.missions.executor import run_plan
     from uav_twin.missions.plan import load_plan
-    from uav_twin.policies.replan import replan_rest_of_day
     from uav_twin.twin.model.errors import UavTwinError
 
     plan_path = Path(args.plan) if args.plan else default_plan_path()
     plan = load_plan(plan_path)
     cfg = run_config(args, plan)
+    replanner = make_replanner(args, plan)
     out = Path(args.out) if args.out else Path("runs") / f"{plan_path.stem}.mcap"
     if out.suffix.lower() != ".mcap":
         raise UavTwinError(f"--out {out}: expected a .mcap file name")
@@ -217,7 +256,6 @@ def run(args: argparse.Namespace) -> int:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        replanner = replan_rest_of_day if args.replan else None
         res = run_plan(plan, out, cfg, stop=stop, replanner=replanner)
     finally:
         for s, h in old.items():

@@ -113,12 +113,12 @@ def test_airborne_delay_sinks_loiter_holds_time_of_day_at_once() -> None:
     assert [q for _t, q in r_si] == [0, 2, 3, 4, 5]
     for o in (tw, si):
         assert abs(o["hold"]) < 1.5, o["hold"]  # NAV_LOITER_TIME ends at its altitude
-    # NAV_DELAY descends (about 1.5 m/s over 4 s), where NAV_LOITER_TIME held within 1.5 m.  PX4
-    # SITL sank 1.8-3.9 m in most runs (less when the delay's 4 s began before its descent did) and
-    # held its altitude (sink -0.4 and -0.3 m) in 2 of 7, on an idle host and on a busy one alike: the
-    # twin flies the first, and the SITL one or the other, never a sink of 1-1.5 m
-    assert tw["sink"] > 1.5, tw["sink"]
-    assert si["sink"] > 1.5 or abs(si["sink"]) < 1.0, si["sink"]
+    # NAV_DELAY descends at up to about 1.5 m/s for its 4 s, where NAV_LOITER_TIME held within 1.5 m.
+    # When PX4 SITL's descent begins within those 4 s varies from run to run, on an idle host and on a
+    # busy one alike: it sank 1.3-3.9 m, or held (-0.4 m) when it began at their end; the twin
+    # descends from their start
+    assert 1.5 < tw["sink"] < 6.5, tw["sink"]
+    assert -1.0 < si["sink"] < 6.5, si["sink"]
     r_tw, r_si = {q: t for t, q in tw["reached"]}, {q: t for t, q in si["reached"]}
     assert abs((r_tw[2] - r_tw[0]) - (r_si[2] - r_si[0])) < 2.0  # the time-of-day wait took no time
 

@@ -5,7 +5,10 @@ Every row flies the bundled default plan (the paper's scenario, 17 UAVs) through
 actor`` (the shipped model that plans the paper's scenario), and prints what came of it: the flown
 window's objective and served users against the plan's over the same hours, the hours that kept the
 service floor, the re-plans made and the wall time of each re-planner call (from the summary's
-``deviation.forecasts[].replan_s``).  Faults:
+``deviation.forecasts[].replan_s``; the executor's process is busy flying meanwhile).  Then, apart
+from any flight, the time each re-planner takes to decide the rest of the day from the plan's own
+state at a few hours (one UAV lost): the actor's decisions alone, the exact solve alone, and each
+whole call (its candidates and their forecasts), the best of 3.  Faults:
 
 * ``cloud``: a cloud layer, ``--cloud 11-15=0.3`` (30 % of the clear-sky harvest);
 * ``lost``: a vehicle lost, ``--fault uav=U,at=HH:MM,motor=off`` (U: one serving at that hour);
@@ -26,6 +29,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -71,12 +75,51 @@ def fly(tmp: Path, name: str, hours: str, flags: list[str]) -> dict:
         "rc": r.returncode,
         "wall_s": wall,
         "objective": tot.get("objective"),
-        "planned": (dev.get("planned") or {}).get("objective"),
+        "planned": tot.get("objective_predicted"),
         "served": tot.get("served_users"),
         "floor_ok": f"{tot.get('service_ok_hours')}/{tot.get('hours_observed')}",
         "replans": len(dev.get("replans", [])),
         "calls": calls,
     }
+
+
+def decide_times(hours: tuple[int, ...] = (10, 14, 18)) -> list[dict]:
+    """Wall ms to decide the rest of the day from the plan's state at each of ``hours`` (battery 90 %
+    of the plan's, one serving UAV lost): the actor alone, exact alone, each whole re-planner call."""
+    import numpy as np
+
+    from uav_twin.policies.common.problem import problem_from_tables
+    from uav_twin.policies.replan import ActorReplanner, _exact_tail, replan_rest_of_day, shipped_model
+
+    plan = load_plan(default_plan_path())
+    prob = problem_from_tables(plan.scenario, plan.served_users, plan.total_users)
+    actor = ActorReplanner(prob, shipped_model(prob))
+    s, served, total = plan.scenario, np.asarray(plan.served_users), np.asarray(plan.total_users)
+    sched = plan.schedule_array()
+    ev = prob.evaluate(sched)
+    cap = np.full(prob.n_uavs, s.battery.capacity_wh)
+    rows = []
+    for h in hours:
+        e, lv = ev.battery_end_wh[h - 1] * 0.9, sched[h - 1]
+        dead = np.zeros(prob.n_uavs, bool)
+        dead[_serving_uav(h)] = True
+        state = (h, e, lv)
+        jobs = {
+            "actor decisions": partial(actor.actor_tail, *state, dead),
+            "exact solve": partial(_exact_tail, s, served, total, *state, dead),
+            "--replan actor call": partial(actor, s, served, total, *state, cap, dead),
+            "--replan exact call": partial(replan_rest_of_day, s, served, total, *state, cap, dead),
+        }
+        row = {"hour": h}
+        for name, job in jobs.items():
+            best = float("inf")
+            for _ in range(3):
+                t0 = time.perf_counter()
+                job()
+                best = min(best, time.perf_counter() - t0)
+            row[name] = 1e3 * best
+        rows.append(row)
+    return rows
 
 
 def main() -> int:
@@ -115,6 +158,13 @@ def main() -> int:
             f"{num('served'):>8} {r.get('floor_ok', '-'):>8} {r.get('replans', '-')!s:>7} {len(calls):>5} "
             f"{ms:>13} {r['wall_s']:>7.1f}  {r['flags']} {r.get('note', '')}"
         )
+    print("\ndeciding the rest of the day from the plan's state (batteries 90 %, one serving UAV lost),")
+    print("wall ms, best of 3:")
+    rows = decide_times()
+    names = [k for k in rows[0] if k != "hour"]
+    print(f"{'from hour':>9} " + " ".join(f"{n:>20}" for n in names))
+    for r in rows:
+        print(f"{r['hour']:>9} " + " ".join(f"{r[n]:>20.1f}" for n in names))
     return 0
 
 

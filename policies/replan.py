@@ -117,7 +117,8 @@ class ActorReplanner:
         self.order = meta.config.order
 
     def actor_tail(self, start_hour: int, initial_wh, initial_level, dead) -> np.ndarray:
-        """The actor's levels [T - start_hour, N] from the state at ``start_hour``."""
+        """The actor's levels [T - start_hour, N] from the state at ``start_hour`` (``initial_wh`` [N]
+        Wh, ``initial_level`` [N] the levels flown in the hour before, ``dead`` [N] failed UAVs)."""
         from uav_twin.policies.p3.day import actor_base, fly
         from uav_twin.policies.p3.env import P3Batch
 

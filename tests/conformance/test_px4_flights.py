@@ -107,10 +107,13 @@ def test_airborne_delay_sinks_loiter_holds_time_of_day_at_once() -> None:
     out = _both(_airborne)
     tw, si = out["twin"], out["sitl"]
     # seq 1 ends where seq 2 (no wait) ends too: PX4 reports only seq 2 when both end in one cycle,
-    # both when seq 2 ends a cycle later; the twin reports the last of the items done at one instant
+    # both when seq 2 ends a cycle later; the twin reports the last of the items done at one instant.
+    # The legs after the airborne delay (seq 4, 5) follow where its sink left the vehicle, which
+    # varies on PX4 (below): measured from the end of seq 3, PX4 SITL took 16.0-18.3 s to land in most
+    # runs and 12.8 s in one; they are timed in test_mission_start_arms_and_final_land_disarms
     r_tw, r_si = ([(t, q) for t, q in o["reached"] if q != 1] for o in (tw, si))
-    same_times(r_tw, r_si, "MISSION_ITEM_REACHED")
-    assert [q for _t, q in r_si] == [0, 2, 3, 4, 5]
+    assert [q for _t, q in r_si] == [q for _t, q in r_tw] == [0, 2, 3, 4, 5]
+    same_times(r_tw[:3], r_si[:3], "MISSION_ITEM_REACHED")
     for o in (tw, si):
         assert abs(o["hold"]) < 1.5, o["hold"]  # NAV_LOITER_TIME ends at its altitude
     # NAV_DELAY descends at up to about 1.5 m/s for its 4 s, where NAV_LOITER_TIME held within 1.5 m.

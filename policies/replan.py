@@ -5,9 +5,10 @@ from the measured (level, battery) of each UAV, scored by :func:`twin.model.fore
 (per-UAV capacity, failed UAVs grounded); the better candidate is returned:
 
 * :func:`replan_rest_of_day` (``--replan exact``): the exact planner from that state and the greedy
-  hourly rule from the same state (seconds: the exact solve);
+  hourly rule from the same state (the exact solve: 20 ms to 2 s for the rest of a 17-UAV day, 20 s
+  at most);
 * :class:`ActorReplanner` (``--replan actor``): a trained actor's decisions from that state, hour by
-  hour, and the same greedy rule (milliseconds: one forward pass per hour).
+  hour, and the same greedy rule (the actor's decisions: 4-8 ms, one forward pass per hour).
 """
 
 from __future__ import annotations
@@ -153,7 +154,7 @@ def shipped_model(problem: P3Problem):
     """The shipped actor that plans ``problem``: the default model (the paper's scenario), else the
     shipped generalist (a member of its family); a one-line :class:`UavTwinError` naming both and
     ``--replan-model`` where neither does."""
-    from uav_twin.policies.actor.model import load_actor
+    from uav_twin.policies.actor.model import load_meta
     from uav_twin.policies.actor.plan import check_fits
     from uav_twin.policies.planners import DEFAULT_DDPG_MODEL, FAMILY_DDPG_MODEL
     from uav_twin.twin.model.errors import UavTwinError
@@ -161,7 +162,7 @@ def shipped_model(problem: P3Problem):
     why = []
     for d in (DEFAULT_DDPG_MODEL, FAMILY_DDPG_MODEL):
         try:
-            check_fits(problem, load_actor(d)[1], d.name)
+            check_fits(problem, load_meta(d), d.name)
         except UavTwinError as err:
             why.append(str(err).split(";")[0])
             continue

@@ -8,12 +8,14 @@ from __future__ import annotations
 import datetime as dt
 
 import pytest
+from conftest import tolerance
 from flights import flight, fly, north, px4_speeds, px4_start, same_times, when
 from station import Item, M, Station
 
 pytestmark = pytest.mark.sitl  # flies a SITL build: run apart from the rest (tests/conftest.py)
 
 PX4 = "px4"
+LAND_SLACK_S = 5.0  # simulated s PX4 SITL's land detector may take beyond the tolerance (below)
 MISSION = M.MAV_FRAME_MISSION
 
 
@@ -72,11 +74,19 @@ def test_landing_inside_the_mission_goes_on() -> None:
 
     out = _both(script)
     tw, si = out["twin"], out["sitl"]
-    same_times(tw["reached"], si["reached"], "MISSION_ITEM_REACHED")
+    assert [s for _t, s in si["reached"]] == [s for _t, s in tw["reached"]] == [0, 1, 2, 3, 4]
+    # each leg within the tolerance; a landing (seq 1, 4) on PX4 SITL may take LAND_SLACK_S longer:
+    # its land detector confirmed a 5 m landing after 8.2-9.7 simulated s in most runs and after
+    # 13.3 s in two (on an idle host), where the twin's takes 8.9 s
+    t_tw, t_si = [0.0] + [t for t, _s in tw["reached"]], [0.0] + [t for t, _s in si["reached"]]
+    for k in range(1, len(t_si)):
+        d_tw, d_si = t_tw[k] - t_tw[k - 1], t_si[k] - t_si[k - 1]
+        slack = LAND_SLACK_S if k - 1 in (1, 4) else 0.0
+        assert -tolerance(d_si) <= d_si - d_tw <= tolerance(d_si) + slack, (k - 1, d_tw, d_si)
     same_times(
         tw["arming"], si["arming"], "armed (from the start) / disarmed (from the last reached)", legs=False
     )
-    assert [s for _t, s in si["reached"]] == [0, 1, 2, 3, 4] and [a for _t, a in si["armed"]] == [True, False]
+    assert [a for _t, a in si["armed"]] == [True, False]
     assert tw["delay_landed"] == si["delay_landed"] == 1  # on the ground, armed, during the delay
 
 

@@ -17,12 +17,13 @@ from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem, make_problem
 from uav_twin.policies.common.synthetic import synthetic_mapping
+from uav_twin.policies.rollout.fortified import GREEDY_STARTS
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.mapping import ServiceMap, load_mapping
 from uav_twin.twin.model.scenario import Scenario
 
 POLICIES = ("exact", "ddpg", "greedy", "rollout")
-ROLLOUT_STARTS = (0, 1, 2)  # greedy bases (extra servers over the floor) the rollout planner starts from
+ROLLOUT_STARTS = GREEDY_STARTS  # greedy bases (extra servers over the floor) the rollout planner starts from
 DATA_DIR = Path(__file__).resolve().parent / "data"
 DEFAULT_MAPPING = DATA_DIR / "default_mapping.json"
 DEFAULT_DDPG_MODEL = DATA_DIR / "ddpg_default"
@@ -172,19 +173,14 @@ def _plan_day(
 
 
 def _rollout_day(prob: P3Problem, kw: dict[str, Any], info: dict[str, Any]) -> NDArray[np.int64]:
-    from uav_twin.policies.rollout import greedy_base, rollout_schedule
-    from uav_twin.policies.rollout.fortified import finite_or_none
+    from uav_twin.policies.rollout.fortified import best_of_greedy_starts, finite_or_none
 
     starts = tuple(int(x) for x in kw.get("starts", ROLLOUT_STARTS))
     if not starts or min(starts) < 0:
         raise UavTwinError(f"rollout: starts must be extra-server counts >= 0, got {starts}")
     say = kw.get("progress")  # say(line) after each pass, e.g. print to stderr
-    runs = []
-    for x in starts:
-        tell = None if say is None else (lambda k, v, x=x: say(f"rollout: greedy +{x}, pass {k}: {v:.1f}"))
-        base = None if x == 0 else greedy_base(prob, x)
-        runs.append(rollout_schedule(prob, base=base, passes=int(kw.get("passes", 6)), progress=tell))
-    k = int(np.argmax([r.objective if r.feasible else -np.inf for r in runs]))
+    tell = None if say is None else (lambda x, k, v: say(f"rollout: greedy +{x}, pass {k}: {v:.1f}"))
+    k, runs = best_of_greedy_starts(prob, starts, passes=int(kw.get("passes", 6)), progress=tell)
     info.update(
         starts=list(starts),
         start_objectives=[finite_or_none(r.history[-1]) for r in runs],

@@ -28,6 +28,8 @@ from support import (
     uav_twin_argv,
 )
 from uav_twin.missions.demo import demo_plan
+from uav_twin.missions.plan import load_plan
+from uav_twin.missions.summary import day_epoch_ns
 from uav_twin.tools.replay import comparable, replay_log
 
 pytestmark = pytest.mark.sitl  # flies a SITL build: the sitl group of tests/conftest.py
@@ -94,11 +96,11 @@ def test_run_sitl_flies_a_window_end_to_end(tmp_path, autopilot):
     assert shadow[0] > shadow[-1] > 0  # uav1 hovers at the charging level: the shadow battery drains
     timing = s["uavs"][0]["timing"]
     assert timing and all(reached >= hour * 3600.0 - 1.0 for _k, hour, _e, reached in timing)  # not early
-    _check_energy(s, topics, autopilot)
+    _check_energy(s, topics, autopilot, plan)
     assert comparable(replay_log(out).summary) == comparable(s)  # replay recomputes the live summary
 
 
-def _check_energy(s: dict, topics: dict, autopilot: str) -> None:
+def _check_energy(s: dict, topics: dict, autopilot: str, plan) -> None:
     """The summary's ``energy`` block: the vehicle's own measurement beside the shadow's model.
     ArduCopter's motor model is not the paper's 5 kg UAV: measured, not the model's, but sane; PX4
     SIH's battery drains by time and reports a constant -1 A: nothing measured."""
@@ -109,11 +111,16 @@ def _check_energy(s: dict, topics: dict, autopilot: str) -> None:
             assert v is None, u
         else:
             assert v is not None and v != pytest.approx(m, rel=0.02) and 0.3 * m < v < 4.0 * m, u
-    rec = [json.loads(m.data) for m in topics["/uav1/twin/battery"]]  # uav1 hovers all window
+    msgs = topics["/uav1/twin/battery"]  # uav1 hovers all window
+    rec = [json.loads(m.data) for m in msgs]
     assert rec and all(d["stands_in"] for d in rec)
     if autopilot == "ardupilot":
-        assert rec[-1]["vehicle_w"] > 50
-        assert rec[-1]["vehicle_wh"] == pytest.approx(s["energy"]["uavs"][1]["vehicle_wh"], abs=1e-3)
+        # the summary counts the window's records: the last one logged by its end (a busy host
+        # logs more after it, while the run winds down)
+        end_ns = day_epoch_ns(load_plan(plan)) + round(s["run"]["window"]["end_s"] * 1e9)
+        last = [d for m, d in zip(msgs, rec, strict=True) if m.log_time <= end_ns][-1]
+        assert last["vehicle_w"] > 50
+        assert last["vehicle_wh"] == pytest.approx(s["energy"]["uavs"][1]["vehicle_wh"], abs=1e-3)
 
 
 @pytest.mark.slow

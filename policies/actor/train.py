@@ -27,7 +27,7 @@ from uav_twin.policies.actor.learners import agent_class, config_from_dict
 from uav_twin.policies.actor.model import ModelMeta, save_actor
 from uav_twin.policies.actor.plan import rollout, torch_act_fn
 from uav_twin.policies.actor.run import TrainRun
-from uav_twin.policies.actor.warm import warm_start_greedy
+from uav_twin.policies.actor.warm import warm_start_greedy, warm_start_rollout
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.ddpg.agent import ClippedDDPG
 from uav_twin.policies.ddpg.config import DDPGConfig
@@ -241,8 +241,9 @@ class _Trainer:
         model = agent_class(config).from_config(self.env, config, seed=self.run.seed)
         for p in (self.ep_csv, self.ev_csv, self.out / "references.json"):
             p.unlink(missing_ok=True)
-        if config.warm_start == "greedy":
-            self.state["warm"] = warm_start_greedy(model, self.problem, self.env, seed=self.run.seed)
+        warm = {"greedy": warm_start_greedy, "rollout": warm_start_rollout}.get(config.warm_start)
+        if warm is not None:
+            self.state["warm"] = warm(model, self.problem, self.env, seed=self.run.seed)
         return model
 
     def wall(self) -> float:
@@ -266,7 +267,11 @@ class _Trainer:
                 )
         key = "repair" if self.config.repair != "none" else "raw"
         score = res[f"objective_{key}"] if res[f"feasible_{key}"] else -np.inf
-        better = self.best is None or score > self.best["objective"] or not (self.out / "actor.pt").is_file()
+        rank = (score > -np.inf, res["feasible_raw"], score)
+        kept = self.best
+        better = kept is None or not (self.out / "actor.pt").is_file()
+        if not better:
+            better = rank > (kept["objective"] > -np.inf, kept.get("feasible_raw", False), kept["objective"])
         if better and (keep_infeasible or res[f"feasible_{key}"]):
             self.best = {"objective": float(score), "episode": episodes, **res}
             save_actor(self.out, self.model.actor.mu, self.meta(episodes, wall, res))
@@ -344,8 +349,9 @@ def train_actor(
     """Train (or resume in ``out_dir``) the learner of ``config`` until ``run.episodes`` episodes
     or ``run.time_limit_s``.  ``config.n_envs`` days run in lockstep; each lockstep hour adds
     ``n_envs`` transitions and makes ``config.gradient_steps`` updates.  The saved planning model
-    is the actor with the best true objective (``twin.model.evaluate``, with the training repair) seen
-    at the evaluations; the model remembers the repair and plans with it."""
+    is the actor seen at the evaluations whose day with the training repair is feasible, then whose
+    raw day (no repair) is feasible too, then with the best true objective (``twin.model.evaluate``,
+    with the training repair); the model remembers the repair and plans with it."""
     import torch as th
     from tqdm import tqdm
 

@@ -1,4 +1,6 @@
-"""The greedy warm start (``warm_start="greedy"``, a stated option, not the paper)."""
+"""The warm starts (stated options, not the paper): ``warm_start="greedy"`` clones the greedy
+baseline's days; ``warm_start="rollout"`` clones the rollout planner's day and makes it the day
+self-imitation starts from."""
 
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.ddpg.agent import ClippedDDPG
 from uav_twin.policies.greedy import greedy_levels
 from uav_twin.policies.p3.env import P3Batch, level_to_action
-from uav_twin.policies.p3.vecenv import P3VecEnv
+from uav_twin.policies.p3.vecenv import KeptDay, P3VecEnv
 
 
 def _demonstrations(
@@ -71,6 +73,112 @@ def warm_start_greedy(
         "bc_loss": loss,
         "warm_s": time.perf_counter() - t0,
     }
+
+
+def _fly_day(
+    model: ClippedDDPG,
+    problem: P3Problem,
+    env: P3VecEnv,
+    day: np.ndarray,
+    episodes: int,
+    eps: float,
+    seed: int,
+) -> KeptDay:
+    """``day`` [T, N] (levels in UAV order) flown through the env's repair and order: its
+    transitions, and those of ``episodes`` copies with each level replaced by a random one with
+    probability ``eps``, go into the buffer; returns the day as flown from the start (states,
+    applied level centres in the agent's slots, the evaluator's objective)."""
+    rng = np.random.default_rng(seed + 54321)
+    n = env.num_envs
+    batch = P3Batch(problem, n, repair=env.repair_mode, order=env.order)
+    rb, chosen = model.buffer, model.config.store_action == "chosen"
+    T = problem.n_hours
+    obs_day = np.zeros((T, env.observation_space.shape[0]), dtype=np.float32)
+    act_day = np.zeros((T, problem.n_uavs), dtype=np.float32)
+    objective = 0.0
+    for ep in range(max(1, episodes // n)):
+        obs = batch.reset()
+        for t in range(T):
+            lv = np.take_along_axis(np.broadcast_to(day[t], batch.e.shape), batch.slots(), axis=1)
+            noisy = np.where(rng.random(lv.shape) < eps, rng.integers(0, 3, lv.shape), lv)
+            noisy[0] = lv[0]  # row 0 flies the day itself
+            nxt, r, done, comps = batch.step(level_to_action(noisy))
+            if ep == 0:
+                obs_day[t], act_day[t] = obs[0], level_to_action(comps["agent_levels"][0])
+                objective += float(comps["objective"][0])
+            stored = level_to_action(noisy if chosen else comps["agent_levels"])
+            rb.add(obs, nxt, stored, (r * env.reward_scale).astype(np.float32),
+                   np.full(n, bool(done)), [{} for _ in range(n)])  # fmt: skip
+            obs = nxt
+    return KeptDay(objective, obs_day, act_day)
+
+
+def warm_start_rollout(
+    model: ClippedDDPG,
+    problem: P3Problem,
+    env: P3VecEnv,
+    *,
+    episodes: int = 320,
+    eps: float = 0.15,
+    bc_steps: int = 1500,
+    critic_steps: int = 1000,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Warm start from the rollout planner's day (``plan --policy rollout``: fortified rollout from
+    three greedy bases, seconds at N = 15-24).
+
+    1. The day and ``episodes`` noisy copies of it (as :func:`warm_start_greedy`) go into the buffer.
+    2. Behaviour cloning of the actor on the day's states until it picks the day's level in every
+       slot and hour with a margin (so that its raw day is the day; at most ``bc_steps`` x 4
+       full-batch steps), the
+       target actor copied, then ``critic_steps`` critic updates with the actor held still.
+    3. The day becomes the env's kept day: self-imitation (``sil_weight``) pulls the actor to it,
+       and the return-then-explore episodes search around it, until a training day beats it.
+    Where the rollout planner finds no feasible day, the warm start stops at step 1 with the greedy
+    warm start's cloning instead.
+    """
+    from uav_twin.policies.rollout.fortified import best_of_greedy_starts
+
+    t0 = time.perf_counter()
+    k, runs = best_of_greedy_starts(problem)
+    if not runs[k].feasible:
+        return {**warm_start_greedy(model, problem, env, seed=seed), "rollout_objective": float("nan")}
+    kept = _fly_day(model, problem, env, runs[k].schedule, episodes, eps, seed)
+    steps, loss = _clone_day(model.actor.mu, kept, bc_steps)
+    clone_then_evaluate(
+        model, kept.obs, kept.centres, bc_steps=0, critic_steps=critic_steps, batch=512, seed=seed
+    )
+    env.kept_day = kept
+    return {
+        "rollout_objective": kept.objective,
+        "rollout_s": runs[k].wall_s,
+        "demo_transitions": float(model.buffer.pos * env.num_envs),
+        "bc_steps": float(steps),
+        "bc_loss": loss,
+        "warm_s": time.perf_counter() - t0,
+    }
+
+
+def _clone_day(mu: Any, day: KeptDay, bc_steps: int) -> tuple[int, float]:
+    """Full-batch cloning (MSE, Adam 1e-3) of ``day``'s level centres on its states, at least
+    ``bc_steps`` steps and on until every slot's action lies within 1/6 of its level's centre, half
+    way to the next level (at most 4 x ``bc_steps``); returns (steps taken, last loss)."""
+    import torch as th
+
+    X, Y = th.as_tensor(day.obs), th.as_tensor(day.centres)
+    opt = th.optim.Adam(mu.parameters(), lr=1e-3)
+    step, loss = 0, th.tensor(0.0)
+    while step < 4 * bc_steps:
+        loss = th.nn.functional.mse_loss(mu(X), Y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        step += 1
+        if step >= bc_steps and step % 100 == 0:
+            with th.no_grad():
+                if float((mu(X) - Y).abs().max()) < 1.0 / 6.0:
+                    break
+    return step, float(loss.item())
 
 
 def clone_then_evaluate(

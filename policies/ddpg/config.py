@@ -17,7 +17,7 @@ from uav_twin.policies.p3.env import ORDERS, REPAIR_MODES
 
 STORE_ACTIONS = ("applied", "chosen", "raw")
 START_CHOICES = ("full", "random")
-WARM_STARTS = ("none", "greedy")
+WARM_STARTS = ("none", "greedy", "rollout")
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,10 @@ class DDPGConfig(Config):
     preact_l2: float = option(0.0, "L2 weight on the actor's pre-tanh outputs (0 = off)", at_least(0))
     preact_margin: float = option(0.0, "preact_l2 applies beyond this |pre-tanh output| only", at_least(0))
     warm_start: str = option(
-        "none", "greedy: clone greedy demonstrations and fit the critic to them first", one_of(*WARM_STARTS)
+        "none",
+        "greedy: clone greedy demonstrations and fit the critic to them first; rollout: the same with "
+        "the rollout planner's day, which self-imitation then starts from (one scenario)",
+        one_of(*WARM_STARTS),
     )
 
 

@@ -110,11 +110,17 @@ def clone_greedy(
 
 
 def check_family_config(config: DDPGConfig) -> None:
-    """A generalist trains with the paper's DDPG learner in the battery order (one line otherwise)."""
+    """A generalist trains with the paper's DDPG learner in the battery order, from no warm start or the
+    greedy one (one line otherwise)."""
     if config.NAME != "ddpg":
         raise UavTwinError(
             f"--family trains the ddpg learner (its {config.NAME} options model one scenario): "
             "use --preset table-ii with --family"
+        )
+    if config.warm_start == "rollout":
+        raise UavTwinError(
+            "--warm-start rollout clones the rollout planner's day of one scenario: use --warm-start "
+            "greedy with --family"
         )
 
 

@@ -246,3 +246,23 @@ def rollout_schedule(
         candidates=float(np.mean(cands)),
         wall_s=time.perf_counter() - t0,
     )
+
+
+GREEDY_STARTS = (0, 1, 2)  # greedy bases (extra servers over the floor) the rollout planner starts from
+
+
+def best_of_greedy_starts(
+    problem: P3Problem,
+    starts: Sequence[int] = GREEDY_STARTS,
+    *,
+    passes: int = 6,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> tuple[int, list[RolloutResult]]:
+    """:func:`rollout_schedule` from each greedy base with ``starts[k]`` extra servers over the floor;
+    returns (index of the best feasible run, every run).  ``progress(start, pass, objective)``."""
+    runs = []
+    for x in starts:
+        tell = None if progress is None else (lambda k, v, x=x: progress(x, k, v))
+        base = None if x == 0 else greedy_base(problem, x)
+        runs.append(rollout_schedule(problem, base=base, passes=passes, progress=tell))
+    return int(np.argmax([r.objective if r.feasible else -np.inf for r in runs])), runs

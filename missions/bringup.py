@@ -23,6 +23,8 @@ if TYPE_CHECKING:
 
 M = gcs.mavlink
 Job = Generator[Any, None, str | None]
+#: the answers to a command that a vehicle may change its mind about (not UNSUPPORTED, not a timeout)
+_REFUSED = (M.MAV_RESULT_DENIED, M.MAV_RESULT_FAILED, M.MAV_RESULT_TEMPORARILY_REJECTED)
 
 
 def run_jobs(
@@ -208,8 +210,10 @@ def start_job(
     lk: gcs.Link, dialect: Dialect, items: list[MissionItem], first: int, retry_s: float = 5.0
 ) -> Job:
     """Start the mission at item ``first``: arm first where MISSION_START does not (ArduPilot, in the
-    dialect's arm mode), make ``first`` the current item where MISSION_START starts from it, and ask
-    again while the vehicle still denies it (PX4 for a moment after an upload)."""
+    dialect's arm mode), make ``first`` the current item where MISSION_START starts from it.  Both
+    are asked again, for ``retry_s`` wall s, while the vehicle refuses them: ArduCopter fails an arm
+    while a pre-arm check has not passed yet ("Arm: Logging not started" on a busy host), PX4 denies
+    MISSION_START for a moment after an upload.  An unanswered command is not asked again here."""
     if not items:
         return None
     if dialect.arm_first:
@@ -218,8 +222,7 @@ def start_job(
             yield mode
             if mode.error:
                 return f"set mode to arm: {mode.error}"
-        arm = gcs.Command(link=lk, command=M.MAV_CMD_COMPONENT_ARM_DISARM, params=(1.0,))
-        yield arm
+        arm = yield from _while_refused(lk, M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), retry_s, 0.5)
         if arm.error:
             return f"arm: {arm.error}"
     if not dialect.start_last_item:  # MISSION_START(0, 0) starts from the current item
@@ -227,14 +230,22 @@ def start_job(
         yield from pause(0.2)
     last = float(len(items) - 1) if dialect.start_last_item else 0.0
     params = (float(first) if dialect.start_last_item else 0.0, last)
+    c = yield from _while_refused(lk, M.MAV_CMD_MISSION_START, params, retry_s, 0.2)
+    return f"MISSION_START: {c.error}" if c.error else None
+
+
+def _while_refused(
+    lk: gcs.Link, command: int, params: tuple[float, ...], retry_s: float, every_s: float
+) -> Generator[Any, None, gcs.Command]:
+    """``command`` sent, and sent again every ``every_s`` wall s for ``retry_s`` while the vehicle
+    answers it with a refusal (DENIED, FAILED, TEMPORARILY_REJECTED); the last try."""
     end = time.monotonic() + retry_s
     while True:
-        c = gcs.Command(link=lk, command=M.MAV_CMD_MISSION_START, params=params)
+        c = gcs.Command(link=lk, command=command, params=params)
         yield c
-        if not c.error or c.result != M.MAV_RESULT_DENIED or time.monotonic() > end:
-            break
-        yield from pause(0.2)
-    return f"MISSION_START: {c.error}" if c.error else None
+        if not c.error or c.result not in _REFUSED or time.monotonic() > end:
+            return c
+        yield from pause(every_s)
 
 
 def restart_job(lk: gcs.Link, dialect: Dialect, items: list[MissionItem], first: int, in_auto: bool) -> Job:

@@ -385,3 +385,53 @@ def test_frames_lost_on_the_way_count_from_sequence_numbers():
         assert q ** (lk.step_retries() + 1) <= 1.2e-4 and lk.step_retries() > 13
     finally:
         gs.close()
+
+
+class _PreArm(_MissionServer):
+    """An ArduCopter-like vehicle whose pre-arm checks pass only after ``refusals`` arm commands: it
+    answers each of those MAV_RESULT_FAILED with ArduCopter's text ("Arm: Logging not started")."""
+
+    AUTOPILOT = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
+
+    def __init__(self, gcs_port: int, refusals: int):
+        super().__init__(gcs_port)
+        self.refusals, self.arms, self.started = refusals, 0, False
+
+    def on(self, m) -> None:
+        if m.get_type() != "COMMAND_LONG":
+            return
+        result = mavlink.MAV_RESULT_ACCEPTED
+        if m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.arms += 1
+            if self.arms <= self.refusals:
+                text = b"Arm: Logging not started"
+                self.send(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_CRITICAL, text))
+                result = mavlink.MAV_RESULT_FAILED
+        elif m.command == mavlink.MAV_CMD_MISSION_START:
+            self.started = True
+        self.send(mavlink.MAVLink_command_ack_message(m.command, result))
+
+
+@pytest.mark.parametrize("refusals", [2, 1000])
+def test_an_arm_refused_by_a_pre_arm_check_is_asked_again(refusals):
+    from uav_twin.missions.bringup import run_jobs, start_job
+    from uav_twin.missions.dialects import ARDUPILOT
+
+    gs = gcs.GroundStation.listen([("127.0.0.1", 0)])
+    veh = _PreArm(gs.links[0].sock.getsockname()[1], refusals)
+    th = threading.Thread(target=veh.run, daemon=True)
+    th.start()
+    try:
+        assert gs.wait_heartbeats(5.0) == []
+        items = plan_missions(demo_plan([[1], [2]]), ARDUPILOT)[0]
+        t0 = time.monotonic()
+        err = run_jobs(gs, {0: start_job(gs.links[0], ARDUPILOT, items, 1, retry_s=1.5)}, deadline_s=20)[0]
+        if refusals == 2:  # the third arm passes its checks: armed, then the mission starts
+            assert err is None and veh.arms == 3 and veh.started
+        else:  # refused for good: given up after the retry window, the mission never started
+            assert err == "arm: command 400 refused: MAV_RESULT_FAILED" and not veh.started
+            assert veh.arms >= 3 and time.monotonic() - t0 >= 1.5
+    finally:
+        veh.stop = True
+        th.join(2)
+        gs.close()

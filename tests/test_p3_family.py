@@ -205,3 +205,47 @@ def test_shipped_generalist_plans_inside_its_family_and_refuses_outside(tmp_path
     err = lines[-1]
     assert rc == 2 and sum("error:" in line for line in lines) == 1
     assert "service.p_min 0.99 outside 0.75-0.95" in err and "uav-twin train --family" in err
+
+
+def test_dagger_labels_the_states_the_actor_visits_with_greedy_through_the_repair(tmp_path):
+    import torch as th
+
+    from uav_twin.policies.actor.plan import rollout
+    from uav_twin.policies.ddpg.agent import ClippedDDPG
+    from uav_twin.policies.ddpg.config import DDPGConfig
+    from uav_twin.policies.family.env import FamilyDraws, FamilyVecEnv
+    from uav_twin.policies.family.features import conditioned_act_fn
+    from uav_twin.policies.family.train import _actor_visits, _teacher_centres, clone_greedy
+    from uav_twin.policies.p3.env import P3Batch
+
+    fam = load_family(_write(tmp_path, TINY))
+    mapping = synthetic_mapping(4, PROFILE)
+    cfg = DDPGConfig(net_arch=(32, 32), batch_size=64, n_envs=4, order="battery", repair="floor")
+    env = FamilyVecEnv(fam, mapping, 4, repair="floor", order="battery", seed=1)
+    model = ClippedDDPG.from_config(env, cfg, seed=1)
+    warm = clone_greedy(model, env, episodes=8, steps=50, critic_steps=10, seed=1, dagger_rounds=2)
+    assert len(warm["dagger"]) == 2 and warm["states"] == warm["demo_states"] + 2 * 8 * 24
+    # the visited states are the actor's own day; each label is greedy's repaired step from there
+    mu = model.actor.mu
+    draws = FamilyDraws(fam, mapping, 77, feasible_only=True)
+    X, Y = _actor_visits(mu, env, 1, draws)
+    p = FamilyDraws(fam, mapping, 77, feasible_only=True).problem()
+    act = lambda o: mu(th.as_tensor(o)).detach().numpy()  # noqa: E731
+    day = rollout(p, conditioned_act_fn(act, fam, p), repair="floor", order="battery")
+    b = P3Batch(p, 1, repair="floor", order="battery")
+    for t in range(p.n_hours):
+        assert np.array_equal(Y[t : t + 1], _teacher_centres(p, b, "floor", fam.n_max)), t
+        b.step_levels(day[t][None])
+    assert X.shape == (24, obs_dim(fam.n_max))
+
+
+def test_dagger_rounds_refine_the_greedy_warm_start_of_a_family(tmp_path, capsys):
+    fam = _write(tmp_path, TINY)
+    for argv, words in (
+        (["--family", str(fam)], "add --warm-start greedy"),
+        (["--warm-start", "greedy"], "train --family FAMILY.toml"),
+    ):
+        out = tmp_path / "m"
+        assert main(["train", *argv, "--dagger-rounds", "2", "--episodes", "1", "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert words in err and len(err.splitlines()) == 1 and not out.exists()

@@ -355,6 +355,11 @@ def train_actor(
     import torch as th
     from tqdm import tqdm
 
+    if config.dagger_rounds:
+        raise UavTwinError(
+            "--dagger-rounds refines the greedy warm start of a generalist: train --family FAMILY.toml "
+            "--warm-start greedy --dagger-rounds K"
+        )
     run = run or TrainRun()
     th.set_num_threads(max(1, min(2, run.threads)))
     out = Path(out_dir)

@@ -202,6 +202,7 @@ def clone_then_evaluate(
         loss.backward()
         opt.step()
     model.actor_target.load_state_dict(model.actor.state_dict())
-    model.set_logger(Logger(folder=None, output_formats=[]))
-    model.train_critic(critic_steps, model.batch_size)
+    if critic_steps > 0:
+        model.set_logger(Logger(folder=None, output_formats=[]))
+        model.train_critic(critic_steps, model.batch_size)
     return float(loss.item())

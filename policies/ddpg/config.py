@@ -87,6 +87,12 @@ class DDPGConfig(Config):
         "the rollout planner's day, which self-imitation then starts from (one scenario)",
         one_of(*WARM_STARTS),
     )
+    dagger_rounds: int = option(
+        0,
+        "--family with the greedy warm start: rounds of DAgger after the cloning (the actor flies drawn "
+        "members, greedy through the repair labels every state it visits, the actor is fitted again)",
+        at_least(0, "an integer"),
+    )
 
 
 TABLE_II = DDPGConfig()

@@ -95,18 +95,76 @@ def _demonstrations(
     return np.concatenate(X), np.concatenate(Y)
 
 
+def _teacher_centres(p: P3Problem, b: P3Batch, repair: Repair, S: int) -> np.ndarray:
+    """[1, S]: greedy's levels from ``b``'s state, through ``repair``, as level centres in ``b``'s
+    slots (0 in the empty slots): what the teacher of the greedy warm start does there."""
+    tb = P3Batch(p, 1, repair=repair, order="battery")
+    tb.t, tb.e, tb.prev = b.t, b.e.copy(), b.prev.copy()
+    _, comps = tb.step_levels(greedy_levels(p, b.t, b.prev, b.e))
+    y = np.zeros((1, S), dtype=np.float32)
+    y[:, : p.n_uavs] = level_to_action(np.take_along_axis(comps["levels"], b.slots(), axis=1))
+    return y
+
+
+def _actor_visits(mu: Any, env: FamilyVecEnv, days: int, draws: FamilyDraws) -> tuple[np.ndarray, np.ndarray]:
+    """DAgger's data: the states the deterministic actor visits on ``days`` drawn members (through
+    the env's repair), each labelled with the teacher's level centres there."""
+    import torch as th
+
+    X, Y = [], []
+    was = mu.training
+    mu.eval()
+    for _ in range(days):
+        p = draws.problem()
+        b = P3Batch(p, 1, repair=env.repair_mode, order="battery")
+        cond = Conditioner(env.family, p)
+        for _t in range(p.n_hours):
+            o = cond(b.obs())
+            X.append(o)
+            Y.append(_teacher_centres(p, b, env.repair_mode, env.family.n_max))  # type: ignore[arg-type]
+            with th.no_grad():
+                b.step(mu(th.as_tensor(o)).numpy()[:, : p.n_uavs])
+    mu.train(was)
+    return np.concatenate(X), np.concatenate(Y)
+
+
 def clone_greedy(
-    model: ClippedDDPG, env: FamilyVecEnv, *, episodes: int, steps: int, critic_steps: int, seed: int
+    model: ClippedDDPG,
+    env: FamilyVecEnv,
+    *,
+    episodes: int,
+    steps: int,
+    critic_steps: int,
+    seed: int,
+    dagger_rounds: int = 0,
 ) -> dict:
     """Behaviour cloning of greedy days (MSE on the level centres, Adam 1e-3, batches of the
-    learner's ``batch_size``), then
-    ``critic_steps`` critic updates on their transitions with the actor held still."""
+    learner's ``batch_size``); then ``dagger_rounds`` rounds of DAgger (Ross et al., 2011): the
+    actor flies ``episodes`` more drawn members, the teacher labels each state it visits, and the
+    actor is fitted again on everything gathered; then ``critic_steps`` critic updates on the
+    demonstrations' transitions with the actor held still."""
     t0 = time.perf_counter()
     X, Y = _demonstrations(model, env, episodes, seed)
-    loss = clone_then_evaluate(
-        model, X, Y, bc_steps=steps, critic_steps=critic_steps, batch=model.batch_size, seed=seed
+    draws = FamilyDraws(env.family, env.draws.mapping, seed + 5353, feasible_only=True)
+    rounds = []
+    for r in range(dagger_rounds + 1):
+        loss = clone_then_evaluate(
+            model, X, Y, bc_steps=steps, critic_steps=0, batch=model.batch_size, seed=seed + r
+        )
+        rounds.append({"states": float(X.shape[0]), "bc_loss": loss, "wall_s": time.perf_counter() - t0})
+        if r < dagger_rounds:
+            Xr, Yr = _actor_visits(model.actor.mu, env, episodes, draws)
+            X, Y = np.concatenate([X, Xr]), np.concatenate([Y, Yr])
+    clone_then_evaluate(
+        model, X[:0], Y[:0], bc_steps=0, critic_steps=critic_steps, batch=model.batch_size, seed=seed
     )
-    return {"demo_states": float(X.shape[0]), "bc_loss": loss, "warm_s": time.perf_counter() - t0}
+    return {
+        "demo_states": float(rounds[0]["states"]),
+        "states": float(X.shape[0]),
+        "bc_loss": rounds[-1]["bc_loss"],
+        "dagger": rounds[1:],
+        "warm_s": time.perf_counter() - t0,
+    }
 
 
 def check_family_config(config: DDPGConfig) -> None:
@@ -117,6 +175,8 @@ def check_family_config(config: DDPGConfig) -> None:
             f"--family trains the ddpg learner (its {config.NAME} options model one scenario): "
             "use --preset table-ii with --family"
         )
+    if config.dagger_rounds and config.warm_start != "greedy":
+        raise UavTwinError("--dagger-rounds refines the greedy warm start: add --warm-start greedy")
     if config.warm_start == "rollout":
         raise UavTwinError(
             "--warm-start rollout clones the rollout planner's day of one scenario: use --warm-start "
@@ -169,6 +229,7 @@ def train_family(
             steps=clone_steps,
             critic_steps=clone_steps if critic_steps is None else critic_steps,
             seed=run.seed,
+            dagger_rounds=c.dagger_rounds,
         )
     plan_repair: Repair = "floor" if config.repair == "none" else config.repair  # type: ignore[assignment]
     vdraws = FamilyDraws(family, mapping, VALIDATION_SEED + run.seed, feasible_only=True)

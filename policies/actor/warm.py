@@ -145,9 +145,8 @@ def warm_start_rollout(
         return {**warm_start_greedy(model, problem, env, seed=seed), "rollout_objective": float("nan")}
     kept = _fly_day(model, problem, env, runs[k].schedule, episodes, eps, seed)
     steps, loss = _clone_day(model.actor.mu, kept, bc_steps)
-    clone_then_evaluate(
-        model, kept.obs, kept.centres, bc_steps=0, critic_steps=critic_steps, batch=512, seed=seed
-    )
+    model.actor_target.load_state_dict(model.actor.state_dict())
+    fit_critic(model, critic_steps)
     env.kept_day = kept
     return {
         "rollout_objective": kept.objective,
@@ -181,28 +180,39 @@ def _clone_day(mu: Any, day: KeptDay, bc_steps: int) -> tuple[int, float]:
     return step, float(loss.item())
 
 
-def clone_then_evaluate(
-    model: ClippedDDPG, X: Any, Y: Any, *, bc_steps: int, critic_steps: int, batch: int, seed: int
-) -> float:
+def clone_actor(model: ClippedDDPG, X: Any, Y: Any, *, steps: int, batch: int, seed: int) -> float:
     """Behaviour cloning of the actor on states ``X`` -> actions ``Y`` (MSE, Adam 1e-3, ``batch``
-    samples a step), the target actor copied from it, then ``critic_steps`` critic updates with the
-    actor held still (on what the buffer holds).  Returns the last cloning loss."""
+    samples a step), the target actor copied from it.  Returns the last cloning loss."""
     import torch as th
-    from stable_baselines3.common.logger import Logger
 
     Xa, Ya = th.as_tensor(X), th.as_tensor(Y)
     mu = model.actor.mu
     opt = th.optim.Adam(mu.parameters(), lr=1e-3)
     g = th.Generator().manual_seed(seed)
     loss = th.tensor(0.0)
-    for _ in range(bc_steps):
+    for _ in range(steps):
         idx = th.randint(0, Xa.shape[0], (batch,), generator=g)
         loss = th.nn.functional.mse_loss(mu(Xa[idx]), Ya[idx])
         opt.zero_grad()
         loss.backward()
         opt.step()
     model.actor_target.load_state_dict(model.actor.state_dict())
-    if critic_steps > 0:
-        model.set_logger(Logger(folder=None, output_formats=[]))
-        model.train_critic(critic_steps, model.batch_size)
     return float(loss.item())
+
+
+def fit_critic(model: ClippedDDPG, steps: int) -> None:
+    """``steps`` critic updates with the actor held still, on what the buffer holds."""
+    from stable_baselines3.common.logger import Logger
+
+    if steps > 0:
+        model.set_logger(Logger(folder=None, output_formats=[]))
+        model.train_critic(steps, model.batch_size)
+
+
+def clone_then_evaluate(
+    model: ClippedDDPG, X: Any, Y: Any, *, bc_steps: int, critic_steps: int, batch: int, seed: int
+) -> float:
+    """:func:`clone_actor`, then :func:`fit_critic`.  Returns the last cloning loss."""
+    loss = clone_actor(model, X, Y, steps=bc_steps, batch=batch, seed=seed)
+    fit_critic(model, critic_steps)
+    return loss

@@ -27,7 +27,7 @@ import numpy as np
 from uav_twin.policies.actor.model import ModelMeta, save_actor
 from uav_twin.policies.actor.plan import rollout, torch_act_fn
 from uav_twin.policies.actor.run import TrainRun
-from uav_twin.policies.actor.warm import clone_then_evaluate
+from uav_twin.policies.actor.warm import clone_actor, fit_critic
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.ddpg.agent import ClippedDDPG, DecayingGaussianNoise
 from uav_twin.policies.ddpg.config import DDPGConfig
@@ -148,16 +148,12 @@ def clone_greedy(
     draws = FamilyDraws(env.family, env.draws.mapping, seed + 5353, feasible_only=True)
     rounds = []
     for r in range(dagger_rounds + 1):
-        loss = clone_then_evaluate(
-            model, X, Y, bc_steps=steps, critic_steps=0, batch=model.batch_size, seed=seed + r
-        )
+        loss = clone_actor(model, X, Y, steps=steps, batch=model.batch_size, seed=seed + r)
         rounds.append({"states": float(X.shape[0]), "bc_loss": loss, "wall_s": time.perf_counter() - t0})
         if r < dagger_rounds:
             Xr, Yr = _actor_visits(model.actor.mu, env, episodes, draws)
             X, Y = np.concatenate([X, Xr]), np.concatenate([Y, Yr])
-    clone_then_evaluate(
-        model, X[:0], Y[:0], bc_steps=0, critic_steps=critic_steps, batch=model.batch_size, seed=seed
-    )
+    fit_critic(model, critic_steps)
     return {
         "demo_states": float(rounds[0]["states"]),
         "states": float(X.shape[0]),

@@ -16,31 +16,47 @@ from uav_twin.policies.p3.env import P3Batch, level_to_action
 from uav_twin.policies.p3.vecenv import KeptDay, P3VecEnv
 
 
-def _demonstrations(
-    model: ClippedDDPG, problem: P3Problem, env: P3VecEnv, episodes: int, eps: float, seed: int
-):
-    """Greedy days with each level replaced by a random one with probability ``eps``; their
-    transitions go into the buffer; returns (states, greedy level centres) for cloning."""
-    rng = np.random.default_rng(seed + 12345)
-    n = env.num_envs
+def _noisy_days(
+    model: ClippedDDPG,
+    problem: P3Problem,
+    env: P3VecEnv,
+    teacher: Any,
+    episodes: int,
+    eps: float,
+    rng: np.random.Generator,
+    *,
+    clean_row0: bool = False,
+) -> tuple[np.ndarray, np.ndarray, KeptDay]:
+    """``episodes`` days (``env.num_envs`` at a time) of ``teacher(batch, t)`` (levels [B, N] in UAV
+    order) through the env's repair and order, each level replaced by a random one with probability
+    ``eps`` (not in row 0 where ``clean_row0``); their transitions go into the buffer.  Returns the
+    states, the teacher's level centres there (in the agent's slots) and row 0's first day as flown
+    (states, applied level centres, the evaluator's objective)."""
+    n, T = env.num_envs, problem.n_hours
     batch = P3Batch(problem, n, repair=env.repair_mode, order=env.order)
+    rb, chosen = model.buffer, model.config.store_action == "chosen"
     X, Y = [], []
-    rb = model.buffer
-    chosen = model.config.store_action == "chosen"
-    for _ in range(max(1, episodes // n)):
+    obs_day = np.zeros((T, env.observation_space.shape[0]), dtype=np.float32)
+    act_day = np.zeros((T, problem.n_uavs), dtype=np.float32)
+    objective = 0.0
+    for ep in range(max(1, episodes // n)):
         obs = batch.reset()
-        for t in range(problem.n_hours):
-            lv = np.take_along_axis(greedy_levels(problem, t, batch.prev, batch.e), batch.slots(), axis=1)
+        for t in range(T):
+            lv = np.take_along_axis(teacher(batch, t), batch.slots(), axis=1)
             noisy = np.where(rng.random(lv.shape) < eps, rng.integers(0, 3, lv.shape), lv)
+            if clean_row0:
+                noisy[0] = lv[0]
             nxt, r, done, comps = batch.step(level_to_action(noisy))
             X.append(obs)
             Y.append(level_to_action(lv))
-            infos: list[dict[str, Any]] = [{} for _ in range(n)]
+            if ep == 0:
+                obs_day[t], act_day[t] = obs[0], level_to_action(comps["agent_levels"][0])
+                objective += float(comps["objective"][0])
             stored = level_to_action(noisy if chosen else comps["agent_levels"])
             rb.add(obs, nxt, stored, (r * env.reward_scale).astype(np.float32),
-                   np.full(n, bool(done)), infos)  # fmt: skip
+                   np.full(n, bool(done)), [{} for _ in range(n)])  # fmt: skip
             obs = nxt
-    return np.concatenate(X), np.concatenate(Y)
+    return np.concatenate(X), np.concatenate(Y), KeptDay(objective, obs_day, act_day)
 
 
 def warm_start_greedy(
@@ -64,7 +80,12 @@ def warm_start_greedy(
     Then the learner (from its noise's start value) takes over.
     """
     t0 = time.perf_counter()
-    X, Y = _demonstrations(model, problem, env, episodes, eps, seed)
+
+    def greedy(b: P3Batch, t: int) -> np.ndarray:
+        return greedy_levels(problem, t, b.prev, b.e)
+
+    rng = np.random.default_rng(seed + 12345)
+    X, Y, _ = _noisy_days(model, problem, env, greedy, episodes, eps, rng)
     loss = clone_then_evaluate(
         model, X, Y, bc_steps=bc_steps, critic_steps=critic_steps, batch=512, seed=seed
     )
@@ -73,44 +94,6 @@ def warm_start_greedy(
         "bc_loss": loss,
         "warm_s": time.perf_counter() - t0,
     }
-
-
-def _fly_day(
-    model: ClippedDDPG,
-    problem: P3Problem,
-    env: P3VecEnv,
-    day: np.ndarray,
-    episodes: int,
-    eps: float,
-    seed: int,
-) -> KeptDay:
-    """``day`` [T, N] (levels in UAV order) flown through the env's repair and order: its
-    transitions, and those of ``episodes`` copies with each level replaced by a random one with
-    probability ``eps``, go into the buffer; returns the day as flown from the start (states,
-    applied level centres in the agent's slots, the evaluator's objective)."""
-    rng = np.random.default_rng(seed + 54321)
-    n = env.num_envs
-    batch = P3Batch(problem, n, repair=env.repair_mode, order=env.order)
-    rb, chosen = model.buffer, model.config.store_action == "chosen"
-    T = problem.n_hours
-    obs_day = np.zeros((T, env.observation_space.shape[0]), dtype=np.float32)
-    act_day = np.zeros((T, problem.n_uavs), dtype=np.float32)
-    objective = 0.0
-    for ep in range(max(1, episodes // n)):
-        obs = batch.reset()
-        for t in range(T):
-            lv = np.take_along_axis(np.broadcast_to(day[t], batch.e.shape), batch.slots(), axis=1)
-            noisy = np.where(rng.random(lv.shape) < eps, rng.integers(0, 3, lv.shape), lv)
-            noisy[0] = lv[0]  # row 0 flies the day itself
-            nxt, r, done, comps = batch.step(level_to_action(noisy))
-            if ep == 0:
-                obs_day[t], act_day[t] = obs[0], level_to_action(comps["agent_levels"][0])
-                objective += float(comps["objective"][0])
-            stored = level_to_action(noisy if chosen else comps["agent_levels"])
-            rb.add(obs, nxt, stored, (r * env.reward_scale).astype(np.float32),
-                   np.full(n, bool(done)), [{} for _ in range(n)])  # fmt: skip
-            obs = nxt
-    return KeptDay(objective, obs_day, act_day)
 
 
 def warm_start_rollout(
@@ -143,7 +126,18 @@ def warm_start_rollout(
     k, runs = best_of_greedy_starts(problem)
     if not runs[k].feasible:
         return {**warm_start_greedy(model, problem, env, seed=seed), "rollout_objective": float("nan")}
-    kept = _fly_day(model, problem, env, runs[k].schedule, episodes, eps, seed)
+    day = runs[k].schedule
+    rng = np.random.default_rng(seed + 54321)
+    _, _, kept = _noisy_days(
+        model,
+        problem,
+        env,
+        lambda b, t: np.broadcast_to(day[t], b.e.shape),
+        episodes,
+        eps,
+        rng,
+        clean_row0=True,
+    )
     steps, loss = _clone_day(model.actor.mu, kept, bc_steps)
     model.actor_target.load_state_dict(model.actor.state_dict())
     fit_critic(model, critic_steps)

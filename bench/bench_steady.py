@@ -1,10 +1,13 @@
 """Steady-state benchmark: the periodic exact planner, fleet sizing, year-round sizing.
 
     .venv/bin/python bench/bench_steady.py [--sizes 17,20,21,22,24,26,28,30] [--time-limit 60]
-        [--months-scenario FILE] [--skip-months] [--json FILE]
+        [--rollout] [--ddpg DIR ...] [--months-scenario FILE] [--skip-months] [--json FILE]
 
 (1) steady-state exact planner (``uav-twin plan --periodic``, 2 Wh bins) on the default scenario for
-    each N: status, wall time, objective, the proven bound and gap, and greedy's steady state beside it;
+    each N: status, wall time, objective, the proven bound and gap, and greedy's steady state beside it
+    (``--rollout``: the rollout planner's too, from greedy's steady start under the end target, with
+    its wall time; ``--ddpg DIR``: each trained actor's (a folder, or ``steady`` / ``family`` for a
+    shipped one), at the fleet size it was trained for, with its plan time), as shares of exact's;
 (2) ``uav-twin size`` on the default scenario: wall time, one-day and perpetual fleet;
 (3) ``uav-twin size --months 1-12`` at the site (clear sky; ``--months-scenario``, default a 2.5 m^2
     panel: with the paper's 1 m^2 no fleet runs forever on clear-sky sun): wall time and the table.
@@ -21,9 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from uav_twin.policies.actor.model import load_meta
 from uav_twin.policies.common.problem import make_problem
 from uav_twin.policies.exact import solve_exact
-from uav_twin.policies.planners import default_mapping, make_schedule
+from uav_twin.policies.planners import default_mapping, make_schedule, model_folder
 from uav_twin.policies.sizing import size_fleet
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.scenario import load_scenario
@@ -31,7 +35,17 @@ from uav_twin.twin.model.scenario import load_scenario
 BIG_PANEL = '[solar]\npanel_area = 2.5\nmodel = "clearsky"\n[site]\ntimezone = "America/New_York"\n'
 
 
-def periodic_rows(sizes: list[int], time_limit: float) -> list[dict]:
+def _periodic(policy: str, s, mapping, **kw) -> tuple[float | None, float]:
+    """(a planner's steady-state objective or None where it finds none, wall s)."""
+    t0 = time.perf_counter()
+    try:
+        _, info = make_schedule(policy, s, mapping, periodic=True, **kw)
+        return info["objective"], time.perf_counter() - t0
+    except UavTwinError:
+        return None, time.perf_counter() - t0
+
+
+def periodic_rows(sizes: list[int], time_limit: float, rollout: bool = False, ddpg: tuple = ()) -> list[dict]:
     rows = []
     mapping = default_mapping(17)[0]
     for n in sizes:
@@ -47,31 +61,48 @@ def periodic_rows(sizes: list[int], time_limit: float) -> list[dict]:
             "bound": res.bound,
             "gap": res.gap,
         }
-        try:
-            _, info = make_schedule("greedy", s, mapping, periodic=True)
-            row["greedy"] = info["objective"]
-        except UavTwinError:
-            row["greedy"] = None
+        row["greedy"] = _periodic("greedy", s, mapping)[0]
+        if rollout:
+            row["rollout"], row["rollout_s"] = _periodic("rollout", s, mapping)
+        for model in ddpg:
+            if load_meta(model_folder(model)).n_uavs == n:
+                obj, wall = _periodic("ddpg", s, mapping, model=model)
+                row.setdefault("ddpg", {})[str(model)] = obj
+                row.setdefault("ddpg_s", {})[str(model)] = round(wall, 3)
         rows.append(row)
         gap = f"{row['gap']:.2%}" if row["gap"] is not None else "-"
         obj = f"{row['objective']:.1f}" if row["objective"] is not None else "-"
-        greedy = f"{row['greedy']:.1f}" if row["greedy"] is not None else "none"
         head = f"N = {n:2d}: {res.status:16s} {row['time_s']:6.1f} s"
-        print(f"{head}  objective {obj:>8}  gap {gap:>6}  greedy {greedy}", flush=True)
+        tail = "  ".join(f"{k} {_share(v, row['objective'])}" for k, v in _others(row))
+        print(f"{head}  objective {obj:>8}  gap {gap:>6}  {tail}", flush=True)
     return rows
+
+
+def _others(row: dict) -> list[tuple[str, float | None]]:
+    out = [("greedy", row["greedy"])] + ([("rollout", row["rollout"])] if "rollout" in row else [])
+    return out + [(f"ddpg {Path(m).name}", v) for m, v in row.get("ddpg", {}).items()]
+
+
+def _share(v: float | None, exact: float | None) -> str:
+    if v is None:
+        return "none"
+    return f"{v:.1f}" + (f" ({v / exact:.1%})" if exact else "")
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="17,20,21,22,24,26,28,30")
     ap.add_argument("--time-limit", type=float, default=60.0)
+    ap.add_argument("--rollout", action="store_true", help="also the rollout planner's steady state")
+    ap.add_argument("--ddpg", nargs="*", default=[], help="trained actors' folders (each at its own N)")
     ap.add_argument("--months-scenario")
     ap.add_argument("--skip-months", action="store_true")
     ap.add_argument("--json")
     a = ap.parse_args()
     out: dict = {}
     print("== steady-state exact planner, default scenario, 2 Wh bins")
-    out["periodic"] = periodic_rows([int(x) for x in a.sizes.split(",")], a.time_limit)
+    sizes = [int(x) for x in a.sizes.split(",")]
+    out["periodic"] = periodic_rows(sizes, a.time_limit, a.rollout, tuple(a.ddpg))
     print("== uav-twin size (default scenario)")
     t0 = time.perf_counter()
     res = size_fleet(load_scenario(None), default_mapping(17)[0])

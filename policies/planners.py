@@ -29,6 +29,10 @@ DEFAULT_MAPPING = DATA_DIR / "default_mapping.json"
 DEFAULT_DDPG_MODEL = DATA_DIR / "ddpg_default"
 #: the shipped generalist (``--model family``): one actor for the shipped family of scenarios
 FAMILY_DDPG_MODEL = DATA_DIR / "ddpg_family"
+#: the shipped steady-state actor (``--model steady``): the paper's scenario at N = 21, ``--periodic``
+STEADY_DDPG_MODEL = DATA_DIR / "ddpg_steady"
+#: the shipped models a ``--model`` name stands for
+SHIPPED_MODELS = {"family": FAMILY_DDPG_MODEL, "steady": STEADY_DDPG_MODEL}
 
 
 def default_mapping(n_uavs: int) -> tuple[ServiceMap, str]:
@@ -54,7 +58,8 @@ def make_schedule(
 
     Keywords: exact: ``bin_wh``, ``time_limit``, ``threads``, ``bound``, ``concurrent_bound`` (the
     bound on a second core, default True); ddpg: ``model`` (dir, default the shipped model;
-    "family" the shipped generalist), ``repair`` ('none', 'floor', 'promote', 'promote-rollout';
+    "family" the shipped generalist, "steady" the shipped steady-state
+    actor), ``repair`` ('none', 'floor', 'promote', 'promote-rollout';
     default: the model's own training mode), ``samples`` (best of K noisy rollouts, default 0), ``refine``
     (True: improve the actor's day by fortified rollout with the actor as base, see
     :mod:`policies.rollout`); greedy: ``extra_serving``; rollout: ``starts`` (greedy bases by
@@ -76,15 +81,13 @@ def make_schedule(
         sched, start = _multi_day(policy, prob, kw, info, periodic)
         prob = prob.starting_from(start)
     elif periodic and policy != "exact":
-        from uav_twin.policies.common.steady import steady_state_day
-
         day_info: dict[str, Any] = {}
 
         def day(p: P3Problem) -> NDArray[np.int64]:
             day_info.clear()
             return _plan_day(policy, p, kw, day_info)
 
-        steady = steady_state_day(prob, day, name=policy)
+        steady = _steady_day(policy, prob, day, kw)
         prob, sched = prob.starting_from(steady.start_wh), steady.schedule
         info.update(day_info, steady_days=steady.days)
     else:
@@ -106,6 +109,26 @@ def make_schedule(
             steady_state=not steady_state_problems(start, ev.battery_end_wh[-1], sched[-1]),
         )
     return sched, info
+
+
+def _steady_day(policy: str, prob: P3Problem, day: Any, kw: dict[str, Any]) -> Any:
+    """A steady-state day for a planner other than exact (:mod:`policies.common.steady`): greedy by
+    flying its day until it repeats; rollout from greedy's steady-state start under the end target; an
+    actor trained with ``start_battery = "steady"`` from the start it was trained from, under the
+    end target; any other actor by flying its day until it repeats."""
+    from uav_twin.policies.common.steady import steady_day_from, steady_state_day
+    from uav_twin.policies.greedy import greedy_schedule
+
+    if policy == "rollout":
+        start = steady_state_day(prob, greedy_schedule, name="greedy (the rollout's steady start)").start_wh
+        return steady_day_from(prob, day, start, name=policy)
+    if policy == "ddpg":
+        from uav_twin.policies.actor.model import load_meta
+
+        meta = load_meta(_ddpg_model(kw))
+        if meta.steady_start_wh is not None and len(meta.steady_start_wh) == prob.n_uavs:
+            return steady_day_from(prob, day, np.asarray(meta.steady_start_wh), scales=(1.0,), name=policy)
+    return steady_state_day(prob, day, name=policy)
 
 
 def _multi_day(
@@ -159,17 +182,28 @@ def _plan_day(
         return _exact_day(prob, kw, info, periodic)
     from uav_twin.policies.actor.plan import ddpg_schedule
 
-    model = kw.get("model") or DEFAULT_DDPG_MODEL
-    model = FAMILY_DDPG_MODEL if str(model) == "family" else model
     sched, dinfo = ddpg_schedule(
         prob,
-        model,
+        _ddpg_model(kw),
         repair=kw.get("repair"),
         samples=int(kw.get("samples", 0)),
         refine=bool(kw.get("refine")),
     )
     info.update(dinfo)
     return sched
+
+
+def model_folder(model: str | Path | None) -> Path | str:
+    """A ``--model`` value as a folder: None the default model, a :data:`SHIPPED_MODELS` name that
+    shipped model, anything else itself."""
+    if model is None:
+        return DEFAULT_DDPG_MODEL
+    return SHIPPED_MODELS.get(str(model), model)
+
+
+def _ddpg_model(kw: dict[str, Any]) -> Path | str:
+    """The actor's folder of ``kw["model"]`` (:func:`model_folder`)."""
+    return model_folder(kw.get("model") or None)
 
 
 def _rollout_day(prob: P3Problem, kw: dict[str, Any], info: dict[str, Any]) -> NDArray[np.int64]:

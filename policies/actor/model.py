@@ -48,6 +48,8 @@ class ModelMeta:
     wall_s: float | None = None
     eval: dict[str, Any] | None = None  # the kept actor's evaluation (objective_repair, ...)
     family: dict[str, Any] | None = None  # a generalist's family (``Family.to_dict()``); n_uavs: its slots
+    #: [N] Wh: the steady-state start a ``start_battery = steady`` actor was trained from (and to end above)
+    steady_start_wh: list[float] | None = None
 
     @property
     def learner(self) -> str:

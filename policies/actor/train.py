@@ -89,19 +89,29 @@ def read_returns(episodes_csv: Path) -> np.ndarray:
 
 def reference_objectives(problem: P3Problem, out: Path, time_limit_s: float = 30.0) -> dict[str, Any]:
     """The training problem's exact optimum (HiGHS, at most ``time_limit_s``; None where it finds no
-    plan: infeasible or out of time) and greedy's objective (``twin.model.evaluate``), kept in
-    ``out/references.json`` (a resumed run reads them back)."""
+    plan: infeasible or out of time) and greedy's objective (``twin.model.evaluate``); for a
+    steady-state problem, exact's and greedy's own steady states.  Kept in ``out/references.json``
+    (a resumed run reads them back)."""
     path = out / "references.json"
     if path.is_file():
         return json.loads(path.read_text())
     from uav_twin.policies.exact import solve_exact
     from uav_twin.policies.greedy import greedy_schedule
 
-    res = solve_exact(problem, time_limit=time_limit_s, bound=False, explain=False)
-    refs: dict[str, float | None] = {
-        "exact": None if res.schedule is None else float(problem.evaluate(res.schedule).objective),
-        "greedy": float(problem.evaluate(greedy_schedule(problem)).objective),
-    }
+    if problem.end_target_wh is not None:  # a steady-state day: exact's own steady state (its start)
+        res = solve_exact(problem.starting_from(None), time_limit=time_limit_s, bound=False, periodic=True)
+        exact = None if res.schedule is None else res.objective
+    else:
+        res = solve_exact(problem, time_limit=time_limit_s, bound=False, explain=False)
+        exact = None if res.schedule is None else float(problem.evaluate(res.schedule).objective)
+    if problem.end_target_wh is not None:  # greedy's own steady state, likewise
+        from uav_twin.policies.common.steady import steady_state_day
+
+        g = steady_state_day(problem.starting_from(None), greedy_schedule, name="greedy")
+        greedy = float(problem.starting_from(g.start_wh).evaluate(g.schedule).objective)
+    else:
+        greedy = float(problem.evaluate(greedy_schedule(problem)).objective)
+    refs: dict[str, float | None] = {"exact": exact, "greedy": greedy}
     atomic_write_text(path, json.dumps(refs) + "\n")
     return refs
 
@@ -251,9 +261,11 @@ class _Trainer:
 
     def meta(self, episodes: int, wall: float, res: dict[str, Any]) -> ModelMeta:
         p = self.problem
+        steady = None if p.end_target_wh is None else [float(v) for v in p.initial_wh]
         return ModelMeta(
             config=self.config, n_uavs=p.n_uavs, n_hours=p.n_hours, seed=self.run.seed,
             scenario=p.scenario.to_dict(), episodes=episodes, wall_s=wall, eval=res,
+            steady_start_wh=steady,
         )  # fmt: skip
 
     def evaluate(self, episodes: int, wall: float, *, log: bool = True, keep_infeasible: bool = True) -> dict:
@@ -343,6 +355,20 @@ def _callback(tr: _Trainer, bar: Any) -> Any:
     return Progress()
 
 
+def steady_training_problem(problem: P3Problem) -> P3Problem:
+    """``start_battery = "steady"``: the day from the start of the rollout planner's steady state
+    (greedy's steady-state start or a scaled copy, :func:`policies.common.steady.steady_day_from`)
+    that must end on the ground with its sorted batteries dominating that start
+    (:meth:`P3Problem.steady_from`); one line where greedy has no steady state."""
+    from uav_twin.policies.planners import make_schedule
+
+    try:
+        _, info = make_schedule("rollout", problem.scenario, None, problem=problem, periodic=True)  # type: ignore[arg-type]
+    except UavTwinError as err:
+        raise UavTwinError(f"--start-battery steady trains from a steady state, and {err}") from None
+    return problem.steady_from(info["start_wh"])
+
+
 def train_actor(
     problem: P3Problem, out_dir: str | Path, config: DDPGConfig, run: TrainRun | None = None
 ) -> dict:
@@ -362,6 +388,8 @@ def train_actor(
         )
     run = run or TrainRun()
     th.set_num_threads(max(1, min(2, run.threads)))
+    if config.start_battery == "steady":
+        problem = steady_training_problem(problem)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tr = _Trainer(problem, out, config, run)

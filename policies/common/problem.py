@@ -32,6 +32,9 @@ class P3Problem:
     pays: NDArray[np.bool_]  # [T] charging pays (harvest > hold power) in hour t
     start_wh: NDArray[np.float64] | None = None  # [N] batteries at 00:00, Wh (None: the scenario's)
     max_serving: int | None = None  # most UAVs serving at once (the mapping's m; None: N)
+    #: [N] Wh, or None: the day must end on the ground with its sorted batteries dominating these
+    #: (a steady-state day's start: :meth:`steady_from`); a day that does not is infeasible
+    end_target_wh: NDArray[np.float64] | None = None
 
     @property
     def n_uavs(self) -> int:
@@ -60,11 +63,17 @@ class P3Problem:
     def starting_from(self, start_wh: ArrayLike | None) -> P3Problem:
         """The same instance with the day starting from batteries ``start_wh`` [N], Wh."""
         if start_wh is None:
-            return replace(self, start_wh=None)
+            return replace(self, start_wh=None, end_target_wh=None)
         e = np.asarray(start_wh, dtype=float)
         if e.shape != (self.n_uavs,):
             raise ValueError(f"start_wh: expected {self.n_uavs} batteries, got shape {e.shape}")
-        return replace(self, start_wh=np.minimum(e, self.table.capacity_wh))
+        return replace(self, start_wh=np.minimum(e, self.table.capacity_wh), end_target_wh=None)
+
+    def steady_from(self, start_wh: ArrayLike) -> P3Problem:
+        """The day from ``start_wh`` [N] that must end where it can start again: on the ground, its
+        sorted batteries dominating ``start_wh`` (a steady-state day's problem)."""
+        p = self.starting_from(start_wh)
+        return replace(p, end_target_wh=p.initial_wh.copy())
 
     @property
     def n_days(self) -> int:
@@ -91,13 +100,15 @@ class P3Problem:
             full_serving=self.full_serving[a:b],
             pays=self.pays[a:b],
             start_wh=None,
+            end_target_wh=None,
         )
 
     def evaluate(self, schedule: ArrayLike) -> Evaluation:
         """Score ``schedule`` [T, N] with the one evaluator (:func:`twin.model.evaluate.evaluate`)."""
         return evaluate(
-            self.scenario, schedule, self.served, self.total, table=self.table, initial_wh=self.start_wh
-        )
+            self.scenario, schedule, self.served, self.total, table=self.table, initial_wh=self.start_wh,
+            end_target_wh=self.end_target_wh,
+        )  # fmt: skip
 
 
 def day_scenario(scenario: Scenario, d: int) -> Scenario:

@@ -16,7 +16,7 @@ from uav_twin.policies.common.config import Config, above, at_least, one_of, opt
 from uav_twin.policies.p3.env import ORDERS, REPAIR_MODES
 
 STORE_ACTIONS = ("applied", "chosen", "raw")
-START_CHOICES = ("full", "random")
+START_CHOICES = ("full", "random", "steady")
 WARM_STARTS = ("none", "greedy", "rollout")
 
 
@@ -65,8 +65,9 @@ class DDPGConfig(Config):
     )
     start_battery: str = option(
         "full",
-        "batteries a training day starts from: full (the scenario's) or random (each UAV 10-100 % of "
-        "capacity, drawn per day: an actor for any start, e.g. plan --periodic)",
+        "batteries a training day starts from: full (the scenario's), random (each UAV 10-100 % of "
+        "capacity, drawn per day: an actor for any start) or steady (the rollout planner's steady-state "
+        "start, the day ending on the ground at least as full: an actor for plan --periodic)",
         one_of(*START_CHOICES),
     )
     # stated options beyond Table II

@@ -173,6 +173,11 @@ def check_family_config(config: DDPGConfig) -> None:
         )
     if config.dagger_rounds and config.warm_start != "greedy":
         raise UavTwinError("--dagger-rounds refines the greedy warm start: add --warm-start greedy")
+    if config.start_battery == "steady":
+        raise UavTwinError(
+            "--start-battery steady trains for one scenario's steady state (train --scenario FILE "
+            "--start-battery steady); a generalist draws its start batteries from the family"
+        )
     if config.warm_start == "rollout":
         raise UavTwinError(
             "--warm-start rollout clones the rollout planner's day of one scenario: use --warm-start "

@@ -33,10 +33,11 @@ class Evaluation:
     c31_violations: list[tuple[int, int]] = field(default_factory=list)  # (hour, uav)
     c32_violations: list[int] = field(default_factory=list)  # hours
     empty_battery: list[tuple[int, int]] = field(default_factory=list)  # (hour, uav)
+    end_target: list[str] = field(default_factory=list)  # why the day misses its end target (if any)
 
     @property
     def feasible(self) -> bool:
-        return not (self.c31_violations or self.c32_violations or self.empty_battery)
+        return not (self.c31_violations or self.c32_violations or self.empty_battery or self.end_target)
 
     @property
     def service_rate(self) -> NDArray[np.float64]:
@@ -80,6 +81,7 @@ def evaluate(
     start_hour: int = 0,
     level_m: ArrayLike | None = None,
     capacity_wh: ArrayLike | None = None,
+    end_target_wh: ArrayLike | None = None,
 ) -> Evaluation:
     """Score ``schedule`` [T, N] (0 ground, 1 serve, 2 charge).
 
@@ -91,6 +93,9 @@ def evaluate(
     t (to its P2 position); it costs level-flight instead of hover power for that time (A5).
     ``capacity_wh`` [N] (optional): what each battery holds at most, Wh (a capacity fault); charging
     clips there instead of at the scenario's capacity.
+    ``end_target_wh`` [N] (optional, a steady-state day's start): the day must also end on the ground
+    with its sorted batteries dominating these (:func:`steady_state_problems`); ``end_target`` says
+    why it does not, and such a day is not feasible.
     """
     sched = np.asarray(schedule, dtype=np.int64)
     if sched.ndim != 2:
@@ -149,6 +154,7 @@ def evaluate(
         c31_violations=c31,
         c32_violations=c32,
         empty_battery=empty,
+        end_target=[] if end_target_wh is None else steady_state_problems(end_target_wh, e, sched[-1]),
     )
 
 

@@ -23,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--model",
         help="trained DDPG model folder (default: the shipped model, trained for the paper's scenario; "
-        "'family': the shipped generalist, for any scenario of policies/data/family_default.toml)",
+        "'family': the shipped generalist, for any scenario of policies/data/family_default.toml; "
+        "'steady': the shipped steady-state actor, for --periodic at N = 21 on the paper's scenario)",
     )
     p.add_argument("--scenario", help="scenario .toml/.json (default: the paper's)")
     p.add_argument("--mapping", help="P2 mapping .json (default: the shipped default mapping)")

@@ -222,16 +222,16 @@ def make_replanner(args: argparse.Namespace, plan: Plan) -> Any:
 
         return replan_rest_of_day
     from uav_twin.policies.common.problem import problem_from_tables
-    from uav_twin.policies.planners import FAMILY_DDPG_MODEL
+    from uav_twin.policies.planners import SHIPPED_MODELS, model_folder
     from uav_twin.policies.replan import ActorReplanner, shipped_model
 
     problem = problem_from_tables(plan.scenario, plan.served_users, plan.total_users)
     model = args.replan_model
     if model is None:
         return ActorReplanner(problem, shipped_model(problem))
-    if model != "family" and not Path(model).is_dir():
+    if model not in SHIPPED_MODELS and not Path(model).is_dir():
         raise UavTwinError(f"--replan-model {model}: no such model folder (train one with 'uav-twin train')")
-    return ActorReplanner(problem, FAMILY_DDPG_MODEL if model == "family" else Path(model))
+    return ActorReplanner(problem, Path(model_folder(model)))
 
 
 def run(args: argparse.Namespace) -> int:

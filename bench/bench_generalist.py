@@ -34,7 +34,7 @@ from uav_twin.policies.family.env import FamilyDraws
 from uav_twin.policies.family.spec import Family
 from uav_twin.policies.greedy import greedy_schedule
 from uav_twin.policies.p3.day import base_day, greedy_base
-from uav_twin.policies.planners import FAMILY_DDPG_MODEL, default_mapping
+from uav_twin.policies.planners import FAMILY_DDPG_MODEL, default_mapping, model_folder
 from uav_twin.twin.model.io import atomic_write_text
 from uav_twin.twin.model.scenario import Scenario
 
@@ -192,7 +192,7 @@ def main() -> None:
     ap.add_argument("--png", default=str(HERE.parent / "docs" / "img" / "p3_generalist_box.png"))
     ap.add_argument("--json", help="write the rows and the summary here")
     args = ap.parse_args()
-    args.model = str(FAMILY_DDPG_MODEL) if args.model == "family" else args.model
+    args.model = str(model_folder(args.model))
     import torch as th
 
     th.set_num_threads(1)

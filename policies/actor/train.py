@@ -98,18 +98,16 @@ def reference_objectives(problem: P3Problem, out: Path, time_limit_s: float = 30
     from uav_twin.policies.exact import solve_exact
     from uav_twin.policies.greedy import greedy_schedule
 
-    if problem.end_target_wh is not None:  # a steady-state day: exact's own steady state (its start)
-        res = solve_exact(problem.starting_from(None), time_limit=time_limit_s, bound=False, periodic=True)
-        exact = None if res.schedule is None else res.objective
-    else:
-        res = solve_exact(problem, time_limit=time_limit_s, bound=False, explain=False)
-        exact = None if res.schedule is None else float(problem.evaluate(res.schedule).objective)
-    if problem.end_target_wh is not None:  # greedy's own steady state, likewise
+    if problem.end_target_wh is not None:  # a steady-state day: exact's and greedy's own steady states
         from uav_twin.policies.common.steady import steady_state_day
 
+        res = solve_exact(problem.starting_from(None), time_limit=time_limit_s, bound=False, periodic=True)
+        exact = None if res.schedule is None else res.objective
         g = steady_state_day(problem.starting_from(None), greedy_schedule, name="greedy")
         greedy = float(problem.starting_from(g.start_wh).evaluate(g.schedule).objective)
     else:
+        res = solve_exact(problem, time_limit=time_limit_s, bound=False, explain=False)
+        exact = None if res.schedule is None else float(problem.evaluate(res.schedule).objective)
         greedy = float(problem.evaluate(greedy_schedule(problem)).objective)
     refs: dict[str, float | None] = {"exact": exact, "greedy": greedy}
     atomic_write_text(path, json.dumps(refs) + "\n")

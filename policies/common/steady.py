@@ -98,7 +98,7 @@ def steady_day_from(
         sched = np.asarray(plan_day(prob), dtype=np.int64)
         ev = prob.evaluate(sched)
         if not ev.feasible:
-            why = why or "; ".join(ev.end_target[:1]) or "it breaks C3.1/C3.2"
+            why = why or (ev.end_target or ["it breaks C3.1/C3.2"])[0]
             continue
         if ev.objective > best_obj:
             best_obj = ev.objective

@@ -26,7 +26,7 @@
   any start (a steady-state day's, :mod:`policies.common.steady`).
 * A problem with an end target (``P3Problem.end_target_wh``, a steady-state day's start) also
   flags C3.1 in the last hour where the day ends in the air or its sorted batteries do not
-  dominate the target (:func:`end_target_missed`), as the evaluator judges it.
+  dominate the target (:func:`twin.model.evaluate.misses_end_target`), as the evaluator judges it.
 * 24 hourly steps; an episode always runs the whole horizon (violations are penalised,
   never terminate), so a batch of environments stays in lockstep.
 
@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
-from uav_twin.twin.model.evaluate import hour_objective
+from uav_twin.twin.model.evaluate import hour_objective, misses_end_target
 from uav_twin.twin.model.physics import CHARGE, GROUND, SERVE
 
 _TOL = 1e-9
@@ -63,14 +63,6 @@ ORDERS = ("index", "battery")
 START_BATTERIES = ("fixed", "random")
 RANDOM_START = (0.1, 1.0)  # share of capacity a random start battery is drawn from, uniformly
 RELAXED_HALF_RANGE = 1.5  # [-1, 1] -> (-0.5, 2.5): relaxed = 1 + 1.5 x
-
-
-def end_target_missed(target_wh: NDArray, e_end: NDArray, levels: NDArray) -> NDArray[np.bool_]:
-    """[B]: the rows whose day ends in the air or with sorted batteries ``e_end`` [B, N] not
-    dominating the sorted ``target_wh`` [N] (:func:`twin.model.evaluate.steady_state_problems`)."""
-    s = np.sort(np.asarray(target_wh, dtype=float))[::-1]
-    e = -np.sort(-np.asarray(e_end, dtype=float), axis=1)
-    return (e < s - 1e-6).any(axis=1) | (np.asarray(levels) != GROUND).any(axis=1)
 
 
 def check_order(order: str) -> str:
@@ -405,7 +397,7 @@ class P3Batch:
         served = p.served[t, np.minimum(n_srv, p.n_uavs)]
         c31 = ((e_end < tab.e_min_wh[act] - _TOL) | (low < -_TOL)).any(axis=1)
         if p.end_target_wh is not None and t == p.n_hours - 1:  # a steady-state day's last hour
-            c31 |= end_target_missed(p.end_target_wh, e_end, act)
+            c31 |= misses_end_target(p.end_target_wh, e_end, act)
         c32 = served < self.floor[t] - _TOL
         r1 = np.where(c31, self.p_c1, 0.0) + np.where(c32, self.p_c2, 0.0)
         full = p.full_serving[t]

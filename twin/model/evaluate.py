@@ -197,6 +197,17 @@ def steady_state_problems(
     return out
 
 
+def misses_end_target(
+    target_wh: ArrayLike, end_wh: ArrayLike, end_level: ArrayLike, tol: float = 1e-6
+) -> NDArray[np.bool_]:
+    """[B]: the rows of a batch whose day cannot be flown again from ``target_wh`` [N]: in the air
+    at the end, or sorted end batteries ``end_wh`` [B, N] not dominating the sorted target (the
+    test of :func:`steady_state_problems`, for many days at once)."""
+    s = np.sort(np.asarray(target_wh, dtype=float))[::-1]
+    e = -np.sort(-np.asarray(end_wh, dtype=float), axis=1)
+    return (e < s - tol).any(axis=1) | (np.asarray(end_level) != GROUND).any(axis=1)
+
+
 def next_day_order(start_wh: ArrayLike, end_wh: ArrayLike) -> list[int]:
     """Tomorrow's roles for a steady-state day: entry i is the UAV whose plan UAV i flies tomorrow
     (the j-th fullest at the end of the day takes the j-th fullest start)."""

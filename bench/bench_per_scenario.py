@@ -2,7 +2,7 @@
 of the generalist's family, the share of exact of its day through the repair and of the raw actor.
 
     .venv/bin/python bench/bench_per_scenario.py [--members 0-19] [--limit 600] [--parallel 2]
-        [--warm-start none|rollout] [--heldout FILE] [--out DIR] [--json FILE]
+        [--warm-start none|rollout|generalist] [--heldout FILE] [--out DIR] [--json FILE]
 
 The members are those of ``bench/bench_generalist.py`` (``--heldout``, default
 ``bench/generalist_heldout.json``: scenario, each UAV's start battery, exact's objective).  Each
@@ -11,7 +11,9 @@ at once: two on the 2-core machine, so each training has one core, as in the fig
 docs/p3.md); its model goes to ``OUT/member-K``.  Rows are written to ``--json`` (default
 ``OUT/per_scenario.json``) as each training ends, and a re-run skips the members already there.
 Per member: the kept actor's day through its training repair and raw (no repair), both by
-twin.model.evaluate, as shares of exact; greedy's share beside them; episodes and wall time.
+twin.model.evaluate, as shares of exact; greedy's share beside them; with a warm start from one
+day (``rollout``, ``generalist``: the shipped generalist's day, which the training fine-tunes), that
+day's share; episodes and wall time.
 """
 
 from __future__ import annotations
@@ -50,11 +52,19 @@ def _one_member(member: dict, k: int, out: str, limit: float, warm: str) -> dict
     raw = p.evaluate(ddpg_schedule(p, out, repair="none")[0])
     g = p.evaluate(greedy_schedule(p))
     share = lambda e: e.objective / ex if e.feasible else None  # noqa: E731
+    warm = json.loads((Path(out) / "checkpoint" / "state.json").read_text()).get("warm") or {}
+    start = warm.get(f"{warm_name}_objective") if (warm_name := warm_source(warm)) else None
     return {
         "member": k, "n_uavs": p.n_uavs, "exact": ex, "share": share(ev), "raw_share": share(raw),
         "raw_feasible": bool(raw.feasible), "greedy": share(g), "episodes": res["episodes"],
         "kept_episode": (res["best"] or {}).get("episode"), "wall_s": res["wall_s"],
+        "warm_share": None if start is None or not np.isfinite(start) else start / ex,
     }  # fmt: skip
+
+
+def warm_source(warm: dict) -> str | None:
+    """The planner whose day a warm start cloned ('rollout', 'generalist'), from its record."""
+    return next((k for k in ("rollout", "generalist") if f"{k}_objective" in warm), None)
 
 
 def _members(spec: str, n: int) -> list[int]:
@@ -87,7 +97,7 @@ def main() -> None:
     ap.add_argument("--members", default="0-19", help="held-out members: A-B or a comma list")
     ap.add_argument("--limit", type=float, default=600.0, help="wall s of each training")
     ap.add_argument("--parallel", type=int, default=2)
-    ap.add_argument("--warm-start", default="none", choices=("none", "rollout"))
+    ap.add_argument("--warm-start", default="none", choices=("none", "rollout", "generalist"))
     ap.add_argument("--heldout", default=str(HERE / "generalist_heldout.json"))
     ap.add_argument("--out", default="runs/per_scenario")
     ap.add_argument("--json")
@@ -115,7 +125,8 @@ def main() -> None:
             print(
                 f"member {r['member']:2d} N = {r['n_uavs']:2d}: {fmt(r['share'])} "
                 f"(raw {fmt(r['raw_share'])}), greedy {fmt(r['greedy'])}, "
-                f"{r['episodes']} episodes, kept {r['kept_episode']}",
+                f"{r['episodes']} episodes, kept {r['kept_episode']}"
+                + (f", warm start {fmt(r['warm_share'])}" if r.get("warm_share") is not None else ""),
                 flush=True,
             )
     finally:

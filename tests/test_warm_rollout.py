@@ -1,17 +1,19 @@
-"""``train --warm-start rollout``: the actor starts as a clone of the rollout planner's day, which
-becomes the day self-imitation starts from; the kept actor is the one whose raw day is feasible."""
+"""``train --warm-start rollout`` / ``generalist``: the actor starts as a clone of one day (the
+rollout planner's, the shipped generalist's), which becomes the day self-imitation starts from; the
+kept actor is the one whose raw day is feasible."""
 
 from __future__ import annotations
 
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from uav_twin.cli import main
 from uav_twin.policies.common import make_problem, synthetic_mapping
 from uav_twin.policies.planners import make_schedule
-from uav_twin.twin.model.scenario import Scenario
+from uav_twin.twin.model.scenario import Scenario, save_scenario
 
 #: four UAVs, one serving needed 06:00-18:00: the rollout planner beats greedy and trails exact
 PROFILE = (0,) * 6 + (1,) * 12 + (0,) * 6
@@ -43,10 +45,70 @@ def test_the_rollout_warm_start_clones_the_rollout_day_and_keeps_a_raw_feasible_
     assert kept["feasible_raw"] and kept["objective_raw"] >= rollout_obj - 1e-3  # never below the start
 
 
-def test_the_rollout_warm_start_is_for_one_scenario(tmp_path, capsys):
+@pytest.mark.parametrize("warm", ["rollout", "generalist"])
+def test_the_one_day_warm_starts_are_for_one_scenario(tmp_path, capsys, warm):
     out = tmp_path / "m"
-    argv = ["train", "--family", "default", "--warm-start", "rollout", "--episodes", "1", "--out", str(out)]
+    argv = ["train", "--family", "default", "--warm-start", warm, "--episodes", "1", "--out", str(out)]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
-    assert "--warm-start rollout" in err and "--warm-start greedy" in err and "\n" not in err
+    assert f"--warm-start {warm}" in err and "--warm-start greedy" in err and "\n" not in err
     assert not out.exists()
+
+
+def _scenario_file(tmp_path, name, **fields):
+    path = tmp_path / name
+    save_scenario(Scenario().override(**fields), path)
+    return path
+
+
+def test_the_generalist_warm_start_starts_from_the_shipped_generalists_day(tmp_path):
+    from uav_twin.policies.actor.plan import ddpg_schedule
+    from uav_twin.policies.planners import FAMILY_DDPG_MODEL, default_mapping
+
+    fields = {"fleet.n_uavs": 16, "service.c_energy": 0.2}
+    problem = make_problem(Scenario().override(**fields), default_mapping(16)[0])
+    day = problem.evaluate(ddpg_schedule(problem, FAMILY_DDPG_MODEL)[0])
+    assert day.feasible  # the generalist plans this member without training
+    out = tmp_path / "model"
+    assert main(["train", "--preset", "model-pi", "--warm-start", "generalist",
+                 "--scenario", str(_scenario_file(tmp_path, "m16.toml", **fields)),
+                 "--episodes", "16", "--n-envs", "8", "--net-arch", "32,32", "--learning-starts", "1",
+                 "--eval-every", "8", "--seed", "3", "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    warm = json.loads((out / "checkpoint" / "state.json").read_text())["warm"]
+    assert warm["generalist_objective"] == pytest.approx(day.objective, abs=1e-6)
+    with (out / "eval.csv").open() as fh:
+        start = next(csv.DictReader(fh))
+    assert start["episode"] == "0" and start["feasible_raw"] == "1"  # the one-scenario actor flies it raw
+    assert float(start["objective_raw"]) == pytest.approx(day.objective, abs=1e-3)
+    kept = json.loads((out / "meta.json").read_text())
+    assert kept["eval"]["feasible_raw"] and kept["eval"]["objective_raw"] >= day.objective - 1e-3
+    assert kept["config"]["warm_start"] == "generalist"
+
+
+def test_the_generalist_warm_start_refuses_a_scenario_outside_its_family(tmp_path, capsys):
+    outside = _scenario_file(tmp_path, "x.toml", **{"fleet.n_uavs": 16, "service.p_min": 0.99})
+    out = tmp_path / "m"
+    argv = ["train", "--preset", "model-pi", "--warm-start", "generalist", "--scenario", str(outside),
+            "--episodes", "1", "--quiet", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--warm-start generalist" in err and "service.p_min 0.99 outside" in err
+    assert "--warm-start rollout" in err and not out.exists()
+
+
+def test_the_generalist_warm_start_falls_back_to_greedy_where_its_day_breaks_a_constraint():
+    from uav_twin.policies.actor.learners import PRESETS, agent_class
+    from uav_twin.policies.actor.plan import ddpg_schedule
+    from uav_twin.policies.actor.warm import warm_start_generalist
+    from uav_twin.policies.p3.vecenv import P3VecEnv
+    from uav_twin.policies.planners import FAMILY_DDPG_MODEL, default_mapping
+
+    scenario = Scenario().override(**{"fleet.n_uavs": 15, "service.c_energy": 0.1})
+    problem = make_problem(scenario, default_mapping(15)[0])
+    assert not problem.evaluate(ddpg_schedule(problem, FAMILY_DDPG_MODEL)[0]).feasible
+    config = PRESETS["model-pi"].replace(warm_start="generalist", net_arch=(16, 16), n_envs=4)
+    env = P3VecEnv(problem, 4, repair=config.repair, order=config.order)
+    model = agent_class(config).from_config(env, config)
+    info = warm_start_generalist(model, problem, env, episodes=8, bc_steps=20, critic_steps=20)
+    assert np.isnan(info["generalist_objective"]) and info["demo_transitions"] > 0  # greedy's days
+    assert env.kept_day is None  # nothing infeasible for self-imitation to start from

@@ -27,7 +27,7 @@ from uav_twin.policies.actor.learners import agent_class, config_from_dict
 from uav_twin.policies.actor.model import ModelMeta, save_actor
 from uav_twin.policies.actor.plan import rollout, torch_act_fn
 from uav_twin.policies.actor.run import TrainRun
-from uav_twin.policies.actor.warm import warm_start_greedy, warm_start_rollout
+from uav_twin.policies.actor.warm import warm_start_generalist, warm_start_greedy, warm_start_rollout
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.ddpg.agent import ClippedDDPG
 from uav_twin.policies.ddpg.config import DDPGConfig
@@ -249,7 +249,12 @@ class _Trainer:
         model = agent_class(config).from_config(self.env, config, seed=self.run.seed)
         for p in (self.ep_csv, self.ev_csv, self.out / "references.json"):
             p.unlink(missing_ok=True)
-        warm = {"greedy": warm_start_greedy, "rollout": warm_start_rollout}.get(config.warm_start)
+        warm = {
+            "greedy": warm_start_greedy,
+            "rollout": warm_start_rollout,
+            "generalist": warm_start_generalist,
+        }
+        warm = warm.get(config.warm_start)
         if warm is not None:
             self.state["warm"] = warm(model, self.problem, self.env, seed=self.run.seed)
         return model
@@ -388,6 +393,10 @@ def train_actor(
     th.set_num_threads(max(1, min(2, run.threads)))
     if config.start_battery == "steady":
         problem = steady_training_problem(problem)
+    if config.warm_start == "generalist":  # refused before the folder is made
+        from uav_twin.policies.actor.warm import check_generalist_fits
+
+        check_generalist_fits(problem)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tr = _Trainer(problem, out, config, run)

@@ -1,6 +1,6 @@
 """The warm starts (stated options, not the paper): ``warm_start="greedy"`` clones the greedy
-baseline's days; ``warm_start="rollout"`` clones the rollout planner's day and makes it the day
-self-imitation starts from."""
+baseline's days; ``warm_start="rollout"`` and ``"generalist"`` clone one day (the rollout
+planner's, the shipped generalist's) and make it the day self-imitation starts from."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from uav_twin.policies.ddpg.agent import ClippedDDPG
 from uav_twin.policies.greedy import greedy_levels
 from uav_twin.policies.p3.env import P3Batch, level_to_action
 from uav_twin.policies.p3.vecenv import KeptDay, P3VecEnv
+from uav_twin.twin.model.errors import UavTwinError
 
 
 def _noisy_days(
@@ -97,9 +98,67 @@ def warm_start_greedy(
 
 
 def warm_start_rollout(
+    model: ClippedDDPG, problem: P3Problem, env: P3VecEnv, *, seed: int = 0, **kw: Any
+) -> dict[str, float]:
+    """Warm start from the rollout planner's day (``plan --policy rollout``: fortified rollout from
+    three greedy bases, seconds at N = 15-24) by :func:`warm_start_day`.  Where the rollout planner
+    finds no feasible day, the greedy warm start's cloning instead."""
+    from uav_twin.policies.rollout.fortified import best_of_greedy_starts
+
+    t0 = time.perf_counter()
+    k, runs = best_of_greedy_starts(problem)
+    if not runs[k].feasible:
+        return {**warm_start_greedy(model, problem, env, seed=seed, **kw), "rollout_objective": float("nan")}
+    info = warm_start_day(model, problem, env, runs[k].schedule, seed=seed, **kw)
+    return {"rollout_objective": info.pop("day_objective"), "rollout_s": runs[k].wall_s, **info,
+            "warm_s": time.perf_counter() - t0}  # fmt: skip
+
+
+def warm_start_generalist(
+    model: ClippedDDPG, problem: P3Problem, env: P3VecEnv, *, seed: int = 0, **kw: Any
+) -> dict[str, float]:
+    """Warm start from the shipped generalist's day (``plan --policy ddpg --model family``: the
+    family actor conditioned on this scenario, through its repair, milliseconds) by
+    :func:`warm_start_day`: the one-scenario actor starts where the generalist plans and training
+    goes on from there.  A scenario outside the generalist's family is one line naming the
+    parameter; where the generalist's day is infeasible, the greedy warm start's cloning instead."""
+    from uav_twin.policies.actor.plan import ddpg_schedule
+
+    t0 = time.perf_counter()
+    day, _ = ddpg_schedule(problem, check_generalist_fits(problem))
+    plan_s = time.perf_counter() - t0
+    if not problem.evaluate(day).feasible:
+        return {
+            **warm_start_greedy(model, problem, env, seed=seed, **kw),
+            "generalist_objective": float("nan"),
+        }
+    info = warm_start_day(model, problem, env, day, seed=seed, **kw)
+    return {"generalist_objective": info.pop("day_objective"), "generalist_s": plan_s, **info,
+            "warm_s": time.perf_counter() - t0}  # fmt: skip
+
+
+def check_generalist_fits(problem: P3Problem) -> Any:
+    """The shipped generalist's folder, where its family holds ``problem`` (scenario and start
+    batteries); else one line naming the parameters outside and the other warm starts."""
+    from uav_twin.policies.actor.model import load_meta
+    from uav_twin.policies.actor.plan import FamilyMismatchError, check_fits
+    from uav_twin.policies.planners import FAMILY_DDPG_MODEL
+
+    try:
+        check_fits(problem, load_meta(FAMILY_DDPG_MODEL), FAMILY_DDPG_MODEL)
+    except FamilyMismatchError as err:
+        raise UavTwinError(
+            "--warm-start generalist starts from the shipped generalist's day, and the scenario is "
+            f"outside its family ({', '.join(err.differences)}): use --warm-start rollout or greedy"
+        ) from None
+    return FAMILY_DDPG_MODEL
+
+
+def warm_start_day(
     model: ClippedDDPG,
     problem: P3Problem,
     env: P3VecEnv,
+    day: np.ndarray,
     *,
     episodes: int = 320,
     eps: float = 0.15,
@@ -107,26 +166,16 @@ def warm_start_rollout(
     critic_steps: int = 1000,
     seed: int = 0,
 ) -> dict[str, float]:
-    """Warm start from the rollout planner's day (``plan --policy rollout``: fortified rollout from
-    three greedy bases, seconds at N = 15-24).
+    """Warm start from one feasible day (levels [T, N] in UAV order).
 
     1. The day and ``episodes`` noisy copies of it (as :func:`warm_start_greedy`) go into the buffer.
     2. Behaviour cloning of the actor on the day's states until it picks the day's level in every
        slot and hour with a margin (so that its raw day is the day; at most ``bc_steps`` x 4
-       full-batch steps), the
-       target actor copied, then ``critic_steps`` critic updates with the actor held still.
+       full-batch steps), the target actor copied, then ``critic_steps`` critic updates with the
+       actor held still.
     3. The day becomes the env's kept day: self-imitation (``sil_weight``) pulls the actor to it,
        and the return-then-explore episodes search around it, until a training day beats it.
-    Where the rollout planner finds no feasible day, the warm start stops at step 1 with the greedy
-    warm start's cloning instead.
     """
-    from uav_twin.policies.rollout.fortified import best_of_greedy_starts
-
-    t0 = time.perf_counter()
-    k, runs = best_of_greedy_starts(problem)
-    if not runs[k].feasible:
-        return {**warm_start_greedy(model, problem, env, seed=seed), "rollout_objective": float("nan")}
-    day = runs[k].schedule
     rng = np.random.default_rng(seed + 54321)
     _, _, kept = _noisy_days(
         model,
@@ -143,12 +192,10 @@ def warm_start_rollout(
     fit_critic(model, critic_steps)
     env.kept_day = kept
     return {
-        "rollout_objective": kept.objective,
-        "rollout_s": runs[k].wall_s,
+        "day_objective": kept.objective,
         "demo_transitions": float(model.buffer.pos * env.num_envs),
         "bc_steps": float(steps),
         "bc_loss": loss,
-        "warm_s": time.perf_counter() - t0,
     }
 
 

@@ -178,10 +178,10 @@ def check_family_config(config: DDPGConfig) -> None:
             "--start-battery steady trains for one scenario's steady state (train --scenario FILE "
             "--start-battery steady); a generalist draws its start batteries from the family"
         )
-    if config.warm_start == "rollout":
+    if config.warm_start in ("rollout", "generalist"):
         raise UavTwinError(
-            "--warm-start rollout clones the rollout planner's day of one scenario: use --warm-start "
-            "greedy with --family"
+            f"--warm-start {config.warm_start} clones one scenario's day: use --warm-start greedy "
+            "with --family"
         )
 
 

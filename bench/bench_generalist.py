@@ -118,7 +118,9 @@ def bench(args: argparse.Namespace) -> dict:
         if args.rollout:
             from uav_twin.policies.planners import make_schedule
 
+            t0 = time.perf_counter()
             ev_o = p.evaluate(make_schedule("rollout", p.scenario, mapping, problem=p)[0])
+            row["rollout_s"] = time.perf_counter() - t0
             row["rollout"] = ev_o.objective / ex if ev_o.feasible else float("nan")
         rows.append(row)
         print(
@@ -127,7 +129,7 @@ def bench(args: argparse.Namespace) -> dict:
             f"greedy+repair {row['greedy+repair']:.2%}, plan "
             f"{row['plan_s'] * 1000:.0f} ms"
             + (f", +refine {row['generalist+refine']:.2%}" if args.refine else "")
-            + (f", rollout {row['rollout']:.2%}" if args.rollout else ""),
+            + (f", rollout {row['rollout']:.2%} ({row['rollout_s']:.0f} s)" if args.rollout else ""),
             flush=True,
         )
     return {"model": str(args.model), "heldout": data, "rows": rows}
@@ -150,6 +152,8 @@ def summary(res: dict) -> dict:
         }
     out["raw_feasible"] = int(sum(r["raw_feasible"] for r in rows))
     out["plan_ms_median"] = float(np.median([r["plan_s"] for r in rows]) * 1000)
+    if rows and "rollout_s" in rows[0]:
+        out["rollout_s_median"] = float(np.median([r["rollout_s"] for r in rows]))
     return out
 
 

@@ -35,6 +35,12 @@ from uav_twin.policies.p3.vecenv import KeptDay, P3VecEnv
 from uav_twin.twin.model.errors import UavTwinError
 from uav_twin.twin.model.io import atomic_write_text
 
+#: each warm start's function (``warm_start = "none"``: none)
+WARM_STARTS = {
+    "greedy": warm_start_greedy,
+    "rollout": warm_start_rollout,
+    "generalist": warm_start_generalist,
+}
 EVAL_HEADER = "episode,wall_s,objective_repair,feasible_repair,objective_raw,feasible_raw\n"
 
 
@@ -249,12 +255,7 @@ class _Trainer:
         model = agent_class(config).from_config(self.env, config, seed=self.run.seed)
         for p in (self.ep_csv, self.ev_csv, self.out / "references.json"):
             p.unlink(missing_ok=True)
-        warm = {
-            "greedy": warm_start_greedy,
-            "rollout": warm_start_rollout,
-            "generalist": warm_start_generalist,
-        }
-        warm = warm.get(config.warm_start)
+        warm = WARM_STARTS.get(config.warm_start)
         if warm is not None:
             self.state["warm"] = warm(model, self.problem, self.env, seed=self.run.seed)
         return model

@@ -120,12 +120,14 @@ def warm_start_generalist(
     """Warm start from the shipped generalist's day (``plan --policy ddpg --model family``: the
     family actor conditioned on this scenario, through its repair, milliseconds) by
     :func:`warm_start_day`: the one-scenario actor starts where the generalist plans and training
-    goes on from there.  A scenario outside the generalist's family is one line naming the
-    parameter; where the generalist's day is infeasible, the greedy warm start's cloning instead."""
+    goes on from there (``train_actor`` refuses a scenario outside the generalist's family first,
+    :func:`check_generalist_fits`); where the generalist's day is infeasible, the greedy warm
+    start's cloning instead."""
     from uav_twin.policies.actor.plan import ddpg_schedule
+    from uav_twin.policies.planners import FAMILY_DDPG_MODEL
 
     t0 = time.perf_counter()
-    day, _ = ddpg_schedule(problem, check_generalist_fits(problem))
+    day, _ = ddpg_schedule(problem, FAMILY_DDPG_MODEL)  # its family check raises outside the family
     plan_s = time.perf_counter() - t0
     if not problem.evaluate(day).feasible:
         return {

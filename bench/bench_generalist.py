@@ -11,7 +11,8 @@ no plan at all, or none in time, are counted and reported).  The set with its ex
 written to ``--heldout`` (default ``bench/generalist_heldout.json``) and read back on a re-run with
 the same seed and size.  Per member: the generalist's day through its training repair ('floor'),
 the raw actor's day (no repair: feasible or not), greedy's, and greedy's day through the
-generalist's repair (what the repair alone is worth), all by twin.model.evaluate; plan time
+generalist's repair (what the repair alone is worth), each day also improved by pairwise
+exchange (``+exchange``, :mod:`policies.exchange`), all by twin.model.evaluate; plan time
 is the wall time of ``ddpg_schedule`` (the actor's forwards and the repair, model loading included).
 The box plot (``--png``) shows each planner's share of exact with the 98 % and 99 % lines.
 Timings on the shared 2-core machine are noisy.
@@ -30,6 +31,7 @@ from uav_twin.policies.actor.model import load_meta
 from uav_twin.policies.actor.plan import ddpg_schedule
 from uav_twin.policies.common.problem import P3Problem, make_problem
 from uav_twin.policies.exact import solve_exact
+from uav_twin.policies.exchange import exchange_schedule
 from uav_twin.policies.family.env import FamilyDraws
 from uav_twin.policies.family.spec import Family
 from uav_twin.policies.greedy import greedy_schedule
@@ -85,6 +87,12 @@ def _problem(member: dict, mapping) -> P3Problem:
     return make_problem(s, mapping).starting_from(member["start_wh"])
 
 
+def _exchanged(p: P3Problem, sched: np.ndarray, ex: float) -> float:
+    """The share of exact of ``sched`` improved by pairwise exchange (NaN where it is infeasible)."""
+    res = exchange_schedule(p, sched)
+    return res.objective / ex if np.isfinite(res.objective) else float("nan")
+
+
 def bench(args: argparse.Namespace) -> dict:
     meta = load_meta(args.model)
     if meta.family is None:
@@ -102,6 +110,7 @@ def bench(args: argparse.Namespace) -> dict:
         row["plan_s"] = time.perf_counter() - t0
         ev = p.evaluate(sched)
         row["generalist"] = ev.objective / ex if ev.feasible else float("nan")
+        row["generalist+exchange"] = _exchanged(p, sched, ex)
         raw = p.evaluate(ddpg_schedule(p, args.model, repair="none")[0])
         row["raw_feasible"] = bool(raw.feasible)
         row["raw"] = raw.objective / ex if raw.feasible else float("nan")
@@ -110,6 +119,7 @@ def bench(args: argparse.Namespace) -> dict:
         rep = "floor" if meta.config.repair == "none" else meta.config.repair  # the generalist's own
         gr = p.evaluate(base_day(p, greedy_base(p), rep, "battery"))  # what the repair alone gives greedy
         row["greedy+repair"] = gr.objective / ex if gr.feasible else float("nan")
+        row["greedy+repair+exchange"] = _exchanged(p, base_day(p, greedy_base(p), rep, "battery"), ex)
         if args.refine:
             t0 = time.perf_counter()
             ev_r = p.evaluate(ddpg_schedule(p, args.model, refine=True)[0])
@@ -119,14 +129,17 @@ def bench(args: argparse.Namespace) -> dict:
             from uav_twin.policies.planners import make_schedule
 
             t0 = time.perf_counter()
-            ev_o = p.evaluate(make_schedule("rollout", p.scenario, mapping, problem=p)[0])
+            day_o = make_schedule("rollout", p.scenario, mapping, problem=p)[0]
+            ev_o = p.evaluate(day_o)
             row["rollout_s"] = time.perf_counter() - t0
             row["rollout"] = ev_o.objective / ex if ev_o.feasible else float("nan")
+            row["rollout+exchange"] = _exchanged(p, day_o, ex)
         rows.append(row)
         print(
             f"member {k:2d} N = {p.n_uavs:2d}: generalist {row['generalist']:.2%} (raw "
             f"{'feasible' if row['raw_feasible'] else 'infeasible'}), greedy {row['greedy']:.2%}, "
-            f"greedy+repair {row['greedy+repair']:.2%}, plan "
+            f"greedy+repair {row['greedy+repair']:.2%}, +exchange: generalist "
+            f"{row['generalist+exchange']:.2%}, greedy+repair {row['greedy+repair+exchange']:.2%}, plan "
             f"{row['plan_s'] * 1000:.0f} ms"
             + (f", +refine {row['generalist+refine']:.2%}" if args.refine else "")
             + (f", rollout {row['rollout']:.2%} ({row['rollout_s']:.0f} s)" if args.rollout else ""),
@@ -135,10 +148,16 @@ def bench(args: argparse.Namespace) -> dict:
     return {"model": str(args.model), "heldout": data, "rows": rows}
 
 
+KEYS = (
+    "greedy", "greedy+repair", "greedy+repair+exchange", "raw", "generalist", "generalist+exchange",
+    "generalist+refine", "rollout", "rollout+exchange",
+)  # fmt: skip
+
+
 def summary(res: dict) -> dict:
     rows = res["rows"]
     out: dict = {"members": len(rows), "dropped": res["heldout"]["dropped"]}
-    for key in ("generalist", "raw", "greedy", "greedy+repair", "generalist+refine", "rollout"):
+    for key in KEYS:
         v = np.array([r[key] for r in rows if key in r], dtype=float)
         if v.size == 0:
             continue
@@ -163,13 +182,15 @@ def box_plot(res: dict, png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = ("greedy", "greedy+repair", "raw", "generalist", "generalist+refine", "rollout")
-    keys = [k for k in keys if k in res["rows"][0]]
+    keys = [k for k in KEYS if k in res["rows"][0]]
     data = [[100 * r[k] for r in res["rows"] if np.isfinite(r[k])] for k in keys]
-    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    fig, ax = plt.subplots(figsize=(max(6.5, 1.0 * len(keys)), 4.2))
     ax.boxplot(data, showfliers=True)
+    names = [k.replace("+", "\n+") for k in keys]
     ax.set_xticks(
-        range(1, len(keys) + 1), [f"{k}\n({len(d)} feasible)" for k, d in zip(keys, data, strict=True)]
+        range(1, len(keys) + 1),
+        [f"{k}\n({len(d)} feasible)" for k, d in zip(names, data, strict=True)],
+        fontsize=8,
     )
     for y, style in ((98, "--"), (99, ":")):
         ax.axhline(y, ls=style, color="black", lw=1, label=f"{y} %")

@@ -2,7 +2,7 @@
 of the generalist's family, the share of exact of its day through the repair and of the raw actor.
 
     .venv/bin/python bench/bench_per_scenario.py [--members 0-19] [--limit 600] [--parallel 2]
-        [--warm-start none|rollout|generalist] [--heldout FILE] [--out DIR] [--json FILE]
+        [--warm-start none|rollout|generalist|best] [--heldout FILE] [--out DIR] [--json FILE]
         [--png FILE --compare GENERALIST_JSON [--also PER_SCENARIO_JSON ...]]
 
 The members are those of ``bench/bench_generalist.py`` (``--heldout``, default
@@ -68,8 +68,8 @@ def _one_member(member: dict, k: int, out: str, limit: float, warm: str) -> dict
 
 
 def warm_source(warm: dict) -> str | None:
-    """The planner whose day a warm start cloned ('rollout', 'generalist'), from its record."""
-    return next((k for k in ("rollout", "generalist") if f"{k}_objective" in warm), None)
+    """The planner whose day a warm start cloned ('best', 'rollout', 'generalist'), from its record."""
+    return next((k for k in ("best", "rollout", "generalist") if f"{k}_objective" in warm), None)
 
 
 def _members(spec: str, n: int) -> list[int]:
@@ -104,7 +104,10 @@ def summary(rows: list[dict]) -> dict:
     }
 
 
-LABELS = {"none": "model-pi", "rollout": "rollout +\nmodel-pi", "generalist": "generalist\nfine-tuned"}
+LABELS = {
+    "none": "model-pi", "rollout": "rollout +\nmodel-pi", "generalist": "generalist\nfine-tuned",
+    "best": "best day +\nmodel-pi",
+}  # fmt: skip
 
 
 def box_plot(compare: Path, runs: list[Path], png: Path) -> None:
@@ -116,13 +119,14 @@ def box_plot(compare: Path, runs: list[Path], png: Path) -> None:
     import matplotlib.pyplot as plt
 
     gen = json.loads(compare.read_text())["rows"]
-    cols = [(k, [r[k] for r in gen]) for k in ("greedy", "generalist", "rollout") if k in gen[0]]
+    planners = ("greedy", "generalist", "generalist+exchange", "rollout", "rollout+exchange")
+    cols = [(k.replace("+", "\n+"), [r[k] for r in gen]) for k in planners if k in gen[0]]
     for path in runs:
         data = json.loads(path.read_text())
         name = LABELS.get(data["warm_start"], data["warm_start"])
         cols.append((f"{name} {data['limit_s']:.0f} s", [r["share"] for r in data["rows"]]))
     vals = [[100 * v for v in vs if v is not None and np.isfinite(v)] for _, vs in cols]
-    fig, ax = plt.subplots(figsize=(7.5, 3.9))
+    fig, ax = plt.subplots(figsize=(max(7.5, 1.0 * len(cols)), 3.9))
     ax.boxplot(vals, showfliers=True)
     ticks = [f"{k}\n({len(v)} / {len(vs)})" for (k, vs), v in zip(cols, vals, strict=True)]
     ax.set_xticks(range(1, len(cols) + 1), ticks, fontsize=8)
@@ -175,7 +179,7 @@ def main() -> None:
     ap.add_argument("--members", default="0-19", help="held-out members: A-B or a comma list")
     ap.add_argument("--limit", type=float, default=600.0, help="wall s of each training")
     ap.add_argument("--parallel", type=int, default=2)
-    ap.add_argument("--warm-start", default="none", choices=("none", "rollout", "generalist"))
+    ap.add_argument("--warm-start", default="none", choices=("none", "rollout", "generalist", "best"))
     ap.add_argument("--heldout", default=str(HERE / "generalist_heldout.json"))
     ap.add_argument("--out", default="runs/per_scenario")
     ap.add_argument("--json")

@@ -65,6 +65,9 @@ def make_schedule(
     :mod:`policies.rollout`); greedy: ``extra_serving``; rollout: ``starts`` (greedy bases by
     extra servers, default :data:`ROLLOUT_STARTS`; the best improved day is kept), ``passes``,
     ``progress`` (a callable given one line per pass).
+    ``exchange`` (any planner, default False): the day then improved by pairwise exchange
+    (:mod:`policies.exchange`: which UAV flies which part of the day, the hourly counts kept);
+    ``info["exchange_moves"]`` and ``info["exchange_gain"]`` (objective) say what it changed.
     ``periodic``: a steady-state day (it ends on the ground at least as full as it starts, so it
     can be flown forever); ``info["start_wh"]`` [N] is then its start batteries and
     ``info["next_day"]`` which UAV takes which start tomorrow (:func:`twin.model.evaluate.next_day_order`).
@@ -75,6 +78,7 @@ def make_schedule(
     if policy not in POLICIES:
         raise UavTwinError(f"unknown policy '{policy}' (choose one of {', '.join(POLICIES)})")
     prob = problem or make_problem(scenario, mapping)
+    exchange = bool(kw.pop("exchange", False))
     t0 = time.perf_counter()
     info: dict[str, Any] = {"policy": policy}
     if prob.n_hours > 24:
@@ -94,6 +98,8 @@ def make_schedule(
         sched = _plan_day(policy, prob, kw, info, periodic=periodic)
         if periodic:
             prob = prob.starting_from(np.asarray(info["start_wh"], dtype=float))
+    if exchange:
+        sched = _exchange(prob.steady_from(prob.initial_wh) if periodic else prob, sched, info)
     info["plan_time_s"] = time.perf_counter() - t0
     ev = prob.evaluate(sched)
     info.update(ev.summary())
@@ -109,6 +115,16 @@ def make_schedule(
             steady_state=not steady_state_problems(start, ev.battery_end_wh[-1], sched[-1]),
         )
     return sched, info
+
+
+def _exchange(prob: P3Problem, sched: NDArray[np.int64], info: dict[str, Any]) -> NDArray[np.int64]:
+    """``sched`` improved by pairwise exchange on ``prob`` (a steady day's keeps its end target)."""
+    from uav_twin.policies.exchange import exchange_schedule
+
+    res = exchange_schedule(prob, sched)
+    gain = res.objective - res.start_objective if np.isfinite(res.start_objective) else 0.0
+    info.update(exchange_moves=res.moves, exchange_gain=round(float(gain), 4), exchange_s=res.wall_s)
+    return res.schedule
 
 
 def _steady_day(policy: str, prob: P3Problem, day: Any, kw: dict[str, Any]) -> Any:

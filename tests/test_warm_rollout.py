@@ -1,6 +1,7 @@
-"""``train --warm-start rollout`` / ``generalist``: the actor starts as a clone of one day (the
-rollout planner's, the shipped generalist's), which becomes the day self-imitation starts from; the
-kept actor is the one whose raw day is feasible."""
+"""``train --warm-start rollout`` / ``generalist`` / ``best``: the actor starts as a clone of one day
+(the rollout planner's, the shipped generalist's, the better of the two; each improved by pairwise
+exchange), which becomes the day self-imitation starts from; the kept actor is the one whose raw
+day is feasible."""
 
 from __future__ import annotations
 
@@ -35,17 +36,19 @@ def test_the_rollout_warm_start_clones_the_rollout_day_and_keeps_a_raw_feasible_
                  "--learning-starts", "1", "--eval-every", "8", "--seed", "3", "--quiet",
                  "--out", str(out)]) == 0  # fmt: skip
     warm = json.loads((out / "checkpoint" / "state.json").read_text())["warm"]
-    assert warm["rollout_objective"] == pytest.approx(rollout_obj, abs=1e-6)
+    assert warm["exchange_gain"] >= 0.0  # the day improved by pairwise exchange first
+    assert warm["rollout_objective"] == pytest.approx(rollout_obj + warm["exchange_gain"], abs=1e-6)
+    day_obj = warm["rollout_objective"]
     with (out / "eval.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     start = rows[0]
     assert start["episode"] == "0" and start["feasible_raw"] == "1"  # the clone flies the day unrepaired
-    assert float(start["objective_raw"]) == pytest.approx(rollout_obj, abs=1e-3)
+    assert float(start["objective_raw"]) == pytest.approx(day_obj, abs=1e-3)
     kept = json.loads((out / "meta.json").read_text())["eval"]
-    assert kept["feasible_raw"] and kept["objective_raw"] >= rollout_obj - 1e-3  # never below the start
+    assert kept["feasible_raw"] and kept["objective_raw"] >= day_obj - 1e-3  # never below the start
 
 
-@pytest.mark.parametrize("warm", ["rollout", "generalist"])
+@pytest.mark.parametrize("warm", ["rollout", "generalist", "best"])
 def test_the_one_day_warm_starts_are_for_one_scenario(tmp_path, capsys, warm):
     out = tmp_path / "m"
     argv = ["train", "--family", "default", "--warm-start", warm, "--episodes", "1", "--out", str(out)]
@@ -75,13 +78,15 @@ def test_the_generalist_warm_start_starts_from_the_shipped_generalists_day(tmp_p
                  "--episodes", "16", "--n-envs", "8", "--net-arch", "32,32", "--learning-starts", "1",
                  "--eval-every", "8", "--seed", "3", "--quiet", "--out", str(out)]) == 0  # fmt: skip
     warm = json.loads((out / "checkpoint" / "state.json").read_text())["warm"]
-    assert warm["generalist_objective"] == pytest.approx(day.objective, abs=1e-6)
+    assert warm["generalist_day"] == 1.0 and warm["exchange_gain"] >= 0.0
+    assert warm["generalist_objective"] == pytest.approx(day.objective + warm["exchange_gain"], abs=1e-6)
+    day_obj = warm["generalist_objective"]
     with (out / "eval.csv").open() as fh:
         start = next(csv.DictReader(fh))
     assert start["episode"] == "0" and start["feasible_raw"] == "1"  # the one-scenario actor flies it raw
-    assert float(start["objective_raw"]) == pytest.approx(day.objective, abs=1e-3)
+    assert float(start["objective_raw"]) == pytest.approx(day_obj, abs=1e-3)
     kept = json.loads((out / "meta.json").read_text())
-    assert kept["eval"]["feasible_raw"] and kept["eval"]["objective_raw"] >= day.objective - 1e-3
+    assert kept["eval"]["feasible_raw"] and kept["eval"]["objective_raw"] >= day_obj - 1e-3
     assert kept["config"]["warm_start"] == "generalist"
 
 
@@ -112,3 +117,59 @@ def test_the_generalist_warm_start_falls_back_to_greedy_where_its_day_breaks_a_c
     info = warm_start_generalist(model, problem, env, episodes=8, bc_steps=20, critic_steps=20)
     assert np.isnan(info["generalist_objective"]) and info["demo_transitions"] > 0  # greedy's days
     assert env.kept_day is None  # nothing infeasible for self-imitation to start from
+
+
+def _heldout_member(k: int):
+    """Held-out member ``k`` of bench/bench_generalist.py as a problem, with exact's objective."""
+    from pathlib import Path
+
+    from uav_twin.policies.planners import default_mapping
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "generalist_heldout.json"
+    member = json.loads(path.read_text())["members"][k]
+    scenario = Scenario.from_dict(member["scenario"])
+    return make_problem(scenario, default_mapping(24)[0]).starting_from(member["start_wh"]), member["exact"]
+
+
+def _tiny(problem, warm: str):
+    from uav_twin.policies.actor.learners import PRESETS, agent_class
+    from uav_twin.policies.p3.vecenv import P3VecEnv
+
+    config = PRESETS["model-pi"].replace(warm_start=warm, net_arch=(16, 16), n_envs=4)
+    env = P3VecEnv(problem, 4, repair=config.repair, order=config.order)
+    return agent_class(config).from_config(env, config), env
+
+
+def test_where_the_generalists_day_breaks_a_constraint_greedy_through_its_repair_is_the_day():
+    """Held-out member 7: the generalist's day is infeasible, greedy's through the generalist's
+    repair is not; that day, improved by exchange, is the one cloned and kept."""
+    from uav_twin.policies.actor.plan import ddpg_schedule
+    from uav_twin.policies.actor.warm import warm_start_generalist
+    from uav_twin.policies.p3.day import base_day, greedy_base
+    from uav_twin.policies.planners import FAMILY_DDPG_MODEL
+
+    problem, exact = _heldout_member(7)
+    assert not problem.evaluate(ddpg_schedule(problem, FAMILY_DDPG_MODEL)[0]).feasible
+    fallback = problem.evaluate(base_day(problem, greedy_base(problem), "promote-rollout", "battery"))
+    assert fallback.feasible
+    model, env = _tiny(problem, "generalist")
+    info = warm_start_generalist(model, problem, env, episodes=8, bc_steps=20, critic_steps=20)
+    assert info["generalist_day"] == 0.0
+    assert fallback.objective - 1e-6 <= info["generalist_objective"] <= exact + 1e-6
+    assert env.kept_day is not None and env.kept_day.objective == pytest.approx(info["generalist_objective"])
+
+
+def test_the_best_warm_start_keeps_the_better_of_the_rollout_and_generalist_days():
+    from uav_twin.policies.actor.warm import warm_start_best
+
+    problem, exact = _heldout_member(2)  # the rollout planner's day is ahead of the generalist's here
+    model, env = _tiny(problem, "best")
+    info = warm_start_best(model, problem, env, episodes=8, bc_steps=20, critic_steps=20)
+    r, g = info["rollout_candidate"], info["generalist_candidate"]
+    assert np.isfinite(r) and np.isfinite(g) and r > g
+    assert info["best_objective"] == pytest.approx(r) and info["best_objective"] <= exact + 1e-6
+    assert env.kept_day.objective == pytest.approx(r)
+    four = make_problem(Scenario().override(**{"fleet.n_uavs": 4}), synthetic_mapping(4, PROFILE))
+    model, env = _tiny(four, "best")  # outside the generalist's family: the rollout day alone
+    info = warm_start_best(model, four, env, episodes=8, bc_steps=20, critic_steps=20)
+    assert np.isnan(info["generalist_candidate"]) and info["best_objective"] == info["rollout_candidate"]

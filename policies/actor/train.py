@@ -27,7 +27,12 @@ from uav_twin.policies.actor.learners import agent_class, config_from_dict
 from uav_twin.policies.actor.model import ModelMeta, save_actor
 from uav_twin.policies.actor.plan import rollout, torch_act_fn
 from uav_twin.policies.actor.run import TrainRun
-from uav_twin.policies.actor.warm import warm_start_generalist, warm_start_greedy, warm_start_rollout
+from uav_twin.policies.actor.warm import (
+    warm_start_best,
+    warm_start_generalist,
+    warm_start_greedy,
+    warm_start_rollout,
+)
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.ddpg.agent import ClippedDDPG
 from uav_twin.policies.ddpg.config import DDPGConfig
@@ -40,6 +45,7 @@ WARM_STARTS = {
     "greedy": warm_start_greedy,
     "rollout": warm_start_rollout,
     "generalist": warm_start_generalist,
+    "best": warm_start_best,
 }
 EVAL_HEADER = "episode,wall_s,objective_repair,feasible_repair,objective_raw,feasible_raw\n"
 

@@ -1,6 +1,7 @@
 """The warm starts (stated options, not the paper): ``warm_start="greedy"`` clones the greedy
-baseline's days; ``warm_start="rollout"`` and ``"generalist"`` clone one day (the rollout
-planner's, the shipped generalist's) and make it the day self-imitation starts from."""
+baseline's days; ``warm_start="rollout"``, ``"generalist"`` and ``"best"`` clone one day (the
+rollout planner's, the shipped generalist's, the better of the two) and make it the day
+self-imitation starts from."""
 
 from __future__ import annotations
 
@@ -121,21 +122,73 @@ def warm_start_generalist(
     family actor conditioned on this scenario, through its repair, milliseconds) by
     :func:`warm_start_day`: the one-scenario actor starts where the generalist plans and training
     goes on from there (``train_actor`` refuses a scenario outside the generalist's family first,
-    :func:`check_generalist_fits`); where the generalist's day is infeasible, the greedy warm
-    start's cloning instead."""
+    :func:`check_generalist_fits`).  Where the generalist's day is infeasible, greedy's day through
+    the generalist's repair (promote-rollout) is the day (``generalist_day`` 0 instead of 1); where
+    that is infeasible too, the greedy warm start's cloning."""
     from uav_twin.policies.actor.plan import ddpg_schedule
+    from uav_twin.policies.p3.day import base_day, greedy_base
     from uav_twin.policies.planners import FAMILY_DDPG_MODEL
 
     t0 = time.perf_counter()
     day, _ = ddpg_schedule(problem, FAMILY_DDPG_MODEL)  # its family check raises outside the family
     plan_s = time.perf_counter() - t0
+    source = 1.0
+    if not problem.evaluate(day).feasible:  # greedy through the generalist's own repair instead
+        day, source = base_day(problem, greedy_base(problem), "promote-rollout", "battery"), 0.0
     if not problem.evaluate(day).feasible:
         return {
             **warm_start_greedy(model, problem, env, seed=seed, **kw),
             "generalist_objective": float("nan"),
         }
     info = warm_start_day(model, problem, env, day, seed=seed, **kw)
-    return {"generalist_objective": info.pop("day_objective"), "generalist_s": plan_s, **info,
+    return {"generalist_objective": info.pop("day_objective"), "generalist_day": source,
+            "generalist_s": plan_s, **info, "warm_s": time.perf_counter() - t0}  # fmt: skip
+
+
+def warm_start_best(
+    model: ClippedDDPG, problem: P3Problem, env: P3VecEnv, *, seed: int = 0, **kw: Any
+) -> dict[str, float]:
+    """Warm start from the better of two days by :func:`warm_start_day`: the rollout planner's
+    (as :func:`warm_start_rollout`) and, where the shipped generalist's family holds the scenario,
+    the generalist's (as :func:`warm_start_generalist`), each first improved by pairwise exchange
+    as the env flies it.  ``rollout_candidate`` and ``generalist_candidate`` are the two improved
+    days' objectives (NaN: none, or infeasible), ``best_objective`` the kept one's.  Where neither is
+    feasible, the greedy warm start's cloning."""
+    from uav_twin.policies.actor.model import load_meta
+    from uav_twin.policies.actor.plan import FamilyMismatchError, check_fits, ddpg_schedule
+    from uav_twin.policies.exchange import exchange_schedule
+    from uav_twin.policies.planners import FAMILY_DDPG_MODEL
+    from uav_twin.policies.rollout.fortified import best_of_greedy_starts
+
+    t0 = time.perf_counter()
+    days: dict[str, np.ndarray] = {}
+    k, runs = best_of_greedy_starts(problem)
+    if runs[k].feasible:
+        days["rollout"] = runs[k].schedule
+    try:
+        check_fits(problem, load_meta(FAMILY_DDPG_MODEL), FAMILY_DDPG_MODEL)
+        days["generalist"] = ddpg_schedule(problem, FAMILY_DDPG_MODEL)[0]
+    except FamilyMismatchError:
+        pass
+    flown = lambda d: flown_day(problem, env.repair_mode, d)  # noqa: E731
+    better = {
+        name: exchange_schedule(problem, d, flown=flown)
+        for name, d in days.items()
+        if problem.evaluate(d).feasible
+    }
+    cands = {
+        f"{n}_candidate": better[n].objective if n in better else float("nan")
+        for n in ("rollout", "generalist")
+    }
+    if not better:
+        return {
+            **warm_start_greedy(model, problem, env, seed=seed, **kw),
+            "best_objective": float("nan"),
+            **cands,
+        }
+    name = max(better, key=lambda n: better[n].objective)
+    info = warm_start_day(model, problem, env, better[name].schedule, seed=seed, **kw)
+    return {"best_objective": info.pop("day_objective"), **cands, **info,
             "warm_s": time.perf_counter() - t0}  # fmt: skip
 
 
@@ -170,6 +223,10 @@ def warm_start_day(
 ) -> dict[str, float]:
     """Warm start from one feasible day (levels [T, N] in UAV order).
 
+    0. The day is first improved by pairwise exchange (:mod:`policies.exchange`: which UAV flies
+       which part of it, the hourly counts kept; seconds), keeping only moves the env's repair
+       flies as they are; ``day_objective`` is the improved day's, ``exchange_gain`` what the
+       exchange added.
     1. The day and ``episodes`` noisy copies of it (as :func:`warm_start_greedy`) go into the buffer.
     2. Behaviour cloning of the actor on the day's states until it picks the day's level in every
        slot and hour with a margin (so that its raw day is the day; at most ``bc_steps`` x 4
@@ -178,6 +235,10 @@ def warm_start_day(
     3. The day becomes the env's kept day: self-imitation (``sil_weight``) pulls the actor to it,
        and the return-then-explore episodes search around it, until a training day beats it.
     """
+    from uav_twin.policies.exchange import exchange_schedule
+
+    polished = exchange_schedule(problem, day, flown=lambda d: flown_day(problem, env.repair_mode, d))
+    day = polished.schedule
     rng = np.random.default_rng(seed + 54321)
     _, _, kept = _noisy_days(
         model,
@@ -195,10 +256,20 @@ def warm_start_day(
     env.kept_day = kept
     return {
         "day_objective": kept.objective,
+        "exchange_gain": polished.objective - polished.start_objective,
         "demo_transitions": float(model.buffer.pos * env.num_envs),
         "bc_steps": float(steps),
         "bc_loss": loss,
     }
+
+
+def flown_day(problem: P3Problem, repair: str, day: np.ndarray) -> np.ndarray:
+    """The levels [T, N] (UAV order) a training env with ``repair`` flies when asked for ``day``."""
+    from uav_twin.policies.p3.day import fly
+
+    b = P3Batch(problem, 1, repair=repair, order="battery")
+    b.reset()
+    return fly(b, lambda bb: np.broadcast_to(day[bb.t], bb.e.shape)).levels[:, 0]
 
 
 def _clone_day(mu: Any, day: KeptDay, bc_steps: int) -> tuple[int, float]:

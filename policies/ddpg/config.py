@@ -17,7 +17,7 @@ from uav_twin.policies.p3.env import ORDERS, REPAIR_MODES
 
 STORE_ACTIONS = ("applied", "chosen", "raw")
 START_CHOICES = ("full", "random", "steady")
-WARM_STARTS = ("none", "greedy", "rollout", "generalist")
+WARM_STARTS = ("none", "greedy", "rollout", "generalist", "best")
 
 
 @dataclass(frozen=True)
@@ -84,9 +84,10 @@ class DDPGConfig(Config):
     preact_margin: float = option(0.0, "preact_l2 applies beyond this |pre-tanh output| only", at_least(0))
     warm_start: str = option(
         "none",
-        "greedy: clone greedy demonstrations and fit the critic to them first; rollout / generalist: the "
-        "same with one day, the rollout planner's / the shipped generalist's (--model family), which "
-        "self-imitation then starts from (one scenario)",
+        "greedy: clone greedy demonstrations and fit the critic to them first; rollout / generalist / "
+        "best: the same with one day, the rollout planner's / the shipped generalist's (--model family) / "
+        "the better of the two, improved by pairwise exchange, which self-imitation then starts from "
+        "(one scenario)",
         one_of(*WARM_STARTS),
     )
     dagger_rounds: int = option(

@@ -178,7 +178,7 @@ def check_family_config(config: DDPGConfig) -> None:
             "--start-battery steady trains for one scenario's steady state (train --scenario FILE "
             "--start-battery steady); a generalist draws its start batteries from the family"
         )
-    if config.warm_start in ("rollout", "generalist"):
+    if config.warm_start in ("rollout", "generalist", "best"):
         raise UavTwinError(
             f"--warm-start {config.warm_start} clones one scenario's day: use --warm-start greedy "
             "with --family"

@@ -45,6 +45,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="ddpg: improve the actor's day by fortified rollout with the actor as base (seconds)",
     )
     p.add_argument(
+        "--exchange",
+        action="store_true",
+        help="any planner: then improve the day by pairwise exchange (which UAV flies which part of the "
+        "day; the hourly counts kept, about a second)",
+    )
+    p.add_argument(
         "--periodic",
         action="store_true",
         help="a steady-state day: start batteries chosen, the day ends on the ground at least as full, "
@@ -186,6 +192,7 @@ def run(args: argparse.Namespace) -> int:
         raise UavTwinError(f"--{'model' if args.model else 'refine'}: only used with --policy ddpg")
     if args.policy == "rollout":
         kw = {"progress": lambda line: print(line, file=sys.stderr, flush=True)}
+    kw["exchange"] = args.exchange
     if scenario.fleet.n_hours > 24 and "progress" not in kw:
         kw["progress"] = lambda line: print(f"uav-twin plan: {line}", file=sys.stderr, flush=True)
     prob = make_problem(scenario, mapping)

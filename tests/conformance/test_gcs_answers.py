@@ -252,6 +252,23 @@ def _stalled_upload(gs: Station, ap: str, sent: int, out_of_sequence: bool) -> d
     }
 
 
+def _stalled_both(answers: dict[str, Station], ap: str, sent: int, out_of_sequence: bool) -> dict:
+    """:func:`_stalled_upload` on the twin and on the SITL vehicle.  A STATUSTEXT is best effort on
+    the SITL build's link (PX4 publishes its texts on the mavlink_log uORB topic, a queue of 8 that
+    drops the oldest when full, and each goes out as one UDP datagram), so where the SITL vehicle
+    sent only some of the twin's texts and everything else agrees, its upload is
+    stalled again, up to twice, and the run that has them all is kept."""
+    got = {k: _stalled_upload(answers[k], ap, sent, out_of_sequence) for k in KINDS}
+    for _ in range(2):
+        tw, si = got["twin"], got["sitl"]
+        lost = set(si["texts"]) < set(tw["texts"])
+        rest = {k for k in tw if k not in ("texts", "give up") and tw[k] != si[k]}
+        if not lost or rest:
+            break
+        got["sitl"] = _stalled_upload(answers["sitl"], ap, sent, out_of_sequence)
+    return got
+
+
 def _asked_after_first_ack(kinds: list[tuple]) -> list[int]:
     """The seqs asked for after the first MISSION_ACK (all of them without one)."""
     first = next((i for i, k in enumerate(kinds) if k[0] == "MISSION_ACK"), -1)
@@ -267,7 +284,7 @@ def _same_give_up(got: dict) -> None:
 @BOTH
 def test_item_out_of_sequence(answers) -> None:
     ap = _autopilot(answers)
-    got = {k: _stalled_upload(answers[k], ap, 0, out_of_sequence=True) for k in KINDS}
+    got = _stalled_both(answers, ap, 0, out_of_sequence=True)
     _same_give_up(got)
     first = ("MISSION_ACK", M.MAV_MISSION_INVALID_SEQUENCE) if ap == AP else None
     assert got["sitl"]["first ack"] == first and got["sitl"]["asked after it"] == [0]
@@ -276,7 +293,7 @@ def test_item_out_of_sequence(answers) -> None:
 @BOTH
 def test_upload_abandoned_half_way(answers) -> None:
     ap = _autopilot(answers)
-    got = {k: _stalled_upload(answers[k], ap, 1, out_of_sequence=False) for k in KINDS}
+    got = _stalled_both(answers, ap, 1, out_of_sequence=False)
     _same_give_up(got)
     cancelled = [("MISSION_ACK", M.MAV_MISSION_OPERATION_CANCELLED)]
     assert got["sitl"]["acks"] == (cancelled if ap == AP else []) and got["sitl"]["asked"] == [1]

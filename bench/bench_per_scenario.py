@@ -14,8 +14,9 @@ docs/p3.md); its model goes to ``OUT/member-K``.  Rows are written to ``--json``
 Per member: the kept actor's day through its training repair and raw (no repair), both by
 twin.model.evaluate, as shares of exact; greedy's share beside them; with a warm start from one
 day (``rollout``, ``generalist``: the shipped generalist's day, which the training fine-tunes,
-``best``: the better of the two), that day's share (after the warm start's pairwise exchange); episodes and wall time.  ``--png`` draws the held-out shares as a box plot with the
-98 % and 99 % lines: the planners of a ``bench_generalist.py --json`` file (``--compare``: greedy,
+``best``: the better of the two), that day's share (after the warm start's pairwise exchange);
+episodes and wall time.  ``--png`` draws the held-out shares as a box plot with the 98 % and 99 %
+lines: the planners of a ``bench_generalist.py --json`` file (``--compare``: greedy,
 the generalist, rollout where it was run) beside this run's trainings and those of other runs of
 this bench (``--also``), each labelled by its warm start.
 """

@@ -117,9 +117,10 @@ def bench(args: argparse.Namespace) -> dict:
         g = p.evaluate(greedy_schedule(p))
         row["greedy"] = g.objective / ex if g.feasible else float("nan")
         rep = "floor" if meta.config.repair == "none" else meta.config.repair  # the generalist's own
-        gr = p.evaluate(base_day(p, greedy_base(p), rep, "battery"))  # what the repair alone gives greedy
+        gr_day = base_day(p, greedy_base(p), rep, "battery")  # what the repair alone gives greedy
+        gr = p.evaluate(gr_day)
         row["greedy+repair"] = gr.objective / ex if gr.feasible else float("nan")
-        row["greedy+repair+exchange"] = _exchanged(p, base_day(p, greedy_base(p), rep, "battery"), ex)
+        row["greedy+repair+exchange"] = _exchanged(p, gr_day, ex)
         if args.refine:
             t0 = time.perf_counter()
             ev_r = p.evaluate(ddpg_schedule(p, args.model, refine=True)[0])

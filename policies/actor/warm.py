@@ -12,6 +12,7 @@ import numpy as np
 
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.ddpg.agent import ClippedDDPG
+from uav_twin.policies.exchange import ExchangeResult, exchange_schedule
 from uav_twin.policies.greedy import greedy_levels
 from uav_twin.policies.p3.env import P3Batch, level_to_action
 from uav_twin.policies.p3.vecenv import KeptDay, P3VecEnv
@@ -104,15 +105,22 @@ def warm_start_rollout(
     """Warm start from the rollout planner's day (``plan --policy rollout``: fortified rollout from
     three greedy bases, seconds at N = 15-24) by :func:`warm_start_day`.  Where the rollout planner
     finds no feasible day, the greedy warm start's cloning instead."""
+    t0 = time.perf_counter()
+    day = _rollout_day(problem)
+    if day is None:
+        return {**warm_start_greedy(model, problem, env, seed=seed, **kw), "rollout_objective": float("nan")}
+    rollout_s = time.perf_counter() - t0
+    info = warm_start_day(model, problem, env, day, seed=seed, **kw)
+    return {"rollout_objective": info.pop("day_objective"), "rollout_s": rollout_s, **info,
+            "warm_s": time.perf_counter() - t0}  # fmt: skip
+
+
+def _rollout_day(problem: P3Problem) -> np.ndarray | None:
+    """The rollout planner's day (the best of its greedy starts), or None where none is feasible."""
     from uav_twin.policies.rollout.fortified import best_of_greedy_starts
 
-    t0 = time.perf_counter()
     k, runs = best_of_greedy_starts(problem)
-    if not runs[k].feasible:
-        return {**warm_start_greedy(model, problem, env, seed=seed, **kw), "rollout_objective": float("nan")}
-    info = warm_start_day(model, problem, env, runs[k].schedule, seed=seed, **kw)
-    return {"rollout_objective": info.pop("day_objective"), "rollout_s": runs[k].wall_s, **info,
-            "warm_s": time.perf_counter() - t0}  # fmt: skip
+    return runs[k].schedule if runs[k].feasible else None
 
 
 def warm_start_generalist(
@@ -154,27 +162,20 @@ def warm_start_best(
     as the env flies it.  ``rollout_candidate`` and ``generalist_candidate`` are the two improved
     days' objectives (NaN: none, or infeasible), ``best_objective`` the kept one's.  Where neither is
     feasible, the greedy warm start's cloning."""
-    from uav_twin.policies.actor.model import load_meta
-    from uav_twin.policies.actor.plan import FamilyMismatchError, check_fits, ddpg_schedule
-    from uav_twin.policies.exchange import exchange_schedule
-    from uav_twin.policies.planners import FAMILY_DDPG_MODEL
-    from uav_twin.policies.rollout.fortified import best_of_greedy_starts
+    from uav_twin.policies.actor.plan import ddpg_schedule
 
     t0 = time.perf_counter()
-    days: dict[str, np.ndarray] = {}
-    k, runs = best_of_greedy_starts(problem)
-    if runs[k].feasible:
-        days["rollout"] = runs[k].schedule
+    days = {"rollout": _rollout_day(problem)}
     try:
-        check_fits(problem, load_meta(FAMILY_DDPG_MODEL), FAMILY_DDPG_MODEL)
-        days["generalist"] = ddpg_schedule(problem, FAMILY_DDPG_MODEL)[0]
-    except FamilyMismatchError:
-        pass
-    flown = lambda d: flown_day(problem, env.repair_mode, d)  # noqa: E731
+        generalist = check_generalist_fits(problem)
+    except UavTwinError:  # outside the generalist's family: the rollout day alone
+        generalist = None
+    if generalist is not None:
+        days["generalist"] = ddpg_schedule(problem, generalist)[0]
     better = {
-        name: exchange_schedule(problem, d, flown=flown)
+        name: _exchanged(problem, env, d)
         for name, d in days.items()
-        if problem.evaluate(d).feasible
+        if d is not None and problem.evaluate(d).feasible
     }
     cands = {
         f"{n}_candidate": better[n].objective if n in better else float("nan")
@@ -187,7 +188,7 @@ def warm_start_best(
             **cands,
         }
     name = max(better, key=lambda n: better[n].objective)
-    info = warm_start_day(model, problem, env, better[name].schedule, seed=seed, **kw)
+    info = warm_start_day(model, problem, env, days[name], seed=seed, improved=better[name], **kw)
     return {"best_objective": info.pop("day_objective"), **cands, **info,
             "warm_s": time.perf_counter() - t0}  # fmt: skip
 
@@ -220,13 +221,14 @@ def warm_start_day(
     bc_steps: int = 1500,
     critic_steps: int = 1000,
     seed: int = 0,
+    improved: ExchangeResult | None = None,
 ) -> dict[str, float]:
     """Warm start from one feasible day (levels [T, N] in UAV order).
 
     0. The day is first improved by pairwise exchange (:mod:`policies.exchange`: which UAV flies
        which part of it, the hourly counts kept; seconds), keeping only moves the env's repair
-       flies as they are; ``day_objective`` is the improved day's, ``exchange_gain`` what the
-       exchange added.
+       flies as they are (``improved``: that search's result for ``day``, already run);
+       ``day_objective`` is the improved day's, ``exchange_gain`` what the exchange added.
     1. The day and ``episodes`` noisy copies of it (as :func:`warm_start_greedy`) go into the buffer.
     2. Behaviour cloning of the actor on the day's states until it picks the day's level in every
        slot and hour with a margin (so that its raw day is the day; at most ``bc_steps`` x 4
@@ -235,9 +237,7 @@ def warm_start_day(
     3. The day becomes the env's kept day: self-imitation (``sil_weight``) pulls the actor to it,
        and the return-then-explore episodes search around it, until a training day beats it.
     """
-    from uav_twin.policies.exchange import exchange_schedule
-
-    polished = exchange_schedule(problem, day, flown=lambda d: flown_day(problem, env.repair_mode, d))
+    polished = improved if improved is not None else _exchanged(problem, env, day)
     day = polished.schedule
     rng = np.random.default_rng(seed + 54321)
     _, _, kept = _noisy_days(
@@ -261,6 +261,11 @@ def warm_start_day(
         "bc_steps": float(steps),
         "bc_loss": loss,
     }
+
+
+def _exchanged(problem: P3Problem, env: P3VecEnv, day: np.ndarray) -> ExchangeResult:
+    """``day`` improved by pairwise exchange, keeping the moves ``env``'s repair flies as they are."""
+    return exchange_schedule(problem, day, flown=lambda d: flown_day(problem, env.repair_mode, d))
 
 
 def flown_day(problem: P3Problem, repair: str, day: np.ndarray) -> np.ndarray:

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uav_twin.policies.common.problem import P3Problem
+from uav_twin.policies.p3.env import safe_end_wh
 from uav_twin.twin.model.physics import GROUND
 
 _TOL = 1e-9  # the evaluator's own tolerance on C3.1 and the empty battery, Wh
@@ -55,7 +56,7 @@ def _suffix_energy(
 
     ``e_start`` [N] is each battery at the start of hour ``t1`` in ``sched``.  ``landing_margin``:
     each hour must also leave the battery enough to land in the next and stay above E_min there
-    (the feasibility repair's *safe*, :func:`policies.p3.env.repair_levels`).
+    (the feasibility repair's *safe*, :func:`policies.p3.env.safe_end_wh`).
     """
     tab = problem.table
     T, N = sched.shape
@@ -78,9 +79,7 @@ def _suffix_energy(
         a = lanes[..., h]
         e, stored, used, low = tab.step(t1 + h, prev, a, e)
         net += stored - used
-        need = tab.e_min_wh[a]
-        if landing_margin and t1 + h + 1 < T:
-            need = np.maximum(need, tab.e_min_wh[GROUND] + tab.used_wh[t1 + h + 1, a, GROUND])
+        need = safe_end_wh(tab, t1 + h, a, T) if landing_margin else tab.e_min_wh[a]
         ok &= (e >= need - _TOL) & (low >= -_TOL)
         prev = a
     K = H
@@ -135,8 +134,9 @@ def exchange_schedule(
                 for q in idx[np.argsort(-gain[idx])[:tries]]:
                     s2 = _apply(s, int(i[q]), int(j[q]), t1, int(t2[q]))
                     ev2 = problem.evaluate(s2)
-                    kept = flown is None or bool((flown(s2) == s2).all())
-                    if ev2.feasible and ev2.objective > val + _GAIN and kept:
+                    if not (ev2.feasible and ev2.objective > val + _GAIN):
+                        continue
+                    if flown is None or (flown(s2) == s2).all():  # the env flies it as it is
                         s, ev, val = s2, ev2, float(ev2.objective)
                         moves, gained = moves + 1, True
                         break

@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.twin.model.evaluate import hour_objective, misses_end_target
-from uav_twin.twin.model.physics import CHARGE, GROUND, SERVE
+from uav_twin.twin.model.physics import CHARGE, GROUND, SERVE, TransitionTable
 
 _TOL = 1e-9
 #: the env's repair of the agent's levels (not the paper; see :func:`repair_levels`)
@@ -138,6 +138,16 @@ def state_from_obs(
     return e, lv, np.clip(t, 0, T)
 
 
+def safe_end_wh(tab: TransitionTable, t: int, levels: Any, n_hours: int) -> Any:
+    """The least battery (Wh) at the end of hour ``t`` of ``n_hours`` at ``levels`` (int or array)
+    that the repair calls safe: E_min of the level and, where another hour follows, enough to land
+    in it and stay above E_min of the ground there."""
+    need = tab.e_min_wh[levels]
+    if t + 1 < n_hours:
+        need = np.maximum(need, tab.e_min_wh[GROUND] + tab.used_wh[t + 1, levels, GROUND])
+    return need
+
+
 def repair_levels(
     problem: P3Problem,
     t: NDArray | int,
@@ -195,10 +205,7 @@ def repair_levels(
     for a in range(3):
         ea, _, _, low = tab.step(tt, prev2, np.full((B, N), a), e2)
         e_end[a] = ea
-        need = tab.e_min_wh[a]
-        if t0 + 1 < T:
-            need = max(need, tab.e_min_wh[GROUND] + tab.used_wh[t0 + 1, a, GROUND])
-        ok[a] = (ea >= need - _TOL) & (low >= -_TOL)
+        ok[a] = (ea >= safe_end_wh(tab, t0, a, T) - _TOL) & (low >= -_TOL)
     pays = bool(problem.pays[t0])
     pays_next = bool(problem.pays[t0 + 1]) if t0 + 1 < T else False
     if not pays and not pays_next:

@@ -108,6 +108,30 @@ def test_conditioned_observation_carries_the_scenario():
     assert not np.array_equal(Conditioner(fam, p2)(plain2), x0)
 
 
+def test_observation_marks_the_floor_slots_and_the_uavs_that_can_serve():
+    from uav_twin.policies.p3.env import safe_end_wh
+    from uav_twin.twin.model.physics import GROUND, SERVE
+
+    fam = load_family(None)
+    mp = synthetic_mapping(24, PROFILE)
+    p = make_problem(Scenario().override(**{"fleet.n_uavs": 16, "service.p_min": 0.9}), mp)
+    t = int(np.argmax(p.min_serving))
+    floor = int(p.min_serving[t])
+    assert floor > 0
+    tab, cap = p.table, float(p.table.capacity_wh)
+    need = float(safe_end_wh(tab, t, SERVE, p.n_hours))
+    # the least start (Wh, from the ground) that ends a served hour at the safe end
+    e_low = need + float(tab.used_wh[t, GROUND, SERVE]) - float(tab.harvest_wh[t, GROUND, SERVE])
+    plain = np.zeros((1, 2 * 16 + 1), dtype=np.float32)
+    plain[0, :8] = min(1.0, (e_low + 30.0) / cap)  # eight can serve this hour and land after it
+    plain[0, 8:16] = (e_low - 30.0) / cap  # eight cannot
+    plain[0, 32] = t / 24
+    x = Conditioner(fam, p)(plain)[0]
+    thermo, safe = x[-2 * 24 : -24], x[-24:]
+    assert thermo.sum() == floor and thermo[:floor].all()
+    assert safe[:8].all() and not safe[8:].any()
+
+
 def test_family_env_keeps_gymnasium_api(tmp_path):
     from gymnasium.utils.env_checker import check_env
 
@@ -249,3 +273,61 @@ def test_dagger_rounds_refine_the_greedy_warm_start_of_a_family(tmp_path, capsys
         assert main(["train", *argv, "--dagger-rounds", "2", "--episodes", "1", "--out", str(out)]) == 2
         err = capsys.readouterr().err.strip()
         assert words in err and len(err.splitlines()) == 1 and not out.exists()
+
+
+def test_teacher_labels_of_interchangeable_uavs_are_sorted_and_fly_the_same_hour():
+    from uav_twin.policies.family.train import _canonical_centres
+    from uav_twin.policies.greedy import greedy_levels
+    from uav_twin.policies.p3.env import P3Batch, action_to_levels, apply_repair, level_to_action
+
+    e = np.array([[400.0, 400.0, 400.0, 400.0, 250.0, 250.0]])
+    prev = np.array([[2, 2, 2, 2, 1, 1]])
+    perm = np.arange(6)[None]
+    y = _canonical_centres(e, prev, perm, np.array([[2, 1, 0, 1, 2, 1]]), 8)
+    assert np.array_equal(action_to_levels(y[0, :6]), [1, 1, 2, 0, 1, 2]) and not y[0, 6:].any()
+    y = _canonical_centres(e, np.array([[2, 1, 2, 1, 0, 1]]), perm, np.array([[2, 1, 0, 1, 2, 1]]), 6)
+    assert np.array_equal(action_to_levels(y[0]), [2, 1, 0, 1, 2, 1])  # no two alike: unchanged
+    # on a fleet that starts alike, greedy through the promote-rollout repair picks among alike
+    # UAVs in hour 12; the sorted labels fly the same hour as the teacher's own
+    mp = synthetic_mapping(12, PROFILE)
+    p = make_problem(Scenario().override(**{"fleet.n_uavs": 12, "service.p_min": 0.9}), mp)
+    b = P3Batch(p, 1, repair="promote-rollout", order="battery")
+    for t in range(12):
+        b.step_levels(greedy_levels(p, t, b.prev, b.e))
+    lv = apply_repair(p, "promote-rollout", 12, b.prev, b.e, greedy_levels(p, 12, b.prev, b.e))
+    perm = b.slots()
+    slot_lv = np.take_along_axis(lv, perm, axis=1)
+    canon = action_to_levels(_canonical_centres(b.e, b.prev, perm, slot_lv, 12))
+    assert not np.array_equal(canon, slot_lv)  # the teacher's levels were not in the sorted order
+    flown = []
+    for agent in (slot_lv, canon):
+        c = P3Batch(p, 1, repair="none", order="battery")
+        c.t, c.e, c.prev = b.t, b.e.copy(), b.prev.copy()
+        _, _, _, comps = c.step(level_to_action(agent))
+        flown.append((float(comps["objective"][0]), sorted(zip(np.round(c.e[0], 6), c.prev[0], strict=True))))
+    assert flown[0][0] == pytest.approx(flown[1][0], rel=1e-12) and flown[0][1] == flown[1][1]
+
+
+def test_a_generalist_trained_on_another_observation_length_is_one_line(tmp_path, capsys):
+    import shutil
+
+    import torch as th
+
+    from uav_twin.policies.actor.model import build_actor, load_meta
+    from uav_twin.policies.planners import DEFAULT_MAPPING, FAMILY_DDPG_MODEL
+
+    if not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file():
+        pytest.skip("no shipped generalist / mapping")
+    meta = load_meta(FAMILY_DDPG_MODEL)
+    old = tmp_path / "old"
+    old.mkdir()
+    shutil.copyfile(FAMILY_DDPG_MODEL / "meta.json", old / "meta.json")
+    short = meta.obs_dim - 2 * meta.n_uavs  # the observation without the per-slot floor and safety parts
+    th.save(build_actor(short, meta.n_uavs, meta.config.net_arch).state_dict(), old / "actor.pt")
+    member = _member_file(tmp_path, "in.toml", **{"fleet.n_uavs": 20})
+    out = tmp_path / "plan.json"
+    rc = main(["plan", "--policy", "ddpg", "--model", str(old), "--scenario", str(member), "--out", str(out)])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and sum("error:" in line for line in lines) == 1 and not out.exists()
+    assert f"reads {short} observation values" in lines[-1] and str(meta.obs_dim) in lines[-1]
+    assert "uav-twin train" in lines[-1]

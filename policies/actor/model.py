@@ -196,7 +196,17 @@ def load_actor(model_dir: str | Path) -> tuple[Any, ModelMeta]:
     actor_p = Path(model_dir) / "actor.pt"
     mu = build_actor(meta.obs_dim, meta.n_uavs, meta.config.net_arch)
     try:
-        mu.load_state_dict(th.load(actor_p, map_location="cpu", weights_only=True))
+        state = th.load(actor_p, map_location="cpu", weights_only=True)
+        reads = next(iter(state.values())).shape[-1]
+        if reads != meta.obs_dim:
+            kind = "conditioned (family)" if meta.family is not None else "plain P3"
+            raise UavTwinError(
+                f"{actor_p}: the actor reads {reads} observation values, this version's {kind} "
+                f"observation has {meta.obs_dim}; train it again with this version ('uav-twin train')"
+            )
+        mu.load_state_dict(state)
+    except UavTwinError:
+        raise
     except Exception as err:
         raise UavTwinError(
             f"{actor_p}: cannot load the actor ({type(err).__name__}: {err})".splitlines()[0]

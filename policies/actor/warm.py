@@ -299,19 +299,28 @@ def _clone_day(mu: Any, day: KeptDay, bc_steps: int) -> tuple[int, float]:
     return step, float(loss.item())
 
 
-def clone_actor(model: ClippedDDPG, X: Any, Y: Any, *, steps: int, batch: int, seed: int) -> float:
+def clone_actor(
+    model: ClippedDDPG, X: Any, Y: Any, *, steps: int, batch: int, seed: int, mask: Any = None
+) -> float:
     """Behaviour cloning of the actor on states ``X`` -> actions ``Y`` (MSE, Adam 1e-3, ``batch``
-    samples a step), the target actor copied from it.  Returns the last cloning loss."""
+    samples a step), the target actor copied from it; ``mask`` (like ``Y``, 0 or 1) keeps only the
+    actions it marks in the loss (a generalist's empty slots, whose actions are dropped).  Returns
+    the last cloning loss."""
     import torch as th
 
     Xa, Ya = th.as_tensor(X), th.as_tensor(Y)
+    Ma = None if mask is None else th.as_tensor(mask, dtype=Ya.dtype)
     mu = model.actor.mu
     opt = th.optim.Adam(mu.parameters(), lr=1e-3)
     g = th.Generator().manual_seed(seed)
     loss = th.tensor(0.0)
     for _ in range(steps):
         idx = th.randint(0, Xa.shape[0], (batch,), generator=g)
-        loss = th.nn.functional.mse_loss(mu(Xa[idx]), Ya[idx])
+        if Ma is None:
+            loss = th.nn.functional.mse_loss(mu(Xa[idx]), Ya[idx])
+        else:
+            m = Ma[idx]
+            loss = (((mu(Xa[idx]) - Ya[idx]) ** 2) * m).sum() / m.sum().clamp(min=1.0)
         opt.zero_grad()
         loss.backward()
         opt.step()

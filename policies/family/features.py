@@ -21,6 +21,12 @@ floor per hour                  T      each hour's fewest serving UAVs meeting p
 served-users curve, this hour   S + 1  users served by m = 0..S serving UAVs / this hour's users
 this hour                       3      harvest / E_cap, fewest serving UAVs for 100 % / S,
                                        charging pays (0 or 1)
+floor, this hour                S      1 in the slots j < this hour's fewest serving UAVs meeting
+                                       p_min (a thermometer over the battery order), else 0
+serving is safe                 S      1 where the slot's UAV can serve this hour and end it at or
+                                       above what the repair calls safe (``policies.p3.env.
+                                       safe_end_wh``: E_min of the level, enough to land next
+                                       hour), else 0 (and 0 in an empty slot)
 ==============================  =====  ===========================================================
 """
 
@@ -33,7 +39,8 @@ from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.family.spec import PARAMS, Family, base_value
-from uav_twin.twin.model.physics import CHARGE
+from uav_twin.policies.p3.env import safe_end_wh
+from uav_twin.twin.model.physics import CHARGE, SERVE
 
 N_PARAMS = len(PARAMS)
 HOURS = 24
@@ -41,7 +48,12 @@ HOURS = 24
 
 def obs_dim(n_max: int, n_hours: int = HOURS) -> int:
     """Length of the conditioned observation for ``n_max`` slots and an ``n_hours`` day."""
-    return 3 * n_max + 1 + N_PARAMS + 9 + 3 * n_hours + (n_max + 1) + 3
+    return 5 * n_max + 1 + N_PARAMS + 9 + 3 * n_hours + (n_max + 1) + 3
+
+
+def present_flags(obs: NDArray[np.floating], n_max: int) -> NDArray[np.floating]:
+    """[B, n_max]: the presence flags of conditioned observations ``obs`` [B, obs_dim]."""
+    return np.asarray(obs)[:, 2 * n_max : 3 * n_max]
 
 
 def scenario_params(family: Family, problem: P3Problem) -> NDArray[np.float64]:
@@ -90,6 +102,7 @@ class Conditioner:
                 harvest[:, None],
                 (np.where(problem.full_serving < 0, S, problem.full_serving) / S)[:, None],
                 np.asarray(problem.pays, dtype=float)[:, None],
+                np.arange(S)[None, :] < problem.min_serving[:, None],
             ],
             axis=1,
         )
@@ -97,6 +110,8 @@ class Conditioner:
         self._hourly = np.vstack([hourly, hourly[-1:]])  # hour T (after the day): the last hour's
         self._present = np.zeros(S)
         self._present[:N] = 1.0
+        self._table = tab
+        self._heights = np.asarray(problem.scenario.heights, dtype=float) / problem.scenario.levels.charge
 
     def __call__(self, plain: NDArray[np.floating]) -> NDArray[np.float32]:
         N, S, T = self.N, self.S, self.T
@@ -110,11 +125,25 @@ class Conditioner:
         hr = self._hourly[t]
         day = np.broadcast_to(self._day, (B, self._day.size)).copy()
         day[:, N_PARAMS : N_PARAMS + 9] = hr[:, :9]
+        safe = np.zeros((B, S))
+        safe[:, :N] = self._serve_safe(plain, t)
         obs = np.concatenate(
-            [e, h, np.broadcast_to(self._present, (B, S)), plain[:, 2 * N : 2 * N + 1], day, hr[:, 9:]],
+            [e, h, np.broadcast_to(self._present, (B, S)), plain[:, 2 * N : 2 * N + 1], day, hr[:, 9:], safe],
             axis=1,
         )
         return np.clip(obs, 0.0, 1.0).astype(np.float32)
+
+    def _serve_safe(self, plain: NDArray[np.float64], t: NDArray[np.int64]) -> NDArray[np.float64]:
+        """[B, N] 1 where serving hour ``t`` from the plain state's battery and level ends the hour
+        at or above :func:`~uav_twin.policies.p3.env.safe_end_wh` and never below empty (0 after
+        the day)."""
+        N, T, tab = self.N, self.T, self._table
+        e = plain[:, :N] * tab.capacity_wh
+        prev = np.abs(plain[:, N : 2 * N, None] - self._heights[None, None, :]).argmin(axis=-1)
+        th = np.minimum(t, T - 1)[:, None]
+        e_end, _, _, low = tab.step(th, prev, SERVE, e)
+        ok = (e_end >= safe_end_wh(tab, th, SERVE, T) - 1e-9) & (low >= -1e-9) & (t[:, None] < T)
+        return ok.astype(float)
 
 
 def conditioned_act_fn(

@@ -32,7 +32,7 @@ from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.ddpg.agent import ClippedDDPG, DecayingGaussianNoise
 from uav_twin.policies.ddpg.config import DDPGConfig
 from uav_twin.policies.family.env import FamilyDraws, FamilyVecEnv
-from uav_twin.policies.family.features import Conditioner, conditioned_act_fn
+from uav_twin.policies.family.features import Conditioner, conditioned_act_fn, present_flags
 from uav_twin.policies.family.spec import Family
 from uav_twin.policies.greedy import greedy_levels
 from uav_twin.policies.p3.env import P3Batch, Repair, level_to_action
@@ -78,15 +78,16 @@ def _demonstrations(
         obs = cond(b.obs())
         for t in range(p.n_hours):
             lv = greedy_levels(p, t, b.prev, b.e)
-            perm = b.slots()
+            perm, e0, prev0 = b.slots(), b.e.copy(), b.prev.copy()
             r, comps = b.step_levels(lv)
             nxt = cond(b.obs())
+            slot_lv = np.take_along_axis(comps["levels"], perm, axis=1)
             applied = np.zeros((1, S), dtype=np.float32)
-            applied[:, : p.n_uavs] = level_to_action(np.take_along_axis(comps["levels"], perm, axis=1))
+            applied[:, : p.n_uavs] = level_to_action(slot_lv)
             reward = (r * env.reward_scale).astype(np.float32)
             trans.append((obs, nxt, applied, reward, np.array([t == p.n_hours - 1])))
             X.append(obs)
-            Y.append(applied)
+            Y.append(_canonical_centres(e0, prev0, perm, slot_lv, S))
             obs = nxt
     n = model.buffer.n_envs  # the buffer takes one row per env at a time
     for k in range(0, len(trans) - n + 1, n):
@@ -101,8 +102,33 @@ def _teacher_centres(p: P3Problem, b: P3Batch, repair: Repair, S: int) -> np.nda
     tb = P3Batch(p, 1, repair=repair, order="battery")
     tb.t, tb.e, tb.prev = b.t, b.e.copy(), b.prev.copy()
     _, comps = tb.step_levels(greedy_levels(p, b.t, b.prev, b.e))
+    perm = b.slots()
+    return _canonical_centres(b.e, b.prev, perm, np.take_along_axis(comps["levels"], perm, axis=1), S)
+
+
+#: where UAVs in the same state are given different levels, the order their slots take them in
+_CANONICAL_RANK = np.array([2, 0, 1])  # ground last, serving first, then charging (by level 0, 1, 2)
+
+
+def _canonical_centres(
+    e: np.ndarray, prev: np.ndarray, perm: np.ndarray, levels: np.ndarray, S: int
+) -> np.ndarray:
+    """[1, S] level centres of ``levels`` [1, N] (in the slots ``perm`` of UAV batteries ``e`` and
+    levels ``prev`` [1, N]), the empty slots 0, with the levels of UAVs in the same state (equal
+    battery to 1e-9 Wh and level: interchangeable) sorted serving, charging, ground within their run
+    of slots.  The teacher picks among such UAVs by index, which the actor cannot see: the day is the
+    same up to which of them is which, and the actor learns one label per state instead of their mean."""
+    key_e = np.round(np.take_along_axis(e, perm, axis=1)[0], 9)
+    key_l = np.take_along_axis(prev, perm, axis=1)[0]
+    lv = np.asarray(levels[0]).copy()
+    start = 0
+    for j in range(1, lv.size + 1):
+        if j == lv.size or key_e[j] != key_e[start] or key_l[j] != key_l[start]:
+            run = lv[start:j]
+            lv[start:j] = run[np.argsort(_CANONICAL_RANK[run], kind="stable")]
+            start = j
     y = np.zeros((1, S), dtype=np.float32)
-    y[:, : p.n_uavs] = level_to_action(np.take_along_axis(comps["levels"], b.slots(), axis=1))
+    y[:, : lv.size] = level_to_action(lv)
     return y
 
 
@@ -138,17 +164,19 @@ def clone_greedy(
     seed: int,
     dagger_rounds: int = 0,
 ) -> dict:
-    """Behaviour cloning of greedy days (MSE on the level centres, Adam 1e-3, batches of the
-    learner's ``batch_size``); then ``dagger_rounds`` rounds of DAgger (Ross et al., 2011): the
+    """Behaviour cloning of greedy days (MSE on the level centres of the fleet's slots, Adam 1e-3,
+    batches of the learner's ``batch_size``); then ``dagger_rounds`` rounds of DAgger (Ross et al., 2011): the
     actor flies ``episodes`` more drawn members, the teacher labels each state it visits, and the
     actor is fitted again on everything gathered; then ``critic_steps`` critic updates on the
-    demonstrations' transitions with the actor held still."""
+    demonstrations' transitions with the actor held still.  Each label sorts the levels of
+    interchangeable UAVs (:func:`_canonical_centres`)."""
     t0 = time.perf_counter()
     X, Y = _demonstrations(model, env, episodes, seed)
     draws = FamilyDraws(env.family, env.draws.mapping, seed + 5353, feasible_only=True)
     rounds = []
     for r in range(dagger_rounds + 1):
-        loss = clone_actor(model, X, Y, steps=steps, batch=model.batch_size, seed=seed + r)
+        present = present_flags(X, env.family.n_max)
+        loss = clone_actor(model, X, Y, steps=steps, batch=model.batch_size, seed=seed + r, mask=present)
         rounds.append({"states": float(X.shape[0]), "bc_loss": loss, "wall_s": time.perf_counter() - t0})
         if r < dagger_rounds:
             Xr, Yr = _actor_visits(model.actor.mu, env, episodes, draws)

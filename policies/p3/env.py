@@ -138,14 +138,18 @@ def state_from_obs(
     return e, lv, np.clip(t, 0, T)
 
 
-def safe_end_wh(tab: TransitionTable, t: int, levels: Any, n_hours: int) -> Any:
-    """The least battery (Wh) at the end of hour ``t`` of ``n_hours`` at ``levels`` (int or array)
-    that the repair calls safe: E_min of the level and, where another hour follows, enough to land
-    in it and stay above E_min of the ground there."""
+def safe_end_wh(tab: TransitionTable, t: Any, levels: Any, n_hours: int) -> Any:
+    """The least battery (Wh) at the end of hour ``t`` of ``n_hours`` at ``levels`` (ints or arrays
+    that broadcast) that the repair calls safe: E_min of the level and, where another hour follows,
+    enough to land in it and stay above E_min of the ground there."""
     need = tab.e_min_wh[levels]
-    if t + 1 < n_hours:
-        need = np.maximum(need, tab.e_min_wh[GROUND] + tab.used_wh[t + 1, levels, GROUND])
-    return need
+    if np.ndim(t) == 0:
+        if t + 1 < n_hours:
+            need = np.maximum(need, tab.e_min_wh[GROUND] + tab.used_wh[t + 1, levels, GROUND])
+        return need
+    t = np.asarray(t)
+    land = tab.e_min_wh[GROUND] + tab.used_wh[np.minimum(t + 1, n_hours - 1), levels, GROUND]
+    return np.where(t + 1 < n_hours, np.maximum(need, land), need)
 
 
 def repair_levels(

@@ -222,6 +222,56 @@ def paused_fleet(
 MAX_UAVS = 200  # the ports a test's run draws are free for a fleet this large
 
 
+def _child_main(send: Any, fn: Callable[..., Any], args: tuple) -> None:
+    import asyncio
+    import traceback
+
+    sent = []
+
+    def deliver(value: Any) -> None:
+        send.send(("ok", value))
+        sent.append(True)
+
+    try:
+        asyncio.run(fn(deliver, *args))
+    except BaseException:  # every failure goes back to the test
+        if not sent:
+            send.send(("error", traceback.format_exc()))
+        raise
+    if not sent:
+        send.send(("error", f"{fn.__name__} returned without delivering a result"))
+
+
+def answer_from_child(fn: Callable[..., Any], *args: Any, timeout: float) -> tuple[Any, int | None]:
+    """Run ``asyncio.run(fn(deliver, *args))`` in a spawned process and return (what it passed to
+    ``deliver``, the child's exit code).  A client library whose native teardown can abort the
+    process (MAVSDK's ``mavsdk_destroy``) runs there: ``fn`` delivers its result before it tears
+    the client down, so an abort after that costs the test nothing.  An exception in the child
+    before it delivered fails the test with the child's traceback."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child_main, args=(send, fn, args), daemon=True)
+    proc.start()
+    send.close()
+    try:
+        if not recv.poll(timeout):
+            raise AssertionError(f"{fn.__name__}: no answer from the child process in {timeout:.0f} s")
+        try:
+            kind, value = recv.recv()
+        except EOFError:
+            raise AssertionError(f"{fn.__name__}: the child process ended without an answer") from None
+    finally:
+        proc.join(10.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(5.0)
+    if kind == "error":
+        raise AssertionError(f"{fn.__name__} failed in the child process:\n{value}")
+    return value, proc.exitcode
+
+
 def uav_twin_argv(command: str, *args: str) -> list[str]:
     """``python -m uav_twin COMMAND ARGS...`` with this interpreter."""
     return [sys.executable, "-m", "uav_twin", command, *args]

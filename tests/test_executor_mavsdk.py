@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from support import free_base_port
+from support import answer_from_child, free_base_port
 
 pytest.importorskip("mavsdk.asyncio")
 
@@ -34,31 +34,24 @@ def test_uploaded_missions_read_back_identically_through_mavsdk():
             assert gs.wait_heartbeats(10.0) == []
             assert gcs.upload_and_verify(gs, missions) == [None] * plan.n_uavs
         # 2. MAVSDK, on the same UDP ports, downloads what the vehicles hold
-        downloaded = asyncio.run(asyncio.wait_for(_download(base, plan.n_uavs), 60))
+        downloaded, _ = answer_from_child(_download, base, plan.n_uavs, timeout=90.0)
+    assert sorted(downloaded) == list(range(1, plan.n_uavs + 1))
     for sysid, items in downloaded.items():
         want = missions[sysid - 1]
         assert len(items) == len(want)
         for d, w in zip(items, want, strict=True):
-            assert (d.seq, d.frame, d.command, d.autocontinue, d.x, d.y, d.mission_type) == (
-                w.seq,
-                w.frame,
-                w.command,
-                w.autocontinue,
-                w.x,
-                w.y,
-                w.mission_type,
-            )
-            for a, b in zip(
-                (d.param1, d.param2, d.param3, d.param4, d.z),
-                (w.param1, w.param2, w.param3, w.param4, w.z),
-                strict=True,
-            ):
+            assert d[:7] == (w.seq, w.frame, w.command, w.autocontinue, w.x, w.y, w.mission_type)
+            for a, b in zip(d[7:], (w.param1, w.param2, w.param3, w.param4, w.z), strict=True):
                 assert (math.isnan(a) and math.isnan(b)) or f32(a) == f32(b)
 
 
-async def _download(base: int, n: int) -> dict[int, list]:
+async def _download(deliver, base: int, n: int) -> None:
+    """MAVSDK (in the child process of ``answer_from_child``) downloads every vehicle's mission and
+    delivers {sysid: [(seq, frame, command, autocontinue, x, y, mission_type, param1..4, z)]}
+    before the client is torn down."""
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    async with Mavsdk(cfg) as sdk:
+    sdk = Mavsdk(cfg)
+    try:
         for i in range(n):
             await sdk.add_any_connection(f"udpin://127.0.0.1:{base + i}")
         deadline = time.monotonic() + 15
@@ -67,5 +60,12 @@ async def _download(base: int, n: int) -> dict[int, list]:
             await asyncio.sleep(0.05)
         out = {}
         for sy in await sdk.get_systems():
-            out[await sy.get_system_id()] = await MissionRawAsync(sy).download_mission()
-        return out
+            items = await asyncio.wait_for(MissionRawAsync(sy).download_mission(), 60)
+            out[await sy.get_system_id()] = [
+                (d.seq, d.frame, d.command, d.autocontinue, d.x, d.y, d.mission_type,
+                 d.param1, d.param2, d.param3, d.param4, d.z)
+                for d in items
+            ]  # fmt: skip
+        deliver(out)
+    finally:
+        sdk.destroy()

@@ -331,3 +331,23 @@ def test_a_generalist_trained_on_another_observation_length_is_one_line(tmp_path
     assert rc == 2 and sum("error:" in line for line in lines) == 1 and not out.exists()
     assert f"reads {short} observation values" in lines[-1] and str(meta.obs_dim) in lines[-1]
     assert "uav-twin train" in lines[-1]
+
+
+def test_the_generalist_plans_its_raw_day_where_only_the_repair_breaks_it(tmp_path):
+    from uav_twin.policies.actor.plan import ddpg_schedule
+    from uav_twin.policies.planners import DEFAULT_MAPPING, FAMILY_DDPG_MODEL, default_mapping
+
+    if not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file():
+        pytest.skip("no shipped generalist / mapping")
+    p = make_problem(Scenario(), default_mapping(24)[0])  # the paper's scenario, inside the family
+    repaired = ddpg_schedule(p, FAMILY_DDPG_MODEL, repair="promote-rollout")[0]
+    raw = ddpg_schedule(p, FAMILY_DDPG_MODEL, repair="none")[0]
+    sched, info = ddpg_schedule(p, FAMILY_DDPG_MODEL)
+    if not p.evaluate(repaired).feasible and p.evaluate(raw).feasible:
+        assert np.array_equal(sched, raw) and info["repair"] == "none" and info["repaired_infeasible"]
+    else:
+        assert np.array_equal(sched, repaired) and "repaired_infeasible" not in info
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--policy", "ddpg", "--model", "family", "--out", str(out)]) == 0
+    plan = load_plan(out)
+    assert plan.evaluate().feasible and plan.generator["repair"] == info["repair"]

@@ -152,13 +152,15 @@ def ddpg_schedule(
     """Plan with a trained actor; ``repair`` applies the env's repair layer.
 
     ``repair=None`` (default): the mode the model was trained with ('floor' for a model trained
-    without one: a raw actor still plans repaired); False: the raw actor; True / 'floor' /
-    'promote': that mode.  ``samples = K > 0`` (a stated search trick, not the paper): also K
-    noisy days of the actor, keeping the best feasible plan by the evaluator (the deterministic
-    one included).  ``refine=True`` (decision-time planning, not the paper): the day is then
-    improved by fortified rollout with the actor as its base policy (:mod:`policies.rollout`);
-    the actor's own day is kept in ``info["actor_objective"]``.  A model trained for another
-    scenario raises :class:`ScenarioMismatchError` naming the fields that differ.
+    without one: a raw actor still plans repaired), or the raw actor's day where only that one
+    keeps C3.1 and C3.2 (``info["repair"]`` 'none', ``info["repaired_infeasible"]``); False: the
+    raw actor; True / 'floor' / 'promote': that mode.  ``samples = K > 0`` (a stated search trick,
+    not the paper): also K noisy days of the actor, keeping the best feasible plan by the
+    evaluator (the deterministic one included).  ``refine=True`` (decision-time planning, not the
+    paper): the day is then improved by fortified rollout with the actor as its base policy
+    (:mod:`policies.rollout`); the actor's own day is kept in ``info["actor_objective"]``.  A model
+    trained for another scenario raises :class:`ScenarioMismatchError` naming the fields that
+    differ.
     """
     act, meta = planning_actor(problem, model_dir)
     trained = "floor" if meta.config.repair == "none" else meta.config.repair  # a raw model plans repaired
@@ -173,6 +175,10 @@ def ddpg_schedule(
         "trained_episodes": meta.episodes,
         "generalist": meta.family is not None,
     }
+    if repair is None and mode != "none" and not problem.evaluate(sched).feasible:
+        raw = rollout(problem, act, repair="none", order=order)
+        if problem.evaluate(raw).feasible:  # the repair broke a day the actor flies feasibly
+            sched, info["repair"], info["repaired_infeasible"] = raw, "none", True
     if samples > 0:
         ev = problem.evaluate(sched)
         det = ev.objective if ev.feasible else -np.inf

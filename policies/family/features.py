@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from uav_twin.policies.common.problem import P3Problem
 from uav_twin.policies.family.spec import PARAMS, Family, base_value
-from uav_twin.policies.p3.env import safe_end_wh
+from uav_twin.policies.p3.env import safe_end_wh, state_from_obs
 from uav_twin.twin.model.physics import CHARGE, SERVE
 
 N_PARAMS = len(PARAMS)
@@ -110,8 +110,7 @@ class Conditioner:
         self._hourly = np.vstack([hourly, hourly[-1:]])  # hour T (after the day): the last hour's
         self._present = np.zeros(S)
         self._present[:N] = 1.0
-        self._table = tab
-        self._heights = np.asarray(problem.scenario.heights, dtype=float) / problem.scenario.levels.charge
+        self._problem = problem
 
     def __call__(self, plain: NDArray[np.floating]) -> NDArray[np.float32]:
         N, S, T = self.N, self.S, self.T
@@ -137,9 +136,8 @@ class Conditioner:
         """[B, N] 1 where serving hour ``t`` from the plain state's battery and level ends the hour
         at or above :func:`~uav_twin.policies.p3.env.safe_end_wh` and never below empty (0 after
         the day)."""
-        N, T, tab = self.N, self.T, self._table
-        e = plain[:, :N] * tab.capacity_wh
-        prev = np.abs(plain[:, N : 2 * N, None] - self._heights[None, None, :]).argmin(axis=-1)
+        T, tab = self.T, self._problem.table
+        e, prev, _ = state_from_obs(self._problem, plain)
         th = np.minimum(t, T - 1)[:, None]
         e_end, _, _, low = tab.step(th, prev, SERVE, e)
         ok = (e_end >= safe_end_wh(tab, th, SERVE, T) - 1e-9) & (low >= -1e-9) & (t[:, None] < T)

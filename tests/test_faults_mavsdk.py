@@ -1,5 +1,7 @@
 """MAVSDK 4.1's failure plugin against the twin: it reads SYS_FAILURE_EN (INT32, as PX4)
-and sends MAV_CMD_INJECT_FAILURE; the twin's battery and motor faults answer it."""
+and sends MAV_CMD_INJECT_FAILURE; the twin's battery and motor faults answer it.  The twin and
+the client run in a spawned child (``support.answer_from_child``) that reports before MAVSDK's
+native teardown, which can abort its process."""
 
 from __future__ import annotations
 
@@ -13,16 +15,21 @@ pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.failure import FailureAsync, FailureError, FailureType, FailureUnit
 
-from support import free_base_port
+from support import answer_from_child, free_base_port
 from uav_twin.twin.emulator.fleet import FleetEmulator
 from uav_twin.twin.model.scenario import Scenario
 
 
 def test_mavsdk_failure_plugin() -> None:
-    asyncio.run(asyncio.wait_for(_scenario(), 40))
+    answered, _ = answer_from_child(_scenario, timeout=60.0)
+    assert answered == "every failure answered"
 
 
-async def _scenario() -> None:
+async def _scenario(deliver) -> None:
+    await asyncio.wait_for(_inject_all(deliver), 40)
+
+
+async def _inject_all(deliver) -> None:
     base = free_base_port(1)
     with FleetEmulator(Scenario(), n_uavs=1, base_port=base, speed=None, start_paused=True) as fleet:
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
@@ -54,3 +61,4 @@ async def _scenario() -> None:
             with pytest.raises(FailureError):
                 await failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
             failure.destroy()
+            deliver("every failure answered")

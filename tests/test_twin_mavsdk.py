@@ -1,5 +1,7 @@
 """MAVSDK 4 (the native binding, asyncio API) against the running fleet: discovery of 3
-vehicles on 3 ports, telemetry, mission_raw upload/download/progress, action arm/takeoff/land."""
+vehicles on 3 ports, telemetry, mission_raw upload/download/progress, action arm/takeoff/land.
+The fleet and the client run in a spawned child (``support.answer_from_child``) that reports
+before MAVSDK's native teardown, which can abort its process."""
 
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync  # noqa: E402
 
-from support import LINK_LOST_S, free_base_port  # noqa: E402
+from support import LINK_LOST_S, answer_from_child, free_base_port  # noqa: E402
 from uav_twin.twin.emulator.fleet import FleetEmulator  # noqa: E402
 from uav_twin.twin.model.scenario import Scenario  # noqa: E402
 
@@ -33,10 +35,15 @@ async def _until(fn, timeout: float = 10.0, every: float = 0.05):
 
 
 def test_mavsdk_three_vehicles() -> None:
-    asyncio.run(asyncio.wait_for(_scenario(), 80))
+    answered, _ = answer_from_child(_scenario, timeout=100.0)
+    assert answered == "three vehicles flown"
 
 
-async def _scenario() -> None:
+async def _scenario(deliver) -> None:
+    await asyncio.wait_for(_fly_three(deliver), 80)
+
+
+async def _fly_three(deliver) -> None:
     s = Scenario()
     base = free_base_port(3)
     fleet = FleetEmulator(s, n_uavs=3, base_port=base, speed=20.0)
@@ -168,5 +175,6 @@ async def _scenario() -> None:
             await _until(down_again, 10)
             assert fleet.vehicles[2].alt == 0.0
             assert fleet.stats()["heartbeat_max_gap_s"] < LINK_LOST_S
+            deliver("three vehicles flown")
     finally:
         fleet.stop()

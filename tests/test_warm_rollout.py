@@ -140,22 +140,23 @@ def _tiny(problem, warm: str):
     return agent_class(config).from_config(env, config), env
 
 
-def test_where_the_generalists_day_breaks_a_constraint_greedy_through_its_repair_is_the_day():
-    """Held-out member 7: the generalist's day is infeasible, greedy's through the generalist's
-    repair is not; that day, improved by exchange, is the one cloned and kept."""
+def test_where_the_generalists_days_break_a_constraint_its_shielded_day_is_the_day():
+    """Held-out member 7: the generalist's repaired and raw days are infeasible, its day through the
+    planning shield is not; that day, improved by exchange, is the one cloned and kept."""
     from uav_twin.policies.actor.plan import ddpg_schedule
     from uav_twin.policies.actor.warm import warm_start_generalist
-    from uav_twin.policies.p3.day import base_day, greedy_base
     from uav_twin.policies.planners import FAMILY_DDPG_MODEL
 
     problem, exact = _heldout_member(7)
-    assert not problem.evaluate(ddpg_schedule(problem, FAMILY_DDPG_MODEL)[0]).feasible
-    fallback = problem.evaluate(base_day(problem, greedy_base(problem), "promote-rollout", "battery"))
-    assert fallback.feasible
+    for repair in ("promote-rollout", "none"):
+        assert not problem.evaluate(ddpg_schedule(problem, FAMILY_DDPG_MODEL, repair=repair)[0]).feasible
+    day, plan_info = ddpg_schedule(problem, FAMILY_DDPG_MODEL)
+    shielded = problem.evaluate(day)
+    assert shielded.feasible and plan_info["shielded_hours"]
     model, env = _tiny(problem, "generalist")
     info = warm_start_generalist(model, problem, env, episodes=8, bc_steps=20, critic_steps=20)
-    assert info["generalist_day"] == 0.0
-    assert fallback.objective - 1e-6 <= info["generalist_objective"] <= exact + 1e-6
+    assert info["generalist_day"] == 1.0
+    assert shielded.objective - 1e-6 <= info["generalist_objective"] <= exact + 1e-6
     assert env.kept_day is not None and env.kept_day.objective == pytest.approx(info["generalist_objective"])
 
 

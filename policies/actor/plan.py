@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from uav_twin.policies.actor.learners import PRESETS
 from uav_twin.policies.actor.model import ModelMeta, ScenarioMismatchError, load_actor, scenario_differences
 from uav_twin.policies.common.problem import P3Problem
-from uav_twin.policies.p3.day import ActFn, actor_base, base_day, fly
+from uav_twin.policies.p3.day import ActFn, actor_base, base_day, base_flight, fly
 from uav_twin.policies.p3.env import P3Batch, Repair, action_to_levels, repair_mode
 from uav_twin.twin.model.errors import UavTwinError
 
@@ -27,9 +27,11 @@ def torch_act_fn(mu: Any) -> ActFn:
     return act
 
 
-def rollout(problem: P3Problem, act_fn: ActFn, *, repair: Repair, order: str = "index") -> NDArray[np.int64]:
+def rollout(
+    problem: P3Problem, act_fn: ActFn, *, repair: Repair, order: str = "index", shield: bool = False
+) -> NDArray[np.int64]:
     """The applied levels [T, N] of the actor's deterministic day."""
-    return base_day(problem, actor_base(act_fn), repair, order)
+    return base_day(problem, actor_base(act_fn), repair, order, shield=shield)
 
 
 def sample_rollouts(
@@ -140,6 +142,24 @@ def _refine(
     return res.schedule if res.objective > (ev.objective if ev.feasible else -np.inf) else sched
 
 
+def _fallback(
+    problem: P3Problem, act: ActFn, sched: NDArray[np.int64], mode: Repair, order: str, info: dict[str, Any]
+) -> NDArray[np.int64]:
+    """Where the repaired day breaks C3.1 / C3.2: the raw actor's day where that one keeps them,
+    else the day flown through the planning shield (:mod:`policies.p3.shield`) where that one
+    does; else ``sched``.  ``info`` records which ('repair' 'none' / ``shielded_hours``)."""
+    raw = rollout(problem, act, repair="none", order=order)
+    if problem.evaluate(raw).feasible:  # the repair broke a day the actor flies feasibly
+        info["repair"], info["repaired_infeasible"] = "none", True
+        return raw
+    flight = base_flight(problem, actor_base(act), mode, order, shield=True)
+    if problem.evaluate(flight.levels[:, 0]).feasible:
+        info["repaired_infeasible"] = True
+        info["shielded_hours"] = [int(t) for t in np.flatnonzero(flight.shielded[:, 0])]
+        return flight.levels[:, 0]
+    return sched
+
+
 def ddpg_schedule(
     problem: P3Problem,
     model_dir: str | Path,
@@ -153,7 +173,8 @@ def ddpg_schedule(
 
     ``repair=None`` (default): the mode the model was trained with ('floor' for a model trained
     without one: a raw actor still plans repaired), or the raw actor's day where only that one
-    keeps C3.1 and C3.2 (``info["repair"]`` 'none', ``info["repaired_infeasible"]``); False: the
+    keeps C3.1 and C3.2 (``info["repair"]`` 'none', ``info["repaired_infeasible"]``), else the day
+    through the planning shield where that one keeps them (``info["shielded_hours"]``); False: the
     raw actor; True / 'floor' / 'promote': that mode.  ``samples = K > 0`` (a stated search trick,
     not the paper): also K noisy days of the actor, keeping the best feasible plan by the
     evaluator (the deterministic one included).  ``refine=True`` (decision-time planning, not the
@@ -176,9 +197,7 @@ def ddpg_schedule(
         "generalist": meta.family is not None,
     }
     if repair is None and mode != "none" and not problem.evaluate(sched).feasible:
-        raw = rollout(problem, act, repair="none", order=order)
-        if problem.evaluate(raw).feasible:  # the repair broke a day the actor flies feasibly
-            sched, info["repair"], info["repaired_infeasible"] = raw, "none", True
+        sched = _fallback(problem, act, sched, mode, order, info)
     if samples > 0:
         ev = problem.evaluate(sched)
         det = ev.objective if ev.feasible else -np.inf

@@ -53,6 +53,7 @@ class Flight:
     objective: NDArray[np.float64]  # [B] served users + C x (harvest - consumption) over those hours
     feasible: NDArray[np.bool_]  # [B] C3.1 and C3.2 kept in every hour flown
     ret: NDArray[np.float64]  # [B] sum of gamma^(t - join) x scale x reward
+    shielded: NDArray[np.bool_]  # [hours flown, B] the planning shield changed the row's levels
 
 
 def fly(
@@ -75,6 +76,7 @@ def fly(
     levels = np.zeros((max(T - first, 0), B, batch.problem.n_uavs), dtype=np.int64)
     objective, ret = np.zeros(B), np.zeros(B)
     feasible = np.ones(B, dtype=bool)
+    shielded = np.zeros(levels.shape[:2], dtype=bool)
     for tau in range(first, T):
         rows = np.flatnonzero(joins <= tau)
         batch.n_envs, batch.t, batch.e, batch.prev = len(rows), tau, e[rows], prev[rows]
@@ -83,16 +85,27 @@ def fly(
         feasible[rows] &= ~(comps["c31"] | comps["c32"])
         ret[rows] += gamma ** (tau - joins[rows]) * scale * r
         levels[tau - first, rows] = comps["levels"]
+        shielded[tau - first, rows] = comps["shielded"]
         e[rows], prev[rows] = batch.e, batch.prev
     batch.n_envs, batch.t, batch.e, batch.prev = B, T, e, prev
-    return Flight(levels, objective, feasible, ret)
+    return Flight(levels, objective, feasible, ret, shielded)
 
 
-def base_day(problem: P3Problem, base: Policy, repair: Repair, order: str) -> NDArray[np.int64]:
-    """The applied levels [T, N] (UAV order) of the day ``base`` flies from the start."""
-    b = P3Batch(problem, 1, repair=repair, order=order)
+def base_day(
+    problem: P3Problem, base: Policy, repair: Repair, order: str, *, shield: bool = False
+) -> NDArray[np.int64]:
+    """The applied levels [T, N] (UAV order) of the day ``base`` flies from the start
+    (``shield``: through the planning shield, :mod:`policies.p3.shield`)."""
+    return base_flight(problem, base, repair, order, shield=shield).levels[:, 0]
+
+
+def base_flight(
+    problem: P3Problem, base: Policy, repair: Repair, order: str, *, shield: bool = False
+) -> Flight:
+    """:func:`fly` of one day ``base`` flies from the start (see :func:`base_day`)."""
+    b = P3Batch(problem, 1, repair=repair, order=order, shield=shield)
     b.reset()
-    return fly(b, base).levels[:, 0]
+    return fly(b, base)
 
 
 def policy_returns(

@@ -318,7 +318,10 @@ def _promote_extra(
 
 
 class P3Batch:
-    """B copies of the P3 day in lockstep, pure numpy (the throughput path)."""
+    """B copies of the P3 day in lockstep, pure numpy (the throughput path).
+
+    ``shield=True`` (planning only, not the paper): after the repair, each hour's levels pass the
+    planning shield (:mod:`policies.p3.shield`); ``comps["shielded"]`` marks the rows it changed."""
 
     def __init__(
         self,
@@ -329,8 +332,10 @@ class P3Batch:
         order: str = "index",
         start: str = "fixed",
         seed: int | None = None,
+        shield: bool = False,
     ):
         self.problem = problem
+        self.shield = bool(shield)
         self.n_envs = int(n_envs)
         if start not in START_BATTERIES:
             raise ValueError(f"start must be one of {START_BATTERIES}, got {start!r}")
@@ -403,6 +408,13 @@ class P3Batch:
         if self.repair:  # ``repair`` switched on by hand over mode 'none' repairs as 'floor'
             mode = getattr(self, "repair_mode", "floor")
             act = apply_repair(p, "floor" if mode == "none" else mode, t, self.prev, self.e, act)
+        shielded = np.zeros(self.n_envs, dtype=bool)
+        if self.shield:  # the planning shield (policies.p3.shield), after the repair
+            from uav_twin.policies.p3.shield import shield_levels
+
+            kept = act
+            act = shield_levels(p, t, self.prev, self.e, act)
+            shielded = (act != kept).any(axis=1)
         e_end, stored, used, low = tab.step(t, self.prev, act, self.e)
         n_srv = (act == SERVE).sum(axis=1)
         served = p.served[t, np.minimum(n_srv, p.n_uavs)]
@@ -430,6 +442,7 @@ class P3Batch:
             "c31": c31,
             "c32": c32,
             "levels": act,
+            "shielded": shielded,
         }
         return r1 + r2 + r3, comps
 

@@ -1,0 +1,85 @@
+"""The planning shield (policies.p3.shield): any actor's day stays feasible where a backup planner
+is feasible from the start; a day the backups already finish passes unchanged; the shipped
+generalist's plan of a held-out member it breaks without the shield."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uav_twin.policies.common import make_problem
+from uav_twin.policies.greedy import greedy_schedule
+from uav_twin.policies.p3.day import base_day, base_flight, greedy_base
+from uav_twin.policies.p3.env import P3Batch
+from uav_twin.policies.p3.shield import backup_levels, finishes
+from uav_twin.policies.planners import DEFAULT_MAPPING, FAMILY_DDPG_MODEL, default_mapping
+from uav_twin.twin.model.physics import GROUND
+from uav_twin.twin.model.scenario import Scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _member(k: int):
+    """Held-out member ``k`` of bench/bench_generalist.py as a problem."""
+    member = json.loads((ROOT / "bench" / "generalist_heldout.json").read_text())["members"][k]
+    s = Scenario.from_dict(member["scenario"])
+    return make_problem(s, default_mapping(24)[0]).starting_from(member["start_wh"])
+
+
+def _random_policy(seed: int):
+    rng = np.random.default_rng(seed)
+
+    def policy(b: P3Batch) -> np.ndarray:
+        return rng.integers(0, 3, size=(b.n_envs, b.problem.n_uavs))
+
+    return policy
+
+
+def _feasible_from_start(p, rule) -> bool:
+    e = p.initial_wh[None, :]
+    prev = np.full_like(e, GROUND, dtype=np.int64)
+    return bool(finishes(p, 0, prev, e, backup_levels(p, 0, prev, e, rule), rule)[0])
+
+
+@pytest.mark.skipif(not DEFAULT_MAPPING.is_file(), reason="no shipped P2 mapping")
+def test_random_actions_through_the_shield_fly_a_feasible_day():
+    p = _member(15)  # greedy breaks its evening floor; the reserve backup does not
+    assert not p.evaluate(greedy_schedule(p)).feasible
+    assert _feasible_from_start(p, "reserve")
+    broke = 0
+    for seed in range(3):
+        plain = base_day(p, _random_policy(seed), "floor", "index")
+        broke += not p.evaluate(plain).feasible
+        flight = base_flight(p, _random_policy(seed), "floor", "index", shield=True)
+        assert p.evaluate(flight.levels[:, 0]).feasible, seed
+        assert flight.shielded[:, 0].any()
+    assert broke == 3  # the repair alone does not save these days
+
+
+def test_a_day_the_backup_finishes_passes_unchanged():
+    from uav_twin.policies.common import synthetic_mapping
+
+    profile = (0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0)
+    p = make_problem(Scenario().override(**{"fleet.n_uavs": 6}), synthetic_mapping(6, profile))
+    greedy = greedy_schedule(p)
+    assert p.evaluate(greedy).feasible
+    flight = base_flight(p, greedy_base(p), "none", "index", shield=True)
+    assert np.array_equal(flight.levels[:, 0], greedy) and not flight.shielded.any()
+
+
+@pytest.mark.skipif(
+    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
+    reason="no shipped generalist / mapping",
+)
+def test_the_generalist_plans_through_the_shield_where_its_days_break():
+    from uav_twin.policies.actor.plan import ddpg_schedule
+
+    p = _member(15)
+    assert not p.evaluate(ddpg_schedule(p, FAMILY_DDPG_MODEL, repair="promote-rollout")[0]).feasible
+    assert not p.evaluate(ddpg_schedule(p, FAMILY_DDPG_MODEL, repair="none")[0]).feasible
+    sched, info = ddpg_schedule(p, FAMILY_DDPG_MODEL)
+    assert p.evaluate(sched).feasible
+    assert info["repaired_infeasible"] and info["shielded_hours"] and info["repair"] == "promote-rollout"

@@ -83,3 +83,25 @@ def test_the_generalist_plans_through_the_shield_where_its_days_break():
     sched, info = ddpg_schedule(p, FAMILY_DDPG_MODEL)
     assert p.evaluate(sched).feasible
     assert info["repaired_infeasible"] and info["shielded_hours"] and info["repair"] == "promote-rollout"
+
+
+@pytest.mark.skipif(
+    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
+    reason="no shipped generalist / mapping",
+)
+def test_plan_cli_says_where_the_shield_changed_the_day(tmp_path, capsys):
+    from uav_twin.cli import main
+    from uav_twin.missions.plan import load_plan
+
+    member = json.loads((ROOT / "bench" / "generalist_heldout.json").read_text())["members"][15]
+    (tmp_path / "member.json").write_text(json.dumps(member["scenario"]))
+    start = {"format": "uav-twin.summary/1", "uavs": [{"battery_end_wh": e} for e in member["start_wh"]]}
+    (tmp_path / "start.json").write_text(json.dumps(start))
+    out = tmp_path / "plan.json"
+    argv = ["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(tmp_path / "member.json")]
+    assert main([*argv, "--start-from", str(tmp_path / "start.json"), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "planned through the planning shield" in err
+    plan = load_plan(out)
+    assert plan.evaluate().feasible and plan.generator["shielded_hours"]
+    assert f"{plan.generator['shielded_hours'][0]:02d}:00" in err

@@ -227,6 +227,13 @@ def run(args: argparse.Namespace) -> int:
         f"{ev.served_users.sum():.0f} users, C3.1/C3.2 violations {len(ev.c31_violations)}/"
         f"{len(ev.c32_violations)} -> {args.out}"
     )
+    if info.get("shielded_hours"):
+        hours = ", ".join(f"{h:02d}:00" for h in info["shielded_hours"])
+        print(
+            f"uav-twin plan: the actor's day broke a constraint with and without its repair; planned "
+            f"through the planning shield, which changed the hours {hours} (docs/p3.md)",
+            file=sys.stderr,
+        )
     if args.periodic:
         e0, e1 = np.asarray(plan.start_batteries()), ev.battery_end_wh[-1]
         print(

@@ -54,6 +54,8 @@ PREFLIGHT_S = 60.0  # PX4: armed on the ground, COM_DISARM_PRFLT (10 s) and its 
 #: m above home that are still the ground (PX4 SIH's altitude estimate jumps by up to 1.7 m)
 GROUND_M = 2.0
 SILENT_WALL_S = 60.0  # wall s without a message from the vehicle: it hung or died
+#: simulated s a phase's mode and arming stand still before it is read, and the most it waits for that
+SETTLE_S, SETTLE_MAX_S = 5.0, 30.0
 
 
 @dataclass
@@ -232,10 +234,13 @@ class HandFlight:
         s.max_relalt = s.relalt
 
     def phase(self) -> Phase:
-        """What the phase did; read 3 s of the vehicle's clock on first (what it says of its disarm
-        follows the HEARTBEAT that shows it)."""
-        self.wait(lambda s: False, 3.0)
+        """What the phase did, read once its mode and arming have stood still for :data:`SETTLE_S` of
+        the vehicle's clock (at most :data:`SETTLE_MAX_S`): what it says of its disarm follows the
+        HEARTBEAT that shows it, and PX4 leaves a mode it disarmed in a few seconds later (later on a
+        busy host, or a HEARTBEAT later where the one that showed it was lost)."""
         s = self.side.seen
+        called = s.sim
+        self.wait(lambda s: s.sim - max(called, s.modes[-1][0] if s.modes else 0.0) >= SETTLE_S, SETTLE_MAX_S)
         names = [_mode_name(self.autopilot, m) for _t, m, _armed in s.modes[self._phase_start[0] :]]
         north = (s.lat - self.home[0]) * 111_320.0
         east = (s.lon - self.home[1]) * 111_320.0 * math.cos(math.radians(self.home[0]))

@@ -27,11 +27,9 @@ def torch_act_fn(mu: Any) -> ActFn:
     return act
 
 
-def rollout(
-    problem: P3Problem, act_fn: ActFn, *, repair: Repair, order: str = "index", shield: bool = False
-) -> NDArray[np.int64]:
+def rollout(problem: P3Problem, act_fn: ActFn, *, repair: Repair, order: str = "index") -> NDArray[np.int64]:
     """The applied levels [T, N] of the actor's deterministic day."""
-    return base_day(problem, actor_base(act_fn), repair, order, shield=shield)
+    return base_day(problem, actor_base(act_fn), repair, order)
 
 
 def sample_rollouts(

@@ -91,18 +91,16 @@ def fly(
     return Flight(levels, objective, feasible, ret, shielded)
 
 
-def base_day(
-    problem: P3Problem, base: Policy, repair: Repair, order: str, *, shield: bool = False
-) -> NDArray[np.int64]:
-    """The applied levels [T, N] (UAV order) of the day ``base`` flies from the start
-    (``shield``: through the planning shield, :mod:`policies.p3.shield`)."""
-    return base_flight(problem, base, repair, order, shield=shield).levels[:, 0]
+def base_day(problem: P3Problem, base: Policy, repair: Repair, order: str) -> NDArray[np.int64]:
+    """The applied levels [T, N] (UAV order) of the day ``base`` flies from the start."""
+    return base_flight(problem, base, repair, order).levels[:, 0]
 
 
 def base_flight(
     problem: P3Problem, base: Policy, repair: Repair, order: str, *, shield: bool = False
 ) -> Flight:
-    """:func:`fly` of one day ``base`` flies from the start (see :func:`base_day`)."""
+    """:func:`fly` of one day ``base`` flies from the start (``shield``: through the planning
+    shield, :mod:`policies.p3.shield`)."""
     b = P3Batch(problem, 1, repair=repair, order=order, shield=shield)
     b.reset()
     return fly(b, base)

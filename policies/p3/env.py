@@ -238,10 +238,11 @@ def repair_levels(
     return act[0] if single else act
 
 
-def _day_value(
-    problem: P3Problem, t0: int, prev: NDArray, e: NDArray, act: NDArray
+def day_value(
+    problem: P3Problem, t0: int, prev: NDArray, e: NDArray, act: NDArray, rest: Any = None
 ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
-    """[B] (feasible, value) of applying ``act`` in hour ``t0`` and the greedy baseline after it.
+    """[B] (feasible, value) of applying ``act`` in hour ``t0`` and ``rest`` after it (levels for
+    ``(problem, t, prev, e)``; default the greedy baseline, :func:`policies.greedy.greedy_levels`).
 
     value = served users + C x (harvest - consumption) over hours t0..T-1 (the evaluator's
     objective on the rest of the day); feasible: C3.1, C3.2 and a non-empty battery hold in
@@ -254,10 +255,11 @@ def _day_value(
     B = e.shape[0]
     ok = np.ones(B, dtype=bool)
     val = np.zeros(B)
+    rest = greedy_levels if rest is None else rest
     lv = act
     for t in range(t0, problem.n_hours):
         if t > t0:
-            lv = greedy_levels(problem, t, prev, e)
+            lv = rest(problem, t, prev, e)
         e_new, stored, used, low = tab.step(t, prev, lv, e)
         n_srv = (lv == SERVE).sum(axis=1)
         served = problem.served[t, np.minimum(n_srv, problem.n_uavs)]
@@ -282,7 +284,7 @@ def _promote_extra(
 
     One UAV at a time (the fullest candidate after serving), a promotion is kept where it is
     worth it and the rest of the day stays feasible with the greedy baseline finishing it
-    (:func:`_day_value`); see :func:`repair_levels` step 4.
+    (:func:`day_value`); see :func:`repair_levels` step 4.
     """
     B, N = act.shape
     C = problem.c_energy
@@ -293,7 +295,7 @@ def _promote_extra(
     act = act.copy()
     cand_ok = ok.copy()
     e_srv = e_end[SERVE]
-    v_cur = _day_value(problem, t0, prev, e0, act)[1] if rollout else np.zeros(B)
+    v_cur = day_value(problem, t0, prev, e0, act)[1] if rollout else np.zeros(B)
     for _ in range(N):
         m = (act == SERVE).sum(axis=1)
         score = np.where((act != SERVE) & cand_ok, e_srv, -np.inf)
@@ -303,7 +305,7 @@ def _promote_extra(
             break
         trial = act.copy()
         trial[rows[go], i[go]] = SERVE
-        feas, v_try = _day_value(problem, t0, prev, e0, trial)
+        feas, v_try = day_value(problem, t0, prev, e0, trial)
         # this hour's rule: the users it adds beat C x the Wh it gives up in this hour
         gain = served[np.minimum(m + 1, N)] - served[np.minimum(m, N)]
         lost = e_end[act[rows, i], rows, i] - e_end[SERVE, rows, i]

@@ -62,19 +62,13 @@ def finishes(
     problem: P3Problem, t0: int, prev: NDArray, e: NDArray, act: NDArray, rule: Backup
 ) -> NDArray[np.bool_]:
     """[B]: levels ``act`` [B, N] in hour ``t0``, then ``rule`` to the end of the day, keep C3.1, C3.2
-    and a non-empty battery in every one of those hours."""
-    tab = problem.table
-    floor = problem.scenario.service.p_min * problem.total
-    ok = np.ones(e.shape[0], dtype=bool)
-    lv = act
-    for t in range(t0, problem.n_hours):
-        if t > t0:
-            lv = backup_levels(problem, t, prev, e, rule)
-        e_new, _, _, low = tab.step(t, prev, lv, e)
-        ok &= ~((e_new < tab.e_min_wh[lv] - _TOL) | (low < -_TOL)).any(axis=1)
-        ok &= problem.served[t, np.minimum((lv == SERVE).sum(axis=1), problem.n_uavs)] >= floor[t] - _TOL
-        e, prev = e_new, lv
-    return ok
+    and a non-empty battery in every one of those hours (:func:`policies.p3.env.day_value`)."""
+    from uav_twin.policies.p3.env import day_value
+
+    def rest(p: P3Problem, t: int, prev: NDArray, e: NDArray) -> NDArray[np.int64]:
+        return backup_levels(p, t, prev, e, rule)
+
+    return day_value(problem, t0, prev, e, act, rest)[0]
 
 
 def finishable(problem: P3Problem, t0: int, prev: NDArray, e: NDArray, act: NDArray) -> NDArray[np.bool_]:

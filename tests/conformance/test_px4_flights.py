@@ -32,6 +32,18 @@ def _run(gs: Station, items: list[Item], sim_s: float) -> dict:
     return {"start": res, "mode": mode, "t0": t0, **flight(gs, t0), "end": gs.cur}
 
 
+def same_arming(tw: dict, si: dict) -> None:
+    """Armed (from the start) and disarmed (from the last MISSION_ITEM_REACHED) at the SITL's times,
+    within the tolerance; the disarm may come up to LAND_SLACK_S later on PX4 SITL.  It disarmed
+    0.0-0.9 simulated s after the final NAV_LAND was reached in 23 of 24 runs (idle, beside two and
+    beside four CPU-bound loops) and after 8.7 s in one beside four, its land detector on the ground
+    from the reach on (8.1 s once in a suite run on a busy host); the twin disarms after 1.8 s."""
+    assert [a for _t, a in tw["arming"]] == [a for _t, a in si["arming"]], (tw["arming"], si["arming"])
+    for (t_tw, a), (t_si, _a) in zip(tw["arming"], si["arming"], strict=True):
+        slack = 0.0 if a else LAND_SLACK_S
+        assert -tolerance(t_si) <= t_si - t_tw <= tolerance(t_si) + slack, (a, t_tw, t_si)
+
+
 def _both(script) -> dict:
     return {k: fly(PX4, k, script) for k in ("twin", "sitl")}
 
@@ -50,9 +62,7 @@ def test_mission_start_arms_and_final_land_disarms() -> None:
     tw, si = out["twin"], out["sitl"]
     assert (tw["start"], tw["mode"]) == (si["start"], si["mode"]) == (M.MAV_RESULT_ACCEPTED, 0x04040000)
     same_times(tw["reached"], si["reached"], "MISSION_ITEM_REACHED")
-    same_times(
-        tw["arming"], si["arming"], "armed (from the start) / disarmed (from the last reached)", legs=False
-    )
+    same_arming(tw, si)
     assert [s for _t, s in si["reached"]] == [0, 1, 2] and [a for _t, a in si["armed"]] == [True, False]
     assert tw["end"][2] == si["end"][2] == 5  # mission complete
 
@@ -83,9 +93,7 @@ def test_landing_inside_the_mission_goes_on() -> None:
         d_tw, d_si = t_tw[k] - t_tw[k - 1], t_si[k] - t_si[k - 1]
         slack = LAND_SLACK_S if k - 1 in (1, 4) else 0.0
         assert -tolerance(d_si) <= d_si - d_tw <= tolerance(d_si) + slack, (k - 1, d_tw, d_si)
-    same_times(
-        tw["arming"], si["arming"], "armed (from the start) / disarmed (from the last reached)", legs=False
-    )
+    same_arming(tw, si)
     assert [a for _t, a in si["armed"]] == [True, False]
     assert tw["delay_landed"] == si["delay_landed"] == 1  # on the ground, armed, during the delay
 

@@ -23,7 +23,7 @@ lint: $(VENV)/.installed
 	$(VENV)/bin/ruff format --check .
 
 test: lint
-	$(VENV)/bin/pytest -q -n 2 --dist loadgroup -m "not sitl" --durations=15
+	$(VENV)/bin/pytest -q -n 3 --dist loadgroup -m "not sitl" --durations=15
 	$(VENV)/bin/pytest -q -m sitl --durations=15
 
 bench: $(VENV)/.installed

@@ -1,8 +1,10 @@
 """The generalist on unseen members of its family: share of the exact optimum, raw-actor feasibility,
-plan time, against greedy (and, with flags, rollout and the generalist refined by rollout).
+plan time, against greedy (and, with flags, rollout, the generalist refined by rollout and its best
+of K noisy days).
 
     .venv/bin/python bench/bench_generalist.py [--model DIR] [--members 20] [--seed 20261220]
-        [--heldout FILE] [--exact-limit 30] [--rollout] [--refine] [--png FILE] [--json FILE]
+        [--heldout FILE] [--exact-limit 30] [--rollout] [--refine] [--samples K] [--png FILE]
+        [--json FILE]
 
 The held-out set: members drawn from the model's family with ``--seed`` (a stream apart from the
 training's and its validation's), each UAV's start battery drawn too; a member is kept where the
@@ -121,6 +123,16 @@ def bench(args: argparse.Namespace) -> dict:
         gr = p.evaluate(gr_day)
         row["greedy+repair"] = gr.objective / ex if gr.feasible else float("nan")
         row["greedy+repair+exchange"] = _exchanged(p, gr_day, ex)
+        if args.samples:
+            t0 = time.perf_counter()
+            day_s, info_s = ddpg_schedule(p, args.model, samples=args.samples)
+            row["samples_s"] = time.perf_counter() - t0
+            ev_s = p.evaluate(day_s)
+            row["generalist+samples"] = ev_s.objective / ex if ev_s.feasible else float("nan")
+            # as plan --samples K --exchange: the kept day and the runner-up each exchanged, the best
+            row["generalist+samples+exchange"] = np.nanmax(
+                [_exchanged(p, d, ex) for d in (day_s, *info_s.get("alternatives", []))]
+            )
         if args.refine:
             t0 = time.perf_counter()
             ev_r = p.evaluate(ddpg_schedule(p, args.model, refine=True)[0])
@@ -142,6 +154,12 @@ def bench(args: argparse.Namespace) -> dict:
             f"greedy+repair {row['greedy+repair']:.2%}, +exchange: generalist "
             f"{row['generalist+exchange']:.2%}, greedy+repair {row['greedy+repair+exchange']:.2%}, plan "
             f"{row['plan_s'] * 1000:.0f} ms"
+            + (
+                f", +samples {row['generalist+samples']:.2%} (+exchange "
+                f"{row['generalist+samples+exchange']:.2%}, {row['samples_s']:.1f} s)"
+                if args.samples
+                else ""
+            )
             + (f", +refine {row['generalist+refine']:.2%}" if args.refine else "")
             + (f", rollout {row['rollout']:.2%} ({row['rollout_s']:.0f} s)" if args.rollout else ""),
             flush=True,
@@ -151,7 +169,7 @@ def bench(args: argparse.Namespace) -> dict:
 
 KEYS = (
     "greedy", "greedy+repair", "greedy+repair+exchange", "raw", "generalist", "generalist+exchange",
-    "generalist+refine", "rollout", "rollout+exchange",
+    "generalist+samples", "generalist+samples+exchange", "generalist+refine", "rollout", "rollout+exchange",
 )  # fmt: skip
 
 
@@ -172,8 +190,9 @@ def summary(res: dict) -> dict:
         }
     out["raw_feasible"] = int(sum(r["raw_feasible"] for r in rows))
     out["plan_ms_median"] = float(np.median([r["plan_s"] for r in rows]) * 1000)
-    if rows and "rollout_s" in rows[0]:
-        out["rollout_s_median"] = float(np.median([r["rollout_s"] for r in rows]))
+    for key in ("samples_s", "rollout_s"):
+        if rows and key in rows[0]:
+            out[f"{key}_median"] = float(np.median([r[key] for r in rows]))
     return out
 
 
@@ -215,6 +234,9 @@ def main() -> None:
     ap.add_argument("--exact-limit", type=float, default=30.0)
     ap.add_argument("--rollout", action="store_true", help="also the rollout planner (seconds a member)")
     ap.add_argument("--refine", action="store_true", help="also the generalist refined by rollout")
+    ap.add_argument(
+        "--samples", type=int, default=0, metavar="K", help="also the generalist's best of K noisy days"
+    )
     ap.add_argument("--png", default=str(HERE.parent / "docs" / "img" / "p3_generalist_box.png"))
     ap.add_argument("--json", help="write the rows and the summary here")
     args = ap.parse_args()

@@ -98,8 +98,10 @@ def make_schedule(
         sched = _plan_day(policy, prob, kw, info, periodic=periodic)
         if periodic:
             prob = prob.starting_from(np.asarray(info["start_wh"], dtype=float))
+    alternatives = info.pop("alternatives", [])
     if exchange:
-        sched = _exchange(prob.steady_from(prob.initial_wh) if periodic else prob, sched, info)
+        ex_prob = prob.steady_from(prob.initial_wh) if periodic else prob
+        sched = _exchange(ex_prob, [sched, *alternatives], info)
     info["plan_time_s"] = time.perf_counter() - t0
     ev = prob.evaluate(sched)
     info.update(ev.summary())
@@ -117,13 +119,21 @@ def make_schedule(
     return sched, info
 
 
-def _exchange(prob: P3Problem, sched: NDArray[np.int64], info: dict[str, Any]) -> NDArray[np.int64]:
-    """``sched`` improved by pairwise exchange on ``prob`` (a steady day's keeps its end target)."""
+def _exchange(prob: P3Problem, days: list[NDArray[np.int64]], info: dict[str, Any]) -> NDArray[np.int64]:
+    """The best of ``days`` (the planner's day, then its runners-up) each improved by pairwise
+    exchange on ``prob`` (a steady day's keeps its end target); the figures are the kept one's."""
     from uav_twin.policies.exchange import exchange_schedule
 
-    res = exchange_schedule(prob, sched)
+    best = None
+    for k, day in enumerate(days):
+        res = exchange_schedule(prob, day)
+        if best is None or res.objective > best[1].objective:
+            best = (k, res)
+    k, res = best
     gain = res.objective - res.start_objective if np.isfinite(res.start_objective) else 0.0
     info.update(exchange_moves=res.moves, exchange_gain=round(float(gain), 4), exchange_s=res.wall_s)
+    if len(days) > 1:
+        info["exchange_of"] = "planned day" if k == 0 else "runner-up"
     return res.schedule
 
 

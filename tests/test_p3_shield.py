@@ -105,3 +105,95 @@ def test_plan_cli_says_where_the_shield_changed_the_day(tmp_path, capsys):
     plan = load_plan(out)
     assert plan.evaluate().feasible and plan.generator["shielded_hours"]
     assert f"{plan.generator['shielded_hours'][0]:02d}:00" in err
+
+
+@pytest.mark.skipif(
+    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
+    reason="no shipped generalist / mapping",
+)
+def test_noisy_days_through_the_shield_are_feasible_and_the_best_is_kept():
+    from uav_twin.policies.actor.plan import ddpg_schedule, planning_actor, sample_rollouts
+
+    p = _member(15)  # the actor's own day needs the shield here; so does every noisy one
+    det, info = ddpg_schedule(p, FAMILY_DDPG_MODEL)
+    sched, info = ddpg_schedule(p, FAMILY_DDPG_MODEL, samples=32)
+    assert info["feasible_samples"] == 32 and info["deterministic_objective"] == p.evaluate(det).objective
+    ev = p.evaluate(sched)
+    assert ev.feasible and info["sample_kept"] and ev.objective > p.evaluate(det).objective
+    act, meta = planning_actor(p, FAMILY_DDPG_MODEL)
+    unshielded = sample_rollouts(p, act, samples=32, repair="floor", order=meta.config.order, shield=False)
+    assert unshielded[2] < 32  # without the shield, noisy days break the evening floor
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--policy", "greedy", "--samples", "8"], "--samples: only used with --policy ddpg"),
+        (["--policy", "ddpg", "--samples", "-1"], "--samples: expected K >= 0 noisy days, got -1"),
+    ],
+)
+def test_plan_cli_samples_bad_input_is_one_line(argv, words, tmp_path, capsys):
+    from uav_twin.cli import main
+
+    out = tmp_path / "p.json"
+    assert main(["plan", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and "\n" not in err and not out.exists()
+
+
+@pytest.mark.skipif(
+    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
+    reason="no shipped generalist / mapping",
+)
+def test_plan_cli_samples_keeps_the_best_noisy_day(tmp_path, capsys):
+    from uav_twin.cli import main
+    from uav_twin.missions.plan import load_plan
+
+    member = json.loads((ROOT / "bench" / "generalist_heldout.json").read_text())["members"][17]
+    (tmp_path / "member.json").write_text(json.dumps(member["scenario"]))
+    start = {"format": "uav-twin.summary/1", "uavs": [{"battery_end_wh": e} for e in member["start_wh"]]}
+    (tmp_path / "start.json").write_text(json.dumps(start))
+    out = tmp_path / "plan.json"
+    argv = ["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(tmp_path / "member.json")]
+    argv += ["--start-from", str(tmp_path / "start.json"), "--samples", "32"]
+    assert main([*argv, "--out", str(out)]) == 0
+    assert "samples: 32 of 32 noisy days feasible; kept the best of them" in capsys.readouterr().out
+    plan = load_plan(out)
+    gen = plan.generator
+    assert gen["samples"] == 32 and gen["sample_kept"]
+    assert plan.evaluate().feasible and gen["objective"] > gen["deterministic_objective"]
+
+
+@pytest.mark.skipif(
+    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
+    reason="no shipped generalist / mapping",
+)
+def test_samples_then_exchange_is_never_below_the_exchange_alone():
+    from uav_twin.policies.planners import make_schedule
+
+    p = _member(2)  # the exchange gains more on the actor's own day than on the best noisy one
+    kw = {"model": "family", "exchange": True}
+    alone, _ = make_schedule("ddpg", p.scenario, None, problem=p, **kw)
+    both, info = make_schedule("ddpg", p.scenario, None, problem=p, samples=32, **kw)
+    assert "alternatives" not in info and info["exchange_of"] in ("planned day", "runner-up")
+    assert p.evaluate(both).objective >= p.evaluate(alone).objective - 1e-9
+
+
+@pytest.mark.skipif(
+    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
+    reason="no shipped generalist / mapping",
+)
+def test_the_exchange_keeps_the_runner_up_where_it_improves_further():
+    from uav_twin.policies.actor.plan import ddpg_schedule, planning_actor, sample_rollouts
+    from uav_twin.policies.exchange import exchange_schedule
+    from uav_twin.policies.planners import _exchange
+
+    p = _member(2)
+    own, _ = ddpg_schedule(p, FAMILY_DDPG_MODEL)
+    act, meta = planning_actor(p, FAMILY_DDPG_MODEL)
+    rough = sample_rollouts(p, act, samples=8, std=0.4, repair="floor", order=meta.config.order)[0]
+    assert exchange_schedule(p, rough).objective < exchange_schedule(p, own).objective
+    info: dict = {}
+    best = _exchange(p, [rough, own], info)
+    assert info["exchange_of"] == "runner-up"
+    assert p.evaluate(best).objective == pytest.approx(exchange_schedule(p, own).objective)

@@ -32,27 +32,38 @@ def rollout(problem: P3Problem, act_fn: ActFn, *, repair: Repair, order: str = "
     return base_day(problem, actor_base(act_fn), repair, order)
 
 
+#: the noise scales of :func:`sample_rollouts` (on actions in [-1, 1]), one per sample in turn: which
+#: scale finds the best day differs by scenario (0.1 on one held-out member of the shipped family,
+#: 0.2 on another, 0.3 on a third; 0.4 and above mostly break the day)
+NOISE_STDS = (0.05, 0.1, 0.2, 0.3)
+
+
 def sample_rollouts(
     problem: P3Problem,
     act_fn: ActFn,
     *,
     samples: int,
-    std: float = 0.3,
+    std: float | tuple[float, ...] = NOISE_STDS,
     seed: int = 0,
     repair: Repair = "floor",
     order: str = "index",
+    shield: bool = True,
 ) -> tuple[NDArray[np.int64] | None, float, int]:
-    """Best feasible of ``samples`` noisy days of the actor (Gaussian ``std`` on [-1, 1]).
+    """Best feasible of ``samples`` noisy days of the actor, flown side by side in one batch.
 
-    Returns (schedule or None, its objective, number of feasible samples); every candidate is
-    scored by the one evaluator.
+    Sample k's actions get Gaussian noise of scale ``std[k % len(std)]`` (a float: one scale for
+    all); each day passes the repair and (``shield``) the planning shield, so every sample keeps
+    C3.1 / C3.2 wherever a backup planner can finish the day from the start.  Returns (schedule or
+    None, its objective, number of feasible samples); every candidate is scored by the one
+    evaluator.
     """
     rng = np.random.default_rng(seed)
-    env = P3Batch(problem, samples, repair=repair, order=order)
+    scales = np.resize(np.atleast_1d(np.asarray(std, dtype=np.float64)), samples)[:, None]
+    env = P3Batch(problem, samples, repair=repair, order=order, shield=shield)
     env.reset()
 
     def noisy(b: P3Batch) -> NDArray[np.int64]:
-        x = act_fn(b.obs()) + std * rng.standard_normal((samples, problem.n_uavs))
+        x = act_fn(b.obs()) + scales * rng.standard_normal((samples, problem.n_uavs))
         return b.to_uav_order(action_to_levels(x))
 
     levels = fly(env, noisy).levels
@@ -174,12 +185,13 @@ def ddpg_schedule(
     keeps C3.1 and C3.2 (``info["repair"]`` 'none', ``info["repaired_infeasible"]``), else the day
     through the planning shield where that one keeps them (``info["shielded_hours"]``); False: the
     raw actor; True / 'floor' / 'promote': that mode.  ``samples = K > 0`` (a stated search trick,
-    not the paper): also K noisy days of the actor, keeping the best feasible plan by the
-    evaluator (the deterministic one included).  ``refine=True`` (decision-time planning, not the
-    paper): the day is then improved by fortified rollout with the actor as its base policy
-    (:mod:`policies.rollout`); the actor's own day is kept in ``info["actor_objective"]``.  A model
-    trained for another scenario raises :class:`ScenarioMismatchError` naming the fields that
-    differ.
+    not the paper): also K noisy days of the actor through the planning shield, at the scales of
+    :data:`NOISE_STDS`, keeping the best feasible plan by the evaluator (the deterministic one
+    included; ``info["alternatives"]`` holds the runner-up day, ``info["sample_kept"]`` which
+    won).  ``refine=True`` (decision-time planning, not the paper): the day is then improved by
+    fortified rollout with the actor as its base policy (:mod:`policies.rollout`); the actor's own
+    day is kept in ``info["actor_objective"]``.  A model trained for another scenario raises
+    :class:`ScenarioMismatchError` naming the fields that differ.
     """
     act, meta = planning_actor(problem, model_dir)
     trained = "floor" if meta.config.repair == "none" else meta.config.repair  # a raw model plans repaired
@@ -199,9 +211,19 @@ def ddpg_schedule(
     if samples > 0:
         ev = problem.evaluate(sched)
         det = ev.objective if ev.feasible else -np.inf
-        cand, obj, n_ok = sample_rollouts(problem, act, samples=samples, seed=seed, repair=mode, order=order)
-        info.update(samples=samples, feasible_samples=n_ok, deterministic_objective=float(ev.objective))
-        if cand is not None and obj > det:
+        cand, obj, n_ok = sample_rollouts(
+            problem, act, samples=samples, seed=seed, repair=mode, order=order, shield=mode != "none"
+        )
+        kept = cand is not None and obj > det
+        info.update(
+            samples=samples,
+            feasible_samples=n_ok,
+            deterministic_objective=float(ev.objective),
+            sample_kept=bool(kept),
+        )
+        if cand is not None:  # the runner-up, for a later improvement of both (planners.make_schedule)
+            info["alternatives"] = [sched if kept else cand]
+        if kept:
             sched = cand
     if refine:
         sched = _refine(problem, act, sched, mode, order, info)

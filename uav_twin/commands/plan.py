@@ -45,6 +45,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="ddpg: improve the actor's day by fortified rollout with the actor as base (seconds)",
     )
     p.add_argument(
+        "--samples",
+        type=int,
+        default=0,
+        metavar="K",
+        help="ddpg: also fly K noisy days of the actor side by side (through the repair and the planning "
+        "shield) and keep the best by the evaluator (1024: a few seconds)",
+    )
+    p.add_argument(
         "--exchange",
         action="store_true",
         help="any planner: then improve the day by pairwise exchange (which UAV flies which part of the "
@@ -187,9 +195,13 @@ def run(args: argparse.Namespace) -> int:
     if args.policy == "ddpg":
         if args.no_repair and args.repair:
             raise UavTwinError("--no-repair and --repair: choose one")
+        if args.samples < 0:
+            raise UavTwinError(f"--samples: expected K >= 0 noisy days, got {args.samples}")
         kw = {"model": args.model, "repair": "none" if args.no_repair else args.repair, "refine": args.refine}
-    elif args.model or args.refine:
-        raise UavTwinError(f"--{'model' if args.model else 'refine'}: only used with --policy ddpg")
+        kw["samples"] = args.samples
+    elif args.model or args.refine or args.samples:
+        flag = "model" if args.model else "refine" if args.refine else "samples"
+        raise UavTwinError(f"--{flag}: only used with --policy ddpg")
     if args.policy == "rollout":
         kw = {"progress": lambda line: print(line, file=sys.stderr, flush=True)}
     kw["exchange"] = args.exchange
@@ -227,6 +239,12 @@ def run(args: argparse.Namespace) -> int:
         f"{ev.served_users.sum():.0f} users, C3.1/C3.2 violations {len(ev.c31_violations)}/"
         f"{len(ev.c32_violations)} -> {args.out}"
     )
+    if info.get("samples"):
+        whose = "the best of them" if info["sample_kept"] else "the actor's own day, as good or better"
+        print(
+            f"samples: {info['feasible_samples']} of {info['samples']} noisy days feasible; kept {whose} "
+            f"(the actor's own: {info['deterministic_objective']:.1f})"
+        )
     if info.get("shielded_hours"):
         hours = ", ".join(f"{h:02d}:00" for h in info["shielded_hours"])
         print(

@@ -157,7 +157,9 @@ def test_plan_cli_samples_keeps_the_best_noisy_day(tmp_path, capsys):
     argv = ["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(tmp_path / "member.json")]
     argv += ["--start-from", str(tmp_path / "start.json"), "--samples", "32"]
     assert main([*argv, "--out", str(out)]) == 0
-    assert "samples: 32 of 32 noisy days feasible; kept the best of them" in capsys.readouterr().out
+    out_line = capsys.readouterr().out.splitlines()[-1]
+    assert out_line.startswith("samples: 32 of 32 noisy days feasible, the best ")
+    assert out_line.endswith(": kept the best")
     plan = load_plan(out)
     gen = plan.generator
     assert gen["samples"] == 32 and gen["sample_kept"]

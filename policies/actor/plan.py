@@ -219,6 +219,7 @@ def ddpg_schedule(
             samples=samples,
             feasible_samples=n_ok,
             deterministic_objective=float(ev.objective),
+            best_sample_objective=float(obj) if cand is not None else None,
             sample_kept=bool(kept),
         )
         if cand is not None:  # the runner-up, for a later improvement of both (planners.make_schedule)

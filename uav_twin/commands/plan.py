@@ -240,10 +240,12 @@ def run(args: argparse.Namespace) -> int:
         f"{len(ev.c32_violations)} -> {args.out}"
     )
     if info.get("samples"):
-        whose = "the best of them" if info["sample_kept"] else "the actor's own day, as good or better"
+        best = info["best_sample_objective"]
         print(
-            f"samples: {info['feasible_samples']} of {info['samples']} noisy days feasible; kept {whose} "
-            f"(the actor's own: {info['deterministic_objective']:.1f})"
+            f"samples: {info['feasible_samples']} of {info['samples']} noisy days feasible, the best "
+            f"{'-' if best is None else f'{best:.1f}'} against the actor's own day's "
+            f"{info['deterministic_objective']:.1f}: kept {'the best' if info['sample_kept'] else 'its own'}"
+            + (" (then exchanged)" if args.exchange else "")
         )
     if info.get("shielded_hours"):
         hours = ", ".join(f"{h:02d}:00" for h in info["shielded_hours"])

@@ -20,13 +20,33 @@ from uav_twin.twin.model.physics import GROUND
 from uav_twin.twin.model.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
+needs_generalist = pytest.mark.skipif(
+    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
+    reason="no shipped generalist / mapping",
+)
+
+
+def _heldout(k: int) -> dict:
+    """Held-out member ``k`` of bench/bench_generalist.py (its scenario and start batteries)."""
+    return json.loads((ROOT / "bench" / "generalist_heldout.json").read_text())["members"][k]
 
 
 def _member(k: int):
-    """Held-out member ``k`` of bench/bench_generalist.py as a problem."""
-    member = json.loads((ROOT / "bench" / "generalist_heldout.json").read_text())["members"][k]
+    """Held-out member ``k`` as a problem."""
+    member = _heldout(k)
     s = Scenario.from_dict(member["scenario"])
     return make_problem(s, default_mapping(24)[0]).starting_from(member["start_wh"])
+
+
+def _plan_argv(tmp_path: Path, k: int) -> list[str]:
+    """``plan --policy ddpg --model family`` of held-out member ``k`` from its start batteries (its
+    scenario and a summary of those batteries written under ``tmp_path``)."""
+    member = _heldout(k)
+    (tmp_path / "member.json").write_text(json.dumps(member["scenario"]))
+    start = {"format": "uav-twin.summary/1", "uavs": [{"battery_end_wh": e} for e in member["start_wh"]]}
+    (tmp_path / "start.json").write_text(json.dumps(start))
+    argv = ["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(tmp_path / "member.json")]
+    return [*argv, "--start-from", str(tmp_path / "start.json")]
 
 
 def _random_policy(seed: int):
@@ -70,10 +90,7 @@ def test_a_day_the_backup_finishes_passes_unchanged():
     assert np.array_equal(flight.levels[:, 0], greedy) and not flight.shielded.any()
 
 
-@pytest.mark.skipif(
-    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
-    reason="no shipped generalist / mapping",
-)
+@needs_generalist
 def test_the_generalist_plans_through_the_shield_where_its_days_break():
     from uav_twin.policies.actor.plan import ddpg_schedule
 
@@ -85,21 +102,13 @@ def test_the_generalist_plans_through_the_shield_where_its_days_break():
     assert info["repaired_infeasible"] and info["shielded_hours"] and info["repair"] == "promote-rollout"
 
 
-@pytest.mark.skipif(
-    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
-    reason="no shipped generalist / mapping",
-)
+@needs_generalist
 def test_plan_cli_says_where_the_shield_changed_the_day(tmp_path, capsys):
     from uav_twin.cli import main
     from uav_twin.missions.plan import load_plan
 
-    member = json.loads((ROOT / "bench" / "generalist_heldout.json").read_text())["members"][15]
-    (tmp_path / "member.json").write_text(json.dumps(member["scenario"]))
-    start = {"format": "uav-twin.summary/1", "uavs": [{"battery_end_wh": e} for e in member["start_wh"]]}
-    (tmp_path / "start.json").write_text(json.dumps(start))
     out = tmp_path / "plan.json"
-    argv = ["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(tmp_path / "member.json")]
-    assert main([*argv, "--start-from", str(tmp_path / "start.json"), "--out", str(out)]) == 0
+    assert main([*_plan_argv(tmp_path, 15), "--out", str(out)]) == 0
     err = capsys.readouterr().err
     assert "planned through the planning shield" in err
     plan = load_plan(out)
@@ -107,10 +116,7 @@ def test_plan_cli_says_where_the_shield_changed_the_day(tmp_path, capsys):
     assert f"{plan.generator['shielded_hours'][0]:02d}:00" in err
 
 
-@pytest.mark.skipif(
-    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
-    reason="no shipped generalist / mapping",
-)
+@needs_generalist
 def test_noisy_days_through_the_shield_are_feasible_and_the_best_is_kept():
     from uav_twin.policies.actor.plan import ddpg_schedule, planning_actor, sample_rollouts
 
@@ -141,22 +147,13 @@ def test_plan_cli_samples_bad_input_is_one_line(argv, words, tmp_path, capsys):
     assert words in err and "\n" not in err and not out.exists()
 
 
-@pytest.mark.skipif(
-    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
-    reason="no shipped generalist / mapping",
-)
+@needs_generalist
 def test_plan_cli_samples_keeps_the_best_noisy_day(tmp_path, capsys):
     from uav_twin.cli import main
     from uav_twin.missions.plan import load_plan
 
-    member = json.loads((ROOT / "bench" / "generalist_heldout.json").read_text())["members"][17]
-    (tmp_path / "member.json").write_text(json.dumps(member["scenario"]))
-    start = {"format": "uav-twin.summary/1", "uavs": [{"battery_end_wh": e} for e in member["start_wh"]]}
-    (tmp_path / "start.json").write_text(json.dumps(start))
     out = tmp_path / "plan.json"
-    argv = ["plan", "--policy", "ddpg", "--model", "family", "--scenario", str(tmp_path / "member.json")]
-    argv += ["--start-from", str(tmp_path / "start.json"), "--samples", "32"]
-    assert main([*argv, "--out", str(out)]) == 0
+    assert main([*_plan_argv(tmp_path, 17), "--samples", "32", "--out", str(out)]) == 0
     out_line = capsys.readouterr().out.splitlines()[-1]
     assert out_line.startswith("samples: 32 of 32 noisy days feasible, the best ")
     assert out_line.endswith(": kept the best")
@@ -166,10 +163,7 @@ def test_plan_cli_samples_keeps_the_best_noisy_day(tmp_path, capsys):
     assert plan.evaluate().feasible and gen["objective"] > gen["deterministic_objective"]
 
 
-@pytest.mark.skipif(
-    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
-    reason="no shipped generalist / mapping",
-)
+@needs_generalist
 def test_samples_then_exchange_is_never_below_the_exchange_alone():
     from uav_twin.policies.planners import make_schedule
 
@@ -181,10 +175,7 @@ def test_samples_then_exchange_is_never_below_the_exchange_alone():
     assert p.evaluate(both).objective >= p.evaluate(alone).objective - 1e-9
 
 
-@pytest.mark.skipif(
-    not (FAMILY_DDPG_MODEL / "actor.pt").is_file() or not DEFAULT_MAPPING.is_file(),
-    reason="no shipped generalist / mapping",
-)
+@needs_generalist
 def test_the_exchange_keeps_the_runner_up_where_it_improves_further():
     from uav_twin.policies.actor.plan import ddpg_schedule, planning_actor, sample_rollouts
     from uav_twin.policies.exchange import exchange_schedule
